@@ -1,0 +1,7 @@
+<mujoco model="unicycle scene">
+  <!-- one unicycle in the obstacle arena, at the orbit keyframe -->
+  <include file="robot.xml"/>
+  <include file="../arena/arena.xml"/>
+
+  <statistic center="0 0 0.1" extent="3"/>
+</mujoco>
