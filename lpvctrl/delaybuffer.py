@@ -79,6 +79,7 @@ class DelayBuffer:
         self.capacity = int(math.ceil(self.history / self.dt)) + _MARGIN
         shape = (self.capacity, self.n_agents, self.dim)
         self._t = np.full(self.capacity, np.nan)
+        self._t2 = np.full(2 * self.capacity, np.nan)  # times stored twice: window is a slice
         self._x = np.zeros(shape)
         self._dx: np.ndarray | None = None
         self._count = 0  # total pushes so far
@@ -132,6 +133,8 @@ class DelayBuffer:
                              f"this buffer was started {'with' if self._has_deriv else 'without'}")
         k = self._count % self.capacity
         self._t[k] = t
+        self._t2[k] = t
+        self._t2[k + self.capacity] = t
         self._x[k] = X
         if has:
             dX = np.asarray(dX, dtype=float)
@@ -227,13 +230,13 @@ class DelayBuffer:
             else:
                 x = x.copy()
             return x if rows is None else x[rows]
-        # logical times (oldest first); n <= capacity, small
-        idx = self._phys(np.arange(n))
-        times = self._t[idx]
+        # logical times (oldest first) as a contiguous view of the doubled time ring
+        start = (self._count - n) % self.capacity
+        times = self._t2[start:start + n]
         k = int(np.searchsorted(times, t, side="right")) - 1  # times[k] <= t < times[k+1]
         k = min(max(k, 0), n - 2)
         if self._has_deriv:
-            i0, i1 = idx[k], idx[k + 1]
+            i0, i1 = (start + k) % self.capacity, (start + k + 1) % self.capacity
             ta, tb = times[k], times[k + 1]
             h = tb - ta
             s = (t - ta) / h
@@ -255,6 +258,6 @@ class DelayBuffer:
             for b in range(m):
                 if a != b:
                     w[a] *= (t - nodes[b]) / (nodes[a] - nodes[b])
-        sel = idx[lo:lo + m]
+        sel = (start + np.arange(lo, lo + m)) % self.capacity
         data = self._x[sel] if rows is None else self._x[sel][:, rows]
         return np.tensordot(w, data, axes=1)
