@@ -1,0 +1,651 @@
+"""The N-agent networked closed loop (plant (1) + distributed controller (12)-(14)) as a DDE.
+
+State of agent i: plant x_i (n,) and controller x_k,i (n,); stacked Z = [X | XK]: (N, 2n).
+With the current topology P = P^sigma(t), rho = rho(t), tau = tau(rho(t)) and w = w(t) (N, nw):
+
+    y  = X Ca21' + Xd Ca22' + W Da21' + P (X Cb21' + Xd Cb22' + W Db21')        (plant measurement)
+    u  = XK Ca' + Da y + P (XKd Cb')                                             (controller output)
+    x' = X Aa1' + Xd Aa2' + W Ba1' + u Ba2' + P (X Ab1' + Xd Ab2' + W Bb1' + u Bb2')
+    xk'= XK Ma' + y Ba' + P (XKd Mb')
+    z  = X Ca11' + Xd Ca12' + W Da11' + u Da12' + P (X Cb11' + ...)
+
+where Xd = X(t - tau), XKd = XK(t - tau) (row-per-agent convention: ``X M'`` is M applied to
+every agent). Agent i's controller reads only y_i, its own x_k,i, and x_k,j(t - tau) for the j
+with P_ij != 0 (:meth:`Network.neighbours`); the neighbour exchange is a sparse product
+(scipy.sparse CSR), so the cost per step is linear in N for sparse patterns.
+
+The map [Z, Zd, W] -> [x', xk', u, y, z] is linear with coefficients polynomial (degree <= 3)
+in rho (products of at most three affine factors). It is compiled once: fitted exactly on
+polynomial coefficients and checked against direct evaluation, so each stage costs one small
+tensordot plus a few (N, .) x (., .) products and one sparse product.
+
+Integrator
+----------
+Classic fourth-order Runge-Kutta with a fixed step h. Delayed values come from one
+:class:`lpvctrl.delaybuffer.DelayBuffer` of Z with cubic Hermite interpolation (the derivative
+at each step point is pushed too; it is the next step's first stage, "first same as last"), so
+the delayed values are O(h^4) accurate and the scheme keeps order 4 on smooth solutions
+(measured in tests/test_netsim.py). sigma(t) is held over each step at its value at the step
+start, so switch instants are rounded up to the step grid (exact when the switching period is
+a multiple of h); the derivative pushed at a step's end uses the step's own topology (the
+left limit), and the next step restarts from the new topology's derivative.
+
+Delays shorter than the step (the unicycle's tau = 0.09 |cos 5t| reaches 0): a stage at time
+t_s may need Z(t_s - tau) with t_s - tau later than the last accepted point t_n. Then the last
+interval's Hermite cubic is continued past t_n (at most one step); for a smooth solution this
+is O(h^4) accurate, the scheme stays explicit and linear, and at tau = 0 it reduces to the
+undelayed RK4 with extrapolated coupling values. Steps are validated before anything runs:
+``h <= tau_bar / 4`` (the history buffer resolves the delay) and ``h * r <= 2.5`` with r the
+largest |eigenvalue| of the frozen closed loop at the box vertices (inside RK4's stability region).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import itertools
+import json
+import math
+import os
+import tempfile
+import zipfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from .delaybuffer import DelayBuffer
+from .signals import Disturbance, Schedule, Switching
+
+__all__ = [
+    "Network", "SimResult", "DivergenceError", "simulate", "sparse_circulant", "circulant_family",
+    "network_patterns", "load_run", "default_step", "RESULT_FIELDS",
+]
+
+#: Arrays in a run file, time axis first.
+RESULT_FIELDS = {
+    "t": "(T,) time, s",
+    "x": "(T, N, n) plant states",
+    "xk": "(T, N, n) controller states",
+    "u": "(T, N, nu) control inputs",
+    "y": "(T, N, ny) measurements",
+    "z": "(T, N, nz) performance outputs",
+    "w": "(T, N, nw) disturbances",
+    "sigma": "(T,) topology index (0-based into the pattern family)",
+    "rho": "(T, s) scheduling parameters",
+    "tau": "(T,) delay, s",
+}
+
+_NICE_STEPS = (0.05, 0.02, 0.01, 0.005, 0.002, 0.001, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5)
+
+
+class DivergenceError(RuntimeError):
+    """The run blew up; ``t`` is the time and ``agent`` the agent with the largest state."""
+
+    def __init__(self, t: float, agent: int, value: float):
+        self.t, self.agent, self.value = float(t), int(agent), float(value)
+        super().__init__(f"simulation diverged at t = {t:.6g} s: agent {agent} has |state| = {value:.3g}; "
+                         "nothing was written")
+
+
+# ============================================================================ patterns
+def sparse_circulant(N: int, sigma: int) -> sp.csr_array:
+    """The sigma-neighbour ring matrix (45) as sparse CSR (N, N): 1 on the diagonal, -1/(2 sigma)
+    on sigma neighbours each side. Eigenvalues 1 - (1/sigma) sum_l cos(2 pi k l / N) in [0, 2]."""
+    if not isinstance(N, (int, np.integer)) or N < 3:
+        raise ValueError(f"agents: expected an integer N >= 3 for a ring, given {N!r}")
+    if not 1 <= sigma <= (N - 1) // 2:
+        raise ValueError(f"sigma: expected 1 <= sigma <= {(N - 1) // 2} for N = {N}, given {sigma!r}")
+    rows = [np.arange(N)]
+    cols = [np.arange(N)]
+    vals = [np.ones(N)]
+    for l in range(1, sigma + 1):
+        for sgn in (1, -1):
+            rows.append(np.arange(N))
+            cols.append((np.arange(N) + sgn * l) % N)
+            vals.append(np.full(N, -1.0 / (2 * sigma)))
+    return sp.csr_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(N, N))
+
+
+def circulant_eigenvalues(N: int, sigma: int) -> np.ndarray:
+    """Closed-form eigenvalues (N,) of :func:`sparse_circulant`."""
+    k = np.arange(N)[:, None]
+    l = np.arange(1, sigma + 1)[None, :]
+    return 1.0 - np.cos(2 * np.pi * k * l / N).sum(axis=1) / sigma
+
+
+def circulant_family(N: int, m: int) -> tuple[list[sp.csr_array], np.ndarray]:
+    """m ring topologies sigma = 1..m (capped at (N-1)//2, repeating the last) for N agents.
+
+    Returns (patterns: list of m CSR (N, N), eigenvalues (m, N) in closed form). Circulants
+    commute and are symmetric (Assumption 2.2), with spectra in [0, 2] for every N.
+    """
+    smax = max(1, (N - 1) // 2)
+    sig = [min(k, smax) for k in range(1, m + 1)]
+    return [sparse_circulant(N, s) for s in sig], np.stack([circulant_eigenvalues(N, s) for s in sig])
+
+
+def network_patterns(plant, agents: int | None = None):
+    """The topology family for a run: the plant's own family when ``agents`` is None or equals
+    its N, else :func:`circulant_family` with as many topologies as the plant's family.
+    Returns (patterns: list of m CSR (N, N), eigenvalues (m, N), description)."""
+    fam = plant.patterns
+    if agents is None or agents == fam.N:
+        return ([sp.csr_array(P) for P in fam.matrices], np.asarray(fam.eigenvalues),
+                f"plant family {list(fam.names)}")
+    if isinstance(agents, bool) or not isinstance(agents, (int, np.integer)) or agents < 3:
+        raise ValueError(f"agents: expected an integer >= 3 (or the plant's N = {fam.N}), given {agents!r}")
+    pats, eig = circulant_family(int(agents), fam.m)
+    return pats, eig, f"rings sigma = 1..{fam.m} (capped at (N-1)//2) for N = {agents}"
+
+
+# ============================================================================ compiled loop
+def _monomials(s: int, deg: int) -> list[tuple[int, ...]]:
+    return [e for d in range(deg + 1) for e in itertools.product(range(d + 1), repeat=s) if sum(e) == d]
+
+
+class _PolyMap:
+    """Matrix-valued polynomial in rho fitted exactly from a function on sample points."""
+
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray], lower, upper, deg: int = 3):
+        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+        s = lower.size
+        self.exps = np.array(_monomials(s, deg))  # (M, s)
+        self.center = 0.5 * (lower + upper)
+        self.scale = np.where(upper > lower, 0.5 * (upper - lower), 1.0)
+        M = len(self.exps)
+        rng = np.random.default_rng(12345)
+        pts = self.center + self.scale * rng.uniform(-1, 1, size=(3 * M + 4, s))
+        vals = np.array([fn(p) for p in pts])  # (K, r, c)
+        V = self._vander(pts)  # (K, M)
+        coef, *_ = np.linalg.lstsq(V, vals.reshape(len(pts), -1), rcond=None)
+        self.coef = coef.reshape((M,) + vals.shape[1:])
+        chk = self.center + self.scale * rng.uniform(-1, 1, size=(8, s))
+        ref = np.array([fn(p) for p in chk])
+        err = np.abs(np.tensordot(self._vander(chk), self.coef, axes=1) - ref).max()
+        self.exact = bool(err <= 1e-9 * max(1.0, np.abs(ref).max()))
+        self.fn = fn
+        self.zero = not np.any(np.abs(self.coef) > 1e-14 * max(1.0, np.abs(self.coef).max()))
+
+    def _vander(self, pts):
+        r = (np.atleast_2d(pts) - self.center) / self.scale
+        return np.prod(r[:, None, :] ** self.exps[None, :, :], axis=2)
+
+    def __call__(self, rho: np.ndarray) -> np.ndarray:
+        if not self.exact:
+            return self.fn(rho)
+        return np.tensordot(self._vander(rho)[0], self.coef, axes=1)
+
+
+@dataclass
+class _Blocks:
+    """Right-multiplying blocks at one rho: out = Z@LZ + Zd@LZd + W@LW + P@(Z@NZ + ...) + P@P@(...)."""
+    L: list  # [(source, matrix) ...] local
+    N1: list  # neighbour
+    N2: list  # second-order neighbour (only if Assumption 3.1 is violated)
+
+
+class Network:
+    """A compiled N-agent closed loop: plant, controller and topology family.
+
+    plant: :class:`lpvctrl.plant.Plant`; controller: :class:`lpvctrl.controller.Controller`;
+    patterns: list of m (N, N) arrays or sparse matrices (symmetric); eigenvalues: (m, N) if
+    known (else computed for N <= 2000, bounded by Gershgorin beyond). Raises ValueError if the
+    controller does not fit the plant or the pattern spectra leave the design range.
+    """
+
+    def __init__(self, plant, controller, patterns: Sequence, eigenvalues: np.ndarray | None = None):
+        controller.check_plant(plant)
+        if tuple(controller.params) != tuple(plant.params):
+            raise ValueError(f"controller.params: expected {list(plant.params)}, given {list(controller.params)}")
+        self.plant, self.ctrl = plant, controller
+        pats = [sp.csr_array(P, dtype=float) for P in patterns]
+        if not pats:
+            raise ValueError("patterns: expected at least one topology, given none")
+        N = pats[0].shape[0]
+        for k, P in enumerate(pats):
+            if P.shape != (N, N):
+                raise ValueError(f"patterns[{k}]: expected shape ({N}, {N}), given {P.shape}")
+            if abs(P - P.T).max() > 1e-9 * max(1.0, abs(P).max()):
+                raise ValueError(f"patterns[{k}]: expected a symmetric matrix (Assumption 2.2)")
+        self.patterns, self.N, self.m = pats, N, len(pats)
+        lo, hi = plant.lam_range
+        if eigenvalues is None:
+            if N <= 2000:
+                eigenvalues = np.stack([np.linalg.eigvalsh(P.toarray()) for P in pats])
+            else:  # Gershgorin: conservative interval per pattern
+                d = np.stack([P.diagonal() for P in pats])
+                r = np.stack([np.asarray(abs(P).sum(axis=1)).ravel() for P in pats]) - np.abs(d)
+                eigenvalues = np.concatenate([d - r, d + r], axis=1)
+        eigenvalues = np.asarray(eigenvalues, float)
+        if eigenvalues.min() < lo - 1e-9 or eigenvalues.max() > hi + 1e-9:
+            raise ValueError(f"patterns: eigenvalues span [{eigenvalues.min():.6g}, {eigenvalues.max():.6g}], "
+                             f"outside the design range [{lo}, {hi}] that the controller is certified for")
+        self.eigenvalues = eigenvalues
+        n, nu, ny, nz, nw = plant.n, plant.nu, plant.ny, plant.nz, plant.nw
+        self.n, self.nu, self.ny, self.nz, self.nw = n, nu, ny, nz, nw
+        self.rows = {"dZ": slice(0, 2 * n), "u": slice(2 * n, 2 * n + nu),
+                     "y": slice(2 * n + nu, 2 * n + nu + ny), "z": slice(2 * n + nu + ny, 2 * n + nu + ny + nz)}
+        self.n_out = 2 * n + nu + ny + nz
+        box = plant.box
+        self._maps = {}
+        memo: dict[bytes, list] = {}
+
+        def direct(r):
+            key = np.asarray(r, float).tobytes()
+            if key not in memo:
+                memo[key] = self._direct(r)
+            return memo[key]
+
+        for order in range(3):
+            for src in ("Z", "Zd", "W"):
+                fm = _PolyMap(lambda r, o=order, s_=src: direct(r)[o][s_], box.lower, box.upper)
+                if not fm.zero:
+                    fm.fn = lambda r, o=order, s_=src: self._direct(r)[o][s_]
+                    self._maps[(order, src)] = fm
+        self._cache_rho = None
+        self._cache = None
+        # all maps in one coefficient matrix: blocks(rho) = monomials(rho) @ coef_flat
+        fms = list(self._maps.values())
+        self._exact = all(fm.exact for fm in fms)
+        self._layout = []
+        off = 0
+        for key, fm in self._maps.items():
+            shp = fm.coef.shape[1:]
+            self._layout.append((key, off, shp))
+            off += int(np.prod(shp))
+        self._ref = fms[0] if fms else None
+        self._coef_flat = (np.concatenate([fm.coef.reshape(fm.coef.shape[0], -1) for fm in fms], axis=1)
+                           if fms else None)
+
+    def monomials(self, rho) -> np.ndarray:
+        """Monomial vectors of rho: (K, s) -> (K, M) (used with :meth:`blocks`)."""
+        if self._ref is None:
+            return np.zeros((np.atleast_2d(rho).shape[0], 0))
+        return self._ref._vander(np.atleast_2d(np.asarray(rho, float)))
+
+    # -- direct (slow, exact) evaluation of the linear map at rho ------------------------
+    def _direct(self, rho) -> list[dict[str, np.ndarray]]:
+        """[order0, order1, order2] dicts src -> (q_src, n_out) right-multiplying matrices."""
+        p, g = self.plant, self.ctrl.at(rho)
+        n, nu, ny, nz, nw = self.n, self.nu, self.ny, self.nz, self.nw
+        part = lambda k: p.part(k, rho)
+        # column-vector maps from v = [x, xk, xd, xkd, w] (4n + nw) to each signal, per order
+        q = 4 * n + nw
+        Ix = np.zeros((n, q)); Ix[:, :n] = np.eye(n)
+        Ik = np.zeros((n, q)); Ik[:, n:2 * n] = np.eye(n)
+        Ixd = np.zeros((n, q)); Ixd[:, 2 * n:3 * n] = np.eye(n)
+        Ikd = np.zeros((n, q)); Ikd[:, 3 * n:4 * n] = np.eye(n)
+        Iw = np.zeros((nw, q)); Iw[:, 4 * n:] = np.eye(nw)
+
+        Y0 = part("C_a21") @ Ix + part("C_a22") @ Ixd + part("D_a21") @ Iw
+        Y1 = part("C_b21") @ Ix + part("C_b22") @ Ixd + part("D_b21") @ Iw
+        U0 = g["Ca"] @ Ik + g["Da"] @ Y0
+        U1 = g["Da"] @ Y1 + g["Cb"] @ Ikd
+        X0 = part("A_a1") @ Ix + part("A_a2") @ Ixd + part("B_a1") @ Iw + part("B_a2") @ U0
+        X1 = (part("B_a2") @ U1 + part("A_b1") @ Ix + part("A_b2") @ Ixd + part("B_b1") @ Iw
+              + part("B_b2") @ U0)
+        X2 = part("B_b2") @ U1
+        K0 = g["Ma"] @ Ik + g["Ba"] @ Y0
+        K1 = g["Ba"] @ Y1 + g["Mb"] @ Ikd
+        K2 = np.zeros_like(K0)
+        Z0 = part("C_a11") @ Ix + part("C_a12") @ Ixd + part("D_a11") @ Iw + part("D_a12") @ U0
+        Z1 = (part("D_a12") @ U1 + part("C_b11") @ Ix + part("C_b12") @ Ixd + part("D_b11") @ Iw
+              + part("D_b12") @ U0)
+        Z2 = part("D_b12") @ U1
+        zero_u = np.zeros((nu, q)); zero_y = np.zeros((ny, q))
+        orders = [np.vstack([X0, K0, U0, Y0, Z0]), np.vstack([X1, K1, U1, Y1, Z1]),
+                  np.vstack([X2, K2, zero_u, zero_y, Z2])]
+        out = []
+        for Mo in orders:
+            out.append({"Z": Mo[:, :2 * n].T.copy(), "Zd": Mo[:, 2 * n:4 * n].T.copy(), "W": Mo[:, 4 * n:].T.copy()})
+        return out
+
+    def blocks(self, rho, mono: np.ndarray | None = None) -> _Blocks:
+        """Right-multiplying blocks at rho (cached for the last rho); ``mono`` (M,) the
+        precomputed monomials of rho (optional, faster)."""
+        rho = np.asarray(rho, float)
+        if self._cache_rho is not None and np.array_equal(rho, self._cache_rho):
+            return self._cache
+        lists = ([], [], [])
+        if self._exact and self._coef_flat is not None:
+            v = self.monomials(rho)[0] if mono is None else mono
+            flat = v @ self._coef_flat
+            for (order, src), off, shp in self._layout:
+                lists[order].append((src, flat[off:off + shp[0] * shp[1]].reshape(shp)))
+        else:
+            for (order, src), fm in self._maps.items():
+                lists[order].append((src, fm(rho)))
+        self._cache_rho, self._cache = rho.copy(), _Blocks(*lists)
+        return self._cache
+
+    def neighbours(self, i: int, sigma: int) -> np.ndarray:
+        """Agents j with P^sigma_ij != 0 (i included when P_ii != 0)."""
+        P = self.patterns[sigma]
+        return np.sort(P.indices[P.indptr[i]:P.indptr[i + 1]][P.data[P.indptr[i]:P.indptr[i + 1]] != 0])
+
+    def evaluate(self, rho, sigma: int, Z: np.ndarray, Zd: np.ndarray, W: np.ndarray | None,
+                 full: bool = True, mono: np.ndarray | None = None) -> np.ndarray:
+        """The linear map at one instant: Z, Zd: (N, 2n), W: (N, nw) or None ->
+        (N, n_out) columns [x', xk', u, y, z] (full) or (N, 2n) [x', xk'] (``full=False``)."""
+        b = self.blocks(rho, mono)
+        cols = slice(None) if full else self.rows["dZ"]
+        src = {"Z": Z, "Zd": Zd, "W": W}
+        out = None
+        for s_, M in b.L:
+            if src[s_] is None:
+                continue
+            term = src[s_] @ M[:, cols]
+            out = term if out is None else out + term
+        P = self.patterns[sigma]
+        for lst, power in ((b.N1, 1), (b.N2, 2)):
+            acc = None
+            for s_, M in lst:
+                if src[s_] is None:
+                    continue
+                term = src[s_] @ M[:, cols]
+                acc = term if acc is None else acc + term
+            if acc is not None:
+                for _ in range(power):
+                    acc = P @ acc
+                out = acc if out is None else out + acc
+        if out is None:
+            out = np.zeros((Z.shape[0], self.n_out if full else 2 * self.n))
+        return out
+
+    def stiffness(self) -> float:
+        """Largest |eigenvalue| of the frozen modal closed loop (delay set to zero and kept
+        apart) over the box vertices and lambda in {lam_min, lam_max}: a bound for the step."""
+        r = 0.0
+        lam = (float(self.eigenvalues.min()), float(self.eigenvalues.max()))
+        for rho in self.plant.box.vertices():
+            d = self._direct(rho)
+            n2 = 2 * self.n
+            for lm in lam:
+                A = d[0]["Z"][:, :n2].T + lm * d[1]["Z"][:, :n2].T + lm * lm * d[2]["Z"][:, :n2].T
+                Ad = d[0]["Zd"][:, :n2].T + lm * d[1]["Zd"][:, :n2].T + lm * lm * d[2]["Zd"][:, :n2].T
+                r = max(r, np.abs(np.linalg.eigvals(A)).max(), np.abs(np.linalg.eigvals(A + Ad)).max())
+        return float(r)
+
+
+# ============================================================================ results
+@dataclass
+class SimResult:
+    """A finished run. Arrays (time first), see RESULT_FIELDS; meta: JSON-able dict;
+    z_l2, w_l2: ||z||_2 and ||w||_2 over the whole run (trapezoid on every step, all agents)."""
+    t: np.ndarray
+    x: np.ndarray
+    xk: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    w: np.ndarray
+    sigma: np.ndarray
+    rho: np.ndarray
+    tau: np.ndarray
+    z_l2: float
+    w_l2: float
+    meta: dict
+
+    @property
+    def gain(self) -> float:
+        """||z||_2 / ||w||_2 (nan when w = 0)."""
+        return self.z_l2 / self.w_l2 if self.w_l2 > 0 else float("nan")
+
+    def save(self, path: str | Path) -> Path:
+        """Write an .npz atomically (temp file + os.replace), byte-identical for identical runs."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {k: getattr(self, k) for k in RESULT_FIELDS}
+        arrays["z_l2"] = np.array(self.z_l2)
+        arrays["w_l2"] = np.array(self.w_l2)
+        meta = dict(self.meta, fields=RESULT_FIELDS)
+        arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f, zipfile.ZipFile(f, "w", zipfile.ZIP_STORED) as zf:
+                for name, arr in arrays.items():
+                    buf = io.BytesIO()
+                    np.lib.format.write_array(buf, np.asanyarray(arr), allow_pickle=False)
+                    info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+                    zf.writestr(info, buf.getvalue())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+
+def load_run(path: str | Path) -> SimResult:
+    """Read a run file written by :meth:`SimResult.save`."""
+    with np.load(path, allow_pickle=False) as d:
+        meta = json.loads(str(d["meta"]))
+        return SimResult(**{k: d[k] for k in RESULT_FIELDS}, z_l2=float(d["z_l2"]), w_l2=float(d["w_l2"]),
+                         meta=meta)
+
+
+# ============================================================================ simulate
+def default_step(net: Network) -> float:
+    """Largest step in (0.05, 0.02, 0.01, ...) with h * r <= 0.5 (r = :meth:`Network.stiffness`)
+    and h <= tau_bar / 8."""
+    r = net.stiffness()
+    tb = net.plant.delay.tau_bar
+    for h in _NICE_STEPS:
+        if h * r <= 0.5 and (tb <= 0 or h <= tb / 8):
+            return h
+    return _NICE_STEPS[-1]
+
+
+def check_step(net: Network, h: float) -> None:
+    """Raise ValueError if the step h does not resolve the delay buffer or is outside RK4's
+    stability region for the fastest frozen closed-loop mode."""
+    if not (isinstance(h, (int, float, np.floating)) and math.isfinite(h) and h > 0):
+        raise ValueError(f"step: expected a positive step (s), given {h!r}")
+    tb = net.plant.delay.tau_bar
+    if tb > 0 and h > tb / 4:
+        raise ValueError(f"step: h = {h} s does not resolve the delay buffer: expected h <= tau_bar / 4 = "
+                         f"{tb / 4:.6g} s (at least 4 samples across the longest delay {tb} s)")
+    r = net.stiffness()
+    if h * r > 2.5:
+        raise ValueError(f"step: h = {h} s is too large for the fastest closed-loop mode |eig| = {r:.4g} 1/s: "
+                         f"expected h <= {2.5 / r:.4g} s (RK4 stability, h |eig| <= 2.5)")
+
+
+def _history_fn(N, n, x0, xk0):
+    def part(v, name):
+        if v is None:
+            return lambda t: np.zeros((N, n))
+        if callable(v):
+            def f(t):
+                a = np.asarray(v(t), float)
+                if a.shape != (N, n):
+                    raise ValueError(f"{name}: history function must return ({N}, {n}), returned {a.shape}")
+                return a
+            return f
+        a = np.asarray(v, float)
+        try:
+            a = np.broadcast_to(a, (N, n)).copy()
+        except ValueError:
+            raise ValueError(f"{name}: expected an array broadcastable to ({N}, {n}) or a function of t, "
+                             f"given shape {a.shape}") from None
+        return lambda t: a
+    fx, fk = part(x0, "x0"), part(xk0, "xk0")
+    return lambda t: np.concatenate([fx(t), fk(t)], axis=1)
+
+
+def simulate(net: Network, schedule: Schedule, switching: Switching, duration: float, *,
+             step: float | None = None, disturbance: Disturbance | None = None,
+             x0=None, xk0=None, t0: float = 0.0, record_every: int = 1, blowup: float = 1e8,
+             meta: dict[str, Any] | None = None, progress: bool = False) -> SimResult:
+    """Integrate the network from t0 to t0 + duration.
+
+    net: compiled :class:`Network`; schedule: rho(t); switching: sigma(t) (modes in 0..m-1);
+    disturbance: w(t) (None: zero); x0, xk0: initial histories for t <= t0 (arrays broadcastable
+    to (N, n) or functions t -> (N, n); defaults zero); step: h (default :func:`default_step`);
+    record_every: keep every k-th step in the result arrays (norms use every step);
+    blowup: |state| that counts as divergence (raises :class:`DivergenceError`).
+    The run ends at the first step point at or after t0 + duration (n_steps = ceil(duration / h)).
+    Returns :class:`SimResult` with T = floor(n_steps / record_every) + 1 samples.
+    """
+    if not (isinstance(duration, (int, float, np.floating)) and math.isfinite(duration) and duration >= 0):
+        raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or record_every < 1:
+        raise ValueError(f"record_every: expected a positive integer, given {record_every!r}")
+    plant = net.plant
+    h = default_step(net) if step is None else float(step)
+    check_step(net, h)
+    switching.check_family(net.m)
+    n_steps = int(math.ceil(duration / h - 1e-9))  # ends at the first step point >= t0 + duration
+    t_grid = t0 + h * np.arange(n_steps + 1)
+    # validate the schedule on stage times (step points and midpoints) before running
+    stage_t = t0 + 0.5 * h * np.arange(2 * n_steps + 1)
+    schedule.check(plant.box, stage_t)
+    N, n = net.N, net.n
+    sig_grid = np.asarray(switching.sigma(t_grid), dtype=np.int64).reshape(-1)
+    wfun = None
+    if disturbance is not None and (disturbance.terms or disturbance.full):
+        wfun = disturbance.bind(N, net.nw)
+    rho_all, _ = schedule.sample(stage_t)
+    tau_all = np.asarray(plant.delay.tau(rho_all), float).reshape(-1)
+    mono_all = net.monomials(rho_all)
+
+    buf = DelayBuffer(N, 2 * n, history=plant.delay.tau_bar + 3 * h, dt=h)
+    hist = _history_fn(N, n, x0, xk0)
+    buf.set_history(hist)
+    Z = hist(t0).copy()
+
+    def W(t):
+        if wfun is None:
+            return None
+        w = wfun(t)
+        return w if np.any(w) else None
+
+    def f(k2: int, Zs, sigma, full):
+        """Stage at half-step index k2 (time t0 + k2 h/2)."""
+        t = stage_t[k2]
+        Zd = buf.at(t - tau_all[k2], extrapolate=h)
+        return net.evaluate(rho_all[k2], sigma, Zs, Zd, W(t), full=full, mono=mono_all[k2]), Zd
+
+    rec_idx = np.arange(0, n_steps + 1, record_every)
+    T = rec_idx.size
+    shapes = {"x": (T, N, n), "xk": (T, N, n), "u": (T, N, net.nu), "y": (T, N, net.ny),
+              "z": (T, N, net.nz), "w": (T, N, net.nw)}
+    out = {k: np.zeros(s) for k, s in shapes.items()}
+    rows = net.rows
+    z2 = np.zeros(n_steps + 1)
+    w2 = np.zeros(n_steps + 1)
+
+    def record(k, F, t):
+        wt = W(t)
+        z2[k] = float(np.sum(F[:, rows["z"]] ** 2))
+        w2[k] = 0.0 if wt is None else float(np.sum(wt ** 2))
+        if k % record_every == 0:
+            r = k // record_every
+            out["x"][r] = Z[:, :n]
+            out["xk"][r] = Z[:, n:]
+            out["u"][r] = F[:, rows["u"]]
+            out["y"][r] = F[:, rows["y"]]
+            out["z"][r] = F[:, rows["z"]]
+            if wt is not None:
+                out["w"][r] = wt
+
+    F, _ = f(0, Z, int(sig_grid[0]), True)
+    buf.push(t0, Z, F[:, rows["dZ"]])
+    record(0, F, t0)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n_steps, unit="step", desc=f"simulate N={N}", mininterval=0.5)
+    dz = rows["dZ"]
+    for k in range(n_steps):
+        sig = int(sig_grid[k])
+        k1 = F[:, dz]
+        k2, _ = f(2 * k + 1, Z + (0.5 * h) * k1, sig, False)
+        k3, _ = f(2 * k + 1, Z + (0.5 * h) * k2, sig, False)
+        k4, _ = f(2 * k + 2, Z + h * k3, sig, False)
+        Z = Z + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        F, _ = f(2 * k + 2, Z, sig, True)  # left derivative at t_{k+1} (this step's topology)
+        amax = np.abs(Z).max()
+        if not np.isfinite(amax) or amax > blowup:
+            bad = np.where(np.isfinite(Z), np.abs(Z), np.inf).max(axis=1)
+            raise DivergenceError(t_grid[k + 1], int(np.argmax(bad)), float(bad.max()))
+        buf.push(t_grid[k + 1], Z, F[:, dz])
+        if sig_grid[k + 1] != sig:
+            F, _ = f(2 * k + 2, Z, int(sig_grid[k + 1]), True)
+        record(k + 1, F, t_grid[k + 1])
+        if bar is not None and (k + 1) % max(1, n_steps // 100) == 0:
+            bar.update(max(1, n_steps // 100))
+    if bar is not None:
+        bar.close()
+    trap = lambda a: float(np.sqrt(max(0.0, h * (a.sum() - 0.5 * (a[0] + a[-1]))))) if a.size > 1 else 0.0
+    md = {
+        "plant": plant.name, "controller_plant": net.ctrl.plant_name,
+        "controller_gamma": net.ctrl.gamma, "N": N, "n": n, "step": h, "n_steps": n_steps,
+        "record_every": int(record_every), "t0": t0, "duration": float(duration),
+        "schedule": schedule.description, "switching": switching.description,
+        "disturbance": disturbance.description if disturbance is not None else "none",
+        "integrator": "RK4, cubic Hermite history (DelayBuffer), sigma held per step",
+        "params": list(plant.params),
+    }
+    md.update(meta or {})
+    return SimResult(
+        t=t_grid[rec_idx], sigma=sig_grid[rec_idx], rho=rho_all[2 * rec_idx], tau=tau_all[2 * rec_idx],
+        z_l2=trap(z2), w_l2=trap(w2), meta=md, **out)
+
+
+# ============================================================================ one-call runs
+#: Switching resampling periods used when none is given (the paper states none; MATH §5.5).
+DEFAULT_SWITCH_PERIOD = {"unicycle": 0.1, "vtol": 1.0}
+
+
+def run(plant, controller, *, duration: float, agents: int | None = None,
+        seed: np.random.Generator | int | None = None, schedule: Schedule | None = None,
+        switching: Switching | None = None, switch_period: float | None = None,
+        min_dwell: float | None = None, disturbance: Disturbance | None = None,
+        step: float | None = None, initial: str | np.ndarray = "random", record_every: int = 1,
+        progress: bool = False) -> SimResult:
+    """Build the network for ``agents`` agents and simulate it, validating everything first.
+
+    schedule: default the paper's for the plant (see :func:`lpvctrl.signals.paper_schedule`);
+    switching: explicit, else drawn from ``seed`` as the paper's (46)/(52) every ``switch_period``
+    seconds (default DEFAULT_SWITCH_PERIOD or 1 s), or with ``min_dwell`` if given;
+    initial: "random" (x uniform in [-1, 1] per agent and component from ``seed``, xk = 0, as a
+    constant history), "zero", or an (N, n) array. The random draws are, in order: the switching
+    signal, then the initial state; the same seed gives the same run.
+    """
+    from .signals import dwell_switching, paper_schedule, paper_switching
+
+    if not (isinstance(duration, (int, float, np.floating)) and math.isfinite(duration) and duration >= 0):
+        raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
+    pats, eig, pdesc = network_patterns(plant, agents)
+    net = Network(plant, controller, pats, eig)
+    h = default_step(net) if step is None else step
+    check_step(net, h)
+    sched = schedule if schedule is not None else paper_schedule(plant.name)
+    rng = np.random.default_rng(seed)
+    if switching is None:
+        if min_dwell is not None:
+            switching = dwell_switching(net.m, float(min_dwell), duration, rng)
+        else:
+            per = float(switch_period if switch_period is not None else DEFAULT_SWITCH_PERIOD.get(plant.name, 1.0))
+            switching = paper_switching(net.m, per, duration, rng)
+    if isinstance(initial, str):
+        if initial == "random":
+            x0 = rng.uniform(-1.0, 1.0, size=(net.N, net.n))
+        elif initial == "zero":
+            x0 = np.zeros((net.N, net.n))
+        else:
+            raise ValueError(f"initial: expected 'random', 'zero' or an (N, n) array, given {initial!r}")
+    else:
+        x0 = np.asarray(initial, float)
+        if x0.shape != (net.N, net.n):
+            raise ValueError(f"initial: expected shape ({net.N}, {net.n}), given {x0.shape}")
+    seed_meta = seed if isinstance(seed, (int, np.integer)) or seed is None else "generator"
+    return simulate(net, sched, switching, duration, step=h, disturbance=disturbance, x0=x0,
+                    record_every=record_every, progress=progress,
+                    meta={"seed": None if seed_meta is None else (int(seed_meta) if not isinstance(seed_meta, str) else seed_meta),
+                          "patterns": pdesc, "initial": initial if isinstance(initial, str) else "array",
+                          "controller_source": str(dict(controller.info).get("source", "file"))})
