@@ -62,7 +62,8 @@ from .signals import Disturbance, Schedule, Switching
 
 __all__ = [
     "Network", "SimResult", "DivergenceError", "simulate", "sparse_circulant", "circulant_family",
-    "network_patterns", "load_run", "default_step", "RESULT_FIELDS",
+    "network_patterns", "load_run", "default_step", "check_step", "run", "run_to_file", "controller_for",
+    "RESULT_FIELDS", "DEFAULT_SWITCH_PERIOD",
 ]
 
 #: Arrays in a run file, time axis first.
@@ -412,6 +413,7 @@ class SimResult:
                     np.lib.format.write_array(buf, np.asanyarray(arr), allow_pickle=False)
                     info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
                     zf.writestr(info, buf.getvalue())
+            os.chmod(tmp, 0o644)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -649,3 +651,47 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
                     meta={"seed": None if seed_meta is None else (int(seed_meta) if not isinstance(seed_meta, str) else seed_meta),
                           "patterns": pdesc, "initial": initial if isinstance(initial, str) else "array",
                           "controller_source": str(dict(controller.info).get("source", "file"))})
+
+
+def controller_for(spec: str | Path, plant):
+    """The controller named by ``spec`` ("published" or a controller JSON path), checked against
+    the plant (dimensions and parameter names); ValueError otherwise."""
+    from .controller import load_controller
+    from .published import published_controller
+
+    if str(spec) == "published":
+        if plant.name not in ("unicycle", "vtol"):
+            raise ValueError(f"controller: 'published' gains exist only for 'unicycle' and 'vtol', "
+                             f"not for plant {plant.name!r}; give a controller file")
+        ctrl = published_controller(plant.name)
+    else:
+        ctrl = load_controller(spec)
+    ctrl.check_plant(plant)
+    return ctrl
+
+
+def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | Path, *,
+                rerun: str | Path | None = None, disturbance: str | None = "none",
+                disturbance_channels=None, disturbance_agents=None, **kw) -> SimResult:
+    """Load plant and controller, validate, run (:func:`run`), then write ``out`` (.npz,
+    atomically) and optionally a rerun recording. A run that fails writes nothing."""
+    from .plantfile import load_plant
+    from .signals import parse_disturbance
+
+    out = Path(out)
+    if out.suffix != ".npz":
+        raise ValueError(f"out: expected a .npz file name, given {str(out)!r}")
+    if rerun is not None and Path(rerun).suffix != ".rrd":
+        raise ValueError(f"rerun: expected a .rrd file name, given {str(rerun)!r}")
+    plant = load_plant(plant_spec)
+    ctrl = controller_for(controller_spec, plant)
+    dist = parse_disturbance(disturbance, disturbance_channels, disturbance_agents)
+    res = run(plant, ctrl, disturbance=dist, **kw)
+    res.meta["controller_spec"] = str(controller_spec) if str(controller_spec) == "published" else Path(controller_spec).name
+    res.save(out)
+    if rerun is not None:
+        from .recording import write_recording
+
+        pats, _, _ = network_patterns(plant, res.x.shape[1])
+        write_recording(res, rerun, pats, param_names=list(plant.params))
+    return res

@@ -29,7 +29,7 @@ __all__ = [
     "paper_schedule",
     "Switching", "paper_switching", "dwell_switching", "explicit_switching", "constant_switching",
     "PAPER_THRESHOLDS",
-    "Disturbance", "step", "pulse", "disturbance_function", "no_disturbance",
+    "Disturbance", "step", "pulse", "disturbance_function", "no_disturbance", "parse_disturbance",
 ]
 
 
@@ -358,3 +358,37 @@ def disturbance_function(fn: Callable, channels=None, agents=None, full: bool = 
 
 def no_disturbance() -> Disturbance:
     return Disturbance()
+
+
+def parse_disturbance(spec: str | None, channels: str | Sequence[int] | None = None,
+                      agents: str | Sequence[int] | None = None) -> Disturbance:
+    """A disturbance from a short text: "none", "pulse[:AMP[:T_ON[:T_OFF]]]" (default the
+    paper's 0.5 on [0, 5) s) or "step[:AMP[:T_ON]]" (default 1 from 0 s); channels and agents as
+    "0,2" or index lists (None: all)."""
+    def idx(name, v):
+        if v is None or (isinstance(v, str) and v.strip() in ("", "all")):
+            return None
+        if isinstance(v, str):
+            try:
+                return [int(p) for p in v.split(",")]
+            except ValueError:
+                raise ValueError(f"disturbance {name}: expected comma-separated indices like '0,2', given {v!r}") from None
+        return [int(p) for p in v]
+
+    ch, ag = idx("channels", channels), idx("agents", agents)
+    if spec is None or spec.strip() in ("", "none"):
+        return no_disturbance()
+    kind, *rest = spec.strip().split(":")
+    try:
+        nums = [float(p) for p in rest]
+    except ValueError:
+        raise ValueError(f"disturbance: expected numbers after the kind, e.g. 'pulse:0.5:0:5', given {spec!r}") from None
+    if kind == "pulse" and len(nums) <= 3:
+        d = [0.5, 0.0, 5.0]
+        d[:len(nums)] = nums
+        return pulse(d[0], d[1], d[2], channels=ch, agents=ag)
+    if kind == "step" and len(nums) <= 2:
+        d = [1.0, 0.0]
+        d[:len(nums)] = nums
+        return step(d[0], d[1], channels=ch, agents=ag)
+    raise ValueError(f"disturbance: expected 'none', 'pulse[:AMP[:T_ON[:T_OFF]]]' or 'step[:AMP[:T_ON]]', given {spec!r}")

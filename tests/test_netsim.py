@@ -288,3 +288,30 @@ def test_divergence_reports_time_and_agent_and_bad_input():
     with pytest.raises(ValueError, match="leaves the box"):
         netsim.run(vt, published_controller("vtol"), duration=1.0,
                    schedule=signals.constant_schedule([1.5], ["rho"]))
+
+
+def test_cli_simulate_writes_run_and_recording_or_nothing(tmp_path):
+    import argparse
+    import shutil
+    import subprocess
+
+    from lpvctrl.cli_simulate import add_simulate_parser
+
+    ap = argparse.ArgumentParser()
+    add_simulate_parser(ap.add_subparsers())
+    out, rrd = tmp_path / "run.npz", tmp_path / "run.rrd"
+    a = ap.parse_args(["simulate", "vtol", "--out", str(out), "--duration", "2", "--disturbance", "pulse",
+                       "--disturbance-channels", "0,4", "--rerun", str(rrd), "--quiet", "--seed", "3"])
+    assert a.func(a) == 0
+    run = netsim.load_run(out)
+    assert run.x.shape == (41, 4, 4) and run.w.shape == (41, 4, 5)
+    assert np.all(run.w[1, :, [1, 2, 3]] == 0) and np.all(run.w[1, :, [0, 4]] == 0.5)
+    if shutil.which("rerun"):
+        assert subprocess.run(["rerun", "rrd", "verify", str(rrd)], capture_output=True, timeout=60).returncode == 0
+    assert rrd.stat().st_size > 0
+    bad = tmp_path / "bad.npz"
+    for argv in (["unicycle", "--controller", "published", "--agents", "2"],
+                 ["unicycle", "--step", "0.05"], ["nowhere"], ["vtol", "--duration", "-3"]):
+        a = ap.parse_args(["simulate", *argv, "--out", str(bad), "--quiet"])
+        assert a.func(a) == 2
+    assert not bad.exists()
