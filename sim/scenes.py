@@ -30,6 +30,8 @@ VTOL_SPACING_Y = 18.0
 #: VTOL agents per row before a new row starts behind (x) the first
 VTOL_ROW = 10
 VTOL_SPACING_X = 40.0
+#: odd agents fly this far ahead (m), so that graph edges between non-adjacent agents are visible
+VTOL_STAGGER_X = 16.0
 
 
 def _check_robot(robot: str) -> str:
@@ -79,7 +81,7 @@ def _anchors(robot: str, n: int) -> np.ndarray:
     if robot == "vtol":
         idx = np.arange(n)
         a[:, 1] = (idx % VTOL_ROW - (min(n, VTOL_ROW) - 1) / 2) * VTOL_SPACING_Y
-        a[:, 0] = -(idx // VTOL_ROW) * VTOL_SPACING_X
+        a[:, 0] = -(idx // VTOL_ROW) * VTOL_SPACING_X + VTOL_STAGGER_X * (idx % 2)
     return a
 
 
@@ -87,7 +89,8 @@ def build_scene(robot: str, n_agents: int) -> Scene:
     """Assemble ``n_agents`` copies of ``robot`` into its environment.
 
     Unicycles are attached at the arena origin (so their slide joints read world x, y directly);
-    VTOLs at lateral offsets (``VTOL_SPACING_Y``), rows of ``VTOL_ROW``. The robot file's
+    VTOLs at lateral offsets (``VTOL_SPACING_Y``), odd agents ``VTOL_STAGGER_X`` ahead, rows of
+    ``VTOL_ROW``. The robot file's
     physics options (timestep, integrator, gravity) are carried over to the scene.
     Keyframes of the single robot are not carried over (their size would not match).
     """

@@ -4,6 +4,8 @@
     Units: m. The obstacle does not collide: the agents are servo-driven kinematic bodies and
     the formation controller, not contact, keeps them on the orbit.
   -->
+  <statistic center="0 0 0.2" extent="4"/>
+
   <visual>
     <headlight diffuse="0.6 0.6 0.6" ambient="0.35 0.35 0.35" specular="0 0 0"/>
     <global azimuth="90" elevation="-55" offwidth="1920" offheight="1080"/>
@@ -25,7 +27,7 @@
 
   <worldbody>
     <light name="sun" pos="0 0 8" dir="0 0 -1" directional="true"/>
-    <geom name="floor" class="arena_visual" type="plane" size="8 8 0.05" material="arena_floor"/>
+    <geom name="floor" class="arena_visual" type="plane" size="8 8 0.5" material="arena_floor"/>
     <geom name="obstacle" class="arena_visual" type="cylinder" size="0.6 0.25" pos="0 0 0.25"
       material="obstacle"/>
     <site name="orbit_centre" pos="0 0 0" size="0.02"/>

@@ -1,5 +1,4 @@
 <mujoco model="arena scene">
   <!-- the arena alone; sim/scenes.py attaches N unicycles to it with prefixes agent0/, ... -->
   <include file="arena.xml"/>
-  <statistic center="0 0 0.2" extent="4"/>
 </mujoco>

@@ -3,5 +3,4 @@
   <include file="robot.xml"/>
   <include file="../arena/arena.xml"/>
 
-  <statistic center="0 0 0.1" extent="3"/>
 </mujoco>

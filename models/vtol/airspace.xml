@@ -1,5 +1,8 @@
 <mujoco model="airspace">
   <!-- sky, ground 60 m below the flight level, light and a chase camera; no robot -->
+  <!-- fixes the clip planes: znear = 0.05 extent, zfar = 200 extent -->
+  <statistic center="0 0 0" extent="30"/>
+
   <visual>
     <headlight diffuse="0.6 0.6 0.6" ambient="0.35 0.35 0.35" specular="0 0 0"/>
     <global azimuth="90" elevation="-10" offwidth="1920" offheight="1080"/>
@@ -17,7 +20,7 @@
   <worldbody>
     <light name="sun" pos="0 0 100" dir="0.3 0.2 -1" directional="true"/>
     <!-- the ground is 60 m below the flight level; the aircraft body starts at z = 0 -->
-    <geom name="ground" type="plane" pos="0 0 -60" size="20000 2000 1" material="ground"
+    <geom name="ground" type="plane" pos="0 0 -60" size="20000 2000 100" material="ground"
       contype="0" conaffinity="0"/>
     <camera name="chase" pos="0 -40 5" xyaxes="1 0 0 0 0.1 1" mode="fixed"/>
   </worldbody>
