@@ -75,6 +75,9 @@ def _make_renderer(model, width: int, height: int, max_geom: int):
         return mujoco.Renderer(model, height=height, width=width, max_geom=max_geom)
     except Exception as exc:  # noqa: BLE001 - GL failures come as several exception types
         gl = os.environ.get("MUJOCO_GL", "<unset>")
+        loaded = sys.modules.get("mujoco.rendering.classic.gl_context")
+        if loaded is not None and getattr(loaded, "_MUJOCO_GL", None) is not None:
+            gl = getattr(loaded, "_MUJOCO_GL") or "<unset when MuJoCo's GL module loaded>"
         raise RenderError(
             f"could not create an OpenGL context for off-screen rendering (MUJOCO_GL={gl}): {exc}. "
             "Set MUJOCO_GL=egl (or MUJOCO_GL=osmesa) in the environment before Python starts, e.g. "
