@@ -71,10 +71,20 @@ def our_controller(plant_name: str, cache_dir: Path, synthesis: bool = True):
         return load_controller(cpath), [tuple(r) for r in json.loads(hpath.read_text())]
     if not synthesis:
         return None, []
-    from .plantfile import load_plant
-    from .synth import synthesize
+    import dataclasses
 
-    res = synthesize(load_plant(plant_name), mode="vertex", progress=True)
+    from .plantfile import load_plant
+    from .synth import CertificationError, synthesize
+
+    try:
+        res = synthesize(load_plant(plant_name), mode="vertex", progress=True)
+        note = "certificate passed"
+    except CertificationError as exc:  # keep the controller, say so on the figure
+        res = exc.result
+        failed = [ln.strip() for ln in str(exc).splitlines() if "[FAIL]" in ln]
+        note = "certificate FAILED: " + "; ".join(f.split()[1] for f in failed)
+    ctrl = dataclasses.replace(res.controller, info=dict(res.controller.info, figure_note=note))
+    res.controller = ctrl
     res.controller.save(cpath)
     tmp = hpath.with_suffix(".tmp")
     tmp.write_text(json.dumps([list(map(float, r)) for r in res.history]))
@@ -141,7 +151,7 @@ def _graphs(plant_name: str, title: str, path: Path) -> Path:
         ax.plot(*xy.T, "o", ms=18, color="white", mec="C3")
         for i in range(N):
             ax.text(*xy[i], str(i + 1), ha="center", va="center")
-        ax.set_title(f"$P^{s + 1}$: {fam.names[s]}\n" r"$\lambda$ = " + ", ".join(f"{v:.3g}" for v in np.sort(fam.eigenvalues[s])),
+        ax.set_title(f"$P^{s + 1}$: {fam.names[s]}\n" r"$\lambda$ = " + ", ".join(f"{0.0 if abs(v) < 1e-12 else v:.3g}" for v in np.sort(fam.eigenvalues[s])),
                      fontsize=8)
         ax.set_aspect("equal")
         ax.axis("off")
@@ -206,6 +216,9 @@ def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
         t = res.t
         ctrl = cols[c][1]
         gtxt = f", γ = {ctrl.gamma:.3g}" if ctrl.gamma is not None else ""
+        note = dict(ctrl.info).get("figure_note", "")
+        if note and note != "certificate passed":
+            gtxt += f" ({note})"
         for j in range(n):
             ax = fig.add_subplot(gs[j, c])
             ax.plot(t, res.x[:, :, j], lw=0.9)

@@ -315,3 +315,16 @@ def test_cli_simulate_writes_run_and_recording_or_nothing(tmp_path):
         a = ap.parse_args(["simulate", *argv, "--out", str(bad), "--quiet"])
         assert a.func(a) == 2
     assert not bad.exists()
+
+
+@pytest.mark.slow
+def test_l2_gain_of_our_synthesis_below_its_certificate():
+    # our unicycle synthesis (MATH §5.4: gamma ~ 0.30); its certificate's gamma bounds the run
+    from lpvctrl.synth import synthesize
+
+    plant = load_plant("unicycle")
+    res = synthesize(plant, mode="vertex")
+    ctrl = res.controller
+    run = netsim.run(plant, ctrl, duration=20.0, seed=0, initial="zero",
+                     disturbance=signals.pulse(0.5, 0.0, 5.0), record_every=1000)
+    assert 0 < run.gain < ctrl.gamma
