@@ -1,0 +1,125 @@
+"""The ``lpvctrl`` command line: argparse wiring of library calls, no logic of its own."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["main", "build_parser"]
+
+
+def _cmd_synth(args) -> int:
+    from .api import synth_to_file
+
+    res = synth_to_file(args.plant, args.out, mode=args.mode, grid=args.grid, solver=args.solver,
+                        certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet)
+    print(res.summary())
+    return 0
+
+
+def _cmd_certify(args) -> int:
+    from .api import certify_file
+
+    cert = certify_file(args.controller, plant=args.plant, solver=args.solver, published=args.published)
+    print(cert.summary())
+    return 0 if cert.passed else 1
+
+
+def _cmd_examples(args) -> int:
+    from .api import examples_table
+
+    table = examples_table(out_dir=args.out, solver=args.solver, certify_solver=args.certify_solver,
+                           published=not args.no_published, progress=not args.quiet)
+    print(table)
+    return 0
+
+
+def _cmd_delay_margin(args) -> int:
+    import numpy as np
+
+    from .lmi.analysis import max_delay
+
+    A = np.array(json.loads(args.A), dtype=float)
+    Ad = np.array(json.loads(args.Ad), dtype=float)
+    tau = max_delay(A, Ad, hi=args.hi, tol=args.tol)
+    print(f"largest delay certified by the delay-dependent LMI (§3.3): tau = {tau:.6g}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
+
+    p = argparse.ArgumentParser(
+        prog="lpvctrl",
+        description="Certified distributed LPV output-feedback control with delay and switching topology "
+                    "(Zakwan & Ahmed 2020, corrected).",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("synth", help="synthesise and certify a distributed controller, save it as JSON")
+    s.add_argument("plant", help="an example name (unicycle, vtol) or a path to a plant file (.toml)")
+    s.add_argument("--mode", choices=("vertex", "grid"), default="vertex",
+                   help="vertex: LMIs at the box vertices, exact for the multi-affine LMI (default); grid: on a grid")
+    s.add_argument("--grid", type=int, default=None, metavar="K",
+                   help="grid points per parameter axis in grid mode (default: 50 points in all, as the paper)")
+    s.add_argument("--solver", default=DEFAULT_SOLVER, help=f"SDP solver for the synthesis (default {DEFAULT_SOLVER})")
+    s.add_argument("--certify-solver", default=CERTIFY_SOLVER,
+                   help=f"SDP solver for the certificate's analysis LMI (default {CERTIFY_SOLVER})")
+    s.add_argument("--no-condition", action="store_true", help="skip the conditioning pass (MATH §4.7)")
+    s.add_argument("--out", required=True, help="controller file to write (JSON)")
+    s.add_argument("--quiet", action="store_true", help="no solver progress on stderr")
+    s.set_defaults(func=_cmd_synth)
+
+    c = sub.add_parser("certify", help="re-check a saved controller (or the paper's published one)")
+    c.add_argument("controller", nargs="?", help="controller file (JSON)")
+    c.add_argument("--published", choices=("unicycle", "vtol"), help="certify the paper's published gains instead")
+    c.add_argument("--plant", default=None, help="plant name or file (default: the one recorded in the controller)")
+    c.add_argument("--solver", default=CERTIFY_SOLVER, help=f"SDP solver for the analysis LMI (default {CERTIFY_SOLVER})")
+    c.set_defaults(func=_cmd_certify)
+
+    e = sub.add_parser("examples", help="synthesise and certify both paper examples; print the table")
+    e.add_argument("--out", default="renders/controllers", help="folder for the controller files")
+    e.add_argument("--solver", default=DEFAULT_SOLVER)
+    e.add_argument("--certify-solver", default=CERTIFY_SOLVER)
+    e.add_argument("--no-published", action="store_true", help="skip certifying the published gains")
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(func=_cmd_examples)
+
+    d = sub.add_parser("delay-margin", help="largest constant delay certified for x' = A x + Ad x(t - tau)")
+    d.add_argument("--A", required=True, help="JSON matrix, e.g. '[[-2, 0], [0, -0.9]]'")
+    d.add_argument("--Ad", required=True, help="JSON matrix, e.g. '[[-1, 0], [-1, -1]]'")
+    d.add_argument("--hi", type=float, default=10.0, help="upper end of the bisection (default 10)")
+    d.add_argument("--tol", type=float, default=1e-3, help="bisection tolerance (default 1e-3)")
+    d.set_defaults(func=_cmd_delay_margin)
+
+    try:  # the network simulator's commands (simulate, figures)
+        from . import cli_simulate
+    except ImportError:
+        cli_simulate = None
+    if cli_simulate is not None:
+        for name in ("add_simulate_parser", "add_figures_parser"):
+            if hasattr(cli_simulate, name):
+                getattr(cli_simulate, name)(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from .solvers import SolverFailed
+    from .synth import CertificationError
+
+    try:
+        return int(args.func(args) or 0)
+    except CertificationError as exc:
+        print(f"lpvctrl: {exc}", file=sys.stderr)
+        return 1
+    except (ValueError, SolverFailed, FileNotFoundError) as exc:
+        print(f"lpvctrl: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

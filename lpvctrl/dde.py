@@ -1,0 +1,75 @@
+"""Frozen-parameter analysis of a linear delay system xi' = A1 xi + A2 xi(t - tau).
+
+- :func:`characteristic_roots`: the rightmost roots of det(s I - A1 - A2 e^{-s tau}) by spectral
+  (Chebyshev) collocation of the infinitesimal generator on [-tau, 0] (Breda, Maset & Vermiglio).
+- :func:`hinf_sweep`: the peak over frequency of the largest singular value of the delay transfer
+  matrix G(jw) = (C1 + C2 e^{-jw tau}) (jw I - A1 - A2 e^{-jw tau})^{-1} B + D.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .modal import ClosedLoop
+
+__all__ = ["cheb", "characteristic_roots", "spectral_abscissa", "hinf_sweep"]
+
+
+def cheb(M: int) -> tuple[np.ndarray, np.ndarray]:
+    """Chebyshev points x_k = cos(k pi / M), k = 0..M, on [-1, 1] and the differentiation matrix (M+1, M+1)."""
+    if M < 1:
+        raise ValueError(f"cheb: expected M >= 1, got {M}")
+    k = np.arange(M + 1)
+    x = np.cos(np.pi * k / M)
+    c = np.where((k == 0) | (k == M), 2.0, 1.0) * (-1.0) ** k
+    X = x[:, None] - x[None, :]
+    Dm = (c[:, None] / c[None, :]) / (X + np.eye(M + 1))
+    Dm -= np.diag(Dm.sum(axis=1))
+    return x, Dm
+
+
+def characteristic_roots(A1: np.ndarray, A2: np.ndarray, tau: float, M: int = 16) -> np.ndarray:
+    """Approximate characteristic roots (d (M + 1),) of xi' = A1 xi + A2 xi(t - tau), complex.
+
+    The generator's discretisation on the M + 1 Chebyshev nodes of [-tau, 0]: the rows of the
+    nodes theta_k < 0 differentiate the interpolant; the row of theta_0 = 0 applies the equation.
+    The rightmost roots converge spectrally in M. tau = 0 gives eig(A1 + A2).
+    """
+    A1 = np.atleast_2d(np.asarray(A1, float))
+    A2 = np.atleast_2d(np.asarray(A2, float))
+    d = A1.shape[0]
+    if tau < 0:
+        raise ValueError(f"tau: expected >= 0, got {tau}")
+    if tau == 0:
+        return np.linalg.eigvals(A1 + A2)
+    _, Dm = cheb(M)
+    Dm = Dm * (2.0 / tau)  # nodes theta = tau (x - 1) / 2: x = 1 -> theta = 0, x = -1 -> theta = -tau
+    G = np.kron(Dm, np.eye(d))
+    G[:d, :] = 0.0
+    G[:d, :d] = A1
+    G[:d, M * d:] = A2
+    return np.linalg.eigvals(G)
+
+
+def spectral_abscissa(A1, A2, tau: float, M: int = 16) -> float:
+    """max Re of the characteristic roots (the frozen-parameter stability margin; < 0 is stable)."""
+    return float(np.max(characteristic_roots(A1, A2, tau, M).real))
+
+
+def hinf_sweep(cl: ClosedLoop, tau: float, omegas: np.ndarray | None = None) -> tuple[float, float]:
+    """Peak of sigma_max(G(jw)) over a frequency grid, and the frequency where it occurs.
+
+    omegas: (F,) rad/s; default 600 log-spaced points in [1e-3, 1e3] plus 0.
+    Only meaningful for a stable loop (check the spectral abscissa first).
+    """
+    if omegas is None:
+        omegas = np.concatenate([[0.0], np.logspace(-3, 3, 600)])
+    if cl.B.shape[1] == 0 or cl.C1.shape[0] == 0:
+        return 0.0, 0.0
+    w = np.asarray(omegas, float)
+    e = np.exp(-1j * w * tau)[:, None, None]
+    K = 1j * w[:, None, None] * np.eye(cl.d) - cl.A1 - cl.A2 * e
+    H = (cl.C1 + cl.C2 * e) @ np.linalg.solve(K, np.broadcast_to(cl.B, (len(w), *cl.B.shape))) + cl.D
+    sv = np.linalg.svd(H, compute_uv=False)[:, 0]
+    k = int(np.argmax(sv))
+    return float(sv[k]), float(w[k])

@@ -1,0 +1,135 @@
+"""The synthesis pipeline: build -> solve (minimise gamma) -> condition -> recover -> certify."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+
+from .certificate import Certificate, certify
+from .controller import Controller
+from .lmi.recover import factor_NM, recover_controller
+from .lmi.synthesis import SynthesisProblem, build_synthesis
+from .plant import Plant
+from .solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, SolveReport, SolverFailed, solve
+
+__all__ = ["SynthesisResult", "CertificationError", "synthesize"]
+
+
+class CertificationError(RuntimeError):
+    """The synthesised controller failed its independent certificate; ``.result`` holds everything."""
+
+    def __init__(self, message: str, result: "SynthesisResult"):
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass
+class SynthesisResult:
+    """controller: the recovered controller (gamma = the bound it claims); gamma_star: the optimum
+    of the first pass; history: (iteration, objective) of the gamma pass; reports: one SolveReport a
+    pass; times (s) per stage; certificate: the independent checks (None if not run)."""
+
+    controller: Controller
+    gamma_star: float
+    history: list[tuple[int, float]]
+    reports: dict[str, SolveReport]
+    times: dict[str, float]
+    certificate: Certificate | None
+    values: dict = field(repr=False, default_factory=dict)
+    conditioning: dict = field(default_factory=dict)
+
+    def summary(self) -> str:
+        c = self.controller
+        t = ", ".join(f"{k} {v:.2f}" for k, v in self.times.items())
+        lines = [
+            f"plant {c.plant_name}: gamma* = {self.gamma_star:.4f} (first pass), controller claims gamma = {c.gamma:.4f}",
+            f"  solver {c.info.get('solver')}: {', '.join(f'{k} {r.status} ({len(r.history)} it)' for k, r in self.reports.items())}",
+            f"  largest gain entry {self.conditioning.get('max_gain', float('nan')):.3g}, "
+            f"cond(I - XY) {self.conditioning.get('cond_I_minus_XY', float('nan')):.3g}",
+            f"  times (s): {t}",
+        ]
+        if self.certificate is not None:
+            lines.append(self.certificate.summary())
+        return "\n".join(lines)
+
+
+def _say(progress: bool, msg: str) -> None:
+    if progress:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, solver: str = DEFAULT_SOLVER,
+               eps: float = 1e-6, condition: bool = True, gamma_slack: float = 1.05, beta: float = 1.5,
+               factorization: str = "svd", certify_result: bool = True, certify_solver: str = CERTIFY_SOLVER,
+               progress: bool = False) -> SynthesisResult:
+    """Synthesise a distributed controller for ``plant`` and certify it independently.
+
+    mode: "vertex" (exact for the multi-affine LMI) or "grid" (grid points per axis, default the
+    paper's 50 points overall). Conditioning pass (MATH §4.7): gamma <= gamma_slack * gamma*,
+    [[Y, beta I], [beta I, X]] >= 0, minimise tr X + tr Y; if that pass fails, the gamma-optimal
+    solution is kept and the failure is recorded in ``conditioning``.
+    Raises Infeasible / SolverFailed from the solver, CertificationError if a check fails.
+    """
+    times: dict[str, float] = {}
+    t = time.perf_counter()
+    sp: SynthesisProblem = build_synthesis(plant, mode=mode, grid=grid, eps=eps)
+    times["build"] = time.perf_counter() - t
+    _say(progress, f"synthesis: {plant.name}, {mode} mode, {len(sp.points)} points x {len(sp.rate_vertices)} rate "
+                   f"vertices x {len(sp.lams)} lam = {sp.n_lmis} LMIs of size {8 * plant.n + plant.nw + plant.nz}, "
+                   f"{sp.layout.size} decision variables, solver {solver}")
+    rep = solve(sp.problem, solver, progress=progress, label="minimise gamma")
+    reports = {"gamma": rep}
+    times["solve_gamma"] = rep.solve_time + rep.compile_time
+    values = sp.values()
+    gamma_star = values["gamma"]
+    cond_info: dict = {"enabled": condition}
+    if condition:
+        from .lmi.affine import bblock
+
+        eye = beta * np.eye(plant.n)
+        extra = [sp.linear(lambda v: v["gamma"]) <= gamma_slack * gamma_star,
+                 sp.constraint(lambda v: -bblock([[v["Y"], eye + 0 * v["X"]], [eye + 0 * v["X"], v["X"]]]))]
+        trace = sp.linear(lambda v: np.trace(v["X"], axis1=-2, axis2=-1) + np.trace(v["Y"], axis1=-2, axis2=-1))
+        prob2 = cp.Problem(cp.Minimize(trace), sp.problem.constraints + extra)
+        t = time.perf_counter()
+        try:
+            rep2 = solve(prob2, solver, progress=progress, label="condition (min tr X + tr Y)")
+            reports["condition"] = rep2
+            values = sp.values()
+            cond_info.update(status=rep2.status, beta=beta, gamma_slack=gamma_slack)
+        except SolverFailed as exc:
+            cond_info.update(status=f"failed ({exc}); kept the gamma-optimal solution", beta=beta)
+            _say(progress, f"conditioning pass failed: {exc}; keeping the gamma-optimal solution")
+        times["solve_condition"] = time.perf_counter() - t
+    X, Y = values["X"], values["Y"]
+    N, MT = factor_NM(X, Y, factorization)
+    cond_info["cond_I_minus_XY"] = float(np.linalg.cond(np.eye(plant.n) - X @ Y))
+    gamma_claim = float(values["gamma"])
+    info = {
+        "source": "synthesis", "mode": mode, "grid": grid, "solver": solver, "eps": eps,
+        "gamma_star": gamma_star, "conditioning": cond_info, "factorization": factorization,
+        "solver_status": {k: r.status for k, r in reports.items()},
+    }
+    t = time.perf_counter()
+    ctrl = recover_controller(plant, values, factorization=factorization, info=info, gamma=gamma_claim)
+    times["recover"] = time.perf_counter() - t
+    cond_info["max_gain"] = ctrl.max_gain()
+    cert = None
+    if certify_result:
+        t = time.perf_counter()
+        k = 2 if mode == "vertex" else (grid if grid is not None else int(np.ceil(50 ** (1.0 / plant.s))))
+        _say(progress, "certificate: analysis LMI on a 4x finer grid, LMI eigenvalues, frozen spectra ...")
+        cert = certify(plant, ctrl, synthesis_points_per_axis=k, values=values, synthesis_points=sp.points,
+                       solver=certify_solver)
+        times["certify"] = time.perf_counter() - t
+    times["total"] = sum(times.values())
+    info = dict(info, times=times, certificate=cert.to_dict() if cert else None)
+    ctrl = Controller(ctrl.plant_name, ctrl.params, ctrl.lower, ctrl.upper, ctrl.gains, ctrl.gamma, info)
+    result = SynthesisResult(ctrl, gamma_star, rep.history, reports, times, cert, values, cond_info)
+    if cert is not None and not cert.passed:
+        raise CertificationError("the synthesised controller failed its certificate:\n" + cert.summary(), result)
+    return result
