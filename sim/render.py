@@ -92,20 +92,21 @@ class TextOverlay:
     translucent box, in place; frame (H, W, 3) uint8.
     """
 
+    _cache: dict[tuple[int, str], np.ndarray] = {}  # (size_px, char) -> alpha mask, shared
+
     def __init__(self, size_px: int = 16):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
         self.h = int(size_px)
         self.w = int(round(0.62 * size_px))
-        self._glyphs: dict[str, np.ndarray] = {}
         self._fig = Figure(figsize=(self.w / 100, self.h / 100), dpi=100)
         self._fig.patch.set_alpha(0.0)
         self._canvas = FigureCanvasAgg(self._fig)
 
     def glyph(self, ch: str) -> np.ndarray:
         """Alpha mask (h, w) in [0, 1] for one character."""
-        g = self._glyphs.get(ch)
+        g = self._cache.get((self.h, ch))
         if g is None:
             self._fig.clear()
             self._fig.text(0.02, 0.22, ch, fontsize=self.h * 0.72 * 72 / 100,
@@ -115,7 +116,7 @@ class TextOverlay:
             g = rgba[: self.h, : self.w, 3].astype(np.float32) / 255.0
             if g.shape != (self.h, self.w):
                 g = np.pad(g, ((0, self.h - g.shape[0]), (0, self.w - g.shape[1])))
-            self._glyphs[ch] = g
+            self._cache[(self.h, ch)] = g
         return g
 
     def draw(self, frame: np.ndarray, lines: list[str], xy=(8, 8)) -> np.ndarray:

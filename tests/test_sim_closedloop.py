@@ -116,3 +116,15 @@ def test_closedloop_cli(tmp_path, capsys):
     assert summ["n_agents"] == 3 and len(summ["series"]["t"]) >= 10
     with pytest.raises(SystemExit):
         closedloop.main(["unicycle", "--agents", "1"])
+
+
+@pytest.mark.parametrize("robot,seconds,tol", [("unicycle", 6.0, 0.15), ("vtol", 6.0, 0.05)])
+def test_physics_matches_network_simulation(robot, seconds, tol):
+    """The same scenario through MuJoCo and through lpvctrl's network DDE simulation: the
+    consensus errors agree to within the servo lag (unicycle) / airspeed scheduling (VTOL)."""
+    from sim.compare import compare
+
+    rep = compare(robot, seconds=seconds)
+    assert rep["max_difference_relative_to_peak"] < tol
+    assert rep["physics"]["peak_after_disturbance"] == pytest.approx(
+        rep["network_peak_after_disturbance"], rel=0.1)
