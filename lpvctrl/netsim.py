@@ -34,7 +34,11 @@ Delays shorter than the step (the unicycle's tau = 0.09 |cos 5t| reaches 0): a s
 t_s may need Z(t_s - tau) with t_s - tau later than the last accepted point t_n. Then the last
 interval's Hermite cubic is continued past t_n (at most one step); for a smooth solution this
 is O(h^4) accurate, the scheme stays explicit and linear, and at tau = 0 it reduces to the
-undelayed RK4 with extrapolated coupling values. Steps are validated before anything runs:
+undelayed RK4 with extrapolated coupling values (measured order ~4 with tau = 0.09 sin^2 t,
+tests/test_netsim.py). Derivative jumps that fall between grid points (a kink of the initial
+history at t0 carried forward by a time-varying delay, kinks of tau such as |cos 5t|) are not
+tracked; each costs one locally lower-order step, as for any fixed-step DDE scheme without
+discontinuity tracking. Steps are validated before anything runs:
 ``h <= tau_bar / 4`` (the history buffer resolves the delay) and ``h * r <= 2.5`` with r the
 largest |eigenvalue| of the frozen closed loop at the box vertices (inside RK4's stability region).
 """
