@@ -187,8 +187,9 @@ class _PolyMap:
 
 @dataclass
 class _Blocks:
-    """Right-multiplying blocks at one rho: out = Z@LZ + Zd@LZd + W@LW + P@(Z@NZ + ...) + P@P@(...)."""
-    L: list  # [(source, matrix) ...] local
+    """Right-multiplying blocks at one rho: out = Z@LZ + Zd@LZd + W@LW + P@(Z@NZ + ...) + P@P@(...).
+    Each entry is (source, full matrix (q, n_out), contiguous state columns (q, 2n))."""
+    L: list  # [(source, matrix, matrix_dz) ...] local
     N1: list  # neighbour
     N2: list  # second-order neighbour (only if Assumption 3.1 is violated)
 
@@ -320,10 +321,12 @@ class Network:
             v = self.monomials(rho)[0] if mono is None else mono
             flat = v @ self._coef_flat
             for (order, src), off, shp in self._layout:
-                lists[order].append((src, flat[off:off + shp[0] * shp[1]].reshape(shp)))
+                M = flat[off:off + shp[0] * shp[1]].reshape(shp)
+                lists[order].append((src, M, np.ascontiguousarray(M[:, :2 * self.n])))
         else:
             for (order, src), fm in self._maps.items():
-                lists[order].append((src, fm(rho)))
+                M = fm(rho)
+                lists[order].append((src, M, np.ascontiguousarray(M[:, :2 * self.n])))
         self._cache_rho, self._cache = rho.copy(), _Blocks(*lists)
         return self._cache
 
@@ -337,21 +340,20 @@ class Network:
         """The linear map at one instant: Z, Zd: (N, 2n), W: (N, nw) or None ->
         (N, n_out) columns [x', xk', u, y, z] (full) or (N, 2n) [x', xk'] (``full=False``)."""
         b = self.blocks(rho, mono)
-        cols = slice(None) if full else self.rows["dZ"]
         src = {"Z": Z, "Zd": Zd, "W": W}
         out = None
-        for s_, M in b.L:
+        for s_, M, Mdz in b.L:
             if src[s_] is None:
                 continue
-            term = src[s_] @ M[:, cols]
+            term = src[s_] @ (M if full else Mdz)
             out = term if out is None else out + term
         P = self.patterns[sigma]
         for lst, power in ((b.N1, 1), (b.N2, 2)):
             acc = None
-            for s_, M in lst:
+            for s_, M, Mdz in lst:
                 if src[s_] is None:
                     continue
-                term = src[s_] @ M[:, cols]
+                term = src[s_] @ (M if full else Mdz)
                 acc = term if acc is None else acc + term
             if acc is not None:
                 for _ in range(power):
@@ -485,7 +487,8 @@ def _history_fn(N, n, x0, xk0):
 def simulate(net: Network, schedule: Schedule, switching: Switching, duration: float, *,
              step: float | None = None, disturbance: Disturbance | None = None,
              x0=None, xk0=None, t0: float = 0.0, record_every: int = 1, blowup: float = 1e8,
-             meta: dict[str, Any] | None = None, progress: bool = False) -> SimResult:
+             meta: dict[str, Any] | None = None, progress: bool = False,
+             blas_threads: int | None = 1) -> SimResult:
     """Integrate the network from t0 to t0 + duration.
 
     net: compiled :class:`Network`; schedule: rho(t); switching: sigma(t) (modes in 0..m-1);
@@ -493,9 +496,18 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
     to (N, n) or functions t -> (N, n); defaults zero); step: h (default :func:`default_step`);
     record_every: keep every k-th step in the result arrays (norms use every step);
     blowup: |state| that counts as divergence (raises :class:`DivergenceError`).
+    blas_threads: BLAS threads during the run (default 1: the per-agent matrices are at most a
+    few dozen wide, and threads only contend on a shared machine; None leaves BLAS alone).
     The run ends at the first step point at or after t0 + duration (n_steps = ceil(duration / h)).
     Returns :class:`SimResult` with T = floor(n_steps / record_every) + 1 samples.
     """
+    if blas_threads is not None:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=int(blas_threads), user_api="blas"):
+            return simulate(net, schedule, switching, duration, step=step, disturbance=disturbance,
+                            x0=x0, xk0=xk0, t0=t0, record_every=record_every, blowup=blowup,
+                            meta=meta, progress=progress, blas_threads=None)
     if not (isinstance(duration, (int, float, np.floating)) and math.isfinite(duration) and duration >= 0):
         raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
     if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or record_every < 1:
