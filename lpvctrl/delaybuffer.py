@@ -82,6 +82,7 @@ class DelayBuffer:
         self._t2 = np.full(2 * self.capacity, np.nan)  # times stored twice: window is a slice
         self._x = np.zeros(shape)
         self._dx: np.ndarray | None = None
+        self._scratch = np.empty((self.n_agents, self.dim))
         self._count = 0  # total pushes so far
         self._t0: float | None = None
         self._hist_fn: Callable[[float], np.ndarray] | None = None
@@ -244,9 +245,13 @@ class DelayBuffer:
             h10 = s * (1 - s) ** 2
             h01 = s * s * (3 - 2 * s)
             h11 = s * s * (s - 1)
-            if rows is None:
-                return (h00 * self._x[i0] + h01 * self._x[i1]
-                        + h * (h10 * self._dx[i0] + h11 * self._dx[i1]))
+            if rows is None:  # fused: one fresh result, one reused scratch array
+                out = np.multiply(self._x[i0], h00)
+                tmp = self._scratch
+                for arr, c in ((self._x[i1], h01), (self._dx[i0], h * h10), (self._dx[i1], h * h11)):
+                    np.multiply(arr, c, out=tmp)
+                    out += tmp
+                return out
             return (h00 * self._x[i0, rows] + h01 * self._x[i1, rows]
                     + h * (h10 * self._dx[i0, rows] + h11 * self._dx[i1, rows]))
         # cubic Lagrange on (up to) 4 samples k-1..k+2, shifted inside [0, n)
