@@ -176,13 +176,16 @@ def test_network_equals_modal_runs_under_switching(name, T, period):
 
 # ----------------------------------------------------------------------------- (c)
 @pytest.mark.parametrize("name, T, gamma", [("vtol", 200.0, 10.50), ("unicycle", 20.0, 0.731)])
-def test_l2_gain_of_paper_pulse_below_certified_gamma(name, T, gamma):
-    # gamma: the analysis LMI (32) on the published gains, MATH §5.3 (0.731 and 10.50)
+@pytest.mark.parametrize("agents", [None, [0]])
+def test_l2_gain_of_paper_pulse_below_certified_gamma(name, T, gamma, agents):
+    # gamma: the analysis LMI (32) on the published gains, MATH §5.3 (0.731 and 10.50).
+    # agents=None: the pulse on every agent (only the lambda = 0 mode); [0]: on agent 0 only,
+    # which excites every mode, under switching.
     plant, ctrl = load_plant(name), published_controller(name)
     res = netsim.run(plant, ctrl, duration=T, seed=0, initial="zero",
-                     disturbance=signals.pulse(0.5, 0.0, 5.0), record_every=100)
+                     disturbance=signals.pulse(0.5, 0.0, 5.0, agents=agents), record_every=100)
     assert 0 < res.gain < gamma
-    if name == "vtol":
+    if name == "vtol" and agents is None:
         # the uniform pulse excites only the lambda = 0 mode (the uniform vector is in the kernel
         # of every P), so the ratio does not depend on switching; MATH §5.5's independent
         # explicit-Euler run gives 0.154 (3 digits): allow the last digit plus O(h) quadrature.
