@@ -201,7 +201,7 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
     cam = _camera(traj.robot, traj, model)
     lift = np.array([0.0, 0.0, 0.12 if traj.robot == "unicycle" else 0.0])
     edge_w = 0.012 if traj.robot == "unicycle" else 0.35
-    trail_w = 0.008 if traj.robot == "unicycle" else 0.25
+    trail_px = 2.0  # trails are GL lines (width in pixels): far cheaper than capsules on a CPU
     bar = None
     if progress:
         from tqdm import tqdm
@@ -233,7 +233,7 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
                             rgba = (0.9 - 0.6 * hue, 0.35 + 0.3 * hue, 0.2 + 0.7 * hue, 0.8)
                             pts = traj.positions[idx, i] + lift * 0.5
                             for a, b in zip(pts[:-1], pts[1:]):
-                                _add_line(sc, a, b, rgba, trail_w)
+                                _add_line(sc, a, b, rgba, trail_px, kind=mujoco.mjtGeom.mjGEOM_LINE)
                     frame = renderer.render().copy()
                     lines = [
                         f"t = {traj.t[s]:6.2f} s   sigma = {traj.sigma[s] + 1}   N = {N}",
