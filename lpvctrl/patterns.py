@@ -146,6 +146,7 @@ class PatternFamily:
         mats.setflags(write=False)
         U = common_diagonalizer(mats)
         eig = np.einsum("ki,mkl,li->mi", U, mats, U)
+        eig[np.abs(eig) < 1e-12 * max(1.0, float(np.abs(eig).max()))] = 0.0  # exact zeros stay zeros
         U.setflags(write=False)
         eig.setflags(write=False)
         object.__setattr__(self, "matrices", mats)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -73,7 +74,28 @@ class _FdCapture:
         self.lines: list[str] = []
         self.history: list[tuple[int, float]] = []
 
+    def write(self, text: str) -> int:  # solvers that print through Python's sys.stdout
+        self._partial += text
+        *lines, self._partial = self._partial.split("\n")
+        for line in lines:
+            self._line(line + "\n")
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+    def _line(self, line: str) -> None:
+        self.lines.append(line)
+        m = self.pattern.match(line) if self.pattern else None
+        if m:
+            it, obj = int(m.group(1)), float(m.group(2))
+            self.history.append((it, obj))
+            if self.progress:
+                print(f"\r  {self.label}: iteration {it:3d}  objective {obj: .6e}", end="", file=sys.stderr, flush=True)
+
     def __enter__(self):
+        self._partial = ""
+        self._redirect = contextlib.redirect_stdout(self)
         sys.stdout.flush()
         self._saved = os.dup(1)
         r, w = os.pipe()
@@ -81,20 +103,16 @@ class _FdCapture:
         os.close(w)
         self._reader = threading.Thread(target=self._pump, args=(r,), daemon=True)
         self._reader.start()
+        self._redirect.__enter__()
         return self
 
     def _pump(self, fd: int) -> None:
         with os.fdopen(fd, "r", errors="replace") as f:
             for line in f:
-                self.lines.append(line)
-                m = self.pattern.match(line) if self.pattern else None
-                if m:
-                    it, obj = int(m.group(1)), float(m.group(2))
-                    self.history.append((it, obj))
-                    if self.progress:
-                        print(f"\r  {self.label}: iteration {it:3d}  objective {obj: .6e}", end="", file=sys.stderr, flush=True)
+                self._line(line)
 
     def __exit__(self, *exc):
+        self._redirect.__exit__(*exc)
         sys.stdout.flush()
         os.dup2(self._saved, 1)
         os.close(self._saved)

@@ -1,0 +1,39 @@
+"""The CLI wires library calls and reports clear errors."""
+
+import json
+
+import pytest
+
+from lpvctrl.cli import main
+
+
+def test_synth_and_certify_round_trip(tmp_path, capsys):
+    out = tmp_path / "u.json"
+    assert main(["synth", "unicycle", "--out", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "certificate: PASSED" in text and "gamma* = 0.30" in text
+    assert json.loads(out.read_text())["plant"] == "unicycle"
+    assert main(["certify", str(out)]) == 0
+    assert "certificate: PASSED" in capsys.readouterr().out
+
+
+def test_certify_published(capsys):
+    assert main(["certify", "--published", "unicycle"]) == 0
+    assert "certified 0.73" in capsys.readouterr().out
+
+
+def test_errors_are_clear(tmp_path, capsys):
+    assert main(["synth", "quadrotor", "--out", str(tmp_path / "q.json")]) == 2
+    assert "neither a known example" in capsys.readouterr().err
+    assert main(["synth", "unicycle", "--out", str(tmp_path / "q.txt")]) == 2
+    assert "expected a .json file name" in capsys.readouterr().err
+    assert main(["certify", str(tmp_path / "missing.json")]) == 2
+    assert not (tmp_path / "q.json").exists()
+    with pytest.raises(SystemExit):
+        main(["synth", "unicycle", "--mode", "cube", "--out", "x.json"])
+
+
+def test_delay_margin_command(capsys):
+    assert main(["delay-margin", "--A", "[[0]]", "--Ad", "[[-1]]", "--hi", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "tau = 1.41" in out and "iteration" not in out and "=====" not in out
