@@ -1,0 +1,191 @@
+"""Synthesis benchmarks: prints its figures and writes them to bench/results/synthesis.json.
+
+    python bench/bench_synthesis.py [--quick] [--skip-grid] [--skip-central] [--central-limit 600]
+
+1. Both examples, vertex mode, synthesis + certificate, per solver: wall time, peak memory
+   (resident, this process), gamma*, claimed and certified gamma, largest gain.
+   Target (VTOL, default solver): 5 s wall and < 1 GB.
+2. The paper's 50-point grid for VTOL (target < 5 min, < 4 GB).
+3. Synthesis against N: the LMIs do not depend on N; only the eigen-decomposition of the
+   pattern family (here the sigma = 1, 2, 3 circulants) grows. N = 4, 100, 1000, 10000.
+4. The same performance problem posed centrally on the whole N-agent VTOL network (one LMI set
+   per topology, a full-order centralised controller of order N n), for N = 2, 3, ... until one
+   solve takes longer than --central-limit seconds: the curve that shows why decomposition matters.
+Each case runs in a fresh subprocess so that peak memory is its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "bench" / "results" / "synthesis.json"
+
+
+def _peak_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def case_vertex(plant: str, solver: str, mode: str = "vertex", grid: int | None = None) -> dict:
+    import lpvctrl
+    from lpvctrl.synth import synthesize
+
+    p = lpvctrl.load_plant(plant)
+    t = time.perf_counter()
+    res = synthesize(p, mode=mode, grid=grid, solver=solver)
+    wall = time.perf_counter() - t
+    c = res.certificate
+    return {"plant": plant, "solver": solver, "mode": mode, "grid": grid, "wall_s": wall, "peak_mb": _peak_mb(),
+            "times": res.times, "gamma_star": res.gamma_star, "gamma_claimed": res.controller.gamma,
+            "gamma_certified": c.gamma_certified, "certificate": c.passed,
+            "max_gain": res.conditioning.get("max_gain"), "cond_I_minus_XY": res.conditioning.get("cond_I_minus_XY"),
+            "status": {k: r.status for k, r in res.reports.items()}}
+
+
+def case_scaling(N: int) -> dict:
+    import numpy as np
+
+    import lpvctrl
+    from lpvctrl.patterns import PatternFamily, circulant
+    from lpvctrl.synth import synthesize
+
+    t = time.perf_counter()
+    fam = PatternFamily(np.stack([circulant(N, s) for s in (1, 2, 3) if s <= (N - 1) // 2] or [circulant(N, 1)]))
+    t_eig = time.perf_counter() - t
+    p = lpvctrl.load_plant("vtol")
+    t = time.perf_counter()
+    res = synthesize(p, certify_result=False)  # the LMIs are the same for every N: lam in [0, 2]
+    t_syn = time.perf_counter() - t
+    return {"N": N, "eig_s": t_eig, "synthesis_s": t_syn, "lam_range": [fam.lam_min, fam.lam_max],
+            "gamma_star": res.gamma_star, "peak_mb": _peak_mb()}
+
+
+def case_central(N: int, solver: str) -> dict:
+    """Centralised H-inf synthesis on the N-agent VTOL network: no modal decomposition."""
+    import cvxpy as cp
+    import numpy as np
+
+    import lpvctrl
+    from lpvctrl.lmi.affine import lmi_coefficients, lmi_constraint
+    from lpvctrl.lmi.synthesis import _affine, lmi_matrix, synthesis_layout
+    from lpvctrl.patterns import PatternFamily
+    from lpvctrl.plant import Plant
+    from lpvctrl.solvers import solve
+
+    base = lpvctrl.load_plant("vtol")
+    fam = base.patterns if N == 4 else PatternFamily(np.stack(
+        [np.eye(N) - 0.5 * (np.roll(np.eye(N), 1, 0) + np.roll(np.eye(N), -1, 0))]) if N > 2 else np.eye(2)[None])
+    plants = []
+    for P in fam.matrices:  # one centralised plant per topology: b-parts multiply P, lam fixed at 1
+        parts = {}
+        for k, c in base.parts.items():
+            part = k.split("_")[1][0]
+            M = P if part == "b" else np.eye(N)
+            parts[k] = np.stack([np.kron(M, ci) for ci in c])
+        dims = {k: v * N for k, v in base.dims.items()}
+        plants.append(Plant(f"vtol-central-{N}", dims, base.box, base.delay, PatternFamily(np.ones((1, 1, 1))),
+                            parts, lam_range=(1.0, 1.0)))
+    layout = synthesis_layout(plants[0])
+    x = cp.Variable(layout.size)
+    t = time.perf_counter()
+    basis = layout.unpack(layout.basis())
+    cons = []
+    for pl in plants:
+        for rho in pl.box.vertices():
+            for rd in pl.box.rate_vertices():
+                f0, F = lmi_coefficients(lambda v: lmi_matrix(pl, v, rho, rd, 1.0), layout, basis)
+                cons.append(lmi_constraint(x, f0, F, 1e-6))
+    for rho in base.box.vertices():
+        f0, F = lmi_coefficients(lambda v: -_affine(v["Pt"], rho), layout, basis)
+        cons.append(lmi_constraint(x, f0, F, 1e-6))
+    for name in ("Qt", "Rt"):
+        f0, F = lmi_coefficients(lambda v: -v[name], layout, basis)
+        cons.append(lmi_constraint(x, f0, F, 1e-6))
+    gamma = x[layout.size - 1]
+    prob = cp.Problem(cp.Minimize(gamma), cons + [gamma >= 0])
+    t_build = time.perf_counter() - t
+    rep = solve(prob, solver)
+    return {"N": N, "topologies": len(plants), "variables": layout.size, "build_s": t_build,
+            "solve_s": rep.solve_time + rep.compile_time, "gamma": float(gamma.value), "status": rep.status,
+            "peak_mb": _peak_mb()}
+
+
+def _run(kind: str, *args, timeout: float | None = None) -> dict:
+    cmd = [sys.executable, __file__, "--case", kind, *map(str, args)]
+    t = time.perf_counter()
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+    except subprocess.TimeoutExpired:
+        return {"case": kind, "args": list(args), "error": f"timed out after {timeout} s"}
+    if out.returncode != 0:
+        return {"case": kind, "args": list(args), "error": out.stderr.strip().splitlines()[-1:]}
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    res["process_wall_s"] = time.perf_counter() - t
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", nargs="+", help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true", help="default solver only, N up to 1000, central up to N = 3")
+    ap.add_argument("--skip-grid", action="store_true")
+    ap.add_argument("--skip-central", action="store_true")
+    ap.add_argument("--central-limit", type=float, default=600.0)
+    ap.add_argument("--out", default=str(OUT))
+    a = ap.parse_args()
+    if a.case:
+        kind, *args = a.case
+        fn = {"vertex": lambda p, s: case_vertex(p, s), "grid": lambda p, s: case_vertex(p, s, "grid", 50),
+              "scaling": lambda N: case_scaling(int(N)), "central": lambda N, s: case_central(int(N), s)}[kind]
+        print(json.dumps(fn(*args)))
+        return
+    from lpvctrl.solvers import DEFAULT_SOLVER, available_solvers
+
+    results: dict = {"machine": f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d %H:%M")}
+    solvers = [DEFAULT_SOLVER] if a.quick else [s for s in ("SDPA", "CLARABEL", "SCS") if s in available_solvers()]
+    results["vertex"] = []
+    print(f"{'plant':9s} {'solver':9s} {'wall s':>7s} {'peak MB':>8s} {'gamma*':>8s} {'claimed':>8s} {'certified':>9s} {'cert':>5s} {'max gain':>9s}")
+    for plant in ("unicycle", "vtol"):
+        for s in solvers:
+            r = _run("vertex", plant, s, timeout=900)
+            results["vertex"].append(r)
+            if "error" in r:
+                print(f"{plant:9s} {s:9s} error: {r['error']}")
+                continue
+            print(f"{plant:9s} {s:9s} {r['wall_s']:7.1f} {r['peak_mb']:8.0f} {r['gamma_star']:8.4f} {r['gamma_claimed']:8.4f} "
+                  f"{r['gamma_certified']:9.4f} {str(r['certificate']):>5s} {r['max_gain']:9.1f}", flush=True)
+    if not a.skip_grid:
+        r = _run("grid", "vtol", DEFAULT_SOLVER, timeout=1800)
+        results["grid_vtol_50"] = r
+        print("VTOL 50-point grid:", {k: r.get(k) for k in ("wall_s", "peak_mb", "gamma_star", "gamma_certified", "certificate", "error")}, flush=True)
+    results["scaling"] = []
+    for N in ((4, 100, 1000) if a.quick else (4, 100, 1000, 10000)):
+        r = _run("scaling", N, timeout=3600)
+        results["scaling"].append(r)
+        print("N =", N, {k: r.get(k) for k in ("eig_s", "synthesis_s", "lam_range", "peak_mb", "error")}, flush=True)
+    if not a.skip_central:
+        results["central"] = []
+        for N in range(2, 4 if a.quick else 12):
+            r = _run("central", N, DEFAULT_SOLVER, timeout=a.central_limit)
+            results["central"].append(r)
+            print("central N =", N, {k: r.get(k) for k in ("variables", "build_s", "solve_s", "gamma", "status", "peak_mb", "error")}, flush=True)
+            if "error" in r or r.get("solve_s", 0) > a.central_limit:
+                break
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=1))
+    os.replace(tmp, out)
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
