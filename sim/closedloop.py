@@ -82,7 +82,7 @@ class Trajectory:
 
     t: (T,); x: (T, N, n) LPV state; u: (T, N, nu); rho: (T, N, s); sigma: (T,) topology index;
     tau: (T,); qpos: (T, nq) for rendering; positions: (T, N, 3) agent marker positions;
-    patterns: (m, N, N); monitor: scheduling-bound report (unicycle) or {}.
+    patterns: (m, N, N); monitor: report of the measured scheduling parameter against its box and rate bound.
     """
 
     robot: str
@@ -161,7 +161,7 @@ class UnicycleOrbit(Agents):
         self.push = (push_start, push_start + push_duration)
         self.push_force = np.asarray(push_force, dtype=float)
         self.push_body = self.iface.body[push_agent] if push_agent is not None else None
-        self.monitor = SchedulingMonitor(5.0, 5.0)
+        self.monitor = SchedulingMonitor(-5.0, 5.0, 5.0)
         self.omega_rate_limit = omega_rate_limit
         self._last_omega = None
         self._t_last = None
@@ -178,7 +178,7 @@ class UnicycleOrbit(Agents):
         err = rng.uniform(-self.init_error, self.init_error, (self.n, 2))
         self.iface.place(data, r + err, phi)
         mujoco.mj_forward(self.model, data)
-        self.monitor = SchedulingMonitor(5.0, 5.0)
+        self.monitor = SchedulingMonitor(-5.0, 5.0, 5.0)
         self._last_omega = None
 
     def _rho1(self, data, t):
@@ -245,7 +245,9 @@ class VtolGust(Agents):
         self.gust = np.asarray(gust_wind, dtype=float)
         self.gust_window = (gust_start, gust_end)
         self.u = np.zeros((self.n, 2))
-        self.monitor = None
+        box = plant.box
+        self._monitor_args = (float(box.lower[0]), float(box.upper[0]), float(box.rate[0]))
+        self.monitor = SchedulingMonitor(*self._monitor_args)
 
     def events(self) -> dict:
         return {"gust_agents": np.flatnonzero(self.gust_mask).tolist(), "gust_window": list(self.gust_window),
@@ -260,6 +262,7 @@ class VtolGust(Agents):
     def reset(self, data, rng):
         self.iface.set_trim(data, self.U0)
         self.u = np.zeros((self.n, 2))
+        self.monitor = SchedulingMonitor(*self._monitor_args)
         mujoco.mj_forward(self.model, data)
 
     def measure(self, data, t):
@@ -274,7 +277,9 @@ class VtolGust(Agents):
         self.u = np.asarray(u, dtype=float).copy()
 
     def after_control(self, data, t, control_dt):
-        pass
+        # unclipped measured rho, so that leaving the box is seen
+        from .vtol import airspeed_to_rho
+        self.monitor.update(airspeed_to_rho(self.iface.airspeed(data, self.wind(t))), control_dt)
 
     def physics_substep(self, data, t):
         wind = self.wind(t)

@@ -53,39 +53,44 @@ def _rot(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
 
 @dataclass
 class SchedulingMonitor:
-    """Counts control periods in which the measured rho1 leaves the design box or its rate bound.
-
-    bound, rate: |rho1| <= bound, |rho1'| <= rate (MATH §6.2: 5 and 5).
+    """Counts control periods in which a measured scheduling parameter leaves the design box
+    [lower, upper] or its rate bound |rho'| <= rate (unicycle rho1: [-5, 5] and 5, MATH §6.2).
     """
 
-    bound: float = 5.0
+    lower: float = -5.0
+    upper: float = 5.0
     rate: float = 5.0
     samples: int = 0
     out_of_box: int = 0
     over_rate: int = 0
     max_abs: float = 0.0
+    min_seen: float = float("inf")
+    max_seen: float = float("-inf")
     max_rate: float = 0.0
     _last: np.ndarray | None = field(default=None, repr=False)
 
-    def update(self, rho1: np.ndarray, dt: float) -> None:
-        rho1 = np.asarray(rho1, dtype=float)
+    def update(self, rho: np.ndarray, dt: float) -> None:
+        """rho: (N,) this period's measured values; dt: the control period (s)."""
+        rho = np.asarray(rho, dtype=float)
         self.samples += 1
-        a = float(np.max(np.abs(rho1)))
-        self.max_abs = max(self.max_abs, a)
-        if a > self.bound + 1e-9:
+        lo, hi = float(rho.min()), float(rho.max())
+        self.min_seen, self.max_seen = min(self.min_seen, lo), max(self.max_seen, hi)
+        self.max_abs = max(self.max_abs, abs(lo), abs(hi))
+        if lo < self.lower - 1e-9 or hi > self.upper + 1e-9:
             self.out_of_box += 1
         if self._last is not None:
-            r = float(np.max(np.abs(rho1 - self._last))) / dt
+            r = float(np.max(np.abs(rho - self._last))) / dt
             self.max_rate = max(self.max_rate, r)
             if r > self.rate + 1e-9:
                 self.over_rate += 1
-        self._last = rho1.copy()
+        self._last = rho.copy()
 
     def report(self) -> dict:
         n = max(self.samples, 1)
         return {
-            "bound": self.bound, "rate_bound": self.rate, "samples": self.samples,
-            "max_abs_rho1": self.max_abs, "max_abs_rho1_rate": self.max_rate,
+            "box": [self.lower, self.upper], "rate_bound": self.rate, "samples": self.samples,
+            "min": self.min_seen, "max": self.max_seen, "max_abs": self.max_abs,
+            "max_abs_rate": self.max_rate,
             "fraction_out_of_box": self.out_of_box / n, "fraction_over_rate": self.over_rate / n,
             "ok": self.out_of_box == 0 and self.over_rate == 0,
         }
