@@ -62,34 +62,23 @@ def _save(fig, path: Path) -> Path:
 # ----------------------------------------------------------------------------- our synthesis
 def our_controller(plant_name: str, cache_dir: Path, synthesis: bool = True):
     """(controller, history) of our synthesis for the plant, from the cache or by solving.
-    history: list of (iteration, gamma). Returns (None, []) when synthesis is off and no cache."""
-    from .controller import load_controller
-
-    cache_dir = Path(cache_dir)
-    cpath, hpath = cache_dir / f"{plant_name}_controller.json", cache_dir / f"{plant_name}_history.json"
-    if cpath.is_file() and hpath.is_file():
-        return load_controller(cpath), [tuple(r) for r in json.loads(hpath.read_text())]
+    history: list of (iteration, gamma). Returns (None, []) when synthesis is off."""
     if not synthesis:
         return None, []
     import dataclasses
 
-    from .plantfile import load_plant
-    from .synth import CertificationError, synthesize
+    from .cache import cached_synthesis
+    from .synth import CertificationError
 
     try:
-        res = synthesize(load_plant(plant_name), mode="vertex", progress=True)
-        note = "certificate passed"
-    except CertificationError as exc:  # keep the controller, say so on the figure
+        ctrl, hist, _ = cached_synthesis(plant_name, cache_dir, mode="vertex", progress=True)
+        ctrl = dataclasses.replace(ctrl, info=dict(ctrl.info, figure_note="certificate passed"))
+        return ctrl, hist
+    except CertificationError as exc:  # never cached; shown with the failure on the figure
         res = exc.result
         failed = [ln.strip() for ln in str(exc).splitlines() if "[FAIL]" in ln]
         note = "certificate FAILED: " + "; ".join(f.split()[1] for f in failed)
-    ctrl = dataclasses.replace(res.controller, info=dict(res.controller.info, figure_note=note))
-    res.controller = ctrl
-    res.controller.save(cpath)
-    tmp = hpath.with_suffix(".tmp")
-    tmp.write_text(json.dumps([list(map(float, r)) for r in res.history]))
-    os.replace(tmp, hpath)
-    return res.controller, [tuple(r) for r in res.history]
+        return dataclasses.replace(res.controller, info=dict(res.controller.info, figure_note=note)), res.history
 
 
 def run_for_figure(plant_name: str, controller, seed: int = 0):
