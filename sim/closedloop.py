@@ -40,15 +40,6 @@ __all__ = [
 ]
 
 
-def _delay_buffer_class():
-    """The project's one history buffer: ``lpvctrl.DelayBuffer`` (the module path until the lead
-    exports the name)."""
-    cls = getattr(lpvctrl, "DelayBuffer", None)
-    if cls is None:
-        from lpvctrl.delaybuffer import DelayBuffer as cls
-    return cls
-
-
 def control_substeps(control_dt: float, physics_dt: float) -> int:
     """k = control_dt / physics_dt, which must be a positive integer (within 1e-9 relative)."""
     if not (control_dt > 0 and math.isfinite(control_dt)):
@@ -330,7 +321,7 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     n = controller.n
     data = mujoco.MjData(model)
     agents.reset(data, rng)
-    buf = _delay_buffer_class()(N, n, history=plant.delay.tau_bar + 4 * control_dt, dt=control_dt)
+    buf = lpvctrl.DelayBuffer(N, n, history=plant.delay.tau_bar + 4 * control_dt, dt=control_dt)
     buf.set_history(np.zeros((N, n)))
     xk = np.zeros((N, n))
     T = steps + 1

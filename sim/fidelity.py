@@ -335,6 +335,20 @@ def unicycle_table(plant, rhos) -> list[dict]:
     return rows
 
 
+def _rotation_zoh_step(A: np.ndarray, B: np.ndarray, x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
+    """One exact ZOH step of x' = A x + B u for A = w J, J = [[0, 1], [-1, 0]] (closed form:
+    expm(w J h) = cos(wh) I + sin(wh) J, int_0^h expm(w J s) ds = (sin(wh) I + (1 - cos(wh)) J) / w)."""
+    w = A[0, 1]
+    J = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    c, s = np.cos(w * h), np.sin(w * h)
+    Ad = c * np.eye(2) + s * J
+    if abs(w * h) < 1e-8:
+        G = h * np.eye(2) + 0.5 * w * h * h * J
+    else:
+        G = (s * np.eye(2) + (1 - c) * J) / w
+    return Ad @ x + G @ (B @ u)
+
+
 def unicycle_trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
     """Same input u(t) = amp * shape(t) through MuJoCo's servo-driven unicycle (physical mode)
     and through (1) the quasi-LPV model with rho1 = u2 (exact up to the servo lag) and (2) the
@@ -360,8 +374,7 @@ def unicycle_trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[
             iface.apply(d, u[k][None, :])
             mujoco.mj_step(m, d)
             x_mj[k + 1] = iface.state(d)[0]
-            Ak = plant.part("A_a1", [u[k, 1], 0.5])
-            x_q[k + 1] = _lpv_zoh_sim(Ak, Bm, u[k:k + 1], h, x0=x_q[k])[1]
+            x_q[k + 1] = _rotation_zoh_step(plant.part("A_a1", [u[k, 1], 0.5]), Bm, x_q[k], u[k], h)
         x_f = _lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
         # compare the motion (x - x0): the start offset is common and exact
         dm, dq, df = x_mj - x_mj[0], x_q - x_mj[0], x_f - x_mj[0]

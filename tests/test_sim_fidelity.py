@@ -167,3 +167,17 @@ def test_fidelity_cli_writes_json_and_plot(tmp_path):
     assert rep["summary"]["meets_target"] is True
     assert png.stat().st_size > 1000
     assert not list(tmp_path.glob(".*tmp"))
+
+
+def test_rotation_zoh_step_matches_expm():
+    import scipy.linalg
+
+    A = np.array([[0.0, 2.5], [-2.5, 0.0]])
+    B = np.diag([1.0, 0.1])
+    x, u, h = np.array([0.3, -0.2]), np.array([0.5, 1.5]), 0.01
+    M = np.zeros((4, 4))
+    M[:2, :2], M[:2, 2:] = A * h, B * h
+    E = scipy.linalg.expm(M)
+    np.testing.assert_allclose(fidelity._rotation_zoh_step(A, B, x, u, h), E[:2, :2] @ x + E[:2, 2:] @ u,
+                               atol=1e-14)
+    np.testing.assert_allclose(fidelity._rotation_zoh_step(0 * A, B, x, u, h), x + h * B @ u, atol=1e-15)
