@@ -352,7 +352,7 @@ def _rotation_zoh_step(A: np.ndarray, B: np.ndarray, x: np.ndarray, u: np.ndarra
 def unicycle_trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
     """Same input u(t) = amp * shape(t) through MuJoCo's servo-driven unicycle (physical mode)
     and through (1) the quasi-LPV model with rho1 = u2 (exact up to the servo lag) and (2) the
-    frozen linear model at rho1 = 0; relative error of x (hand point from the start pose)."""
+    frozen linear model at rho1 = 0; relative error of x, starting from x(0) = 0."""
     rig = _UnicycleRig()
     m, d, iface = rig.model, rig.data, rig.iface
     h = m.opt.timestep
@@ -365,6 +365,7 @@ def unicycle_trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[
     for amp in amplitudes:
         u = amp * shape
         mujoco.mj_resetData(m, d)
+        iface.place(d, np.zeros((1, 2)), 0.0)  # hand point at the origin: x(0) = 0
         mujoco.mj_forward(m, d)
         x_mj = np.zeros((steps + 1, 2))
         x_q = np.zeros((steps + 1, 2))
