@@ -4,7 +4,7 @@
 
 Real-time factor = simulated seconds / wall seconds of :func:`sim.closedloop.simulate` with the
 published controller and the delay buffer in the loop (physics step 2 ms, control period 10 ms):
-5, 30 and 100 unicycles and 4 and 100 VTOLs. Render fps: frames of a finished trajectory per
+5, 30 and 100 unicycles and 4 and 100 VTOLs, best of 3 (the machine is shared). Render fps: frames of a finished trajectory per
 wall second at 640x480 (CPU EGL here), including scene update, edges, trails, overlay and
 h264 encoding. Prints a table and writes the JSON atomically.
 """
@@ -33,26 +33,32 @@ CASES = [("unicycle", 5, 10.0), ("unicycle", 30, 5.0), ("unicycle", 100, 3.0),
          ("vtol", 4, 6.0), ("vtol", 100, 2.0)]
 
 
-def physics_rtf(robot: str, n: int, seconds: float) -> dict:
+def physics_rtf(robot: str, n: int, seconds: float, repeat: int = 3) -> dict:
+    """Best of ``repeat`` runs (the machine is shared: the minimum wall time is the least noisy)."""
     ctrl = lpvctrl.published_controller(robot)
     run = unicycle_orbit if robot == "unicycle" else vtol_gust
-    t0 = time.perf_counter()
-    traj = run(ctrl, n, seconds)
-    total = time.perf_counter() - t0
-    return {"robot": robot, "agents": n, "sim_seconds": seconds, "loop_wall_s": traj.wall_s,
-            "total_wall_s": total, "realtime_factor": seconds / traj.wall_s,
-            "physics_steps_per_s": seconds / traj.physics_dt / traj.wall_s}
+    walls = []
+    for _ in range(repeat):
+        traj = run(ctrl, n, seconds)
+        walls.append(traj.wall_s)
+    best = min(walls)
+    return {"robot": robot, "agents": n, "sim_seconds": seconds, "loop_wall_s": best,
+            "loop_wall_s_all": walls, "realtime_factor": seconds / best,
+            "physics_steps_per_s": seconds / traj.physics_dt / best}
 
 
-def render_fps(robot: str, n: int, seconds: float, size=(640, 480)) -> dict:
+def render_fps(robot: str, n: int, seconds: float, size=(640, 480), repeat: int = 2) -> dict:
     ctrl = lpvctrl.published_controller(robot)
     traj = (unicycle_orbit if robot == "unicycle" else vtol_gust)(ctrl, n, seconds)
     model = build_scene(robot, n).model
+    walls = []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.mp4"
-        t0 = time.perf_counter()
-        render_trajectory(traj, model, out, size=size, fps=30, progress=False)
-        wall = time.perf_counter() - t0
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            render_trajectory(traj, model, out, size=size, fps=30, progress=False)
+            walls.append(time.perf_counter() - t0)
+    wall = min(walls)
     frames = int(seconds * 30) + 1
     return {"robot": robot, "agents": n, "size": f"{size[0]}x{size[1]}", "frames": frames,
             "wall_s": wall, "fps": frames / wall}
@@ -71,7 +77,7 @@ def main(argv=None) -> int:
         rows.append(r)
         print(f"{robot:>9} {n:>4} {r['sim_seconds']:>6.1f} {r['loop_wall_s']:>7.2f} {r['realtime_factor']:>7.2f}")
     renders = []
-    render_fps("unicycle", 2, 0.5)  # warm-up: GL context, matplotlib glyphs, ffmpeg start
+    render_fps("unicycle", 2, 0.5, repeat=1)  # warm-up: GL context, matplotlib glyphs, ffmpeg start
     for robot, n in (("unicycle", 5), ("vtol", 4)):
         r = render_fps(robot, n, 2.0 if not args.quick else 1.0)
         renders.append(r)
