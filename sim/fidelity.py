@@ -34,7 +34,7 @@ import scipy.linalg
 import lpvctrl
 
 from .scenes import build_scene
-from .unicycle import UnicycleInterface, _rotT
+from .unicycle import UnicycleInterface
 from .vtol import S_DIAG, VtolInterface, rho_to_airspeed
 
 __all__ = [
