@@ -99,22 +99,25 @@ def _vtol_gust_w(traj: Trajectory, plant):
     return w
 
 
-def compare(robot: str, n_agents: int | None = None, seconds: float | None = None, rng=0) -> dict:
-    """Physics and network simulation of the same scenario; their consensus errors over time."""
+def compare(robot: str, n_agents: int | None = None, seconds: float | None = None, rng=0,
+            controller: str | Path | None = None) -> dict:
+    """Physics and network simulation of the same scenario; their consensus errors over time.
+
+    controller: a controller file (None: the published gains)."""
+    from .closedloop import load_controller_for
     from .scenes import build_scene
 
-    plant = lpvctrl.load_plant(robot)
-    ctrl = lpvctrl.published_controller(robot)
+    if robot not in ("unicycle", "vtol"):
+        raise ValueError(f"robot: expected 'unicycle' or 'vtol', got {robot!r}")
+    ctrl, plant = load_controller_for(robot, controller)
     if robot == "unicycle":
         traj = unicycle_orbit(ctrl, n_agents or 5, seconds or 10.0, rng=rng, mode="exogenous")
         w = _unicycle_push_w(traj, build_scene("unicycle", traj.n_agents).model, plant)
         after = traj.events["push_window"][0]
-    elif robot == "vtol":
+    else:
         traj = vtol_gust(ctrl, n_agents or 4, seconds or 16.0, rng=rng)
         w = _vtol_gust_w(traj, plant)
         after = traj.events["gust_window"][0]
-    else:
-        raise ValueError(f"robot: expected 'unicycle' or 'vtol', got {robot!r}")
     res = network_run(traj, plant, ctrl, w)
     e_net = np.sqrt(np.mean(np.sum(res.x ** 2, axis=2), axis=1))
     e_net_on_t = np.interp(traj.t, res.t, e_net)
@@ -124,6 +127,7 @@ def compare(robot: str, n_agents: int | None = None, seconds: float | None = Non
     stride = max(1, int(round(0.1 / traj.control_dt)))
     return {
         "robot": robot, "n_agents": traj.n_agents, "scenario": traj.events,
+        "controller": str(controller) if controller is not None else "published",
         "physics": {k: summ[k] for k in ("initial", "peak_after_disturbance", "t_peak", "final",
                                          "settling_time_5pct")},
         "network_peak_after_disturbance": float(e_net_on_t[traj.t >= after].max()),
@@ -173,12 +177,13 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m sim.compare", description=__doc__.splitlines()[0])
     ap.add_argument("robot", choices=["unicycle", "vtol"])
+    ap.add_argument("--controller", default=None, help="controller JSON (default: published gains)")
     ap.add_argument("--agents", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=None)
     ap.add_argument("--out", default=None)
     ap.add_argument("--plot", default=None)
     args = ap.parse_args(argv)
-    rep = compare(args.robot, args.agents, args.seconds)
+    rep = compare(args.robot, args.agents, args.seconds, controller=args.controller)
     print(f"{args.robot}: physics peak {rep['physics']['peak_after_disturbance']:.4g}, final "
           f"{rep['physics']['final']:.4g}; network peak {rep['network_peak_after_disturbance']:.4g}, final "
           f"{rep['network_final']:.4g}; max |difference| {rep['max_abs_difference']:.3g} "
