@@ -55,20 +55,36 @@ def certify_file(path: str | None, *, plant: str | None = None, solver: str = CE
 
 
 def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str = DEFAULT_SOLVER,
-                   certify_solver: str = CERTIFY_SOLVER, published: bool = True, progress: bool = True) -> str:
+                   certify_solver: str = CERTIFY_SOLVER, published: bool = True, progress: bool = True,
+                   cache_dir: str | Path | None = None) -> tuple[str, dict[str, Path]]:
     """Synthesise and certify both paper examples (vertex mode) and certify the published gains.
 
-    Writes ``<out_dir>/<name>.json`` for each synthesised controller; returns a printable table.
+    Writes ``<out_dir>/<name>.json`` for each synthesised controller. With ``cache_dir`` the
+    synthesis goes through :func:`lpvctrl.cache.cached_synthesis` (a hit takes no solver time).
+    Returns (printable table, {name: controller path}).
     """
-    rows = []
+    from .cache import cached_synthesis
+
+    rows, paths = [], {}
     for name in EXAMPLES:
         t = time.perf_counter()
-        res = synth_to_file(name, Path(out_dir) / f"{name}.json", solver=solver, certify_solver=certify_solver,
-                            progress=progress)
-        c = res.certificate
-        rows.append((name, "synthesis (vertex)", res.gamma_star, res.controller.gamma, c.gamma_certified,
-                     time.perf_counter() - t, c.passed, res.conditioning.get("max_gain"),
-                     res.conditioning.get("cond_I_minus_XY")))
+        path = Path(out_dir) / f"{name}.json"
+        if cache_dir is not None:
+            ctrl, _, hit = cached_synthesis(name, cache_dir, mode="vertex", solver=solver,
+                                            certify_solver=certify_solver, progress=progress)
+            ctrl.save(path)
+            cert = ctrl.info["certificate"]
+            cond = ctrl.info["conditioning"]
+            rows.append((name, "synthesis (cached)" if hit else "synthesis (vertex)", ctrl.info["gamma_star"],
+                         ctrl.gamma, cert["gamma_certified"], time.perf_counter() - t, cert["passed"],
+                         cond.get("max_gain"), cond.get("cond_I_minus_XY")))
+        else:
+            res = synth_to_file(name, path, solver=solver, certify_solver=certify_solver, progress=progress)
+            c = res.certificate
+            rows.append((name, "synthesis (vertex)", res.gamma_star, res.controller.gamma, c.gamma_certified,
+                         time.perf_counter() - t, c.passed, res.conditioning.get("max_gain"),
+                         res.conditioning.get("cond_I_minus_XY")))
+        paths[name] = path
         if published:
             t = time.perf_counter()
             c = certify_controller(published_controller(name), name, solver=certify_solver)
@@ -81,4 +97,4 @@ def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str =
     for nm, kind, gs, gc, gcert, dt, ok, mg, cn in rows:
         lines.append(f"{nm:9s} {kind:19s} {f(gs, 8)} {f(gc, 8)} {f(gcert, 9)} {dt:7.1f} "
                      f"{'PASSED' if ok else 'FAILED':>11s} {f(mg, 9, 1)} {f(cn, 10, 1)}")
-    return "\n".join(lines)
+    return "\n".join(lines), paths

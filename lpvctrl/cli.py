@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 __all__ = ["main", "build_parser"]
 
@@ -30,8 +29,8 @@ def _cmd_certify(args) -> int:
 def _cmd_examples(args) -> int:
     from .api import examples_table
 
-    table = examples_table(out_dir=args.out, solver=args.solver, certify_solver=args.certify_solver,
-                           published=not args.no_published, progress=not args.quiet)
+    table, _ = examples_table(out_dir=args.out, solver=args.solver, certify_solver=args.certify_solver,
+                              published=not args.no_published, progress=not args.quiet)
     print(table)
     return 0
 

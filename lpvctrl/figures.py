@@ -15,8 +15,6 @@ Our controllers come from :func:`lpvctrl.synth.synthesize` (vertex mode), cached
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -51,11 +49,13 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    _plt().close(fig)
-    os.replace(tmp, path)
+    from .atomic import atomic_output
+
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=110)
+    finally:
+        _plt().close(fig)
     return path
 
 
@@ -245,14 +245,17 @@ def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
     return _save(fig, out / f"fig{number}_{plant_name}_run.png")
 
 
-def make_figures(out: str | Path = "renders/figures", only=None, synthesis: bool = True) -> list[Path]:
-    """Write the figures (ids in FIGURES, default all) under ``out``; returns the paths."""
+def make_figures(out: str | Path = "renders/figures", only=None, synthesis: bool = True,
+                 cache_dir: str | Path | None = None) -> list[Path]:
+    """Write the figures (ids in FIGURES, default all) under ``out``; returns the paths.
+
+    Our controllers come from the synthesis cache ``cache_dir`` (default ``<out>/cache``)."""
     out = Path(out)
     want = list(FIGURES) if not only else [str(f).removeprefix("fig") for f in only]
     bad = [f for f in want if f not in FIGURES]
     if bad:
         raise ValueError(f"figures: unknown ids {bad}; expected some of {list(FIGURES)}")
-    cache = out / "cache"
+    cache = Path(cache_dir) if cache_dir is not None else out / "cache"
     paths = []
     if "1" in want:
         paths.append(fig1(out))

@@ -45,13 +45,10 @@ largest |eigenvalue| of the frozen closed loop at the box vertices (inside RK4's
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import itertools
 import json
 import math
-import os
-import tempfile
 import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -277,7 +274,7 @@ class Network:
     def _direct(self, rho) -> list[dict[str, np.ndarray]]:
         """[order0, order1, order2] dicts src -> (q_src, n_out) right-multiplying matrices."""
         p, g = self.plant, self.ctrl.at(rho)
-        n, nu, ny, nz, nw = self.n, self.nu, self.ny, self.nz, self.nw
+        n, nu, ny, nw = self.n, self.nu, self.ny, self.nw
         part = lambda k: p.part(k, rho)
         # column-vector maps from v = [x, xk, xd, xkd, w] (4n + nw) to each signal, per order
         q = 4 * n + nw
@@ -404,26 +401,20 @@ class SimResult:
 
     def save(self, path: str | Path) -> Path:
         """Write an .npz atomically (temp file + os.replace), byte-identical for identical runs."""
+        from .atomic import atomic_output
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {k: getattr(self, k) for k in RESULT_FIELDS}
         arrays["z_l2"] = np.array(self.z_l2)
         arrays["w_l2"] = np.array(self.w_l2)
         meta = dict(self.meta, fields=RESULT_FIELDS)
         arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f, zipfile.ZipFile(f, "w", zipfile.ZIP_STORED) as zf:
-                for name, arr in arrays.items():
-                    buf = io.BytesIO()
-                    np.lib.format.write_array(buf, np.asanyarray(arr), allow_pickle=False)
-                    info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
-                    zf.writestr(info, buf.getvalue())
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as zf:
+            for name, arr in arrays.items():
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, np.asanyarray(arr), allow_pickle=False)
+                info = zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+                zf.writestr(info, buf.getvalue())
         return path
 
 

@@ -14,11 +14,11 @@ Open with ``rerun FILE.rrd``.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_output
 
 __all__ = ["write_recording"]
 
@@ -45,15 +45,12 @@ def write_recording(result, path: str | Path, patterns, *, param_names=None,
     path = Path(path)
     if path.suffix != ".rrd":
         raise ValueError(f"rerun: expected a .rrd file name, given {str(path)!r}")
-    path.parent.mkdir(parents=True, exist_ok=True)
     t = np.asarray(result.t, float)
     T, N, n = result.x.shape
     names = list(param_names or result.meta.get("params") or [f"rho{j + 1}" for j in range(result.rho.shape[1])])
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
     rec = rr.RecordingStream("lpvctrl_netsim", recording_id="lpvctrl-netsim")
-    try:
-        rec.save(tmp)
+    with atomic_output(path) as tmp:
+        rec.save(str(tmp))
         times = [rr.TimeColumn("time", duration=t)]
         rec.send_columns("signals/sigma", indexes=times, columns=rr.Scalars.columns(scalars=result.sigma.astype(float)))
         rec.send_columns("signals/tau", indexes=times, columns=rr.Scalars.columns(scalars=result.tau))
@@ -88,9 +85,4 @@ def write_recording(result, path: str | Path, patterns, *, param_names=None,
             rec.log("states/points", rr.Points2D(pts[k], radii=0.02))
         rec.flush()
         rec.disconnect()
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path

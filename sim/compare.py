@@ -27,10 +27,8 @@ __all__ = ["network_run", "compare", "main"]
 
 
 def _netsim():
-    # lpvctrl's network simulator; its names are not exported from lpvctrl/__init__ yet
-    from lpvctrl import netsim, signals  # noqa: PLC0415
-
-    return netsim, signals
+    """lpvctrl's network simulator and signal builders (public namespaces of lpvctrl)."""
+    return lpvctrl.netsim, lpvctrl.signals
 
 
 def network_run(traj: Trajectory, plant, controller, disturbance=None):
@@ -39,7 +37,6 @@ def network_run(traj: Trajectory, plant, controller, disturbance=None):
     disturbance: callable t -> (N, nw) or None. Returns the netsim result (arrays time first).
     """
     netsim, signals = _netsim()
-    N = traj.n_agents
     change = np.flatnonzero(np.diff(traj.sigma)) + 1
     idx = np.concatenate([[0], change])
     switching = signals.explicit_switching(traj.t[idx], traj.sigma[idx], traj.patterns.shape[0])
@@ -140,8 +137,6 @@ def compare(robot: str, n_agents: int | None = None, seconds: float | None = Non
 
 
 def plot(rep: dict, path: str | Path) -> Path:
-    import os
-    import tempfile
 
     import matplotlib
 
@@ -158,15 +153,9 @@ def plot(rep: dict, path: str | Path) -> Path:
     ax.set_title(f"{rep['robot']} x{rep['n_agents']}: physics vs network simulation")
     ax.legend()
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with lpvctrl.atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=110)
     finally:
         plt.close(fig)
     return path

@@ -2,76 +2,29 @@
 
 ``python -m sim.demo [--quick] [--no-synthesis] [--no-videos] [--no-figures] [--out renders]``
 
-1. synthesis + certificate of both examples through the ``lpvctrl synth`` command, cached under
-   ``renders/cache/`` by a hash of the plant file, the options and the library version; a cache
-   entry that is unreadable, corrupt or for another plant is re-done;
+1. synthesis + certificate of both examples (``lpvctrl.cached_synthesis``: cached under
+   ``renders/cache/`` by a hash of the plant file, the options and the library version; a stale
+   or corrupt entry is re-done) and the certificate of the published gains: a table of gamma,
+   time and certificate; the controllers are written to ``renders/controllers/``;
 2. fidelity reports of both robots (``renders/fidelity_*.json``, ``.png``);
 3. physics closed loops with the synthesised controllers: 5 unicycles orbiting the obstacle
    (push), 4 VTOLs (gust), 30 unicycles; consensus-error summaries and the comparison with the
    network simulation (``renders/closedloop_*.json``, ``renders/compare_*.png``);
 4. videos ``renders/unicycle_orbit.mp4`` and ``renders/vtol_gust.mp4``;
-5. the paper's figures (``lpvctrl figures``) under ``renders/figures/``.
+5. the paper's figures under ``renders/figures/`` (our controllers from the same cache).
 Prints the wall time of each stage and writes ``renders/demo_times.json``.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import lpvctrl
 
-__all__ = ["SYNTH_OPTIONS", "cache_key", "cached_controller", "main"]
-
-#: options passed to ``lpvctrl synth`` (part of the cache key)
-SYNTH_OPTIONS: dict[str, list[str]] = {"unicycle": ["--mode", "vertex"], "vtol": ["--mode", "vertex"]}
-
-
-def _lpvctrl_cli(args: list[str]) -> subprocess.CompletedProcess:
-    """Run the lpvctrl command line (its public interface) in a child process."""
-    cmd = [sys.executable, "-c", "import sys; from lpvctrl.cli import main; sys.exit(main())", *args]
-    return subprocess.run(cmd, capture_output=True, text=True)
-
-
-def cache_key(plant: str, options: list[str]) -> str:
-    """sha256 of the plant file's bytes, the synthesis options and lpvctrl's version (16 hex)."""
-    h = hashlib.sha256()
-    h.update(Path(lpvctrl.example_path(plant)).read_bytes())
-    h.update(json.dumps(options).encode())
-    h.update(lpvctrl.__version__.encode())
-    return h.hexdigest()[:16]
-
-
-def _valid(path: Path, plant: str) -> bool:
-    try:
-        ctrl = lpvctrl.load_controller(path)
-        ctrl.check_plant(lpvctrl.load_plant(plant))
-        return ctrl.plant_name == plant
-    except (ValueError, KeyError, TypeError):
-        return False
-
-
-def cached_controller(plant: str, cache_dir: Path, log=print) -> tuple[Path, bool]:
-    """The synthesised controller file of ``plant`` from the cache, synthesising when the entry
-    is missing, stale (other key) or corrupt. Returns (path, True if it was taken from cache)."""
-    options = SYNTH_OPTIONS[plant]
-    path = cache_dir / f"{plant}-{cache_key(plant, options)}.json"
-    if path.is_file():
-        if _valid(path, plant):
-            return path, True
-        log(f"  cache entry {path} is corrupt or for another plant: re-synthesising")
-        path.unlink()
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    proc = _lpvctrl_cli(["synth", plant, *options, "--out", str(path), "--quiet"])
-    if proc.returncode != 0 or not _valid(path, plant):
-        raise RuntimeError(f"synthesis of {plant} failed (exit {proc.returncode}):\n{proc.stderr[-2000:]}")
-    return path, False
-
+__all__ = ["main"]
 
 class _Stages:
     def __init__(self):
@@ -106,11 +59,9 @@ def main(argv=None) -> int:
     ctrl_files: dict[str, Path | None] = {"unicycle": None, "vtol": None}
     if not args.no_synthesis:
         def synth():
-            for plant in ("unicycle", "vtol"):
-                path, hit = cached_controller(plant, out / "cache")
-                ctrl = lpvctrl.load_controller(path)
-                print(f"  {plant}: {'cached' if hit else 'synthesised'} {path} (gamma {ctrl.gamma:.4g})")
-                ctrl_files[plant] = path
+            table, paths = lpvctrl.examples_table(out / "controllers", cache_dir=out / "cache", progress=False)
+            print("  " + table.replace("\n", "\n  "))
+            ctrl_files.update(paths)
         st.run("synthesis", synth)
 
     def fid():
@@ -153,10 +104,8 @@ def main(argv=None) -> int:
 
     if not args.no_figures:
         def figures():
-            proc = _lpvctrl_cli(["figures", "--out", str(out / "figures")])
-            if proc.returncode != 0:
-                raise RuntimeError(f"lpvctrl figures failed (exit {proc.returncode}):\n{proc.stderr[-2000:]}")
-            print("  " + "\n  ".join(proc.stdout.strip().splitlines()[-6:]))
+            paths = lpvctrl.make_figures(out / "figures", synthesis=not args.no_synthesis, cache_dir=out / "cache")
+            print("  wrote " + ", ".join(str(p) for p in paths))
         st.run("figures", figures)
 
     total = time.perf_counter() - wall0

@@ -23,6 +23,8 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import mujoco  # noqa: E402
+
+import lpvctrl  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = ["RenderError", "parse_size", "ensure_ffmpeg", "TextOverlay", "render_trajectory",
@@ -196,8 +198,6 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
     data = mujoco.MjData(model)
     overlay = TextOverlay(size_px=max(12, height // 30))
     e = traj.consensus_error()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.partial{os.getpid()}.mp4")
     cam = _camera(traj.robot, traj, model)
     lift = np.array([0.0, 0.0, 0.12 if traj.robot == "unicycle" else 0.0])
     edge_w = 0.012 if traj.robot == "unicycle" else 0.35
@@ -208,7 +208,7 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
 
         bar = tqdm(total=n_frames, desc=f"render {out.name}", unit="frame", leave=False)
     try:
-        with _make_renderer(model, width, height, max_geom) as renderer:
+        with lpvctrl.atomic_output(out) as tmp, _make_renderer(model, width, height, max_geom) as renderer:
             with mediapy.VideoWriter(tmp, shape=(height, width), fps=fps) as writer:
                 for f in range(n_frames):
                     t = f / fps
@@ -243,12 +243,9 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
                     writer.add_image(frame)
                     if bar is not None:
                         bar.update(1)
-        os.replace(tmp, out)
     finally:
         if bar is not None:
             bar.close()
-        if tmp.exists():
-            tmp.unlink()
     return out
 
 

@@ -1,9 +1,13 @@
 """Shared fixtures: the two example plants and, once per session, their certified syntheses."""
 
-import pytest
+import os
 
-import lpvctrl
-from lpvctrl.synth import synthesize
+os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo picks its GL backend at first import: before any test module
+
+import pytest  # noqa: E402
+
+import lpvctrl  # noqa: E402
+from lpvctrl.synth import synthesize  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -6,7 +6,7 @@ import pytest
 import lpvctrl
 from lpvctrl.lmi.synthesis import build_synthesis
 from lpvctrl.modal import closed_loop
-from lpvctrl.synth import CertificationError, synthesize
+from lpvctrl.synth import synthesize
 
 
 @pytest.mark.parametrize("fixture,gamma_ref", [("synth_unicycle", 0.303), ("synth_vtol", 3.72)])
