@@ -69,6 +69,14 @@ class Scene:
     spec: mujoco.MjSpec
     anchors: np.ndarray
 
+    def named_physics(self):
+        """A ``dm_control.mujoco.Physics`` of the same scene, for named views such as
+        ``physics.named.data.qpos["agent3/yaw"]`` (built from the spec's MJCF; a separate
+        MjData, so use it for inspection and tests, not inside the control loop)."""
+        from dm_control import mujoco as dm_mujoco
+
+        return dm_mujoco.Physics.from_xml_string(self.spec.to_xml())
+
     def name(self, i: int, element: str) -> str:
         """Full name of ``element`` (e.g. ``"yaw"``) of agent ``i``."""
         if not 0 <= i < self.n_agents:

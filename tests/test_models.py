@@ -130,3 +130,26 @@ def test_unicycle_servo_time_constant():
         kv = -model.actuator(a).biasprm[2]
         dof = model.joint(j).dofadr[0]
         assert full[dof, dof] / kv <= 0.02
+
+
+@pytest.mark.parametrize("robot", ["unicycle", "vtol"])
+def test_dm_control_named_views_match_the_assembled_model(robot):
+    """dm_control's named views of the same scene agree with MuJoCo's own named accessors:
+    the agent prefixes survive the MjSpec attach and the MJCF round trip."""
+    sc = build_scene(robot, 4)
+    physics = sc.named_physics()
+    data = mujoco.MjData(sc.model)
+    rng = np.random.default_rng(3)
+    data.qpos[:] = rng.uniform(-0.5, 0.5, sc.model.nq)
+    physics.data.qpos[:] = data.qpos
+    mujoco.mj_forward(sc.model, data)
+    physics.forward()
+    for i in range(4):
+        for j in range(sc.model.njnt):
+            name = sc.model.joint(j).name
+            if name.startswith(f"agent{i}/"):
+                assert physics.named.data.qpos[name] == pytest.approx(data.joint(name).qpos)
+        for k in range(sc.model.nsite):
+            name = sc.model.site(k).name
+            if name.startswith(f"agent{i}/"):
+                np.testing.assert_allclose(physics.named.data.site_xpos[name], data.site(name).xpos, atol=1e-9)
