@@ -24,13 +24,31 @@ def _plant_bytes(plant: str) -> bytes:
     return path.read_bytes()
 
 
+def _full_options(options: dict) -> dict:
+    """The options with every default of :func:`lpvctrl.synth.synthesize` filled in, so that
+    spelling a default out or leaving it implicit gives the same key."""
+    import inspect
+
+    from .synth import synthesize
+
+    sig = inspect.signature(synthesize)
+    unknown = set(options) - set(sig.parameters) - {"progress"}
+    if unknown:
+        raise ValueError(f"synthesis options: unknown {sorted(unknown)}; expected some of {list(sig.parameters)[1:]}")
+    full = {k: p.default for k, p in sig.parameters.items() if p.default is not inspect.Parameter.empty}
+    full.update(options)
+    full.pop("progress", None)
+    return full
+
+
 def cache_key(plant: str, options: dict) -> str:
-    """sha256 over the plant file's bytes, the synthesis options and the lpvctrl version."""
+    """sha256 over the plant file's bytes, the synthesis options (defaults filled in) and the
+    lpvctrl version."""
     from . import __version__
 
     h = hashlib.sha256()
     h.update(_plant_bytes(plant))
-    h.update(json.dumps(options, sort_keys=True).encode())
+    h.update(json.dumps(_full_options(options), sort_keys=True, default=str).encode())
     h.update(__version__.encode())
     return h.hexdigest()
 

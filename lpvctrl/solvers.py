@@ -90,11 +90,12 @@ class _FdCapture:
         if m:
             it, obj = int(m.group(1)), float(m.group(2))
             self.history.append((it, obj))
-            if self.progress:
+            if self.progress and self._tty:
                 print(f"\r  {self.label}: iteration {it:3d}  objective {obj: .6e}", end="", file=sys.stderr, flush=True)
 
     def __enter__(self):
         self._partial = ""
+        self._tty = sys.stderr.isatty()
         self._redirect = contextlib.redirect_stdout(self)
         sys.stdout.flush()
         self._saved = os.dup(1)
@@ -117,8 +118,9 @@ class _FdCapture:
         os.dup2(self._saved, 1)
         os.close(self._saved)
         self._reader.join(timeout=5)
-        if self.progress and self.history:
-            print(file=sys.stderr)
+        if self.progress and self.history:  # a terminal saw the live line; a log gets one line
+            it, obj = self.history[-1]
+            print("" if self._tty else f"  {self.label}: {it} iterations, objective {obj:.6e}", file=sys.stderr)
         return False
 
 

@@ -10,6 +10,10 @@ from lpvctrl.cache import cache_key, cached_synthesis
 def test_key_depends_on_plant_and_options(tmp_path):
     assert cache_key("unicycle", {"mode": "vertex"}) != cache_key("vtol", {"mode": "vertex"})
     assert cache_key("unicycle", {"mode": "vertex"}) != cache_key("unicycle", {"mode": "grid"})
+    # a default spelled out gives the same key as leaving it implicit
+    assert cache_key("unicycle", {"mode": "vertex"}) == cache_key("unicycle", {})
+    with pytest.raises(ValueError, match=r"unknown \['colour'\]"):
+        cache_key("unicycle", {"colour": "red"})
     f = tmp_path / "p.toml"
     from lpvctrl.plantfile import example_path
 
