@@ -7,7 +7,9 @@
    Target (VTOL, default solver): 5 s wall and < 1 GB.
 2. The paper's 50-point grid for VTOL (target < 5 min, < 4 GB).
 3. Synthesis against N: the LMIs do not depend on N; only the eigen-decomposition of the
-   pattern family (here the sigma = 1, 2, 3 circulants) grows. N = 4, 100, 1000, 10000.
+   pattern family (here the sigma = 1, 2, 3 circulants) grows. N = 4, 100, 1000, 10000: dense
+   eigenvalues of each matrix (what the design needs: the range), the full validated family
+   (commutators, common U) up to N = 1000, and the closed form (45) as the check.
 4. The same performance problem posed centrally on the whole N-agent VTOL network (one LMI set
    per topology, a full-order centralised controller of order N n), for N = 2, 3, ... until one
    solve takes longer than --central-limit seconds: the curve that shows why decomposition matters.
@@ -57,14 +59,25 @@ def case_scaling(N: int) -> dict:
     from lpvctrl.patterns import PatternFamily, circulant
     from lpvctrl.synth import synthesize
 
+    sigmas = [s for s in (1, 2, 3) if s <= (N - 1) // 2] or [1]
+    mats = [circulant(N, s) for s in sigmas]
     t = time.perf_counter()
-    fam = PatternFamily(np.stack([circulant(N, s) for s in (1, 2, 3) if s <= (N - 1) // 2] or [circulant(N, 1)]))
+    lam = [np.linalg.eigvalsh(P) for P in mats]  # the eigenvalue range: what the design needs
     t_eig = time.perf_counter() - t
+    t_family = None
+    if N <= 1000:  # the full validated family: commutators and one common orthogonal U (O(N^3) with a large constant)
+        t = time.perf_counter()
+        PatternFamily(np.stack(mats))
+        t_family = time.perf_counter() - t
+    k = np.arange(N)
+    closed = [1 - np.cos(2 * np.pi * np.outer(k, np.arange(1, s + 1)) / N).sum(axis=1) / s for s in sigmas]
     p = lpvctrl.load_plant("vtol")
     t = time.perf_counter()
     res = synthesize(p, certify_result=False)  # the LMIs are the same for every N: lam in [0, 2]
     t_syn = time.perf_counter() - t
-    return {"N": N, "eig_s": t_eig, "synthesis_s": t_syn, "lam_range": [fam.lam_min, fam.lam_max],
+    return {"N": N, "eig_s": t_eig, "family_s": t_family, "synthesis_s": t_syn,
+            "lam_range": [float(min(l.min() for l in lam)), float(max(l.max() for l in lam))],
+            "closed_form_range": [float(min(c.min() for c in closed)), float(max(c.max() for c in closed))],
             "gamma_star": res.gamma_star, "peak_mb": _peak_mb()}
 
 
@@ -170,7 +183,7 @@ def main() -> None:
     for N in ((4, 100, 1000) if a.quick else (4, 100, 1000, 10000)):
         r = _run("scaling", N, timeout=3600)
         results["scaling"].append(r)
-        print("N =", N, {k: r.get(k) for k in ("eig_s", "synthesis_s", "lam_range", "peak_mb", "error")}, flush=True)
+        print("N =", N, {k: r.get(k) for k in ("eig_s", "family_s", "synthesis_s", "lam_range", "peak_mb", "error")}, flush=True)
     if not a.skip_central:
         results["central"] = []
         for N in range(2, 4 if a.quick else 12):

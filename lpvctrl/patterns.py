@@ -81,7 +81,7 @@ def common_diagonalizer(matrices: np.ndarray, rng: np.random.Generator | int | N
     for _ in range(5):
         c = rng.standard_normal(mats.shape[0])
         _, U = np.linalg.eigh(np.tensordot(c, mats, axes=1))
-        off = max(_offdiag_norm(U.T @ P @ U) for P in mats)
+        off = max(_offdiag_norm(U.T @ (P @ U)) for P in mats)
         scale = max(1.0, max(np.linalg.norm(P, 2) for P in mats))
         if off <= 1e-8 * scale:
             return U
@@ -92,7 +92,8 @@ def common_diagonalizer(matrices: np.ndarray, rng: np.random.Generator | int | N
 
 
 def _offdiag_norm(M: np.ndarray) -> float:
-    return float(np.linalg.norm(M - np.diag(np.diag(M))))
+    d = np.diag(M)
+    return float(np.sqrt(max(np.sum(M * M) - np.sum(d * d), 0.0)))
 
 
 @dataclass(frozen=True)
@@ -145,7 +146,7 @@ class PatternFamily:
         mats = 0.5 * (mats + np.transpose(mats, (0, 2, 1)))
         mats.setflags(write=False)
         U = common_diagonalizer(mats)
-        eig = np.einsum("ki,mkl,li->mi", U, mats, U)
+        eig = np.stack([np.sum(U * (P @ U), axis=0) for P in mats])  # diag(U^T P U) through BLAS
         eig[np.abs(eig) < 1e-12 * max(1.0, float(np.abs(eig).max()))] = 0.0  # exact zeros stay zeros
         U.setflags(write=False)
         eig.setflags(write=False)
