@@ -57,6 +57,22 @@ class SynthesisResult:
         return "\n".join(lines)
 
 
+def _max_eig(sp: SynthesisProblem, values: dict) -> float:
+    """Largest eigenvalue of every imposed LMI at ``values`` (negative: all strictly satisfied)."""
+    from .lmi.synthesis import lmi_blocks_numeric
+
+    worst = -np.inf
+    for rho in sp.points:
+        for rd in sp.rate_vertices:
+            for lam in sp.lams:
+                L = lmi_blocks_numeric(sp.plant, values, rho, rd, lam)
+                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (L + L.T))[-1]))
+    for rho in sp.plant.box.vertices():
+        Pt = values["Pt"][0] + sum(r * P for r, P in zip(rho, values["Pt"][1:]))
+        worst = max(worst, float(-np.linalg.eigvalsh(Pt)[0]))
+    return worst
+
+
 def _say(progress: bool, msg: str) -> None:
     if progress:
         print(msg, file=sys.stderr, flush=True)
@@ -99,8 +115,15 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
         try:
             rep2 = solve(prob2, solver, progress=progress, label="condition (min tr X + tr Y)")
             reports["condition"] = rep2
-            values = sp.values()
-            cond_info.update(status=rep2.status, beta=beta, gamma_slack=gamma_slack)
+            cond_values = sp.values()
+            worst = _max_eig(sp, cond_values)
+            if worst < 0:
+                values = cond_values
+                cond_info.update(status=rep2.status, beta=beta, gamma_slack=gamma_slack, max_eig=worst)
+            else:  # an inaccurate solve that violates the LMIs: not a solution
+                cond_info.update(status=f"{rep2.status} but an LMI is violated (max eig {worst:.2e}); "
+                                        "kept the gamma-optimal solution", beta=beta)
+                _say(progress, f"conditioning pass violates an LMI (max eig {worst:.2e}); keeping the gamma-optimal solution")
         except SolverFailed as exc:
             cond_info.update(status=f"failed ({exc}); kept the gamma-optimal solution", beta=beta)
             _say(progress, f"conditioning pass failed: {exc}; keeping the gamma-optimal solution")
