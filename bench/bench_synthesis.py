@@ -139,7 +139,9 @@ def _run(kind: str, *args, timeout: float | None = None) -> dict:
     except subprocess.TimeoutExpired:
         return {"case": kind, "args": list(args), "error": f"timed out after {timeout} s"}
     if out.returncode != 0:
-        return {"case": kind, "args": list(args), "error": out.stderr.strip().splitlines()[-1:]}
+        lines = out.stderr.strip().splitlines()
+        why = [ln.strip() for ln in lines if "FAIL" in ln or "Error" in ln] or lines[-1:]
+        return {"case": kind, "args": list(args), "error": why}
     res = json.loads(out.stdout.strip().splitlines()[-1])
     res["process_wall_s"] = time.perf_counter() - t
     return res
