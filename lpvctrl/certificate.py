@@ -4,7 +4,10 @@
    least four times finer than the synthesis grid (all rate vertices, lam at both ends); the
    returned P, Q, R are then re-checked with numpy (eigvalsh of Theta at every point).
 2. ``synthesis_lmi``: the eigenvalues of every synthesis LMI block at the returned solution, on
-   the synthesis points and on the finer grid (this also shows the multi-affine argument at work).
+   the synthesis points and on the finer grid (this also shows the multi-affine argument at work);
+   ``lkf_transfer``: the synthesis's own Lyapunov-Krasovskii matrices mapped back through Z
+   satisfy the analysis LMI for the recovered gains at the claimed gamma on the finer grid
+   (solver-free).
 3. ``frozen_spectrum``: the rightmost characteristic roots of every frozen modal closed loop
    over rho (grid) x lam (grid of [lam_min, lam_max]) x tau in [0, tau_bar].
 4. ``frozen_hinf``: the peak of the frozen delay transfer matrix over frequency (a lower bound
@@ -114,6 +117,38 @@ def _check_synthesis_lmi(plant, values, pts) -> Check:
                  {"max_eig": worst})
 
 
+def _check_lkf_transfer(plant, ctrl, values, pts, factorization: str) -> Check:
+    """The synthesis's own Lyapunov-Krasovskii matrices, mapped back (P = Z^-T P~ Z^-1, same for
+    Q, R), must satisfy the analysis LMI Theta < 0 for the recovered gains at the claimed gamma on
+    the fine grid (MATH §4.6 steps 3-4). Solver-free: numpy eigenvalues only."""
+    from .lmi.recover import factor_NM
+
+    X, Y = values["X"], values["Y"]
+    n = plant.n
+    _, MT = factor_NM(X, Y, factorization)
+    Z = np.block([[Y, np.eye(n)], [MT, np.zeros((n, n))]])
+    Zi = np.linalg.inv(Z)
+    back = lambda M: Zi.T @ M @ Zi  # noqa: E731
+    Pc = [back(P) for P in values["Pt"]]
+    Q, R = back(values["Qt"]), back(values["Rt"])
+    g = float(ctrl.gamma)
+    worst = -np.inf
+    for rho in pts:
+        P = Pc[0] + sum(r * Pj for r, Pj in zip(rho, Pc[1:]))
+        worst = max(worst, float(-np.linalg.eigvalsh(0.5 * (P + P.T))[0]))
+        for rd in plant.box.rate_vertices():
+            dP = sum(v * Pj for v, Pj in zip(rd, Pc[1:]))
+            for lam in dict.fromkeys(plant.lam_range):
+                cl = closed_loop(plant, ctrl.at(rho), rho, lam)
+                T = theta_blocks(cl, P, dP, Q, R, g, plant.delay.tau_bar, float(plant.delay.tau_dot(rd)))
+                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (T + T.T))[-1]))
+    # eigenvalues are relative to the scale of the matrices: report the margin relative to it
+    scale = max(np.abs(P).max() for P in Pc + [Q, R])
+    return Check("lkf_transfer", worst < 0, -worst / scale,
+                 f"synthesis LKF mapped back: max eig of Theta(P, Q, R, gamma claimed {g:.4f}) over {len(pts)} points "
+                 f"= {worst:.2e} (relative {worst / scale:.2e})", {"max_eig": worst, "scale": scale})
+
+
 def _frozen(plant, ctrl, rho_pts, n_lam: int, n_tau: int, gamma: float | None) -> tuple[Check, Check]:
     lams = np.linspace(*plant.lam_range, n_lam)
     taus = np.linspace(0.0, plant.delay.tau_bar, n_tau)
@@ -159,6 +194,7 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     if values is not None:
         sp = pts if synthesis_points is None else np.vstack([synthesis_points, pts])
         checks.append(_check_synthesis_lmi(plant, values, sp))
+        checks.append(_check_lkf_transfer(plant, ctrl, values, pts, ctrl.info.get("factorization", "svd")))
     gamma_ref = ctrl.gamma if ctrl.gamma is not None else g_cert
     with threadpool_limits(1):  # thousands of small eigenproblems: threads only contend
         checks.extend(_frozen(plant, ctrl, pts, n_lam, n_tau, gamma_ref))

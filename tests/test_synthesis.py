@@ -24,10 +24,25 @@ def test_certificate_passes_and_is_independent(request, fixture):
     cert = res.certificate
     assert cert.passed, cert.summary()
     names = {c.name for c in cert.checks}
-    assert names == {"analysis", "synthesis_lmi", "frozen_spectrum", "frozen_hinf"}
+    assert names == {"analysis", "synthesis_lmi", "lkf_transfer", "frozen_spectrum", "frozen_hinf"}
     assert cert.gamma_certified <= res.controller.gamma
     ana = next(c for c in cert.checks if c.name == "analysis")
     assert ana.data["points"] >= 5 ** res.controller.s  # at least 4x finer than the 2-point vertex grid
+
+
+def test_certificate_fails_an_understated_gamma(synth_vtol, vtol):
+    """A controller that claims half its gamma is caught by the analysis, the LKF transfer and the
+    frozen H-inf checks: the certificate can fail."""
+    import dataclasses
+
+    from lpvctrl.certificate import certify
+
+    res = synth_vtol
+    liar = dataclasses.replace(res.controller, gamma=0.5 * res.controller.gamma)
+    cert = certify(vtol, liar, values=res.values, synthesis_points=vtol.box.vertices())
+    failed = {c.name for c in cert.checks if not c.passed}
+    assert not cert.passed and {"analysis", "lkf_transfer", "frozen_hinf"} <= failed
+    assert "synthesis_lmi" not in failed  # the LMI values themselves are untouched
 
 
 @pytest.mark.parametrize("fixture", ["synth_unicycle", "synth_vtol"])
