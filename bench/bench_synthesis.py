@@ -94,8 +94,11 @@ def case_central(N: int, solver: str) -> dict:
     from lpvctrl.solvers import solve
 
     base = lpvctrl.load_plant("vtol")
-    fam = base.patterns if N == 4 else PatternFamily(np.stack(
-        [np.eye(N) - 0.5 * (np.roll(np.eye(N), 1, 0) + np.roll(np.eye(N), -1, 0))]) if N > 2 else np.eye(2)[None])
+    # N = 4: the paper's three 4-cycles; otherwise the ring (45) with sigma = 1 (for N = 2 the one
+    # edge, normalised: [[1, -1], [-1, 1]])
+    fam = base.patterns if N == 4 else PatternFamily(
+        np.array([[[1.0, -1.0], [-1.0, 1.0]]]) if N == 2 else
+        np.eye(N)[None] - 0.5 * (np.roll(np.eye(N), 1, 0) + np.roll(np.eye(N), -1, 0))[None])
     plants = []
     for P in fam.matrices:  # one centralised plant per topology: b-parts multiply P, lam fixed at 1
         parts = {}
