@@ -7,7 +7,7 @@ public as namespaces, the others are private unless their names are re-exported 
 
 from . import netsim, patterns, signals
 from .api import certify_controller, examples_table
-from .atomic import atomic_output, write_json_atomic
+from .atomic import atomic_output, save_figure, write_json_atomic
 from .cache import cache_key, cached_synthesis
 from .certificate import Certificate, Check, certify
 from .controller import CONTROLLER_FORMAT, GAIN_KEYS, Controller, load_controller
@@ -32,6 +32,6 @@ __all__ = [
     "SolverFailed", "SynthesisResult", "analyze", "analyze_controller", "atomic_output", "cache_key",
     "cached_synthesis", "certify", "certify_controller", "examples_table", "make_figures", "circulant", "closed_loop", "example_path", "load_controller", "load_plant",
     "load_run", "max_delay", "netsim", "normalized_laplacian", "open_loop_delay_system", "patterns",
-    "plant_from_dict", "published_controller", "ring_family", "run_to_file", "signals", "simulate", "synthesize",
+    "plant_from_dict", "published_controller", "ring_family", "run_to_file", "save_figure", "signals", "simulate", "synthesize",
     "write_json_atomic",
 ]

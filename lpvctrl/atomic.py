@@ -13,7 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_output", "write_json_atomic"]
+__all__ = ["atomic_output", "write_json_atomic", "save_figure"]
 
 
 @contextmanager
@@ -37,4 +37,16 @@ def write_json_atomic(obj, path: str | Path, indent: int = 1) -> Path:
     """json.dump ``obj`` to ``path`` atomically."""
     with atomic_output(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=indent))
+    return Path(path)
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Save a matplotlib figure atomically, then close it (also on error)."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=dpi)
+    finally:
+        plt.close(fig)
     return Path(path)

@@ -49,14 +49,9 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    from .atomic import atomic_output
+    from .atomic import save_figure
 
-    try:
-        with atomic_output(path) as tmp:
-            fig.savefig(tmp, dpi=110)
-    finally:
-        _plt().close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------- our synthesis

@@ -153,12 +153,7 @@ def plot(rep: dict, path: str | Path) -> Path:
     ax.set_title(f"{rep['robot']} x{rep['n_agents']}: physics vs network simulation")
     ax.legend()
     fig.tight_layout()
-    try:
-        with lpvctrl.atomic_output(path) as tmp:
-            fig.savefig(tmp, dpi=110)
-    finally:
-        plt.close(fig)
-    return path
+    return lpvctrl.save_figure(fig, path)
 
 
 def main(argv=None) -> int:

@@ -453,12 +453,7 @@ def plot(rep: dict, path: str | Path) -> Path:
     ax2.legend(fontsize=7)
     fig.suptitle(f"LPV fidelity: {rep['robot']}")
     fig.tight_layout()
-    try:
-        with lpvctrl.atomic_output(path) as tmp:
-            fig.savefig(tmp, dpi=110)
-    finally:
-        plt.close(fig)
-    return path
+    return lpvctrl.save_figure(fig, path)
 
 
 def main(argv=None) -> int:
