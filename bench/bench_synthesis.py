@@ -112,7 +112,7 @@ def case_central(N: int, solver: str) -> dict:
     layout = synthesis_layout(plants[0])
     x = cp.Variable(layout.size)
     t = time.perf_counter()
-    basis = layout.unpack(layout.basis())
+    basis = layout.basis_chunks()
     cons = []
     for pl in plants:
         for rho in pl.box.vertices():
@@ -157,6 +157,8 @@ def main() -> None:
     ap.add_argument("--skip-grid", action="store_true")
     ap.add_argument("--skip-central", action="store_true")
     ap.add_argument("--central-limit", type=float, default=600.0)
+    ap.add_argument("--only", nargs="+", choices=("vertex", "grid", "scaling", "central"), default=None,
+                    help="run only these parts and merge them into the existing results file")
     ap.add_argument("--out", default=str(OUT))
     a = ap.parse_args()
     if a.case:
@@ -167,8 +169,42 @@ def main() -> None:
         return
     from lpvctrl.solvers import DEFAULT_SOLVER, available_solvers
 
-    results: dict = {"machine": f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d %H:%M")}
+    out = Path(a.out)
+    parts = set(a.only or ("vertex", "grid", "scaling", "central"))
+    if a.skip_grid:
+        parts.discard("grid")
+    if a.skip_central:
+        parts.discard("central")
+    results: dict = json.loads(out.read_text()) if a.only and out.is_file() else {}
+    results.update({"machine": f"{os.cpu_count()} cores", "date": time.strftime("%Y-%m-%d %H:%M")})
     solvers = [DEFAULT_SOLVER] if a.quick else [s for s in ("SDPA", "CLARABEL", "SCS") if s in available_solvers()]
+    if "vertex" in parts:
+        _vertex(results, solvers)
+    if "grid" in parts:
+        r = _run("grid", "vtol", DEFAULT_SOLVER, timeout=1800)
+        results["grid_vtol_50"] = r
+        print("VTOL 50-point grid:", {k: r.get(k) for k in ("wall_s", "times", "peak_mb", "gamma_star", "gamma_certified", "certificate", "error")}, flush=True)
+    if "scaling" in parts:
+        results["scaling"] = []
+        for N in ((4, 100, 1000) if a.quick else (4, 100, 1000, 10000)):
+            r = _run("scaling", N, timeout=3600)
+            results["scaling"].append(r)
+            print("N =", N, {k: r.get(k) for k in ("eig_s", "family_s", "synthesis_s", "lam_range", "peak_mb", "error")}, flush=True)
+    if "central" in parts:
+        results["central"] = []
+        for N in range(2, 4 if a.quick else 12):
+            r = _run("central", N, DEFAULT_SOLVER, timeout=a.central_limit)
+            results["central"].append(r)
+            print("central N =", N, {k: r.get(k) for k in ("variables", "build_s", "solve_s", "gamma", "status", "peak_mb", "error")}, flush=True)
+            if "error" in r or r.get("solve_s", 0) > a.central_limit:
+                break
+    import lpvctrl
+
+    lpvctrl.write_json_atomic(results, out)
+    print(f"wrote {out}")
+
+
+def _vertex(results: dict, solvers: list[str]) -> None:
     results["vertex"] = []
     print(f"{'plant':9s} {'solver':9s} {'wall s':>7s} {'peak MB':>8s} {'gamma*':>8s} {'claimed':>8s} {'certified':>9s} {'cert':>5s} {'max gain':>9s}")
     for plant in ("unicycle", "vtol"):
@@ -180,29 +216,6 @@ def main() -> None:
                 continue
             print(f"{plant:9s} {s:9s} {r['wall_s']:7.1f} {r['peak_mb']:8.0f} {r['gamma_star']:8.4f} {r['gamma_claimed']:8.4f} "
                   f"{r['gamma_certified']:9.4f} {str(r['certificate']):>5s} {r['max_gain']:9.1f}", flush=True)
-    if not a.skip_grid:
-        r = _run("grid", "vtol", DEFAULT_SOLVER, timeout=1800)
-        results["grid_vtol_50"] = r
-        print("VTOL 50-point grid:", {k: r.get(k) for k in ("wall_s", "peak_mb", "gamma_star", "gamma_certified", "certificate", "error")}, flush=True)
-    results["scaling"] = []
-    for N in ((4, 100, 1000) if a.quick else (4, 100, 1000, 10000)):
-        r = _run("scaling", N, timeout=3600)
-        results["scaling"].append(r)
-        print("N =", N, {k: r.get(k) for k in ("eig_s", "family_s", "synthesis_s", "lam_range", "peak_mb", "error")}, flush=True)
-    if not a.skip_central:
-        results["central"] = []
-        for N in range(2, 4 if a.quick else 12):
-            r = _run("central", N, DEFAULT_SOLVER, timeout=a.central_limit)
-            results["central"].append(r)
-            print("central N =", N, {k: r.get(k) for k in ("variables", "build_s", "solve_s", "gamma", "status", "peak_mb", "error")}, flush=True)
-            if "error" in r or r.get("solve_s", 0) > a.central_limit:
-                break
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(results, indent=1))
-    os.replace(tmp, out)
-    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

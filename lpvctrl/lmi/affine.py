@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
+from scipy import sparse
 
 __all__ = ["VarLayout", "tr", "bblock", "lmi_coefficients", "lmi_constraint"]
 
@@ -87,19 +88,34 @@ class VarLayout:
         """The batch [0; e_1; ...; e_size]: (size + 1, size)."""
         return np.vstack([np.zeros(self.size), np.eye(self.size)])
 
-
-def lmi_coefficients(fun, layout: VarLayout, basis_values: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients of an affine symmetric matrix function: returns (f0 (m, m), F (size, m, m))."""
-    vals = layout.unpack(layout.basis()) if basis_values is None else basis_values
-    M = fun(vals)
-    M = 0.5 * (M + tr(M))
-    f0 = M[0]
-    return f0, M[1:] - f0[None]
+    def basis_chunks(self, rows: int = 64) -> list[dict]:
+        """The basis batch unpacked in chunks of ``rows`` points (bounded memory per evaluation)."""
+        B = self.basis()
+        return [self.unpack(B[i : i + rows]) for i in range(0, B.shape[0], rows)]
 
 
-def lmi_constraint(x: cp.Variable, f0: np.ndarray, F: np.ndarray, margin: float = 0.0) -> cp.Constraint:
-    """The cvxpy constraint ``f0 + sum_k x_k F_k  <=  -margin I`` (negative semidefinite)."""
+def lmi_coefficients(fun, layout: VarLayout, chunks: list[dict] | None = None) -> tuple[np.ndarray, sparse.csr_matrix]:
+    """Coefficients of an affine symmetric matrix function of the variables.
+
+    Returns f0 (m, m) and F, a sparse (size, m * m) matrix whose row k is vec(F_k): the function
+    is evaluated on the basis batch chunk by chunk (``layout.basis_chunks()``, reusable across
+    LMIs), and entries that do not depend on x_k come out exactly zero and are not stored.
+    """
+    chunks = layout.basis_chunks() if chunks is None else chunks
+    f0, rows = None, []
+    for vals in chunks:
+        M = fun(vals)
+        M = 0.5 * (M + tr(M))
+        if f0 is None:
+            f0 = M[0].copy()
+            M = M[1:]
+        rows.append(sparse.csr_matrix((M - f0[None]).reshape(M.shape[0], -1)))
+    return f0, sparse.vstack(rows, format="csr")
+
+
+def lmi_constraint(x: cp.Variable, f0: np.ndarray, F: sparse.csr_matrix, margin: float = 0.0) -> cp.Constraint:
+    """The cvxpy constraint ``f0 + sum_k x_k F_k  <=  -margin I`` (negative semidefinite);
+    F as returned by :func:`lmi_coefficients`."""
     m = f0.shape[0]
-    Fm = F.reshape(F.shape[0], m * m).T  # (m*m, size), column-major reshape below matches symmetric F
-    expr = cp.reshape(Fm @ x + (f0 + margin * np.eye(m)).reshape(m * m), (m, m), order="C")
+    expr = cp.reshape(F.T @ x + (f0 + margin * np.eye(m)).reshape(m * m), (m, m), order="C")
     return expr << 0

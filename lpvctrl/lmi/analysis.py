@@ -90,7 +90,7 @@ def analyze(
     nP = (s + 1) if affine_P else 1
     layout = VarLayout([(f"P[{j}]", (d, d), True) for j in range(nP)]
                        + [("Q", (d, d), True), ("R", (d, d), True), ("gamma", (), False)])
-    basis = layout.unpack(layout.basis())
+    basis = layout.basis_chunks()
     x = cp.Variable(layout.size, name="x")
     p_floor = eps if perf else 1.0
     cons = []

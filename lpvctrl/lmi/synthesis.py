@@ -58,7 +58,7 @@ class SynthesisProblem:
     def linear(self, fun) -> cp.Expression:
         """A scalar affine function of the variables (numpy, batched) as a cvxpy expression."""
         f0, F = lmi_coefficients(lambda v: np.asarray(fun(v)).reshape(-1, 1, 1), self.layout)
-        return F[:, 0, 0] @ self.x + f0[0, 0]
+        return F[:, 0].toarray().ravel() @ self.x + f0[0, 0]
 
     def constraint(self, fun, margin: float = 0.0) -> cp.Constraint:
         """fun(v) <= -margin I for a symmetric affine matrix function of the variables."""
@@ -147,7 +147,7 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     pts = synthesis_points(plant, mode, grid) if points is None else np.atleast_2d(points)
     layout = synthesis_layout(plant)
     x = cp.Variable(layout.size, name="x")
-    basis = layout.unpack(layout.basis())
+    basis = layout.basis_chunks()
     lams = tuple(dict.fromkeys(plant.lam_range))
     rv = plant.box.rate_vertices()
     cons = []
