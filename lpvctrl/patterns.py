@@ -77,12 +77,12 @@ def common_diagonalizer(matrices: np.ndarray, rng: np.random.Generator | int | N
     """
     mats = np.asarray(matrices, dtype=float)
     rng = np.random.default_rng(rng)
+    scale = max(1.0, max(np.linalg.norm(P, 2) for P in mats))
     last = np.inf
     for _ in range(5):
         c = rng.standard_normal(mats.shape[0])
         _, U = np.linalg.eigh(np.tensordot(c, mats, axes=1))
         off = max(_offdiag_norm(U.T @ (P @ U)) for P in mats)
-        scale = max(1.0, max(np.linalg.norm(P, 2) for P in mats))
         if off <= 1e-8 * scale:
             return U
         last = off
@@ -92,8 +92,9 @@ def common_diagonalizer(matrices: np.ndarray, rng: np.random.Generator | int | N
 
 
 def _offdiag_norm(M: np.ndarray) -> float:
-    d = np.diag(M)
-    return float(np.sqrt(max(np.sum(M * M) - np.sum(d * d), 0.0)))
+    """Frobenius norm of the off-diagonal part; M is a temporary and is overwritten."""
+    np.fill_diagonal(M, 0.0)
+    return float(np.linalg.norm(M))
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from lpvctrl import PatternFamily, circulant, normalized_laplacian, ring_family
@@ -51,6 +51,7 @@ def random_family(rng, N, m):
 
 
 @given(seed=st.integers(0, 10_000), N=st.integers(2, 9), m=st.integers(1, 4), p=st.integers(1, 4), q=st.integers(1, 3))
+@example(seed=4, N=6, m=4, p=1, q=1)  # once broke an off-diagonal norm computed by cancellation
 @settings(max_examples=40, deadline=None)
 def test_network_matrices_block_diagonal_under_U(seed, N, m, p, q):
     """(U (x) I)^T (I (x) Ma + P (x) Mb) (U (x) I) = blockdiag(Ma + lam_i Mb) for every member."""
