@@ -94,22 +94,24 @@ def _to_lpv(Az: np.ndarray, Bz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return Tm @ Az @ np.linalg.inv(Tm), Tm @ Bz
 
 
+def central_jacobian(f, x0: np.ndarray, eps: float) -> np.ndarray:
+    """d f / d x at x0 by central differences: f (n,) -> (m,), returns (m, n)."""
+    cols = []
+    for k in range(x0.size):
+        d = np.zeros_like(x0, dtype=float)
+        d[k] = eps
+        cols.append((f(x0 + d) - f(x0 - d)) / (2 * eps))
+    return np.stack(cols, axis=1)
+
+
 def vtol_linearise(plant, rho: float, eps: float = 1e-6, mode: str = "physics",
                    rig: _VtolRig | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Continuous-time (A, B) in LPV units by central differences of MuJoCo's qacc, at trim(rho)."""
     rig = rig or _VtolRig(plant, mode)
     z0 = np.array([float(rho_to_airspeed(rho)), 0.0, 0.0, 0.0])
     u0 = np.zeros(2)
-    Az = np.zeros((4, 4))
-    Bz = np.zeros((4, 2))
-    for k in range(4):
-        dz = np.zeros(4)
-        dz[k] = eps
-        Az[:, k] = (rig.zdot(z0 + dz, u0, rho) - rig.zdot(z0 - dz, u0, rho)) / (2 * eps)
-    for k in range(2):
-        du = np.zeros(2)
-        du[k] = eps
-        Bz[:, k] = (rig.zdot(z0, u0 + du, rho) - rig.zdot(z0, u0 - du, rho)) / (2 * eps)
+    Az = central_jacobian(lambda z: rig.zdot(z, u0, rho), z0, eps)
+    Bz = central_jacobian(lambda u: rig.zdot(z0, u, rho), u0, eps)
     return _to_lpv(Az, Bz)
 
 
@@ -292,13 +294,8 @@ def unicycle_linearise(plant, rho1: float, phi: float = 0.3, eps: float = 1e-2,
     rig = rig or _UnicycleRig()
     x0 = np.zeros(2)
     u0 = np.array([v0, rho1])
-    A = np.zeros((2, 2))
-    B = np.zeros((2, 2))
-    for k in range(2):
-        e = np.zeros(2)
-        e[k] = eps
-        A[:, k] = (rig.xidot(x0 + e, u0, phi) - rig.xidot(x0 - e, u0, phi)) / (2 * eps)
-        B[:, k] = (rig.xidot(x0, u0 + e, phi) - rig.xidot(x0, u0 - e, phi)) / (2 * eps)
+    A = central_jacobian(lambda x: rig.xidot(x, u0, phi), x0, eps)
+    B = central_jacobian(lambda u: rig.xidot(x0, u, phi), u0, eps)
     return A, B
 
 
