@@ -83,55 +83,21 @@ def case_scaling(N: int) -> dict:
 
 def case_central(N: int, solver: str) -> dict:
     """Centralised H-inf synthesis on the N-agent VTOL network: no modal decomposition."""
-    import cvxpy as cp
     import numpy as np
 
     import lpvctrl
-    from lpvctrl.lmi.affine import lmi_coefficients, lmi_constraint
-    from lpvctrl.lmi.synthesis import _affine, lmi_matrix, synthesis_layout
-    from lpvctrl.patterns import PatternFamily
-    from lpvctrl.plant import Plant
-    from lpvctrl.solvers import solve
+    from lpvctrl.central import centralised_gamma
 
     base = lpvctrl.load_plant("vtol")
     # N = 4: the paper's three 4-cycles; otherwise the ring (45) with sigma = 1 (for N = 2 the one
     # edge, normalised: [[1, -1], [-1, 1]])
-    fam = base.patterns if N == 4 else PatternFamily(
+    pats = base.patterns.matrices if N == 4 else (
         np.array([[[1.0, -1.0], [-1.0, 1.0]]]) if N == 2 else
         np.eye(N)[None] - 0.5 * (np.roll(np.eye(N), 1, 0) + np.roll(np.eye(N), -1, 0))[None])
-    plants = []
-    for P in fam.matrices:  # one centralised plant per topology: b-parts multiply P, lam fixed at 1
-        parts = {}
-        for k, c in base.parts.items():
-            part = k.split("_")[1][0]
-            M = P if part == "b" else np.eye(N)
-            parts[k] = np.stack([np.kron(M, ci) for ci in c])
-        dims = {k: v * N for k, v in base.dims.items()}
-        plants.append(Plant(f"vtol-central-{N}", dims, base.box, base.delay, PatternFamily(np.ones((1, 1, 1))),
-                            parts, lam_range=(1.0, 1.0)))
-    layout = synthesis_layout(plants[0])
-    x = cp.Variable(layout.size)
     t = time.perf_counter()
-    basis = layout.basis_chunks()
-    cons = []
-    for pl in plants:
-        for rho in pl.box.vertices():
-            for rd in pl.box.rate_vertices():
-                f0, F = lmi_coefficients(lambda v: lmi_matrix(pl, v, rho, rd, 1.0), layout, basis)
-                cons.append(lmi_constraint(x, f0, F, 1e-6))
-    for rho in base.box.vertices():
-        f0, F = lmi_coefficients(lambda v: -_affine(v["Pt"], rho), layout, basis)
-        cons.append(lmi_constraint(x, f0, F, 1e-6))
-    for name in ("Qt", "Rt"):
-        f0, F = lmi_coefficients(lambda v: -v[name], layout, basis)
-        cons.append(lmi_constraint(x, f0, F, 1e-6))
-    gamma = x[layout.size - 1]
-    prob = cp.Problem(cp.Minimize(gamma), cons + [gamma >= 0])
-    t_build = time.perf_counter() - t
-    rep = solve(prob, solver)
-    return {"N": N, "topologies": len(plants), "variables": layout.size, "build_s": t_build,
-            "solve_s": rep.solve_time + rep.compile_time, "gamma": float(gamma.value), "status": rep.status,
-            "peak_mb": _peak_mb()}
+    gamma, rep, nvar = centralised_gamma(base, pats, solver=solver)
+    return {"N": N, "topologies": len(pats), "variables": nvar, "build_s": time.perf_counter() - t - rep.solve_time,
+            "solve_s": rep.solve_time, "gamma": gamma, "status": rep.status, "peak_mb": _peak_mb()}
 
 
 def _run(kind: str, *args, timeout: float | None = None) -> dict:

@@ -129,3 +129,28 @@ def test_grid_mode_vtol_agrees_with_vertex(synth_vtol, vtol):
     res = synthesize(vtol, mode="grid", grid=50)
     assert res.gamma_star == pytest.approx(synth_vtol.gamma_star, rel=0.01)
     assert res.certificate.passed
+
+
+def test_decomposition_against_the_centralised_problem(vtol, synth_vtol):
+    """Theorem 2.1 checked against a second computation. For N = 2 (P = [[1, -1], [-1, 1]],
+    eigenvalues exactly {0, 2}) the centralised problem on the whole network lies between the
+    single-mode problems and the distributed one:
+        max(gamma_mode(0), gamma_mode(2)) <= gamma_central <= gamma_distributed,
+    because the distributed solution is a centralised one (I (x) variables), and every principal
+    modal block of a feasible centralised LMI is a feasible modal LMI (U-congruence)."""
+    import dataclasses
+
+    from lpvctrl.central import centralised_gamma
+    from lpvctrl.lmi.synthesis import build_synthesis
+    from lpvctrl.solvers import solve
+
+    g_central, _, _ = centralised_gamma(vtol, np.array([[[1.0, -1.0], [-1.0, 1.0]]]))
+    g_modes = []
+    for lam in (0.0, 2.0):
+        sp = build_synthesis(dataclasses.replace(vtol, lam_range=(lam, lam),
+                                                 patterns=lpvctrl.PatternFamily(np.full((1, 1, 1), lam))))
+        solve(sp.problem)
+        g_modes.append(sp.values()["gamma"])
+    tol = 1e-4  # relative accuracy of the interior-point solves
+    assert max(g_modes) <= g_central * (1 + tol)
+    assert g_central <= synth_vtol.gamma_star * (1 + tol)
