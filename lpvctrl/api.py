@@ -39,9 +39,9 @@ def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SO
     if plant is None:
         plant = ctrl.info.get("plant_source", ctrl.plant_name)
     p = load_plant(plant) if isinstance(plant, (str, Path)) else plant
-    mode = ctrl.info.get("mode", "vertex")
-    grid = ctrl.info.get("grid")
-    k = 2 if mode == "vertex" else (grid if grid is not None else int(-(-50 ** (1.0 / p.s) // 1)))
+    from .lmi.synthesis import points_per_axis
+
+    k = points_per_axis(p, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
     return certify(p, ctrl, synthesis_points_per_axis=k, solver=solver)
 
 

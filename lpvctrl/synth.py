@@ -11,8 +11,8 @@ import numpy as np
 
 from .certificate import Certificate, certify
 from .controller import Controller
-from .lmi.recover import factor_NM, recover_controller
-from .lmi.synthesis import SynthesisProblem, build_synthesis
+from .lmi.recover import recover_controller
+from .lmi.synthesis import SynthesisProblem, build_synthesis, points_per_axis
 from .plant import Plant
 from .solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, SolveReport, SolverFailed, solve
 
@@ -129,7 +129,6 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
             _say(progress, f"conditioning pass failed: {exc}; keeping the gamma-optimal solution")
         times["solve_condition"] = time.perf_counter() - t
     X, Y = values["X"], values["Y"]
-    N, MT = factor_NM(X, Y, factorization)
     cond_info["cond_I_minus_XY"] = float(np.linalg.cond(np.eye(plant.n) - X @ Y))
     gamma_claim = float(values["gamma"])
     info = {
@@ -144,7 +143,7 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     cert = None
     if certify_result:
         t = time.perf_counter()
-        k = 2 if mode == "vertex" else (grid if grid is not None else int(np.ceil(50 ** (1.0 / plant.s))))
+        k = points_per_axis(plant, mode, grid)
         _say(progress, "certificate: analysis LMI on a 4x finer grid, LMI eigenvalues, frozen spectra ...")
         cert = certify(plant, ctrl, synthesis_points_per_axis=k, values=values, synthesis_points=sp.points,
                        solver=certify_solver)

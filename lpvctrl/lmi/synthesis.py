@@ -17,17 +17,23 @@ import numpy as np
 from ..plant import AssumptionError, Plant
 from .affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
-__all__ = ["SynthesisProblem", "build_synthesis", "synthesis_points", "synthesis_layout", "lmi_matrix", "lmi_blocks_numeric"]
+__all__ = ["SynthesisProblem", "build_synthesis", "points_per_axis", "synthesis_points", "synthesis_layout", "lmi_matrix", "lmi_blocks_numeric"]
+
+
+def points_per_axis(plant: Plant, mode: str, grid: int | None) -> int:
+    """Scheduling points per parameter axis: 2 in vertex mode; in grid mode ``grid``, by default
+    the paper's 50 points overall (ceil(50^(1/s)) per axis)."""
+    if mode == "vertex":
+        return 2
+    if mode == "grid":
+        return grid if grid is not None else int(np.ceil(50 ** (1.0 / plant.s)))
+    raise ValueError(f"mode: expected 'vertex' or 'grid', got {mode!r}")
 
 
 def synthesis_points(plant: Plant, mode: str, grid: int | None) -> np.ndarray:
     """Scheduling points the LMIs are imposed on: (K, s). vertex mode: the 2^s corners."""
-    if mode == "vertex":
-        return plant.box.vertices()
-    if mode == "grid":
-        k = grid if grid is not None else int(np.ceil(50 ** (1.0 / plant.s)))
-        return plant.box.grid(k)
-    raise ValueError(f"mode: expected 'vertex' or 'grid', got {mode!r}")
+    k = points_per_axis(plant, mode, grid)
+    return plant.box.vertices() if mode == "vertex" else plant.box.grid(k)
 
 
 def check_vertex_exactness(plant: Plant) -> None:
