@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -28,8 +29,7 @@ def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: in
     res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_solver=certify_solver, condition=condition,
                      progress=progress)
     info = dict(res.controller.info, plant_source=str(plant))
-    res.controller = Controller(res.controller.plant_name, res.controller.params, res.controller.lower,
-                                res.controller.upper, res.controller.gains, res.controller.gamma, info)
+    res.controller = dataclasses.replace(res.controller, info=info)
     res.controller.save(out)
     return res
 

@@ -6,6 +6,7 @@ options) or a corrupt file is re-synthesised, and only certified controllers are
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import sys
@@ -78,6 +79,6 @@ def cached_synthesis(plant: str, cache_dir: str | Path, *, progress: bool = Fals
     res = synthesize(load_plant(plant), progress=progress, **options)
     ctrl = res.controller
     info = dict(ctrl.info, cache_key=key, plant_source=plant, history=[list(map(float, h)) for h in res.history])
-    ctrl = Controller(ctrl.plant_name, ctrl.params, ctrl.lower, ctrl.upper, ctrl.gains, ctrl.gamma, info)
+    ctrl = dataclasses.replace(ctrl, info=info)
     ctrl.save(path)
     return ctrl, [tuple(h) for h in res.history], False

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass, field
@@ -150,7 +151,7 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
         times["certify"] = time.perf_counter() - t
     times["total"] = sum(times.values())
     info = dict(info, times=times, certificate=cert.to_dict() if cert else None)
-    ctrl = Controller(ctrl.plant_name, ctrl.params, ctrl.lower, ctrl.upper, ctrl.gains, ctrl.gamma, info)
+    ctrl = dataclasses.replace(ctrl, info=info)
     result = SynthesisResult(ctrl, gamma_star, rep.history, reports, times, cert, values, cond_info)
     if cert is not None and not cert.passed:
         raise CertificationError("the synthesised controller failed its certificate:\n" + cert.summary(), result)

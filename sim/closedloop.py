@@ -456,8 +456,7 @@ def main(argv=None) -> int:
     if summ["scheduling_monitor"]:
         print("scheduling monitor:", summ["scheduling_monitor"])
     if args.out:
-        from .fidelity import write_json_atomic
-        write_json_atomic(summ, args.out)
+        lpvctrl.write_json_atomic(summ, args.out)
         print(f"wrote {args.out}")
     return 0
 

@@ -157,8 +157,6 @@ def plot(rep: dict, path: str | Path) -> Path:
 
 
 def main(argv=None) -> int:
-    from .fidelity import write_json_atomic
-
     ap = argparse.ArgumentParser(prog="python -m sim.compare", description=__doc__.splitlines()[0])
     ap.add_argument("robot", choices=["unicycle", "vtol"])
     ap.add_argument("--controller", default=None, help="controller JSON (default: published gains)")
@@ -173,7 +171,7 @@ def main(argv=None) -> int:
           f"{rep['network_final']:.4g}; max |difference| {rep['max_abs_difference']:.3g} "
           f"({rep['max_difference_relative_to_peak']:.2%} of the peak)")
     if args.out:
-        write_json_atomic(rep, args.out)
+        lpvctrl.write_json_atomic(rep, args.out)
     png = plot(rep, args.plot or Path("renders") / f"compare_{args.robot}.png")
     print(f"wrote {png}" + (f" and {args.out}" if args.out else ""))
     return 0

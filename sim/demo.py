@@ -81,7 +81,7 @@ def main(argv=None) -> int:
             else:
                 traj = vtol_gust(ctrl, n, secs * scale)
                 summ = consensus_summary(traj, traj.events["gust_window"][0])
-            fidelity.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
+            lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
             print(f"  {robot} x{n}: consensus error {summ['initial']:.3g} -> peak "
                   f"{summ['peak_after_disturbance']:.3g} at {summ['t_peak']:.2f} s -> "
                   f"{summ['final']:.3g} at {summ['seconds']:.0f} s (real time x{summ['realtime_factor']:.1f})")
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
     for k, v in st.times.items():
         print(f"  {k:<10} {v:7.1f} s")
     print(f"  {'total':<10} {total:7.1f} s")
-    fidelity.write_json_atomic({"stages_s": st.times, "total_s": total, "quick": args.quick},
+    lpvctrl.write_json_atomic({"stages_s": st.times, "total_s": total, "quick": args.quick},
                                out / "demo_times.json")
     return 0
 

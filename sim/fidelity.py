@@ -36,7 +36,7 @@ from .vtol import S_DIAG, VtolInterface, rho_to_airspeed
 
 __all__ = [
     "vtol_linearise", "vtol_linearise_transition", "unicycle_linearise", "unicycle_exactness",
-    "vtol_trajectory_errors", "unicycle_trajectory_errors", "report", "write_json_atomic", "main",
+    "vtol_trajectory_errors", "unicycle_trajectory_errors", "report", "main",
 ]
 
 T_MAP = np.diag([1.0, -1.0, 1.0, 1.0])  # (xdot, zdot, thetadot, theta) -> (u, w, q, theta)
@@ -408,7 +408,6 @@ def report(robot: str, quick: bool = False) -> dict:
             "mujoco": mujoco.__version__}
 
 
-write_json_atomic = lpvctrl.write_json_atomic
 
 
 def plot(rep: dict, path: str | Path) -> Path:
@@ -461,7 +460,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="coarse grid, short horizon")
     args = ap.parse_args(argv)
     rep = report(args.robot, quick=args.quick)
-    out = write_json_atomic(rep, args.out)
+    out = lpvctrl.write_json_atomic(rep, args.out)
     png = plot(rep, args.plot or Path("renders") / f"fidelity_{args.robot}.png")
     s = rep["summary"]
     print(f"{args.robot}: " + ", ".join(f"{k} = {v:.3g}" if isinstance(v, float) else f"{k} = {v}"

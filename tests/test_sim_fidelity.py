@@ -10,21 +10,10 @@ import mujoco
 import numpy as np
 import pytest
 
-import lpvctrl
 from sim import fidelity
 from sim.scenes import build_scene
 from sim.unicycle import UnicycleInterface, orbit_slots
 from sim.vtol import S_DIAG, VtolInterface, airspeed_to_rho, rho_to_airspeed
-
-
-@pytest.fixture(scope="module")
-def vtol_plant():
-    return lpvctrl.load_plant("vtol")
-
-
-@pytest.fixture(scope="module")
-def uni_plant():
-    return lpvctrl.load_plant("unicycle")
 
 
 def test_airspeed_schedule_round_trip():
@@ -35,29 +24,29 @@ def test_airspeed_schedule_round_trip():
 
 
 @pytest.mark.parametrize("rho", [0.0, 0.6825, 1.0])
-def test_vtol_linearisation_equals_lpv(vtol_plant, rho):
+def test_vtol_linearisation_equals_lpv(vtol, rho):
     """Central differences of MuJoCo's dynamics, after S, equal A(rho), B(rho): the force split
     of §7.2 reproduces every entry, including the kinematic U0 theta and the -g' theta terms."""
-    A, B = fidelity.vtol_linearise(vtol_plant, rho)
-    np.testing.assert_allclose(A, vtol_plant.part("A_a1", [rho]), rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(B, vtol_plant.part("B_a2", [rho]), rtol=1e-6, atol=1e-7)
+    A, B = fidelity.vtol_linearise(vtol, rho)
+    np.testing.assert_allclose(A, vtol.part("A_a1", [rho]), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(B, vtol.part("B_a2", [rho]), rtol=1e-6, atol=1e-7)
 
 
-def test_vtol_transition_linearisation(vtol_plant):
+def test_vtol_transition_linearisation(vtol):
     """One RK4 step with forces in mjcb_control, logm / h: A, B to O(h^4) (well under 1e-3)."""
-    A, B = fidelity.vtol_linearise_transition(vtol_plant, 0.4)
-    assert fidelity._rel(A, vtol_plant.part("A_a1", [0.4])) < 1e-5
-    assert fidelity._rel(B, vtol_plant.part("B_a2", [0.4])) < 1e-5
+    A, B = fidelity.vtol_linearise_transition(vtol, 0.4)
+    assert fidelity._rel(A, vtol.part("A_a1", [0.4])) < 1e-5
+    assert fidelity._rel(B, vtol.part("B_a2", [0.4])) < 1e-5
     assert mujoco.get_mjcb_control() is None  # the callback is removed afterwards
 
 
-def test_vtol_emulation_mode_linearisation(vtol_plant):
-    A, B = fidelity.vtol_linearise(vtol_plant, 0.2, mode="emulation")
-    np.testing.assert_allclose(A, vtol_plant.part("A_a1", [0.2]), rtol=1e-6, atol=1e-7)
-    np.testing.assert_allclose(B, vtol_plant.part("B_a2", [0.2]), rtol=1e-6, atol=1e-7)
+def test_vtol_emulation_mode_linearisation(vtol):
+    A, B = fidelity.vtol_linearise(vtol, 0.2, mode="emulation")
+    np.testing.assert_allclose(A, vtol.part("A_a1", [0.2]), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(B, vtol.part("B_a2", [0.2]), rtol=1e-6, atol=1e-7)
 
 
-def test_vtol_linearisation_detects_missing_thrust_tilt(vtol_plant, monkeypatch):
+def test_vtol_linearisation_detects_missing_thrust_tilt(vtol, monkeypatch):
     """The check can fail: without the thrust tilting with the body, a14 loses -g'."""
     orig = VtolInterface.forces
 
@@ -68,16 +57,16 @@ def test_vtol_linearisation_detects_missing_thrust_tilt(vtol_plant, monkeypatch)
         return f
 
     monkeypatch.setattr(VtolInterface, "forces", no_tilt)
-    A, _ = fidelity.vtol_linearise(vtol_plant, 0.6825)
-    ref = vtol_plant.part("A_a1", [0.6825])
+    A, _ = fidelity.vtol_linearise(vtol, 0.6825)
+    ref = vtol.part("A_a1", [0.6825])
     g_deg = 9.80665 * 3.28084 / 57.2958  # g' = 0.5615 (ft/s^2 per degree)
     assert A[0, 3] - ref[0, 3] == pytest.approx(g_deg, rel=1e-4)
 
 
-def test_vtol_trim_is_equilibrium_and_state_map(vtol_plant):
+def test_vtol_trim_is_equilibrium_and_state_map(vtol):
     scene = build_scene("vtol", 3)
     data = mujoco.MjData(scene.model)
-    iface = VtolInterface(scene.model, vtol_plant, 3)
+    iface = VtolInterface(scene.model, vtol, 3)
     U0 = rho_to_airspeed(0.5)
     iface.set_trim(data, U0)
     mujoco.mj_forward(scene.model, data)
@@ -94,32 +83,32 @@ def test_vtol_trim_is_equilibrium_and_state_map(vtol_plant):
     assert x[2, 3] == pytest.approx(1.0)
 
 
-def test_vtol_w4_rejected(vtol_plant):
+def test_vtol_w4_rejected(vtol):
     scene = build_scene("vtol", 2)
     data = mujoco.MjData(scene.model)
-    iface = VtolInterface(scene.model, vtol_plant, 2)
+    iface = VtolInterface(scene.model, vtol, 2)
     w = np.zeros((2, 5))
     w[0, 3] = 1.0
     with pytest.raises(ValueError, match="w4"):
         iface.forces(data, 0.5, 40.0, np.zeros((2, 2)), w=w)
 
 
-def test_vtol_small_input_trajectory_matches(vtol_plant):
-    rows = fidelity.vtol_trajectory_errors(vtol_plant, [1e-3, 1.0], seconds=0.5)
+def test_vtol_small_input_trajectory_matches(vtol):
+    rows = fidelity.vtol_trajectory_errors(vtol, [1e-3, 1.0], seconds=0.5)
     assert rows[0]["rel_error"] < 1e-4          # linear regime: integration error only
     assert rows[1]["rel_error"] > 10 * rows[0]["rel_error"]  # nonlinearity grows with amplitude
 
 
 @pytest.mark.parametrize("rho1", [-5.0, -1.3, 0.0, 2.0, 5.0])
-def test_unicycle_hand_point_linearisation_exact(uni_plant, rho1):
-    A, B = fidelity.unicycle_linearise(uni_plant, rho1)
-    np.testing.assert_allclose(A, uni_plant.part("A_a1", [rho1, 0.0]), atol=1e-9)
-    np.testing.assert_allclose(B, uni_plant.part("B_a2", [rho1, 0.0]), atol=1e-9)
+def test_unicycle_hand_point_linearisation_exact(unicycle, rho1):
+    A, B = fidelity.unicycle_linearise(unicycle, rho1)
+    np.testing.assert_allclose(A, unicycle.part("A_a1", [rho1, 0.0]), atol=1e-9)
+    np.testing.assert_allclose(B, unicycle.part("B_a2", [rho1, 0.0]), atol=1e-9)
 
 
-def test_unicycle_model_exact_away_from_operating_point(uni_plant):
+def test_unicycle_model_exact_away_from_operating_point(unicycle):
     """x' = A(omega) x + B u holds for any state and input (no linearisation)."""
-    assert fidelity.unicycle_exactness(uni_plant, n_samples=15, rng=3) < 1e-9
+    assert fidelity.unicycle_exactness(unicycle, n_samples=15, rng=3) < 1e-9
 
 
 def test_unicycle_state_map_and_feedforward():
@@ -138,7 +127,7 @@ def test_unicycle_state_map_and_feedforward():
     np.testing.assert_allclose(uff, [[1.0, 0.0]] * 4, atol=1e-12)  # v = r Omega, omega = 0 at the slot
 
 
-def test_unicycle_exogenous_mode_follows_lpv(uni_plant):
+def test_unicycle_exogenous_mode_follows_lpv(unicycle):
     """Mode (b): with phi' = rho1(t) exogenous, x obeys the LPV model up to the servo lag."""
     scene = build_scene("unicycle", 1)
     m = scene.model
@@ -153,8 +142,8 @@ def test_unicycle_exogenous_mode_follows_lpv(uni_plant):
         rho1 = 5 * np.sin(k * h)
         iface.apply(d, u, rho1_exo=rho1)
         mujoco.mj_step(m, d)
-        A = uni_plant.part("A_a1", [rho1, 0.0])
-        x_lpv = x_lpv + h * (A @ x_lpv + uni_plant.part("B_a2", [rho1, 0.0]) @ u[0])
+        A = unicycle.part("A_a1", [rho1, 0.0])
+        x_lpv = x_lpv + h * (A @ x_lpv + unicycle.part("B_a2", [rho1, 0.0]) @ u[0])
     x = iface.state(d)[0]
     assert np.linalg.norm(x - x_lpv) < 0.02 * np.linalg.norm(x_lpv)
 
