@@ -23,9 +23,10 @@ from pathlib import Path
 def one(N: int, duration: float) -> dict:
     import numpy as np
 
-    from lpvctrl import netsim, signals
-    from lpvctrl.plantfile import load_plant
-    from lpvctrl.published import published_controller
+    from lpvctrl import signals
+    from lpvctrl.netsim import network as netsim
+    from lpvctrl.model.plantfile import load_plant
+    from lpvctrl.paper.published import published_controller
 
     plant, ctrl = load_plant("vtol"), published_controller("vtol")
     t_build = time.perf_counter()

@@ -56,7 +56,7 @@ def case_scaling(N: int) -> dict:
     import numpy as np
 
     import lpvctrl
-    from lpvctrl.patterns import PatternFamily, circulant
+    from lpvctrl.model.patterns import PatternFamily, circulant
     from lpvctrl.synth import synthesize
 
     sigmas = [s for s in (1, 2, 3) if s <= (N - 1) // 2] or [1]
@@ -86,7 +86,7 @@ def case_central(N: int, solver: str) -> dict:
     import numpy as np
 
     import lpvctrl
-    from lpvctrl.central import centralised_gamma
+    from lpvctrl.synth.central import centralised_gamma
 
     base = lpvctrl.load_plant("vtol")
     # N = 4: the paper's three 4-cycles; otherwise the ring (45) with sigma = 1 (for N = 2 the one
@@ -133,7 +133,7 @@ def main() -> None:
               "scaling": lambda N: case_scaling(int(N)), "central": lambda N, s: case_central(int(N), s)}[kind]
         print(json.dumps(fn(*args)))
         return
-    from lpvctrl.solvers import DEFAULT_SOLVER, available_solvers
+    from lpvctrl.lmi.solvers import DEFAULT_SOLVER, available_solvers
 
     out = Path(a.out)
     parts = set(a.only or ("vertex", "grid", "scaling", "central"))

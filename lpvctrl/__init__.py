@@ -1,37 +1,69 @@
 """lpvctrl: certified distributed LPV output-feedback control with delay and switching topology.
 
 Implements (and corrects, see the spec's §4.5) Zakwan & Ahmed, Int. J. Control (2020).
-Public names are listed explicitly; the submodules ``patterns``, ``signals`` and ``netsim`` are
-public as namespaces, the others are private unless their names are re-exported here.
+
+The library is laid out as its pipeline, each layer importing only the layers before it::
+
+    model    plants, plant files, pattern families, modal loops, controllers
+    paper    the published gains (data)
+    lmi      LMI building, synthesis and analysis LMIs, recovery, solvers
+    certify  the independent certificate, DDE spectra and H-inf sweeps
+    synth    build -> solve -> condition -> recover -> certify, cache, centralised problem
+    netsim   the N-agent DDE simulator, signals, delay buffer, recordings
+    app      command line, examples table, figures
+
+The public names below are loaded lazily on first use (in the manner of scikit-image), so
+``import lpvctrl`` is cheap and imports neither cvxpy nor matplotlib.
 """
 
-from . import netsim, patterns, signals
-from .api import certify_controller, examples_table
-from .atomic import atomic_output, save_figure, write_json_atomic
-from .cache import cache_key, cached_synthesis
-from .certificate import Certificate, Check, certify
-from .controller import CONTROLLER_FORMAT, GAIN_KEYS, Controller, load_controller
-from .delaybuffer import DelayBuffer
-from .figures import make_figures
-from .lmi.analysis import analyze, analyze_controller, max_delay
-from .modal import ClosedLoop, closed_loop, open_loop_delay_system
-from .netsim import DivergenceError, Network, SimResult, load_run, run_to_file, simulate
-from .patterns import PatternFamily, circulant, normalized_laplacian, ring_family
-from .plant import PART_KEYS, AssumptionError, Delay, ParameterBox, Plant
-from .plantfile import EXAMPLES, example_path, load_plant, plant_from_dict
-from .published import published_controller
-from .solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, Infeasible, SolverFailed
-from .synth import CertificationError, SynthesisResult, synthesize
+from __future__ import annotations
 
-__version__ = "0.1.0"
+import importlib
 
-__all__ = [
-    "AssumptionError", "CERTIFY_SOLVER", "CONTROLLER_FORMAT", "CertificationError", "Certificate", "Check",
-    "ClosedLoop", "Controller", "DEFAULT_SOLVER", "Delay", "DelayBuffer", "DivergenceError", "EXAMPLES",
-    "GAIN_KEYS", "Infeasible", "Network", "PART_KEYS", "ParameterBox", "PatternFamily", "Plant", "SimResult",
-    "SolverFailed", "SynthesisResult", "analyze", "analyze_controller", "atomic_output", "cache_key",
-    "cached_synthesis", "certify", "certify_controller", "examples_table", "make_figures", "circulant", "closed_loop", "example_path", "load_controller", "load_plant",
-    "load_run", "max_delay", "netsim", "normalized_laplacian", "open_loop_delay_system", "patterns",
-    "plant_from_dict", "published_controller", "ring_family", "run_to_file", "save_figure", "signals", "simulate", "synthesize",
-    "write_json_atomic",
-]
+__version__ = "0.2.0"
+
+#: public name -> module that defines it
+_NAMES: dict[str, str] = {}
+for _mod, _names in {
+    "lpvctrl.atomic": ["atomic_output", "save_figure", "write_json_atomic"],
+    "lpvctrl.model.controller": ["CONTROLLER_FORMAT", "GAIN_KEYS", "Controller", "load_controller"],
+    "lpvctrl.model.modal": ["ClosedLoop", "closed_loop", "open_loop_delay_system"],
+    "lpvctrl.model.patterns": ["PatternFamily", "circulant", "normalized_laplacian", "ring_family"],
+    "lpvctrl.model.plant": ["PART_KEYS", "AssumptionError", "Delay", "ParameterBox", "Plant"],
+    "lpvctrl.model.plantfile": ["EXAMPLES", "example_path", "load_plant", "plant_from_dict"],
+    "lpvctrl.paper.published": ["published_controller"],
+    "lpvctrl.lmi.solvers": ["CERTIFY_SOLVER", "DEFAULT_SOLVER", "Infeasible", "SolverFailed"],
+    "lpvctrl.lmi.analysis": ["analyze", "analyze_controller", "max_delay"],
+    "lpvctrl.certify.certificate": ["Certificate", "Check", "certify"],
+    "lpvctrl.synth.pipeline": ["CertificationError", "SynthesisResult", "synthesize"],
+    "lpvctrl.synth.cache": ["cache_key", "cached_synthesis"],
+    "lpvctrl.netsim.delaybuffer": ["DelayBuffer"],
+    "lpvctrl.netsim.network": ["DivergenceError", "Network", "SimResult", "load_run", "run_to_file", "simulate"],
+    "lpvctrl.app.api": ["certify_controller", "examples_table"],
+    "lpvctrl.app.figures": ["make_figures"],
+}.items():
+    for _n in _names:
+        _NAMES[_n] = _mod
+
+#: namespaces kept from the flat layout: lpvctrl.patterns, lpvctrl.signals
+_ALIASES = {"patterns": "lpvctrl.model.patterns", "signals": "lpvctrl.netsim.signals"}
+_SUBPACKAGES = ("model", "paper", "lmi", "certify", "synth", "netsim", "app", "atomic")
+
+__all__ = sorted([*_NAMES, *_ALIASES, *_SUBPACKAGES])
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        value = getattr(importlib.import_module(_NAMES[name]), name)
+    elif name in _ALIASES:
+        value = importlib.import_module(_ALIASES[name])
+    elif name in _SUBPACKAGES:
+        value = importlib.import_module(f"lpvctrl.{name}")
+    else:
+        raise AttributeError(f"module 'lpvctrl' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -41,12 +41,13 @@ def write_json_atomic(obj, path: str | Path, indent: int = 1) -> Path:
 
 
 def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
-    """Save a matplotlib figure atomically, then close it (also on error)."""
-    import matplotlib.pyplot as plt
+    """Save a matplotlib figure atomically, then close it if pyplot manages it (also on error)."""
+    import sys
 
     try:
         with atomic_output(path) as tmp:
             fig.savefig(tmp, dpi=dpi)
     finally:
-        plt.close(fig)
+        if "matplotlib.pyplot" in sys.modules:
+            sys.modules["matplotlib.pyplot"].close(fig)
     return Path(path)

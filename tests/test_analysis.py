@@ -5,7 +5,7 @@ import pytest
 
 import lpvctrl
 from lpvctrl.lmi.analysis import analyze, analyze_controller, max_delay
-from lpvctrl.modal import open_loop_delay_system
+from lpvctrl.model.modal import open_loop_delay_system
 
 
 def test_scalar_delay_margin_is_sqrt2():

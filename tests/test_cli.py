@@ -4,10 +4,17 @@ import json
 
 import pytest
 
-from lpvctrl.cli import main
+from lpvctrl.app.cli import main
 
 
-def test_synth_and_certify_round_trip(tmp_path, capsys):
+def test_synth_and_certify_round_trip(tmp_path, capsys, monkeypatch, synth_unicycle):
+    import dataclasses
+
+    import lpvctrl.app.api as api
+
+    # the session's synthesis stands in for the solve (tests/test_synthesis.py checks the solve);
+    # the certificate below is re-run for real on the file the CLI wrote
+    monkeypatch.setattr(api, "synthesize", lambda plant, **kw: dataclasses.replace(synth_unicycle))
     out = tmp_path / "u.json"
     assert main(["synth", "unicycle", "--out", str(out), "--quiet"]) == 0
     text = capsys.readouterr().out

@@ -20,8 +20,8 @@ def test_published_unicycle_polytopic_formula():
 
 def test_published_vtol_frozen_max_re():
     """MATH §5.2 / §5.6: the column-half reading gives frozen max Re = -0.042."""
-    from lpvctrl.dde import spectral_abscissa
-    from lpvctrl.modal import closed_loop
+    from lpvctrl.certify.dde import spectral_abscissa
+    from lpvctrl.model.modal import closed_loop
 
     p = lpvctrl.load_plant("vtol")
     c = published_controller("vtol")

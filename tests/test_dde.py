@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.special import lambertw
 
-from lpvctrl.dde import characteristic_roots, hinf_sweep, spectral_abscissa
-from lpvctrl.modal import open_loop_delay_system
+from lpvctrl.certify.dde import characteristic_roots, hinf_sweep, spectral_abscissa
+from lpvctrl.model.modal import open_loop_delay_system
 
 
 @pytest.mark.parametrize("tau", [0.3, 1.0, 2.0])

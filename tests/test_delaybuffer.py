@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lpvctrl.delaybuffer import DelayBuffer
+from lpvctrl.netsim.delaybuffer import DelayBuffer
 
 
 def _fill(buf, times, f, df=None):

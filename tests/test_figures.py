@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from lpvctrl import figures, netsim
-from lpvctrl.patterns import circulant
+from lpvctrl.netsim import network as netsim
+from lpvctrl.app import figures
+from lpvctrl.model.patterns import circulant
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

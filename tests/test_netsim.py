@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 from numpy.polynomial import Polynomial
 
-from lpvctrl import netsim, signals
-from lpvctrl.controller import Controller
-from lpvctrl.patterns import PatternFamily
-from lpvctrl.plant import Delay, ParameterBox, Plant
-from lpvctrl.plantfile import load_plant
-from lpvctrl.published import published_controller
+from lpvctrl import signals
+from lpvctrl.netsim import network as netsim
+from lpvctrl.model.controller import Controller
+from lpvctrl.model.patterns import PatternFamily
+from lpvctrl.model.plant import Delay, ParameterBox, Plant
+from lpvctrl.model.plantfile import load_plant
+from lpvctrl.paper.published import published_controller
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -298,7 +299,7 @@ def test_cli_simulate_writes_run_and_recording_or_nothing(tmp_path):
     import shutil
     import subprocess
 
-    from lpvctrl.cli_simulate import add_simulate_parser
+    from lpvctrl.app.cli_simulate import add_simulate_parser
 
     ap = argparse.ArgumentParser()
     add_simulate_parser(ap.add_subparsers())

@@ -8,7 +8,7 @@ import pytest
 
 import lpvctrl
 from lpvctrl import AssumptionError, plant_from_dict
-from lpvctrl.plantfile import example_path
+from lpvctrl.model.plantfile import example_path
 
 
 def raw(name="unicycle"):

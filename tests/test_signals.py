@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from lpvctrl import signals
-from lpvctrl.plantfile import load_plant
+from lpvctrl.model.plantfile import load_plant
 
 
 @pytest.mark.parametrize("make", [signals.paper_unicycle, signals.paper_vtol])

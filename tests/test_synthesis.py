@@ -5,7 +5,7 @@ import pytest
 
 import lpvctrl
 from lpvctrl.lmi.synthesis import build_synthesis
-from lpvctrl.modal import closed_loop
+from lpvctrl.model.modal import closed_loop
 from lpvctrl.synth import synthesize
 
 
@@ -35,7 +35,7 @@ def test_certificate_fails_an_understated_gamma(synth_vtol, vtol):
     frozen H-inf checks: the certificate can fail."""
     import dataclasses
 
-    from lpvctrl.certificate import certify
+    from lpvctrl.certify.certificate import certify
 
     res = synth_vtol
     liar = dataclasses.replace(res.controller, gamma=0.5 * res.controller.gamma)
@@ -74,7 +74,7 @@ def test_recovery_reproduces_transformed_blocks(request, fixture):
 def test_frozen_hinf_fine_sweep_below_gamma(request, fixture):
     """A second computation: the frozen H-inf norm (dense frequency sweep of the delay transfer
     matrix, every lam in a fine grid, tau at its extremes) never exceeds the certified gamma."""
-    from lpvctrl.dde import hinf_sweep, spectral_abscissa
+    from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa
 
     res = request.getfixturevalue(fixture)
     plant = lpvctrl.load_plant(res.controller.plant_name)
@@ -99,7 +99,7 @@ def test_gains_have_the_published_structure(synth_vtol):
 def test_vertex_mode_rejects_rho_dependent_measurement(tmp_path):
     import tomllib
 
-    from lpvctrl.plantfile import example_path, plant_from_dict
+    from lpvctrl.model.plantfile import example_path, plant_from_dict
 
     d = tomllib.loads(example_path("unicycle").read_text())
     d["matrices"]["C_a21"]["rho1"] = [[0.1, 0.0], [0.0, 0.0]]
@@ -112,8 +112,8 @@ def test_infeasible_plant_raises_with_status():
     """An unstabilisable plant: no input authority (B2 = 0) on an unstable state."""
     import tomllib
 
-    from lpvctrl.plantfile import example_path, plant_from_dict
-    from lpvctrl.solvers import Infeasible
+    from lpvctrl.model.plantfile import example_path, plant_from_dict
+    from lpvctrl.lmi.solvers import Infeasible
 
     d = tomllib.loads(example_path("unicycle").read_text())
     d["matrices"]["B_a2"]["const"] = [[0.0, 0.0], [0.0, 0.0]]
@@ -140,9 +140,9 @@ def test_decomposition_against_the_centralised_problem(vtol, synth_vtol):
     modal block of a feasible centralised LMI is a feasible modal LMI (U-congruence)."""
     import dataclasses
 
-    from lpvctrl.central import centralised_gamma
+    from lpvctrl.synth.central import centralised_gamma
     from lpvctrl.lmi.synthesis import build_synthesis
-    from lpvctrl.solvers import solve
+    from lpvctrl.lmi.solvers import solve
 
     g_central, _, _ = centralised_gamma(vtol, np.array([[[1.0, -1.0], [-1.0, 1.0]]]))
     g_modes = []

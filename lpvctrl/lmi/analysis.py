@@ -15,9 +15,9 @@ from typing import Callable, Sequence
 import cvxpy as cp
 import numpy as np
 
-from ..modal import ClosedLoop
-from ..solvers import CERTIFY_SOLVER, Infeasible, SolveReport, solve
-from .affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
+from lpvctrl.model.modal import ClosedLoop
+from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, solve
+from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
 __all__ = ["AnalysisResult", "analyze", "theta_blocks", "max_delay", "analyze_controller", "certificate_points"]
 
@@ -136,7 +136,7 @@ def certificate_points(box, synthesis_points_per_axis: int | Sequence[int], fact
 def analyze_controller(plant, ctrl, points: np.ndarray, *, solver: str = CERTIFY_SOLVER, eps: float = 1e-7,
                        progress: bool = False) -> AnalysisResult:
     """The analysis LMI for a controller on ``plant`` at points (K, s), all rate vertices, lam at both ends."""
-    from ..modal import closed_loop
+    from lpvctrl.model.modal import closed_loop
 
     ctrl.check_plant(plant)
     return analyze(
@@ -155,7 +155,7 @@ def max_delay(A, Ad, *, lo: float = 0.0, hi: float = 10.0, tol: float = 1e-3,
     largest certified value found (lo if even lo fails). The LMI is conservative: the true
     delay margin may be larger.
     """
-    from ..modal import open_loop_delay_system
+    from lpvctrl.model.modal import open_loop_delay_system
 
     cl = open_loop_delay_system(A, Ad)
 

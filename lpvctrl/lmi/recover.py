@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..controller import Controller
-from ..plant import Plant
+from lpvctrl.model.controller import Controller
+from lpvctrl.model.plant import Plant
 
 __all__ = ["recover_controller", "factor_NM"]
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from ..plant import AssumptionError, Plant
-from .affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
+from lpvctrl.model.plant import AssumptionError, Plant
+from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
 __all__ = ["SynthesisProblem", "build_synthesis", "points_per_axis", "synthesis_points", "synthesis_layout", "lmi_matrix", "lmi_blocks_numeric"]
 

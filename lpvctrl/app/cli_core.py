@@ -1,16 +1,14 @@
-"""The ``lpvctrl`` command line: argparse wiring of library calls, no logic of its own."""
+"""argparse wiring for ``lpvctrl synth | certify | examples | delay-margin`` (no logic here)."""
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 
-__all__ = ["main", "build_parser"]
+__all__ = ["add_parsers"]
 
 
 def _cmd_synth(args) -> int:
-    from .api import synth_to_file
+    from lpvctrl.app.api import synth_to_file
 
     res = synth_to_file(args.plant, args.out, mode=args.mode, grid=args.grid, solver=args.solver,
                         certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet)
@@ -19,7 +17,7 @@ def _cmd_synth(args) -> int:
 
 
 def _cmd_certify(args) -> int:
-    from .api import certify_file
+    from lpvctrl.app.api import certify_file
 
     cert = certify_file(args.controller, plant=args.plant, solver=args.solver, published=args.published)
     print(cert.summary())
@@ -27,7 +25,7 @@ def _cmd_certify(args) -> int:
 
 
 def _cmd_examples(args) -> int:
-    from .api import examples_table
+    from lpvctrl.app.api import examples_table
 
     table, _ = examples_table(out_dir=args.out, solver=args.solver, certify_solver=args.certify_solver,
                               published=not args.no_published, progress=not args.quiet)
@@ -38,7 +36,7 @@ def _cmd_examples(args) -> int:
 def _cmd_delay_margin(args) -> int:
     import numpy as np
 
-    from .lmi.analysis import max_delay
+    from lpvctrl.lmi.analysis import max_delay
 
     A = np.array(json.loads(args.A), dtype=float)
     Ad = np.array(json.loads(args.Ad), dtype=float)
@@ -47,15 +45,9 @@ def _cmd_delay_margin(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
-
-    p = argparse.ArgumentParser(
-        prog="lpvctrl",
-        description="Certified distributed LPV output-feedback control with delay and switching topology "
-                    "(Zakwan & Ahmed 2020, corrected).",
-    )
-    sub = p.add_subparsers(dest="command", required=True)
+def add_parsers(sub) -> None:
+    """Register the synthesis and certificate commands on ``sub`` (argparse subparsers)."""
+    from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
 
     s = sub.add_parser("synth", help="synthesise and certify a distributed controller, save it as JSON")
     s.add_argument("plant", help="an example name (unicycle, vtol) or a path to a plant file (.toml)")
@@ -92,33 +84,3 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--hi", type=float, default=10.0, help="upper end of the bisection (default 10)")
     d.add_argument("--tol", type=float, default=1e-3, help="bisection tolerance (default 1e-3)")
     d.set_defaults(func=_cmd_delay_margin)
-
-    try:  # the network simulator's commands (simulate, figures)
-        from . import cli_simulate
-    except ImportError:
-        cli_simulate = None
-    if cli_simulate is not None:
-        for name in ("add_simulate_parser", "add_figures_parser"):
-            if hasattr(cli_simulate, name):
-                getattr(cli_simulate, name)(sub)
-    return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    from .solvers import SolverFailed
-    from .synth import CertificationError
-
-    try:
-        return int(args.func(args) or 0)
-    except CertificationError as exc:
-        print(f"lpvctrl: {exc}", file=sys.stderr)
-        return 1
-    except (ValueError, SolverFailed, FileNotFoundError) as exc:
-        print(f"lpvctrl: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

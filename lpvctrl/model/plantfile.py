@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .patterns import PatternFamily, circulant
-from .plant import PART_KEYS, Delay, ParameterBox, Plant
+from lpvctrl.model.patterns import PatternFamily, circulant
+from lpvctrl.model.plant import PART_KEYS, Delay, ParameterBox, Plant
 
 __all__ = ["load_plant", "plant_from_dict", "EXAMPLES", "example_path"]
 

@@ -9,8 +9,8 @@
   (c) control inputs, for the published controller and ours side by side; (d) gamma against
   the solver's iterations for our synthesis (read from the solver's progress).
 
-Our controllers come from :func:`lpvctrl.synth.synthesize` (vertex mode), cached as JSON under
-``<out>/cache/`` with the solver history, so repeated calls do not re-solve.
+Our controllers come from :func:`lpvctrl.synth.synthesize` (vertex mode) through the one synthesis
+cache (:mod:`lpvctrl.synth.cache`, with the solver history), so repeated calls do not re-solve.
 """
 
 from __future__ import annotations
@@ -39,17 +39,16 @@ RUNS = {
 }
 
 
-def _plt():
-    import matplotlib
+def _figure(**kw):
+    """A matplotlib Figure outside pyplot: no global backend is chosen (library code never calls
+    ``matplotlib.use``) and nothing is left open; it saves through the Agg canvas."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(**kw)
 
 
 def _save(fig, path: Path) -> Path:
-    from .atomic import save_figure
+    from lpvctrl.atomic import save_figure
 
     return save_figure(fig, path)
 
@@ -62,8 +61,8 @@ def our_controller(plant_name: str, cache_dir: Path, synthesis: bool = True):
         return None, []
     import dataclasses
 
-    from .cache import cached_synthesis
-    from .synth import CertificationError
+    from lpvctrl.synth.cache import cached_synthesis
+    from lpvctrl.synth.pipeline import CertificationError
 
     try:
         ctrl, hist, _ = cached_synthesis(plant_name, cache_dir, mode="vertex", progress=True)
@@ -78,9 +77,9 @@ def our_controller(plant_name: str, cache_dir: Path, synthesis: bool = True):
 
 def run_for_figure(plant_name: str, controller, seed: int = 0):
     """The run shown in figs 4 / 6 (RUNS[plant_name]), recorded at <= ~2000 samples."""
-    from .netsim import Network, default_step, network_patterns, run
-    from .plantfile import load_plant
-    from .signals import parse_disturbance
+    from lpvctrl.netsim.network import Network, default_step, network_patterns, run
+    from lpvctrl.model.plantfile import load_plant
+    from lpvctrl.netsim.signals import parse_disturbance
 
     plant = load_plant(plant_name)
     spec = RUNS[plant_name]
@@ -94,11 +93,11 @@ def run_for_figure(plant_name: str, controller, seed: int = 0):
 
 # ----------------------------------------------------------------------------- figures
 def fig1(out: Path) -> Path:
-    from .patterns import circulant
+    from lpvctrl.model.patterns import circulant
 
-    plt = _plt()
     N = 30
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = _figure(figsize=(7, 4))
+    ax = fig.subplots()
     for s in range(1, (N - 1) // 2 + 1):
         lam = np.linalg.eigvalsh(circulant(N, s))
         k = np.arange(N)[:, None]
@@ -116,12 +115,12 @@ def fig1(out: Path) -> Path:
 
 
 def _graphs(plant_name: str, title: str, path: Path) -> Path:
-    from .plantfile import load_plant
+    from lpvctrl.model.plantfile import load_plant
 
-    plt = _plt()
     fam = load_plant(plant_name).patterns
     N, m = fam.N, fam.m
-    fig, axes = plt.subplots(1, m, figsize=(3.2 * m, 3.4))
+    fig = _figure(figsize=(3.2 * m, 3.4))
+    axes = fig.subplots(1, m)
     ang = np.pi / 2 - 2 * np.pi * np.arange(N) / N
     xy = np.c_[np.cos(ang), np.sin(ang)]
     for s, ax in enumerate(np.atleast_1d(axes)):
@@ -155,12 +154,12 @@ def fig5(out: Path) -> Path:
 
 
 def fig3(out: Path, ours=None) -> Path:
-    from .published import published_controller
+    from lpvctrl.paper.published import published_controller
 
-    plt = _plt()
     pub = published_controller("unicycle")
     r1 = np.linspace(-5, 5, 101)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig = _figure(figsize=(10, 4))
+    axes = fig.subplots(1, 2)
     for ax, key in zip(axes, ("Ma", "Mb")):
         G = pub.at_many(np.c_[r1, np.zeros_like(r1)])[key]
         for a in range(2):
@@ -183,9 +182,8 @@ def fig3(out: Path, ours=None) -> Path:
 
 
 def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
-    from .published import published_controller
+    from lpvctrl.paper.published import published_controller
 
-    plt = _plt()
     cols = [("published", published_controller(plant_name))]
     if ours is not None:
         cols.append(("our", ours))
@@ -193,7 +191,7 @@ def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
     n = runs[0][1].x.shape[2]
     nu = runs[0][1].u.shape[2]
     rows = n + 1 + nu
-    fig = plt.figure(figsize=(6.5 * 2, 1.7 * rows + 2.6))
+    fig = _figure(figsize=(6.5 * 2, 1.7 * rows + 2.6))
     gs = fig.add_gridspec(rows + 2, 2, height_ratios=[1] * rows + [0.25, 1.4])
     spec = RUNS[plant_name]
     for c, (name, res) in enumerate(runs):
@@ -244,13 +242,16 @@ def make_figures(out: str | Path = "renders/figures", only=None, synthesis: bool
                  cache_dir: str | Path | None = None) -> list[Path]:
     """Write the figures (ids in FIGURES, default all) under ``out``; returns the paths.
 
-    Our controllers come from the synthesis cache ``cache_dir`` (default ``<out>/cache``)."""
+    Our controllers come from the one synthesis cache ``cache_dir`` (default
+    :func:`lpvctrl.synth.cache.default_cache_dir`, shared with the demo and the examples table)."""
     out = Path(out)
     want = list(FIGURES) if not only else [str(f).removeprefix("fig") for f in only]
     bad = [f for f in want if f not in FIGURES]
     if bad:
         raise ValueError(f"figures: unknown ids {bad}; expected some of {list(FIGURES)}")
-    cache = Path(cache_dir) if cache_dir is not None else out / "cache"
+    from lpvctrl.synth.cache import default_cache_dir
+
+    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     paths = []
     if "1" in want:
         paths.append(fig1(out))

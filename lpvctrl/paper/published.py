@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .controller import Controller
+from lpvctrl.model.controller import Controller
 
 __all__ = ["published_controller"]
 

@@ -14,7 +14,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .patterns import PatternFamily
+from lpvctrl.model.patterns import PatternFamily
 
 __all__ = ["ParameterBox", "Delay", "Plant", "PART_KEYS", "PLANT_MATRICES", "AssumptionError"]
 

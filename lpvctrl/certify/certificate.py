@@ -22,11 +22,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .controller import Controller
-from .dde import hinf_sweep, spectral_abscissa
-from .lmi.analysis import analyze_controller, certificate_points, theta_blocks
-from .modal import closed_loop
-from .solvers import CERTIFY_SOLVER, SolverFailed
+from lpvctrl.model.controller import Controller
+from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa
+from lpvctrl.lmi.analysis import analyze_controller, certificate_points, theta_blocks
+from lpvctrl.model.modal import closed_loop
+from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed
 
 __all__ = ["Check", "Certificate", "certify"]
 
@@ -102,7 +102,7 @@ def _check_analysis(plant, ctrl, pts, gamma_claim, solver) -> tuple[Check, float
 
 
 def _check_synthesis_lmi(plant, values, pts) -> Check:
-    from .lmi.synthesis import lmi_blocks_numeric
+    from lpvctrl.lmi.synthesis import lmi_blocks_numeric
 
     worst = -np.inf
     for rho in pts:
@@ -121,7 +121,7 @@ def _check_lkf_transfer(plant, ctrl, values, pts, factorization: str) -> Check:
     """The synthesis's own Lyapunov-Krasovskii matrices, mapped back (P = Z^-T P~ Z^-1, same for
     Q, R), must satisfy the analysis LMI Theta < 0 for the recovered gains at the claimed gamma on
     the fine grid (MATH §4.6 steps 3-4). Solver-free: numpy eigenvalues only."""
-    from .lmi.recover import factor_NM
+    from lpvctrl.lmi.recover import factor_NM
 
     X, Y = values["X"], values["Y"]
     n = plant.n

@@ -1,6 +1,6 @@
 """argparse wiring for ``lpvctrl simulate`` and ``lpvctrl figures`` (no logic here).
 
-The lead's ``lpvctrl/cli.py`` calls :func:`add_simulate_parser` and :func:`add_figures_parser`
+:mod:`lpvctrl.app.cli` calls :func:`add_parsers`, which registers ``simulate`` and ``figures``
 on its subparsers; each sets ``func`` to a function of the parsed namespace returning an exit code.
 """
 
@@ -9,11 +9,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-__all__ = ["add_simulate_parser", "add_figures_parser"]
+__all__ = ["add_parsers", "add_simulate_parser", "add_figures_parser"]
 
 
 def _simulate(a: argparse.Namespace) -> int:
-    from .netsim import DivergenceError, run_to_file
+    from lpvctrl.netsim.network import DivergenceError, run_to_file
 
     try:
         res = run_to_file(
@@ -63,7 +63,7 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _figures(a: argparse.Namespace) -> int:
-    from .figures import make_figures
+    from lpvctrl.app.figures import make_figures
 
     try:
         paths = make_figures(a.out, only=a.only, synthesis=not a.no_synthesis)
@@ -85,3 +85,9 @@ def add_figures_parser(subparsers) -> argparse.ArgumentParser:
                    help="skip our synthesis (figures then show only the published controllers)")
     p.set_defaults(func=_figures)
     return p
+
+
+def add_parsers(subparsers) -> None:
+    """Register ``simulate`` and ``figures`` (the hook :mod:`lpvctrl.app.cli` calls)."""
+    add_simulate_parser(subparsers)
+    add_figures_parser(subparsers)

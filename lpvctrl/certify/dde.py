@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .modal import ClosedLoop
+from lpvctrl.model.modal import ClosedLoop
 
 __all__ = ["cheb", "characteristic_roots", "spectral_abscissa", "hinf_sweep"]
 

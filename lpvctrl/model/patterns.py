@@ -14,6 +14,7 @@ import numpy as np
 __all__ = [
     "PatternFamily",
     "circulant",
+    "circulant_eigenvalues",
     "normalized_laplacian",
     "common_diagonalizer",
     "ring_family",
@@ -23,25 +24,40 @@ SYM_TOL = 1e-9
 COMMUTE_TOL = 1e-8
 
 
-def circulant(N: int, sigma: int) -> np.ndarray:
-    """The sigma-neighbour ring matrix of the paper's (45), shape (N, N).
+def circulant(N: int, sigma: int, *, sparse: bool = False):
+    """The sigma-neighbour ring matrix of the paper's (45), shape (N, N): the one ring builder
+    (dense numpy array, or with ``sparse=True`` a scipy CSR array for large N).
 
     First row ``[1, -1/(2 sigma) (sigma times), 0, ..., 0, -1/(2 sigma) (sigma times)]``; agent i
     talks to sigma neighbours on each side. Requires ``1 <= sigma <= (N - 1) // 2`` so that the
-    2 sigma neighbours are distinct. Eigenvalues ``1 - (1/sigma) sum_l cos(2 pi k l / N)`` lie in [0, 2].
+    2 sigma neighbours are distinct. Eigenvalues :func:`circulant_eigenvalues` lie in [0, 2].
     """
-    if not isinstance(N, (int, np.integer)) or N < 3:
+    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 3:
         raise ValueError(f"circulant: N must be an integer >= 3, got {N!r}")
-    if not isinstance(sigma, (int, np.integer)) or not 1 <= sigma <= (N - 1) // 2:
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, np.integer)) or not 1 <= sigma <= (N - 1) // 2:
         raise ValueError(
             f"circulant: sigma must be an integer in [1, {(N - 1) // 2}] for N = {N}, got {sigma!r}"
         )
-    row = np.zeros(N)
-    row[0] = 1.0
-    row[1 : sigma + 1] = -1.0 / (2 * sigma)
-    row[N - sigma :] = -1.0 / (2 * sigma)
-    idx = (np.arange(N)[None, :] - np.arange(N)[:, None]) % N
-    return row[idx]
+    i = np.arange(N)
+    offsets = [0] + [sgn * l for l in range(1, sigma + 1) for sgn in (1, -1)]
+    vals = [1.0] + [-1.0 / (2 * sigma)] * (2 * sigma)
+    rows = np.concatenate([i] * len(offsets))
+    cols = np.concatenate([(i + o) % N for o in offsets])
+    data = np.concatenate([np.full(N, v) for v in vals])
+    if sparse:
+        import scipy.sparse as sp
+
+        return sp.csr_array((data, (rows, cols)), shape=(N, N))
+    out = np.zeros((N, N))
+    out[rows, cols] = data
+    return out
+
+
+def circulant_eigenvalues(N: int, sigma: int) -> np.ndarray:
+    """Closed-form eigenvalues (N,) of :func:`circulant`: 1 - (1/sigma) sum_l cos(2 pi k l / N)."""
+    k = np.arange(N)[:, None]
+    l = np.arange(1, sigma + 1)[None, :]
+    return 1.0 - np.cos(2 * np.pi * k * l / N).sum(axis=1) / sigma
 
 
 def normalized_laplacian(adjacency: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .atomic import write_json_atomic
+from lpvctrl.atomic import write_json_atomic
 
 __all__ = ["Controller", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT"]
 

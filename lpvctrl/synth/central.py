@@ -11,11 +11,11 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 
-from .lmi.affine import lmi_coefficients, lmi_constraint
-from .lmi.synthesis import _affine, lmi_matrix, synthesis_layout
-from .patterns import PatternFamily
-from .plant import Plant
-from .solvers import DEFAULT_SOLVER, SolveReport, solve
+from lpvctrl.lmi.affine import lmi_coefficients, lmi_constraint
+from lpvctrl.lmi.synthesis import _affine, lmi_matrix, synthesis_layout
+from lpvctrl.model.patterns import PatternFamily
+from lpvctrl.model.plant import Plant
+from lpvctrl.lmi.solvers import DEFAULT_SOLVER, SolveReport, solve
 
 __all__ = ["centralised_plant", "centralised_gamma"]
 

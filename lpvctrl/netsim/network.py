@@ -22,7 +22,7 @@ tensordot plus a few (N, .) x (., .) products and one sparse product.
 Integrator
 ----------
 Classic fourth-order Runge-Kutta with a fixed step h. Delayed values come from one
-:class:`lpvctrl.delaybuffer.DelayBuffer` of Z with cubic Hermite interpolation (the derivative
+:class:`lpvctrl.netsim.delaybuffer.DelayBuffer` of Z with cubic Hermite interpolation (the derivative
 at each step point is pushed too; it is the next step's first stage, "first same as last"), so
 the delayed values are O(h^4) accurate and the scheme keeps order 4 on smooth solutions
 (measured in tests/test_netsim.py). sigma(t) is held over each step at its value at the step
@@ -58,8 +58,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .delaybuffer import DelayBuffer
-from .signals import Disturbance, Schedule, Switching
+from lpvctrl.model.patterns import circulant, circulant_eigenvalues
+from lpvctrl.netsim.delaybuffer import DelayBuffer
+from lpvctrl.netsim.signals import Disturbance, Schedule, Switching
 
 __all__ = [
     "Network", "SimResult", "DivergenceError", "simulate", "sparse_circulant", "circulant_family",
@@ -95,28 +96,8 @@ class DivergenceError(RuntimeError):
 
 # ============================================================================ patterns
 def sparse_circulant(N: int, sigma: int) -> sp.csr_array:
-    """The sigma-neighbour ring matrix (45) as sparse CSR (N, N): 1 on the diagonal, -1/(2 sigma)
-    on sigma neighbours each side. Eigenvalues 1 - (1/sigma) sum_l cos(2 pi k l / N) in [0, 2]."""
-    if not isinstance(N, (int, np.integer)) or N < 3:
-        raise ValueError(f"agents: expected an integer N >= 3 for a ring, given {N!r}")
-    if not 1 <= sigma <= (N - 1) // 2:
-        raise ValueError(f"sigma: expected 1 <= sigma <= {(N - 1) // 2} for N = {N}, given {sigma!r}")
-    rows = [np.arange(N)]
-    cols = [np.arange(N)]
-    vals = [np.ones(N)]
-    for l in range(1, sigma + 1):
-        for sgn in (1, -1):
-            rows.append(np.arange(N))
-            cols.append((np.arange(N) + sgn * l) % N)
-            vals.append(np.full(N, -1.0 / (2 * sigma)))
-    return sp.csr_array((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(N, N))
-
-
-def circulant_eigenvalues(N: int, sigma: int) -> np.ndarray:
-    """Closed-form eigenvalues (N,) of :func:`sparse_circulant`."""
-    k = np.arange(N)[:, None]
-    l = np.arange(1, sigma + 1)[None, :]
-    return 1.0 - np.cos(2 * np.pi * k * l / N).sum(axis=1) / sigma
+    """The sigma-neighbour ring matrix (45) as sparse CSR (N, N) (:func:`lpvctrl.model.patterns.circulant`)."""
+    return circulant(N, sigma, sparse=True)
 
 
 def circulant_family(N: int, m: int) -> tuple[list[sp.csr_array], np.ndarray]:
@@ -194,7 +175,7 @@ class _Blocks:
 class Network:
     """A compiled N-agent closed loop: plant, controller and topology family.
 
-    plant: :class:`lpvctrl.plant.Plant`; controller: :class:`lpvctrl.controller.Controller`;
+    plant: :class:`lpvctrl.model.plant.Plant`; controller: :class:`lpvctrl.model.controller.Controller`;
     patterns: list of m (N, N) arrays or sparse matrices (symmetric); eigenvalues: (m, N) if
     known (else computed for N <= 2000, bounded by Gershgorin beyond). Raises ValueError if the
     controller does not fit the plant or the pattern spectra leave the design range.
@@ -401,7 +382,7 @@ class SimResult:
 
     def save(self, path: str | Path) -> Path:
         """Write an .npz atomically (temp file + os.replace), byte-identical for identical runs."""
-        from .atomic import atomic_output
+        from lpvctrl.atomic import atomic_output
 
         path = Path(path)
         arrays = {k: getattr(self, k) for k in RESULT_FIELDS}
@@ -625,7 +606,7 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
     constant history), "zero", or an (N, n) array. The random draws are, in order: the switching
     signal, then the initial state; the same seed gives the same run.
     """
-    from .signals import dwell_switching, paper_schedule, paper_switching
+    from lpvctrl.netsim.signals import dwell_switching, paper_schedule, paper_switching
 
     if not (isinstance(duration, (int, float, np.floating)) and math.isfinite(duration) and duration >= 0):
         raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
@@ -663,8 +644,8 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
 def controller_for(spec: str | Path, plant):
     """The controller named by ``spec`` ("published" or a controller JSON path), checked against
     the plant (dimensions and parameter names); ValueError otherwise."""
-    from .controller import load_controller
-    from .published import published_controller
+    from lpvctrl.model.controller import load_controller
+    from lpvctrl.paper.published import published_controller
 
     if str(spec) == "published":
         if plant.name not in ("unicycle", "vtol"):
@@ -682,8 +663,8 @@ def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | 
                 disturbance_channels=None, disturbance_agents=None, **kw) -> SimResult:
     """Load plant and controller, validate, run (:func:`run`), then write ``out`` (.npz,
     atomically) and optionally a rerun recording. A run that fails writes nothing."""
-    from .plantfile import load_plant
-    from .signals import parse_disturbance
+    from lpvctrl.model.plantfile import load_plant
+    from lpvctrl.netsim.signals import parse_disturbance
 
     out = Path(out)
     if out.suffix != ".npz":
@@ -697,7 +678,7 @@ def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | 
     res.meta["controller_spec"] = str(controller_spec) if str(controller_spec) == "published" else Path(controller_spec).name
     res.save(out)
     if rerun is not None:
-        from .recording import write_recording
+        from lpvctrl.netsim.recording import write_recording
 
         pats, _, _ = network_patterns(plant, res.x.shape[1])
         write_recording(res, rerun, pats, param_names=list(plant.params))

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_output
+from lpvctrl.atomic import atomic_output
 
 __all__ = ["write_recording"]
 

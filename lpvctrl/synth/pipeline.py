@@ -10,12 +10,12 @@ from dataclasses import dataclass, field
 import cvxpy as cp
 import numpy as np
 
-from .certificate import Certificate, certify
-from .controller import Controller
-from .lmi.recover import recover_controller
-from .lmi.synthesis import SynthesisProblem, build_synthesis, points_per_axis
-from .plant import Plant
-from .solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, SolveReport, SolverFailed, solve
+from lpvctrl.certify.certificate import Certificate, certify
+from lpvctrl.model.controller import Controller
+from lpvctrl.lmi.recover import recover_controller
+from lpvctrl.lmi.synthesis import SynthesisProblem, build_synthesis, points_per_axis
+from lpvctrl.model.plant import Plant
+from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, SolveReport, SolverFailed, solve
 
 __all__ = ["SynthesisResult", "CertificationError", "synthesize"]
 
@@ -60,7 +60,7 @@ class SynthesisResult:
 
 def _max_eig(sp: SynthesisProblem, values: dict) -> float:
     """Largest eigenvalue of every imposed LMI at ``values`` (negative: all strictly satisfied)."""
-    from .lmi.synthesis import lmi_blocks_numeric
+    from lpvctrl.lmi.synthesis import lmi_blocks_numeric
 
     worst = -np.inf
     for rho in sp.points:
@@ -105,7 +105,7 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     gamma_star = values["gamma"]
     cond_info: dict = {"enabled": condition}
     if condition:
-        from .lmi.affine import bblock
+        from lpvctrl.lmi.affine import bblock
 
         eye = beta * np.eye(plant.n)
         extra = [sp.linear(lambda v: v["gamma"]) <= gamma_slack * gamma_star,

@@ -6,12 +6,12 @@ import dataclasses
 import time
 from pathlib import Path
 
-from .certificate import Certificate, certify
-from .controller import Controller, load_controller
-from .plantfile import EXAMPLES, load_plant
-from .published import published_controller
-from .solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
-from .synth import SynthesisResult, synthesize
+from lpvctrl.certify.certificate import Certificate, certify
+from lpvctrl.model.controller import Controller, load_controller
+from lpvctrl.model.plantfile import EXAMPLES, load_plant
+from lpvctrl.paper.published import published_controller
+from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
+from lpvctrl.synth.pipeline import SynthesisResult, synthesize
 
 __all__ = ["synth_to_file", "certify_file", "examples_table", "certify_controller"]
 
@@ -39,7 +39,7 @@ def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SO
     if plant is None:
         plant = ctrl.info.get("plant_source", ctrl.plant_name)
     p = load_plant(plant) if isinstance(plant, (str, Path)) else plant
-    from .lmi.synthesis import points_per_axis
+    from lpvctrl.lmi.synthesis import points_per_axis
 
     k = points_per_axis(p, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
     return certify(p, ctrl, synthesis_points_per_axis=k, solver=solver)
@@ -60,10 +60,10 @@ def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str =
     """Synthesise and certify both paper examples (vertex mode) and certify the published gains.
 
     Writes ``<out_dir>/<name>.json`` for each synthesised controller. With ``cache_dir`` the
-    synthesis goes through :func:`lpvctrl.cache.cached_synthesis` (a hit takes no solver time).
+    synthesis goes through :func:`lpvctrl.synth.cache.cached_synthesis` (a hit takes no solver time).
     Returns (printable table, {name: controller path}).
     """
-    from .cache import cached_synthesis
+    from lpvctrl.synth.cache import cached_synthesis
 
     rows, paths = [], {}
     for name in EXAMPLES:

@@ -1,0 +1,52 @@
+"""The ``lpvctrl`` command line: argparse wiring of library calls, no logic of its own.
+
+Each command family lives in its own module with an ``add_parsers(subparsers)`` function;
+:data:`COMMAND_MODULES` lists them (adding a command is one module and one line here). Every
+subcommand sets ``func``, a function of the parsed namespace that returns the exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+__all__ = ["main", "build_parser", "COMMAND_MODULES"]
+
+#: modules that register subcommands, in the order they appear in ``lpvctrl --help``
+COMMAND_MODULES = (
+    "lpvctrl.app.cli_core",       # synth, certify, examples, delay-margin
+    "lpvctrl.app.cli_simulate",   # simulate, figures
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="lpvctrl",
+        description="Certified distributed LPV output-feedback control with delay and switching topology "
+                    "(Zakwan & Ahmed 2020, corrected).",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).add_parsers(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from lpvctrl.lmi.solvers import SolverFailed
+    from lpvctrl.synth.pipeline import CertificationError
+
+    try:
+        return int(args.func(args) or 0)
+    except CertificationError as exc:
+        print(f"lpvctrl: {exc}", file=sys.stderr)
+        return 1
+    except (ValueError, SolverFailed, FileNotFoundError) as exc:
+        print(f"lpvctrl: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
