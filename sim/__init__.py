@@ -1,11 +1,8 @@
 """MuJoCo side of the project: robot models, the LPV interface to rigid bodies, the physics
 closed loop with delayed neighbour exchange, fidelity checks and rendering.
 
-Uses only lpvctrl's public names. Off-screen rendering needs an OpenGL backend chosen before
-MuJoCo's GL module loads: when MUJOCO_GL is unset, importing ``sim`` selects EGL (works headless,
-Mesa on a CPU or the GPU driver).
+Uses only lpvctrl's public names. Robots live in :mod:`sim.robots` (one module each, a
+registry). ``import sim`` imports nothing heavy (no MuJoCo); the entry points
+(``python -m sim.<module>``) choose the OpenGL backend (MUJOCO_GL=egl unless set) before MuJoCo
+loads; a program that imports ``sim`` modules and renders sets MUJOCO_GL itself first.
 """
-
-import os as _os
-
-_os.environ.setdefault("MUJOCO_GL", "egl")

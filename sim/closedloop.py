@@ -1,42 +1,45 @@
 """Physics closed loop: MuJoCo + per-agent distributed controller + delayed neighbour exchange.
 
-One loop for both robots. Every control period T_c = k h (k an integer, checked) each agent i
+One loop for every registered robot (:mod:`sim.robots`). Every control period T_c = k h (k an
+integer, checked) each agent i
     1. measures y_i and its scheduling parameter rho_i from the physics,
     2. receives its neighbours' controller states delayed by tau(rho(t)) from the one history
        buffer (``lpvctrl.DelayBuffer``; the j = i term is its own delayed state),
     3. computes u_i = Ca x_k,i + sum_j P^sigma_ij Cb x_k,j(t - tau) + Da y_i,
     4. advances x_k,i' = Ma x_k,i + sum_j P^sigma_ij Mb x_k,j(t - tau) + Ba y_i over T_c (RK4,
        neighbour term and y held),
-then the physics takes k steps of h (the VTOL's aerodynamic forces are recomputed every step).
-sigma(t) switches at random among the pattern family every ``switch_period`` seconds.
+then the physics takes k steps of h. sigma(t) is an ``lpvctrl.signals.Switching`` (default: the
+paper's switching (46)/(52), redrawn every ``switch_period`` seconds), the same object the network
+simulator takes; the run records the switching as applied on the control grid.
 
-Scenarios (MATH §7.1 "orbiting formation", §7.2): :func:`unicycle_orbit` (N unicycles orbiting
-the obstacle, one pushed) and :func:`vtol_gust` (N VTOLs in trimmed flight, some hit by a gust).
+Each robot's scenario (``Robot.scenario``) is the population the loop drives (:class:`Agents`).
 
-``python -m sim.closedloop {unicycle|vtol} [--controller FILE.json] [--agents N] [--seconds T]
+``python -m sim.closedloop ROBOT [--controller FILE.json] [--agents N] [--seconds T]
 [--out FILE.json]`` prints and writes the consensus-error summary.
 """
 
-from __future__ import annotations
+import os
 
-import argparse
-import math
-import sys
-from dataclasses import dataclass, field
-from pathlib import Path
+if __name__ == "__main__":  # entry point: choose the GL backend before MuJoCo loads
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco
-import numpy as np
+import argparse  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-import lpvctrl
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
-from .scenes import Scene, build_scene
-from .unicycle import SchedulingMonitor, UnicycleInterface, orbit_slots
-from .vtol import VtolInterface, rho_to_airspeed
+import lpvctrl  # noqa: E402
+
+from .metrics import consensus_error, disagreement  # noqa: E402
+from .scenes import Scene  # noqa: E402
 
 __all__ = [
-    "control_substeps", "pattern_family", "Trajectory", "Agents", "UnicycleOrbit", "VtolGust",
-    "simulate", "unicycle_orbit", "vtol_gust", "consensus_summary", "load_controller_for", "main",
+    "control_substeps", "pattern_family", "default_switching", "SchedulingMonitor", "Trajectory",
+    "Agents", "simulate", "run_scenario", "consensus_summary", "load_controller_for", "main",
 ]
 
 
@@ -67,13 +70,64 @@ def pattern_family(plant, n_agents: int) -> np.ndarray:
     return np.stack([lpvctrl.circulant(n_agents, s) for s in sigmas])
 
 
+def default_switching(m: int, seconds: float, switch_period: float = 1.0, rng=None):
+    """The paper's switching (46) (m = 2) / (52) (m = 3), uniform for other m, redrawn every
+    ``switch_period`` s over ``seconds``: an ``lpvctrl.signals.Switching``."""
+    return lpvctrl.signals.paper_switching(m, switch_period, seconds, rng=rng)
+
+
+@dataclass
+class SchedulingMonitor:
+    """Counts control periods in which a measured scheduling parameter leaves the design box
+    [lower, upper] or its rate bound |rho'| <= rate (e.g. the unicycle's rho1: [-5, 5] and 5)."""
+
+    lower: float = -5.0
+    upper: float = 5.0
+    rate: float = 5.0
+    samples: int = 0
+    out_of_box: int = 0
+    over_rate: int = 0
+    max_abs: float = 0.0
+    min_seen: float = float("inf")
+    max_seen: float = float("-inf")
+    max_rate: float = 0.0
+    _last: np.ndarray | None = field(default=None, repr=False)
+
+    def update(self, rho: np.ndarray, dt: float) -> None:
+        """rho: (N,) this period's measured values; dt: the control period (s)."""
+        rho = np.asarray(rho, dtype=float)
+        self.samples += 1
+        lo, hi = float(rho.min()), float(rho.max())
+        self.min_seen, self.max_seen = min(self.min_seen, lo), max(self.max_seen, hi)
+        self.max_abs = max(self.max_abs, abs(lo), abs(hi))
+        if lo < self.lower - 1e-9 or hi > self.upper + 1e-9:
+            self.out_of_box += 1
+        if self._last is not None:
+            r = float(np.max(np.abs(rho - self._last))) / dt
+            self.max_rate = max(self.max_rate, r)
+            if r > self.rate + 1e-9:
+                self.over_rate += 1
+        self._last = rho.copy()
+
+    def report(self) -> dict:
+        n = max(self.samples, 1)
+        return {
+            "box": [self.lower, self.upper], "rate_bound": self.rate, "samples": self.samples,
+            "min": self.min_seen, "max": self.max_seen, "max_abs": self.max_abs,
+            "max_abs_rate": self.max_rate,
+            "fraction_out_of_box": self.out_of_box / n, "fraction_over_rate": self.over_rate / n,
+            "ok": self.out_of_box == 0 and self.over_rate == 0,
+        }
+
+
 @dataclass
 class Trajectory:
-    """A finished closed-loop run, sampled every control period (time axis first).
-
-    t: (T,); x: (T, N, n) LPV state; u: (T, N, nu); rho: (T, N, s); sigma: (T,) topology index;
-    tau: (T,); qpos: (T, nq) for rendering; positions: (T, N, 3) agent marker positions;
-    patterns: (m, N, N); monitor: report of the measured scheduling parameter against its box and rate bound.
+    """A finished closed-loop run, sampled every control period, in the network simulator's
+    layout (time first, per agent): t: (T,); x: (T, N, n) LPV state; u: (T, N, nu);
+    rho: (T, N, s) per agent; sigma: (T,) topology index; tau: (T,); qpos: (T, nq) for rendering;
+    positions: (T, N, 3) agent marker positions; patterns: (m, N, N); switching: the
+    ``lpvctrl.signals.Switching`` as applied on the control grid; monitor: report of the
+    measured scheduling parameter against its box and rate bound.
     """
 
     robot: str
@@ -91,193 +145,46 @@ class Trajectory:
     wall_s: float = 0.0
     monitor: dict = field(default_factory=dict)
     events: dict = field(default_factory=dict)
+    switching: object = None
 
     @property
     def n_agents(self) -> int:
         return self.x.shape[1]
 
     def consensus_error(self) -> np.ndarray:
-        """sqrt(mean_i |x_i|^2): (T,). Every agent goes to x = 0 (lambda = 0 is in the spectrum)."""
-        return np.sqrt(np.mean(np.sum(self.x ** 2, axis=2), axis=1))
+        """:func:`sim.metrics.consensus_error` of x: (T,)."""
+        return consensus_error(self.x)
 
     def disagreement(self) -> np.ndarray:
-        """sqrt(mean_i |x_i - mean_j x_j|^2): (T,)."""
-        dev = self.x - self.x.mean(axis=1, keepdims=True)
-        return np.sqrt(np.mean(np.sum(dev ** 2, axis=2), axis=1))
+        """:func:`sim.metrics.disagreement` of x: (T,)."""
+        return disagreement(self.x)
 
 
 class Agents:
-    """What the loop needs from a robot population (implemented by the scenarios below)."""
+    """What the loop needs from a robot population (a robot's scenario implements it).
+
+    robot: registry name; n: N; scene, model: the assembled scene; nu, ny: sizes;
+    monitor: a :class:`SchedulingMonitor` or None.
+    """
 
     robot: str
+    n: int
     scene: Scene
     model: mujoco.MjModel
     nu: int
     ny: int
+    monitor = None
 
     def reset(self, data: mujoco.MjData, rng: np.random.Generator) -> None: ...
     def measure(self, data, t) -> tuple[np.ndarray, np.ndarray]: ...  # x (N, n), y (N, ny)
     def scheduling(self, data, t) -> tuple[np.ndarray, np.ndarray]: ...  # rho_i (N, s), rho_delay (s,)
     def actuate(self, data, t, u) -> None: ...
     def physics_substep(self, data, t) -> None: ...
+    def after_control(self, data, t, control_dt) -> None: ...
     def positions(self, data) -> np.ndarray: ...  # (N, 3)
 
-
-class UnicycleOrbit(Agents):
-    """N unicycles orbiting the obstacle (MATH §7.1): slots on a circle of radius ``radius``
-    turning at ``omega``; LPV state = slot error in the body frame; feedforward cancels the slot
-    motion; rho1 = measured yaw rate (``mode="physical"``) or 5 sin t (``"exogenous"``),
-    rho2 = |cos 5t|; agent ``push_agent`` is pushed by a world force ``push_force`` (N) during
-    [push_start, push_start + push_duration). omega_limit saturates and omega_rate_limit
-    (rad/s^2) rate-limits the commanded yaw rate, keeping rho1 inside the design box and rate
-    bound by construction (MATH §7.1 a); None: only monitored."""
-
-    robot = "unicycle"
-    nu = ny = 2
-
-    def __init__(self, n_agents: int, radius: float | None = None, speed: float = 1.0,
-                 mode: str = "physical", init_error: float = 0.15, push_agent: int = 0,
-                 push_start: float = 4.0, push_duration: float = 0.3,
-                 push_force=(0.0, 60.0), omega_limit: float | None = 5.0,
-                 omega_rate_limit: float | None = None):
-        self.n = int(n_agents)
-        self.radius = float(radius) if radius is not None else max(2.0, 0.45 * self.n / (2 * np.pi))
-        self.omega = speed / self.radius
-        self.scene = build_scene("unicycle", self.n)
-        self.model = self.scene.model
-        self.iface = UnicycleInterface(self.model, self.n, mode=mode, omega_limit=omega_limit)
-        self.mode = mode
-        self.init_error = init_error
-        self.push_agent = push_agent
-        self.push = (push_start, push_start + push_duration)
-        self.push_force = np.asarray(push_force, dtype=float)
-        self.push_body = self.iface.body[push_agent] if push_agent is not None else None
-        self.monitor = SchedulingMonitor(-5.0, 5.0, 5.0)
-        self.omega_rate_limit = omega_rate_limit
-        self._last_omega = None
-        self._t_last = None
-
     def events(self) -> dict:
-        return {"push_agent": self.push_agent, "push_window": list(self.push),
-                "push_force_N": self.push_force.tolist(), "orbit_radius": self.radius,
-                "orbit_rate": self.omega, "mode": self.mode,
-                "omega_limit": self.iface.omega_limit, "omega_rate_limit": self.omega_rate_limit}
-
-    def reset(self, data, rng):
-        r, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
-        phi = np.arctan2(rdot[:, 1], rdot[:, 0]) + rng.uniform(-0.2, 0.2, self.n)
-        err = rng.uniform(-self.init_error, self.init_error, (self.n, 2))
-        self.iface.place(data, r + err, phi)
-        mujoco.mj_forward(self.model, data)
-        self.monitor = SchedulingMonitor(-5.0, 5.0, 5.0)
-        self._last_omega = None
-
-    def _rho1(self, data, t):
-        if self.mode == "exogenous":
-            return np.full(self.n, 5.0 * np.sin(t))
-        return self.iface.yaw_rate(data)
-
-    def measure(self, data, t):
-        r, _ = orbit_slots(t, self.n, self.radius, self.omega)
-        x = self.iface.state(data, r)
-        return x, x.copy()
-
-    def scheduling(self, data, t):
-        rho1 = self._rho1(data, t)
-        rho2 = abs(math.cos(5.0 * t))
-        rho = np.stack([np.clip(rho1, -5.0, 5.0), np.full(self.n, rho2)], axis=1)
-        return rho, np.array([0.0, rho2])
-
-    def actuate(self, data, t, u):
-        _, rdot = orbit_slots(t, self.n, self.radius, self.omega)
-        u_tot = u + self.iface.feedforward(data, rdot)
-        if self.omega_rate_limit is not None and self.mode == "physical":
-            if self._last_omega is not None:
-                dmax = self.omega_rate_limit * (t - self._t_last)
-                u_tot[:, 1] = np.clip(u_tot[:, 1], self._last_omega - dmax, self._last_omega + dmax)
-            else:
-                u_tot[:, 1] = self.iface.yaw_rate(data)
-            self._last_omega, self._t_last = u_tot[:, 1].copy(), t
-        self.iface.apply(data, u_tot, rho1_exo=self._rho1(data, t) if self.mode == "exogenous" else None)
-
-    def after_control(self, data, t, control_dt):
-        self.monitor.update(self.iface.yaw_rate(data), control_dt)
-
-    def physics_substep(self, data, t):
-        if self.push_body is None:
-            return
-        on = self.push[0] <= t < self.push[1]
-        data.xfrc_applied[self.push_body, :2] = self.push_force if on else 0.0
-
-    def positions(self, data):
-        p = data.site_xpos[self.iface.site_hand].copy()
-        return p
-
-
-class VtolGust(Agents):
-    """N VTOLs in trimmed level flight at ``rho_trim`` (airspeed U0), agents ``gust_agents``
-    hit by an air-mass gust ``gust_wind`` = (W_x, W_z) m/s during [gust_start, gust_end).
-    rho_i from each agent's measured airspeed; the delay uses the mean rho."""
-
-    robot = "vtol"
-    nu, ny = 2, 1
-
-    def __init__(self, n_agents: int, plant, rho_trim: float = 0.6825, gust_agents=(0, 1),
-                 gust_wind=(0.0, 3.0), gust_start: float = 1.0, gust_end: float = 3.0,
-                 mode: str = "physics"):
-        self.n = int(n_agents)
-        self.scene = build_scene("vtol", self.n)
-        self.model = self.scene.model
-        self.iface = VtolInterface(self.model, plant, self.n, mode=mode)
-        self.rho_trim = float(rho_trim)
-        self.U0 = float(rho_to_airspeed(rho_trim))
-        self.gust_mask = np.zeros(self.n, dtype=bool)
-        self.gust_mask[[g for g in gust_agents if g < self.n]] = True
-        self.gust = np.asarray(gust_wind, dtype=float)
-        self.gust_window = (gust_start, gust_end)
-        self.u = np.zeros((self.n, 2))
-        box = plant.box
-        self._monitor_args = (float(box.lower[0]), float(box.upper[0]), float(box.rate[0]))
-        self.monitor = SchedulingMonitor(*self._monitor_args)
-
-    def events(self) -> dict:
-        return {"gust_agents": np.flatnonzero(self.gust_mask).tolist(), "gust_window": list(self.gust_window),
-                "gust_wind_mps": self.gust.tolist(), "rho_trim": self.rho_trim, "U0_mps": self.U0}
-
-    def wind(self, t):
-        w = np.zeros((self.n, 2))
-        if self.gust_window[0] <= t < self.gust_window[1]:
-            w[self.gust_mask] = self.gust
-        return w
-
-    def reset(self, data, rng):
-        self.iface.set_trim(data, self.U0)
-        self.u = np.zeros((self.n, 2))
-        self.monitor = SchedulingMonitor(*self._monitor_args)
-        mujoco.mj_forward(self.model, data)
-
-    def measure(self, data, t):
-        x = self.iface.state(data, self.U0)
-        return x, x[:, 1:2].copy()
-
-    def scheduling(self, data, t):
-        rho = self.iface.rho(data, self.wind(t))[:, None]
-        return rho, np.array([float(rho.mean())])
-
-    def actuate(self, data, t, u):
-        self.u = np.asarray(u, dtype=float).copy()
-
-    def after_control(self, data, t, control_dt):
-        # unclipped measured rho, so that leaving the box is seen
-        from .vtol import airspeed_to_rho
-        self.monitor.update(airspeed_to_rho(self.iface.airspeed(data, self.wind(t))), control_dt)
-
-    def physics_substep(self, data, t):
-        wind = self.wind(t)
-        self.iface.apply(data, self.iface.rho(data, wind), self.U0, self.u, wind=wind)
-
-    def positions(self, data):
-        return np.stack([data.xpos[self.model.body(f"agent{i}/airframe").id] for i in range(self.n)])
+        return {}
 
 
 def _rk4_linear(Ma, x, f, h):
@@ -293,12 +200,13 @@ def _rk4_linear(Ma, x, f, h):
 
 def simulate(agents: Agents, controller, plant, seconds: float, control_dt: float = 0.01,
              switch_period: float = 1.0, rng: np.random.Generator | int | None = 0,
-             patterns: np.ndarray | None = None, progress: bool = False) -> Trajectory:
+             patterns: np.ndarray | None = None, switching=None, progress: bool = False) -> Trajectory:
     """Run the closed loop for ``seconds`` and return the :class:`Trajectory`.
 
     controller: an ``lpvctrl.Controller`` for ``plant``; patterns: (m, N, N) switching family
-    (default :func:`pattern_family`); switch_period: sigma is redrawn uniformly at random this
-    often; rng: seed or Generator (same seed, same run).
+    (default :func:`pattern_family`); switching: an ``lpvctrl.signals.Switching`` over that family
+    (default :func:`default_switching` with ``switch_period``, drawn from ``rng``), sampled at
+    each control instant; rng: seed or Generator (same seed, same run).
     """
     import time
 
@@ -316,8 +224,10 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     pats = pattern_family(plant, N) if patterns is None else np.asarray(patterns, dtype=float)
     if pats.ndim != 3 or pats.shape[1:] != (N, N):
         raise ValueError(f"patterns: expected shape (m, {N}, {N}), got {pats.shape}")
+    if switching is None:
+        switching = default_switching(pats.shape[0], seconds, switch_period, rng)
+    switching.check_family(pats.shape[0])
     steps = int(round(seconds / control_dt))
-    per_switch = max(1, int(round(switch_period / control_dt)))
     n = controller.n
     data = mujoco.MjData(model)
     agents.reset(data, rng)
@@ -325,24 +235,23 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     buf.set_history(np.zeros((N, n)))
     xk = np.zeros((N, n))
     T = steps + 1
-    out_t = np.zeros(T)
+    out_t = np.arange(T) * control_dt
+    # a switch at a multiple of the control period takes effect at that tick (float-safe)
+    sig_grid = np.asarray(switching.sigma(out_t + 1e-9 * control_dt), dtype=int).reshape(T)
     out_x = np.zeros((T, N, n))
     out_u = np.zeros((T, N, controller.nu))
     out_rho = np.zeros((T, N, plant.s))
-    out_sig = np.zeros(T, dtype=int)
     out_tau = np.zeros(T)
     out_q = np.zeros((T, model.nq))
     out_p = np.zeros((T, N, 3))
-    sigma = int(rng.integers(pats.shape[0]))
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=steps, desc=f"physics {agents.robot} x{N}", unit="tick", leave=False)
     wall0 = time.perf_counter()
     for s in range(T):
-        t = s * control_dt
-        if s and s % per_switch == 0:
-            sigma = int(rng.integers(pats.shape[0]))
+        t = out_t[s]
+        sigma = sig_grid[s]
         x, y = agents.measure(data, t)
         rho_i, rho_delay = agents.scheduling(data, t)
         tau = float(plant.delay.tau(rho_delay))
@@ -352,8 +261,8 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         g = controller.at_many(rho_i)
         u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
              + np.einsum("nij,nj->ni", g["Da"], y))
-        out_t[s], out_x[s], out_u[s], out_rho[s] = t, x, u, rho_i
-        out_sig[s], out_tau[s], out_q[s], out_p[s] = sigma, tau, data.qpos, agents.positions(data)
+        out_x[s], out_u[s], out_rho[s] = x, u, rho_i
+        out_tau[s], out_q[s], out_p[s] = tau, data.qpos, agents.positions(data)
         if not np.all(np.isfinite(u)):
             raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite input)")
         if s == steps:
@@ -375,23 +284,27 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     if warn:
         raise RuntimeError(f"MuJoCo warnings during the closed loop: {warn}")
     mon = agents.monitor.report() if agents.monitor is not None else {}
-    return Trajectory(robot=agents.robot, t=out_t, x=out_x, u=out_u, rho=out_rho, sigma=out_sig,
+    idx = np.concatenate([[0], np.flatnonzero(np.diff(sig_grid)) + 1])
+    applied = lpvctrl.signals.explicit_switching(out_t[idx], sig_grid[idx], pats.shape[0])
+    return Trajectory(robot=agents.robot, t=out_t, x=out_x, u=out_u, rho=out_rho, sigma=sig_grid,
                       tau=out_tau, qpos=out_q, positions=out_p, patterns=pats, control_dt=control_dt,
-                      physics_dt=h, wall_s=wall, monitor=mon, events=agents.events())
+                      physics_dt=h, wall_s=wall, monitor=mon, events=agents.events(), switching=applied)
 
 
-def unicycle_orbit(controller, n_agents: int = 5, seconds: float = 12.0, rng=0, **kw) -> Trajectory:
-    """The orbiting-formation scenario with N unicycles (one pushed at t = 4 s)."""
-    plant = lpvctrl.load_plant("unicycle")
-    sim_kw = {k: kw.pop(k) for k in ("control_dt", "switch_period", "progress", "patterns") if k in kw}
-    return simulate(UnicycleOrbit(n_agents, **kw), controller, plant, seconds, rng=rng, **sim_kw)
+_SIM_KEYS = ("control_dt", "switch_period", "progress", "patterns", "switching")
 
 
-def vtol_gust(controller, n_agents: int = 4, seconds: float = 15.0, rng=0, **kw) -> Trajectory:
-    """N VTOLs returning to trim after a gust (agents 0 and 1, 3 m/s updraft, 1 s to 3 s)."""
-    plant = lpvctrl.load_plant("vtol")
-    sim_kw = {k: kw.pop(k) for k in ("control_dt", "switch_period", "progress", "patterns") if k in kw}
-    return simulate(VtolGust(n_agents, plant, **kw), controller, plant, seconds, rng=rng, **sim_kw)
+def run_scenario(robot, controller, n_agents: int | None = None, seconds: float | None = None,
+                 rng=0, plant=None, **kw) -> Trajectory:
+    """Robot ``robot``'s scenario (``Robot.scenario``) with N agents for ``seconds`` (defaults:
+    the robot's). Keywords of :func:`simulate` go there, the rest to the scenario."""
+    from .robots import get
+
+    r = get(robot)
+    plant = lpvctrl.load_plant(r.plant) if plant is None else plant
+    sim_kw = {k: kw.pop(k) for k in _SIM_KEYS if k in kw}
+    agents = r.scenario(int(n_agents or r.default("agents")), plant, **kw)
+    return simulate(agents, controller, plant, float(seconds or r.default("seconds")), rng=rng, **sim_kw)
 
 
 def consensus_summary(traj: Trajectory, after: float) -> dict:
@@ -417,39 +330,52 @@ def consensus_summary(traj: Trajectory, after: float) -> dict:
     }
 
 
-def load_controller_for(robot: str, path: str | Path | None):
-    """The controller from ``path`` (or the published gains when None), checked against the
-    robot's plant: a controller for the other plant is a clear error."""
-    if robot not in ("unicycle", "vtol"):
-        raise ValueError(f"robot: expected 'unicycle' or 'vtol', got {robot!r}")
-    plant = lpvctrl.load_plant(robot)
-    ctrl = lpvctrl.published_controller(robot) if path is None else lpvctrl.load_controller(path)
+def summarize(traj: Trajectory) -> dict:
+    """:func:`consensus_summary` after the robot's disturbance start."""
+    from .robots import get
+
+    return consensus_summary(traj, after=get(traj.robot).disturbance_start(traj.events))
+
+
+def load_controller_for(robot, path: str | Path | None):
+    """The controller from ``path`` (or the published gains of the robot's plant when None),
+    checked against the robot's plant: a controller for another plant is a clear error."""
+    from .robots import get
+
+    r = get(robot)
+    plant = lpvctrl.load_plant(r.plant)
+    ctrl = lpvctrl.published_controller(plant.name) if path is None else lpvctrl.load_controller(path)
     if ctrl.plant_name != plant.name:
         raise ValueError(f"controller file {path}: designed for plant {ctrl.plant_name!r}, "
-                         f"expected a controller for {robot!r}")
+                         f"expected a controller for {r.name!r} (plant {plant.name!r})")
     ctrl.check_plant(plant)
     return ctrl, plant
 
 
 def main(argv=None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from .robots import names
+
     ap = argparse.ArgumentParser(prog="python -m sim.closedloop",
                                  description="Physics closed loop with the distributed controller")
-    ap.add_argument("robot", choices=["unicycle", "vtol"])
+    ap.add_argument("robot", choices=names(), help="a registered robot (e.g. unicycle)")
     ap.add_argument("--controller", default=None, help="controller JSON (default: published gains)")
-    ap.add_argument("--agents", type=int, default=None)
-    ap.add_argument("--seconds", type=float, default=None)
+    ap.add_argument("--agents", type=int, default=None, help="number of agents (default: the robot's)")
+    ap.add_argument("--seconds", type=float, default=None, help="duration (default: the robot's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="write the consensus summary JSON here")
     args = ap.parse_args(argv)
-    ctrl, _ = load_controller_for(args.robot, args.controller)
     if args.agents is not None and args.agents < 2:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
-    if args.robot == "unicycle":
-        traj = unicycle_orbit(ctrl, args.agents or 5, args.seconds or 12.0, rng=args.seed, progress=True)
-        summ = consensus_summary(traj, after=traj.events["push_window"][0])
-    else:
-        traj = vtol_gust(ctrl, args.agents or 4, args.seconds or 15.0, rng=args.seed, progress=True)
-        summ = consensus_summary(traj, after=traj.events["gust_window"][0])
+    if args.seconds is not None and not args.seconds > 0:
+        ap.error(f"--seconds: expected a positive duration, got {args.seconds}")
+    try:
+        ctrl, plant = load_controller_for(args.robot, args.controller)
+    except ValueError as exc:
+        print(f"sim.closedloop: error: {exc}", file=sys.stderr)
+        return 2
+    traj = run_scenario(args.robot, ctrl, args.agents, args.seconds, rng=args.seed, plant=plant, progress=True)
+    summ = summarize(traj)
     keys = ("initial", "peak_after_disturbance", "t_peak", "final", "final_disagreement",
             "settling_time_5pct", "switches", "realtime_factor")
     print(f"{args.robot} x{traj.n_agents}: " + ", ".join(f"{k} = {summ[k]:.4g}" for k in keys))

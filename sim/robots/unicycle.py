@@ -1,0 +1,544 @@
+"""The unicycle robot (MATH §7.1): LPV interface, orbit scenario, fidelity rig, camera and the
+push-as-disturbance map, registered as ``"unicycle"`` (model ``models/unicycle/``, plant
+``unicycle``).
+
+LPV state: the hand point p_h (site ``hand``, d = 0.1 m ahead of the axle) resolved in the body
+frame, relative to a reference r_i(t) (the obstacle centre, or agent i's slot on the orbit):
+    x_i = R(phi_i)^T (p_h,i - r_i(t))                                     (N, 2), metres
+It obeys x_i' = [[0, w_i], [-w_i, 0]] x_i + diag(1, d) [v_i; w_i] - R^T r_i'(t) exactly.
+
+Two modes on the same model (three velocity servos per agent):
+- ``"physical"`` (realization a, quasi-LPV): u = (v, omega) -> servo setpoints
+  (v cos phi, v sin phi, omega); rho1 = the measured yaw rate, monitored against |rho1| <= 5 and
+  |rho1'| <= 5 (and omega optionally saturated to the box).
+- ``"exogenous"`` (realization b, paper-faithful): the heading follows phi_ref' = rho1(t) given
+  from outside (the paper's schedule ``lpvctrl.signals.paper_unicycle``), and the slides move the
+  hand point holonomically with body-frame velocity diag(1, d) u, so x obeys the LPV model
+  exactly with rho1 exogenous.
+rho2 = |cos 5t| is artificial (it only schedules the delay) and always exogenous.
+
+Reusable by other hand-point robots (e.g. a wheeled differential drive on the same plant):
+:func:`orbit_slots`, :func:`hand_state`, :func:`hand_feedforward`, :class:`HandPointOrbit`
+(the orbit scenario, given an interface factory), :func:`push_w`, :func:`orbit_camera`,
+:func:`hand_point_plot` and ``SchedulingMonitor`` (from :mod:`sim.closedloop`).
+"""
+
+from __future__ import annotations
+
+
+import mujoco
+import numpy as np
+
+import lpvctrl
+
+from ..closedloop import Agents, SchedulingMonitor
+from ..fidelity import _input_sequence, _lpv_zoh_sim, _rel, central_jacobian
+from ..scenes import build_scene
+from . import Robot, register
+
+__all__ = [
+    "NAME", "HAND_OFFSET", "orbit_slots", "hand_state", "hand_feedforward", "SchedulingMonitor",
+    "UnicycleInterface", "HandPointOrbit", "UnicycleOrbit", "push_w", "orbit_camera",
+    "linearise", "exactness", "table", "rotation_zoh_step", "trajectory_errors", "hand_point_plot",
+    "Unicycle",
+]
+
+NAME = "unicycle"
+
+#: d, the hand point's distance ahead of the axle (m); B = diag(1, d) in the plant
+HAND_OFFSET = 0.1
+
+
+def orbit_slots(t: float, n_agents: int, radius: float, omega: float, centre=(0.0, 0.0)):
+    """Slots on a circle about ``centre``: positions r (N, 2) and velocities r' (N, 2) at time t.
+
+    Slot i sits at angle omega t + 2 pi i / N (counter-clockwise for omega > 0).
+    """
+    ang = omega * t + 2 * np.pi * np.arange(n_agents) / n_agents
+    c, s = np.cos(ang), np.sin(ang)
+    r = np.asarray(centre, dtype=float)[None, :] + radius * np.stack([c, s], axis=1)
+    rdot = radius * omega * np.stack([-s, c], axis=1)
+    return r, rdot
+
+
+def _rotT(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    """R(phi)^T vec for phi (N,), vec (N, 2)."""
+    c, s = np.cos(phi), np.sin(phi)
+    return np.stack([c * vec[:, 0] + s * vec[:, 1], -s * vec[:, 0] + c * vec[:, 1]], axis=1)
+
+
+def _rot(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
+    c, s = np.cos(phi), np.sin(phi)
+    return np.stack([c * vec[:, 0] - s * vec[:, 1], s * vec[:, 0] + c * vec[:, 1]], axis=1)
+
+
+def hand_state(phi, hand_xy, ref=None) -> np.ndarray:
+    """The hand-point LPV state x = R(phi)^T (p_h - ref): phi (N,), hand_xy (N, 2), ref (N, 2)."""
+    p = np.asarray(hand_xy, dtype=float)
+    if ref is not None:
+        p = p - np.asarray(ref, dtype=float)
+    return _rotT(np.asarray(phi, dtype=float), p)
+
+
+def hand_feedforward(phi, ref_dot, d: float = HAND_OFFSET) -> np.ndarray:
+    """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels a moving reference exactly."""
+    b = _rotT(np.asarray(phi, dtype=float), np.asarray(ref_dot, dtype=float))
+    return np.stack([b[:, 0], b[:, 1] / d], axis=1)
+
+
+class UnicycleInterface:
+    """The LPV interface of ``n_agents`` unicycles in one MuJoCo model.
+
+    model: scene with agent i's joints ``agent{i}/slide_x``, ``slide_y``, ``yaw``, actuators
+    ``servo_x``, ``servo_y``, ``servo_yaw`` and site ``hand``; mode: ``"physical"`` or
+    ``"exogenous"``; omega_limit: saturate the commanded yaw rate to +-omega_limit in the
+    physical mode (None: no saturation, only monitoring).
+    """
+
+    nx, nu, ny, nw = 2, 2, 2, 2
+
+    def __init__(self, model: mujoco.MjModel, n_agents: int, mode: str = "physical",
+                 d: float = HAND_OFFSET, omega_limit: float | None = 5.0,
+                 prefixes: list[str] | None = None):
+        if mode not in ("physical", "exogenous"):
+            raise ValueError(f"mode: expected 'physical' or 'exogenous', got {mode!r}")
+        self.model = model
+        self.mode = mode
+        self.d = float(d)
+        self.omega_limit = omega_limit
+        self.n_agents = int(n_agents)
+        prefixes = prefixes if prefixes is not None else [f"agent{i}/" for i in range(self.n_agents)]
+        if len(prefixes) != self.n_agents:
+            raise ValueError(f"prefixes: expected {self.n_agents}, got {len(prefixes)}")
+        self.qpos_x = np.array([model.joint(p + "slide_x").qposadr[0] for p in prefixes])
+        self.qpos_y = np.array([model.joint(p + "slide_y").qposadr[0] for p in prefixes])
+        self.qpos_phi = np.array([model.joint(p + "yaw").qposadr[0] for p in prefixes])
+        self.dof_x = np.array([model.joint(p + "slide_x").dofadr[0] for p in prefixes])
+        self.dof_y = np.array([model.joint(p + "slide_y").dofadr[0] for p in prefixes])
+        self.dof_phi = np.array([model.joint(p + "yaw").dofadr[0] for p in prefixes])
+        self.act_x = np.array([model.actuator(p + "servo_x").id for p in prefixes])
+        self.act_y = np.array([model.actuator(p + "servo_y").id for p in prefixes])
+        self.act_phi = np.array([model.actuator(p + "servo_yaw").id for p in prefixes])
+        self.site_hand = np.array([model.site(p + "hand").id for p in prefixes])
+        self.body = np.array([model.body(p + "base").id for p in prefixes])
+        offs = np.array([model.site_pos[s][0] for s in self.site_hand])
+        if not np.allclose(offs, self.d):
+            raise ValueError(f"model: the hand site must be d = {self.d} m ahead of the axle, got {offs}")
+
+    # ---------------------------------------------------------------- state
+    def heading(self, data: mujoco.MjData) -> np.ndarray:
+        """phi (N,), rad."""
+        return data.qpos[self.qpos_phi].copy()
+
+    def hand(self, data: mujoco.MjData) -> np.ndarray:
+        """Hand-point positions p_h (N, 2), world frame (needs mj_kinematics/mj_forward/mj_step)."""
+        return data.site_xpos[self.site_hand, :2].copy()
+
+    def state(self, data: mujoco.MjData, ref=None) -> np.ndarray:
+        """LPV state x = R(phi)^T (p_h - ref): (N, 2); ref (N, 2) or None (the origin)."""
+        return hand_state(self.heading(data), self.hand(data), ref)
+
+    def yaw_rate(self, data: mujoco.MjData) -> np.ndarray:
+        """Measured yaw rate (N,), rad/s: the scheduling parameter rho1 in the physical mode."""
+        return data.qvel[self.dof_phi].copy()
+
+    def feedforward(self, data: mujoco.MjData, ref_dot) -> np.ndarray:
+        """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels the moving slot exactly."""
+        return hand_feedforward(self.heading(data), ref_dot, self.d)
+
+    def place(self, data: mujoco.MjData, hand_xy, phi) -> None:
+        """Set the pose so that the hand points are at hand_xy (N, 2) with headings phi (N,)."""
+        phi = np.broadcast_to(np.asarray(phi, dtype=float), (self.n_agents,))
+        hand_xy = np.asarray(hand_xy, dtype=float)
+        data.qpos[self.qpos_x] = hand_xy[:, 0] - self.d * np.cos(phi)
+        data.qpos[self.qpos_y] = hand_xy[:, 1] - self.d * np.sin(phi)
+        data.qpos[self.qpos_phi] = phi
+
+    # ---------------------------------------------------------------- inputs
+    def servo_setpoints(self, data: mujoco.MjData, u, w=None, rho1_exo=None) -> np.ndarray:
+        """Servo setpoints (N, 3) = (xdot, ydot, phidot) for inputs u (N, 2) (+ w (N, 2)).
+
+        physical: (v cos phi, v sin phi, omega), omega saturated to +-omega_limit if set;
+        exogenous: phidot = rho1_exo (N,) and the hand point moves with R(phi) diag(1, d)(u + w).
+        """
+        u = np.asarray(u, dtype=float).reshape(self.n_agents, 2)
+        if w is not None:
+            u = u + np.asarray(w, dtype=float).reshape(self.n_agents, 2)
+        phi = self.heading(data)
+        if self.mode == "physical":
+            v, om = u[:, 0], u[:, 1]
+            if self.omega_limit is not None:
+                om = np.clip(om, -self.omega_limit, self.omega_limit)
+            return np.stack([v * np.cos(phi), v * np.sin(phi), om], axis=1)
+        if rho1_exo is None:
+            raise ValueError("rho1_exo: the exogenous mode needs the prescribed yaw rate rho1(t)")
+        om = np.broadcast_to(np.asarray(rho1_exo, dtype=float), (self.n_agents,))
+        hand_vel = _rot(phi, np.stack([u[:, 0], self.d * u[:, 1]], axis=1))
+        # axle velocity = hand velocity - d omega (-sin phi, cos phi)
+        px = hand_vel[:, 0] + self.d * om * np.sin(phi)
+        py = hand_vel[:, 1] - self.d * om * np.cos(phi)
+        return np.stack([px, py, om], axis=1)
+
+    def apply(self, data: mujoco.MjData, u, w=None, rho1_exo=None) -> np.ndarray:
+        """Write the servo setpoints of :meth:`servo_setpoints` into data.ctrl; returns them (N, 3)."""
+        sp = self.servo_setpoints(data, u, w=w, rho1_exo=rho1_exo)
+        data.ctrl[self.act_x] = sp[:, 0]
+        data.ctrl[self.act_y] = sp[:, 1]
+        data.ctrl[self.act_phi] = sp[:, 2]
+        return sp
+
+    def set_velocity(self, data: mujoco.MjData, setpoints) -> None:
+        """Write setpoints (N, 3) straight into qvel (the ideal-servo limit)."""
+        sp = np.asarray(setpoints, dtype=float)
+        data.qvel[self.dof_x] = sp[:, 0]
+        data.qvel[self.dof_y] = sp[:, 1]
+        data.qvel[self.dof_phi] = sp[:, 2]
+
+
+# ===================================================================== scenario
+class HandPointOrbit(Agents):
+    """N hand-point robots orbiting the obstacle (MATH §7.1): slots on a circle of radius
+    ``radius`` turning at ``omega``; LPV state = slot error in the body frame; feedforward cancels
+    the slot motion; rho1 = measured yaw rate (``mode="physical"``) or 5 sin t (``"exogenous"``,
+    the paper's schedule), rho2 = |cos 5t|; agent ``push_agent`` is pushed by a world force
+    ``push_force`` (N) during [push_start, push_start + push_duration). omega_limit saturates and
+    omega_rate_limit (rad/s^2) rate-limits the commanded yaw rate, keeping rho1 inside the design
+    box and rate bound by construction (MATH §7.1 a); None: only monitored.
+
+    A robot reuses this by passing ``robot`` (its registry name) and ``interface(model, n, mode,
+    omega_limit)`` returning an object with ``state(data, ref)``, ``feedforward(data, ref_dot)``,
+    ``yaw_rate(data)``, ``place(data, hand_xy, phi)``, ``apply(data, u, rho1_exo=None)``,
+    ``body`` (N,) body ids for the push, ``site_hand`` (N,) site ids and ``omega_limit``.
+    """
+
+    nu = ny = 2
+
+    def __init__(self, n_agents: int, radius: float | None = None, speed: float = 1.0,
+                 mode: str = "physical", init_error: float = 0.15, push_agent: int = 0,
+                 push_start: float = 4.0, push_duration: float = 0.3,
+                 push_force=(0.0, 60.0), omega_limit: float | None = 5.0,
+                 omega_rate_limit: float | None = None, *, robot: str = NAME, interface=None):
+        self.robot = robot
+        self.n = int(n_agents)
+        self.radius = float(radius) if radius is not None else max(2.0, 0.45 * self.n / (2 * np.pi))
+        self.omega = speed / self.radius
+        self.scene = build_scene(robot, self.n)
+        self.model = self.scene.model
+        make = interface or (lambda model, n, mode, omega_limit: UnicycleInterface(
+            model, n, mode=mode, omega_limit=omega_limit))
+        self.iface = make(self.model, self.n, mode, omega_limit)
+        self.mode = mode
+        self.schedule = lpvctrl.signals.paper_unicycle()
+        self.init_error = init_error
+        self.push_agent = push_agent
+        self.push = (push_start, push_start + push_duration)
+        self.push_force = np.asarray(push_force, dtype=float)
+        self.push_body = self.iface.body[push_agent] if push_agent is not None else None
+        self.monitor = SchedulingMonitor(-5.0, 5.0, 5.0)
+        self.omega_rate_limit = omega_rate_limit
+        self._last_omega = None
+        self._t_last = None
+
+    def events(self) -> dict:
+        return {"push_agent": self.push_agent, "push_window": list(self.push),
+                "push_force_N": self.push_force.tolist(), "orbit_radius": self.radius,
+                "orbit_rate": self.omega, "mode": self.mode,
+                "omega_limit": self.iface.omega_limit, "omega_rate_limit": self.omega_rate_limit}
+
+    def reset(self, data, rng):
+        r, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
+        phi = np.arctan2(rdot[:, 1], rdot[:, 0]) + rng.uniform(-0.2, 0.2, self.n)
+        err = rng.uniform(-self.init_error, self.init_error, (self.n, 2))
+        self.iface.place(data, r + err, phi)
+        mujoco.mj_forward(self.model, data)
+        self.monitor = SchedulingMonitor(-5.0, 5.0, 5.0)
+        self._last_omega = None
+
+    def _rho1(self, data, t):
+        if self.mode == "exogenous":
+            return np.full(self.n, self.schedule.rho(t)[0])
+        return self.iface.yaw_rate(data)
+
+    def measure(self, data, t):
+        r, _ = orbit_slots(t, self.n, self.radius, self.omega)
+        x = self.iface.state(data, r)
+        return x, x.copy()
+
+    def scheduling(self, data, t):
+        rho1 = self._rho1(data, t)
+        rho2 = float(self.schedule.rho(t)[1])
+        rho = np.stack([np.clip(rho1, -5.0, 5.0), np.full(self.n, rho2)], axis=1)
+        return rho, np.array([0.0, rho2])
+
+    def actuate(self, data, t, u):
+        _, rdot = orbit_slots(t, self.n, self.radius, self.omega)
+        u_tot = u + self.iface.feedforward(data, rdot)
+        if self.omega_rate_limit is not None and self.mode == "physical":
+            if self._last_omega is not None:
+                dmax = self.omega_rate_limit * (t - self._t_last)
+                u_tot[:, 1] = np.clip(u_tot[:, 1], self._last_omega - dmax, self._last_omega + dmax)
+            else:
+                u_tot[:, 1] = self.iface.yaw_rate(data)
+            self._last_omega, self._t_last = u_tot[:, 1].copy(), t
+        self.iface.apply(data, u_tot, rho1_exo=self._rho1(data, t) if self.mode == "exogenous" else None)
+
+    def after_control(self, data, t, control_dt):
+        self.monitor.update(self.iface.yaw_rate(data), control_dt)
+
+    def physics_substep(self, data, t):
+        if self.push_body is None:
+            return
+        on = self.push[0] <= t < self.push[1]
+        data.xfrc_applied[self.push_body, :2] = self.push_force if on else 0.0
+
+    def positions(self, data):
+        return data.site_xpos[self.iface.site_hand].copy()
+
+
+class UnicycleOrbit(HandPointOrbit):
+    """:class:`HandPointOrbit` with servo-driven unicycles (:class:`UnicycleInterface`)."""
+
+
+# ===================================================================== network twin
+def push_w(traj, model, plant, gain=None):
+    """w(t) (N, nw) equivalent to the push force on a velocity-servo-driven body: a world force F
+    on a body with servo gain kv is a velocity disturbance F / kv, i.e.
+    w_i = diag(1, 1/d) R(phi_i)^T F / kv while the push lasts (B1 = B2). kv defaults to the gain
+    of agent i's ``servo_x``; ``gain`` overrides it (N s/m)."""
+    ev = traj.events
+    i = ev["push_agent"]
+    t0, t1 = ev["push_window"]
+    F = np.asarray(ev["push_force_N"], dtype=float)
+    kv = float(gain) if gain is not None else -model.actuator(f"agent{i}/servo_x").biasprm[2]
+    d = float(model.site_pos[model.site(f"agent{i}/hand").id][0])
+    qa = model.joint(f"agent{i}/yaw").qposadr[0]
+    phi_t = traj.qpos[:, qa]
+    N = traj.n_agents
+
+    def w(t):
+        out = np.zeros((N, plant.nw))
+        if t0 <= t < t1:
+            phi = np.interp(t, traj.t, phi_t)
+            c, s = np.cos(phi), np.sin(phi)
+            v = F / kv
+            out[i] = [c * v[0] + s * v[1], (-s * v[0] + c * v[1]) / d]
+        return out
+
+    return w
+
+
+def orbit_camera(traj) -> mujoco.MjvCamera:
+    """A fixed camera looking down on the orbit (radius from the scenario's events)."""
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    r = float(traj.events.get("orbit_radius", 2.0))
+    cam.lookat[:] = (0.0, 0.0, 0.0)
+    cam.distance = 2.5 * r + 1.0
+    cam.azimuth = 90.0
+    cam.elevation = -58.0
+    return cam
+
+
+# ===================================================================== fidelity
+class _UnicycleRig:
+    def __init__(self):
+        self.scene = build_scene(NAME, 1)
+        self.model = self.scene.model
+        self.data = mujoco.MjData(self.model)
+        self.iface = UnicycleInterface(self.model, 1, mode="physical", omega_limit=None)
+
+    def xi_at(self, qpos: np.ndarray) -> np.ndarray:
+        i = self.iface
+        self.data.qpos[i.qpos_x] = qpos[0]
+        self.data.qpos[i.qpos_y] = qpos[1]
+        self.data.qpos[i.qpos_phi] = qpos[2]
+        mujoco.mj_kinematics(self.model, self.data)
+        return i.state(self.data)[0]
+
+    def xidot(self, xi: np.ndarray, u: np.ndarray, phi: float, dt: float = 1e-4) -> np.ndarray:
+        """x' from MuJoCo's kinematics at hand-point state xi, input u, heading phi: central
+        differences in time along the servo setpoint velocity (mj_integratePos, site positions
+        from mj_kinematics), Richardson-extrapolated (error O(dt^4))."""
+        i = self.iface
+        p_h = np.array([np.cos(phi) * xi[0] - np.sin(phi) * xi[1],
+                        np.sin(phi) * xi[0] + np.cos(phi) * xi[1]])
+        i.place(self.data, p_h[None, :], phi)
+        sel = [i.qpos_x[0], i.qpos_y[0], i.qpos_phi[0]]
+        q0 = np.zeros(self.model.nq)
+        q0[sel] = [self.data.qpos[i.qpos_x][0], self.data.qpos[i.qpos_y][0], phi]
+        sp = i.servo_setpoints(self.data, u[None, :])[0]
+        qvel = np.zeros(self.model.nv)
+        qvel[[i.dof_x[0], i.dof_y[0], i.dof_phi[0]]] = sp
+
+        def central(step):
+            qp, qm = q0.copy(), q0.copy()
+            mujoco.mj_integratePos(self.model, qp, qvel, step)
+            mujoco.mj_integratePos(self.model, qm, qvel, -step)
+            return (self.xi_at(qp[sel]) - self.xi_at(qm[sel])) / (2 * step)
+
+        return (4 * central(dt) - central(2 * dt)) / 3
+
+
+def linearise(plant, rho1: float, phi: float = 0.3, eps: float = 1e-2,
+                       v0: float = 0.0, rig: _UnicycleRig | None = None):
+    """Continuous (A, B) of the MuJoCo hand-point kinematics at x = 0, u = (v0, rho1).
+
+    Central differences with a large step eps are exact here: x' is bilinear in (x, u)."""
+    rig = rig or _UnicycleRig()
+    x0 = np.zeros(2)
+    u0 = np.array([v0, rho1])
+    A = central_jacobian(lambda x: rig.xidot(x, u0, phi), x0, eps)
+    B = central_jacobian(lambda u: rig.xidot(x0, u, phi), u0, eps)
+    return A, B
+
+
+def exactness(plant, n_samples: int = 50, rng: np.random.Generator | int | None = 0) -> float:
+    """max over random (x, u, phi) of |x'_mujoco - (A(omega) x + B u)| / (|x'| + 1e-12)."""
+    rng = np.random.default_rng(rng)
+    rig = _UnicycleRig()
+    worst = 0.0
+    for _ in range(n_samples):
+        xi = rng.uniform(-2, 2, 2)
+        u = np.array([rng.uniform(-1, 1), rng.uniform(-5, 5)])
+        phi = rng.uniform(-np.pi, np.pi)
+        f = rig.xidot(xi, u, phi)
+        lpv = plant.part("A_a1", [u[1], 0.5]) @ xi + plant.part("B_a2", [u[1], 0.5]) @ u
+        worst = max(worst, float(np.linalg.norm(f - lpv) / (np.linalg.norm(lpv) + 1e-12)))
+    return worst
+
+
+def table(plant, rhos) -> list[dict]:
+    rig = _UnicycleRig()
+    rows = []
+    for r in rhos:
+        A_ref = plant.part("A_a1", [r, 0.5])
+        B_ref = plant.part("B_a2", [r, 0.5])
+        A, B = linearise(plant, r, rig=rig)
+        # A(0) = 0: the relative error is then measured against ||B||
+        scale = max(np.linalg.norm(A_ref), np.linalg.norm(B_ref))
+        rows.append({"rho1": float(r),
+                     "A_rel": float(np.linalg.norm(A - A_ref) / scale),
+                     "B_rel": _rel(B, B_ref)})
+    return rows
+
+
+def rotation_zoh_step(A: np.ndarray, B: np.ndarray, x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
+    """One exact ZOH step of x' = A x + B u for A = w J, J = [[0, 1], [-1, 0]] (closed form:
+    expm(w J h) = cos(wh) I + sin(wh) J, int_0^h expm(w J s) ds = (sin(wh) I + (1 - cos(wh)) J) / w)."""
+    w = A[0, 1]
+    J = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    c, s = np.cos(w * h), np.sin(w * h)
+    Ad = c * np.eye(2) + s * J
+    if abs(w * h) < 1e-8:
+        G = h * np.eye(2) + 0.5 * w * h * h * J
+    else:
+        G = (s * np.eye(2) + (1 - c) * J) / w
+    return Ad @ x + G @ (B @ u)
+
+
+def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
+    """Same input u(t) = amp * shape(t) through MuJoCo's servo-driven unicycle (physical mode)
+    and through (1) the quasi-LPV model with rho1 = u2 (exact up to the servo lag) and (2) the
+    frozen linear model at rho1 = 0; relative error of x, starting from x(0) = 0."""
+    rig = _UnicycleRig()
+    m, d, iface = rig.model, rig.data, rig.iface
+    h = m.opt.timestep
+    steps = int(round(seconds / h))
+    t = np.arange(steps) * h
+    shape = _input_sequence(t, 2) * np.array([1.0, 2.0])  # (v peak 1 m/s, omega peak 2 rad/s) per unit amp
+    Bm = plant.part("B_a2", [0.0, 0.5])
+    A0 = plant.part("A_a1", [0.0, 0.5])
+    out = []
+    for amp in amplitudes:
+        u = amp * shape
+        mujoco.mj_resetData(m, d)
+        iface.place(d, np.zeros((1, 2)), 0.0)  # hand point at the origin: x(0) = 0
+        mujoco.mj_forward(m, d)
+        x_mj = np.zeros((steps + 1, 2))
+        x_q = np.zeros((steps + 1, 2))
+        x_mj[0] = iface.state(d)[0]
+        x_q[0] = x_mj[0]
+        for k in range(steps):
+            iface.apply(d, u[k][None, :])
+            mujoco.mj_step(m, d)
+            x_mj[k + 1] = iface.state(d)[0]
+            x_q[k + 1] = rotation_zoh_step(plant.part("A_a1", [u[k, 1], 0.5]), Bm, x_q[k], u[k], h)
+        x_f = _lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
+        # compare the motion (x - x0): the start offset is common and exact
+        dm, dq, df = x_mj - x_mj[0], x_q - x_mj[0], x_f - x_mj[0]
+        scale = max(np.max(np.abs(dq)), 1e-300)
+        out.append({"amplitude": float(amp),
+                    "rel_error_quasi_lpv": float(np.max(np.abs(dm - dq)) / scale),
+                    "rel_error_frozen_rho1_0": float(np.max(np.abs(dm - df)) / scale)})
+    return out
+
+
+def fidelity_report(plant, quick: bool = False) -> dict:
+    """Linearisation table over rho1, exactness away from the operating point, trajectory errors."""
+    amps = np.logspace(-3, 1, 5 if quick else 9)
+    rhos = np.linspace(-5.0, 5.0, 3 if quick else 11)
+    tab = table(plant, rhos)
+    traj = trajectory_errors(plant, amps, seconds=1.0 if quick else 4.0)
+    worst = max(max(r["A_rel"], r["B_rel"]) for r in tab)
+    exact = exactness(plant, 10 if quick else 50)
+    summary = {"worst_rel_error_linearisation": worst,
+               "exactness_residual_random_states": exact, "target": 1e-8,
+               "meets_target": bool(max(worst, exact) < 1e-8)}
+    return {"linearisation": tab, "trajectory": traj, "summary": summary}
+
+
+def hand_point_plot(rep: dict, ax_lin, ax_traj) -> None:
+    """The two fidelity panels of a hand-point robot (rho1 table; quasi-LPV and frozen errors)."""
+    tab = rep["linearisation"]
+    r = [x["rho1"] for x in tab]
+    ax_lin.semilogy(r, [max(x["A_rel"], 1e-17) for x in tab], "o-", label="A")
+    ax_lin.semilogy(r, [max(x["B_rel"], 1e-17) for x in tab], "s--", label="B")
+    ax_lin.set_xlabel("rho1 (yaw rate, rad/s)")
+    tr = rep["trajectory"]
+    a = [x["amplitude"] for x in tr]
+    ax_traj.loglog(a, [x["rel_error_quasi_lpv"] for x in tr], "o-", label="quasi-LPV (rho1 = u2)")
+    ax_traj.loglog(a, [x["rel_error_frozen_rho1_0"] for x in tr], "s--", label="frozen rho1 = 0")
+    ax_traj.set_xlabel("input amplitude (x 1 m/s, x 2 rad/s)")
+
+
+# ===================================================================== registration
+class Unicycle(Robot):
+    """Kinematic unicycles on slide-x/slide-y/hinge-z with velocity servos, in the obstacle arena
+    (attached at the arena origin, so their slide joints read world x, y directly)."""
+
+    name = NAME
+    plant = "unicycle"
+    robot_file = "unicycle/robot.xml"
+    env_file = "arena/arena.xml"
+    defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
+                "demo_cases": [(5, 12.0), (30, 12.0)], "video": "unicycle_orbit"}
+    render_lift = 0.12
+    render_edge_width = 0.012
+
+    def scenario(self, n_agents, plant, **kw):
+        return UnicycleOrbit(n_agents, **kw)
+
+    def disturbance_start(self, events):
+        return float(events["push_window"][0])
+
+    def compare_kwargs(self):
+        # the network simulation needs rho1 exogenous (the measured yaw rate breaks the rate bound)
+        return {"mode": "exogenous"}
+
+    def network_inputs(self, traj, model, plant):
+        if traj.events.get("mode") != "exogenous":
+            raise ValueError("traj: the network comparison needs the exogenous-rho1 mode (b); "
+                             "the physical mode's measured rho1 breaks the rate bound")
+        return lpvctrl.signals.paper_unicycle(), push_w(traj, model, plant)
+
+    def fidelity_report(self, plant, quick=False):
+        return fidelity_report(plant, quick)
+
+    def fidelity_plot(self, rep, ax_lin, ax_traj):
+        hand_point_plot(rep, ax_lin, ax_traj)
+
+    def camera(self, traj):
+        return orbit_camera(traj)
+
+
+register(Unicycle())

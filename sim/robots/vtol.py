@@ -1,0 +1,569 @@
+"""The VTOL robot (MATH §7.2): a planar helicopter on slide-x/slide-z/pitch hinge in an airspace
+with ground and sky; LPV interface, gust scenario, fidelity rig, camera and gust-as-disturbance
+map, registered as ``"vtol"`` (model ``models/vtol/``, plant ``vtol``).
+
+MuJoCo state -> LPV state, in the model's units (ft/s, degrees):
+    x1 = S (xdot - U0),  x2 = -S zdot (down positive),  x3 = S thetadot,  x4 = S theta,
+with S = 3.28084 ft/m for velocities and 57.2958 deg/rad for angles. The scheduling parameter
+comes from the physics: rho = 0.0091 (V - 60) with V the measured airspeed in knots, clipped to
+the plant's box. Inputs u = (collective, cyclic) stay in LPV units.
+
+Forces (mode ``"physics"``, MATH §7.2 step 4): rotor thrust T = m g along body-up, aerodynamic
+body forces from the stability and control derivatives of A(rho), B(rho) converted to SI, the
+residuals r1..r3 of the theta column, applied through ``qfrc_applied``; gravity from MuJoCo.
+Mode ``"emulation"`` (step 6 iii) applies the LPV accelerations directly.
+
+Disturbances w (N, 5) in LPV units: w1..w3 become forces m w1, m w2 (down), Iyy w3; w4 (acts on
+theta' = q in the model) cannot be realised by a force and must be zero; w5 is sensor noise on y.
+Gusts are wind velocities (W_x, W_z) of the air mass (m/s), entering through the airspeed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import scipy.linalg
+
+import lpvctrl
+
+from ..closedloop import Agents, SchedulingMonitor
+from ..fidelity import _input_sequence, _lpv_zoh_sim, _max_entry_rel, _rel, _zoh_integral, central_jacobian
+from ..scenes import build_scene
+from . import Robot, register
+
+__all__ = [
+    "NAME", "FT_PER_M", "DEG_PER_RAD", "MPS_PER_KNOT", "S_DIAG", "airspeed_to_rho", "rho_to_airspeed",
+    "VtolDerivatives", "VtolInterface", "VtolGust", "gust_w", "anchors", "linearise",
+    "linearise_transition", "table", "trajectory_errors", "Vtol",
+]
+
+NAME = "vtol"
+
+#: lateral spacing (m) of VTOL agents; they fly side by side in parallel vertical planes
+SPACING_Y = 18.0
+#: agents per row before a new row starts behind (x) the first
+ROW = 10
+SPACING_X = 40.0
+#: odd agents fly this far ahead (m), so that graph edges between non-adjacent agents are visible
+STAGGER_X = 16.0
+
+FT_PER_M = 3.28084
+DEG_PER_RAD = 180.0 / np.pi
+MPS_PER_KNOT = 0.514444
+#: x_LPV = S x_SI for x_SI = (u m/s, w m/s, q rad/s, theta rad)
+S_DIAG = np.array([FT_PER_M, FT_PER_M, DEG_PER_RAD, DEG_PER_RAD])
+RHO_PER_KNOT = 0.0091
+V_MIN_KNOTS = 60.0
+
+
+def airspeed_to_rho(v_mps):
+    """rho = 0.0091 (V - 60) with V in knots; v_mps in m/s (any shape)."""
+    return RHO_PER_KNOT * (np.asarray(v_mps, dtype=float) / MPS_PER_KNOT - V_MIN_KNOTS)
+
+
+def rho_to_airspeed(rho):
+    """Trim airspeed U0(rho) in m/s (any shape)."""
+    return (V_MIN_KNOTS + np.asarray(rho, dtype=float) / RHO_PER_KNOT) * MPS_PER_KNOT
+
+
+@dataclass(frozen=True)
+class VtolDerivatives:
+    """Stability and control derivatives in SI at one rho (MATH §7.2 table), per unit mass/inertia.
+
+    A_si: (4, 4) = S^-1 A(rho) S; B_si: (4, 2) = S^-1 B(rho); U0: trim airspeed (m/s);
+    r: (3,) residuals of the theta column against the rigid-body prediction
+    (r1 = a14 - (X_w U0 - g), r2 = a24 - Z_w U0, r3 = a34 - M_w U0), SI.
+    """
+
+    A_si: np.ndarray
+    B_si: np.ndarray
+    U0: float
+    r: np.ndarray
+
+    @classmethod
+    def from_plant(cls, plant, rho: float, g: float) -> "VtolDerivatives":
+        r = np.atleast_1d(float(rho))
+        A = plant.part("A_a1", r)
+        B = plant.part("B_a2", r)
+        A_si = A * S_DIAG[None, :] / S_DIAG[:, None]
+        B_si = B / S_DIAG[:, None]
+        U0 = float(rho_to_airspeed(rho))
+        res = np.array([
+            A_si[0, 3] - (A_si[0, 1] * U0 - g),
+            A_si[1, 3] - A_si[1, 1] * U0,
+            A_si[2, 3] - A_si[2, 1] * U0,
+        ])
+        return cls(A_si=A_si, B_si=B_si, U0=U0, r=res)
+
+
+class VtolInterface:
+    """The LPV interface of ``n_agents`` VTOLs in one MuJoCo model.
+
+    model: compiled scene whose agent i has joints ``{prefix(i)}slide_x``, ``slide_z``, ``pitch``
+    (see :func:`sim.scenes.build_scene`); plant: ``lpvctrl.load_plant("vtol")``;
+    mode: ``"physics"`` (force split of MATH §7.2 step 4) or ``"emulation"`` (step 6 iii).
+    """
+
+    nx, nu, ny, nw = 4, 2, 1, 5
+
+    def __init__(self, model: mujoco.MjModel, plant, n_agents: int, mode: str = "physics",
+                 prefixes: list[str] | None = None):
+        if mode not in ("physics", "emulation"):
+            raise ValueError(f"mode: expected 'physics' or 'emulation', got {mode!r}")
+        if plant.n != 4 or plant.nu != 2 or plant.s != 1:
+            raise ValueError(f"plant: expected the VTOL plant (n=4, nu=2, s=1), got {plant!r}")
+        self.model = model
+        self.plant = plant
+        self.mode = mode
+        self.n_agents = int(n_agents)
+        prefixes = prefixes if prefixes is not None else [f"agent{i}/" for i in range(self.n_agents)]
+        if len(prefixes) != self.n_agents:
+            raise ValueError(f"prefixes: expected {self.n_agents}, got {len(prefixes)}")
+        # named accessors -> dof / qpos addresses, once
+        self.dof_x = np.array([model.joint(p + "slide_x").dofadr[0] for p in prefixes])
+        self.dof_z = np.array([model.joint(p + "slide_z").dofadr[0] for p in prefixes])
+        self.dof_th = np.array([model.joint(p + "pitch").dofadr[0] for p in prefixes])
+        self.qpos_x = np.array([model.joint(p + "slide_x").qposadr[0] for p in prefixes])
+        self.qpos_z = np.array([model.joint(p + "slide_z").qposadr[0] for p in prefixes])
+        self.qpos_th = np.array([model.joint(p + "pitch").qposadr[0] for p in prefixes])
+        bodies = [model.body(p + "airframe") for p in prefixes]
+        self.mass = np.array([b.mass[0] for b in bodies])
+        self.iyy = np.array([b.inertia[1] for b in bodies])
+        self.g = float(-model.opt.gravity[2])
+        lo, hi = float(plant.box.lower[0]), float(plant.box.upper[0])
+        self.rho_lo, self.rho_hi = lo, hi
+        # derivatives are affine in rho: cache the two coefficient sets
+        d0 = VtolDerivatives.from_plant(plant, 0.0, self.g)
+        d1 = VtolDerivatives.from_plant(plant, 1.0, self.g)
+        self._A0, self._A1 = d0.A_si, d1.A_si - d0.A_si
+        self._B0, self._B1 = d0.B_si, d1.B_si - d0.B_si
+        self._B1w_si = 1.0 / S_DIAG[:3]  # w1..w3 (LPV units) -> SI accelerations
+
+    # ---------------------------------------------------------------- state
+    def velocities(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(xdot, zdot, thetadot, theta), each (N,), SI."""
+        return (data.qvel[self.dof_x].copy(), data.qvel[self.dof_z].copy(),
+                data.qvel[self.dof_th].copy(), data.qpos[self.qpos_th].copy())
+
+    def state(self, data: mujoco.MjData, U0) -> np.ndarray:
+        """LPV state x: (N, 4) in ft/s, ft/s (down), deg/s, deg, against trim airspeed U0 (m/s)."""
+        xd, zd, q, th = self.velocities(data)
+        x_si = np.stack([xd - U0, -zd, q, th], axis=1)
+        return x_si * S_DIAG
+
+    def output(self, data: mujoco.MjData, U0, noise=None) -> np.ndarray:
+        """Measurement y = x2 (vertical velocity, ft/s, down positive) + w5: (N, 1)."""
+        y = self.state(data, U0)[:, 1:2]
+        if noise is not None:
+            y = y + np.asarray(noise, dtype=float).reshape(-1, 1)
+        return y
+
+    def airspeed(self, data: mujoco.MjData, wind=None) -> np.ndarray:
+        """Measured airspeed V (m/s), (N,), relative to the air mass moving with ``wind`` (N, 2)."""
+        xd, zd, _, _ = self.velocities(data)
+        if wind is not None:
+            xd = xd - wind[:, 0]
+            zd = zd - wind[:, 1]
+        return np.hypot(xd, zd)
+
+    def rho(self, data: mujoco.MjData, wind=None) -> np.ndarray:
+        """Scheduling from the physics: rho = 0.0091 (V - 60 kn), clipped to the box, (N,)."""
+        return np.clip(airspeed_to_rho(self.airspeed(data, wind)), self.rho_lo, self.rho_hi)
+
+    def set_trim(self, data: mujoco.MjData, U0) -> None:
+        """Put every agent in trimmed level flight at airspeed U0 (m/s, scalar or (N,))."""
+        data.qvel[self.dof_x] = U0
+        data.qvel[self.dof_z] = 0.0
+        data.qvel[self.dof_th] = 0.0
+        data.qpos[self.qpos_th] = 0.0
+
+    # ---------------------------------------------------------------- forces
+    def derivatives(self, rho) -> tuple[np.ndarray, np.ndarray]:
+        """SI derivative matrices at rho (N,): A_si (N, 4, 4), B_si (N, 4, 2)."""
+        r = np.asarray(rho, dtype=float).reshape(-1, 1, 1)
+        return self._A0 + r * self._A1, self._B0 + r * self._B1
+
+    def forces(self, data: mujoco.MjData, rho, U0, u, w=None, wind=None, U0_dot=0.0) -> np.ndarray:
+        """Generalised forces (N, 3) on (slide_x, slide_z, pitch) for inputs u (N, 2).
+
+        rho: (N,) or scalar, schedules the derivatives; U0: trim airspeed (m/s) the deviations are
+        taken against; w: (N, 5) LPV-unit disturbances (w4 must be 0); wind: (N, 2) air-mass
+        velocity (m/s); U0_dot: trim acceleration feedforward (MATH §7.2 caveat i).
+        """
+        N = self.n_agents
+        u = np.asarray(u, dtype=float).reshape(N, 2)
+        rho = np.broadcast_to(np.asarray(rho, dtype=float), (N,))
+        U0 = np.broadcast_to(np.asarray(U0, dtype=float), (N,))
+        A, B = self.derivatives(rho)
+        xd, zd, q, th = self.velocities(data)
+        if wind is not None:
+            wind = np.asarray(wind, dtype=float).reshape(N, 2)
+            xa, za = xd - wind[:, 0], zd - wind[:, 1]
+        else:
+            xa, za = xd, zd
+        acc_w = np.zeros((N, 3))
+        if w is not None:
+            w = np.asarray(w, dtype=float).reshape(N, 5)
+            if np.any(w[:, 3] != 0):
+                raise ValueError("w: channel w4 acts on theta' = q and cannot be realised by a force; expected 0")
+            acc_w = w[:, :3] * self._B1w_si
+        m, iyy, g = self.mass, self.iyy, self.g
+        bu = np.einsum("nij,nj->ni", B[:, :3], u)  # SI accelerations from the controls
+        if self.mode == "emulation":
+            x_si = np.stack([xa - U0, -za, q, th], axis=1)
+            a = np.einsum("nij,nj->ni", A[:, :3], x_si) + bu + acc_w
+            return np.stack([m * (a[:, 0] + U0_dot), m * g - m * a[:, 1], iyy * a[:, 2]], axis=1)
+        c, s = np.cos(th), np.sin(th)
+        ub = xa * c + za * s - U0          # body-axis airspeed deviation
+        wb = xa * s - za * c               # body-normal airspeed, down positive (w + U0 theta)
+        r1 = A[:, 0, 3] - (A[:, 0, 1] * U0 - g)
+        r2 = A[:, 1, 3] - A[:, 1, 1] * U0
+        r3 = A[:, 2, 3] - A[:, 2, 1] * U0
+        fx = m * (A[:, 0, 0] * ub + A[:, 0, 1] * wb + A[:, 0, 2] * q + r1 * th + bu[:, 0] + acc_w[:, 0])
+        fz = m * (A[:, 1, 0] * ub + A[:, 1, 1] * wb + A[:, 1, 2] * q + r2 * th + bu[:, 1] + acc_w[:, 1])
+        my = iyy * (A[:, 2, 0] * ub + A[:, 2, 1] * wb + A[:, 2, 2] * q + r3 * th + bu[:, 2] + acc_w[:, 2])
+        thrust = m * g
+        FX = fx * c + (fz - thrust) * s + m * U0_dot
+        FZ = fx * s - (fz - thrust) * c
+        return np.stack([FX, FZ, my], axis=1)
+
+    def apply(self, data: mujoco.MjData, rho, U0, u, w=None, wind=None, U0_dot=0.0) -> np.ndarray:
+        """Compute :meth:`forces` and write them into ``data.qfrc_applied``; returns them (N, 3)."""
+        f = self.forces(data, rho, U0, u, w=w, wind=wind, U0_dot=U0_dot)
+        data.qfrc_applied[self.dof_x] = f[:, 0]
+        data.qfrc_applied[self.dof_z] = f[:, 1]
+        data.qfrc_applied[self.dof_th] = f[:, 2]
+        return f
+
+
+def anchors(n: int) -> np.ndarray:
+    """(n, 3) attachment frames: side by side ``SPACING_Y`` apart, odd agents ``STAGGER_X`` ahead,
+    rows of ``ROW`` agents ``SPACING_X`` behind each other."""
+    a = np.zeros((n, 3))
+    idx = np.arange(n)
+    a[:, 1] = (idx % ROW - (min(n, ROW) - 1) / 2) * SPACING_Y
+    a[:, 0] = -(idx // ROW) * SPACING_X + STAGGER_X * (idx % 2)
+    return a
+
+
+# ===================================================================== scenario
+class VtolGust(Agents):
+    """N VTOLs in trimmed level flight at ``rho_trim`` (airspeed U0), agents ``gust_agents``
+    hit by an air-mass gust ``gust_wind`` = (W_x, W_z) m/s during [gust_start, gust_end).
+    rho_i from each agent's measured airspeed; the delay uses the mean rho."""
+
+    robot = NAME
+    nu, ny = 2, 1
+
+    def __init__(self, n_agents: int, plant, rho_trim: float = 0.6825, gust_agents=(0, 1),
+                 gust_wind=(0.0, 3.0), gust_start: float = 1.0, gust_end: float = 3.0,
+                 mode: str = "physics"):
+        self.n = int(n_agents)
+        self.scene = build_scene(NAME, self.n)
+        self.model = self.scene.model
+        self.iface = VtolInterface(self.model, plant, self.n, mode=mode)
+        self.rho_trim = float(rho_trim)
+        self.U0 = float(rho_to_airspeed(rho_trim))
+        self.gust_mask = np.zeros(self.n, dtype=bool)
+        self.gust_mask[[g for g in gust_agents if g < self.n]] = True
+        self.gust = np.asarray(gust_wind, dtype=float)
+        self.gust_window = (gust_start, gust_end)
+        self.u = np.zeros((self.n, 2))
+        box = plant.box
+        self._monitor_args = (float(box.lower[0]), float(box.upper[0]), float(box.rate[0]))
+        self.monitor = SchedulingMonitor(*self._monitor_args)
+        self._airframe = np.array([self.model.body(f"agent{i}/airframe").id for i in range(self.n)])
+
+    def events(self) -> dict:
+        return {"gust_agents": np.flatnonzero(self.gust_mask).tolist(), "gust_window": list(self.gust_window),
+                "gust_wind_mps": self.gust.tolist(), "rho_trim": self.rho_trim, "U0_mps": self.U0}
+
+    def wind(self, t):
+        w = np.zeros((self.n, 2))
+        if self.gust_window[0] <= t < self.gust_window[1]:
+            w[self.gust_mask] = self.gust
+        return w
+
+    def reset(self, data, rng):
+        self.iface.set_trim(data, self.U0)
+        self.u = np.zeros((self.n, 2))
+        self.monitor = SchedulingMonitor(*self._monitor_args)
+        mujoco.mj_forward(self.model, data)
+
+    def measure(self, data, t):
+        x = self.iface.state(data, self.U0)
+        return x, x[:, 1:2].copy()
+
+    def scheduling(self, data, t):
+        rho = self.iface.rho(data, self.wind(t))[:, None]
+        return rho, np.array([float(rho.mean())])
+
+    def actuate(self, data, t, u):
+        self.u = np.asarray(u, dtype=float).copy()
+
+    def after_control(self, data, t, control_dt):
+        # unclipped measured rho, so that leaving the box is seen
+        self.monitor.update(airspeed_to_rho(self.iface.airspeed(data, self.wind(t))), control_dt)
+
+    def physics_substep(self, data, t):
+        wind = self.wind(t)
+        self.iface.apply(data, self.iface.rho(data, wind), self.U0, self.u, wind=wind)
+
+    def positions(self, data):
+        return data.xpos[self._airframe].copy()
+
+
+# ===================================================================== network twin
+def gust_w(traj, plant):
+    """w(t) (N, 5) of a vertical air-mass gust W_z (m/s): it shifts the body-normal airspeed, so
+    it enters as w_1..3 = A(rho)[0:3, 1] * W_z * 3.28084 (ft/s), with rho frozen at trim."""
+    ev = traj.events
+    t0, t1 = ev["gust_window"]
+    mask = np.zeros(traj.n_agents, dtype=bool)
+    mask[ev["gust_agents"]] = True
+    wz = float(ev["gust_wind_mps"][1]) * FT_PER_M
+    col = plant.part("A_a1", [ev["rho_trim"]])[:3, 1]
+    if float(ev["gust_wind_mps"][0]) != 0.0:
+        raise ValueError("gust: only vertical gusts are mapped to w in this comparison")
+
+    def w(t):
+        out = np.zeros((traj.n_agents, plant.nw))
+        if t0 <= t < t1:
+            out[mask, :3] = col * wz
+        return out
+
+    return w
+
+
+# ===================================================================== fidelity
+T_MAP = np.diag([1.0, -1.0, 1.0, 1.0])  # (xdot, zdot, thetadot, theta) -> (u, w, q, theta)
+
+
+# ===================================================================== VTOL
+class _VtolRig:
+    """One VTOL in its own scene, with helpers to set the reduced state z = (xdot, zdot, thdot, th)."""
+
+    def __init__(self, plant, mode: str = "physics"):
+        self.scene = build_scene(NAME, 1)
+        self.model = self.scene.model
+        self.data = mujoco.MjData(self.model)
+        self.iface = VtolInterface(self.model, plant, 1, mode=mode)
+        self.plant = plant
+
+    def set_z(self, z: np.ndarray) -> None:
+        i = self.iface
+        d = self.data
+        d.qvel[i.dof_x] = z[0]
+        d.qvel[i.dof_z] = z[1]
+        d.qvel[i.dof_th] = z[2]
+        d.qpos[i.qpos_th] = z[3]
+
+    def get_z(self) -> np.ndarray:
+        xd, zd, q, th = self.iface.velocities(self.data)
+        return np.array([xd[0], zd[0], q[0], th[0]])
+
+    def zdot(self, z: np.ndarray, u: np.ndarray, rho: float) -> np.ndarray:
+        """Continuous dynamics from MuJoCo: (xddot, zddot, thddot, thdot) at z, u, frozen rho."""
+        self.set_z(z)
+        mujoco.mj_kinematics(self.model, self.data)
+        U0 = float(rho_to_airspeed(rho))
+        self.iface.apply(self.data, rho, U0, u[None, :])
+        mujoco.mj_forward(self.model, self.data)
+        i = self.iface
+        return np.array([self.data.qacc[i.dof_x][0], self.data.qacc[i.dof_z][0],
+                         self.data.qacc[i.dof_th][0], z[2]])
+
+
+def _to_lpv(Az: np.ndarray, Bz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """SI linearisation in z = (xdot, zdot, thdot, th) -> LPV units (ft/s, deg)."""
+    Tm = np.diag(S_DIAG) @ T_MAP
+    return Tm @ Az @ np.linalg.inv(Tm), Tm @ Bz
+
+
+def linearise(plant, rho: float, eps: float = 1e-6, mode: str = "physics",
+                   rig: _VtolRig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time (A, B) in LPV units by central differences of MuJoCo's qacc, at trim(rho)."""
+    rig = rig or _VtolRig(plant, mode)
+    z0 = np.array([float(rho_to_airspeed(rho)), 0.0, 0.0, 0.0])
+    u0 = np.zeros(2)
+    Az = central_jacobian(lambda z: rig.zdot(z, u0, rho), z0, eps)
+    Bz = central_jacobian(lambda u: rig.zdot(z0, u, rho), u0, eps)
+    return _to_lpv(Az, Bz)
+
+
+class _ForceCallback:
+    """mjcb_control that recomputes the VTOL forces at every RK4 stage (installed in a with-block)."""
+
+    def __init__(self, iface: VtolInterface, rho: float, U0: float):
+        self.iface, self.rho, self.U0 = iface, rho, U0
+        self.u = np.zeros((1, 2))
+
+    def __call__(self, model, data):
+        self.iface.apply(data, self.rho, self.U0, self.u)
+
+    def __enter__(self):
+        mujoco.set_mjcb_control(self)
+        return self
+
+    def __exit__(self, *exc):
+        mujoco.set_mjcb_control(None)
+        return False
+
+
+def linearise_transition(plant, rho: float, eps: float = 1e-6,
+                              rig: _VtolRig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete linearisation of one RK4 mj_step (forces in mjcb_control), to continuous time."""
+    rig = rig or _VtolRig(plant)
+    h = rig.model.opt.timestep
+    U0 = float(rho_to_airspeed(rho))
+    z0 = np.array([U0, 0.0, 0.0, 0.0])
+    cb = _ForceCallback(rig.iface, rho, U0)
+
+    def step(z, u):
+        mujoco.mj_resetData(rig.model, rig.data)
+        rig.set_z(z)
+        cb.u = u[None, :]
+        mujoco.mj_step(rig.model, rig.data)
+        return rig.get_z()
+
+    Ad = np.zeros((4, 4))
+    Bd = np.zeros((4, 2))
+    with cb:
+        for k in range(4):
+            dz = np.zeros(4)
+            dz[k] = eps
+            Ad[:, k] = (step(z0 + dz, np.zeros(2)) - step(z0 - dz, np.zeros(2))) / (2 * eps)
+        for k in range(2):
+            du = np.zeros(2)
+            du[k] = eps
+            Bd[:, k] = (step(z0, du) - step(z0, -du)) / (2 * eps)
+    Az = np.real(scipy.linalg.logm(Ad)) / h
+    Bz = np.linalg.solve(_zoh_integral(Az, h), Bd)
+    return _to_lpv(Az, Bz)
+
+
+def table(plant, rhos, mode: str = "physics") -> list[dict]:
+    rig = _VtolRig(plant, mode)
+    rows = []
+    for rho in rhos:
+        A_ref = plant.part("A_a1", [rho])
+        B_ref = plant.part("B_a2", [rho])
+        A_c, B_c = linearise(plant, rho, rig=rig)
+        A_t, B_t = linearise_transition(plant, rho, rig=rig)
+        rows.append({
+            "rho": float(rho), "V_knots": float(60 + rho / 0.0091),
+            "central": {"A_rel": _rel(A_c, A_ref), "B_rel": _rel(B_c, B_ref),
+                        "A_max_entry_rel": _max_entry_rel(A_c, A_ref),
+                        "B_max_entry_rel": _max_entry_rel(B_c, B_ref)},
+            "transition": {"A_rel": _rel(A_t, A_ref), "B_rel": _rel(B_t, B_ref),
+                           "A_max_entry_rel": _max_entry_rel(A_t, A_ref),
+                           "B_max_entry_rel": _max_entry_rel(B_t, B_ref)},
+        })
+    return rows
+
+
+def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3.0) -> list[dict]:
+    """Same input u(t) = amp * shape(t) (LPV units) through MuJoCo (forces per RK4 stage) and the
+    LPV model at frozen rho; relative error max|x_mj - x_lpv| / max|x_lpv| per amplitude."""
+    rig = _VtolRig(plant)
+    h = rig.model.opt.timestep
+    steps = int(round(seconds / h))
+    t = np.arange(steps) * h
+    shape = _input_sequence(t, 2)
+    A = plant.part("A_a1", [rho])
+    B = plant.part("B_a2", [rho])
+    U0 = float(rho_to_airspeed(rho))
+    out = []
+    cb = _ForceCallback(rig.iface, rho, U0)
+    for amp in amplitudes:
+        u = amp * shape
+        x_lpv = _lpv_zoh_sim(A, B, u, h)
+        mujoco.mj_resetData(rig.model, rig.data)
+        rig.iface.set_trim(rig.data, U0)
+        x_mj = np.zeros_like(x_lpv)
+        x_mj[0] = rig.iface.state(rig.data, U0)[0]
+        with cb:
+            for k in range(steps):
+                cb.u = u[k][None, :]
+                mujoco.mj_step(rig.model, rig.data)
+                x_mj[k + 1] = rig.iface.state(rig.data, U0)[0]
+        err = float(np.max(np.abs(x_mj - x_lpv)) / max(np.max(np.abs(x_lpv)), 1e-300))
+        out.append({"amplitude": float(amp), "rel_error": err,
+                    "max_abs_state": np.max(np.abs(x_lpv), axis=0).tolist(),
+                    "max_pitch_deg": float(np.max(np.abs(x_mj[:, 3])))})
+    return out
+
+
+
+
+def fidelity_report(plant, quick: bool = False) -> dict:
+    """Linearisation table over rho (central differences and one RK4 step), trajectory errors."""
+    amps = np.logspace(-3, 1, 5 if quick else 9)
+    rhos = np.linspace(0.0, 1.0, 3 if quick else 11)
+    tab = table(plant, rhos)
+    traj = trajectory_errors(plant, amps, seconds=1.0 if quick else 3.0)
+    worst = max(max(r["central"]["A_rel"], r["central"]["B_rel"]) for r in tab)
+    worst_t = max(max(r["transition"]["A_rel"], r["transition"]["B_rel"]) for r in tab)
+    summary = {"worst_rel_error_central": worst, "worst_rel_error_transition": worst_t,
+               "target": 1e-3, "meets_target": bool(max(worst, worst_t) < 1e-3)}
+    return {"linearisation": tab, "trajectory": traj, "summary": summary}
+
+
+# ===================================================================== registration
+class Vtol(Robot):
+    """Planar VTOL helicopters flying side by side (``anchors``)."""
+
+    name = NAME
+    plant = "vtol"
+    robot_file = "vtol/robot.xml"
+    env_file = "vtol/airspace.xml"
+    defaults = {"agents": 4, "seconds": 15.0, "render_seconds": 16.0, "compare_seconds": 16.0,
+                "demo_cases": [(4, 20.0)], "video": "vtol_gust"}
+    render_lift = 0.0
+    render_edge_width = 0.35
+
+    def anchors(self, n):
+        return anchors(n)
+
+    def scenario(self, n_agents, plant, **kw):
+        return VtolGust(n_agents, plant, **kw)
+
+    def disturbance_start(self, events):
+        return float(events["gust_window"][0])
+
+    def network_inputs(self, traj, model, plant):
+        return lpvctrl.signals.constant_schedule([traj.events["rho_trim"]], plant.params), gust_w(traj, plant)
+
+    def fidelity_report(self, plant, quick=False):
+        return fidelity_report(plant, quick)
+
+    def fidelity_plot(self, rep, ax_lin, ax_traj):
+        tab = rep["linearisation"]
+        r = [x["rho"] for x in tab]
+        for meth, mk in (("central", "o-"), ("transition", "s--")):
+            ax_lin.semilogy(r, [x[meth]["A_rel"] for x in tab], mk, label=f"A ({meth})")
+            ax_lin.semilogy(r, [x[meth]["B_rel"] for x in tab], mk, label=f"B ({meth})", alpha=0.7)
+        ax_lin.axhline(1e-3, color="k", lw=0.8, ls=":", label="target 1e-3")
+        ax_lin.set_xlabel("rho")
+        tr = rep["trajectory"]
+        ax_traj.loglog([x["amplitude"] for x in tr], [x["rel_error"] for x in tr], "o-",
+                       label="MuJoCo vs LPV (frozen rho)")
+        ax_traj.set_xlabel("input amplitude (LPV units)")
+
+    def camera(self, traj):
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        spread = float(np.ptp(traj.positions[0, :, 1])) if traj.n_agents > 1 else 20.0
+        cam.distance = max(55.0, 1.1 * spread + 30.0)
+        cam.azimuth = 125.0
+        cam.elevation = -18.0
+        cam.lookat[:] = traj.positions[0].mean(axis=0)
+        return cam
+
+    def follow(self, cam, positions):
+        cam.lookat[:] = positions.mean(axis=0)
+
+
+register(Vtol())
