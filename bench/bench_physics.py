@@ -2,7 +2,8 @@
 
     python bench/bench_physics.py [--quick] [--out bench/results/physics.json]
 
-Real-time factor = simulated seconds / wall seconds of :func:`sim.closedloop.simulate` with the
+Real-time factor = simulated seconds / wall seconds of :func:`sim.closedloop.simulate` (each
+robot's scenario from the registry, :func:`sim.closedloop.run_scenario`) with the
 published controller and the delay buffer in the loop (physics step 2 ms, control period 10 ms):
 5, 30 and 100 unicycles and 4 and 100 VTOLs, best of 3 (the machine is shared). Render fps: frames of a finished trajectory per
 wall second at 640x480 (CPU EGL here), including scene update, edges, trails, overlay and
@@ -17,15 +18,17 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: lpvctrl, sim
+
 import mujoco  # noqa: E402
 
 import lpvctrl  # noqa: E402
-from sim.closedloop import unicycle_orbit, vtol_gust  # noqa: E402
-from sim.fidelity import write_json_atomic  # noqa: E402
+from sim.closedloop import load_controller_for, run_scenario  # noqa: E402
 from sim.render import render_trajectory  # noqa: E402
 from sim.scenes import build_scene  # noqa: E402
 
@@ -35,11 +38,10 @@ CASES = [("unicycle", 5, 10.0), ("unicycle", 30, 5.0), ("unicycle", 100, 3.0),
 
 def physics_rtf(robot: str, n: int, seconds: float, repeat: int = 3) -> dict:
     """Best of ``repeat`` runs (the machine is shared: the minimum wall time is the least noisy)."""
-    ctrl = lpvctrl.published_controller(robot)
-    run = unicycle_orbit if robot == "unicycle" else vtol_gust
+    ctrl, plant = load_controller_for(robot, None)
     walls = []
     for _ in range(repeat):
-        traj = run(ctrl, n, seconds)
+        traj = run_scenario(robot, ctrl, n, seconds, plant=plant)
         walls.append(traj.wall_s)
     best = min(walls)
     return {"robot": robot, "agents": n, "sim_seconds": seconds, "loop_wall_s": best,
@@ -48,8 +50,8 @@ def physics_rtf(robot: str, n: int, seconds: float, repeat: int = 3) -> dict:
 
 
 def render_fps(robot: str, n: int, seconds: float, size=(640, 480), repeat: int = 2) -> dict:
-    ctrl = lpvctrl.published_controller(robot)
-    traj = (unicycle_orbit if robot == "unicycle" else vtol_gust)(ctrl, n, seconds)
+    ctrl, plant = load_controller_for(robot, None)
+    traj = run_scenario(robot, ctrl, n, seconds, plant=plant)
     model = build_scene(robot, n).model
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -65,10 +67,12 @@ def render_fps(robot: str, n: int, seconds: float, size=(640, 480), repeat: int 
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python bench/bench_physics.py", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "physics.json"))
     args = ap.parse_args(argv)
+    if Path(args.out).suffix != ".json":
+        ap.error(f"--out: expected a .json file name, got {args.out!r}")
     scale = 0.3 if args.quick else 1.0
     rows = []
     print(f"{'robot':>9} {'N':>4} {'sim s':>6} {'wall s':>7} {'RTF':>7}")
@@ -86,7 +90,7 @@ def main(argv=None) -> int:
               "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                           "processor": platform.processor(), "MUJOCO_GL": os.environ.get("MUJOCO_GL")},
               "quick": args.quick}
-    write_json_atomic(result, args.out)
+    lpvctrl.write_json_atomic(result, args.out)
     print(f"wrote {args.out}")
     return 0
 

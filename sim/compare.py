@@ -1,151 +1,103 @@
 """Physics run against the network simulation (lpvctrl's DDE integrator) of the same scenario.
 
-The same initial plant states, the same switching sequence, the same schedule and the
-disturbance that the physical event is equivalent to in the LPV model:
-- unicycle, paper-faithful mode (b) (rho1 = 5 sin t exogenous, so the network simulation can
-  use the same schedule): a world force F on a servo-driven body is a velocity disturbance
-  F / kv, i.e. w_i = diag(1, 1/d) R(phi_i)^T F / kv while the push lasts (B1 = B2);
-- VTOL: a vertical air-mass gust W_z (m/s) shifts the body-normal airspeed, so it enters as
-  w_1..3 = A(rho)[0:3, 1] * W_z * 3.28084 (ft/s), with rho frozen at trim.
-``python -m sim.compare {unicycle|vtol} [--out FILE.json] [--plot PNG]``.
+Two results in one layout (:mod:`sim.metrics`: time first, per agent): a physics
+:class:`sim.closedloop.Trajectory` and a network ``lpvctrl.SimResult``. :func:`network_twin`
+replays a physics run in the network simulator with the same initial plant states, the same
+``Switching`` (as applied), the same schedule and the disturbance that the physical event is
+equivalent to in the LPV model (``Robot.network_inputs``: e.g. a push force on a servo-driven
+body as a velocity disturbance, a gust as a shift of the airspeed); :func:`compare` compares two
+finished results by the shared consensus metric.
+
+``python -m sim.compare ROBOT [--controller FILE.json] [--agents N] [--seconds T] [--out FILE.json]
+[--plot PNG]``.
 """
 
-from __future__ import annotations
+import os
 
-import argparse
-import sys
-from pathlib import Path
+if __name__ == "__main__":  # entry point: choose the GL backend before MuJoCo loads
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np
+import argparse  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-import lpvctrl
+import numpy as np  # noqa: E402
 
-from .closedloop import Trajectory, consensus_summary, unicycle_orbit, vtol_gust
-from .vtol import FT_PER_M
+import lpvctrl  # noqa: E402
 
-__all__ = ["network_run", "compare", "main"]
+from .metrics import consensus_error, rho_per_agent  # noqa: E402
 
-
-def _netsim():
-    """lpvctrl's network simulator and signal builders (public namespaces of lpvctrl)."""
-    return lpvctrl.netsim, lpvctrl.signals
+__all__ = ["network_twin", "compare", "run_comparison", "plot", "main"]
 
 
-def network_run(traj: Trajectory, plant, controller, disturbance=None):
-    """The network simulation of ``traj``'s scenario: same x0, sigma sequence, schedule.
-
-    disturbance: callable t -> (N, nw) or None. Returns the netsim result (arrays time first).
-    """
-    netsim, signals = _netsim()
-    change = np.flatnonzero(np.diff(traj.sigma)) + 1
-    idx = np.concatenate([[0], change])
-    switching = signals.explicit_switching(traj.t[idx], traj.sigma[idx], traj.patterns.shape[0])
-    if plant.name == "unicycle":
-        if traj.events.get("mode") != "exogenous":
-            raise ValueError("traj: the network comparison needs the exogenous-rho1 mode (b); "
-                             "the physical mode's measured rho1 breaks the rate bound")
-        schedule = signals.paper_schedule("unicycle")
-    else:
-        schedule = signals.constant_schedule([traj.events["rho_trim"]], plant.params)
-    net = netsim.Network(plant, controller, list(traj.patterns))
-    dist = None if disturbance is None else signals.disturbance_function(disturbance, full=True)
-    return netsim.simulate(net, schedule, switching, float(traj.t[-1]), step=traj.control_dt / 2,
-                           disturbance=dist, x0=traj.x[0], xk0=np.zeros_like(traj.x[0]))
-
-
-def _unicycle_push_w(traj: Trajectory, model, plant):
-    """w(t) (N, 2) equivalent to the push force on the servo-driven body (see module doc)."""
-    ev = traj.events
-    i = ev["push_agent"]
-    t0, t1 = ev["push_window"]
-    F = np.asarray(ev["push_force_N"], dtype=float)
-    kv = -model.actuator(f"agent{i}/servo_x").biasprm[2]
-    d = float(model.site_pos[model.site(f"agent{i}/hand").id][0])
-    qa = model.joint(f"agent{i}/yaw").qposadr[0]
-    phi_t = traj.qpos[:, qa]
-    N = traj.n_agents
-
-    def w(t):
-        out = np.zeros((N, plant.nw))
-        if t0 <= t < t1:
-            phi = np.interp(t, traj.t, phi_t)
-            c, s = np.cos(phi), np.sin(phi)
-            v = F / kv
-            out[i] = [c * v[0] + s * v[1], (-s * v[0] + c * v[1]) / d]
-        return out
-
-    return w
-
-
-def _vtol_gust_w(traj: Trajectory, plant):
-    ev = traj.events
-    t0, t1 = ev["gust_window"]
-    mask = np.zeros(traj.n_agents, dtype=bool)
-    mask[ev["gust_agents"]] = True
-    wz = float(ev["gust_wind_mps"][1]) * FT_PER_M
-    col = plant.part("A_a1", [ev["rho_trim"]])[:3, 1]
-    if float(ev["gust_wind_mps"][0]) != 0.0:
-        raise ValueError("gust: only vertical gusts are mapped to w in this comparison")
-
-    def w(t):
-        out = np.zeros((traj.n_agents, plant.nw))
-        if t0 <= t < t1:
-            out[mask, :3] = col * wz
-        return out
-
-    return w
-
-
-def compare(robot: str, n_agents: int | None = None, seconds: float | None = None, rng=0,
-            controller: str | Path | None = None) -> dict:
-    """Physics and network simulation of the same scenario; their consensus errors over time.
-
-    controller: a controller file (None: the published gains)."""
-    from .closedloop import load_controller_for
+def network_twin(traj, plant, controller):
+    """The network simulation of ``traj``'s scenario: same x0, switching, schedule, and the
+    robot's equivalent disturbance. Returns an ``lpvctrl.SimResult`` (arrays time first)."""
+    from .robots import get
     from .scenes import build_scene
 
-    if robot not in ("unicycle", "vtol"):
-        raise ValueError(f"robot: expected 'unicycle' or 'vtol', got {robot!r}")
-    ctrl, plant = load_controller_for(robot, controller)
-    if robot == "unicycle":
-        traj = unicycle_orbit(ctrl, n_agents or 5, seconds or 10.0, rng=rng, mode="exogenous")
-        w = _unicycle_push_w(traj, build_scene("unicycle", traj.n_agents).model, plant)
-        after = traj.events["push_window"][0]
-    else:
-        traj = vtol_gust(ctrl, n_agents or 4, seconds or 16.0, rng=rng)
-        w = _vtol_gust_w(traj, plant)
-        after = traj.events["gust_window"][0]
-    res = network_run(traj, plant, ctrl, w)
-    e_net = np.sqrt(np.mean(np.sum(res.x ** 2, axis=2), axis=1))
-    e_net_on_t = np.interp(traj.t, res.t, e_net)
-    e_phys = traj.consensus_error()
-    diff = np.abs(e_phys - e_net_on_t)
-    summ = consensus_summary(traj, after)
-    stride = max(1, int(round(0.1 / traj.control_dt)))
+    robot = get(traj.robot)
+    model = build_scene(robot, traj.n_agents).model
+    schedule, w = robot.network_inputs(traj, model, plant)
+    net = lpvctrl.Network(plant, controller, list(traj.patterns))
+    dist = None if w is None else lpvctrl.signals.disturbance_function(w, full=True)
+    return lpvctrl.simulate(net, schedule, traj.switching, float(traj.t[-1]), step=traj.control_dt / 2,
+                            disturbance=dist, x0=traj.x[0], xk0=np.zeros_like(traj.x[0]))
+
+
+def compare(phys, net, after: float = 0.0) -> dict:
+    """Compare two results on ``phys``'s time grid: the consensus errors (``sim.metrics``), the
+    switching and the per-agent scheduling parameters. ``after``: when the disturbance starts."""
+    t = np.asarray(phys.t, dtype=float)
+    e_phys = consensus_error(phys.x)
+    e_net = np.interp(t, net.t, consensus_error(net.x))
+    diff = np.abs(e_phys - e_net)
+    sel = t >= min(after, t[-1])
+    i_peak = int(np.flatnonzero(sel)[0] + np.argmax(e_phys[sel]))
+    # the other result's samples at phys's instants (nearest grid point)
+    j = np.clip(np.searchsorted(net.t, t - 1e-9), 0, len(net.t) - 1)
+    rho_p, rho_n = rho_per_agent(phys), rho_per_agent(net)[j]
+    stride = max(1, int(round(0.1 / float(np.median(np.diff(t)))))) if t.size > 1 else 1
     return {
-        "robot": robot, "n_agents": traj.n_agents, "scenario": traj.events,
-        "controller": str(controller) if controller is not None else "published",
-        "physics": {k: summ[k] for k in ("initial", "peak_after_disturbance", "t_peak", "final",
-                                         "settling_time_5pct")},
-        "network_peak_after_disturbance": float(e_net_on_t[traj.t >= after].max()),
-        "network_final": float(e_net_on_t[-1]),
+        "physics": {"initial": float(e_phys[0]), "peak_after_disturbance": float(e_phys[sel].max()),
+                    "t_peak": float(t[i_peak]), "final": float(e_phys[-1])},
+        "network_peak_after_disturbance": float(e_net[sel].max()),
+        "network_final": float(e_net[-1]),
         "max_abs_difference": float(diff.max()),
-        "max_difference_relative_to_peak": float(diff.max() / max(e_net_on_t.max(), 1e-300)),
-        "series": {"t": traj.t[::stride].round(4).tolist(),
-                   "physics": e_phys[::stride].tolist(), "network": e_net_on_t[::stride].tolist()},
+        "max_difference_relative_to_peak": float(diff.max() / max(e_net.max(), 1e-300)),
+        "switching_agreement": float(np.mean(np.asarray(net.sigma)[j] == np.asarray(phys.sigma))),
+        "max_abs_rho_difference": float(np.max(np.abs(rho_p - rho_n))),
+        "series": {"t": t[::stride].round(4).tolist(), "physics": e_phys[::stride].tolist(),
+                   "network": e_net[::stride].tolist()},
     }
 
 
+def run_comparison(robot, n_agents: int | None = None, seconds: float | None = None, rng=0,
+                   controller: str | Path | None = None) -> dict:
+    """Run ``robot``'s scenario in the physics (with ``Robot.compare_kwargs``), replay it with
+    :func:`network_twin` and :func:`compare` the two. controller: a file (None: published gains)."""
+    from .closedloop import consensus_summary, load_controller_for, run_scenario
+    from .robots import get
+
+    r = get(robot)
+    ctrl, plant = load_controller_for(r, controller)
+    traj = run_scenario(r, ctrl, n_agents, seconds or r.default("compare_seconds"), rng=rng, plant=plant,
+                        **r.compare_kwargs())
+    after = r.disturbance_start(traj.events)
+    rep = compare(traj, network_twin(traj, plant, ctrl), after)
+    summ = consensus_summary(traj, after)
+    rep["physics"]["settling_time_5pct"] = summ["settling_time_5pct"]
+    return {"robot": r.name, "n_agents": traj.n_agents, "scenario": traj.events,
+            "controller": str(controller) if controller is not None else "published", **rep}
+
+
 def plot(rep: dict, path: str | Path) -> Path:
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     path = Path(path)
     s = rep["series"]
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig = Figure(figsize=(7, 3.6))
+    ax = fig.subplots()
     ax.plot(s["t"], s["physics"], label="MuJoCo physics")
     ax.plot(s["t"], s["network"], "--", label="network simulation (LPV DDE)")
     ax.set_xlabel("t (s)")
@@ -156,23 +108,42 @@ def plot(rep: dict, path: str | Path) -> Path:
     return lpvctrl.save_figure(fig, path)
 
 
+def run(robot, out=None, plot_path=None, n_agents=None, seconds=None, controller=None, rng=0):
+    """:func:`run_comparison`, JSON at ``out`` (if given) and the plot (default
+    renders/compare_ROBOT.png). Returns (report, png path)."""
+    rep = run_comparison(robot, n_agents, seconds, rng=rng, controller=controller)
+    if out:
+        lpvctrl.write_json_atomic(rep, out)
+    png = plot(rep, plot_path or Path("renders") / f"compare_{rep['robot']}.png")
+    return rep, png
+
+
 def main(argv=None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from .robots import names
+
     ap = argparse.ArgumentParser(prog="python -m sim.compare", description=__doc__.splitlines()[0])
-    ap.add_argument("robot", choices=["unicycle", "vtol"])
+    ap.add_argument("robot", choices=names(), help="a registered robot (e.g. unicycle)")
     ap.add_argument("--controller", default=None, help="controller JSON (default: published gains)")
     ap.add_argument("--agents", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=None)
+    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None)
     ap.add_argument("--plot", default=None)
     args = ap.parse_args(argv)
-    rep = compare(args.robot, args.agents, args.seconds, controller=args.controller)
+    if args.agents is not None and args.agents < 2:
+        ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
+    if args.out and Path(args.out).suffix != ".json":
+        ap.error(f"--out: expected a .json file name, got {args.out!r}")
+    try:
+        rep, png = run(args.robot, args.out, args.plot, args.agents, args.seconds, args.controller, args.seed)
+    except ValueError as exc:
+        print(f"sim.compare: error: {exc}", file=sys.stderr)
+        return 2
     print(f"{args.robot}: physics peak {rep['physics']['peak_after_disturbance']:.4g}, final "
           f"{rep['physics']['final']:.4g}; network peak {rep['network_peak_after_disturbance']:.4g}, final "
           f"{rep['network_final']:.4g}; max |difference| {rep['max_abs_difference']:.3g} "
           f"({rep['max_difference_relative_to_peak']:.2%} of the peak)")
-    if args.out:
-        lpvctrl.write_json_atomic(rep, args.out)
-    png = plot(rep, args.plot or Path("renders") / f"compare_{args.robot}.png")
     print(f"wrote {png}" + (f" and {args.out}" if args.out else ""))
     return 0
 

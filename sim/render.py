@@ -1,10 +1,12 @@
 """Render a physics closed-loop run to mp4 (simulate first, then render the finished trajectory).
 
-``python -m sim.render {unicycle|vtol} --controller FILE.json --out renders/NAME.mp4
+``python -m sim.render ROBOT --controller FILE.json --out renders/NAME.mp4
 [--seconds T] [--size WxH] [--agents N] [--fps F] [--seed S]``
 
-Off-screen with ``mujoco.Renderer`` (set MUJOCO_GL=egl on a machine without a display; this
-module sets it when nothing else was chosen before MuJoCo is imported), frames streamed into
+Any registered robot (:mod:`sim.robots`); its camera, edge width and lift come from the robot.
+Off-screen with ``mujoco.Renderer`` (MUJOCO_GL=egl on a machine without a display: the entry
+point sets it when nothing else was chosen; a program importing this module sets it itself
+before MuJoCo is imported), frames streamed into
 ``mediapy.VideoWriter`` (ffmpeg from imageio-ffmpeg). Each frame shows the current graph's
 edges between communicating agents (so switching is visible), trails of the recent motion and
 an overlay with time, sigma, the delay and the consensus error. The video is written to a temp
@@ -15,7 +17,8 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first `import mujoco`
+if __name__ == "__main__":  # entry point: choose the GL backend before MuJoCo loads
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 import argparse  # noqa: E402
 import shutil  # noqa: E402
@@ -152,23 +155,6 @@ def _add_line(scene: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, rgba, width:
     return True
 
 
-def _camera(robot: str, traj, scene_model) -> mujoco.MjvCamera:
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    if robot == "unicycle":
-        r = float(traj.events.get("orbit_radius", 2.0))
-        cam.lookat[:] = (0.0, 0.0, 0.0)
-        cam.distance = 2.5 * r + 1.0
-        cam.azimuth = 90.0
-        cam.elevation = -58.0
-    else:
-        spread = float(np.ptp(traj.positions[0, :, 1])) if traj.n_agents > 1 else 20.0
-        cam.distance = max(55.0, 1.1 * spread + 30.0)
-        cam.azimuth = 125.0
-        cam.elevation = -18.0
-    return cam
-
-
 def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 480), fps: int = 30,
                       progress: bool = True, hq: bool = False) -> Path:
     """Render ``traj`` (a :class:`sim.closedloop.Trajectory` on ``model``) to ``out`` (mp4).
@@ -179,6 +165,8 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
     default, so a CPU renders 640x480 at tens of frames per second.
     """
     import mediapy
+
+    from .robots import get
 
     out = Path(out)
     if out.suffix.lower() != ".mp4":
@@ -198,9 +186,10 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
     data = mujoco.MjData(model)
     overlay = TextOverlay(size_px=max(12, height // 30))
     e = traj.consensus_error()
-    cam = _camera(traj.robot, traj, model)
-    lift = np.array([0.0, 0.0, 0.12 if traj.robot == "unicycle" else 0.0])
-    edge_w = 0.012 if traj.robot == "unicycle" else 0.35
+    robot = get(traj.robot)
+    cam = robot.camera(traj)
+    lift = np.array([0.0, 0.0, float(robot.render_lift)])
+    edge_w = float(robot.render_edge_width)
     trail_px = 2.0  # trails are GL lines (width in pixels): far cheaper than capsules on a CPU
     bar = None
     if progress:
@@ -216,8 +205,7 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
                     data.qpos[:] = traj.qpos[s]
                     mujoco.mj_kinematics(model, data)
                     pos = traj.positions[s]
-                    if traj.robot == "vtol":
-                        cam.lookat[:] = pos.mean(axis=0)
+                    robot.follow(cam, pos)
                     renderer.update_scene(data, camera=cam)
                     sc = renderer.scene
                     P = traj.patterns[traj.sigma[s]]
@@ -249,35 +237,36 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
     return out
 
 
-def render(robot: str, controller_path, out, seconds: float | None = None, size=(640, 480),
+def render(robot, controller_path, out, seconds: float | None = None, size=(640, 480),
            n_agents: int | None = None, fps: int = 30, seed: int = 0, progress: bool = True,
            hq: bool = False) -> Path:
-    """Simulate ``robot``'s demo scenario with the controller file, then render it to ``out``."""
-    from .closedloop import load_controller_for, unicycle_orbit, vtol_gust
+    """Simulate ``robot``'s scenario with the controller file (None: the published gains of its
+    plant), then render it to ``out``. Defaults (agents, seconds) are the robot's."""
+    from .closedloop import load_controller_for, run_scenario
+    from .robots import get
+    from .scenes import build_scene
 
-    if robot not in ("unicycle", "vtol"):
-        raise ValueError(f"robot: expected 'unicycle' or 'vtol', got {robot!r}")
+    r = get(robot)
     if n_agents is not None and n_agents < 2:
         raise ValueError(f"--agents: expected at least 2 agents, got {n_agents}")
     if seconds is not None and not seconds > 0:
         raise ValueError(f"--seconds: expected a positive duration, got {seconds}")
     if Path(out).suffix.lower() != ".mp4":
         raise ValueError(f"--out: expected a .mp4 path, got {str(out)!r}")
-    ctrl, _ = load_controller_for(robot, controller_path)
+    ctrl, plant = load_controller_for(r, controller_path)
     ensure_ffmpeg()
-    if robot == "unicycle":
-        traj = unicycle_orbit(ctrl, n_agents or 5, seconds or 12.0, rng=seed, progress=progress)
-    else:
-        traj = vtol_gust(ctrl, n_agents or 4, seconds or 16.0, rng=seed, progress=progress)
-    from .scenes import build_scene
-
-    model = build_scene(robot, traj.n_agents).model
+    traj = run_scenario(r, ctrl, n_agents, seconds or r.default("render_seconds"), rng=seed, plant=plant,
+                        progress=progress)
+    model = build_scene(r, traj.n_agents).model
     return render_trajectory(traj, model, out, size=size, fps=fps, progress=progress, hq=hq)
 
 
 def main(argv=None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from .robots import names
+
     ap = argparse.ArgumentParser(prog="python -m sim.render", description=__doc__.splitlines()[0])
-    ap.add_argument("robot", help="unicycle or vtol")
+    ap.add_argument("robot", metavar="ROBOT", help=f"a registered robot: {', '.join(names())}")
     ap.add_argument("--controller", required=True, help="controller JSON file, or 'published'")
     ap.add_argument("--out", required=True, help="output .mp4")
     ap.add_argument("--seconds", type=float, default=None)
@@ -289,8 +278,8 @@ def main(argv=None) -> int:
     ap.add_argument("--hq", action="store_true", help="shadows and multisampling (slower on CPU)")
     args = ap.parse_args(argv)
     try:
-        if args.robot not in ("unicycle", "vtol"):
-            raise ValueError(f"model: unknown robot {args.robot!r}; expected 'unicycle' or 'vtol'")
+        if args.robot not in names():
+            raise ValueError(f"robot: unknown robot {args.robot!r}; expected one of {names()}")
         size = parse_size(args.size)
         ctrl_path = None if args.controller == "published" else args.controller
         path = render(args.robot, ctrl_path, args.out, seconds=args.seconds, size=size,

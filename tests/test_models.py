@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sim  # noqa: F401  (first: selects MUJOCO_GL=egl before MuJoCo loads its GL module)
-
 import mujoco
 import numpy as np
 import pytest

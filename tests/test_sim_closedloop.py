@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sim  # noqa: F401  (first: selects MUJOCO_GL=egl before MuJoCo loads its GL module)
-
 import json
 
 import numpy as np
@@ -11,9 +9,15 @@ import pytest
 
 import lpvctrl
 from sim import closedloop
-from sim.closedloop import (
-    consensus_summary, control_substeps, load_controller_for, pattern_family, unicycle_orbit, vtol_gust,
-)
+from sim.closedloop import consensus_summary, control_substeps, load_controller_for, pattern_family, run_scenario
+
+
+def unicycle_orbit(ctrl, n_agents=5, seconds=12.0, **kw):
+    return run_scenario("unicycle", ctrl, n_agents, seconds, **kw)
+
+
+def vtol_gust(ctrl, n_agents=4, seconds=15.0, **kw):
+    return run_scenario("vtol", ctrl, n_agents, seconds, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -124,9 +128,9 @@ def test_closedloop_cli(tmp_path, capsys):
 def test_physics_matches_network_simulation(robot, seconds, tol):
     """The same scenario through MuJoCo and through lpvctrl's network DDE simulation: the
     consensus errors agree to within the servo lag (unicycle) / airspeed scheduling (VTOL)."""
-    from sim.compare import compare
+    from sim.compare import run_comparison
 
-    rep = compare(robot, seconds=seconds)
+    rep = run_comparison(robot, seconds=seconds)
     assert rep["max_difference_relative_to_peak"] < tol
     assert rep["physics"]["peak_after_disturbance"] == pytest.approx(
         rep["network_peak_after_disturbance"], rel=0.1)

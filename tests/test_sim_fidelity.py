@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sim  # noqa: F401  (first: selects MUJOCO_GL=egl before MuJoCo loads its GL module)
-
 import json
 
 import mujoco
@@ -11,9 +9,11 @@ import numpy as np
 import pytest
 
 from sim import fidelity
+from sim.robots import unicycle as U
+from sim.robots import vtol as V
+from sim.robots.unicycle import UnicycleInterface, orbit_slots
+from sim.robots.vtol import S_DIAG, VtolInterface, airspeed_to_rho, rho_to_airspeed
 from sim.scenes import build_scene
-from sim.unicycle import UnicycleInterface, orbit_slots
-from sim.vtol import S_DIAG, VtolInterface, airspeed_to_rho, rho_to_airspeed
 
 
 def test_airspeed_schedule_round_trip():
@@ -27,21 +27,21 @@ def test_airspeed_schedule_round_trip():
 def test_vtol_linearisation_equals_lpv(vtol, rho):
     """Central differences of MuJoCo's dynamics, after S, equal A(rho), B(rho): the force split
     of §7.2 reproduces every entry, including the kinematic U0 theta and the -g' theta terms."""
-    A, B = fidelity.vtol_linearise(vtol, rho)
+    A, B = V.linearise(vtol, rho)
     np.testing.assert_allclose(A, vtol.part("A_a1", [rho]), rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(B, vtol.part("B_a2", [rho]), rtol=1e-6, atol=1e-7)
 
 
 def test_vtol_transition_linearisation(vtol):
     """One RK4 step with forces in mjcb_control, logm / h: A, B to O(h^4) (well under 1e-3)."""
-    A, B = fidelity.vtol_linearise_transition(vtol, 0.4)
+    A, B = V.linearise_transition(vtol, 0.4)
     assert fidelity._rel(A, vtol.part("A_a1", [0.4])) < 1e-5
     assert fidelity._rel(B, vtol.part("B_a2", [0.4])) < 1e-5
     assert mujoco.get_mjcb_control() is None  # the callback is removed afterwards
 
 
 def test_vtol_emulation_mode_linearisation(vtol):
-    A, B = fidelity.vtol_linearise(vtol, 0.2, mode="emulation")
+    A, B = V.linearise(vtol, 0.2, mode="emulation")
     np.testing.assert_allclose(A, vtol.part("A_a1", [0.2]), rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(B, vtol.part("B_a2", [0.2]), rtol=1e-6, atol=1e-7)
 
@@ -57,7 +57,7 @@ def test_vtol_linearisation_detects_missing_thrust_tilt(vtol, monkeypatch):
         return f
 
     monkeypatch.setattr(VtolInterface, "forces", no_tilt)
-    A, _ = fidelity.vtol_linearise(vtol, 0.6825)
+    A, _ = V.linearise(vtol, 0.6825)
     ref = vtol.part("A_a1", [0.6825])
     g_deg = 9.80665 * 3.28084 / 57.2958  # g' = 0.5615 (ft/s^2 per degree)
     assert A[0, 3] - ref[0, 3] == pytest.approx(g_deg, rel=1e-4)
@@ -94,21 +94,21 @@ def test_vtol_w4_rejected(vtol):
 
 
 def test_vtol_small_input_trajectory_matches(vtol):
-    rows = fidelity.vtol_trajectory_errors(vtol, [1e-3, 1.0], seconds=0.5)
+    rows = V.trajectory_errors(vtol, [1e-3, 1.0], seconds=0.5)
     assert rows[0]["rel_error"] < 1e-4          # linear regime: integration error only
     assert rows[1]["rel_error"] > 10 * rows[0]["rel_error"]  # nonlinearity grows with amplitude
 
 
 @pytest.mark.parametrize("rho1", [-5.0, -1.3, 0.0, 2.0, 5.0])
 def test_unicycle_hand_point_linearisation_exact(unicycle, rho1):
-    A, B = fidelity.unicycle_linearise(unicycle, rho1)
+    A, B = U.linearise(unicycle, rho1)
     np.testing.assert_allclose(A, unicycle.part("A_a1", [rho1, 0.0]), atol=1e-9)
     np.testing.assert_allclose(B, unicycle.part("B_a2", [rho1, 0.0]), atol=1e-9)
 
 
 def test_unicycle_model_exact_away_from_operating_point(unicycle):
     """x' = A(omega) x + B u holds for any state and input (no linearisation)."""
-    assert fidelity.unicycle_exactness(unicycle, n_samples=15, rng=3) < 1e-9
+    assert U.exactness(unicycle, n_samples=15, rng=3) < 1e-9
 
 
 def test_unicycle_state_map_and_feedforward():
@@ -167,6 +167,6 @@ def test_rotation_zoh_step_matches_expm():
     M = np.zeros((4, 4))
     M[:2, :2], M[:2, 2:] = A * h, B * h
     E = scipy.linalg.expm(M)
-    np.testing.assert_allclose(fidelity._rotation_zoh_step(A, B, x, u, h), E[:2, :2] @ x + E[:2, 2:] @ u,
+    np.testing.assert_allclose(U.rotation_zoh_step(A, B, x, u, h), E[:2, :2] @ x + E[:2, 2:] @ u,
                                atol=1e-14)
-    np.testing.assert_allclose(fidelity._rotation_zoh_step(0 * A, B, x, u, h), x + h * B @ u, atol=1e-15)
+    np.testing.assert_allclose(U.rotation_zoh_step(0 * A, B, x, u, h), x + h * B @ u, atol=1e-15)

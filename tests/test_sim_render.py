@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sim  # noqa: F401  (first: selects MUJOCO_GL=egl before MuJoCo loads its GL module)
-
 import numpy as np
 import pytest
 
@@ -74,11 +72,11 @@ def test_text_overlay_draws():
 def test_small_render_decodes(tmp_path, robot):
     import mediapy
 
-    from sim.closedloop import unicycle_orbit, vtol_gust
+    from sim.closedloop import run_scenario
     from sim.scenes import build_scene
 
     ctrl = lpvctrl.published_controller(robot)
-    traj = (unicycle_orbit(ctrl, 3, 0.3) if robot == "unicycle" else vtol_gust(ctrl, 2, 0.3))
+    traj = run_scenario(robot, ctrl, 3 if robot == "unicycle" else 2, 0.3)
     out = tmp_path / f"{robot}.mp4"
     R.render_trajectory(traj, build_scene(robot, traj.n_agents).model, out, size=(96, 64),
                         fps=20, progress=False)
