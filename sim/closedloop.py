@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 
 import lpvctrl  # noqa: E402
 
+from ._cli import check_output, entry_point  # noqa: E402
 from .metrics import consensus_error, disagreement  # noqa: E402
 from .scenes import Scene  # noqa: E402
 
@@ -352,6 +353,7 @@ def load_controller_for(robot, path: str | Path | None):
     return ctrl, plant
 
 
+@entry_point("sim.closedloop")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from .robots import names
@@ -369,11 +371,9 @@ def main(argv=None) -> int:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
     if args.seconds is not None and not args.seconds > 0:
         ap.error(f"--seconds: expected a positive duration, got {args.seconds}")
-    try:
-        ctrl, plant = load_controller_for(args.robot, args.controller)
-    except ValueError as exc:
-        print(f"sim.closedloop: error: {exc}", file=sys.stderr)
-        return 2
+    if args.out:
+        check_output(args.out, ".json")
+    ctrl, plant = load_controller_for(args.robot, args.controller)
     traj = run_scenario(args.robot, ctrl, args.agents, args.seconds, rng=args.seed, plant=plant, progress=True)
     summ = summarize(traj)
     keys = ("initial", "peak_after_disturbance", "t_peak", "final", "final_disagreement",

@@ -25,6 +25,7 @@ import numpy as np  # noqa: E402
 
 import lpvctrl  # noqa: E402
 
+from ._cli import check_output, entry_point  # noqa: E402
 from .metrics import consensus_error, rho_per_agent  # noqa: E402
 
 __all__ = ["network_twin", "compare", "run_comparison", "plot", "main"]
@@ -118,6 +119,7 @@ def run(robot, out=None, plot_path=None, n_agents=None, seconds=None, controller
     return rep, png
 
 
+@entry_point("sim.compare")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from .robots import names
@@ -133,13 +135,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.agents is not None and args.agents < 2:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
-    if args.out and Path(args.out).suffix != ".json":
-        ap.error(f"--out: expected a .json file name, got {args.out!r}")
-    try:
-        rep, png = run(args.robot, args.out, args.plot, args.agents, args.seconds, args.controller, args.seed)
-    except ValueError as exc:
-        print(f"sim.compare: error: {exc}", file=sys.stderr)
-        return 2
+    if args.out:
+        check_output(args.out, ".json")
+    if args.plot:
+        check_output(args.plot, ".png", "--plot")
+    rep, png = run(args.robot, args.out, args.plot, args.agents, args.seconds, args.controller, args.seed)
     print(f"{args.robot}: physics peak {rep['physics']['peak_after_disturbance']:.4g}, final "
           f"{rep['physics']['final']:.4g}; network peak {rep['network_peak_after_disturbance']:.4g}, final "
           f"{rep['network_final']:.4g}; max |difference| {rep['max_abs_difference']:.3g} "

@@ -29,6 +29,8 @@ from pathlib import Path  # noqa: E402
 
 import lpvctrl  # noqa: E402
 
+from ._cli import entry_point  # noqa: E402
+
 __all__ = ["main"]
 
 
@@ -46,6 +48,7 @@ class _Stages:
         return out
 
 
+@entry_point("sim.demo")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from . import compare, fidelity

@@ -26,6 +26,8 @@ import scipy.linalg  # noqa: E402
 
 import lpvctrl  # noqa: E402
 
+from ._cli import check_output, entry_point  # noqa: E402
+
 __all__ = ["central_jacobian", "report", "plot", "main"]
 
 
@@ -122,6 +124,7 @@ def run(robot, out, plot_path=None, quick: bool = False) -> tuple[dict, Path, Pa
     return rep, Path(js), png
 
 
+@entry_point("sim.fidelity")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from .robots import names
@@ -132,8 +135,9 @@ def main(argv=None) -> int:
     ap.add_argument("--plot", default=None, help="PNG path (default renders/fidelity_ROBOT.png)")
     ap.add_argument("--quick", action="store_true", help="coarse grid, short horizon")
     args = ap.parse_args(argv)
-    if Path(args.out).suffix != ".json":
-        ap.error(f"--out: expected a .json file name, got {args.out!r}")
+    check_output(args.out, ".json")
+    if args.plot:
+        check_output(args.plot, ".png", "--plot")
     rep, out, png = run(args.robot, args.out, args.plot, quick=args.quick)
     s = rep["summary"]
     print(f"{args.robot}: " + ", ".join(f"{k} = {v:.3g}" if isinstance(v, float) else f"{k} = {v}"

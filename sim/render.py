@@ -28,6 +28,8 @@ from pathlib import Path  # noqa: E402
 import mujoco  # noqa: E402
 
 import lpvctrl  # noqa: E402
+
+from ._cli import check_output  # noqa: E402
 import numpy as np  # noqa: E402
 
 __all__ = ["RenderError", "parse_size", "ensure_ffmpeg", "TextOverlay", "render_trajectory",
@@ -280,6 +282,7 @@ def main(argv=None) -> int:
     try:
         if args.robot not in names():
             raise ValueError(f"robot: unknown robot {args.robot!r}; expected one of {names()}")
+        check_output(args.out, ".mp4")
         size = parse_size(args.size)
         ctrl_path = None if args.controller == "published" else args.controller
         path = render(args.robot, ctrl_path, args.out, seconds=args.seconds, size=size,
@@ -288,6 +291,9 @@ def main(argv=None) -> int:
     except (ValueError, RenderError) as exc:
         print(f"sim.render: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("sim.render: interrupted (no video written)", file=sys.stderr)
+        return 130
     print(f"wrote {path}")
     return 0
 
