@@ -18,6 +18,8 @@ Each robot's scenario (``Robot.scenario``) is the population the loop drives (:c
 [--out FILE.json]`` prints and writes the consensus-error summary.
 """
 
+from __future__ import annotations
+
 import os
 
 if __name__ == "__main__":  # entry point: choose the GL backend before MuJoCo loads

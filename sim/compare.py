@@ -12,6 +12,8 @@ finished results by the shared consensus metric.
 [--plot PNG]``.
 """
 
+from __future__ import annotations
+
 import os
 
 if __name__ == "__main__":  # entry point: choose the GL backend before MuJoCo loads

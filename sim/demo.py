@@ -17,6 +17,8 @@
 Prints the wall time of each stage and writes ``renders/demo_times.json``.
 """
 
+from __future__ import annotations
+
 import os
 
 if __name__ == "__main__":  # entry point: choose the GL backend before MuJoCo loads

@@ -12,6 +12,8 @@ This module holds the generic pieces (finite differences, zero-order-hold integr
 sequence, error norms), the report wrapper, the plot and the CLI.
 """
 
+from __future__ import annotations
+
 import os
 
 if __name__ == "__main__":  # entry point: choose the GL backend before MuJoCo loads

@@ -106,3 +106,32 @@ def test_entry_point_help(cmd):
     out = subprocess.run([sys.executable, *cmd, "--help"], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert "usage:" in out.stdout
+
+
+@pytest.mark.parametrize("name", ["unicycle", "vtol"])
+def test_interface_hook_maps_the_assembled_scene(name):
+    """Robot.interface gives the LPV state map of an assembled scene: zero at the operating point
+    (unicycle: hand points placed on their slots; VTOL: trimmed flight)."""
+    import mujoco
+
+    from sim.scenes import build_scene
+
+    r = robots.get(name)
+    scene = build_scene(name, 3)
+    data = mujoco.MjData(scene.model)
+    iface = r.interface(scene.model, 3)
+    if name == "unicycle":
+        from sim.robots.unicycle import orbit_slots
+
+        ref, _ = orbit_slots(0.0, 3, 2.0, 0.5)
+        iface.place(data, ref, np.zeros(3))
+        mujoco.mj_kinematics(scene.model, data)
+        x = iface.state(data, ref)
+    else:
+        from sim.robots.vtol import rho_to_airspeed
+
+        U0 = float(rho_to_airspeed(0.5))
+        iface.set_trim(data, U0)
+        x = iface.state(data, U0)
+    assert x.shape == (3, lpvctrl.load_plant(r.plant).n)
+    np.testing.assert_allclose(x, 0.0, atol=1e-12)

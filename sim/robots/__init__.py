@@ -21,6 +21,9 @@ A subclass of :class:`Robot` with the class attributes
 and the methods (the ones marked * have no default)
 
     anchors(n) -> (n, 3)                 world position of agent i's attachment frame
+    interface(model, n_agents, plant, **kw)  the LPV interface of N agents in a compiled scene
+                                         (state / inputs / scheduling maps; used by the scenario,
+                                         the fidelity rig and tests)
   * scenario(n_agents, plant, **kw)      the population the closed loop drives: an instance of
                                          :class:`sim.closedloop.Agents` (reset / measure /
                                          scheduling / actuate / physics_substep / after_control /
@@ -40,7 +43,9 @@ import list at the bottom of this file. Wheeled robots that use the hand-point L
 unicycle (MATH §7.1) can reuse :mod:`sim.robots.unicycle`'s pieces: ``orbit_slots``,
 ``hand_state`` / ``hand_feedforward`` (the hand-point state map), ``HandPointOrbit`` (the
 orbit scenario, parameterised by an interface factory), ``push_w`` (a push force as the
-LPV disturbance), ``orbit_camera``, and :class:`sim.closedloop.SchedulingMonitor`.
+LPV disturbance), ``orbit_camera``, ``hand_point_plot`` (the fidelity panels) and
+:class:`sim.closedloop.SchedulingMonitor`. Generic fidelity helpers (finite differences,
+zero-order-hold integrals, the input sequence) are in :mod:`sim.fidelity`.
 """
 
 from __future__ import annotations
@@ -67,6 +72,10 @@ class Robot:
     def anchors(self, n: int) -> np.ndarray:
         """(n, 3) attachment positions; default all at the origin."""
         return np.zeros((n, 3))
+
+    def interface(self, model, n_agents: int, plant=None, **kw):
+        """The robot's LPV interface for ``n_agents`` agents of a compiled scene ``model``."""
+        raise NotImplementedError(f"robot {self.name!r}: interface() not implemented")
 
     # ------------------------------------------------------------- closed loop
     def scenario(self, n_agents: int, plant, **kw):

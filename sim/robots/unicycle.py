@@ -515,6 +515,9 @@ class Unicycle(Robot):
     render_lift = 0.12
     render_edge_width = 0.012
 
+    def interface(self, model, n_agents, plant=None, **kw):
+        return UnicycleInterface(model, n_agents, **kw)
+
     def scenario(self, n_agents, plant, **kw):
         return UnicycleOrbit(n_agents, **kw)
 

@@ -527,6 +527,9 @@ class Vtol(Robot):
     def anchors(self, n):
         return anchors(n)
 
+    def interface(self, model, n_agents, plant=None, **kw):
+        return VtolInterface(model, plant if plant is not None else lpvctrl.load_plant(self.plant), n_agents, **kw)
+
     def scenario(self, n_agents, plant, **kw):
         return VtolGust(n_agents, plant, **kw)
 
