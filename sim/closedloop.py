@@ -3,8 +3,10 @@
 One loop for every registered robot (:mod:`sim.robots`). Every control period T_c = k h (k an
 integer, checked) each agent i
     1. measures y_i and its scheduling parameter rho_i from the physics,
-    2. receives its neighbours' controller states delayed by tau(rho(t)) from the one history
-       buffer (``lpvctrl.DelayBuffer``; the j = i term is its own delayed state),
+    2. receives its neighbours' controller states through the exchange (:mod:`sim.exchange`):
+       sampled every h_s with transport delay tau(rho_bar), optional whole-round losses and
+       jitter, the newest delivered round held (the j = i term is its own state from the same
+       round); or, with ``exchange=None``, the idealised x_k(t - tau(rho(t))) of the first round,
     3. computes u_i = Ca x_k,i + sum_j P^sigma_ij Cb x_k,j(t - tau) + Da y_i,
     4. advances x_k,i' = Ma x_k,i + sum_j P^sigma_ij Mb x_k,j(t - tau) + Ba y_i over T_c (RK4,
        neighbour term and y held),
@@ -13,9 +15,18 @@ paper's switching (46)/(52), redrawn every ``switch_period`` seconds), the same 
 simulator takes; the run records the switching as applied on the control grid.
 
 Each robot's scenario (``Robot.scenario``) is the population the loop drives (:class:`Agents`).
+Every run is watched by the envelope monitor (:mod:`sim.envelope`): per control period, each
+agent's rho_i, its rate, the mismatch against the formation's common rho_bar, and the age of the
+neighbour sample in use, against what the controller's certificate covers. The Trajectory
+carries ``envelope`` (the summary) and ``envelope_series`` (per period: ``inside`` (T,) bool,
+``violations`` (T, q) bool, ``names`` (q,)), and ``not_covered``: the parts of the run no
+certificate covers yet, each with its size.
 
-``python -m sim.closedloop ROBOT [--controller FILE.json] [--agents N] [--seconds T]
-[--out FILE.json]`` prints and writes the consensus-error summary.
+``python -m sim.closedloop ROBOT [--controller FILE.json | --published | --first-round]
+[--agents N] [--seconds T] [--exchange-period H] [--packet-loss P --max-losses K] [--jitter J]
+[--push FORCE_N | --gust SPEED] [--out FILE.json]`` prints and writes the summary; without
+``--controller`` it runs the robot's physical, certified controller (``Robot.physical_plant``,
+synthesised through the one cache).
 """
 
 from __future__ import annotations
@@ -42,7 +53,8 @@ from .scenes import Scene  # noqa: E402
 
 __all__ = [
     "control_substeps", "pattern_family", "default_switching", "SchedulingMonitor", "Trajectory",
-    "Agents", "simulate", "run_scenario", "consensus_summary", "load_controller_for", "main",
+    "Agents", "Signals", "simulate", "run_scenario", "consensus_summary", "load_controller_for",
+    "physical_controller", "main",
 ]
 
 
@@ -127,7 +139,9 @@ class SchedulingMonitor:
 class Trajectory:
     """A finished closed-loop run, sampled every control period, in the network simulator's
     layout (time first, per agent): t: (T,); x: (T, N, n) LPV state; u: (T, N, nu);
-    rho: (T, N, s) per agent; sigma: (T,) topology index; tau: (T,); qpos: (T, nq) for rendering;
+    rho: (T, N, s) per agent (each plant's own rho_i); sigma: (T,) topology index; tau: (T,) the
+    transport delay tau(rho_bar); age: (T,) the age of the neighbour sample in use (transport +
+    hold); qpos: (T, nq) for rendering;
     positions: (T, N, 3) agent marker positions; patterns: (m, N, N); switching: the
     ``lpvctrl.signals.Switching`` as applied on the control grid; monitor: report of the
     measured scheduling parameter against its box and rate bound.
@@ -149,6 +163,16 @@ class Trajectory:
     monitor: dict = field(default_factory=dict)
     events: dict = field(default_factory=dict)
     switching: object = None
+    #: the envelope monitor's summary (sim.envelope.EnvelopeMonitor.report)
+    envelope: dict = field(default_factory=dict)
+    #: per control period: "inside" (T,) bool, "violations" (T, q) bool, "names" (q,)
+    envelope_series: dict = field(default_factory=dict)
+    #: (T, s) the common scheduling signal rho_bar; (T,) age of the neighbour sample in use
+    rho_bar: np.ndarray | None = None
+    age: np.ndarray | None = None
+    exchange: dict = field(default_factory=dict)
+    #: parts of the run the certificate does not cover, each with its measured size
+    not_covered: dict = field(default_factory=dict)
 
     @property
     def n_agents(self) -> int:
@@ -163,11 +187,25 @@ class Trajectory:
         return disagreement(self.x)
 
 
+@dataclass
+class Signals:
+    """The scheduling signals of one control period: plant (N, s) each plant's own rho_i (what
+    the rigid body does); controller (N, s) what each controller is scheduled on; common (s,) the
+    formation's common rho_bar (the certificate's trajectory); delay (s,) what the transport
+    delay tau(rho) is evaluated at."""
+
+    plant: np.ndarray
+    controller: np.ndarray
+    common: np.ndarray
+    delay: np.ndarray
+
+
 class Agents:
     """What the loop needs from a robot population (a robot's scenario implements it).
 
     robot: registry name; n: N; scene, model: the assembled scene; nu, ny: sizes;
-    monitor: a :class:`SchedulingMonitor` or None.
+    monitor: a :class:`SchedulingMonitor` or None (kept for old scenarios; the loop's own
+    envelope monitor needs :meth:`signals`).
     """
 
     robot: str
@@ -189,6 +227,16 @@ class Agents:
     def events(self) -> dict:
         return {}
 
+    def signals(self, data, t) -> Signals:
+        """Default from :meth:`scheduling`: the controllers run on each agent's rho_i (their own
+        measurement), the common signal is the delay's rho."""
+        rho_i, rho_delay = self.scheduling(data, t)
+        return Signals(rho_i, rho_i, np.asarray(rho_delay, float), np.asarray(rho_delay, float))
+
+    def uncovered(self) -> dict:
+        """Measured sizes of what the LPV model leaves out (servo lag, saturation, ...)."""
+        return {}
+
 
 def _rk4_linear(Ma, x, f, h):
     """RK4 of x' = Ma x + f over h with f held; Ma (N, n, n), x, f (N, n)."""
@@ -203,8 +251,14 @@ def _rk4_linear(Ma, x, f, h):
 
 def simulate(agents: Agents, controller, plant, seconds: float, control_dt: float = 0.01,
              switch_period: float = 1.0, rng: np.random.Generator | int | None = 0,
-             patterns: np.ndarray | None = None, switching=None, progress: bool = False) -> Trajectory:
+             patterns: np.ndarray | None = None, switching=None, progress: bool = False,
+             exchange=None, coverage: dict | None = None) -> Trajectory:
     """Run the closed loop for ``seconds`` and return the :class:`Trajectory`.
+
+    exchange: an ``lpvctrl.signals.SampledExchange`` (:func:`sim.exchange.exchange_profile`;
+    with ``transport=None`` each round's transport delay is the plant's tau(rho_bar) at its send
+    time), or None for the idealised continuous exchange; coverage: what the controller's
+    certificate covers (default :func:`sim.envelope.coverage_of`), checked every period.
 
     controller: an ``lpvctrl.Controller`` for ``plant``; patterns: (m, N, N) switching family
     (default :func:`pattern_family`); switching: an ``lpvctrl.signals.Switching`` over that family
@@ -234,8 +288,15 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     n = controller.n
     data = mujoco.MjData(model)
     agents.reset(data, rng)
-    buf = lpvctrl.DelayBuffer(N, n, history=plant.delay.tau_bar + 4 * control_dt, dt=control_dt)
-    buf.set_history(np.zeros((N, n)))
+    from .envelope import EnvelopeMonitor, coverage_of
+    from .exchange import ContinuousExchange, PhysicsExchange
+
+    cov = coverage_of(controller, plant) if coverage is None else coverage
+    monitor = EnvelopeMonitor(cov, control_dt)
+    if exchange is None:
+        link = ContinuousExchange(control_dt, N, n, plant.delay.tau_bar)
+    else:
+        link = PhysicsExchange(exchange, control_dt, seconds, N, n)
     xk = np.zeros((N, n))
     T = steps + 1
     out_t = np.arange(T) * control_dt
@@ -245,6 +306,10 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     out_u = np.zeros((T, N, controller.nu))
     out_rho = np.zeros((T, N, plant.s))
     out_tau = np.zeros(T)
+    out_age = np.zeros(T)
+    out_rbar = np.zeros((T, plant.s))
+    du_max = np.zeros(controller.nu)
+    u_prev = None
     out_q = np.zeros((T, model.nq))
     out_p = np.zeros((T, N, 3))
     bar = None
@@ -256,16 +321,21 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         t = out_t[s]
         sigma = sig_grid[s]
         x, y = agents.measure(data, t)
-        rho_i, rho_delay = agents.scheduling(data, t)
-        tau = float(plant.delay.tau(rho_delay))
-        buf.push(t, xk)
-        xd = buf.at(t - tau)
+        sig = agents.signals(data, t)
+        tau = float(plant.delay.tau(sig.delay))
+        xd, _ = link.step(t, xk, tau)
+        age = link.last_age_sup  # the age of what is held until the next tick, at its oldest
         nb = pats[sigma] @ xd
-        g = controller.at_many(rho_i)
+        g = controller.at_many(sig.controller)
         u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
              + np.einsum("nij,nj->ni", g["Da"], y))
-        out_x[s], out_u[s], out_rho[s] = x, u, rho_i
+        monitor.update(t, sig.plant, sig.controller, sig.common, age)
+        if u_prev is not None:
+            du_max = np.maximum(du_max, np.max(np.abs(u - u_prev), axis=0))
+        u_prev = u
+        out_x[s], out_u[s], out_rho[s] = x, u, sig.plant
         out_tau[s], out_q[s], out_p[s] = tau, data.qpos, agents.positions(data)
+        out_age[s], out_rbar[s] = age, sig.common
         if not np.all(np.isfinite(u)):
             raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite input)")
         if s == steps:
@@ -289,12 +359,25 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     mon = agents.monitor.report() if agents.monitor is not None else {}
     idx = np.concatenate([[0], np.flatnonzero(np.diff(sig_grid)) + 1])
     applied = lpvctrl.signals.explicit_switching(out_t[idx], sig_grid[idx], pats.shape[0])
+    ser = monitor.series()
+    env = monitor.report()
+    umax = np.max(np.abs(out_u), axis=(0, 1))
+    uncovered = {
+        "controller_hold_on_u": {
+            "what": "each controller computes u at its ticks and holds it for one control period (zero-order "
+                    "hold); the certificate is for the continuous-time controller (12)-(14)",
+            "hold_s": float(control_dt),
+            "largest_jump_of_u_between_ticks": du_max.tolist(), "largest_abs_u": umax.tolist()},
+        **agents.uncovered(),
+    }
     return Trajectory(robot=agents.robot, t=out_t, x=out_x, u=out_u, rho=out_rho, sigma=sig_grid,
                       tau=out_tau, qpos=out_q, positions=out_p, patterns=pats, control_dt=control_dt,
-                      physics_dt=h, wall_s=wall, monitor=mon, events=agents.events(), switching=applied)
+                      physics_dt=h, wall_s=wall, monitor=mon, events=agents.events(), switching=applied,
+                      envelope=env, envelope_series={k: ser[k] for k in ("inside", "violations", "names")},
+                      rho_bar=out_rbar, age=out_age, exchange=link.as_dict(), not_covered=uncovered)
 
 
-_SIM_KEYS = ("control_dt", "switch_period", "progress", "patterns", "switching")
+_SIM_KEYS = ("control_dt", "switch_period", "progress", "patterns", "switching", "exchange", "coverage")
 
 
 def run_scenario(robot, controller, n_agents: int | None = None, seconds: float | None = None,
@@ -321,6 +404,12 @@ def consensus_summary(traj: Trajectory, after: float) -> dict:
     above = np.flatnonzero(e > e[-1] + 0.05 * (peak - e[-1]))
     settle = float(traj.t[above[-1]] - traj.t[i_peak]) if above.size and above[-1] > i_peak else 0.0
     stride = max(1, int(round(0.1 / traj.control_dt)))
+    ser = traj.envelope_series or {}
+    env_series = {}
+    if ser:
+        env_series = {"inside": np.asarray(ser["inside"])[::stride].tolist(),
+                      "left": [[ser["names"][k] for k in np.flatnonzero(row)]
+                               for row in np.asarray(ser["violations"])[::stride]]}
     return {
         "robot": traj.robot, "n_agents": traj.n_agents, "seconds": float(traj.t[-1]),
         "initial": float(e[0]), "peak_after_disturbance": peak, "t_peak": float(traj.t[i_peak]),
@@ -328,8 +417,13 @@ def consensus_summary(traj: Trajectory, after: float) -> dict:
         "settling_time_5pct": settle, "switches": int(np.count_nonzero(np.diff(traj.sigma))),
         "realtime_factor": float(traj.t[-1] / traj.wall_s) if traj.wall_s else None,
         "scheduling_monitor": traj.monitor, "events": traj.events,
+        "envelope": traj.envelope, "exchange": traj.exchange, "not_covered": traj.not_covered,
         "series": {"t": traj.t[::stride].round(4).tolist(), "consensus_error": e[::stride].tolist(),
-                   "disagreement": dis[::stride].tolist()},
+                   "disagreement": dis[::stride].tolist(),
+                   "rho": traj.rho[::stride].tolist(),  # (T, N, s): each agent's own rho_i
+                   "rho_bar": None if traj.rho_bar is None else traj.rho_bar[::stride].tolist(),
+                   "age": None if traj.age is None else traj.age[::stride].tolist(),
+                   "envelope": env_series},
     }
 
 
@@ -342,17 +436,105 @@ def summarize(traj: Trajectory) -> dict:
 
 def load_controller_for(robot, path: str | Path | None):
     """The controller from ``path`` (or the published gains of the robot's plant when None),
-    checked against the robot's plant: a controller for another plant is a clear error."""
+    checked against the robot's plant (its paper plant or its physical plant): a controller for
+    another plant is a clear error."""
     from .robots import get
 
     r = get(robot)
     plant = lpvctrl.load_plant(r.plant)
     ctrl = lpvctrl.published_controller(plant.name) if path is None else lpvctrl.load_controller(path)
+    phys = getattr(r, "physical_plant", None)
+    if phys and ctrl.plant_name == lpvctrl.load_plant(phys).name:
+        plant = lpvctrl.load_plant(phys)
     if ctrl.plant_name != plant.name:
         raise ValueError(f"controller file {path}: designed for plant {ctrl.plant_name!r}, "
-                         f"expected a controller for {r.name!r} (plant {plant.name!r})")
+                         f"expected a controller for {r.name!r} (plant {plant.name!r}"
+                         + (f" or {phys!r})" if phys else ")"))
     ctrl.check_plant(plant)
     return ctrl, plant
+
+
+def physical_controller(robot, cache_dir=None, progress: bool = False):
+    """(controller, plant) of the robot's physical plant (``Robot.physical_plant``), synthesised
+    and certified through the one cache (``lpvctrl.cached_synthesis``, default renders/cache)
+    with the robot's ``physical_synthesis`` options."""
+    import inspect
+
+    from .robots import get
+
+    r = get(robot)
+    name = getattr(r, "physical_plant", None)
+    if not name:
+        raise ValueError(f"robot {r.name!r}: no physical plant (Robot.physical_plant); pass --controller")
+    opts = dict(getattr(r, "physical_synthesis", {"mode": "vertex"}))
+    known = inspect.signature(lpvctrl.synthesize).parameters
+    dropped = sorted(k for k in opts if k not in known)
+    for k in dropped:  # an option this library cannot do yet: the coverage record will say what is covered
+        print(f"physical controller: synthesis option {k}={opts.pop(k)!r} not available here; "
+              "the envelope monitor checks what the certificate does cover", file=sys.stderr)
+    ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
+    return ctrl, lpvctrl.load_plant(name)
+
+
+def add_exchange_arguments(ap) -> None:
+    """The exchange and stress flags shared by sim.closedloop and sim.render."""
+    g = ap.add_argument_group("neighbour exchange (sim.exchange)")
+    g.add_argument("--exchange-period", type=float, default=0.05, metavar="H",
+                   help="send a round every H s (a multiple of the 10 ms control period; default 0.05); "
+                        "0: the idealised continuous exchange of the first round")
+    g.add_argument("--transport", type=float, default=None, metavar="S",
+                   help="transport delay of a round, s (default: the plant's tau(rho_bar) at the send time)")
+    g.add_argument("--packet-loss", type=float, default=0.0, metavar="P",
+                   help="probability that a round is lost (for the whole network)")
+    g.add_argument("--max-losses", type=int, default=None, metavar="K",
+                   help="at most K rounds lost in a row (needed with --packet-loss)")
+    g.add_argument("--jitter", type=float, default=0.0, metavar="J", help="extra delay U[0, J] s per round")
+    g.add_argument("--exchange-seed", type=int, default=None, help="seed of the losses and jitter (default --seed)")
+    s = ap.add_argument_group("stress (outside the certificate when large enough)")
+    s.add_argument("--push", type=float, default=None, metavar="FORCE_N",
+                   help="push force on the pushed agent, N (hand-point robots)")
+    s.add_argument("--gust", type=float, default=None, metavar="SPEED",
+                   help="vertical gust speed on the gusted agents, m/s (VTOL)")
+
+
+def exchange_from_args(args, ap):
+    """The exchange profile of the parsed flags (None: continuous) and the scenario keywords."""
+    from .exchange import exchange_profile
+
+    kw = {}
+    if args.push is not None:
+        kw["push_force"] = (0.0, float(args.push))
+    if args.gust is not None:
+        kw["gust_wind"] = (0.0, float(args.gust))
+    if args.exchange_period == 0:
+        if args.packet_loss or args.jitter or args.max_losses:
+            ap.error("--packet-loss/--max-losses/--jitter: need a sampled exchange (--exchange-period > 0)")
+        return None, kw
+    if args.packet_loss and args.max_losses is None:
+        ap.error(f"--max-losses: expected a bound on the losses in a row with --packet-loss {args.packet_loss}")
+    prof = exchange_profile(args.exchange_period, args.transport, args.packet_loss, args.max_losses or 0,
+                            args.jitter, args.seed if args.exchange_seed is None else args.exchange_seed)
+    return prof, kw
+
+
+def controller_from_args(robot, args):
+    """--controller FILE, --published (the paper's gains), or the robot's physical controller."""
+    from .robots import get
+
+    if args.controller is not None or args.published or not getattr(get(robot), "physical_plant", None):
+        return load_controller_for(robot, args.controller)
+    return physical_controller(robot, progress=True)
+
+
+def print_envelope(env: dict, label: str = "") -> None:
+    cert = env.get("certificate", {})
+    print(f"envelope{label}: inside = {env['inside']} ({env['fraction_inside']:.1%} of the periods); "
+          f"certificate of plant {cert.get('plant')!r}, gamma {cert.get('gamma')}")
+    for name, q in env["quantities"].items():
+        flag = "ok " if q["inside"] else "OUT"
+        extra = "" if q["inside"] else f"  (worst at t = {q['t_worst_violation']:.2f} s, by {q['worst_excess']:.3g})"
+        rng_txt = f"[{q['min']:.4g}, {q['max']:.4g}]" if q["min"] is not None else f"max {q['max']:.4g}"
+        print(f"  [{flag}] {name:28s} {rng_txt:24s} bound {q['bound']}{extra}")
 
 
 @entry_point("sim.closedloop")
@@ -363,26 +545,35 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.closedloop",
                                  description="Physics closed loop with the distributed controller")
     ap.add_argument("robot", choices=names(), help="a registered robot (e.g. unicycle)")
-    ap.add_argument("--controller", default=None, help="controller JSON (default: published gains)")
+    ap.add_argument("--controller", default=None,
+                    help="controller JSON (default: the robot's physical, certified controller)")
+    ap.add_argument("--published", action="store_true", help="the paper's published gains (the figures' controller)")
     ap.add_argument("--agents", type=int, default=None, help="number of agents (default: the robot's)")
     ap.add_argument("--seconds", type=float, default=None, help="duration (default: the robot's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="write the consensus summary JSON here")
+    add_exchange_arguments(ap)
     args = ap.parse_args(argv)
     if args.agents is not None and args.agents < 2:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
     if args.seconds is not None and not args.seconds > 0:
         ap.error(f"--seconds: expected a positive duration, got {args.seconds}")
+    if args.controller and args.published:
+        ap.error("--published: expected either --controller FILE or --published, got both")
     if args.out:
         check_output(args.out, ".json")
-    ctrl, plant = load_controller_for(args.robot, args.controller)
-    traj = run_scenario(args.robot, ctrl, args.agents, args.seconds, rng=args.seed, plant=plant, progress=True)
+    exchange, kw = exchange_from_args(args, ap)
+    ctrl, plant = controller_from_args(args.robot, args)
+    try:
+        traj = run_scenario(args.robot, ctrl, args.agents, args.seconds, rng=args.seed, plant=plant, progress=True,
+                            exchange=exchange, **kw)
+    except TypeError as exc:  # a stress flag the robot's scenario does not take
+        raise ValueError(f"{args.robot}: {exc}") from None
     summ = summarize(traj)
     keys = ("initial", "peak_after_disturbance", "t_peak", "final", "final_disagreement",
             "settling_time_5pct", "switches", "realtime_factor")
     print(f"{args.robot} x{traj.n_agents}: " + ", ".join(f"{k} = {summ[k]:.4g}" for k in keys))
-    if summ["scheduling_monitor"]:
-        print("scheduling monitor:", summ["scheduling_monitor"])
+    print_envelope(summ["envelope"])
     if args.out:
         lpvctrl.write_json_atomic(summ, args.out)
         print(f"wrote {args.out}")

@@ -66,7 +66,7 @@ def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str =
     from lpvctrl.synth.cache import cached_synthesis
 
     rows, paths = [], {}
-    for name in EXAMPLES:
+    for name in (n for n in EXAMPLES if not n.endswith("_physical")):  # the paper's examples
         t = time.perf_counter()
         path = Path(out_dir) / f"{name}.json"
         if cache_dir is not None:

@@ -14,7 +14,7 @@ from lpvctrl.model.plant import PART_KEYS, Delay, ParameterBox, Plant
 __all__ = ["load_plant", "plant_from_dict", "EXAMPLES", "example_path"]
 
 FORMAT = "lpvctrl-plant/1"
-EXAMPLES = ("unicycle", "vtol")
+EXAMPLES = ("unicycle", "vtol", "unicycle_physical", "vtol_physical")
 
 
 def example_path(name: str) -> Path:

@@ -31,13 +31,13 @@ import numpy as np
 
 import lpvctrl
 
-from ..closedloop import Agents, SchedulingMonitor
+from ..closedloop import Agents, SchedulingMonitor, Signals
 from ..fidelity import _input_sequence, _lpv_zoh_sim, _rel, central_jacobian
 from ..scenes import build_scene
 from . import Robot, register
 
 __all__ = [
-    "NAME", "HAND_OFFSET", "orbit_slots", "hand_state", "hand_feedforward", "SchedulingMonitor",
+    "NAME", "HAND_OFFSET", "orbit_slots", "slot_frame", "hand_state", "hand_feedforward", "SchedulingMonitor",
     "UnicycleInterface", "HandPointOrbit", "UnicycleOrbit", "push_w", "orbit_camera",
     "linearise", "exactness", "table", "rotation_zoh_step", "trajectory_errors", "hand_point_plot",
     "Unicycle",
@@ -59,6 +59,12 @@ def orbit_slots(t: float, n_agents: int, radius: float, omega: float, centre=(0.
     r = np.asarray(centre, dtype=float)[None, :] + radius * np.stack([c, s], axis=1)
     rdot = radius * omega * np.stack([-s, c], axis=1)
     return r, rdot
+
+
+def slot_frame(t: float, n_agents: int, omega: float) -> np.ndarray:
+    """psi_i(t) (N,): the angle of agent i's slot frame, which turns with the orbit at omega
+    (x axis along the slot's direction of travel for omega > 0)."""
+    return omega * t + 2 * np.pi * np.arange(n_agents) / n_agents + np.pi / 2
 
 
 def _rotT(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
@@ -205,6 +211,13 @@ class HandPointOrbit(Agents):
     omega_rate_limit (rad/s^2) rate-limits the commanded yaw rate, keeping rho1 inside the design
     box and rate bound by construction (MATH §7.1 a); None: only monitored.
 
+    frame: ``"body"`` (the paper's model: x in the body frame, rho1 = each agent's measured yaw
+    rate, rho2 = |cos 5t|; the first-round controllers) or ``"slot"`` (the physical plant
+    ``unicycle_physical``: x_i = R(psi_i)^T (p_h,i - r_i) in the slot frame, which turns at the
+    orbit rate Omega for every agent, so x_i' = Omega J x_i + diag(1, d) u_i exactly, u_i being
+    the hand point's velocity in the slot frame; plants and controllers all run on rho = Omega,
+    the formation's common scheduling signal; the yaw rate is then not a scheduling parameter).
+
     A robot reuses this by passing ``robot`` (its registry name) and ``interface(model, n, mode,
     omega_limit)`` returning an object with ``state(data, ref)``, ``feedforward(data, ref_dot)``,
     ``yaw_rate(data)``, ``place(data, hand_xy, phi)``, ``apply(data, u, rho1_exo=None)``,
@@ -217,7 +230,13 @@ class HandPointOrbit(Agents):
                  mode: str = "physical", init_error: float = 0.15, push_agent: int = 0,
                  push_start: float = 4.0, push_duration: float = 0.3,
                  push_force=(0.0, 60.0), omega_limit: float | None = 5.0,
-                 omega_rate_limit: float | None = None, *, robot: str = NAME, interface=None):
+                 omega_rate_limit: float | None = None, frame: str = "body", *, robot: str = NAME,
+                 interface=None):
+        if frame not in ("body", "slot"):
+            raise ValueError(f"frame: expected 'body' or 'slot', got {frame!r}")
+        if frame == "slot" and mode != "physical":
+            raise ValueError(f"frame: the slot frame needs mode 'physical', got mode {mode!r}")
+        self.frame = frame
         self.robot = robot
         self.n = int(n_agents)
         self.radius = float(radius) if radius is not None else max(2.0, 0.45 * self.n / (2 * np.pi))
@@ -234,16 +253,21 @@ class HandPointOrbit(Agents):
         self.push = (push_start, push_start + push_duration)
         self.push_force = np.asarray(push_force, dtype=float)
         self.push_body = self.iface.body[push_agent] if push_agent is not None else None
-        self.monitor = SchedulingMonitor(-5.0, 5.0, 5.0)
+        self.monitor = None  # the loop's envelope monitor watches every run (sim.envelope)
         self.omega_rate_limit = omega_rate_limit
         self._last_omega = None
         self._t_last = None
+        self._om_cmd = None
+        self._lag = 0.0
+        self._om_cmd_max = 0.0
+        self._yaw_rate_max = 0.0
 
     def events(self) -> dict:
         return {"push_agent": self.push_agent, "push_window": list(self.push),
                 "push_force_N": self.push_force.tolist(), "orbit_radius": self.radius,
                 "orbit_rate": self.omega, "mode": self.mode,
-                "omega_limit": self.iface.omega_limit, "omega_rate_limit": self.omega_rate_limit}
+                "omega_limit": self.iface.omega_limit, "omega_rate_limit": self.omega_rate_limit,
+                "frame": self.frame}
 
     def reset(self, data, rng):
         r, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
@@ -251,8 +275,9 @@ class HandPointOrbit(Agents):
         err = rng.uniform(-self.init_error, self.init_error, (self.n, 2))
         self.iface.place(data, r + err, phi)
         mujoco.mj_forward(self.model, data)
-        self.monitor = SchedulingMonitor(-5.0, 5.0, 5.0)
         self._last_omega = None
+        self._om_cmd = None
+        self._lag = self._om_cmd_max = self._yaw_rate_max = 0.0
 
     def _rho1(self, data, t):
         if self.mode == "exogenous":
@@ -261,8 +286,32 @@ class HandPointOrbit(Agents):
 
     def measure(self, data, t):
         r, _ = orbit_slots(t, self.n, self.radius, self.omega)
-        x = self.iface.state(data, r)
+        if self.frame == "slot":
+            x = _rotT(slot_frame(t, self.n, self.omega), self.iface.hand(data) - r)
+        else:
+            x = self.iface.state(data, r)
         return x, x.copy()
+
+    def signals(self, data, t) -> Signals:
+        """slot frame: rho = Omega for every plant and controller (common, exact). body frame:
+        each plant's rho1 is its measured yaw rate, its controller's the same clipped to the box,
+        against the common rho_bar = (Omega, |cos 5t|) (the formation's nominal yaw rate)."""
+        if self.frame == "slot":
+            om = np.full((self.n, 1), self.omega)
+            return Signals(om, om.copy(), np.array([self.omega]), np.array([self.omega]))
+        rho, rho_delay = self.scheduling(data, t)
+        plant = rho.copy()
+        plant[:, 0] = self._rho1(data, t)
+        common = np.array([self.omega if self.mode == "physical" else float(plant[0, 0]), float(rho[0, 1])])
+        return Signals(plant, rho, common, rho_delay)
+
+    def uncovered(self) -> dict:
+        return {"yaw_servo_lag": {
+            "what": "the velocity servos (time constant mass/kv = 0.01 s) lag their setpoints; the LPV model "
+                    "takes the commanded velocities as the actual ones",
+            "largest_yaw_rate_tracking_error_rad_s": self._lag,
+            "largest_commanded_yaw_rate_rad_s": self._om_cmd_max,
+            "largest_measured_yaw_rate_rad_s": self._yaw_rate_max}}
 
     def scheduling(self, data, t):
         rho1 = self._rho1(data, t)
@@ -272,7 +321,13 @@ class HandPointOrbit(Agents):
 
     def actuate(self, data, t, u):
         _, rdot = orbit_slots(t, self.n, self.radius, self.omega)
-        u_tot = u + self.iface.feedforward(data, rdot)
+        if self.frame == "slot":
+            # hand velocity = R(psi) diag(1, d) u + r'(t); (v, omega) = diag(1, 1/d) R(phi)^T of it
+            psi = slot_frame(t, self.n, self.omega)
+            d = getattr(self.iface, "d", HAND_OFFSET)
+            u_tot = self.iface.feedforward(data, _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + rdot)
+        else:
+            u_tot = u + self.iface.feedforward(data, rdot)
         if self.omega_rate_limit is not None and self.mode == "physical":
             if self._last_omega is not None:
                 dmax = self.omega_rate_limit * (t - self._t_last)
@@ -281,9 +336,16 @@ class HandPointOrbit(Agents):
                 u_tot[:, 1] = self.iface.yaw_rate(data)
             self._last_omega, self._t_last = u_tot[:, 1].copy(), t
         self.iface.apply(data, u_tot, rho1_exo=self._rho1(data, t) if self.mode == "exogenous" else None)
+        om = u_tot[:, 1] if self.mode == "physical" else self._rho1(data, t)
+        lim = getattr(self.iface, "omega_limit", None)
+        self._om_cmd = np.clip(om, -lim, lim) if (lim is not None and self.mode == "physical") else np.asarray(om)
+        self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(om))))
 
     def after_control(self, data, t, control_dt):
-        self.monitor.update(self.iface.yaw_rate(data), control_dt)
+        wz = self.iface.yaw_rate(data)
+        self._yaw_rate_max = max(self._yaw_rate_max, float(np.max(np.abs(wz))))
+        if self._om_cmd is not None:
+            self._lag = max(self._lag, float(np.max(np.abs(wz - self._om_cmd))))
 
     def physics_substep(self, data, t):
         if self.push_body is None:
@@ -508,6 +570,9 @@ class Unicycle(Robot):
 
     name = NAME
     plant = "unicycle"
+    #: the plant the physical controller is designed and certified for (the slot-frame model)
+    physical_plant = "unicycle_physical"
+    physical_synthesis = {"mode": "vertex", "delay_rate": "any"}
     robot_file = "unicycle/robot.xml"
     env_file = "arena/arena.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
@@ -519,6 +584,9 @@ class Unicycle(Robot):
         return UnicycleInterface(model, n_agents, **kw)
 
     def scenario(self, n_agents, plant, **kw):
+        if plant is not None and plant.name == self.physical_plant:
+            kw.setdefault("frame", "slot")
+            kw.setdefault("omega_limit", None)  # the slot-frame model is exact for any yaw rate
         return UnicycleOrbit(n_agents, **kw)
 
     def disturbance_start(self, events):

@@ -28,7 +28,7 @@ import scipy.linalg
 
 import lpvctrl
 
-from ..closedloop import Agents, SchedulingMonitor
+from ..closedloop import Agents, SchedulingMonitor, Signals
 from ..fidelity import _input_sequence, _lpv_zoh_sim, _max_entry_rel, _rel, _zoh_integral, central_jacobian
 from ..scenes import build_scene
 from . import Robot, register
@@ -252,14 +252,20 @@ def anchors(n: int) -> np.ndarray:
 class VtolGust(Agents):
     """N VTOLs in trimmed level flight at ``rho_trim`` (airspeed U0), agents ``gust_agents``
     hit by an air-mass gust ``gust_wind`` = (W_x, W_z) m/s during [gust_start, gust_end).
-    rho_i from each agent's measured airspeed; the delay uses the mean rho."""
+    Each rigid body's aerodynamics run on its own measured airspeed rho_i. schedule: ``"own"``
+    (the first round: each controller runs on its own rho_i, the delay on the mean) or
+    ``"common"`` (the physical controller: every controller and the delay run on the formation's
+    commanded trim rho_bar = rho_trim, so only the plants see their own rho_i, MATH §9.3)."""
 
     robot = NAME
     nu, ny = 2, 1
 
     def __init__(self, n_agents: int, plant, rho_trim: float = 0.6825, gust_agents=(0, 1),
                  gust_wind=(0.0, 3.0), gust_start: float = 1.0, gust_end: float = 3.0,
-                 mode: str = "physics"):
+                 mode: str = "physics", schedule: str = "own"):
+        if schedule not in ("own", "common"):
+            raise ValueError(f"schedule: expected 'own' or 'common', got {schedule!r}")
+        self.schedule = schedule
         self.n = int(n_agents)
         self.scene = build_scene(NAME, self.n)
         self.model = self.scene.model
@@ -273,12 +279,13 @@ class VtolGust(Agents):
         self.u = np.zeros((self.n, 2))
         box = plant.box
         self._monitor_args = (float(box.lower[0]), float(box.upper[0]), float(box.rate[0]))
-        self.monitor = SchedulingMonitor(*self._monitor_args)
+        self.monitor = None  # the loop's envelope monitor watches every run (sim.envelope)
         self._airframe = np.array([self.model.body(f"agent{i}/airframe").id for i in range(self.n)])
 
     def events(self) -> dict:
         return {"gust_agents": np.flatnonzero(self.gust_mask).tolist(), "gust_window": list(self.gust_window),
-                "gust_wind_mps": self.gust.tolist(), "rho_trim": self.rho_trim, "U0_mps": self.U0}
+                "gust_wind_mps": self.gust.tolist(), "rho_trim": self.rho_trim, "U0_mps": self.U0,
+                "schedule": self.schedule}
 
     def wind(self, t):
         w = np.zeros((self.n, 2))
@@ -289,7 +296,6 @@ class VtolGust(Agents):
     def reset(self, data, rng):
         self.iface.set_trim(data, self.U0)
         self.u = np.zeros((self.n, 2))
-        self.monitor = SchedulingMonitor(*self._monitor_args)
         mujoco.mj_forward(self.model, data)
 
     def measure(self, data, t):
@@ -300,12 +306,24 @@ class VtolGust(Agents):
         rho = self.iface.rho(data, self.wind(t))[:, None]
         return rho, np.array([float(rho.mean())])
 
+    def signals(self, data, t) -> Signals:
+        # each plant's own rho_i, unclipped, so that leaving the box is seen
+        plant = airspeed_to_rho(self.iface.airspeed(data, self.wind(t)))[:, None]
+        if self.schedule == "common":
+            c = np.full((self.n, 1), self.rho_trim)
+            return Signals(plant, c, np.array([self.rho_trim]), np.array([self.rho_trim]))
+        rho, rho_delay = self.scheduling(data, t)
+        return Signals(plant, rho, np.array([self.rho_trim]), rho_delay)
+
+    def uncovered(self) -> dict:
+        return {"actuators": {"what": "rotor forces and moments are applied directly from (collective, cyclic): "
+                                      "no actuator lag or rate limit is modelled in this rig", "lag_s": 0.0}}
+
     def actuate(self, data, t, u):
         self.u = np.asarray(u, dtype=float).copy()
 
     def after_control(self, data, t, control_dt):
-        # unclipped measured rho, so that leaving the box is seen
-        self.monitor.update(airspeed_to_rho(self.iface.airspeed(data, self.wind(t))), control_dt)
+        pass
 
     def physics_substep(self, data, t):
         wind = self.wind(t)
@@ -517,6 +535,9 @@ class Vtol(Robot):
 
     name = NAME
     plant = "vtol"
+    #: the plant the physical controller is designed and certified for (cruise box, sampled exchange)
+    physical_plant = "vtol_physical"
+    physical_synthesis = {"mode": "vertex", "delay_rate": "any"}
     robot_file = "vtol/robot.xml"
     env_file = "vtol/airspace.xml"
     defaults = {"agents": 4, "seconds": 15.0, "render_seconds": 16.0, "compare_seconds": 16.0,
@@ -531,6 +552,8 @@ class Vtol(Robot):
         return VtolInterface(model, plant if plant is not None else lpvctrl.load_plant(self.plant), n_agents, **kw)
 
     def scenario(self, n_agents, plant, **kw):
+        if plant is not None and plant.name == self.physical_plant:
+            kw.setdefault("schedule", "common")
         return VtolGust(n_agents, plant, **kw)
 
     def disturbance_start(self, events):

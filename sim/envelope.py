@@ -1,0 +1,217 @@
+"""The envelope monitor: is a physics run inside what its controller's certificate covers?
+
+A certificate (MATH §3, §9) covers a closed loop whose controllers all schedule on one common
+trajectory rho_bar(t) in the box with |rho_bar'| <= rate (``inf`` allowed, MATH §9.2), whose
+plants run on rho_i(t) = rho_bar(t) + delta_i(t) with |delta_ij| <= delta_bar_j (MATH §9.3; no
+rate bound on delta), with one delay tau(t) <= tau_bar shared by every link whose rate is
+bounded or "any" (MATH §9.1), and pattern eigenvalues in the design range (any N, any
+switching in the family). The monitor checks exactly these, per control period:
+
+==========================  =====================================================================
+bound name                  measured quantity (max over agents) and its certified bound
+==========================  =====================================================================
+``rho_bar[p]``              the common scheduling signal the controllers use: in [lower, upper]
+``rho_bar_rate[p]``         |d rho_bar / dt| (backward difference over T_c) <= rate (inf: always)
+``rho[p]``                  each plant's own rho_i: in [lower - delta_bar, upper + delta_bar]
+``rho_rate[p]``             |d rho_i / dt| <= rate when delta_bar = 0; unbounded (inf) otherwise
+``mismatch[p]``             |rho_i - rho_bar| <= delta_bar (plant side)
+``controller_mismatch[p]``  |rho_c,i - rho_bar| for the controller's schedule: <= delta_bar when the
+                            certificate covers mismatch in the controller too, else 0
+``age``                     the age of the neighbour sample in effect, transport + hold (its
+                            supremum over the control period), <= tau_bar
+``age_rate``                d age / dt (slope 1 between samples): <= the certified delay-rate
+                            bound, or inf when the certificate covers any delay rate
+==========================  =====================================================================
+
+rho_bar: each scenario defines it (its ``signals``); for the physical controllers it is the
+formation's commanded value (the orbit rate Omega for the unicycle, the trim airspeed for the
+VTOL), known to every agent without communication, so it is exactly common.
+
+The run's JSON carries :meth:`EnvelopeMonitor.report` as ``envelope`` (``inside``,
+``fraction_inside``, per quantity the measured maximum, the bound, whether and when it was
+left worst, and ``certificate``: the coverage and gamma) and the per-period series
+(:meth:`EnvelopeMonitor.series`: ``inside`` (T,) bool, ``violations`` (T, q) bool with
+``names`` (q,)).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["coverage_of", "EnvelopeMonitor", "INF"]
+
+INF = float("inf")
+
+
+def _num(v):
+    """A JSON-safe number: inf -> "inf"."""
+    if v is None:
+        return None
+    v = float(v)
+    return "inf" if math.isinf(v) and v > 0 else ("-inf" if math.isinf(v) else v)
+
+
+def _as_float(v) -> float:
+    return INF if (isinstance(v, str) and v.strip().lower() in ("inf", "any")) else float(v)
+
+
+def coverage_of(ctrl, plant) -> dict:
+    """What ``ctrl``'s certificate covers, as one dict:
+
+    ``box`` {names, lower, upper}; ``rate`` (s,) (inf allowed); ``tau_bar``; ``delay_rate``
+    ("any" or sup |tau'|); ``mismatch`` (s,) delta_bar; ``mismatch_in`` ("plant" or
+    "plant and controller"); ``lam_range``; ``network``; ``gamma`` (certified) and ``source``.
+
+    Read from the controller's own coverage record when it has one (``ctrl.info["coverage"]``,
+    written by the certificate), else derived from the plant file it was certified on (the
+    first-round certificate: rate bounds and tau' < 1 as in the plant, no mismatch).
+    """
+    info = dict(getattr(ctrl, "info", {}) or {})
+    cov = getattr(ctrl, "coverage", None) or info.get("coverage")
+    if cov is not None and not isinstance(cov, dict):
+        cov = cov.to_dict() if hasattr(cov, "to_dict") else dict(vars(cov))
+    box = plant.box
+    s = box.s
+    cert = info.get("certificate") or {}
+    gamma = cert.get("gamma_certified") if isinstance(cert, dict) else None
+    if gamma is None:
+        gamma = ctrl.gamma
+    out = {
+        "box": {"names": list(box.names), "lower": box.lower.tolist(), "upper": box.upper.tolist()},
+        "rate": [float(r) for r in box.rate],
+        "tau_bar": float(plant.delay.tau_bar),
+        "delay_rate": float(np.abs(plant.delay.grad) @ box.rate) if np.all(np.isfinite(box.rate)) else INF,
+        "mismatch": [0.0] * s,
+        "mismatch_in": "plant",
+        "lam_range": [float(x) for x in plant.lam_range],
+        "network": "any N, any switching in the family (pattern eigenvalues in lam_range)",
+        "gamma": None if gamma is None else float(gamma),
+        "source": "plant file" if cov is None else "controller coverage record",
+        "plant": plant.name,
+    }
+    if cov:
+        for k in ("box", "lam_range", "network", "mismatch_in", "gamma"):
+            if cov.get(k) is not None:
+                out[k] = cov[k]
+        if cov.get("rate") is not None:
+            out["rate"] = [_as_float(r) for r in cov["rate"]]
+        if cov.get("tau_bar") is not None:
+            out["tau_bar"] = float(cov["tau_bar"])
+        if cov.get("delay_rate") is not None:
+            out["delay_rate"] = _as_float(cov["delay_rate"])
+        if cov.get("mismatch") is not None:
+            m = cov["mismatch"]
+            out["mismatch"] = [float(x) for x in (m if np.ndim(m) else [m] * s)]
+    return out
+
+
+class EnvelopeMonitor:
+    """Per control period checks of a run against a coverage dict (:func:`coverage_of`).
+
+    update(t, rho_plant (N, s), rho_ctrl (N, s), rho_bar (s,), age) once per control period,
+    in order; ``age`` is the supremum over the period of the age of the neighbour sample in
+    effect (s). report() and series() at the end.
+    """
+
+    def __init__(self, coverage: dict, control_dt: float, extra_names: tuple[str, ...] = ()):
+        self.cov = coverage
+        self.dt = float(control_dt)
+        b = coverage["box"]
+        self.pnames = list(b["names"])
+        self.lo = np.asarray(b["lower"], float)
+        self.hi = np.asarray(b["upper"], float)
+        self.rate = np.asarray([_as_float(r) for r in coverage["rate"]], float)
+        self.dbar = np.asarray(coverage.get("mismatch") or [0.0] * len(self.pnames), float)
+        self.ctrl_dbar = self.dbar if coverage.get("mismatch_in", "plant") != "plant" else np.zeros_like(self.dbar)
+        self.tau_bar = float(coverage["tau_bar"])
+        self.delay_rate = _as_float(coverage["delay_rate"])
+        p = self.pnames
+        self.names = ([f"rho_bar[{n}]" for n in p] + [f"rho_bar_rate[{n}]" for n in p] + [f"rho[{n}]" for n in p]
+                      + [f"rho_rate[{n}]" for n in p] + [f"mismatch[{n}]" for n in p]
+                      + [f"controller_mismatch[{n}]" for n in p] + ["age", "age_rate"])
+        self._t: list[float] = []
+        self._val: list[np.ndarray] = []  # measured values, one per name (excess is val - bound)
+        self._rho: list[np.ndarray] = []
+        self._rho_bar: list[np.ndarray] = []
+        self._age: list[float] = []
+        self._last = None
+
+    # bounds in the order of self.names: (lower, upper) per name for the value recorded
+    def _bounds(self):
+        s = len(self.pnames)
+        rho_rate_bound = np.where(self.dbar > 0, INF, self.rate)
+        lo = np.concatenate([self.lo, np.full(s, -INF), self.lo - self.dbar, np.full(s, -INF), np.full(s, -INF),
+                             np.full(s, -INF), [-INF, -INF]])
+        hi = np.concatenate([self.hi, self.rate, self.hi + self.dbar, rho_rate_bound, self.dbar, self.ctrl_dbar,
+                             [self.tau_bar, self.delay_rate]])
+        return lo, hi
+
+    def update(self, t: float, rho_plant, rho_ctrl, rho_bar, age: float) -> None:
+        rp = np.atleast_2d(np.asarray(rho_plant, float))
+        rc = np.atleast_2d(np.asarray(rho_ctrl, float))
+        rb = np.asarray(rho_bar, float).reshape(-1)
+        if self._last is None:
+            rb_rate = np.zeros_like(rb)
+            rp_rate = np.zeros(rp.shape[1])
+            age_rate = 0.0
+        else:
+            t0, rp0, rb0, a0 = self._last
+            h = t - t0
+            rb_rate = np.abs(rb - rb0) / h
+            rp_rate = np.max(np.abs(rp - rp0), axis=0) / h
+            age_rate = (age - a0) / h
+        self._last = (t, rp.copy(), rb.copy(), float(age))
+        # for the two-sided quantities keep the extreme that is further outside
+        lo, hi = self.lo, self.hi
+        rb_v = rb
+        rp_lo, rp_hi = rp.min(axis=0), rp.max(axis=0)
+        lo_p, hi_p = lo - self.dbar, hi + self.dbar
+        rp_v = np.where((lo_p - rp_lo) > (rp_hi - hi_p), rp_lo, rp_hi)
+        val = np.concatenate([rb_v, rb_rate, rp_v, rp_rate, np.max(np.abs(rp - rb), axis=0),
+                              np.max(np.abs(rc - rb), axis=0), [age, age_rate]])
+        self._t.append(float(t))
+        self._val.append(val)
+        self._rho.append(rp.copy())
+        self._rho_bar.append(rb.copy())
+        self._age.append(float(age))
+
+    def _violations(self) -> np.ndarray:
+        V = np.array(self._val)
+        lo, hi = self._bounds()
+        scale = 1e-9 * np.maximum(1.0, np.where(np.isfinite(hi), np.abs(hi), 1.0))
+        return (V > hi + scale) | (V < lo - scale)
+
+    def series(self) -> dict:
+        """{"t": (T,), "inside": (T,) bool, "violations": (T, q) bool, "names": (q,)}"""
+        viol = self._violations()
+        return {"t": np.array(self._t), "inside": ~viol.any(axis=1), "violations": viol, "names": list(self.names),
+                "rho": np.array(self._rho), "rho_bar": np.array(self._rho_bar), "age": np.array(self._age)}
+
+    def report(self) -> dict:
+        """The run's ``envelope`` object (JSON-safe)."""
+        V = np.array(self._val)
+        t = np.array(self._t)
+        viol = self._violations()
+        lo, hi = self._bounds()
+        q = {}
+        for k, name in enumerate(self.names):
+            v = V[:, k]
+            excess = np.maximum(v - hi[k], lo[k] - v)
+            two_sided = np.isfinite(lo[k])
+            bound = [float(lo[k]), _num(hi[k])] if two_sided else _num(hi[k])
+            worst = int(np.argmax(excess)) if viol[:, k].any() else None
+            q[name] = {
+                "max": float(v.max()), "min": float(v.min()) if two_sided else None, "bound": bound,
+                "inside": bool(not viol[:, k].any()), "fraction_inside": float(1 - viol[:, k].mean()),
+                "t_worst_violation": None if worst is None else float(t[worst]),
+                "worst_excess": None if worst is None else float(excess[worst]),
+            }
+        inside_t = ~viol.any(axis=1)
+        left = [n for n in self.names if not q[n]["inside"]]
+        cov = {k: (_num(v) if isinstance(v, float) else ([_num(x) for x in v] if k in ("rate", "mismatch") else v))
+               for k, v in self.cov.items()}
+        return {"inside": bool(inside_t.all()), "fraction_inside": float(inside_t.mean()), "samples": int(t.size),
+                "left": left, "first_exit": float(t[np.argmax(~inside_t)]) if left else None,
+                "quantities": q, "certificate": cov}
