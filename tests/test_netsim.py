@@ -264,7 +264,8 @@ def test_same_seed_same_file_and_atomic_save(tmp_path):
     back = netsim.load_run(paths[0])
     T = back.t.size
     assert back.x.shape == (T, 5, 2) and back.u.shape == (T, 5, 2) and back.z.shape == (T, 5, 2)
-    assert back.rho.shape == (T, 2) and back.sigma.shape == (T,) and back.tau.shape == (T,)
+    assert back.rho.shape == (T, 5, 2) and back.rho_common.shape == (T, 2)  # rho per agent (issue 9)
+    assert back.sigma.shape == (T,) and back.tau.shape == (T,)
     assert np.allclose(back.tau, 0.09 * np.abs(np.cos(5 * back.t)))
     assert back.meta["seed"] == 42 and back.meta["N"] == 5
     assert not list(tmp_path.glob(".*tmp"))

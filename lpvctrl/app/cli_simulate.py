@@ -12,16 +12,55 @@ import sys
 __all__ = ["add_parsers", "add_simulate_parser", "add_figures_parser"]
 
 
+def _exchange_and_mismatch(a: argparse.Namespace) -> dict:
+    """The delay profile and mismatch options from the parsed flags (ValueError on bad input)."""
+    from lpvctrl.netsim.signals import SampledExchange
+
+    kw: dict = {}
+    if a.exchange_period is None:
+        given = [f for f, v in (("--packet-loss", a.packet_loss), ("--max-losses", a.max_losses),
+                                ("--jitter", a.jitter), ("--transport-delay", a.transport_delay)) if v is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)}: need --exchange-period H (the sampled exchange they describe)")
+    else:
+        P = 0.0 if a.packet_loss is None else a.packet_loss
+        K = a.max_losses
+        if K is None:
+            if P > 0:
+                raise ValueError(f"--max-losses: --packet-loss {P} needs --max-losses K (at most K rounds lost "
+                                 "in a row; the certified bound tau_bar_eff = max tau_c + J + (K + 1) h_s needs it)")
+            K = 0
+        kw["delay"] = SampledExchange(a.exchange_period, transport=a.transport_delay, packet_loss=P,
+                                      max_losses=K, jitter=0.0 if a.jitter is None else a.jitter, seed=a.seed)
+    if a.rho_mismatch is None:
+        for f, v in (("--mismatch-period", a.mismatch_period), ("--controller-rho", a.controller_rho)):
+            if v is not None:
+                raise ValueError(f"{f}: has no effect without --rho-mismatch D1,D2,...")
+    else:
+        try:
+            D = [float(p) for p in a.rho_mismatch.split(",")]
+        except ValueError:
+            raise ValueError(f"--rho-mismatch: expected comma-separated bounds like '0.5,0', given {a.rho_mismatch!r}") from None
+        if any(not (d >= 0 and d < float("inf")) for d in D):
+            raise ValueError(f"--rho-mismatch: expected finite bounds >= 0, given {a.rho_mismatch!r}")
+        per = 1.0 if a.mismatch_period is None else a.mismatch_period
+        if not (per > 0 and per < float("inf")):
+            raise ValueError(f"--mismatch-period: expected a positive period (s), given {a.mismatch_period!r}")
+        kw.update(rho_mismatch=D, mismatch_period=per, controller_rho=a.controller_rho or "own")
+    return kw
+
+
 def _simulate(a: argparse.Namespace) -> int:
     from lpvctrl.netsim.network import DivergenceError, run_to_file
 
     try:
+        extra = _exchange_and_mismatch(a)
         res = run_to_file(
             a.plant, a.controller, a.out, rerun=a.rerun, disturbance=a.disturbance,
             disturbance_channels=a.disturbance_channels, disturbance_agents=a.disturbance_agents,
             duration=a.duration, agents=a.agents, seed=a.seed, switch_period=a.switch_period,
             min_dwell=a.min_dwell, step=a.step, initial=a.initial, record_every=a.record_every,
-            progress=not a.quiet)
+            progress=not a.quiet, **extra)
     except (ValueError, DivergenceError) as exc:
         print(f"lpvctrl simulate: error: {exc}", file=sys.stderr)
         return 2
@@ -29,6 +68,11 @@ def _simulate(a: argparse.Namespace) -> int:
     gain = f"||z||/||w|| = {res.gain:.4g}" if res.w_l2 > 0 else "w = 0"
     rec = f", recording {a.rerun}" if a.rerun else ""
     print(f"wrote {a.out}: N = {m['N']}, {m['n_steps']} steps of {m['step']} s, {gain}{rec}")
+    rate = "rate < 1" if m["delay_rate_bounded"] else "any rate (needs a Q = 0 certificate, MATH 9.1)"
+    print(f"delay: {m['delay']['description']}; max tau = {m['tau_max']:.4g} s <= bound {m['tau_bound']:.4g} s, {rate}")
+    if m["rho_offsets"] != "none":
+        print(f"per-agent rho: {m['rho_offsets']}; controllers on {m['controller_rho']} rho; "
+              f"max |rho_i - rho_bar| = {m['mismatch_max']}")
     return 0
 
 
@@ -57,6 +101,21 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
                    help="initial state: uniform in [-1, 1] from the seed (default) or zero")
     p.add_argument("--record-every", type=int, default=1, help="keep every k-th step in the file (default 1)")
     p.add_argument("--rerun", default=None, help="also write a rerun recording FILE.rrd")
+    g = p.add_argument_group("sampled exchange (MATH 9.1: certified by tau_bar_eff = max tau_c + J + (K+1) H)")
+    g.add_argument("--exchange-period", type=float, default=None, metavar="H",
+                   help="agents broadcast every H s; a receiver uses the newest delivered sample (default: continuous link)")
+    g.add_argument("--transport-delay", type=float, default=None, metavar="TAU_C",
+                   help="constant transport delay, s (default: the plant's tau(rho) at the send time)")
+    g.add_argument("--packet-loss", type=float, default=None, metavar="P",
+                   help="probability a round is lost (for the whole network), seeded by --seed")
+    g.add_argument("--max-losses", type=int, default=None, metavar="K", help="at most K rounds lost in a row")
+    g.add_argument("--jitter", type=float, default=None, metavar="J", help="extra transport delay uniform in [0, J], s")
+    g = p.add_argument_group("per-agent scheduling (MATH 9.3)")
+    g.add_argument("--rho-mismatch", default=None, metavar="D1,D2,...",
+                   help="agent i's plant runs on rho_bar + delta_i, delta_ij uniform in [-Dj, Dj], seeded, piecewise constant")
+    g.add_argument("--mismatch-period", type=float, default=None, help="redraw the offsets every this many s (default 1)")
+    g.add_argument("--controller-rho", choices=("own", "common"), default=None,
+                   help="controllers on their agent's rho_i (own, default: the physical case) or on rho_bar (common)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_simulate)
     return p

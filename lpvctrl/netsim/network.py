@@ -60,7 +60,7 @@ import scipy.sparse as sp
 
 from lpvctrl.model.patterns import circulant, circulant_eigenvalues
 from lpvctrl.netsim.delaybuffer import DelayBuffer
-from lpvctrl.netsim.signals import Disturbance, Schedule, Switching
+from lpvctrl.netsim.signals import DelayProfile, Disturbance, PlantDelay, RhoOffsets, Schedule, Switching
 
 __all__ = [
     "Network", "SimResult", "DivergenceError", "simulate", "sparse_circulant", "circulant_family",
@@ -78,7 +78,8 @@ RESULT_FIELDS = {
     "z": "(T, N, nz) performance outputs",
     "w": "(T, N, nw) disturbances",
     "sigma": "(T,) topology index (0-based into the pattern family)",
-    "rho": "(T, s) scheduling parameters",
+    "rho": "(T, N, s) scheduling parameters of each agent's plant (rho_bar + delta_i)",
+    "rho_common": "(T, s) common scheduling rho_bar (drives the delay; the controllers' with controller_rho='common')",
     "tau": "(T,) delay, s",
 }
 
@@ -341,6 +342,94 @@ class Network:
             out = np.zeros((Z.shape[0], self.n_out if full else 2 * self.n))
         return out
 
+    # -- per-agent scheduling (MATH §9.3): agent i's rows at its own rho_i ------------------
+    def _agent_stacks(self):
+        """Affine coefficient stacks of the staged per-agent map (built once, exact: every
+        stage is linear in the plant parts or the controller gains, which are affine in rho).
+
+        Row-per-agent, right-multiplying, stacked over (1, rho_1, ..., rho_s) along the input
+        rows, so that for inputs V (N, q) and per-agent rho (N, s) the stage output is
+        ``[V, rho_1 V, ..., rho_s V] @ S`` with S ((s+1) q, r):
+
+        * measurement:  [x, xd, w, (P x), (P xd), (P w)]            -> y        (plant rho_i)
+        * controller:   [xk, y, (P xkd)]                             -> [u, xk'] (controller rho)
+        * dynamics:     [x, xd, w, u, (P x), (P xd), (P w), (P u)]  -> [x', z]  (plant rho_i)
+
+        Neighbour sums (P v)_i = sum_k P_ik v_k are formed first and then multiplied by the
+        receiver's coefficients (agent i applies its own A_b(rho_i), B_b2(rho_i), Mb(rho_i),
+        ... to what it receives), which is the per-agent network of MATH §9.3.
+        """
+        if getattr(self, "_stacks", None) is not None:
+            return self._stacks
+        p, g = self.plant, self.ctrl.gains
+        s = p.box.s
+
+        def part(key):  # (s+1, q, r) right-multiplying stack of plant part `key`
+            c = np.asarray(p.parts[key], float)
+            return np.transpose(c, (0, 2, 1))
+
+        def gain(key):
+            return np.transpose(np.asarray(g[key], float), (0, 2, 1))
+
+        def block(rows, cols):
+            """rows: list of lists of stacks (or None = zero) -> (s+1, sum q, sum r)."""
+            qs = [next(b.shape[1] for b in r if b is not None) for r in rows]
+            rs = [next(rows[i][j].shape[2] for i in range(len(rows)) if rows[i][j] is not None)
+                  for j in range(len(cols))]
+            out = np.zeros((s + 1, sum(qs), sum(rs)))
+            qo = np.concatenate([[0], np.cumsum(qs)]).astype(int)
+            ro = np.concatenate([[0], np.cumsum(rs)]).astype(int)
+            for i, r in enumerate(rows):
+                for j, b in enumerate(r):
+                    if b is not None:
+                        out[:, qo[i]:qo[i + 1], ro[j]:ro[j + 1]] = b
+            return out
+
+        def flat(S):  # (s+1, q, r) -> ((s+1) q, r) matching [V, rho_1 V, ...]
+            return np.ascontiguousarray(S.reshape(-1, S.shape[2]))
+
+        Ymeas = block([[part("C_a21")], [part("C_a22")], [part("D_a21")],
+                       [part("C_b21")], [part("C_b22")], [part("D_b21")]], ["y"])
+        Kctl = block([[gain("Ca"), gain("Ma")], [gain("Da"), gain("Ba")], [gain("Cb"), gain("Mb")]], ["u", "xk"])
+        Xdyn = block([[part("A_a1"), part("C_a11")], [part("A_a2"), part("C_a12")], [part("B_a1"), part("D_a11")],
+                      [part("B_a2"), part("D_a12")],
+                      [part("A_b1"), part("C_b11")], [part("A_b2"), part("C_b12")], [part("B_b1"), part("D_b11")],
+                      [part("B_b2"), part("D_b12")]], ["x", "z"])
+        n = self.n
+        self._stacks = {"y": flat(Ymeas), "k": flat(Kctl), "x": flat(Xdyn), "x_only": flat(Xdyn[:, :, :n])}
+        return self._stacks
+
+    @staticmethod
+    def _aug(V: np.ndarray, rho: np.ndarray) -> np.ndarray:
+        """[V, rho_1 V, ..., rho_s V]: (N, q), (N, s) -> (N, (s+1) q)."""
+        return np.concatenate([V] + [rho[:, j:j + 1] * V for j in range(rho.shape[1])], axis=1)
+
+    def evaluate_agents(self, rho_plant, rho_ctrl, sigma: int, Z: np.ndarray, Zd: np.ndarray,
+                        W: np.ndarray | None, full: bool = True) -> np.ndarray:
+        """The network map with a scheduling vector per agent: rho_plant (N, s) for agent i's
+        plant, rho_ctrl (N, s) for its controller (MATH §9.3); Z, Zd: (N, 2n), W: (N, nw) or
+        None -> (N, n_out) columns [x', xk', u, y, z] (full) or (N, 2n) [x', xk']. With every
+        row of rho_plant and rho_ctrl equal to rho it equals :meth:`evaluate` at rho (to
+        rounding: the staged and the compiled forms sum in different orders)."""
+        st = self._agent_stacks()
+        N, n = Z.shape[0], self.n
+        rp = np.asarray(rho_plant, float).reshape(N, -1)
+        rc = np.asarray(rho_ctrl, float).reshape(N, -1)
+        W = np.zeros((N, self.nw)) if W is None else W
+        P = self.patterns[sigma]
+        X, XK, Xd, XKd = Z[:, :n], Z[:, n:], Zd[:, :n], Zd[:, n:]
+        local = np.concatenate([X, Xd, W], axis=1)
+        nb = P @ np.concatenate([local, XKd], axis=1)  # one sparse product for all received terms
+        q = local.shape[1]
+        y = self._aug(np.concatenate([local, nb[:, :q]], axis=1), rp) @ st["y"]
+        uk = self._aug(np.concatenate([XK, y, nb[:, q:]], axis=1), rc) @ st["k"]
+        u = uk[:, :self.nu]
+        Pu = P @ u
+        xz = self._aug(np.concatenate([local, u, nb[:, :q], Pu], axis=1), rp) @ (st["x"] if full else st["x_only"])
+        if not full:
+            return np.concatenate([xz, uk[:, self.nu:]], axis=1)
+        return np.concatenate([xz[:, :n], uk[:, self.nu:], u, y, xz[:, n:]], axis=1)
+
     def stiffness(self) -> float:
         """Largest |eigenvalue| of the frozen modal closed loop (delay set to zero and kept
         apart) over the box vertices and lambda in {lam_min, lam_max}: a bound for the step."""
@@ -374,6 +463,19 @@ class SimResult:
     z_l2: float
     w_l2: float
     meta: dict
+    rho_common: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        # a common-rho result (rho (T, s), as files before per-agent rho): rho_common = rho,
+        # and rho repeated for every agent
+        r = np.asarray(self.rho)
+        if r.ndim == 2:
+            N = np.asarray(self.x).shape[1]
+            if self.rho_common is None:
+                self.rho_common = r
+            self.rho = np.repeat(r[:, None, :], N, axis=1)
+        elif self.rho_common is None:
+            raise ValueError(f"rho_common: expected the common rho_bar (T, s) beside a per-agent rho {r.shape}")
 
     @property
     def gain(self) -> float:
@@ -403,8 +505,8 @@ def load_run(path: str | Path) -> SimResult:
     """Read a run file written by :meth:`SimResult.save`."""
     with np.load(path, allow_pickle=False) as d:
         meta = json.loads(str(d["meta"]))
-        return SimResult(**{k: d[k] for k in RESULT_FIELDS}, z_l2=float(d["z_l2"]), w_l2=float(d["w_l2"]),
-                         meta=meta)
+        arrays = {k: d[k] for k in RESULT_FIELDS if k in d.files}  # files before rho_common: see SimResult
+        return SimResult(**arrays, z_l2=float(d["z_l2"]), w_l2=float(d["w_l2"]), meta=meta)
 
 
 # ============================================================================ simulate
@@ -456,22 +558,73 @@ def _history_fn(N, n, x0, xk0):
     return lambda t: np.concatenate([fx(t), fk(t)], axis=1)
 
 
+def _offsets_plan(rho_offsets, N: int, s: int):
+    """Normalise ``rho_offsets`` to (kind, object): None, ("held", RhoOffsets) or ("call", fn)."""
+    if rho_offsets is None:
+        return None, None
+    if isinstance(rho_offsets, RhoOffsets):
+        if rho_offsets.values.shape[1:] != (N, s):
+            raise ValueError(f"rho_offsets: expected offsets of shape (K, {N}, {s}) (N agents, s parameters), "
+                             f"given {rho_offsets.values.shape}")
+        return "held", rho_offsets
+    if callable(rho_offsets):
+        def fn(t, _f=rho_offsets):
+            a = np.asarray(_f(float(t)), float)
+            if a.shape != (N, s):
+                raise ValueError(f"rho_offsets: the function must return shape ({N}, {s}) (N agents, s parameters), "
+                                 f"returned {a.shape} at t = {t:.6g}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"rho_offsets: the function returned a non-finite offset at t = {t:.6g}")
+            return a
+        return "call", fn
+    a = np.asarray(rho_offsets, float)
+    try:
+        a = np.broadcast_to(a, (N, s))
+    except ValueError:
+        raise ValueError(f"rho_offsets: expected a RhoOffsets schedule, a function t -> ({N}, {s}) or an array "
+                         f"broadcastable to ({N}, {s}), given shape {a.shape}") from None
+    return "held", RhoOffsets(np.array([0.0]), a[None], f"constant offsets max |delta| = {np.abs(a).max(axis=0).tolist()}")
+
+
 def simulate(net: Network, schedule: Schedule, switching: Switching, duration: float, *,
              step: float | None = None, disturbance: Disturbance | None = None,
              x0=None, xk0=None, t0: float = 0.0, record_every: int = 1, blowup: float = 1e8,
              meta: dict[str, Any] | None = None, progress: bool = False,
-             blas_threads: int | None = 1) -> SimResult:
+             blas_threads: int | None = 1, delay: DelayProfile | None = None,
+             rho_offsets=None, controller_rho: str = "own") -> SimResult:
     """Integrate the network from t0 to t0 + duration.
 
-    net: compiled :class:`Network`; schedule: rho(t); switching: sigma(t) (modes in 0..m-1);
-    disturbance: w(t) (None: zero); x0, xk0: initial histories for t <= t0 (arrays broadcastable
-    to (N, n) or functions t -> (N, n); defaults zero); step: h (default :func:`default_step`);
-    record_every: keep every k-th step in the result arrays (norms use every step);
-    blowup: |state| that counts as divergence (raises :class:`DivergenceError`).
+    net: compiled :class:`Network`; schedule: the common rho_bar(t); switching: sigma(t) (modes
+    in 0..m-1); disturbance: w(t) (None: zero); x0, xk0: initial histories for t <= t0 (arrays
+    broadcastable to (N, n) or functions t -> (N, n); defaults zero); step: h (default
+    :func:`default_step`); record_every: keep every k-th step in the result arrays (norms use
+    every step); blowup: |state| that counts as divergence (raises :class:`DivergenceError`).
     blas_threads: BLAS threads during the run (default 1: the per-agent matrices are at most a
     few dozen wide, and threads only contend on a shared machine; None leaves BLAS alone).
+
+    delay: a :class:`lpvctrl.netsim.signals.DelayProfile` (default :class:`PlantDelay`, the
+    plant's tau(rho_bar(t))). Every link uses x(t - tau(t)), read from the history buffer at
+    that instant (on or off the step grid; for :class:`SampledExchange` it is the send instant
+    of the sample in use). Jumps of a sample-and-hold profile are taken as left limits by the
+    stage that ends a step and as right limits by the next step (as for sigma), so holds whose
+    jumps fall on the step grid are integrated exactly. Before running, tau is checked to lie in
+    [0, bound] (the plant's tau_bar for the default, the profile's own bound otherwise); the
+    meta records the profile, ``tau_bound`` and the observed ``tau_max`` (compare them with the
+    certificate's delay coverage; ``delay_rate_bounded`` False means only an any-rate, Q = 0,
+    certificate covers the run).
+
+    rho_offsets: per-agent scheduling (MATH §9.3): agent i's plant runs on rho_bar(t) +
+    delta_i(t). A :class:`RhoOffsets` (piecewise constant, held over each step at its value at
+    the step start, like sigma), an array broadcastable to (N, s) (constant), or a function
+    t -> (N, s) (evaluated at every stage time: give a smooth one). controller_rho: "own" (each
+    controller on its agent's rho_i, the physical case) or "common" (controllers on rho_bar).
+    The delay always uses rho_bar. Stages where every offset is zero use the compiled common-rho
+    map (bit-for-bit the run without offsets); others the per-agent map
+    (:meth:`Network.evaluate_agents`). Meta records ``mismatch_max`` (s,), the largest |delta|.
+
     The run ends at the first step point at or after t0 + duration (n_steps = ceil(duration / h)).
-    Returns :class:`SimResult` with T = floor(n_steps / record_every) + 1 samples.
+    Returns :class:`SimResult` with T = floor(n_steps / record_every) + 1 samples; ``rho`` is
+    (T, N, s) (each agent's plant), ``rho_common`` (T, s), ``tau`` (T,).
     """
     if blas_threads is not None:
         from threadpoolctl import threadpool_limits
@@ -479,30 +632,57 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
         with threadpool_limits(limits=int(blas_threads), user_api="blas"):
             return simulate(net, schedule, switching, duration, step=step, disturbance=disturbance,
                             x0=x0, xk0=xk0, t0=t0, record_every=record_every, blowup=blowup,
-                            meta=meta, progress=progress, blas_threads=None)
+                            meta=meta, progress=progress, blas_threads=None, delay=delay,
+                            rho_offsets=rho_offsets, controller_rho=controller_rho)
     if not (isinstance(duration, (int, float, np.floating)) and math.isfinite(duration) and duration >= 0):
         raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
     if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or record_every < 1:
         raise ValueError(f"record_every: expected a positive integer, given {record_every!r}")
+    if controller_rho not in ("own", "common"):
+        raise ValueError(f"controller_rho: expected 'own' (each controller on its agent's rho_i) or 'common' "
+                         f"(controllers on rho_bar), given {controller_rho!r}")
+    profile = PlantDelay() if delay is None else delay
+    if not isinstance(profile, DelayProfile):
+        raise ValueError(f"delay: expected a delay profile (PlantDelay, ConstantDelay, FunctionDelay, "
+                         f"SampledExchange), given {type(delay).__name__}")
     plant = net.plant
     h = default_step(net) if step is None else float(step)
     check_step(net, h)
     switching.check_family(net.m)
+    N, n, s_par = net.N, net.n, plant.box.s
+    off_kind, offsets = _offsets_plan(rho_offsets, N, s_par)
     n_steps = int(math.ceil(duration / h - 1e-9))  # ends at the first step point >= t0 + duration
     t_grid = t0 + h * np.arange(n_steps + 1)
     # validate the schedule on stage times (step points and midpoints) before running
     stage_t = t0 + 0.5 * h * np.arange(2 * n_steps + 1)
     schedule.check(plant.box, stage_t)
-    N, n = net.N, net.n
     sig_grid = np.asarray(switching.sigma(t_grid), dtype=np.int64).reshape(-1)
     wfun = None
     if disturbance is not None and (disturbance.terms or disturbance.full):
         wfun = disturbance.bind(N, net.nw)
     rho_all, _ = schedule.sample(stage_t)
-    tau_all = np.asarray(plant.delay.tau(rho_all), float).reshape(-1)
+    # delay at every stage (right-continuous) and its left limit at the step ends
+    if isinstance(profile, PlantDelay):
+        tau_all = np.asarray(plant.delay.tau(rho_all), float).reshape(-1)
+        tau_left = tau_all[2::2]
+    else:
+        tau_all = np.asarray(profile.age(stage_t, schedule=schedule, plant_delay=plant.delay, t0=t0), float)
+        tau_left = np.asarray(profile.age(t_grid[1:], schedule=schedule, plant_delay=plant.delay, t0=t0,
+                                          side="left"), float)
+    tau_bound = float(profile.bound(plant.delay))
+    both = np.concatenate([tau_all, tau_left])
+    tol = 1e-12 * max(1.0, tau_bound)
+    for arr, times, side in ((tau_all, stage_t, ""), (tau_left, t_grid[1:], " (left limit)")):
+        bad = (arr < -tol) | (arr > tau_bound + tol)
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            raise ValueError(f"delay: {profile.description} leaves [0, {tau_bound:.6g}] s: tau = {arr[k]:.6g} s "
+                             f"at t = {times[k]:.6g} s{side}")
+    tau_all = np.clip(tau_all, 0.0, None)
+    tau_left = np.clip(tau_left, 0.0, None)
     mono_all = net.monomials(rho_all)
 
-    buf = DelayBuffer(N, 2 * n, history=plant.delay.tau_bar + 3 * h, dt=h)
+    buf = DelayBuffer(N, 2 * n, history=max(plant.delay.tau_bar, tau_bound) + 3 * h, dt=h)
     hist = _history_fn(N, n, x0, xk0)
     buf.set_history(hist)
     Z = hist(t0).copy()
@@ -513,22 +693,47 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
         w = wfun(t)
         return w if np.any(w) else None
 
-    def f(k2: int, Zs, sigma, full):
-        """Stage at half-step index k2 (time t0 + k2 h/2)."""
+    # per-agent offsets: held per step (piece index per step point) or a function of t
+    if off_kind == "held":
+        piece_grid = offsets.piece(t_grid)
+        mis_max = np.abs(offsets.values[np.unique(piece_grid)]).max(axis=(0, 1))
+    else:
+        piece_grid = None
+        mis_max = np.zeros(s_par)
+    common_ctrl = controller_rho == "common"
+
+    def delta_of(k: int, k2: int):
+        """Offsets (N, s) used by stage k2 of step k (None: none)."""
+        nonlocal mis_max
+        if off_kind == "held":
+            return offsets.values[piece_grid[k]]
+        if off_kind == "call":
+            d = offsets(stage_t[k2])
+            mis_max = np.maximum(mis_max, np.abs(d).max(axis=0))
+            return d
+        return None
+
+    def f(k2: int, Zs, sigma, full, tau, delta):
+        """Stage at half-step index k2 (time t0 + k2 h/2) with delay tau and offsets delta."""
         t = stage_t[k2]
-        Zd = buf.at(t - tau_all[k2], extrapolate=h)
-        return net.evaluate(rho_all[k2], sigma, Zs, Zd, W(t), full=full, mono=mono_all[k2]), Zd
+        Zd = buf.at(t - tau, extrapolate=h)
+        if delta is None or not delta.any():
+            return net.evaluate(rho_all[k2], sigma, Zs, Zd, W(t), full=full, mono=mono_all[k2])
+        rp = rho_all[k2] + delta
+        rc = np.broadcast_to(rho_all[k2], rp.shape) if common_ctrl else rp
+        return net.evaluate_agents(rp, rc, sigma, Zs, Zd, W(t), full=full)
 
     rec_idx = np.arange(0, n_steps + 1, record_every)
     T = rec_idx.size
     shapes = {"x": (T, N, n), "xk": (T, N, n), "u": (T, N, net.nu), "y": (T, N, net.ny),
               "z": (T, N, net.nz), "w": (T, N, net.nw)}
     out = {k: np.zeros(s) for k, s in shapes.items()}
+    rho_rec = np.repeat(rho_all[2 * rec_idx][:, None, :], N, axis=1)  # (T, N, s)
     rows = net.rows
     z2 = np.zeros(n_steps + 1)
     w2 = np.zeros(n_steps + 1)
 
-    def record(k, F, t):
+    def record(k, F, t, delta):
         wt = W(t)
         z2[k] = float(np.sum(F[:, rows["z"]] ** 2))
         w2[k] = 0.0 if wt is None else float(np.sum(wt ** 2))
@@ -541,10 +746,13 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
             out["z"][r] = F[:, rows["z"]]
             if wt is not None:
                 out["w"][r] = wt
+            if delta is not None:
+                rho_rec[r] += delta
 
-    F, _ = f(0, Z, int(sig_grid[0]), True)
+    d0 = delta_of(0, 0)
+    F = f(0, Z, int(sig_grid[0]), True, tau_all[0], d0)
     buf.push(t0, Z, F[:, rows["dZ"]])
-    record(0, F, t0)
+    record(0, F, t0, d0)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -552,20 +760,26 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
     dz = rows["dZ"]
     for k in range(n_steps):
         sig = int(sig_grid[k])
+        dm = delta_of(k, 2 * k + 1)
+        de = delta_of(k, 2 * k + 2) if off_kind == "call" else dm
         k1 = F[:, dz]
-        k2, _ = f(2 * k + 1, Z + (0.5 * h) * k1, sig, False)
-        k3, _ = f(2 * k + 1, Z + (0.5 * h) * k2, sig, False)
-        k4, _ = f(2 * k + 2, Z + h * k3, sig, False)
+        k2 = f(2 * k + 1, Z + (0.5 * h) * k1, sig, False, tau_all[2 * k + 1], dm)
+        k3 = f(2 * k + 1, Z + (0.5 * h) * k2, sig, False, tau_all[2 * k + 1], dm)
+        k4 = f(2 * k + 2, Z + h * k3, sig, False, tau_left[k], de)
         Z = Z + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        F, _ = f(2 * k + 2, Z, sig, True)  # left derivative at t_{k+1} (this step's topology)
+        # left derivative at t_{k+1} (this step's topology, delay left limit and offsets)
+        F = f(2 * k + 2, Z, sig, True, tau_left[k], de)
         amax = np.abs(Z).max()
         if not np.isfinite(amax) or amax > blowup:
             bad = np.where(np.isfinite(Z), np.abs(Z), np.inf).max(axis=1)
             raise DivergenceError(t_grid[k + 1], int(np.argmax(bad)), float(bad.max()))
         buf.push(t_grid[k + 1], Z, F[:, dz])
-        if sig_grid[k + 1] != sig:
-            F, _ = f(2 * k + 2, Z, int(sig_grid[k + 1]), True)
-        record(k + 1, F, t_grid[k + 1])
+        d_next = de
+        if off_kind == "held" and k + 1 <= n_steps and piece_grid[k + 1] != piece_grid[k]:
+            d_next = offsets.values[piece_grid[k + 1]]
+        if sig_grid[k + 1] != sig or tau_all[2 * k + 2] != tau_left[k] or d_next is not de:
+            F = f(2 * k + 2, Z, int(sig_grid[k + 1]), True, tau_all[2 * k + 2], d_next)
+        record(k + 1, F, t_grid[k + 1], d_next)
         if bar is not None and (k + 1) % max(1, n_steps // 100) == 0:
             bar.update(max(1, n_steps // 100))
     if bar is not None:
@@ -579,11 +793,18 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
         "disturbance": disturbance.description if disturbance is not None else "none",
         "integrator": "RK4, cubic Hermite history (DelayBuffer), sigma held per step",
         "params": list(plant.params),
+        "delay": profile.as_dict(), "tau_bound": tau_bound,
+        "tau_max": float(both.max()) if both.size else 0.0,
+        "delay_rate_bounded": bool(profile.rate_bounded),
+        "rho_offsets": ("none" if off_kind is None else
+                        offsets.description if off_kind == "held" else "user function delta(t)"),
+        "controller_rho": controller_rho if off_kind is not None else "common (no offsets)",
+        "mismatch_max": [float(v) for v in mis_max],
     }
     md.update(meta or {})
     return SimResult(
-        t=t_grid[rec_idx], sigma=sig_grid[rec_idx], rho=rho_all[2 * rec_idx], tau=tau_all[2 * rec_idx],
-        z_l2=trap(z2), w_l2=trap(w2), meta=md, **out)
+        t=t_grid[rec_idx], sigma=sig_grid[rec_idx], rho=rho_rec, tau=tau_all[2 * rec_idx],
+        z_l2=trap(z2), w_l2=trap(w2), meta=md, rho_common=rho_all[2 * rec_idx], **out)
 
 
 # ============================================================================ one-call runs
@@ -596,17 +817,22 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
         switching: Switching | None = None, switch_period: float | None = None,
         min_dwell: float | None = None, disturbance: Disturbance | None = None,
         step: float | None = None, initial: str | np.ndarray = "random", record_every: int = 1,
-        progress: bool = False) -> SimResult:
+        progress: bool = False, delay: DelayProfile | None = None, rho_offsets=None,
+        rho_mismatch=None, mismatch_period: float = 1.0, controller_rho: str = "own") -> SimResult:
     """Build the network for ``agents`` agents and simulate it, validating everything first.
 
     schedule: default the paper's for the plant (see :func:`lpvctrl.signals.paper_schedule`);
     switching: explicit, else drawn from ``seed`` as the paper's (46)/(52) every ``switch_period``
     seconds (default DEFAULT_SWITCH_PERIOD or 1 s), or with ``min_dwell`` if given;
     initial: "random" (x uniform in [-1, 1] per agent and component from ``seed``, xk = 0, as a
-    constant history), "zero", or an (N, n) array. The random draws are, in order: the switching
-    signal, then the initial state; the same seed gives the same run.
+    constant history), "zero", or an (N, n) array. delay, rho_offsets, controller_rho: see
+    :func:`simulate`; rho_mismatch: D (s,) (or a scalar for s = 1) draws seeded random
+    piecewise-constant offsets delta_ij ~ U[-D_j, D_j] redrawn every ``mismatch_period`` s
+    (:func:`lpvctrl.netsim.signals.random_offsets`; not with rho_offsets). The random draws
+    are, in order: the switching signal, the initial state, then the mismatch offsets; the same
+    seed gives the same run (a SampledExchange carries its own seed).
     """
-    from lpvctrl.netsim.signals import dwell_switching, paper_schedule, paper_switching
+    from lpvctrl.netsim.signals import dwell_switching, paper_schedule, paper_switching, random_offsets
 
     if not (isinstance(duration, (int, float, np.floating)) and math.isfinite(duration) and duration >= 0):
         raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
@@ -633,9 +859,18 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
         x0 = np.asarray(initial, float)
         if x0.shape != (net.N, net.n):
             raise ValueError(f"initial: expected shape ({net.N}, {net.n}), given {x0.shape}")
+    if rho_mismatch is not None:
+        if rho_offsets is not None:
+            raise ValueError("rho_mismatch: give either rho_mismatch (random offsets) or rho_offsets, not both")
+        D = np.atleast_1d(np.asarray(rho_mismatch, float)).reshape(-1)
+        if D.size != plant.box.s:
+            raise ValueError(f"rho_mismatch: expected {plant.box.s} bounds, one per parameter {list(plant.params)}, "
+                             f"given {D.size}: {D.tolist()}")
+        rho_offsets = random_offsets(net.N, D, mismatch_period, duration, rng)
     seed_meta = seed if isinstance(seed, (int, np.integer)) or seed is None else "generator"
     return simulate(net, sched, switching, duration, step=h, disturbance=disturbance, x0=x0,
-                    record_every=record_every, progress=progress,
+                    record_every=record_every, progress=progress, delay=delay, rho_offsets=rho_offsets,
+                    controller_rho=controller_rho,
                     meta={"seed": None if seed_meta is None else (int(seed_meta) if not isinstance(seed_meta, str) else seed_meta),
                           "patterns": pdesc, "initial": initial if isinstance(initial, str) else "array",
                           "controller_source": str(dict(controller.info).get("source", "file"))})

@@ -47,7 +47,7 @@ def write_recording(result, path: str | Path, patterns, *, param_names=None,
         raise ValueError(f"rerun: expected a .rrd file name, given {str(path)!r}")
     t = np.asarray(result.t, float)
     T, N, n = result.x.shape
-    names = list(param_names or result.meta.get("params") or [f"rho{j + 1}" for j in range(result.rho.shape[1])])
+    names = list(param_names or result.meta.get("params") or [f"rho{j + 1}" for j in range(np.asarray(result.rho_common).shape[1])])
     rec = rr.RecordingStream("lpvctrl_netsim", recording_id="lpvctrl-netsim")
     with atomic_output(path) as tmp:
         rec.save(str(tmp))
@@ -55,7 +55,7 @@ def write_recording(result, path: str | Path, patterns, *, param_names=None,
         rec.send_columns("signals/sigma", indexes=times, columns=rr.Scalars.columns(scalars=result.sigma.astype(float)))
         rec.send_columns("signals/tau", indexes=times, columns=rr.Scalars.columns(scalars=result.tau))
         for j, nm in enumerate(names):
-            rec.send_columns(f"signals/rho/{nm}", indexes=times, columns=rr.Scalars.columns(scalars=result.rho[:, j]))
+            rec.send_columns(f"signals/rho/{nm}", indexes=times, columns=rr.Scalars.columns(scalars=np.asarray(result.rho_common)[:, j]))
         for i in range(min(N, max_series_agents)):
             for j in range(n):
                 rec.send_columns(f"agents/{i}/x/{j}", indexes=times, columns=rr.Scalars.columns(scalars=result.x[:, i, j]))

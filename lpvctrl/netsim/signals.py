@@ -392,3 +392,369 @@ def parse_disturbance(spec: str | None, channels: str | Sequence[int] | None = N
         d[:len(nums)] = nums
         return step(d[0], d[1], channels=ch, agents=ag)
     raise ValueError(f"disturbance: expected 'none', 'pulse[:AMP[:T_ON[:T_OFF]]]' or 'step[:AMP[:T_ON]]', given {spec!r}")
+
+
+# ============================================================================ delay profiles
+def _as_float(name: str, value, *, lo: float | None = None, hi: float | None = None,
+              lo_open: bool = False) -> float:
+    """A finite float in [lo, hi] (or (lo, hi] with lo_open), else ValueError naming ``name``."""
+    if isinstance(value, bool):
+        raise ValueError(f"{name}: expected a number, given {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a number, given {value!r}") from None
+    ok = math.isfinite(v) and (lo is None or (v > lo if lo_open else v >= lo)) and (hi is None or v <= hi)
+    if not ok:
+        rng_txt = (f"{'(' if lo_open else '['}{lo if lo is not None else '-inf'}, "
+                   f"{hi if hi is not None else 'inf'}{']' if hi is not None else ')'}")
+        raise ValueError(f"{name}: expected a finite number in {rng_txt}, given {value!r}")
+    return v
+
+
+def _seed_int(rng) -> int:
+    """A reproducible integer seed from ``rng: Generator | int | None`` (None: fresh entropy)."""
+    if isinstance(rng, np.random.Generator):
+        return int(rng.integers(0, 2 ** 63 - 1))
+    if rng is None:
+        return int(np.random.SeedSequence().entropy % (2 ** 63 - 1))
+    if isinstance(rng, bool) or not isinstance(rng, (int, np.integer)) or int(rng) < 0:
+        raise ValueError(f"seed: expected a non-negative integer, a numpy Generator or None, given {rng!r}")
+    return int(rng)
+
+
+def _plant_tau(schedule: "Schedule | None", plant_delay, t: np.ndarray, who: str) -> np.ndarray:
+    if schedule is None or plant_delay is None:
+        raise ValueError(f"{who}: the plant's tau(rho) needs the schedule and the plant's delay "
+                         "(pass schedule= and plant_delay=)")
+    r, _ = schedule.sample(t)
+    return np.asarray(plant_delay.tau(r), dtype=float).reshape(-1)
+
+
+class DelayProfile:
+    """Common interface of the delay profiles tau(t) the simulator accepts (``simulate(delay=)``).
+
+    ``age(t, schedule=, plant_delay=, t0=, side=)`` -> (T,): the delay at times t: (T,) (the
+    age of the neighbour sample used at t), right-continuous (``side="right"``) or its left
+    limit (``side="left"``: differs only at the jumps of a sample-and-hold profile);
+    ``bound(plant_delay)`` -> the certified upper bound on tau(t) (what a certificate's delay
+    coverage must contain); ``rate_bounded``: True when tau' < 1 is guaranteed (a certificate
+    with Q > 0 applies), False when only an any-rate certificate (MATH §9.1, Q = 0) covers it;
+    ``description``: one line for run metadata.
+    """
+
+    rate_bounded = False
+
+    def age(self, t, *, schedule=None, plant_delay=None, t0: float = 0.0, side: str = "right") -> np.ndarray:
+        raise NotImplementedError
+
+    def bound(self, plant_delay=None) -> float:
+        raise NotImplementedError
+
+    @property
+    def description(self) -> str:
+        return type(self).__name__
+
+    def as_dict(self) -> dict:
+        """JSON-able record of the profile (for run metadata)."""
+        return {"kind": type(self).__name__, "description": self.description}
+
+
+@dataclass(frozen=True)
+class PlantDelay(DelayProfile):
+    """The default: tau(t) = tau(rho_bar(t)) of the plant (affine in the common schedule),
+    bounded by the plant's tau_bar, with tau' = grad . rho' < 1 (checked with the plant)."""
+
+    rate_bounded = True
+
+    def age(self, t, *, schedule=None, plant_delay=None, t0: float = 0.0, side: str = "right") -> np.ndarray:
+        return _plant_tau(schedule, plant_delay, np.asarray(t, dtype=float).reshape(-1), "delay")
+
+    def bound(self, plant_delay=None) -> float:
+        if plant_delay is None:
+            raise ValueError("delay: the plant's delay bound needs plant_delay=")
+        return float(plant_delay.tau_bar)
+
+    @property
+    def description(self) -> str:
+        return "plant tau(rho_bar(t))"
+
+
+@dataclass(frozen=True)
+class ConstantDelay(DelayProfile):
+    """tau(t) = tau for all t (rate 0, so a Q > 0 certificate applies)."""
+
+    tau: float
+    rate_bounded = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tau", _as_float("delay.tau", self.tau, lo=0.0))
+
+    def age(self, t, *, schedule=None, plant_delay=None, t0: float = 0.0, side: str = "right") -> np.ndarray:
+        return np.full(np.asarray(t, dtype=float).size, self.tau)
+
+    def bound(self, plant_delay=None) -> float:
+        return self.tau
+
+    @property
+    def description(self) -> str:
+        return f"constant tau = {self.tau} s"
+
+    def as_dict(self) -> dict:
+        return {"kind": "ConstantDelay", "tau": self.tau, "description": self.description}
+
+
+@dataclass(frozen=True)
+class FunctionDelay(DelayProfile):
+    """A user delay tau(t) = fn(t) with a declared bound, for falsifiers (adversarial sawtooth,
+    chirps of the delay, ...). fn takes an array t: (T,) and returns (T,) (or a scalar t and
+    returns a float; the array form is tried first). Values are checked to lie in [0, bound]
+    on every time the simulator uses. Jumps of fn are taken right-continuous (a step ending on
+    a jump sees the new value); for exact sample-and-hold use :class:`SampledExchange`.
+    ``rate_bounded``: declare True only if |tau'| < 1 holds for fn (default False: any rate)."""
+
+    fn: Callable
+    tau_bound: float
+    label: str = "user tau(t)"
+    rate_bounded: bool = False
+
+    def __post_init__(self) -> None:
+        if not callable(self.fn):
+            raise ValueError(f"delay.fn: expected a callable t -> tau, given {type(self.fn).__name__}")
+        object.__setattr__(self, "tau_bound", _as_float("delay.tau_bound", self.tau_bound, lo=0.0))
+        object.__setattr__(self, "rate_bounded", bool(self.rate_bounded))
+
+    def age(self, t, *, schedule=None, plant_delay=None, t0: float = 0.0, side: str = "right") -> np.ndarray:
+        t = np.asarray(t, dtype=float).reshape(-1)
+        try:
+            v = np.asarray(self.fn(t), dtype=float)
+            v = np.broadcast_to(v, t.shape).astype(float) if v.size in (1, t.size) else None
+        except (TypeError, ValueError):
+            v = None
+        if v is None:
+            v = np.array([float(self.fn(float(ti))) for ti in t])
+        if not np.all(np.isfinite(v)):
+            k = int(np.argmax(~np.isfinite(v)))
+            raise ValueError(f"delay: {self.label} returned {v[k]!r} at t = {t[k]:.6g}; expected a finite delay")
+        return v
+
+    def bound(self, plant_delay=None) -> float:
+        return self.tau_bound
+
+    @property
+    def description(self) -> str:
+        return f"{self.label} (bound {self.tau_bound} s)"
+
+    def as_dict(self) -> dict:
+        return {"kind": "FunctionDelay", "tau_bound": self.tau_bound, "label": self.label,
+                "rate_bounded": self.rate_bounded, "description": self.description}
+
+
+@dataclass(frozen=True)
+class SampledExchange(DelayProfile):
+    """Sampled neighbour exchange: the age of the newest delivered sample (MATH §9.1).
+
+    Every agent broadcasts its state synchronously at the send instants s_k = t0 + k h_s
+    (k = 0, 1, ...). Round k arrives at a_k = s_k + tau_c(k) + j_k, with transport delay
+    tau_c (a constant ``transport``, or with ``transport=None`` the plant's tau(rho_bar(s_k))
+    evaluated at the send time) and jitter j_k ~ U[0, J]. A round is lost with probability
+    ``packet_loss`` P, but never more than ``max_losses`` K rounds in a row (round K+1 of a
+    streak is delivered). A lost round is lost for the whole network, so every link carries
+    the same age and the network stays decomposable (one common tau(t), as MATH §3 and §9.1
+    assume); per-link loss would give each link its own delay and break the decomposition.
+
+    The receiver uses the newest delivered sample (the largest send time among the rounds
+    arrived by t, so a late, jittered round never replaces a newer one), so the delay is the
+    age tau(t) = t - t_k(t), a sawtooth of slope 1 dropping at each useful arrival. Before the
+    first arrival the receiver holds round -1, sent at t0 - h_s from the initial history.
+    It is bounded by (see :attr:`tau_bar_eff`)
+
+        tau(t) < max tau_c + J + (K + 1) h_s
+
+    (every delivered round sent by t - max tau_c - J has arrived by t, and one of the K + 1
+    newest such rounds is delivered); the supremum is approached after a K-streak followed by a
+    round with the largest transport delay and jitter. The rate is 1 between arrivals with
+    downward jumps, so only an any-rate certificate (MATH §9.1, Q = 0) covers it.
+
+    The draws are fixed by ``seed`` (``Generator | int | None``; a Generator or None is turned
+    into an integer seed at construction, recorded in :meth:`as_dict`); losses and jitter use
+    two independent streams, prefix-consistent: a longer horizon extends the same rounds.
+    """
+
+    period: float
+    transport: float | None = 0.0
+    packet_loss: float = 0.0
+    max_losses: int = 0
+    jitter: float = 0.0
+    seed: np.random.Generator | int | None = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "period", _as_float("exchange.period", self.period, lo=0.0, lo_open=True))
+        if self.transport is not None:
+            object.__setattr__(self, "transport", _as_float("exchange.transport", self.transport, lo=0.0))
+        object.__setattr__(self, "packet_loss", _as_float("exchange.packet_loss", self.packet_loss, lo=0.0, hi=1.0))
+        K = self.max_losses
+        if isinstance(K, bool) or not isinstance(K, (int, np.integer)) or int(K) < 0:
+            raise ValueError(f"exchange.max_losses: expected a non-negative integer (losses in a row), given {K!r}")
+        object.__setattr__(self, "max_losses", int(K))
+        if self.packet_loss > 0 and self.max_losses == 0:
+            raise ValueError(f"exchange.max_losses: packet_loss = {self.packet_loss} needs max_losses >= 1 "
+                             "(the certified bound needs a finite number of losses in a row), given 0")
+        object.__setattr__(self, "jitter", _as_float("exchange.jitter", self.jitter, lo=0.0))
+        object.__setattr__(self, "seed", _seed_int(self.seed))
+
+    # -- bound ---------------------------------------------------------------------------
+    @property
+    def tau_bar_eff(self) -> float:
+        """max tau_c + J + (K + 1) h_s (MATH §9.1, with jitter); needs a constant transport
+        delay (for the plant's tau(rho) use :meth:`bound` with the plant's delay)."""
+        if self.transport is None:
+            raise ValueError("exchange.tau_bar_eff: transport delay is the plant's tau(rho); "
+                             "use bound(plant.delay) (max tau_c = the plant's tau_bar)")
+        return self.transport + self.jitter + (self.max_losses + 1) * self.period
+
+    def bound(self, plant_delay=None) -> float:
+        """tau_bar_eff with max tau_c = the constant transport, or the plant's tau_bar."""
+        if self.transport is not None:
+            return self.tau_bar_eff
+        if plant_delay is None:
+            raise ValueError("exchange.bound: the transport delay is the plant's tau(rho); pass plant_delay=")
+        return float(plant_delay.tau_bar) + self.jitter + (self.max_losses + 1) * self.period
+
+    # -- the rounds ----------------------------------------------------------------------
+    def _streams(self):
+        ss = np.random.SeedSequence(self.seed)
+        return [np.random.default_rng(s) for s in ss.spawn(2)]
+
+    def delivered(self, n_rounds: int) -> np.ndarray:
+        """Delivered flags (n_rounds,) bool of rounds 0..n_rounds-1 (at most K lost in a row)."""
+        n = int(n_rounds)
+        if n <= 0:
+            return np.zeros(0, dtype=bool)
+        r_loss, _ = self._streams()
+        lost = r_loss.random(n) < self.packet_loss
+        if self.packet_loss > 0:
+            streak = 0
+            for k in range(n):  # enforce the streak bound: round K+1 of a streak goes through
+                if lost[k]:
+                    if streak >= self.max_losses:
+                        lost[k] = False
+                        streak = 0
+                    else:
+                        streak += 1
+                else:
+                    streak = 0
+        return ~lost
+
+    def rounds(self, t_end: float, *, t0: float = 0.0, schedule=None, plant_delay=None):
+        """Rounds 0..R-1 with s_k <= t_end: (send (R,), arrival (R,), delivered (R,) bool)."""
+        t_end, t0 = float(t_end), float(t0)
+        R = max(0, int(math.floor((t_end - t0) / self.period + 1e-9)) + 1)
+        send = t0 + self.period * np.arange(R)
+        if self.transport is None:
+            tc = _plant_tau(schedule, plant_delay, send, "exchange") if R else np.zeros(0)
+        else:
+            tc = np.full(R, self.transport)
+        _, r_jit = self._streams()
+        jit = r_jit.uniform(0.0, self.jitter, size=R) if self.jitter > 0 else np.zeros(R)
+        return send, send + tc + jit, self.delivered(R)
+
+    def age(self, t, *, schedule=None, plant_delay=None, t0: float = 0.0, side: str = "right") -> np.ndarray:
+        """Exact age tau(t) = t - t_k(t) at times t: (T,) (t >= t0), vectorised. side="right":
+        rounds arrived at or before t count (right-continuous); "left": only those before t."""
+        if side not in ("right", "left"):
+            raise ValueError(f"side: expected 'right' or 'left', given {side!r}")
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if t.size == 0:
+            return np.zeros(0)
+        send, arr, ok = self.rounds(float(t.max()), t0=t0, schedule=schedule, plant_delay=plant_delay)
+        send, arr = send[ok], arr[ok]
+        order = np.argsort(arr, kind="stable")
+        a_sorted = arr[order]
+        newest = np.maximum.accumulate(send[order]) if send.size else send
+        idx = np.searchsorted(a_sorted, t, side=side) - 1
+        held = np.where(idx >= 0, newest[np.clip(idx, 0, None)] if newest.size else 0.0, float(t0) - self.period)
+        return t - held
+
+    @property
+    def description(self) -> str:
+        tc = "plant tau(rho) at send" if self.transport is None else f"{self.transport} s"
+        return (f"sampled exchange every {self.period} s, transport {tc}, loss {self.packet_loss} "
+                f"(<= {self.max_losses} in a row), jitter {self.jitter} s, seed {self.seed}")
+
+    def as_dict(self) -> dict:
+        return {"kind": "SampledExchange", "period": self.period, "transport": self.transport,
+                "packet_loss": self.packet_loss, "max_losses": self.max_losses, "jitter": self.jitter,
+                "seed": self.seed, "description": self.description}
+
+
+# ============================================================================ per-agent scheduling
+@dataclass(frozen=True)
+class RhoOffsets:
+    """Piecewise-constant per-agent scheduling offsets delta_i(t) (MATH §9.3): agent i's plant
+    runs on rho_bar(t) + delta_i(t). times: (K,) strictly increasing; values: (K, N, s);
+    delta(t) = values[k] for times[k] <= t < times[k+1] (values[0] before times[0]).
+    The simulator holds delta over each step at its value at the step start (like sigma), so
+    jumps on the step grid are integrated exactly."""
+
+    times: np.ndarray
+    values: np.ndarray
+    description: str = "explicit offsets"
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.times, dtype=float).reshape(-1)
+        v = np.asarray(self.values, dtype=float)
+        if t.size == 0 or v.ndim != 3 or v.shape[0] != t.size:
+            raise ValueError(f"rho_offsets: expected times (K,) and values (K, N, s) with K >= 1, "
+                             f"given times {t.shape}, values {v.shape}")
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise ValueError("rho_offsets.times: expected finite, strictly increasing times")
+        if not np.all(np.isfinite(v)):
+            raise ValueError("rho_offsets.values: expected finite offsets")
+        t.setflags(write=False)
+        v = v.copy()
+        v.setflags(write=False)
+        object.__setattr__(self, "times", t)
+        object.__setattr__(self, "values", v)
+
+    @property
+    def N(self) -> int:
+        return int(self.values.shape[1])
+
+    @property
+    def s(self) -> int:
+        return int(self.values.shape[2])
+
+    def piece(self, t) -> np.ndarray:
+        """Index of the piece in force at t (scalar or (T,))."""
+        return np.clip(np.searchsorted(self.times, np.asarray(t, dtype=float), side="right") - 1, 0, None)
+
+    def __call__(self, t) -> np.ndarray:
+        """delta(t): scalar t -> (N, s); (T,) -> (T, N, s)."""
+        return self.values[self.piece(t)]
+
+    def max_abs(self) -> np.ndarray:
+        """max_i,t |delta_ij|: (s,)."""
+        return np.abs(self.values).max(axis=(0, 1))
+
+
+def random_offsets(N: int, bound, period: float, duration: float,
+                   rng: np.random.Generator | int | None = None, t0: float = 0.0) -> RhoOffsets:
+    """Seeded piecewise-constant offsets: every ``period`` s each agent draws delta_ij ~
+    U[-D_j, D_j] independently (bound: D (s,) or a scalar for s = 1)."""
+    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
+        raise ValueError(f"rho_offsets.N: expected a positive number of agents, given {N!r}")
+    D = np.atleast_1d(np.asarray(bound, dtype=float)).reshape(-1)
+    if D.size == 0 or not np.all(np.isfinite(D)) or np.any(D < 0):
+        raise ValueError(f"rho_mismatch: expected non-negative finite bounds D_j, given {np.asarray(bound).tolist()}")
+    period = _as_float("mismatch_period", period, lo=0.0, lo_open=True)
+    duration = _as_float("duration", duration, lo=0.0)
+    gen = np.random.default_rng(rng)
+    K = int(math.floor(duration / period + 1e-9)) + 1
+    vals = gen.uniform(-1.0, 1.0, size=(K, int(N), D.size)) * D
+    return RhoOffsets(t0 + period * np.arange(K), vals,
+                      f"random U[-D, D], D = {D.tolist()}, redrawn every {period} s")
+
+
+__all__ += ["DelayProfile", "PlantDelay", "ConstantDelay", "FunctionDelay", "SampledExchange",
+            "RhoOffsets", "random_offsets"]
