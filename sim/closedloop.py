@@ -237,6 +237,9 @@ class Agents:
         """Measured sizes of what the LPV model leaves out (servo lag, saturation, ...)."""
         return {}
 
+    # a scenario with input limits of its own may define demand() -> float: max |command| / limit
+    # of the last command (> 1: saturated); the loop checks it with MuJoCo's ctrlrange limits
+
 
 def _rk4_linear(Ma, x, f, h):
     """RK4 of x' = Ma x + f over h with f held; Ma (N, n, n), x, f (N, n)."""
@@ -292,7 +295,13 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     from .exchange import ContinuousExchange, PhysicsExchange
 
     cov = coverage_of(controller, plant) if coverage is None else coverage
-    monitor = EnvelopeMonitor(cov, control_dt)
+    # range-limited actuators: MuJoCo clamps ctrl to ctrlrange; a clamped input is not the controller's u
+    lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
+    c_lo, c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
+    c_scale = np.maximum(np.abs(c_lo), np.abs(c_hi))
+    has_demand = lim.size > 0 or hasattr(agents, "demand")
+    monitor = EnvelopeMonitor(cov, control_dt, extra={"actuator_demand": 1.0} if has_demand else None)
+    demand = 0.0
     if exchange is None:
         link = ContinuousExchange(control_dt, N, n, plant.delay.tau_bar)
     else:
@@ -329,7 +338,7 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         g = controller.at_many(sig.controller)
         u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
              + np.einsum("nij,nj->ni", g["Da"], y))
-        monitor.update(t, sig.plant, sig.controller, sig.common, age)
+        monitor.update(t, sig.plant, sig.controller, sig.common, age, {"actuator_demand": demand})
         if u_prev is not None:
             du_max = np.maximum(du_max, np.max(np.abs(u - u_prev), axis=0))
         u_prev = u
@@ -343,6 +352,12 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], y)
         xk = _rk4_linear(g["Ma"], xk, f, control_dt)
         agents.actuate(data, t, u)
+        if lim.size:  # how far past its range each limited actuator is driven (1 = at the limit)
+            c = data.ctrl[lim]
+            demand = float(np.max(np.where(c >= 0, c / np.where(c_hi > 0, c_hi, c_scale),
+                                           c / np.where(c_lo < 0, c_lo, -c_scale))))
+        if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
+            demand = max(demand, float(agents.demand()))
         for j in range(k):
             agents.physics_substep(data, t + j * h)
             mujoco.mj_step(model, data)

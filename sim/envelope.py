@@ -21,6 +21,9 @@ bound name                  measured quantity (max over agents) and its certifie
                             supremum over the control period), <= tau_bar
 ``age_rate``                d age / dt (slope 1 between samples): <= the certified delay-rate
                             bound, or inf when the certificate covers any delay rate
+``actuator_demand``         max |ctrl| / ctrlrange over the range-limited MuJoCo actuators: <= 1
+                            (beyond it the actuator saturates and the applied input is no longer the
+                            controller's u: outside the LPV model; absent without such actuators)
 ==========================  =====================================================================
 
 rho_bar: each scenario defines it (its ``signals``); for the physical controllers it is the
@@ -61,20 +64,21 @@ def coverage_of(ctrl, plant) -> dict:
     """What ``ctrl``'s certificate covers, as one dict:
 
     ``box`` {names, lower, upper}; ``rate`` (s,) (inf allowed); ``tau_bar``; ``delay_rate``
-    ("any" or sup |tau'|); ``mismatch`` (s,) delta_bar; ``mismatch_in`` ("plant" or
-    "plant and controller"); ``lam_range``; ``network``; ``gamma`` (certified) and ``source``.
+    (inf for "any", else sup |tau'|); ``mismatch`` (s,) delta_bar; ``mismatch_in`` ("plant":
+    the controllers run on rho_bar, or "plant and controller"); ``lam_range``; ``network``;
+    ``gamma`` (certified), ``source`` and ``record`` (the certificate's own record).
 
-    Read from the controller's own coverage record when it has one (``ctrl.info["coverage"]``,
-    written by the certificate), else derived from the plant file it was certified on (the
+    Read from the certificate's coverage record (``lpvctrl`` Coverage: ``ctrl.info["certificate"]
+    ["coverage"]``) when there is one, else derived from the plant file it was certified on (the
     first-round certificate: rate bounds and tau' < 1 as in the plant, no mismatch).
     """
     info = dict(getattr(ctrl, "info", {}) or {})
-    cov = getattr(ctrl, "coverage", None) or info.get("coverage")
+    cert = info.get("certificate") or {}
+    cov = getattr(ctrl, "coverage", None) or info.get("coverage") or (cert.get("coverage") if isinstance(cert, dict) else None)
     if cov is not None and not isinstance(cov, dict):
         cov = cov.to_dict() if hasattr(cov, "to_dict") else dict(vars(cov))
     box = plant.box
     s = box.s
-    cert = info.get("certificate") or {}
     gamma = cert.get("gamma_certified") if isinstance(cert, dict) else None
     if gamma is None:
         gamma = ctrl.gamma
@@ -84,26 +88,41 @@ def coverage_of(ctrl, plant) -> dict:
         "tau_bar": float(plant.delay.tau_bar),
         "delay_rate": float(np.abs(plant.delay.grad) @ box.rate) if np.all(np.isfinite(box.rate)) else INF,
         "mismatch": [0.0] * s,
-        "mismatch_in": "plant",
+        "mismatch_in": "plant and controller",
         "lam_range": [float(x) for x in plant.lam_range],
         "network": "any N, any switching in the family (pattern eigenvalues in lam_range)",
         "gamma": None if gamma is None else float(gamma),
-        "source": "plant file" if cov is None else "controller coverage record",
+        "source": "plant file (the certificate records no coverage)" if cov is None else "certificate coverage",
         "plant": plant.name,
     }
     if cov:
-        for k in ("box", "lam_range", "network", "mismatch_in", "gamma"):
-            if cov.get(k) is not None:
-                out[k] = cov[k]
+        out["record"] = cov
+        if cov.get("params") is not None:  # lpvctrl's Coverage record
+            out["box"] = {"names": list(cov["params"]), "lower": list(cov["lower"]), "upper": list(cov["upper"])}
+        elif cov.get("box") is not None:
+            out["box"] = cov["box"]
+        if cov.get("lam_range") is not None:
+            out["lam_range"] = list(cov["lam_range"])
+        if cov.get("family") or cov.get("network"):
+            out["network"] = cov.get("family") or cov.get("network")
+        if cov.get("region"):
+            out["region"] = cov["region"]
         if cov.get("rate") is not None:
             out["rate"] = [_as_float(r) for r in cov["rate"]]
         if cov.get("tau_bar") is not None:
             out["tau_bar"] = float(cov["tau_bar"])
-        if cov.get("delay_rate") is not None:
-            out["delay_rate"] = _as_float(cov["delay_rate"])
+        dr = cov.get("delay_rate")
+        if dr == "grad":
+            out["delay_rate"] = float(cov.get("tau_dot_max") or 0.0)
+        elif dr is not None:
+            out["delay_rate"] = _as_float(dr)
         if cov.get("mismatch") is not None:
             m = cov["mismatch"]
             out["mismatch"] = [float(x) for x in (m if np.ndim(m) else [m] * s)]
+        if cov.get("controller_rho") is not None:
+            out["mismatch_in"] = "plant" if cov["controller_rho"] == "common" else "plant and controller"
+        elif cov.get("mismatch_in") is not None:
+            out["mismatch_in"] = cov["mismatch_in"]
     return out
 
 
@@ -115,7 +134,7 @@ class EnvelopeMonitor:
     effect (s). report() and series() at the end.
     """
 
-    def __init__(self, coverage: dict, control_dt: float, extra_names: tuple[str, ...] = ()):
+    def __init__(self, coverage: dict, control_dt: float, extra: dict | None = None):
         self.cov = coverage
         self.dt = float(control_dt)
         b = coverage["box"]
@@ -124,13 +143,16 @@ class EnvelopeMonitor:
         self.hi = np.asarray(b["upper"], float)
         self.rate = np.asarray([_as_float(r) for r in coverage["rate"]], float)
         self.dbar = np.asarray(coverage.get("mismatch") or [0.0] * len(self.pnames), float)
-        self.ctrl_dbar = self.dbar if coverage.get("mismatch_in", "plant") != "plant" else np.zeros_like(self.dbar)
+        self.ctrl_dbar = self.dbar if coverage.get("mismatch_in", "plant and controller") != "plant" else np.zeros_like(self.dbar)
         self.tau_bar = float(coverage["tau_bar"])
         self.delay_rate = _as_float(coverage["delay_rate"])
         p = self.pnames
         self.names = ([f"rho_bar[{n}]" for n in p] + [f"rho_bar_rate[{n}]" for n in p] + [f"rho[{n}]" for n in p]
                       + [f"rho_rate[{n}]" for n in p] + [f"mismatch[{n}]" for n in p]
                       + [f"controller_mismatch[{n}]" for n in p] + ["age", "age_rate"])
+        #: extra one-sided bounds {name: upper bound} checked on values given to update()
+        self.extra = dict(extra or {})
+        self.names += list(self.extra)
         self._t: list[float] = []
         self._val: list[np.ndarray] = []  # measured values, one per name (excess is val - bound)
         self._rho: list[np.ndarray] = []
@@ -142,13 +164,14 @@ class EnvelopeMonitor:
     def _bounds(self):
         s = len(self.pnames)
         rho_rate_bound = np.where(self.dbar > 0, INF, self.rate)
+        e = len(self.extra)
         lo = np.concatenate([self.lo, np.full(s, -INF), self.lo - self.dbar, np.full(s, -INF), np.full(s, -INF),
-                             np.full(s, -INF), [-INF, -INF]])
+                             np.full(s, -INF), [-INF, -INF], np.full(e, -INF)])
         hi = np.concatenate([self.hi, self.rate, self.hi + self.dbar, rho_rate_bound, self.dbar, self.ctrl_dbar,
-                             [self.tau_bar, self.delay_rate]])
+                             [self.tau_bar, self.delay_rate], [float(b) for b in self.extra.values()]])
         return lo, hi
 
-    def update(self, t: float, rho_plant, rho_ctrl, rho_bar, age: float) -> None:
+    def update(self, t: float, rho_plant, rho_ctrl, rho_bar, age: float, extra: dict | None = None) -> None:
         rp = np.atleast_2d(np.asarray(rho_plant, float))
         rc = np.atleast_2d(np.asarray(rho_ctrl, float))
         rb = np.asarray(rho_bar, float).reshape(-1)
@@ -170,7 +193,8 @@ class EnvelopeMonitor:
         lo_p, hi_p = lo - self.dbar, hi + self.dbar
         rp_v = np.where((lo_p - rp_lo) > (rp_hi - hi_p), rp_lo, rp_hi)
         val = np.concatenate([rb_v, rb_rate, rp_v, rp_rate, np.max(np.abs(rp - rb), axis=0),
-                              np.max(np.abs(rc - rb), axis=0), [age, age_rate]])
+                              np.max(np.abs(rc - rb), axis=0), [age, age_rate],
+                              [float((extra or {}).get(k, 0.0)) for k in self.extra]])
         self._t.append(float(t))
         self._val.append(val)
         self._rho.append(rp.copy())

@@ -28,6 +28,7 @@ only a certificate for any delay rate (Q = 0, MATH §9.1) covers it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -40,65 +41,9 @@ __all__ = ["exchange_profile", "tau_bar_physics", "PhysicsExchange", "Continuous
 
 def exchange_profile(period: float, transport: float | None = 0.0, packet_loss: float = 0.0,
                      max_losses: int = 0, jitter: float = 0.0, seed=0):
-    """An ``lpvctrl.signals.SampledExchange`` (the one vocabulary for sampled exchange); until
-    that class is on this branch, the same-named stand-in :class:`_Rounds` below."""
-    cls = getattr(lpvctrl.signals, "SampledExchange", None) or _Rounds
-    return cls(period=period, transport=transport, packet_loss=packet_loss,
-               max_losses=max_losses, jitter=jitter, seed=seed)
-
-
-@dataclass(frozen=True)
-class _Rounds:
-    """Stand-in with SampledExchange's constructor, ``rounds``, ``bound``, ``tau_bar_eff`` and
-    ``as_dict`` (used only while lpvctrl.signals has no SampledExchange)."""
-
-    period: float
-    transport: float | None = 0.0
-    packet_loss: float = 0.0
-    max_losses: int = 0
-    jitter: float = 0.0
-    seed: int = 0
-
-    def __post_init__(self):
-        if not (self.period > 0 and math.isfinite(self.period)):
-            raise ValueError(f"exchange.period: expected a positive number of seconds, got {self.period!r}")
-        if not 0 <= self.packet_loss < 1:
-            raise ValueError(f"exchange.packet_loss: expected a probability in [0, 1), got {self.packet_loss!r}")
-        if int(self.max_losses) != self.max_losses or self.max_losses < 0:
-            raise ValueError(f"exchange.max_losses: expected a non-negative integer, got {self.max_losses!r}")
-        if self.packet_loss > 0 and self.max_losses == 0:
-            raise ValueError("exchange.max_losses: packet loss needs max_losses >= 1, got 0")
-        if not (self.jitter >= 0 and math.isfinite(self.jitter)):
-            raise ValueError(f"exchange.jitter: expected a non-negative number of seconds, got {self.jitter!r}")
-        if self.transport is not None and not (self.transport >= 0 and math.isfinite(self.transport)):
-            raise ValueError(f"exchange.transport: expected a non-negative number of seconds, got {self.transport!r}")
-
-    @property
-    def tau_bar_eff(self) -> float:
-        return float(self.transport) + self.jitter + (self.max_losses + 1) * self.period
-
-    def bound(self, plant_delay=None) -> float:
-        tc = self.transport if self.transport is not None else plant_delay.tau_bar
-        return float(tc) + self.jitter + (self.max_losses + 1) * self.period
-
-    def rounds(self, t_end: float, t0: float = 0.0):
-        R = int(math.floor((t_end - t0) / self.period + 1e-9)) + 1
-        send = t0 + self.period * np.arange(R)
-        g_loss, g_jit = (np.random.default_rng(s) for s in np.random.SeedSequence(self.seed).spawn(2))
-        lost = g_loss.random(R) < self.packet_loss
-        streak = 0
-        for k in range(R):
-            if lost[k] and streak >= self.max_losses:
-                lost[k] = False
-            streak = streak + 1 if lost[k] else 0
-        jit = g_jit.uniform(0.0, self.jitter, R) if self.jitter > 0 else np.zeros(R)
-        tc = 0.0 if self.transport is None else self.transport
-        return send, send + tc + jit, ~lost
-
-    def as_dict(self) -> dict:
-        return {"kind": "SampledExchange", "period": self.period, "transport": self.transport,
-                "packet_loss": self.packet_loss, "max_losses": self.max_losses, "jitter": self.jitter,
-                "seed": self.seed}
+    """An ``lpvctrl.signals.SampledExchange`` (the one vocabulary for sampled exchange)."""
+    return lpvctrl.signals.SampledExchange(period=period, transport=transport, packet_loss=packet_loss,
+                                           max_losses=max_losses, jitter=jitter, seed=seed)
 
 
 def tau_bar_physics(profile, control_dt: float, plant_delay=None) -> float:
@@ -136,10 +81,11 @@ class PhysicsExchange:
         if self.stride < 1 or abs(ratio - self.stride) > 1e-9 * max(1.0, ratio):
             raise ValueError(f"exchange.period: expected a positive integer multiple of the control period "
                              f"{self.control_dt} s, got {profile.period} s")
-        send, arr, ok = profile.rounds(float(seconds) + profile.period)
-        # the profile's own arrivals carry its constant transport (or none): keep its jitter only
+        # the same draws (losses, jitter: streams independent of the transport) with no transport;
+        # the physics adds the transport of each round when it is sent
+        send, arr, ok = dataclasses.replace(profile, transport=0.0).rounds(float(seconds) + profile.period)
         base = 0.0 if profile.transport is None else float(profile.transport)
-        self._jitter = arr - send - base
+        self._jitter = arr - send
         self._delivered = ok
         self._transport = None if profile.transport is None else base
         x0 = np.zeros((n_agents, dim)) if x0 is None else np.asarray(x0, dtype=float).reshape(n_agents, dim)

@@ -305,6 +305,10 @@ class HandPointOrbit(Agents):
         common = np.array([self.omega if self.mode == "physical" else float(plant[0, 0]), float(rho[0, 1])])
         return Signals(plant, rho, common, rho_delay)
 
+    def demand(self) -> float:
+        """|commanded yaw rate| / omega_limit of the last command (> 1: saturated, outside the model)."""
+        return getattr(self, "_demand", 0.0)
+
     def uncovered(self) -> dict:
         return {"yaw_servo_lag": {
             "what": "the velocity servos (time constant mass/kv = 0.01 s) lag their setpoints; the LPV model "
@@ -338,6 +342,7 @@ class HandPointOrbit(Agents):
         self.iface.apply(data, u_tot, rho1_exo=self._rho1(data, t) if self.mode == "exogenous" else None)
         om = u_tot[:, 1] if self.mode == "physical" else self._rho1(data, t)
         lim = getattr(self.iface, "omega_limit", None)
+        self._demand = float(np.max(np.abs(om)) / lim) if (lim and self.mode == "physical") else 0.0
         self._om_cmd = np.clip(om, -lim, lim) if (lim is not None and self.mode == "physical") else np.asarray(om)
         self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(om))))
 
@@ -586,7 +591,6 @@ class Unicycle(Robot):
     def scenario(self, n_agents, plant, **kw):
         if plant is not None and plant.name == self.physical_plant:
             kw.setdefault("frame", "slot")
-            kw.setdefault("omega_limit", None)  # the slot-frame model is exact for any yaw rate
         return UnicycleOrbit(n_agents, **kw)
 
     def disturbance_start(self, events):
