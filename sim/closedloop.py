@@ -398,12 +398,19 @@ _SIM_KEYS = ("control_dt", "switch_period", "progress", "patterns", "switching",
 def run_scenario(robot, controller, n_agents: int | None = None, seconds: float | None = None,
                  rng=0, plant=None, **kw) -> Trajectory:
     """Robot ``robot``'s scenario (``Robot.scenario``) with N agents for ``seconds`` (defaults:
-    the robot's). Keywords of :func:`simulate` go there, the rest to the scenario."""
+    the robot's). Keywords of :func:`simulate` go there, the rest to the scenario. With the
+    robot's physical plant and no ``exchange`` given, the exchange is
+    :func:`sim.exchange.default_exchange` (the one its certificate's tau_bar is sized for)."""
     from .robots import get
 
     r = get(robot)
     plant = lpvctrl.load_plant(r.plant) if plant is None else plant
     sim_kw = {k: kw.pop(k) for k in _SIM_KEYS if k in kw}
+    if "exchange" not in sim_kw and plant.name == getattr(r, "physical_plant", None):
+        # the physical plant's tau_bar is the age of this exchange: use it unless told otherwise
+        from .exchange import default_exchange
+
+        sim_kw["exchange"] = default_exchange(rng if isinstance(rng, int) else 0)
     agents = r.scenario(int(n_agents or r.default("agents")), plant, **kw)
     return simulate(agents, controller, plant, float(seconds or r.default("seconds")), rng=rng, **sim_kw)
 

@@ -8,13 +8,19 @@
    or corrupt entry is re-done) and the certificate of the published gains: a table of gamma,
    time and certificate; the controllers are written to ``renders/controllers/``;
 2. the fidelity report of every registered robot (``renders/fidelity_*.json``, ``.png``);
-3. physics closed loops with the synthesised controllers, each robot's ``demo_cases`` (e.g. 5
-   unicycles orbiting the obstacle (push), 4 VTOLs (gust), 30 unicycles); consensus-error
-   summaries and the comparison with the network simulation (``renders/closedloop_*.json``,
-   ``renders/compare_*.png``);
+3. physics closed loops, each robot's ``demo_cases`` (e.g. 5 unicycles orbiting the obstacle
+   (push), 4 VTOLs (gust), 30 unicycles), with the robot's physical controller (its
+   ``physical_plant``, synthesised and certified through the same cache) and the sampled
+   exchange: these runs are labelled "certified", and each one's envelope monitor must report
+   ``inside = true`` (``renders/closedloop_<robot>_<N>.json``); then the robot's stress scenario
+   (``Robot.stress``, e.g. a 1000 N push, an 8 m/s gust), labelled "outside the certificate",
+   which must leave it (``renders/closedloop_<robot>_stress.json``); a robot without a physical
+   plant runs its paper controller, labelled "first round (not certified for the physics)";
+   then the comparison with the network simulation (``renders/compare_*.png``);
 4. one video per robot (``renders/<robot's video>.mp4``, e.g. ``unicycle_orbit.mp4``);
 5. the paper's figures under ``renders/figures/`` (our controllers from the same cache).
-Prints the wall time of each stage and writes ``renders/demo_times.json``.
+Prints the wall time of each stage and writes ``renders/demo_times.json``. Exits 1 if a run
+labelled certified leaves its envelope (the list is printed and in ``demo_times.json``).
 """
 
 from __future__ import annotations
@@ -54,7 +60,7 @@ class _Stages:
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from . import compare, fidelity
-    from .closedloop import load_controller_for, run_scenario, summarize
+    from .closedloop import load_controller_for, physical_controller, run_scenario, summarize
     from .robots import get, names
 
     ap = argparse.ArgumentParser(prog="python -m sim.demo", description=__doc__.splitlines()[0])
@@ -95,17 +101,42 @@ def main(argv=None) -> int:
             print(f"  {robot}: meets target {rep['summary']['meets_target']}; wrote {js.name}, {png.name}")
     st.run("fidelity", fid)
 
+    failures: list[str] = []  # certified runs that left their envelope
+    phys_files: dict[str, Path] = {}  # robot -> physical controller file (for the videos)
+
     def physics():
         scale = 0.5 if args.quick else 1.0
         for robot in robots:
-            ctrl, plant = load_controller_for(robot, controller_file(robot))
-            for n, secs in get(robot).default("demo_cases"):
+            r = get(robot)
+            if getattr(r, "physical_plant", None) and not args.no_synthesis:
+                ctrl, plant = physical_controller(robot, cache_dir=out / "cache")
+                phys_files[robot] = ctrl.save(out / "controllers" / f"{plant.name}.json")
+                label = "certified"
+            else:
+                ctrl, plant = load_controller_for(robot, controller_file(robot))
+                label = "first round (not certified for the physics)"
+            for n, secs in r.default("demo_cases"):
                 traj = run_scenario(robot, ctrl, n, secs * scale, plant=plant)
-                summ = summarize(traj)
+                summ = dict(summarize(traj), label=label)
                 lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
-                print(f"  {robot} x{n}: consensus error {summ['initial']:.3g} -> peak "
-                      f"{summ['peak_after_disturbance']:.3g} at {summ['t_peak']:.2f} s -> "
-                      f"{summ['final']:.3g} at {summ['seconds']:.0f} s (real time x{summ['realtime_factor']:.1f})")
+                env = summ["envelope"]
+                verdict = "inside its envelope" if env["inside"] else f"LEFT its envelope ({', '.join(env['left'])})"
+                print(f"  {robot} x{n} [{label}, gamma {env['certificate'].get('gamma')}]: {verdict}; "
+                      f"consensus error {summ['initial']:.3g} -> peak {summ['peak_after_disturbance']:.3g} at "
+                      f"{summ['t_peak']:.2f} s -> {summ['final']:.3g} at {summ['seconds']:.0f} s "
+                      f"(real time x{summ['realtime_factor']:.1f})")
+                if label == "certified" and not env["inside"]:
+                    failures.append(f"{robot} x{n}: left {env['left']} (first at t = {env['first_exit']:.2f} s)")
+            stress = getattr(r, "stress", None)
+            if stress and label == "certified":
+                n = r.default("agents")
+                traj = run_scenario(robot, ctrl, n, r.default("seconds") * scale, plant=plant, **stress)
+                summ = dict(summarize(traj), label="outside the certificate", stress=stress)
+                lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_stress.json")
+                env = summ["envelope"]
+                print(f"  {robot} x{n} [outside the certificate: {stress}]: envelope inside = {env['inside']}"
+                      + (f" (left {', '.join(env['left'])}, first at t = {env['first_exit']:.2f} s)" if not env["inside"]
+                         else " -- the stress did not leave the envelope"))
         for robot in robots:
             cf = controller_file(robot)
             rep, png = compare.run(robot, out / f"compare_{robot}.json", out / f"compare_{robot}.png",
@@ -120,7 +151,7 @@ def main(argv=None) -> int:
 
             for robot in robots:
                 name = get(robot).default("video") or f"{robot}_demo"
-                p = render(robot, controller_file(robot), out / f"{name}.mp4",
+                p = render(robot, phys_files.get(robot) or controller_file(robot), out / f"{name}.mp4",
                            seconds=4.0 if args.quick else None, progress=True)
                 print(f"  wrote {p}")
         st.run("videos", videos)
@@ -137,7 +168,10 @@ def main(argv=None) -> int:
         print(f"  {k:<10} {v:7.1f} s")
     print(f"  {'total':<10} {total:7.1f} s")
     lpvctrl.write_json_atomic({"stages_s": st.times, "total_s": total, "quick": args.quick,
-                               "robots": robots}, out / "demo_times.json")
+                               "robots": robots, "certified_runs_outside": failures}, out / "demo_times.json")
+    if failures:
+        print("\nruns labelled certified that left their envelope:\n  " + "\n  ".join(failures), file=sys.stderr)
+        return 1
     return 0
 
 

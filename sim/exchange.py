@@ -36,7 +36,11 @@ import numpy as np
 
 import lpvctrl
 
-__all__ = ["exchange_profile", "tau_bar_physics", "PhysicsExchange", "ContinuousExchange"]
+__all__ = ["DEFAULT_PERIOD", "exchange_profile", "default_exchange", "tau_bar_physics", "PhysicsExchange",
+           "ContinuousExchange"]
+
+#: the physics runs' default exchange period h_s (s): 20 Hz rounds on a 100 Hz control loop
+DEFAULT_PERIOD = 0.05
 
 
 def exchange_profile(period: float, transport: float | None = 0.0, packet_loss: float = 0.0,
@@ -44,6 +48,12 @@ def exchange_profile(period: float, transport: float | None = 0.0, packet_loss: 
     """An ``lpvctrl.signals.SampledExchange`` (the one vocabulary for sampled exchange)."""
     return lpvctrl.signals.SampledExchange(period=period, transport=transport, packet_loss=packet_loss,
                                            max_losses=max_losses, jitter=jitter, seed=seed)
+
+
+def default_exchange(seed=0):
+    """The default exchange of the physical runs: a round every :data:`DEFAULT_PERIOD` s, the
+    plant's tau(rho_bar) as transport, no loss, no jitter."""
+    return exchange_profile(DEFAULT_PERIOD, None, seed=seed)
 
 
 def tau_bar_physics(profile, control_dt: float, plant_delay=None) -> float:

@@ -79,7 +79,7 @@ def test_unicycle_formation_recovers_after_push(uni_ctrl):
     assert s["switches"] >= 1
     # the delay follows tau(rho(t)) = 0.09 |cos 5t| from the buffer
     np.testing.assert_allclose(tr.tau, 0.09 * np.abs(np.cos(5 * tr.t)), atol=1e-12)
-    assert s["scheduling_monitor"]["max_abs"] <= 5.0 + 1e-9  # omega saturated to the box
+    assert np.abs(tr.rho[:, :, 0]).max() <= 5.0 + 1e-9  # omega saturated to the box (measured yaw rate)
 
 
 def test_same_seed_same_run(uni_ctrl):
@@ -111,8 +111,8 @@ def test_vtol_returns_to_trim_after_gust(vtol_ctrl):
     assert s["peak_after_disturbance"] > 0.5
     assert s["final"] < 0.25 * s["peak_after_disturbance"]
     np.testing.assert_allclose(tr.tau, 0.25 + 0.2 * tr.rho[:, :, 0].mean(axis=1), atol=1e-12)
-    mon = s["scheduling_monitor"]
-    assert mon["fraction_out_of_box"] == 0.0 and 0.6 < mon["min"] < mon["max"] < 0.8
+    rho = tr.rho[:, :, 0]  # each agent's measured airspeed parameter
+    assert 0.6 < rho.min() < rho.max() < 0.8
 
 
 def test_closedloop_cli(tmp_path, capsys):

@@ -578,6 +578,8 @@ class Unicycle(Robot):
     #: the plant the physical controller is designed and certified for (the slot-frame model)
     physical_plant = "unicycle_physical"
     physical_synthesis = {"mode": "vertex", "delay_rate": "any"}
+    #: the demo's stress scenario: a push that drives the yaw-rate command past its 5 rad/s limit
+    stress = {"push_force": (0.0, 1000.0)}
     robot_file = "unicycle/robot.xml"
     env_file = "arena/arena.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,

@@ -537,7 +537,9 @@ class Vtol(Robot):
     plant = "vtol"
     #: the plant the physical controller is designed and certified for (cruise box, sampled exchange)
     physical_plant = "vtol_physical"
-    physical_synthesis = {"mode": "vertex", "delay_rate": "any"}
+    physical_synthesis = {"mode": "vertex", "delay_rate": "any", "mismatch": [0.03], "controller_rho": "common"}
+    #: the demo's stress scenario: a gust whose airspeed mismatch exceeds the certified delta_bar
+    stress = {"gust_wind": (0.0, 8.0)}
     robot_file = "vtol/robot.xml"
     env_file = "vtol/airspace.xml"
     defaults = {"agents": 4, "seconds": 15.0, "render_seconds": 16.0, "compare_seconds": 16.0,
