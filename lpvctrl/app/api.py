@@ -13,12 +13,40 @@ from lpvctrl.paper.published import published_controller
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
 from lpvctrl.synth.pipeline import SynthesisResult, synthesize
 
-__all__ = ["synth_to_file", "certify_file", "examples_table", "certify_controller"]
+__all__ = ["synth_to_file", "certify_file", "examples_table", "certify_controller", "parse_delay_rate",
+           "parse_mismatch", "mismatch_report"]
+
+
+def parse_delay_rate(text):
+    """--delay-rate: "grad" (tau_dot = grad tau . rho_dot), "any" (MATH §9.1) or a bound in [0, 1)."""
+    if text in (None, "grad", "any"):
+        return text or "grad"
+    try:
+        d = float(text)
+    except ValueError:
+        d = None
+    if d is None or not 0.0 <= d < 1.0:
+        raise ValueError(f"--delay-rate: expected 'grad', 'any' or a bound on |tau_dot| in [0, 1), got {text!r}")
+    return d
+
+
+def parse_mismatch(text: str | None, s: int, params=()):
+    """--mismatch D1,D2,...: one bound >= 0 per scheduling parameter (s of them)."""
+    if text is None:
+        return None
+    try:
+        vals = [float(t) for t in str(text).split(",")]
+    except ValueError:
+        vals = None
+    if vals is None or len(vals) != s or any(not (v >= 0 and v < float("inf")) for v in vals):
+        raise ValueError(f"--mismatch: expected {s} comma-separated bounds >= 0 (one per parameter {list(params)}), "
+                         f"got {text!r}")
+    return vals
 
 
 def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: int | None = None,
                   solver: str = DEFAULT_SOLVER, certify_solver: str = CERTIFY_SOLVER, condition: bool = True,
-                  progress: bool = True) -> SynthesisResult:
+                  progress: bool = True, delay_rate="grad") -> SynthesisResult:
     """Synthesise for ``plant`` (name or file) and save the certified controller to ``out``.
 
     Nothing is written unless the certificate passes (CertificationError otherwise)."""
@@ -27,31 +55,68 @@ def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: in
         raise ValueError(f"--out: expected a .json file name, got {str(out)!r}")
     p = load_plant(plant)
     res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_solver=certify_solver, condition=condition,
-                     progress=progress)
+                     progress=progress, delay_rate=delay_rate)
     info = dict(res.controller.info, plant_source=str(plant))
     res.controller = dataclasses.replace(res.controller, info=info)
     res.controller.save(out)
     return res
 
 
-def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SOLVER) -> Certificate:
-    """Certify ``ctrl`` on ``plant`` (default: the plant recorded in the controller)."""
+def _plant_of(ctrl: Controller, plant):
     if plant is None:
         plant = ctrl.info.get("plant_source", ctrl.plant_name)
-    p = load_plant(plant) if isinstance(plant, (str, Path)) else plant
+    return load_plant(plant) if isinstance(plant, (str, Path)) else plant
+
+
+def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SOLVER, delay_rate="grad",
+                       mismatch=None, controller_rho: str = "own", region: str = "box",
+                       multiplier: str = "full") -> Certificate:
+    """Certify ``ctrl`` on ``plant`` (default: the plant recorded in the controller) with the
+    analysis options of :func:`lpvctrl.certify.certify` (whole box by default)."""
+    p = _plant_of(ctrl, plant)
     from lpvctrl.lmi.synthesis import points_per_axis
 
     k = points_per_axis(p, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
-    return certify(p, ctrl, synthesis_points_per_axis=k, solver=solver)
+    return certify(p, ctrl, synthesis_points_per_axis=k, solver=solver, delay_rate=delay_rate, mismatch=mismatch,
+                   controller_rho=controller_rho, region=region, multiplier=multiplier)
+
+
+def mismatch_report(ctrl: Controller, plant=None, direction=None, *, at_gamma: float | None = None,
+                    solver: str = CERTIFY_SOLVER, delay_rate="grad", controller_rho: str = "own",
+                    region: str = "box", multiplier: str = "full", rtol: float = 0.01) -> dict:
+    """gamma(dbar) at dbar = direction and the largest dbar = t * direction certified at
+    ``at_gamma`` (default twice the nominal certified gamma with the same delay_rate and region):
+    bisection on the common scale t (MATH §9.3; gamma(t dbar) is non-decreasing in t)."""
+    from lpvctrl.lmi.analysis import analyze_controller, certificate_points, largest_mismatch
+    from lpvctrl.lmi.solvers import Infeasible
+    from lpvctrl.lmi.synthesis import points_per_axis
+
+    p = _plant_of(ctrl, plant)
+    pts = None
+    if region == "grid":
+        pts = certificate_points(p.box, points_per_axis(p, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid")))
+    kw = dict(region=region, delay_rate=delay_rate, controller_rho=controller_rho, multiplier=multiplier, solver=solver)
+    g0 = analyze_controller(p, ctrl, pts, **kw).gamma
+    try:
+        r = analyze_controller(p, ctrl, pts, mismatch=direction, **kw)
+        g_d = r.gamma if r.max_eig < 0 else None
+    except Infeasible:
+        g_d = None
+    G = 2.0 * g0 if at_gamma is None else float(at_gamma)
+    t, trail = largest_mismatch(p, ctrl, direction, G, rtol=rtol, points=pts, **kw)
+    return {"gamma_nominal": g0, "dbar": list(map(float, direction)), "gamma_at_dbar": g_d, "at_gamma": G,
+            "scale": t, "dbar_max": [t * float(d) for d in direction], "trail": trail,
+            "params": list(p.params), "controller_rho": controller_rho, "delay_rate": delay_rate, "region": region}
 
 
 def certify_file(path: str | None, *, plant: str | None = None, solver: str = CERTIFY_SOLVER,
-                 published: str | None = None) -> Certificate:
-    """Certify a saved controller file, or with ``published`` the paper's published gains."""
+                 published: str | None = None, **options) -> Certificate:
+    """Certify a saved controller file, or with ``published`` the paper's published gains;
+    options: those of :func:`certify_controller`."""
     if (path is None) == (published is None):
         raise ValueError("certify: give either a controller file or --published {unicycle|vtol}, not both or neither")
     ctrl = published_controller(published) if published else load_controller(path)
-    return certify_controller(ctrl, plant if plant is not None else (published or None), solver=solver)
+    return certify_controller(ctrl, plant if plant is not None else (published or None), solver=solver, **options)
 
 
 def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str = DEFAULT_SOLVER,

@@ -10,17 +10,44 @@ __all__ = ["add_parsers"]
 def _cmd_synth(args) -> int:
     from lpvctrl.app.api import synth_to_file
 
+    from lpvctrl.app.api import parse_delay_rate
+
     res = synth_to_file(args.plant, args.out, mode=args.mode, grid=args.grid, solver=args.solver,
-                        certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet)
+                        certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet,
+                        delay_rate=parse_delay_rate(args.delay_rate))
     print(res.summary())
     return 0
 
 
 def _cmd_certify(args) -> int:
-    from lpvctrl.app.api import certify_file
+    from lpvctrl.app.api import _plant_of, certify_controller, mismatch_report, parse_delay_rate, parse_mismatch
+    from lpvctrl.model.controller import load_controller
+    from lpvctrl.paper.published import published_controller
 
-    cert = certify_file(args.controller, plant=args.plant, solver=args.solver, published=args.published)
+    if (args.controller is None) == (args.published is None):
+        raise ValueError("certify: give either a controller file or --published {unicycle|vtol}, not both or neither")
+    if args.at_gamma is not None and not args.at_gamma > 0:
+        raise ValueError(f"--at-gamma: expected a positive gamma, got {args.at_gamma}")
+    if args.at_gamma is not None and args.mismatch is None:
+        raise ValueError("--at-gamma: needs --mismatch D1,D2,... (the direction of the largest mismatch)")
+    ctrl = published_controller(args.published) if args.published else load_controller(args.controller)
+    plant = _plant_of(ctrl, args.plant if args.plant is not None else (args.published or None))
+    delay_rate = parse_delay_rate(args.delay_rate)
+    mismatch = parse_mismatch(args.mismatch, plant.s, plant.params)
+    opts = dict(solver=args.solver, delay_rate=delay_rate, controller_rho=args.controller_rho, region=args.region)
+    cert = certify_controller(ctrl, plant, mismatch=mismatch, **opts)
     print(cert.summary())
+    if mismatch is not None:
+        rep = mismatch_report(ctrl, plant, mismatch, at_gamma=args.at_gamma, **opts)
+        names = rep["params"]
+        d = ", ".join(f"{n} {v:g}" for n, v in zip(names, rep["dbar"]))
+        g = rep["gamma_at_dbar"]
+        print(f"mismatch ({d}; controllers on {'their own rho_i' if args.controller_rho == 'own' else 'rho_bar'}, "
+              f"delay rate {delay_rate}, {args.region}): gamma(dbar) = {'none found' if g is None else f'{g:.4f}'} "
+              f"(nominal {rep['gamma_nominal']:.4f})")
+        dm = ", ".join(f"{n} {v:.4g}" for n, v in zip(names, rep["dbar_max"]))
+        print(f"largest mismatch certified at gamma {rep['at_gamma']:.4f}: dbar = {dm} "
+              f"(scale {rep['scale']:.4g} of the given direction, bisection to 1 %)")
     return 0 if cert.passed else 1
 
 
@@ -59,6 +86,9 @@ def add_parsers(sub) -> None:
     s.add_argument("--certify-solver", default=CERTIFY_SOLVER,
                    help=f"SDP solver for the certificate's analysis LMI (default {CERTIFY_SOLVER})")
     s.add_argument("--no-condition", action="store_true", help="skip the conditioning pass (MATH §4.7)")
+    s.add_argument("--delay-rate", default="grad", metavar="grad|any|D",
+                   help="grad: tau_dot = grad tau . rho_dot (default); any: Q = 0, any delay rate incl. "
+                        "sample-and-hold (MATH §9.1); D: |tau_dot| <= D < 1")
     s.add_argument("--out", required=True, help="controller file to write (JSON)")
     s.add_argument("--quiet", action="store_true", help="no solver progress on stderr")
     s.set_defaults(func=_cmd_synth)
@@ -68,6 +98,18 @@ def add_parsers(sub) -> None:
     c.add_argument("--published", choices=("unicycle", "vtol"), help="certify the paper's published gains instead")
     c.add_argument("--plant", default=None, help="plant name or file (default: the one recorded in the controller)")
     c.add_argument("--solver", default=CERTIFY_SOLVER, help=f"SDP solver for the analysis LMI (default {CERTIFY_SOLVER})")
+    c.add_argument("--delay-rate", default="grad", metavar="grad|any|D",
+                   help="grad: tau_dot = grad tau . rho_dot (default); any: Q = 0, any delay rate (MATH §9.1); "
+                        "D: |tau_dot| <= D < 1")
+    c.add_argument("--mismatch", default=None, metavar="D1,D2,...",
+                   help="per-agent scheduling mismatch |rho_ij - rho_bar_j| <= Dj (MATH §9.3): prints gamma(dbar) "
+                        "and the largest dbar in this direction certified at --at-gamma")
+    c.add_argument("--at-gamma", type=float, default=None, metavar="G",
+                   help="gamma for the largest mismatch (default: twice the nominal certified gamma)")
+    c.add_argument("--controller-rho", choices=("own", "common"), default="own",
+                   help="own: each controller runs on its agent's rho_i (default); common: on the shared rho_bar")
+    c.add_argument("--region", choices=("box", "grid"), default="box",
+                   help="box: certificate on the whole box (default); grid: on a grid 4x finer than the synthesis")
     c.set_defaults(func=_cmd_certify)
 
     e = sub.add_parser("examples", help="synthesise and certify both paper examples; print the table")

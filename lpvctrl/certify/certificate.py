@@ -1,21 +1,27 @@
-"""Independent checks of a controller's claimed gamma (never trust the synthesis solve).
+"""Independent checks of a controller's gamma (never trust the synthesis solve), and what it covers.
 
-1. ``analysis``: the analysis LMI of MATH §3.3 re-solved for the recovered gains on a grid at
-   least four times finer than the synthesis grid (all rate vertices, lam at both ends); the
-   returned P, Q, R are then re-checked with numpy (eigvalsh of Theta at every point).
+1. ``analysis_box`` (the headline): the analysis LMI of MATH §3.3 for the recovered gains on the
+   WHOLE box: Theta < 0 at the box vertices x rate vertices x lam ends plus multi-convexity
+   along each axis (:mod:`lpvctrl.lmi.analysis`); the solution is re-checked with numpy: every
+   LMI, a solver-free bound on max eig Theta over the box, and Theta on a fine grid.
+   ``analysis``: the same LMI on a grid at least four times finer than the synthesis grid, a
+   cross-check (it claims nothing between its points).
 2. ``synthesis_lmi``: the eigenvalues of every synthesis LMI block at the returned solution, on
    the synthesis points and on the finer grid (this also shows the multi-affine argument at work);
    ``lkf_transfer``: the synthesis's own Lyapunov-Krasovskii matrices mapped back through Z
-   satisfy the analysis LMI for the recovered gains at the claimed gamma on the finer grid
+   satisfy the analysis LMI for the recovered gains at the synthesis's gamma on the finer grid
    (solver-free).
 3. ``frozen_spectrum``: the rightmost characteristic roots of every frozen modal closed loop
    over rho (grid) x lam (grid of [lam_min, lam_max]) x tau in [0, tau_bar].
 4. ``frozen_hinf``: the peak of the frozen delay transfer matrix over frequency (a lower bound
    on the true L2 gain of each frozen loop): it must not exceed gamma.
+
+Every certificate records its :class:`Coverage`: what the gamma is true of.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -24,11 +30,94 @@ from threadpoolctl import threadpool_limits
 
 from lpvctrl.model.controller import Controller
 from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa
-from lpvctrl.lmi.analysis import analyze_controller, certificate_points, theta_blocks
+from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_rate_spec, theta_blocks
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed
 
-__all__ = ["Check", "Certificate", "certify"]
+__all__ = ["Check", "Certificate", "Coverage", "certify", "coverage_for"]
+
+
+def _num(x):
+    """JSON-safe float: inf as the string "inf"."""
+    return "inf" if isinstance(x, float) and math.isinf(x) else x
+
+
+def _unnum(x):
+    return float("inf") if x == "inf" else float(x)
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """What a certified gamma is true of.
+
+    params, lower, upper: the box; rate: |rho_dot_j| <= rate_j (inf: no bound, MATH §9.2);
+    tau_bar: 0 <= tau(t) <= tau_bar; delay_rate: "grad" (tau_dot = grad tau . rho_dot, sup
+    tau_dot_max), "any" (any rate, sample-and-hold and lost packets included, MATH §9.1) or a
+    bound; mismatch: dbar_j per parameter, |rho_ij - rho_bar_j| <= dbar_j for every agent i, no
+    rate bound on the mismatch (MATH §9.3); controller_rho: "own" (controllers run on rho_i) or
+    "common" (on rho_bar); lam_range: the pattern eigenvalue range; family: any N and any
+    switching in a family with eigenvalues there; region: "whole box" or "grid k^s".
+    """
+
+    params: tuple
+    lower: tuple
+    upper: tuple
+    rate: tuple
+    tau_bar: float
+    delay_rate: str
+    tau_dot_max: float | None
+    mismatch: tuple
+    controller_rho: str
+    lam_range: tuple
+    region: str
+    family: str = "any N, any switching in the family"
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["rate"] = [_num(float(r)) for r in self.rate]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Coverage":
+        d = dict(d)
+        d["rate"] = tuple(_unnum(r) for r in d["rate"])
+        for k in ("params", "lower", "upper", "mismatch", "lam_range"):
+            d[k] = tuple(d[k])
+        return cls(**d)
+
+    def lines(self) -> list[str]:
+        box = ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, lo, hi in zip(self.params, self.lower, self.upper))
+        rate = ", ".join(f"|d{n}/dt| <= {'inf (no bound)' if math.isinf(r) else f'{r:g}'}"
+                         for n, r in zip(self.params, self.rate))
+        if self.delay_rate == "any":
+            dr = "any rate (sample-and-hold, lost packets; one delay common to all links)"
+        elif self.delay_rate == "grad":
+            dr = f"tau_dot = grad tau . rho_dot (|tau_dot| <= {self.tau_dot_max:g})"
+        else:
+            dr = f"|tau_dot| <= {self.delay_rate}"
+        mm = ("none (one common rho)" if not any(self.mismatch) else
+              ", ".join(f"|{n}_i - {n}_bar| <= {m:g}" for n, m in zip(self.params, self.mismatch) if m)
+              + f", any rate; controllers on {'their own rho_i' if self.controller_rho == 'own' else 'rho_bar'}")
+        return [f"box: {box}", f"rates: {rate}", f"delay: 0 <= tau <= {self.tau_bar:g}, {dr}",
+                f"mismatch: {mm}", f"eigenvalues: [{self.lam_range[0]:g}, {self.lam_range[1]:g}]; {self.family}",
+                f"region: {self.region}"]
+
+
+def coverage_for(plant, *, delay_rate="grad", mismatch=None, controller_rho="own", region="whole box") -> Coverage:
+    """The Coverage of a certificate of ``plant`` with these options."""
+    grad = np.asarray(plant.delay.grad, float)
+    if delay_rate == "grad":
+        dep = grad != 0
+        tdm = float(np.abs(grad[dep]) @ plant.box.rate[dep])
+        dr = "grad"
+    elif delay_rate == "any":
+        tdm, dr = None, "any"
+    else:
+        tdm, dr = float(delay_rate), f"{float(delay_rate):g}"
+    mm = tuple(float(m) for m in (np.zeros(plant.s) if mismatch is None else np.asarray(mismatch, float)))
+    return Coverage(tuple(plant.params), tuple(map(float, plant.box.lower)), tuple(map(float, plant.box.upper)),
+                    tuple(map(float, plant.box.rate)), float(plant.delay.tau_bar), dr, tdm, mm,
+                    controller_rho, tuple(map(float, plant.lam_range)), region)
 
 
 @dataclass
@@ -45,12 +134,16 @@ class Check:
 @dataclass
 class Certificate:
     """All checks; ``passed`` only if every one passed. gamma_claimed: what the controller claims;
-    gamma_certified: what the independent analysis LMI certifies (None if it failed)."""
+    gamma_certified: the headline, what the whole-box analysis LMI certifies (the grid value when
+    region="grid"; None if it failed); gamma_grid: the gridded cross-check; coverage: what
+    gamma_certified is true of."""
 
     gamma_claimed: float | None
     gamma_certified: float | None
     checks: list[Check]
     seconds: float
+    gamma_grid: float | None = None
+    coverage: Coverage | None = None
 
     @property
     def passed(self) -> bool:
@@ -58,57 +151,68 @@ class Certificate:
 
     def to_dict(self) -> dict:
         return {"passed": self.passed, "gamma_claimed": self.gamma_claimed, "gamma_certified": self.gamma_certified,
-                "seconds": self.seconds, "checks": [asdict(c) for c in self.checks]}
+                "gamma_grid": self.gamma_grid, "seconds": self.seconds,
+                "coverage": self.coverage.to_dict() if self.coverage else None,
+                "checks": [_jsonable_check(c) for c in self.checks]}
 
     def summary(self) -> str:
         lines = [f"certificate: {'PASSED' if self.passed else 'FAILED'}  "
-                 f"(gamma claimed {_fmt(self.gamma_claimed)}, certified {_fmt(self.gamma_certified)}, {self.seconds:.1f} s)"]
+                 f"(gamma claimed {_fmt(self.gamma_claimed)}, certified {_fmt(self.gamma_certified)}"
+                 f"{'' if self.gamma_grid is None else f', grid cross-check {_fmt(self.gamma_grid)}'}, "
+                 f"{self.seconds:.1f} s)"]
+        if self.coverage is not None:
+            lines.append("  covers: " + "\n          ".join(self.coverage.lines()))
         for c in self.checks:
             lines.append(f"  [{'ok' if c.passed else 'FAIL'}] {c.name:16s} margin {c.margin: .3e}  {c.detail}")
         return "\n".join(lines)
+
+
+def _jsonable_check(c: Check) -> dict:
+    d = asdict(c)
+    d["margin"] = _num(float(d["margin"])) if isinstance(d["margin"], float) else d["margin"]
+    return d
 
 
 def _fmt(x):
     return "-" if x is None else f"{x:.4f}"
 
 
-def _check_analysis(plant, ctrl, pts, gamma_claim, solver) -> tuple[Check, float | None]:
+def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", name="analysis", **opts):
+    """The analysis LMI (grid or whole box) with ``opts`` (delay_rate, mismatch, ...), re-checked by numpy."""
+    where = f"{len(pts)} points" if region == "grid" else "the whole box"
     try:
-        res = analyze_controller(plant, ctrl, pts, solver=solver)
-    except SolverFailed as exc:
-        return Check("analysis", False, -np.inf, f"no certificate on {len(pts)} points: {exc}"), None
-    # re-check the returned P, Q, R with numpy (independent of the solver's own tolerance)
-    worst = -np.inf
-    for rho in pts:
-        P = res.P[0] + sum(r * Pj for r, Pj in zip(rho, res.P[1:]))
-        worst = max(worst, float(np.max(-np.linalg.eigvalsh(P))))
-        for rd in plant.box.rate_vertices():
-            dP = sum(v * Pj for v, Pj in zip(rd, res.P[1:])) if len(res.P) > 1 else 0 * P
-            for lam in dict.fromkeys(plant.lam_range):
-                cl = closed_loop(plant, ctrl.at(rho), rho, lam)
-                T = theta_blocks(cl, P, dP, res.Q, res.R, res.gamma, plant.delay.tau_bar,
-                                 float(plant.delay.tau_dot(rd)))
-                worst = max(worst, float(np.max(np.linalg.eigvalsh(0.5 * (T + T.T)))))
-    worst = max(worst, float(np.max(-np.linalg.eigvalsh(res.Q))), float(np.max(-np.linalg.eigvalsh(res.R))))
+        res = analyze_controller(plant, ctrl, pts, region=region, solver=solver, **opts)
+    except (SolverFailed, ValueError) as exc:
+        return Check(name, False, -np.inf, f"no certificate on {where}: {exc}"), None
     g = res.gamma
+    worst = res.max_eig
     ok_lmi = worst < 0
+    extra = ""
+    data = {"gamma": g, "max_eig": worst, "points": len(res.points), "solver_status": res.report.status,
+            "lmis": res.n_lmis, "seconds": res.seconds}
+    if region == "box":
+        ok_lmi = ok_lmi and res.box_bound < 0 and res.fine_max_eig < 0
+        extra = (f"; box bound {res.box_bound:.2e}, min curvature eig "
+                 f"{min(res.curvature_min_eig.values(), default=0.0):.1e}, "
+                 f"fine grid ({res.fine_points} LMIs) max eig {res.fine_max_eig:.2e}")
+        data.update(box_bound=res.box_bound, fine_max_eig=res.fine_max_eig, curvature_min_eig=res.curvature_min_eig)
     ok_gamma = gamma_claim is None or g <= gamma_claim * (1 + 1e-6)
     margin = min(-worst, (gamma_claim - g) / gamma_claim if gamma_claim else np.inf)
-    detail = (f"gamma {g:.4f} on {len(pts)} points x {len(plant.box.rate_vertices())} rate vertices x lam in "
-              f"{list(dict.fromkeys(plant.lam_range))} ({res.n_lmis} LMIs, {res.report.solver} {res.report.status}); "
-              f"max eig Theta {worst:.2e}")
-    return Check("analysis", ok_lmi and ok_gamma, margin, detail,
-                 {"gamma": g, "max_eig": worst, "points": len(pts), "solver_status": res.report.status}), g
+    nr = len(plant.box.rate_vertices())
+    detail = (f"gamma {g:.4f} on {where} ({len(res.points)} points x {nr} rate vertices x lam in "
+              f"{list(dict.fromkeys(plant.lam_range))}, {res.n_lmis} LMIs, {res.report.solver} {res.report.status}, "
+              f"{res.seconds:.1f} s); max eig {worst:.2e}{extra}")
+    return Check(name, bool(ok_lmi and ok_gamma), margin, detail, data), g
 
 
-def _check_synthesis_lmi(plant, values, pts) -> Check:
+def _check_synthesis_lmi(plant, values, pts, delay_rate="grad") -> Check:
     from lpvctrl.lmi.synthesis import lmi_blocks_numeric
 
     worst = -np.inf
     for rho in pts:
         for rd in plant.box.rate_vertices():
             for lam in dict.fromkeys(plant.lam_range):
-                L = lmi_blocks_numeric(plant, values, rho, rd, lam)
+                L = lmi_blocks_numeric(plant, values, rho, rd, lam, delay_rate)
                 worst = max(worst, float(np.max(np.linalg.eigvalsh(0.5 * (L + L.T)))))
         Pt = values["Pt"][0] + sum(r * P for r, P in zip(rho, values["Pt"][1:]))
         worst = max(worst, float(np.max(-np.linalg.eigvalsh(Pt))))
@@ -117,10 +221,10 @@ def _check_synthesis_lmi(plant, values, pts) -> Check:
                  {"max_eig": worst})
 
 
-def _check_lkf_transfer(plant, ctrl, values, pts, factorization: str) -> Check:
+def _check_lkf_transfer(plant, ctrl, values, pts, factorization: str, gamma: float, delay_rate="grad") -> Check:
     """The synthesis's own Lyapunov-Krasovskii matrices, mapped back (P = Z^-T P~ Z^-1, same for
-    Q, R), must satisfy the analysis LMI Theta < 0 for the recovered gains at the claimed gamma on
-    the fine grid (MATH §4.6 steps 3-4). Solver-free: numpy eigenvalues only."""
+    Q, R), must satisfy the analysis LMI Theta < 0 for the recovered gains at the synthesis's
+    gamma on the fine grid (MATH §4.6 steps 3-4). Solver-free: numpy eigenvalues only."""
     from lpvctrl.lmi.recover import factor_NM
 
     X, Y = values["X"], values["Y"]
@@ -131,7 +235,8 @@ def _check_lkf_transfer(plant, ctrl, values, pts, factorization: str) -> Check:
     back = lambda M: Zi.T @ M @ Zi  # noqa: E731
     Pc = [back(P) for P in values["Pt"]]
     Q, R = back(values["Qt"]), back(values["Rt"])
-    g = float(ctrl.gamma)
+    _, tdot = delay_rate_spec(plant.delay, plant.box, delay_rate)
+    g = float(gamma)
     worst = -np.inf
     for rho in pts:
         P = Pc[0] + sum(r * Pj for r, Pj in zip(rho, Pc[1:]))
@@ -140,12 +245,12 @@ def _check_lkf_transfer(plant, ctrl, values, pts, factorization: str) -> Check:
             dP = sum(v * Pj for v, Pj in zip(rd, Pc[1:]))
             for lam in dict.fromkeys(plant.lam_range):
                 cl = closed_loop(plant, ctrl.at(rho), rho, lam)
-                T = theta_blocks(cl, P, dP, Q, R, g, plant.delay.tau_bar, float(plant.delay.tau_dot(rd)))
+                T = theta_blocks(cl, P, dP, Q, R, g, plant.delay.tau_bar, float(tdot(rd)))
                 worst = max(worst, float(np.linalg.eigvalsh(0.5 * (T + T.T))[-1]))
     # eigenvalues are relative to the scale of the matrices: report the margin relative to it
     scale = max(np.abs(P).max() for P in Pc + [Q, R])
     return Check("lkf_transfer", worst < 0, -worst / scale,
-                 f"synthesis LKF mapped back: max eig of Theta(P, Q, R, gamma claimed {g:.4f}) over {len(pts)} points "
+                 f"synthesis LKF mapped back: max eig of Theta(P, Q, R, synthesis gamma {g:.4f}) over {len(pts)} points "
                  f"= {worst:.2e} (relative {worst / scale:.2e})", {"max_eig": worst, "scale": scale})
 
 
@@ -178,24 +283,52 @@ def _frozen(plant, ctrl, rho_pts, n_lam: int, n_tau: int, gamma: float | None) -
 
 def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, values: dict | None = None,
             synthesis_points: np.ndarray | None = None, solver: str = CERTIFY_SOLVER, factor: int = 4,
-            n_lam: int = 9, n_tau: int = 5) -> Certificate:
+            n_lam: int = 9, n_tau: int = 5, region: str = "box", delay_rate="grad", mismatch=None,
+            controller_rho: str = "own", multiplier: str = "full", grid_check: bool = True,
+            gamma_claim: float | None | str = "auto") -> Certificate:
     """Run every independent check on ``ctrl`` for ``plant``; see the module docstring.
 
-    synthesis_points_per_axis: the synthesis grid (2 for vertex mode); the analysis grid is
-    ``factor`` times finer. values: the synthesis variables, when known, for the LMI re-check.
-    gamma checked against: ctrl.gamma when set, else the analysis result itself (published gains).
+    region: "box" (headline: the whole-box certificate; the grid analysis stays as a
+    cross-check unless grid_check=False) or "grid" (the grid value is the headline, with the
+    gridding caveat in its coverage). delay_rate, mismatch (dbar per parameter),
+    controller_rho, multiplier: the analysis options of :func:`lpvctrl.lmi.analysis.analyze`.
+    synthesis_points_per_axis: the synthesis grid (2 for vertex mode); the cross-check grid is
+    ``factor`` times finer. values: the synthesis variables, when known, for the LMI re-checks
+    (made with the delay_rate the synthesis used, ``ctrl.info["delay_rate"]``).
+    gamma_claim: "auto" = ctrl.gamma when the options are those the controller records (no
+    mismatch, the same delay_rate), else none; the analysis must certify at most the claim.
     """
     t0 = time.perf_counter()
     ctrl.check_plant(plant)
+    syn_dr = ctrl.info.get("delay_rate", "grad")
+    if gamma_claim == "auto":
+        same = mismatch is None or not np.any(np.asarray(mismatch, float))
+        gamma_claim = ctrl.gamma if (same and delay_rate == syn_dr) else None
     pts = certificate_points(plant.box, synthesis_points_per_axis, factor)
+    opts = dict(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, multiplier=multiplier)
     checks = []
-    ana, g_cert = _check_analysis(plant, ctrl, pts, ctrl.gamma, solver)
-    checks.append(ana)
+    g_box = g_grid = None
+    if region == "box":
+        ana, g_box = _check_analysis(plant, ctrl, pts, gamma_claim, solver, region="box", name="analysis_box", **opts)
+        checks.append(ana)
+    if region == "grid" or grid_check:
+        # the grid covers less than the box: its gamma must not exceed the box value (up to eps)
+        ref = min([g for g in (gamma_claim, None if g_box is None else g_box * (1 + 1e-4)) if g is not None],
+                  default=None)
+        ana, g_grid = _check_analysis(plant, ctrl, pts, ref, solver, region="grid", name="analysis", **opts)
+        checks.append(ana)
     if values is not None:
         sp = pts if synthesis_points is None else np.vstack([synthesis_points, pts])
-        checks.append(_check_synthesis_lmi(plant, values, sp))
-        checks.append(_check_lkf_transfer(plant, ctrl, values, pts, ctrl.info.get("factorization", "svd")))
-    gamma_ref = ctrl.gamma if ctrl.gamma is not None else g_cert
+        checks.append(_check_synthesis_lmi(plant, values, sp, syn_dr))
+        g_syn = float(ctrl.info.get("gamma_claimed", ctrl.gamma))
+        checks.append(_check_lkf_transfer(plant, ctrl, values, pts, ctrl.info.get("factorization", "svd"), g_syn,
+                                          syn_dr))
+    g_head = g_box if region == "box" else g_grid
+    gamma_ref = gamma_claim if gamma_claim is not None else g_head
     with threadpool_limits(1):  # thousands of small eigenproblems: threads only contend
         checks.extend(_frozen(plant, ctrl, pts, n_lam, n_tau, gamma_ref))
-    return Certificate(ctrl.gamma, g_cert, checks, time.perf_counter() - t0)
+    k = pts.shape[0]
+    reg = "whole box" if region == "box" else "grid " + "x".join(str(len(np.unique(pts[:, j]))) for j in range(plant.s))
+    cov = coverage_for(plant, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=reg)
+    del k
+    return Certificate(gamma_claim, g_head, checks, time.perf_counter() - t0, gamma_grid=g_grid, coverage=cov)

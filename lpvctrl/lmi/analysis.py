@@ -1,15 +1,71 @@
-"""The delay-dependent bounded-real lemma (MATH §3.3, the paper's (32)) for a fixed closed loop.
+"""The delay-dependent bounded-real lemma (MATH §3.3, the paper's (32)) for a fixed closed loop,
+with the options of MATH §9 that make a certificate cover what a physical run does.
 
-Decision variables: P(rho) = P0 + sum_j rho_j P_j (d x d sym), constant Q, R (d x d sym), gamma.
-Theta(rho, rho_dot, lam) < 0 is imposed at every given scheduling point, every rate vertex and
-every given lam (the ends of the eigenvalue interval suffice: Theta is affine in lam).
-Feasibility certifies uniform asymptotic stability and ||z||_2 < gamma ||w||_2 for every
-admissible rho(.) and tau(rho(.)) -- on the gridded points, which is the usual gridding caveat.
+One builder, :func:`analyze`, with options (each re-derived here; where MATH §9 is wrong or
+incomplete the docstring says so):
+
+Decision variables: P(rho) = P0 + sum_{j in P-params} rho_j P_j (d x d sym), constant Q, R
+(d x d sym), one multiplier D_j per mismatched parameter, gamma.
+
+``delay_rate``
+    "grad" (default): tau_dot = grad tau . rho_dot at the same rate vertex as P_dot (MATH §3.3).
+    A float d in [0, 1): any delay with |tau_dot| <= d. Theta is increasing in tau_dot (its only
+    tau_dot term is +tau_dot Q with Q >= 0), so tau_dot = d at every rate vertex covers it.
+    "any" (MATH §9.1): Q = 0. V then has no term whose derivative contains tau_dot, and Jensen's
+    bound on the R-term holds pointwise for every measurable tau(t) in [0, tau_bar]. Re-derived
+    and correct, with one condition MATH §9.1 leaves unsaid: the decomposition needs ONE delay
+    tau(t) shared by every link and by each agent's own delayed term (P_ii x_k,i(t - tau)). A
+    sample-and-hold exchange is covered when all agents sample at the same instants (or when
+    the hold is the same on every link); independent per-link ages are not decomposable.
+``p_params`` / rate = inf (MATH §9.2): P does not depend on a parameter whose rate bound is inf
+    (its P_j is dropped, so P_dot has no rho_dot_j term). Re-derived and correct. tau must then
+    not depend on it unless delay_rate = "any" (else tau_dot is unbounded): a clear error.
+``channels`` (MATH §9.3, agent-to-agent scheduling mismatch rho_i = rho_bar + delta_i,
+    |delta_ij| <= dbar_j, no rate bound on delta). Each channel j gives G_j(lam), the
+    rho_j-coefficient of the closed loop [[A1, A2, B], [C1, C2, D]] ((d + nz) x (2d + nw)), and
+    dbar_j. G_j = L_j R_j(lam) with L_j an orthonormal basis of the column space of G_j at both
+    lam ends (so the a- and b-parts share it), p_j = (Delta_j (x) I) q_j, q_j = R_j [xi; xi_tau; w].
+    Re-derived: the modal coupling is p^_j = (U^T Delta_j U (x) I) q^_j with M = U^T Delta_j U
+    symmetric and M^2 <= dbar_j^2 I, hence for ANY D_j > 0 (not only a scalar eps_j I, as MATH
+    §9.3 writes): sum_k p^_jk^T D_j p^_jk = q^T (M^2 (x) D_j) q <= dbar_j^2 sum_k q^_jk^T D_j q^_jk.
+    multiplier="full" uses a full symmetric D_j > 0 (less conservative, and independent of how
+    G_j is factored); multiplier="scalar" is MATH's eps_j I. The S-procedure term
+    dbar^2 q^T D q - p^T D p is added per mode; Schur complements give Theta_het below, linear in
+    (P, Q, R, D, gamma) for fixed dbar. MATH §9.3 is incomplete in two places: the delay must be
+    common (tau(rho_i) per agent would give a different delay per link; a parameter the delay
+    depends on can be mismatched only in the gains, with one common tau(t) -- e.g. with
+    delay_rate="any"), and its "(zero in the p slots)" C_qj is right only because the mismatch
+    coefficients multiply (xi, xi_tau, w), never p itself (true: the deviation is first order).
+``region``
+    "grid": Theta < 0 on the given points (the gridding caveat: nothing is claimed between them).
+    "box": the whole box. For a closed loop affine in rho (checked numerically: an error
+    otherwise) Theta is quadratic in rho (P affine times the affine blocks), so Theta < 0 at the
+    box vertices x rate vertices x {lam_min, lam_max} together with the multi-convexity
+    d^2 Theta / d rho_j^2 >= 0 along each axis at both lam ends (Gahinet, Apkarian & Chilali 1996)
+    gives Theta < 0 on the whole box: lam_max(Theta) is then convex along each axis. The
+    curvature of axis j is the rho_j^2 coefficient; it is independent of rho_dot and gamma and
+    affine in lam. Its rows and columns that are structurally zero are dropped; a row whose
+    diagonal is structurally zero but whose off-diagonal entries are not forces those entries to
+    be zero (PSD), and is imposed so, as linear equalities (this is what makes multi-convexity
+    conservative here: P_j A2_j = 0 and P_j B_j = 0 are then required).
+
+Theta_het, blocks ordered (xi, xi_tau, w, p_1..p_m, z, s, q_1..q_m):
+    [ He(P A1) + P_dot + Q - R   P A2 + R        P B     P Lx_j    C1^T    tb A1^T R    dbar_j Rx_j^T D_j ]
+    [ *                          -(1-td) Q - R   0       0         C2^T    tb A2^T R    dbar_j Rt_j^T D_j ]
+    [ *                          *               -g I    0         D^T     tb B^T R     dbar_j Rw_j^T D_j ]
+    [ *                          *               *       -D_j      Lz_j^T  tb Lx_j^T R  0                 ]
+    [ *                          *               *       *         -g I    0            0                 ]
+    [ *                          *               *       *         *       -R           0                 ]
+    [ *                          *               *       *         *       *            -D_j              ]
+Every returned LMI is re-checked with numpy eigenvalues at the solution; with region="box" a
+solver-free bound max_vertex_eig + sum_j max(0, -min eig C_j) h_j^2 (h_j the half width) proves
+Theta < 0 on the box even when the curvature holds only to solver accuracy, and Theta is also
+evaluated on a fine grid as a sanity check between the vertices.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import cvxpy as cp
@@ -19,13 +75,119 @@ from lpvctrl.model.modal import ClosedLoop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, solve
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
-__all__ = ["AnalysisResult", "analyze", "theta_blocks", "max_delay", "analyze_controller", "certificate_points"]
+__all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "max_delay", "analyze_controller",
+           "certificate_points", "delay_rate_spec", "mismatch_channels", "largest_mismatch"]
 
 
+# ---------------------------------------------------------------------------------------------
+# options
+def delay_rate_spec(delay, box, delay_rate="grad") -> tuple[bool, Callable[[np.ndarray], float]]:
+    """(use_Q, tau_dot(rho_dot)) for a delay_rate option; raises ValueError naming the field.
+
+    "grad": tau_dot = grad . rho_dot (needs grad_j = 0 wherever rate_j = inf); a float d in
+    [0, 1): tau_dot = d (worst case of |tau_dot| <= d); "any": Q = 0 (tau_dot never enters).
+    """
+    if isinstance(delay_rate, str) and delay_rate == "any":
+        return False, lambda rd: 0.0
+    if isinstance(delay_rate, str) and delay_rate == "grad":
+        grad = np.asarray(delay.grad, float)
+        bad = [box.names[j] for j in range(box.s) if grad[j] != 0 and not np.isfinite(box.rate[j])]
+        if bad:
+            raise ValueError(
+                f"delay.grad: tau depends on {bad}, whose rate bound is inf, so tau_dot is unbounded; "
+                f"certify with delay_rate='any' (Q = 0, MATH §9.1) or give those parameters a finite rate")
+        return True, lambda rd: float(np.asarray(rd, float) @ grad)
+    try:
+        d = float(delay_rate)
+    except (TypeError, ValueError):
+        d = None
+    if d is None or not (0.0 <= d < 1.0):
+        raise ValueError(f"delay_rate: expected 'grad', 'any' or a bound d in [0, 1) on |tau_dot|, got {delay_rate!r}")
+    return True, lambda rd: d
+
+
+def _describe_delay_rate(delay_rate) -> str:
+    if delay_rate == "any":
+        return "any (Q = 0)"
+    if delay_rate == "grad":
+        return "grad tau . rho_dot"
+    return f"|tau_dot| <= {float(delay_rate):g}"
+
+
+@dataclass(frozen=True)
+class Channel:
+    """A mismatch channel of MATH §9.3 for parameter ``param`` (index j): dbar (its bound) and
+    G[lam] = the rho_j-coefficient of [[A1, A2, B], [C1, C2, D]] of the closed loop at that lam."""
+
+    param: int
+    dbar: float
+    G: dict
+
+
+def _loop_matrix(cl: ClosedLoop) -> np.ndarray:
+    return np.block([[cl.A1, cl.A2, cl.B], [cl.C1, cl.C2, cl.D]])
+
+
+def mismatch_channels(plant, ctrl, dbar, controller_rho: str = "own") -> list[Channel]:
+    """The channels of MATH §9.3 for ``dbar`` (s,) (zero entries: no mismatch on that parameter).
+
+    controller_rho="own": each agent's controller also runs on its own rho_i (the controller's
+    rho_j coefficients enter G_j); "common": the controllers share rho_bar, only the plants see
+    rho_i. The coefficient is a difference of closed loops at rho_bar + e_j and rho_bar, checked
+    to be the same at two rho_bar (the closed loop must be affine in rho; ValueError otherwise).
+    """
+    from lpvctrl.model.modal import closed_loop
+
+    dbar = np.asarray(dbar, float).reshape(-1)
+    if dbar.shape != (plant.s,) or np.any(~np.isfinite(dbar)) or np.any(dbar < 0):
+        raise ValueError(f"mismatch: expected {plant.s} finite bounds >= 0 (one per parameter {list(plant.params)}), "
+                         f"got {np.asarray(dbar).tolist()}")
+    if controller_rho not in ("own", "common"):
+        raise ValueError(f"controller_rho: expected 'own' or 'common', got {controller_rho!r}")
+    lams = tuple(dict.fromkeys(plant.lam_range))
+    c0 = 0.5 * (plant.box.lower + plant.box.upper)
+    c1 = plant.box.lower + 0.31 * (plant.box.upper - plant.box.lower)
+    out = []
+    for j in np.flatnonzero(dbar > 0):
+        e = np.zeros(plant.s)
+        e[j] = 1.0
+        G = {}
+        for lam in lams:
+            coeffs = []
+            for c in (c0, c1):
+                rc = c + e if controller_rho == "own" else c
+                hi = _loop_matrix(closed_loop(plant, ctrl.at(rc), c + e, lam))
+                coeffs.append(hi - _loop_matrix(closed_loop(plant, ctrl.at(c), c, lam)))
+            scale = max(1.0, np.abs(coeffs[0]).max())
+            if np.abs(coeffs[0] - coeffs[1]).max() > 1e-9 * scale:
+                raise ValueError(f"mismatch: the closed loop is not affine in {plant.params[j]!r} "
+                                 "(its rho-coefficient differs between two points); MATH §9.3 needs it affine")
+            G[float(lam)] = coeffs[0]
+        out.append(Channel(int(j), float(dbar[j]), G))
+    return out
+
+
+def _factor_channel(ch: Channel, d: int, nz: int, nw: int, tol: float = 1e-10):
+    """L (d + nz, r) orthonormal basis of the column space of G at every lam; R[lam] = L^T G[lam]."""
+    stack = np.hstack(list(ch.G.values()))
+    U, S, _ = np.linalg.svd(stack, full_matrices=False)
+    r = int(np.sum(S > tol * max(1.0, S[0] if S.size else 0.0)))
+    L = U[:, :r]
+    Rs = {lam: L.T @ G for lam, G in ch.G.items()}
+    return L[:d], L[d:], Rs, r
+
+
+# ---------------------------------------------------------------------------------------------
 @dataclass
 class AnalysisResult:
-    """gamma: certified bound (nan for stability-only); P: list of (d, d) coefficient matrices;
-    Q, R: (d, d); report: the solver's SolveReport; n_lmis: how many LMIs were imposed."""
+    """gamma: certified bound (nan for stability-only); P: list of (d, d) coefficient matrices
+    (s + 1, zeros for parameters P does not depend on); Q (zeros when delay_rate="any"), R: (d, d);
+    D: one multiplier per mismatch channel; report: the solver's SolveReport; n_lmis: how many
+    Theta LMIs were imposed; points: where (the vertices for region="box"); max_eig: the largest
+    eigenvalue of every imposed (negative-definite) LMI at the solution, by numpy; for
+    region="box": curvature_min_eig (per axis, the smallest eigenvalue of each curvature at the
+    solution), box_bound (solver-free upper bound on max eig Theta over the whole box, < 0 proves
+    it) and fine_max_eig (Theta on a fine grid, a sanity check between the vertices)."""
 
     gamma: float
     P: list
@@ -34,97 +196,316 @@ class AnalysisResult:
     report: SolveReport
     n_lmis: int
     points: np.ndarray
+    D: list = field(default_factory=list)
+    region: str = "grid"
+    max_eig: float = float("nan")
+    curvature_min_eig: dict = field(default_factory=dict)
+    box_bound: float = float("nan")
+    fine_max_eig: float = float("nan")
+    fine_points: int = 0
+    seconds: float = 0.0
 
 
-def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: float):
-    """Theta of MATH §3.3 from numpy values of P, dP, Q, R (d, d) and gamma, batched (B, ...) or not."""
+def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: float, chans=()):
+    """Theta (Theta_het with mismatch channels) of the module docstring from numpy values of P, dP,
+    Q (None: Q = 0), R (d, d) and gamma, batched (B, ...) or not. chans: tuples
+    (Lx (d, r), Lz (nz, r), R (r, 2d + nw), dbar, D (r, r) or batched)."""
     d, nw, nz = cl.d, cl.B.shape[1], cl.C1.shape[0]
-    A1, A2, B, C1, C2, D = cl.A1, cl.A2, cl.B, cl.C1, cl.C2, cl.D
-    Z = np.zeros
+    A1, A2, B, C1, C2, Dd = cl.A1, cl.A2, cl.B, cl.C1, cl.C2, cl.D
     tb = tau_bar
-    g = np.asarray(gamma, float)
-    g = g.reshape(g.shape[:1] + (1, 1)) if g.ndim >= 1 else g
-    rows = [
-        [P @ A1 + A1.T @ P + dP + Q - R, P @ A2 + R, P @ B, C1.T, tb * (A1.T @ R)],
-        [None, -(1.0 - tau_dot) * Q - R, Z((d, nw)), C2.T, tb * (A2.T @ R)],
-        [None, None, -g * np.eye(nw), D.T, tb * (B.T @ R)],
-        [None, None, None, -g * np.eye(nz), Z((nz, d))],
-        [None, None, None, None, -R],
-    ]
-    for i in range(5):
-        for j in range(i):
-            rows[i][j] = tr(rows[j][i])
-    keep = [i for i, size in enumerate((d, d, nw, nz, d)) if size > 0]
+    g = np.asarray(gamma, float) if not hasattr(gamma, "shape") else gamma
+    if np.ndim(g) >= 1:
+        g = g.reshape(g.shape[:1] + (1, 1))
+    Qz = 0 * R if Q is None else Q
+    m = len(chans)
+    sizes = [d, d, nw] + [c[2].shape[0] for c in chans] + [nz, d] + [c[2].shape[0] for c in chans]
+    n_b = len(sizes)
+    iz, i_s = 3 + m, 4 + m
+    U: dict = {}
+    U[0, 0] = P @ A1 + tr(A1) @ tr(P) + dP + Qz - R
+    U[0, 1] = P @ A2 + R
+    U[0, 2] = P @ B
+    U[1, 1] = -(1.0 - tau_dot) * Qz - R
+    U[2, 2] = -g * np.eye(nw)
+    U[0, iz], U[1, iz], U[2, iz] = tr(C1), tr(C2), tr(Dd)
+    U[0, i_s], U[1, i_s], U[2, i_s] = tb * (tr(A1) @ R), tb * (tr(A2) @ R), tb * (tr(B) @ R)
+    U[iz, iz] = -g * np.eye(nz)
+    U[i_s, i_s] = -R
+    for k, (Lx, Lz, Rk, dbar, Dk) in enumerate(chans):
+        ip, iq = 3 + k, 5 + m + k
+        U[0, ip] = P @ Lx
+        U[ip, ip] = -Dk
+        U[ip, iz] = tr(Lz)
+        U[ip, i_s] = tb * (tr(Lx) @ R)
+        Rx, Rt, Rw = Rk[:, :d], Rk[:, d:2 * d], Rk[:, 2 * d:]
+        U[0, iq] = dbar * (tr(Rx) @ Dk)
+        U[1, iq] = dbar * (tr(Rt) @ Dk)
+        U[2, iq] = dbar * (tr(Rw) @ Dk)
+        U[iq, iq] = -Dk
+    rows = []
+    for i in range(n_b):
+        row = []
+        for j in range(n_b):
+            if (i, j) in U:
+                row.append(U[i, j])
+            elif (j, i) in U:
+                row.append(tr(U[j, i]))
+            else:
+                row.append(np.zeros((sizes[i], sizes[j])))
+        rows.append(row)
+    keep = [i for i, sz in enumerate(sizes) if sz > 0]
     return bblock([[rows[i][j] for j in keep] for i in keep])
+
+
+def _affine_check(system, lower, upper, lams) -> None:
+    """region="box" needs the closed loop affine in rho: compare it at a random point with the
+    affine interpolation from the centre and the axis points."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    c, h = 0.5 * (lower + upper), 0.5 * (upper - lower)
+    r = lower + np.random.default_rng(7).uniform(0.1, 0.9, lower.shape) * (upper - lower)
+    for lam in lams:
+        M0 = _loop_matrix(system(c, lam))
+        pred = M0.copy()
+        for j in range(len(c)):
+            e = np.zeros_like(c)
+            e[j] = h[j]
+            pred += (r[j] - c[j]) / h[j] * (_loop_matrix(system(c + e, lam)) - M0)
+        got = _loop_matrix(system(r, lam))
+        if np.abs(got - pred).max() > 1e-8 * max(1.0, np.abs(got).max()):
+            raise ValueError("region='box': the closed loop is not affine in rho (so Theta is not quadratic and "
+                             "vertices plus multi-convexity do not cover the box); use region='grid'")
 
 
 def analyze(
     system: Callable[[np.ndarray, float], ClosedLoop],
-    points: np.ndarray,
+    points: np.ndarray | None,
     rate_vertices: np.ndarray,
     lams: Sequence[float],
     tau_bar: float,
     tau_grad: np.ndarray | None = None,
     *,
     affine_P: bool = True,
+    p_params: Sequence[bool] | None = None,
+    delay_rate="grad",
+    tau_dot: Callable[[np.ndarray], float] | None = None,
+    channels: Sequence[Channel] = (),
+    multiplier: str = "full",
+    region: str = "grid",
+    box: tuple | None = None,
+    fine: int = 9,
+    gamma_fixed: float | None = None,
     eps: float = 1e-7,
     solver: str = CERTIFY_SOLVER,
     progress: bool = False,
     label: str = "analysis",
 ) -> AnalysisResult:
-    """Minimise gamma subject to Theta < 0 on points (K, s) x rate_vertices (R, s) x lams.
+    """Minimise gamma subject to Theta < 0 (module docstring) on points (K, s) x rate_vertices
+    (R, s) x lams, or with region="box" on the whole box ``box = (lower, upper)``.
 
-    system(rho, lam) -> ClosedLoop. tau_grad (s,): d tau / d rho (zero: constant delay).
-    With no performance channel (nw = nz = 0) this is a stability test and gamma is nan
-    (P >= I then normalises the homogeneous LMI so that eps has a scale).
-    Raises Infeasible when no certificate exists for this grid.
+    system(rho, lam) -> ClosedLoop. tau_grad (s,): d tau / d rho (zero: constant delay), used
+    when delay_rate="grad" (or pass tau_dot(rho_dot) directly). p_params (s,) bool: the
+    parameters P depends on (default all when affine_P, none otherwise). gamma_fixed: a
+    feasibility test at that gamma instead of minimising. With no performance channel
+    (nw = nz = 0) this is a stability test and gamma is nan (P >= I then normalises).
+    Raises Infeasible when no certificate exists.
     """
+    call = dict(locals())  # for a retry with a larger margin (region="box", below)
+    import time
+
+    t_start = time.perf_counter()
+    if region not in ("grid", "box"):
+        raise ValueError(f"region: expected 'grid' or 'box', got {region!r}")
+    if multiplier not in ("full", "scalar"):
+        raise ValueError(f"multiplier: expected 'full' or 'scalar', got {multiplier!r}")
+    if region == "box":
+        if box is None:
+            raise ValueError("region='box' needs box=(lower, upper)")
+        lower, upper = (np.asarray(b, float).reshape(-1) for b in box)
+        import itertools
+
+        points = np.array(list(itertools.product(*zip(lower, upper))), dtype=float).reshape(-1, len(lower))
     points = np.atleast_2d(np.asarray(points, float))
     s = points.shape[1]
     rate_vertices = np.asarray(rate_vertices, float).reshape(-1, s) if s else np.zeros((1, 0))
     tau_grad = np.zeros(s) if tau_grad is None else np.asarray(tau_grad, float)
+    if tau_dot is not None:
+        use_Q, tdot_fn = True, tau_dot
+    elif delay_rate == "any":
+        use_Q, tdot_fn = False, (lambda rd: 0.0)
+    elif delay_rate == "grad":
+        use_Q, tdot_fn = True, (lambda rd: float(rd @ tau_grad) if s else 0.0)
+    else:
+        d_ = float(delay_rate)
+        if not 0.0 <= d_ < 1.0:
+            raise ValueError(f"delay_rate: expected 'grad', 'any' or a bound in [0, 1), got {delay_rate!r}")
+        use_Q, tdot_fn = True, (lambda rd: d_)
+    pmask = np.ones(s, bool) if p_params is None else np.asarray(p_params, bool).reshape(s)
+    if not affine_P:
+        pmask = np.zeros(s, bool)
+    pidx = [int(j) for j in np.flatnonzero(pmask)]
+    lams = tuple(float(l) for l in lams)
+    if region == "box":
+        _affine_check(system, lower, upper, lams)
     systems = {(i, lam): system(rho, lam) for i, rho in enumerate(points) for lam in lams}
     cl0 = next(iter(systems.values()))
     d, nw, nz = cl0.d, cl0.B.shape[1], cl0.C1.shape[0]
     perf = nw > 0 and nz > 0
-    nP = (s + 1) if affine_P else 1
-    layout = VarLayout([(f"P[{j}]", (d, d), True) for j in range(nP)]
-                       + [("Q", (d, d), True), ("R", (d, d), True), ("gamma", (), False)])
+    facs = [_factor_channel(ch, d, nz, nw) for ch in channels]
+    spec = [(f"P[{k}]", (d, d), True) for k in range(1 + len(pidx))]
+    if use_Q:
+        spec.append(("Q", (d, d), True))
+    spec.append(("R", (d, d), True))
+    for k, (_, _, _, r) in enumerate(facs):
+        spec.append((f"D[{k}]", (r, r), True) if multiplier == "full" else (f"D[{k}]", (), False))
+    if gamma_fixed is None:
+        spec.append(("gamma", (), False))
+    layout = VarLayout(spec)
     basis = layout.basis_chunks()
     x = cp.Variable(layout.size, name="x")
     p_floor = eps if perf else 1.0
-    cons = []
+    cons: list = []
+    lmis: list = []  # (kind, fun, margin): "neg": fun <= -margin I
 
-    def add(fun, margin):
+    def gam(v):
+        if gamma_fixed is not None:
+            return float(gamma_fixed)
+        return v["gamma"] if perf else 0.0
+
+    def Dof(v, k):
+        r = facs[k][3]
+        Dk = v["D"][k]
+        return Dk if multiplier == "full" else Dk * np.eye(r)
+
+    def Pof(v, rho):
+        out = v["P"][0]
+        for q, j in enumerate(pidx):
+            out = out + float(rho[j]) * v["P"][1 + q]
+        return out
+
+    def dPof(v, rd):
+        return sum(float(rd[j]) * v["P"][1 + q] for q, j in enumerate(pidx)) + 0 * v["R"]
+
+    def chans_of(v, lam):
+        return [(Lx, Lz, Rs[lam], ch.dbar, Dof(v, k)) for k, ((Lx, Lz, Rs, _), ch) in enumerate(zip(facs, channels))]
+
+    def theta(v, cl, rho, rd, lam):
+        return theta_blocks(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["R"], gam(v),
+                            tau_bar, tdot_fn(rd), chans_of(v, lam))
+
+    def add(fun, margin, kind="neg"):
         f0, F = lmi_coefficients(fun, layout, basis)
         cons.append(lmi_constraint(x, f0, F, margin))
+        lmis.append((kind, fun, margin))
 
-    add(lambda v: -v["Q"], eps)
+    if use_Q:
+        add(lambda v: -v["Q"], eps)
     add(lambda v: -v["R"], eps)
+    for k in range(len(facs)):
+        add(lambda v, k=k: -Dof(v, k) if multiplier == "full" else -Dof(v, k), eps)
     n_lmis = 0
     for i, rho in enumerate(points):
-        Pof = lambda v, rho=rho: v["P"][0] + sum(float(r) * v["P"][1 + j] for j, r in enumerate(rho) if affine_P)  # noqa: E731
-        add(lambda v: -Pof(v), p_floor)
+        add(lambda v, rho=rho: -Pof(v, rho), p_floor)
         for rd in rate_vertices:
-            tdot = float(rd @ tau_grad) if s else 0.0
-            dPof = lambda v, rd=rd: sum(float(q) * v["P"][1 + j] for j, q in enumerate(rd) if affine_P) + 0 * v["Q"]  # noqa: E731
             for lam in lams:
                 cl = systems[(i, lam)]
-                add(lambda v: theta_blocks(cl, Pof(v), dPof(v), v["Q"], v["R"], v["gamma"] if perf else 0.0,
-                                           tau_bar, tdot), eps)
+                add(lambda v, cl=cl, rho=rho, rd=rd, lam=lam: theta(v, cl, rho, rd, lam), eps)
                 n_lmis += 1
-    e_gamma = np.zeros(layout.size)
-    e_gamma[-1] = 1.0
-    if perf:
-        prob = cp.Problem(cp.Minimize(e_gamma @ x), cons + [e_gamma @ x >= 0])
+    curv_funs = []
+    if region == "box":
+        c, h = 0.5 * (lower + upper), 0.5 * (upper - lower)
+        rd0 = np.zeros(s)
+        for j in pidx:
+            e = np.zeros(s)
+            e[j] = h[j]
+            for lam in lams:
+                cls = [system(c + e, lam), system(c - e, lam), system(c, lam)]
+                pts3 = [c + e, c - e, c]
+
+                def curv(v, cls=cls, pts3=pts3, lam=lam, hj=h[j]):
+                    f = [theta(v, cl, r, rd0, lam) for cl, r in zip(cls, pts3)]
+                    return (f[0] + f[1] - 2 * f[2]) / (2 * hj * hj)  # the rho_j^2 coefficient
+
+                f0, F = lmi_coefficients(curv, layout, basis)
+                m = f0.shape[0]
+                Fd = F.toarray().reshape(F.shape[0], m, m)
+                live = (np.abs(f0) > 0) | np.any(Fd != 0, axis=0)
+                diag_live = np.diag(live)
+                rows_live = live.any(axis=1)
+                keep = np.flatnonzero(diag_live)
+                # rows with a structurally zero diagonal but live off-diagonal entries: PSD forces them to 0
+                for i_ in np.flatnonzero(rows_live & ~diag_live):
+                    for k_ in np.flatnonzero(live[i_]):
+                        if diag_live[k_] or k_ > i_:  # each entry once
+                            cons.append(Fd[:, i_, k_] @ x + f0[i_, k_] == 0)
+                if keep.size:
+                    sel = np.ix_(keep, keep)
+                    f0k = f0[sel]
+                    Fk = Fd[:, keep][:, :, keep].reshape(F.shape[0], -1)
+                    from scipy import sparse
+
+                    cons.append(lmi_constraint(x, -f0k, sparse.csr_matrix(-Fk), 0.0))
+                curv_funs.append((j, lam, curv, keep))
+    if gamma_fixed is None:
+        e_gamma = np.zeros(layout.size)
+        e_gamma[-1] = 1.0
+        if perf:
+            prob = cp.Problem(cp.Minimize(e_gamma @ x), cons + [e_gamma @ x >= 0])
+        else:
+            prob = cp.Problem(cp.Minimize(0), cons + [e_gamma @ x == 0])
     else:
-        prob = cp.Problem(cp.Minimize(0), cons + [e_gamma @ x == 0])
+        prob = cp.Problem(cp.Minimize(0), cons)
     rep = solve(prob, solver, progress=progress, label=label)
     v = layout.unpack(x.value)
-    return AnalysisResult(
-        gamma=float(x.value[-1]) if perf else float("nan"),
-        P=list(v["P"]), Q=v["Q"], R=v["R"], report=rep, n_lmis=n_lmis, points=points,
+    vb = layout.unpack(x.value[None])
+    # numeric re-check of every imposed LMI (numpy eigenvalues, independent of the solver)
+    worst = -np.inf
+    for kind, fun, _ in lmis:
+        M = fun(vb)[0]
+        worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+    Pfull = [v["P"][0]] + [np.zeros((d, d)) for _ in range(s)]
+    for q, j in enumerate(pidx):
+        Pfull[1 + j] = v["P"][1 + q]
+    res = AnalysisResult(
+        gamma=(float(gamma_fixed) if gamma_fixed is not None else float(x.value[-1])) if perf else float("nan"),
+        P=Pfull, Q=v["Q"] if use_Q else np.zeros((d, d)), R=v["R"], report=rep, n_lmis=n_lmis, points=points,
+        D=[np.asarray(Dof(vb, k))[0] for k in range(len(facs))], region=region, max_eig=worst,
     )
+    if region == "box":
+        eta = {}
+        for j, lam, curv, keep in curv_funs:
+            M = curv(vb)[0]
+            mn = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0]) if M.size else 0.0
+            eta[j] = min(eta.get(j, np.inf), mn)
+            res.curvature_min_eig[f"{j}@{lam:g}"] = mn
+        h = 0.5 * (upper - lower)
+        # every imposed LMI lives at the vertices: worst is their max eig
+        res.box_bound = worst + sum(max(0.0, -e) * h[j] ** 2 for j, e in eta.items())
+        # sanity check between the vertices: Theta on a fine grid (and P > 0 there)
+        import itertools
+
+        axes = [np.linspace(lo, hi, fine) for lo, hi in zip(lower, upper)]
+        fw = -np.inf
+        nf = 0
+        for rho in itertools.product(*axes):
+            rho = np.array(rho)
+            P = Pof(vb, rho)[0]
+            fw = max(fw, float(-np.linalg.eigvalsh(P)[0]))
+            for lam in lams:
+                cl = system(rho, lam)
+                for rd in rate_vertices:
+                    M = theta(vb, cl, rho, rd, lam)[0]
+                    fw = max(fw, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+                    nf += 1
+        res.fine_max_eig, res.fine_points = fw, nf
+        if not res.box_bound < 0 and eps < 1e-5:
+            # the curvature holds only to solver accuracy and the vertex margin does not absorb it:
+            # solve again with a ten times larger margin at the vertices
+            call.update(eps=10 * eps)
+            again = analyze(**call)
+            again.seconds += time.perf_counter() - t_start
+            return again
+    res.seconds = time.perf_counter() - t_start
+    return res
 
 
 def certificate_points(box, synthesis_points_per_axis: int | Sequence[int], factor: int = 4) -> np.ndarray:
@@ -133,27 +514,72 @@ def certificate_points(box, synthesis_points_per_axis: int | Sequence[int], fact
     return box.grid(tuple(int(factor * (k - 1) + 1) for k in ks))
 
 
-def analyze_controller(plant, ctrl, points: np.ndarray, *, solver: str = CERTIFY_SOLVER, eps: float = 1e-7,
+def analyze_controller(plant, ctrl, points: np.ndarray | None = None, *, region: str = "grid",
+                       delay_rate="grad", mismatch=None, controller_rho: str = "own", multiplier: str = "full",
+                       gamma_fixed: float | None = None, solver: str = CERTIFY_SOLVER, eps: float = 1e-7,
                        progress: bool = False) -> AnalysisResult:
-    """The analysis LMI for a controller on ``plant`` at points (K, s), all rate vertices, lam at both ends."""
+    """The analysis LMI for a controller on ``plant``: at points (K, s) (region="grid") or on the
+    whole box (region="box"), all rate vertices, lam at both ends, with the options of
+    :func:`analyze` (module docstring). mismatch: dbar (s,) per parameter, or None.
+    P depends only on the parameters with a finite rate bound (MATH §9.2)."""
     from lpvctrl.model.modal import closed_loop
 
     ctrl.check_plant(plant)
+    _, tdot = delay_rate_spec(plant.delay, plant.box, delay_rate)
+    chans = mismatch_channels(plant, ctrl, mismatch, controller_rho) if mismatch is not None else []
+    if region == "grid" and points is None:
+        raise ValueError("analyze_controller: region='grid' needs points")
+    what = f"{len(points)} points" if region == "grid" else "the whole box"
     return analyze(
         lambda rho, lam: closed_loop(plant, ctrl.at(rho), rho, lam),
         points, plant.box.rate_vertices(), tuple(dict.fromkeys(plant.lam_range)),
-        plant.delay.tau_bar, plant.delay.grad, eps=eps, solver=solver, progress=progress,
-        label=f"analysis on {len(points)} points",
+        plant.delay.tau_bar, plant.delay.grad, p_params=plant.box.bounded, delay_rate=delay_rate,
+        tau_dot=None if delay_rate == "any" else tdot, channels=chans, multiplier=multiplier, region=region,
+        box=(plant.box.lower, plant.box.upper), gamma_fixed=gamma_fixed, eps=eps, solver=solver,
+        progress=progress, label=f"analysis on {what}",
     )
 
 
-def max_delay(A, Ad, *, lo: float = 0.0, hi: float = 10.0, tol: float = 1e-3,
-              solver: str = CERTIFY_SOLVER, eps: float = 1e-6) -> float:
-    """Largest constant delay tau for which x' = A x + Ad x(t - tau) is certified stable by the LMI.
+def largest_mismatch(plant, ctrl, direction, gamma: float, *, rtol: float = 0.01, region: str = "box",
+                     points=None, **kw) -> tuple[float, list[tuple[float, float | None]]]:
+    """The largest scale t such that the mismatch t * direction (s,) is certified at gamma.
 
-    Bisection on tau_bar with tau constant (tau_dot = 0). A (d, d), Ad (d, d). Returns the
-    largest certified value found (lo if even lo fails). The LMI is conservative: the true
-    delay margin may be larger.
+    gamma(t dbar) is non-decreasing in t (a certificate for dbar holds for any smaller one), so
+    bisection on t is exact up to rtol: doubling from t = 1 until gamma(t) > gamma or infeasible,
+    then halving the bracket. Returns (t, [(t, gamma(t) or None if infeasible), ...]).
+    """
+    direction = np.asarray(direction, float)
+    trail: list = []
+
+    def g_at(t):
+        try:
+            r = analyze_controller(plant, ctrl, points, region=region, mismatch=t * direction, **kw)
+            g = r.gamma if r.max_eig < 0 else None
+        except Infeasible:
+            g = None
+        trail.append((float(t), g))
+        return g
+
+    ok = lambda t: (g := g_at(t)) is not None and g <= gamma  # noqa: E731
+    lo, hi = 0.0, 1.0
+    while ok(hi):
+        lo, hi = hi, 2 * hi
+        if hi > 1e6:
+            return float("inf"), trail
+    while hi - lo > rtol * max(hi, 1e-12):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo, trail
+
+
+def max_delay(A, Ad, *, lo: float = 0.0, hi: float = 10.0, tol: float = 1e-3,
+              solver: str = CERTIFY_SOLVER, eps: float = 1e-6, delay_rate="grad") -> float:
+    """Largest delay tau for which x' = A x + Ad x(t - tau) is certified stable by the LMI.
+
+    Bisection on tau_bar; delay_rate "grad" here means a constant delay (tau_dot = 0), "any" a
+    delay of any rate in [0, tau_bar] (Q = 0), a float d: |tau_dot| <= d. A (d, d), Ad (d, d).
+    Returns the largest certified value found (lo if even lo fails). The LMI is conservative:
+    the true delay margin may be larger.
     """
     from lpvctrl.model.modal import open_loop_delay_system
 
@@ -161,10 +587,11 @@ def max_delay(A, Ad, *, lo: float = 0.0, hi: float = 10.0, tol: float = 1e-3,
 
     def ok(tau: float) -> bool:
         try:
-            res = analyze(lambda rho, lam: cl, np.zeros((1, 0)), np.zeros((1, 0)), (0.0,), tau, solver=solver, eps=eps)
+            res = analyze(lambda rho, lam: cl, np.zeros((1, 0)), np.zeros((1, 0)), (0.0,), tau, solver=solver, eps=eps,
+                          delay_rate=delay_rate)
         except Infeasible:
             return False
-        return not res.report.inaccurate  # a feasibility claim must be accurate to count
+        return not res.report.inaccurate and res.max_eig < 0  # a feasibility claim must be accurate to count
 
     if not ok(lo):
         return lo

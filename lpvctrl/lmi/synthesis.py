@@ -5,6 +5,16 @@ Q~, R~ (2n sym), Aa^(rho), Ab^(rho) (n x n) and B^(rho) (n x ny) affine, constan
 (nu x n) and D^ (nu x ny), and gamma. The LMI L(rho, rho_dot, lam) < 0 is imposed on a set of
 scheduling points (the box vertices, exact because L is multi-affine; or a grid), every rate
 vertex, and lam in {lam_min, lam_max}.
+
+Options (MATH §9, re-derived in :mod:`lpvctrl.lmi.analysis`):
+- a parameter with ``rate = inf`` (MATH §9.2): P~ does not depend on it (no P~_j variable, no
+  rho_dot_j term); the controller may still be scheduled on it (Aa^, Ab^, B^ stay affine in it).
+  Correct: with P~_j = 0 every step of MATH §4.6 holds with P = Z^-T P~ Z^-1 independent of rho_j.
+- ``delay_rate="any"`` (MATH §9.1): Q~ = 0, so Psi~22 = P~_dot - R~ and Psi~33 = -R~; the
+  congruence of §4.6 maps it to Q = 0 in the analysis LMI, which covers any delay rate.
+- ``delay_rate=d`` (float in [0, 1)): |tau_dot| <= d, imposed at tau_dot = d (the LMI is increasing
+  in tau_dot because Q~ >= 0).
+Either keeps L multi-affine in (rho, rho_dot, lam), so the vertices stay exact.
 """
 
 from __future__ import annotations
@@ -60,6 +70,7 @@ class SynthesisProblem:
     eps: float
     plant: Plant
     n_lmis: int
+    delay_rate: object = "grad"
 
     def linear(self, fun) -> cp.Expression:
         """A scalar affine function of the variables (numpy, batched) as a cvxpy expression."""
@@ -72,22 +83,40 @@ class SynthesisProblem:
         return lmi_constraint(self.x, f0, F, margin)
 
     def values(self) -> dict:
-        """The solved variables by name (lists for the affine ones), gamma as a float."""
-        v = self.layout.unpack(self.x.value)
+        """The solved variables by name (lists for the affine ones; P~ as a full stack, Q~ = 0 when
+        delay_rate="any", see :func:`full_values`), gamma as a float."""
+        v = full_values(self.plant, self.layout.unpack(self.x.value))
         v["gamma"] = float(np.asarray(v["gamma"]).reshape(()))
         return v
 
 
-def synthesis_layout(plant: Plant) -> VarLayout:
+def synthesis_layout(plant: Plant, delay_rate="grad") -> VarLayout:
+    """The decision vector: P~_j only for the parameters with a finite rate (MATH §9.2), Q~ only
+    unless delay_rate="any" (MATH §9.1)."""
     n, nu, ny, s = plant.n, plant.nu, plant.ny, plant.s
     spec = [("X", (n, n), True), ("Y", (n, n), True)]
-    spec += [(f"Pt[{j}]", (2 * n, 2 * n), True) for j in range(s + 1)]
-    spec += [("Qt", (2 * n, 2 * n), True), ("Rt", (2 * n, 2 * n), True)]
+    spec += [(f"Pt[{j}]", (2 * n, 2 * n), True) for j in range(1 + int(np.sum(plant.box.bounded)))]
+    spec += ([("Qt", (2 * n, 2 * n), True)] if delay_rate != "any" else []) + [("Rt", (2 * n, 2 * n), True)]
     spec += [(f"Aa[{j}]", (n, n), False) for j in range(s + 1)]
     spec += [(f"Ab[{j}]", (n, n), False) for j in range(s + 1)]
     spec += [(f"Bh[{j}]", (n, ny), False) for j in range(s + 1)]
     spec += [("Cah", (nu, n), False), ("Cbh", (nu, n), False), ("Dh", (nu, ny), False), ("gamma", (), False)]
     return VarLayout(spec)
+
+
+def full_values(plant: Plant, v: dict) -> dict:
+    """Variable values with P~ as a full (s + 1) stack (zeros for rate = inf parameters) and Q~
+    (zero when delay_rate="any"), so that every consumer can index P~ by parameter."""
+    v = dict(v)
+    Pt = list(v["Pt"])
+    if len(Pt) != plant.s + 1:
+        zero = 0 * Pt[0]
+        it = iter(Pt[1:])
+        Pt = [Pt[0]] + [next(it) if b else zero for b in plant.box.bounded]
+    v["Pt"] = Pt
+    if "Qt" not in v:
+        v["Qt"] = 0 * v["Rt"]
+    return v
 
 
 def _affine(coeffs: list, rho: np.ndarray):
@@ -98,8 +127,14 @@ def _affine(coeffs: list, rho: np.ndarray):
     return out
 
 
-def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: float) -> np.ndarray:
-    """L(rho, rho_dot, lam) of MATH §4.3 from variable values v (batched (B, ...) or not)."""
+def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: float,
+               delay_rate="grad") -> np.ndarray:
+    """L(rho, rho_dot, lam) of MATH §4.3 from variable values v (batched (B, ...) or not);
+    delay_rate as in :func:`build_synthesis` (with "any", Q~ = 0)."""
+    from lpvctrl.lmi.analysis import delay_rate_spec
+
+    _, tdot_fn = delay_rate_spec(plant.delay, plant.box, delay_rate)
+    v = full_values(plant, v)
     n, nw, nz = plant.n, plant.nw, plant.nz
     md = plant.modal(rho, lam)
     A, Ab2 = plant.part("A_a1", rho), plant.part("A_b2", rho)
@@ -107,7 +142,7 @@ def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: fl
     Cy, Dy = md["C21"], md["D21"]
     C1, C2, D11, D12 = md["C11"], md["C12"], md["D11"], md["D12"]
     tb = plant.delay.tau_bar
-    tdot = float(plant.delay.tau_dot(rdot))
+    tdot = float(tdot_fn(rdot))
     I = np.eye(n)
     X, Y = v["X"], v["Y"]
     Pt = _affine(v["Pt"], rho)
@@ -142,16 +177,21 @@ def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: fl
 
 
 def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None, eps: float = 1e-6,
-                    points: np.ndarray | None = None) -> SynthesisProblem:
+                    points: np.ndarray | None = None, delay_rate="grad") -> SynthesisProblem:
     """Build the synthesis SDP (minimise gamma) for ``plant``; nothing is solved here.
 
+    delay_rate: "grad" (tau_dot = grad . rho_dot), "any" (Q~ = 0, MATH §9.1) or a bound d in
+    [0, 1) on |tau_dot|. Parameters with rate = inf get no P~_j (MATH §9.2).
     Every LMI is turned into ``F0 + sum_k x_k F_k`` by one batched numpy evaluation.
     """
+    from lpvctrl.lmi.analysis import delay_rate_spec
+
+    delay_rate_spec(plant.delay, plant.box, delay_rate)  # clear error for a bad option first
     plant.check_synthesis_assumptions()
     if mode == "vertex":
         check_vertex_exactness(plant)
     pts = synthesis_points(plant, mode, grid) if points is None else np.atleast_2d(points)
-    layout = synthesis_layout(plant)
+    layout = synthesis_layout(plant, delay_rate)
     x = cp.Variable(layout.size, name="x")
     basis = layout.basis_chunks()
     lams = tuple(dict.fromkeys(plant.lam_range))
@@ -160,23 +200,23 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     for rho in pts:
         for rd in rv:
             for lam in lams:
-                f0, F = lmi_coefficients(lambda v: lmi_matrix(plant, v, rho, rd, lam), layout, basis)
+                f0, F = lmi_coefficients(lambda v: lmi_matrix(plant, v, rho, rd, lam, delay_rate), layout, basis)
                 cons.append(lmi_constraint(x, f0, F, eps))
     n_lmis = len(cons)
     for rho in plant.box.vertices():  # P~(rho) > 0 on the box: affine, so the vertices suffice
-        f0, F = lmi_coefficients(lambda v: -_affine(v["Pt"], rho), layout, basis)
+        f0, F = lmi_coefficients(lambda v: -_affine(full_values(plant, v)["Pt"], rho), layout, basis)
         cons.append(lmi_constraint(x, f0, F, eps))
-    for name in ("Qt", "Rt"):
+    for name in (("Qt", "Rt") if delay_rate != "any" else ("Rt",)):
         f0, F = lmi_coefficients(lambda v: -v[name], layout, basis)
         cons.append(lmi_constraint(x, f0, F, eps))
-    sp = SynthesisProblem(None, x, layout, pts, rv, lams, eps, plant, n_lmis)
+    sp = SynthesisProblem(None, x, layout, pts, rv, lams, eps, plant, n_lmis, delay_rate)
     gamma = sp.linear(lambda v: v["gamma"])
     sp.problem = cp.Problem(cp.Minimize(gamma), cons + [gamma >= 0])
     return sp
 
 
-def lmi_blocks_numeric(plant: Plant, values: dict, rho, rdot, lam) -> np.ndarray:
+def lmi_blocks_numeric(plant: Plant, values: dict, rho, rdot, lam, delay_rate="grad") -> np.ndarray:
     """L(rho, rho_dot, lam) evaluated with numpy at given variable values (for certificates)."""
     v = dict(values)
     v["gamma"] = np.asarray(values["gamma"], float).reshape(1, 1)
-    return lmi_matrix(plant, v, np.asarray(rho, float), np.asarray(rdot, float), float(lam))
+    return lmi_matrix(plant, v, np.asarray(rho, float), np.asarray(rdot, float), float(lam), delay_rate)

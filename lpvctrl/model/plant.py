@@ -54,7 +54,8 @@ def _finite_vector(name: str, value, s: int | None = None) -> np.ndarray:
 class ParameterBox:
     """The compact box P of scheduling parameters and their rate bounds v.
 
-    names: (s,) labels; lower, upper: (s,) with lower <= upper; rate: (s,) with |d rho_j/dt| <= rate_j.
+    names: (s,) labels; lower, upper: (s,) with lower <= upper; rate: (s,) with |d rho_j/dt| <= rate_j;
+    rate_j = inf means no rate bound (certified by a P independent of rho_j, MATH §9.2).
     """
 
     names: tuple[str, ...]
@@ -71,7 +72,11 @@ class ParameterBox:
             raise ValueError(f"parameters.names: expected distinct names, got {list(names)}")
         lo = _finite_vector("parameters.lower", self.lower, s)
         hi = _finite_vector("parameters.upper", self.upper, s)
-        rate = _finite_vector("parameters.rate", self.rate, s)
+        rate = np.atleast_1d(np.asarray(self.rate, dtype=float))  # inf allowed: no rate bound (MATH §9.2)
+        if rate.shape != (s,) or np.any(np.isnan(rate)):
+            raise ValueError(f"parameters.rate: expected {s} non-negative bounds (inf allowed), got {rate.tolist()}")
+        rate = rate.copy()
+        rate.setflags(write=False)
         for j in range(s):
             if not lo[j] < hi[j]:
                 kind = "empty" if lo[j] == hi[j] else "inverted"
@@ -96,9 +101,16 @@ class ParameterBox:
         """The 2^s corners of the box, shape (2^s, s)."""
         return np.array(list(itertools.product(*zip(self.lower, self.upper))), dtype=float)
 
+    @property
+    def bounded(self) -> np.ndarray:
+        """(s,) bool: which parameters have a finite rate bound."""
+        return np.isfinite(self.rate)
+
     def rate_vertices(self) -> np.ndarray:
-        """All 2^s sign patterns of the rate bounds, shape (2^s, s) (rows of +-v_j)."""
-        return np.array(list(itertools.product(*[(-v, v) for v in self.rate])), dtype=float)
+        """All sign patterns of the finite rate bounds, shape (2^s_bounded, s) (rows of +-v_j; 0 in the
+        columns of parameters with rate = inf, whose rate enters no LMI: P and tau do not depend on them)."""
+        return np.array(list(itertools.product(*[(-v, v) if np.isfinite(v) else (0.0,) for v in self.rate])),
+                        dtype=float)
 
     def grid(self, k: int | tuple[int, ...]) -> np.ndarray:
         """A tensor grid with k points per axis (endpoints included), shape (prod k, s)."""
@@ -153,8 +165,10 @@ class Delay:
                 f"delay: expected 0 <= tau(rho) <= tau_bar = {self.tau_bar} on the whole box, "
                 f"got tau in [{taus.min():.6g}, {taus.max():.6g}]"
             )
-        sup_rate = float(np.abs(self.grad) @ box.rate)
-        if sup_rate >= 1:
+        dep = self.grad != 0
+        sup_rate = float(np.abs(self.grad[dep]) @ box.rate[dep])
+        if np.isfinite(sup_rate) and sup_rate >= 1:  # inf (tau depends on a rate = inf parameter): only
+            # delay_rate = "any" (MATH §9.1) can certify it; the LMI builders raise otherwise
             raise ValueError(
                 f"delay: expected sup |tau_dot| < 1 under the rate bounds, got {sup_rate:.6g}"
             )

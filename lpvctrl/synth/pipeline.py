@@ -30,7 +30,8 @@ class CertificationError(RuntimeError):
 
 @dataclass
 class SynthesisResult:
-    """controller: the recovered controller (gamma = the bound it claims); gamma_star: the optimum
+    """controller: the recovered controller (gamma = its guarantee: the whole-box certified gamma
+    when the certificate passed, else the synthesis's claim); gamma_star: the optimum
     of the first pass; history: (iteration, objective) of the gamma pass; reports: one SolveReport a
     pass; times (s) per stage; certificate: the independent checks (None if not run)."""
 
@@ -47,7 +48,9 @@ class SynthesisResult:
         c = self.controller
         t = ", ".join(f"{k} {v:.2f}" for k, v in self.times.items())
         lines = [
-            f"plant {c.plant_name}: gamma* = {self.gamma_star:.4f} (first pass), controller claims gamma = {c.gamma:.4f}",
+            f"plant {c.plant_name}: guarantee gamma = {c.gamma:.4f} "
+            f"({'certified on the ' + self.certificate.coverage.region if self.certificate and self.certificate.passed else 'synthesis claim, not certified'}); "
+            f"synthesis gamma* = {self.gamma_star:.4f} (first pass), {c.info.get('gamma_claimed', c.gamma):.4f} (conditioned)",
             f"  solver {c.info.get('solver')}: {', '.join(f'{k} {r.status} ({len(r.history)} it)' for k, r in self.reports.items())}",
             f"  largest gain entry {self.conditioning.get('max_gain', float('nan')):.3g}, "
             f"cond(I - XY) {self.conditioning.get('cond_I_minus_XY', float('nan')):.3g}",
@@ -66,7 +69,7 @@ def _max_eig(sp: SynthesisProblem, values: dict) -> float:
     for rho in sp.points:
         for rd in sp.rate_vertices:
             for lam in sp.lams:
-                L = lmi_blocks_numeric(sp.plant, values, rho, rd, lam)
+                L = lmi_blocks_numeric(sp.plant, values, rho, rd, lam, sp.delay_rate)
                 worst = max(worst, float(np.linalg.eigvalsh(0.5 * (L + L.T))[-1]))
     for rho in sp.plant.box.vertices():
         Pt = values["Pt"][0] + sum(r * P for r, P in zip(rho, values["Pt"][1:]))
@@ -82,18 +85,23 @@ def _say(progress: bool, msg: str) -> None:
 def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, solver: str = DEFAULT_SOLVER,
                eps: float = 1e-6, condition: bool = True, gamma_slack: float = 1.05, beta: float = 1.5,
                factorization: str = "svd", certify_result: bool = True, certify_solver: str = CERTIFY_SOLVER,
-               progress: bool = False) -> SynthesisResult:
+               delay_rate="grad", certify_region: str = "box", progress: bool = False) -> SynthesisResult:
     """Synthesise a distributed controller for ``plant`` and certify it independently.
 
     mode: "vertex" (exact for the multi-affine LMI) or "grid" (grid points per axis, default the
     paper's 50 points overall). Conditioning pass (MATH §4.7): gamma <= gamma_slack * gamma*,
     [[Y, beta I], [beta I, X]] >= 0, minimise tr X + tr Y; if that pass fails, the gamma-optimal
     solution is kept and the failure is recorded in ``conditioning``.
+    delay_rate: "grad" (tau_dot = grad tau . rho_dot), "any" (Q~ = 0: any delay rate, MATH §9.1)
+    or a bound d in [0, 1) on |tau_dot|; parameters with rate = inf in the plant get a P~
+    independent of them (MATH §9.2). The certificate uses the same options. certify_region:
+    "box" (the whole-box analysis certificate becomes the controller's gamma, the guarantee;
+    the synthesis's own gamma is kept as info["gamma_claimed"]) or "grid".
     Raises Infeasible / SolverFailed from the solver, CertificationError if a check fails.
     """
     times: dict[str, float] = {}
     t = time.perf_counter()
-    sp: SynthesisProblem = build_synthesis(plant, mode=mode, grid=grid, eps=eps)
+    sp: SynthesisProblem = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate)
     times["build"] = time.perf_counter() - t
     _say(progress, f"synthesis: {plant.name}, {mode} mode, {len(sp.points)} points x {len(sp.rate_vertices)} rate "
                    f"vertices x {len(sp.lams)} lam = {sp.n_lmis} LMIs of size {8 * plant.n + plant.nw + plant.nz}, "
@@ -136,6 +144,7 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
         "source": "synthesis", "mode": mode, "grid": grid, "solver": solver, "eps": eps,
         "gamma_star": gamma_star, "conditioning": cond_info, "factorization": factorization,
         "solver_status": {k: r.status for k, r in reports.items()},
+        "delay_rate": delay_rate, "gamma_claimed": gamma_claim,
     }
     t = time.perf_counter()
     ctrl = recover_controller(plant, values, factorization=factorization, info=info, gamma=gamma_claim)
@@ -145,13 +154,17 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     if certify_result:
         t = time.perf_counter()
         k = points_per_axis(plant, mode, grid)
-        _say(progress, "certificate: analysis LMI on a 4x finer grid, LMI eigenvalues, frozen spectra ...")
+        _say(progress, "certificate: analysis LMI on the whole box and on a 4x finer grid, LMI eigenvalues, "
+                       "frozen spectra ...")
         cert = certify(plant, ctrl, synthesis_points_per_axis=k, values=values, synthesis_points=sp.points,
-                       solver=certify_solver)
+                       solver=certify_solver, delay_rate=delay_rate, region=certify_region)
         times["certify"] = time.perf_counter() - t
     times["total"] = sum(times.values())
     info = dict(info, times=times, certificate=cert.to_dict() if cert else None)
-    ctrl = dataclasses.replace(ctrl, info=info)
+    if cert is not None:
+        info.update(coverage=cert.coverage.to_dict(), gamma_grid=cert.gamma_grid)
+    gamma_out = cert.gamma_certified if (cert is not None and cert.passed) else gamma_claim
+    ctrl = dataclasses.replace(ctrl, info=info, gamma=gamma_out)
     result = SynthesisResult(ctrl, gamma_star, rep.history, reports, times, cert, values, cond_info)
     if cert is not None and not cert.passed:
         raise CertificationError("the synthesised controller failed its certificate:\n" + cert.summary(), result)
