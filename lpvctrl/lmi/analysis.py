@@ -204,6 +204,7 @@ class AnalysisResult:
     fine_max_eig: float = float("nan")
     fine_points: int = 0
     seconds: float = 0.0
+    x: np.ndarray | None = field(default=None, repr=False)
 
 
 def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: float, chans=()):
@@ -296,6 +297,7 @@ def analyze(
     gamma_fixed: float | None = None,
     eps: float = 1e-7,
     solver: str = CERTIFY_SOLVER,
+    fallback: Sequence[str] = ("SDPA",),
     progress: bool = False,
     label: str = "analysis",
 ) -> AnalysisResult:
@@ -454,35 +456,75 @@ def analyze(
             prob = cp.Problem(cp.Minimize(0), cons + [e_gamma @ x == 0])
     else:
         prob = cp.Problem(cp.Minimize(0), cons)
-    rep = solve(prob, solver, progress=progress, label=label)
-    v = layout.unpack(x.value)
-    vb = layout.unpack(x.value[None])
-    # numeric re-check of every imposed LMI (numpy eigenvalues, independent of the solver)
-    worst = -np.inf
-    for kind, fun, _ in lmis:
-        M = fun(vb)[0]
-        worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
-    Pfull = [v["P"][0]] + [np.zeros((d, d)) for _ in range(s)]
-    for q, j in enumerate(pidx):
-        Pfull[1 + j] = v["P"][1 + q]
-    res = AnalysisResult(
-        gamma=(float(gamma_fixed) if gamma_fixed is not None else float(x.value[-1])) if perf else float("nan"),
-        P=Pfull, Q=v["Q"] if use_Q else np.zeros((d, d)), R=v["R"], report=rep, n_lmis=n_lmis, points=points,
-        D=[np.asarray(Dof(vb, k))[0] for k in range(len(facs))], region=region, max_eig=worst,
-    )
+    def evaluate(rep: SolveReport) -> AnalysisResult:
+        """The solution at x.value, every imposed LMI re-checked by numpy eigenvalues."""
+        v = layout.unpack(x.value)
+        vb = layout.unpack(x.value[None])
+        worst = -np.inf
+        for kind, fun, _ in lmis:
+            M = fun(vb)[0]
+            worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+        Pfull = [v["P"][0]] + [np.zeros((d, d)) for _ in range(s)]
+        for q, j in enumerate(pidx):
+            Pfull[1 + j] = v["P"][1 + q]
+        res = AnalysisResult(
+            gamma=(float(gamma_fixed) if gamma_fixed is not None else float(x.value[-1])) if perf else float("nan"),
+            P=Pfull, Q=v["Q"] if use_Q else np.zeros((d, d)), R=v["R"], report=rep, n_lmis=n_lmis, points=points,
+            D=[np.asarray(Dof(vb, k))[0] for k in range(len(facs))], region=region, max_eig=worst,
+            x=np.array(x.value, float),
+        )
+        if region == "box":
+            eta = {}
+            for j, lam, curv, keep in curv_funs:
+                M = curv(vb)[0]
+                mn = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0]) if M.size else 0.0
+                eta[j] = min(eta.get(j, np.inf), mn)
+                res.curvature_min_eig[f"{j}@{lam:g}"] = mn
+            h = 0.5 * (upper - lower)
+            # every imposed LMI lives at the vertices: worst is their max eig
+            res.box_bound = worst + sum(max(0.0, -e) * h[j] ** 2 for j, e in eta.items())
+        return res
+
+    def valid(r: AnalysisResult) -> bool:
+        return r.max_eig < 0 and (region != "box" or r.box_bound < 0)
+
+    # Solve; an inaccurate solve is retried with the fallback solvers on the same problem and the
+    # smallest numerically valid gamma is kept (Clarabel stalls on some of these problems: on the
+    # unicycle with Q = 0 it stops at 0.44 where SDPA finds 0.22, both re-checked by numpy).
+    from lpvctrl.lmi.solvers import available_solvers
+
+    fallback = [f for f in fallback if f.upper() in available_solvers() and f.upper() != solver.upper()]
+    tried = []
+    for k, sv in enumerate([solver, *fallback]):
+        try:
+            r = evaluate(solve(prob, sv, progress=progress, label=label))
+        except Infeasible:
+            if k == 0:  # the fallbacks only retry an inaccurate solve, not an infeasible one
+                raise
+            continue
+        tried.append(r)
+        if valid(r) and not r.report.inaccurate:
+            break
+    if not tried:
+        raise Infeasible(f"{label}: every solver ({[solver, *fallback]}) reports the LMIs infeasible")
+    good = [r for r in tried if valid(r)]
+    res = min(good, key=lambda r: r.gamma if perf else 0.0) if good else tried[0]
     if region == "box":
-        eta = {}
-        for j, lam, curv, keep in curv_funs:
-            M = curv(vb)[0]
-            mn = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0]) if M.size else 0.0
-            eta[j] = min(eta.get(j, np.inf), mn)
-            res.curvature_min_eig[f"{j}@{lam:g}"] = mn
-        h = 0.5 * (upper - lower)
-        # every imposed LMI lives at the vertices: worst is their max eig
-        res.box_bound = worst + sum(max(0.0, -e) * h[j] ** 2 for j, e in eta.items())
+        if any(not valid(r) for r in tried) and eps < 1e-5:
+            # a solution whose curvature holds only to solver accuracy, which the vertex margin does
+            # not absorb: solve again with a ten times larger margin at the vertices, keep the best
+            call.update(eps=10 * eps)
+            try:
+                again = analyze(**call)
+            except Infeasible:
+                again = None
+            if again is not None and valid(again) and (not valid(res) or again.gamma < res.gamma):
+                again.seconds += time.perf_counter() - t_start
+                return again
         # sanity check between the vertices: Theta on a fine grid (and P > 0 there)
         import itertools
 
+        vb = layout.unpack(res.x[None])
         axes = [np.linspace(lo, hi, fine) for lo, hi in zip(lower, upper)]
         fw = -np.inf
         nf = 0
@@ -497,13 +539,6 @@ def analyze(
                     fw = max(fw, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
                     nf += 1
         res.fine_max_eig, res.fine_points = fw, nf
-        if not res.box_bound < 0 and eps < 1e-5:
-            # the curvature holds only to solver accuracy and the vertex margin does not absorb it:
-            # solve again with a ten times larger margin at the vertices
-            call.update(eps=10 * eps)
-            again = analyze(**call)
-            again.seconds += time.perf_counter() - t_start
-            return again
     res.seconds = time.perf_counter() - t_start
     return res
 
@@ -517,7 +552,7 @@ def certificate_points(box, synthesis_points_per_axis: int | Sequence[int], fact
 def analyze_controller(plant, ctrl, points: np.ndarray | None = None, *, region: str = "grid",
                        delay_rate="grad", mismatch=None, controller_rho: str = "own", multiplier: str = "full",
                        gamma_fixed: float | None = None, solver: str = CERTIFY_SOLVER, eps: float = 1e-7,
-                       progress: bool = False) -> AnalysisResult:
+                       fallback: Sequence[str] = ("SDPA",), progress: bool = False) -> AnalysisResult:
     """The analysis LMI for a controller on ``plant``: at points (K, s) (region="grid") or on the
     whole box (region="box"), all rate vertices, lam at both ends, with the options of
     :func:`analyze` (module docstring). mismatch: dbar (s,) per parameter, or None.
@@ -536,7 +571,7 @@ def analyze_controller(plant, ctrl, points: np.ndarray | None = None, *, region:
         plant.delay.tau_bar, plant.delay.grad, p_params=plant.box.bounded, delay_rate=delay_rate,
         tau_dot=None if delay_rate == "any" else tdot, channels=chans, multiplier=multiplier, region=region,
         box=(plant.box.lower, plant.box.upper), gamma_fixed=gamma_fixed, eps=eps, solver=solver,
-        progress=progress, label=f"analysis on {what}",
+        fallback=fallback, progress=progress, label=f"analysis on {what}",
     )
 
 
