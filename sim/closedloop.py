@@ -476,11 +476,26 @@ def load_controller_for(robot, path: str | Path | None):
     return ctrl, plant
 
 
+#: options of a physical certificate that synthesize() does not take: certified after it
+_CERT_ONLY = ("mismatch", "controller_rho")
+
+
 def physical_controller(robot, cache_dir=None, progress: bool = False):
     """(controller, plant) of the robot's physical plant (``Robot.physical_plant``), synthesised
     and certified through the one cache (``lpvctrl.cached_synthesis``, default renders/cache)
-    with the robot's ``physical_synthesis`` options."""
+    with the robot's ``physical_synthesis`` options.
+
+    Options the synthesis does not take (``mismatch``, ``controller_rho``: MATH §9.3) are
+    certified after it with ``lpvctrl.certify`` (whole box, the same delay_rate); that
+    certificate, its coverage and its gamma (the guarantee for the physical run) replace the
+    synthesis certificate in the controller's info (the latter kept as
+    ``info["certificate_synthesis"]``); it is cached beside the controller, keyed by the
+    controller's cache key and those options, and re-done when either changes.
+    """
+    import dataclasses
+    import hashlib
     import inspect
+    import json
 
     from .robots import get
 
@@ -489,13 +504,43 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     if not name:
         raise ValueError(f"robot {r.name!r}: no physical plant (Robot.physical_plant); pass --controller")
     opts = dict(getattr(r, "physical_synthesis", {"mode": "vertex"}))
+    post = {k: opts.pop(k) for k in _CERT_ONLY if k in opts}
     known = inspect.signature(lpvctrl.synthesize).parameters
-    dropped = sorted(k for k in opts if k not in known)
-    for k in dropped:  # an option this library cannot do yet: the coverage record will say what is covered
+    for k in sorted(k for k in opts if k not in known):  # what this library cannot do: not claimed
         print(f"physical controller: synthesis option {k}={opts.pop(k)!r} not available here; "
               "the envelope monitor checks what the certificate does cover", file=sys.stderr)
     ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
-    return ctrl, lpvctrl.load_plant(name)
+    plant = lpvctrl.load_plant(name)
+    if not post or not any(np.atleast_1d(post.get("mismatch", [0.0]))):
+        return ctrl, plant
+    from lpvctrl.synth.cache import default_cache_dir
+
+    cert_opts = {"delay_rate": opts.get("delay_rate", "grad"), "region": "box", **post}
+    key = hashlib.sha256(json.dumps([ctrl.info.get("cache_key"), cert_opts], sort_keys=True,
+                                    default=str).encode()).hexdigest()[:12]
+    path = Path(default_cache_dir() if cache_dir is None else cache_dir) / f"{name}-cert-{key}.json"
+    cert = None
+    if path.is_file():
+        try:
+            cert = json.loads(path.read_text())
+            if cert.get("key") != key or not cert.get("passed"):
+                cert = None
+        except (ValueError, OSError):
+            cert = None
+    if cert is None:
+        if progress:
+            print(f"certificate of {name} with {post} (whole box) ...", file=sys.stderr, flush=True)
+        from lpvctrl.certify.certificate import certify
+
+        c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **cert_opts)
+        if not c.passed:
+            raise lpvctrl.CertificationError(f"physical controller of {r.name!r}: no certificate with {post}:\n"
+                                             + c.summary(), None)
+        cert = dict(c.to_dict(), key=key, options=cert_opts)
+        lpvctrl.write_json_atomic(cert, path)
+    info = dict(ctrl.info, certificate=cert, coverage=cert["coverage"],
+                certificate_synthesis=ctrl.info.get("certificate"))
+    return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info), plant
 
 
 def add_exchange_arguments(ap) -> None:

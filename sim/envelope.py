@@ -74,7 +74,10 @@ def coverage_of(ctrl, plant) -> dict:
     """
     info = dict(getattr(ctrl, "info", {}) or {})
     cert = info.get("certificate") or {}
-    cov = getattr(ctrl, "coverage", None) or info.get("coverage") or (cert.get("coverage") if isinstance(cert, dict) else None)
+    # the certificate's own record first (sim.closedloop.physical_controller may replace the
+    # synthesis certificate by one that covers more), then the controller's
+    cov = ((cert.get("coverage") if isinstance(cert, dict) else None) or info.get("coverage")
+           or getattr(ctrl, "coverage", None))
     if cov is not None and not isinstance(cov, dict):
         cov = cov.to_dict() if hasattr(cov, "to_dict") else dict(vars(cov))
     box = plant.box

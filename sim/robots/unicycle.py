@@ -578,8 +578,8 @@ class Unicycle(Robot):
     #: the plant the physical controller is designed and certified for (the slot-frame model)
     physical_plant = "unicycle_physical"
     physical_synthesis = {"mode": "vertex", "delay_rate": "any"}
-    #: the demo's stress scenario: a push that drives the yaw-rate command past its 5 rad/s limit
-    stress = {"push_force": (0.0, 1000.0)}
+    #: the demo's stress scenario: a push that drives the servos past their ranges (10 m/s, 20 rad/s)
+    stress = {"push_force": (0.0, 1500.0)}
     robot_file = "unicycle/robot.xml"
     env_file = "arena/arena.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
@@ -593,6 +593,9 @@ class Unicycle(Robot):
     def scenario(self, n_agents, plant, **kw):
         if plant is not None and plant.name == self.physical_plant:
             kw.setdefault("frame", "slot")
+            # no yaw-rate box in the slot-frame model: the limit is the yaw servo's own range,
+            # which the envelope monitor checks (actuator_demand)
+            kw.setdefault("omega_limit", None)
         return UnicycleOrbit(n_agents, **kw)
 
     def disturbance_start(self, events):
