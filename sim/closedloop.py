@@ -449,11 +449,28 @@ def consensus_summary(traj: Trajectory, after: float) -> dict:
     }
 
 
-def summarize(traj: Trajectory) -> dict:
-    """:func:`consensus_summary` after the robot's disturbance start."""
+def summarize(traj: Trajectory, fidelity_dir: str | Path = "renders") -> dict:
+    """:func:`consensus_summary` after the robot's disturbance start, with the fidelity report's
+    summary (``<fidelity_dir>/fidelity_<robot>.json`` when it exists) cited under
+    ``not_covered["state_outside_the_lpv_model"]``."""
+    import json
+
     from .robots import get
 
-    return consensus_summary(traj, after=get(traj.robot).disturbance_start(traj.events))
+    summ = consensus_summary(traj, after=get(traj.robot).disturbance_start(traj.events))
+    path = Path(fidelity_dir) / f"fidelity_{traj.robot}.json"
+    rep = None
+    if path.is_file():
+        try:
+            d = json.loads(path.read_text())
+            rep = {"summary": d.get("summary"), "trajectory": d.get("trajectory")}
+        except (ValueError, OSError):
+            rep = None
+    summ["not_covered"] = dict(summ.get("not_covered") or {}, state_outside_the_lpv_model={
+        "what": "the rigid body's departure from the LPV model it is certified on (linearisation and trajectory "
+                "errors against MuJoCo, by input amplitude): measured by the fidelity report, not covered",
+        "fidelity_report": str(path), "command": f"python -m sim.fidelity {traj.robot}", "report": rep})
+    return summ
 
 
 def load_controller_for(robot, path: str | Path | None):

@@ -117,7 +117,7 @@ def test_vtol_returns_to_trim_after_gust(vtol_ctrl):
 
 def test_closedloop_cli(tmp_path, capsys):
     out = tmp_path / "s.json"
-    assert closedloop.main(["unicycle", "--agents", "3", "--seconds", "1", "--out", str(out)]) == 0
+    assert closedloop.main(["unicycle", "--published", "--agents", "3", "--seconds", "1", "--out", str(out)]) == 0
     summ = json.loads(out.read_text())
     assert summ["n_agents"] == 3 and len(summ["series"]["t"]) >= 10
     with pytest.raises(SystemExit):
