@@ -84,3 +84,93 @@ def test_disturbances_pulse_step_channels_agents():
         signals.step(1.0, channels=[2]).bind(4, 2)
     with pytest.raises(ValueError, match="agents"):
         signals.step(1.0, agents=[4]).bind(4, 2)
+
+
+# ----------------------------------------------------------------------------- delay profiles (MATH §9.1)
+def test_sampled_exchange_age_by_hand():
+    ex = signals.SampledExchange(0.1, transport=0.03)
+    # sends at 0, 0.1, 0.2, ...; arrivals 0.03 later; before the first arrival round -1 (sent at -0.1)
+    t = np.array([0.0, 0.02, 0.03, 0.129, 0.13, 0.22, 0.25])
+    np.testing.assert_allclose(ex.age(t), [0.1, 0.12, 0.03, 0.129, 0.03, 0.12, 0.05], atol=1e-15)
+    np.testing.assert_allclose(ex.age([0.13], side="left"), [0.13], atol=1e-15)  # just before round 1 arrives
+    assert ex.tau_bar_eff == pytest.approx(0.13)
+    # P = 1, K = 2: rounds 0, 1 lost, 2 forced through, 3, 4 lost, 5 through, ...
+    lossy = signals.SampledExchange(0.1, transport=0.03, packet_loss=1.0, max_losses=2)
+    assert lossy.delivered(9).tolist() == [False, False, True] * 3
+    np.testing.assert_allclose(lossy.age([0.1, 0.229, 0.24, 0.52, 0.529, 0.53]),
+                               [0.2, 0.329, 0.04, 0.32, 0.329, 0.03], atol=1e-12)
+    assert lossy.tau_bar_eff == pytest.approx(0.33)
+
+
+def brute_age(send, arr, ok, t, t0, h):
+    """Newest delivered send time arrived by t, one t at a time (independent of the vectorised age)."""
+    out = []
+    for ti in t:
+        best = t0 - h
+        for s_, a_, d_ in zip(send, arr, ok):
+            if d_ and a_ <= ti and s_ > best:
+                best = s_
+        out.append(ti - best)
+    return np.array(out)
+
+
+def test_sampled_exchange_streak_bound_and_supremum_over_a_long_run():
+    h, K, J, tc = 0.05, 3, 0.02, 0.01
+    ex = signals.SampledExchange(h, transport=tc, packet_loss=0.6, max_losses=K, jitter=J, seed=7)
+    send, arr, ok = ex.rounds(400.0)
+    lost_runs = np.diff(np.flatnonzero(np.concatenate([[True], ok, [True]]))) - 1
+    assert lost_runs.max() == K  # never more than K in a row, and K is reached
+    assert abs((~ok).mean() - 0.6 * (1 - 0.6 ** K) / (1 - 0.6 ** (K + 1))) < 0.03  # loss rate of the capped process
+    # the supremum of the age is reached just before an arrival: left limits at every arrival
+    sup = ex.age(np.sort(arr), side="left").max()
+    bound = tc + J + (K + 1) * h
+    assert ex.tau_bar_eff == pytest.approx(bound)
+    assert sup < bound and sup > bound - 2e-3  # the bound is approached (a K-streak, then jitter near J)
+    t = np.linspace(0.0, 400.0, 400001)
+    a = ex.age(t)
+    assert a.max() < bound and a.min() >= tc
+    sub = t[:3000]
+    np.testing.assert_array_equal(ex.age(sub), brute_age(send, arr, ok, sub, 0.0, h))
+
+
+def test_sampled_exchange_seeded_prefix_consistent_and_validated():
+    a = signals.SampledExchange(0.05, packet_loss=0.3, max_losses=2, jitter=0.01, seed=3)
+    b = signals.SampledExchange(0.05, packet_loss=0.3, max_losses=2, jitter=0.01, seed=3)
+    c = signals.SampledExchange(0.05, packet_loss=0.3, max_losses=2, jitter=0.01, seed=4)
+    s1, a1, d1 = a.rounds(10.0)
+    s2, a2, d2 = b.rounds(20.0)
+    assert np.array_equal(a1, a2[:a1.size]) and np.array_equal(d1, d2[:d1.size])  # longer horizon, same rounds
+    assert not np.array_equal(d1, c.rounds(10.0)[2])
+    g = signals.SampledExchange(0.05, seed=np.random.default_rng(1))
+    assert isinstance(g.seed, int) and g.as_dict()["seed"] == g.seed
+    for kw, match in (({"period": 0.0}, "exchange.period"), ({"period": 0.1, "packet_loss": 0.2}, "max_losses"),
+                      ({"period": 0.1, "jitter": -1.0}, "exchange.jitter"),
+                      ({"period": 0.1, "packet_loss": 1.2, "max_losses": 1}, "packet_loss"),
+                      ({"period": 0.1, "max_losses": 1.5}, "max_losses")):
+        with pytest.raises(ValueError, match=match):
+            signals.SampledExchange(**kw)
+    plant_tc = signals.SampledExchange(0.1, transport=None)
+    with pytest.raises(ValueError, match="bound"):
+        plant_tc.tau_bar_eff
+
+
+def test_sampled_exchange_plant_transport_and_other_profiles():
+    from lpvctrl.model.plantfile import load_plant
+
+    vt = load_plant("vtol")  # tau = 0.25 + 0.2 rho, tau_bar 0.45
+    ex = signals.SampledExchange(0.2, transport=None)
+    sch = signals.schedule_from_functions(lambda t: np.array([0.5]), lambda t: np.array([0.0]), ["rho"])
+    # transport tau(0.5) = 0.35: at t = 1.0 round 3 (sent 0.6) arrived at 0.95, round 4 not yet
+    assert ex.age([1.0], schedule=sch, plant_delay=vt.delay)[0] == pytest.approx(0.4)
+    assert ex.bound(vt.delay) == pytest.approx(0.45 + 0.2)
+    f = signals.FunctionDelay(lambda t: 0.1 * (t % 0.3), 0.03, "sawtooth")
+    np.testing.assert_allclose(f.age([0.0, 0.15, 0.31]), [0.0, 0.015, 0.001], atol=1e-15)
+    assert f.bound() == 0.03 and not f.rate_bounded
+    with pytest.raises(ValueError, match="delay.fn"):
+        signals.FunctionDelay(3.0, 1.0)
+    with pytest.raises(ValueError, match="delay.tau"):
+        signals.ConstantDelay(-0.1)
+    off = signals.random_offsets(3, [0.5, 0.0], 0.25, 1.0, rng=2)
+    assert off.values.shape == (5, 3, 2) and np.all(np.abs(off.values[..., 0]) <= 0.5) and np.all(off.values[..., 1] == 0)
+    assert np.array_equal(off(0.3), off.values[1]) and np.array_equal(off(np.array([0.0, 0.99]))[1], off.values[3])
+    assert np.array_equal(off.values, signals.random_offsets(3, [0.5, 0.0], 0.25, 1.0, rng=2).values)

@@ -60,7 +60,9 @@ import scipy.sparse as sp
 
 from lpvctrl.model.patterns import circulant, circulant_eigenvalues
 from lpvctrl.netsim.delaybuffer import DelayBuffer
-from lpvctrl.netsim.signals import DelayProfile, Disturbance, PlantDelay, RhoOffsets, Schedule, Switching
+from lpvctrl.netsim.signals import (
+    DelayProfile, Disturbance, PlantDelay, RhoOffsets, SampledExchange, Schedule, Switching,
+)
 
 __all__ = [
     "Network", "SimResult", "DivergenceError", "simulate", "sparse_circulant", "circulant_family",
@@ -607,7 +609,8 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
     that instant (on or off the step grid; for :class:`SampledExchange` it is the send instant
     of the sample in use). Jumps of a sample-and-hold profile are taken as left limits by the
     stage that ends a step and as right limits by the next step (as for sigma), so holds whose
-    jumps fall on the step grid are integrated exactly. Before running, tau is checked to lie in
+    jumps fall on the step grid are integrated exactly (a SampledExchange arrival within 1e-9 h
+    of a grid point is taken at it). Before running, tau is checked to lie in
     [0, bound] (the plant's tau_bar for the default, the profile's own bound otherwise); the
     meta records the profile, ``tau_bound`` and the observed ``tau_max`` (compare them with the
     certificate's delay coverage; ``delay_rate_bounded`` False means only an any-rate, Q = 0,
@@ -665,6 +668,14 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
     if isinstance(profile, PlantDelay):
         tau_all = np.asarray(plant.delay.tau(rho_all), float).reshape(-1)
         tau_left = tau_all[2::2]
+    elif isinstance(profile, SampledExchange):
+        # slope-1 sawtooth: read it eps = 1e-9 h after each stage (right value) and eps before
+        # each step end (left limit) and shift back, so that an arrival computed a rounding
+        # error away from a grid point (s_k + tau_c vs t0 + k h) is taken at that point
+        eps = 1e-9 * h
+        age = lambda tt: np.asarray(profile.age(tt, schedule=schedule, plant_delay=plant.delay, t0=t0), float)
+        tau_all = age(stage_t + eps) - eps
+        tau_left = age(t_grid[1:] - eps) + eps
     else:
         tau_all = np.asarray(profile.age(stage_t, schedule=schedule, plant_delay=plant.delay, t0=t0), float)
         tau_left = np.asarray(profile.age(t_grid[1:], schedule=schedule, plant_delay=plant.delay, t0=t0,
