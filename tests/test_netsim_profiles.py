@@ -142,6 +142,7 @@ def test_per_agent_map_equals_compiled_map_at_a_common_rho():
             a = net.evaluate(rho, sig, Z, Zd, W)
             b = net.evaluate_agents(R, R, sig, Z, Zd, W)
             assert np.abs(a - b).max() <= 1e-13 * np.abs(a).max()
+            assert np.abs(net.evaluate_agents(R, rho, sig, Z, Zd, W) - a).max() <= 1e-13 * np.abs(a).max()
             c = net.evaluate_agents(R, R, sig, Z, Zd, W, full=False)
             assert np.abs(c - b[:, :2 * n]).max() <= 1e-13 * np.abs(a).max()
 
@@ -150,8 +151,12 @@ def kron_rhs(plant, ctrl, P, rho_p, rho_c, w):
     """The N-agent ODE at tau = 0, assembled block by block from the plant and controller
     matrices: returns (A (2nN, 2nN), B (2nN, N nw)) with state [x_1..x_N, xk_1..xk_N]."""
     N, n, ny, nu, nw = P.shape[0], plant.n, plant.ny, plant.nu, plant.nw
-    pa = lambda k, i: plant.part(k, rho_p[i])
-    g = [ctrl.at(rho_c[i]) for i in range(N)]
+    # each coefficient stack c (s+1, p, q) at every agent's rho_i: c0 + sum_j rho_ij c_j
+    at = lambda c, R: c[0][None] + np.einsum("is,spq->ipq", np.asarray(R, float), c[1:])
+    parts = {k: at(c, rho_p) for k, c in plant.parts.items()}
+    pa = lambda k, i: parts[k][i]
+    gains = {k: at(c, rho_c) for k, c in ctrl.gains.items()}
+    g = [{k: v[i] for k, v in gains.items()} for i in range(N)]
     Cy, Dy = np.zeros((N * ny, N * n)), np.zeros((N * ny, N * nw))
     Ax, Bw, Bu = np.zeros((N * n, N * n)), np.zeros((N * n, N * nw)), np.zeros((N * n, N * nu))
     Kk, Ky = np.zeros((N * n, N * n)), np.zeros((N * n, N * ny))
@@ -226,7 +231,7 @@ def test_offsets_without_delay_equal_solve_ivp_of_the_kronecker_ode(mode, kind):
     z = np.concatenate([X0.ravel(), np.zeros(N * n)])
     ref = []
     for a, b in zip(breaks[:-1], breaks[1:]):
-        sol = solve_ivp(rhs, (a, b), z, args=(a, int(sw.sigma(a))), method="DOP853", rtol=1e-12, atol=1e-13,
+        sol = solve_ivp(rhs, (a, b), z, args=(a, int(sw.sigma(a))), method="DOP853", rtol=1e-10, atol=1e-12,
                         dense_output=True)
         ref.append((a, b, sol.sol))
         z = sol.y[:, -1]

@@ -106,11 +106,8 @@ def brute_age(send, arr, ok, t, t0, h):
     """Newest delivered send time arrived by t, one t at a time (independent of the vectorised age)."""
     out = []
     for ti in t:
-        best = t0 - h
-        for s_, a_, d_ in zip(send, arr, ok):
-            if d_ and a_ <= ti and s_ > best:
-                best = s_
-        out.append(ti - best)
+        got = send[ok & (arr <= ti)]
+        out.append(ti - max(t0 - h, got.max() if got.size else -np.inf))
     return np.array(out)
 
 
@@ -129,8 +126,9 @@ def test_sampled_exchange_streak_bound_and_supremum_over_a_long_run():
     t = np.linspace(0.0, 400.0, 400001)
     a = ex.age(t)
     assert a.max() < bound and a.min() >= tc
-    sub = t[:3000]
-    np.testing.assert_array_equal(ex.age(sub), brute_age(send, arr, ok, sub, 0.0, h))
+    sub = t[:30000]  # 30 s, 600 rounds, one time at a time
+    keep = send <= 31.0
+    np.testing.assert_array_equal(ex.age(sub), brute_age(send[keep], arr[keep], ok[keep], sub, 0.0, h))
 
 
 def test_sampled_exchange_seeded_prefix_consistent_and_validated():

@@ -19,6 +19,20 @@ in rho (products of at most three affine factors). It is compiled once: fitted e
 polynomial coefficients and checked against direct evaluation, so each stage costs one small
 tensordot plus a few (N, .) x (., .) products and one sparse product.
 
+Delay profiles and per-agent scheduling (issues 9, 11; MATH §9.1, §9.3)
+-----------------------------------------------------------------------
+``simulate(delay=)`` takes any :class:`lpvctrl.netsim.signals.DelayProfile`: the plant's
+tau(rho_bar(t)) (default), a constant, a user function (falsifiers), or a
+:class:`~lpvctrl.netsim.signals.SampledExchange` (broadcast every h_s, transport delay,
+whole-network packet loss with at most K losses in a row, jitter), whose delay is the age of the
+newest delivered sample: Xd = X(t_k(t)), read from the history buffer at the send instant. One
+common tau(t) for every link keeps the network decomposable. ``rho_offsets=`` runs agent i's
+plant (and with ``controller_rho="own"`` its controller) on rho_bar(t) + delta_i(t); the
+compiled map is then replaced by :meth:`Network.evaluate_agents`, a staged map (y, then
+[u, xk'], then [x', z]) whose coefficients, affine in rho, are applied per agent with one
+matrix product per stage ([V, rho_1 V, ..., rho_s V] @ S); neighbour sums are formed first and
+multiplied by the receiver's coefficients. The delay uses rho_bar.
+
 Integrator
 ----------
 Classic fourth-order Runge-Kutta with a fixed step h. Delayed values come from one
@@ -398,7 +412,8 @@ class Network:
                       [part("A_b1"), part("C_b11")], [part("A_b2"), part("C_b12")], [part("B_b1"), part("D_b11")],
                       [part("B_b2"), part("D_b12")]], ["x", "z"])
         n = self.n
-        self._stacks = {"y": flat(Ymeas), "k": flat(Kctl), "x": flat(Xdyn), "x_only": flat(Xdyn[:, :, :n])}
+        self._stacks = {"y": flat(Ymeas), "k": flat(Kctl), "k_stack": Kctl, "x": flat(Xdyn),
+                        "x_only": flat(Xdyn[:, :, :n])}
         return self._stacks
 
     @staticmethod
@@ -409,14 +424,14 @@ class Network:
     def evaluate_agents(self, rho_plant, rho_ctrl, sigma: int, Z: np.ndarray, Zd: np.ndarray,
                         W: np.ndarray | None, full: bool = True) -> np.ndarray:
         """The network map with a scheduling vector per agent: rho_plant (N, s) for agent i's
-        plant, rho_ctrl (N, s) for its controller (MATH §9.3); Z, Zd: (N, 2n), W: (N, nw) or
+        plant, rho_ctrl (N, s) for its controller, or (s,) one rho for every controller (MATH §9.3); Z, Zd: (N, 2n), W: (N, nw) or
         None -> (N, n_out) columns [x', xk', u, y, z] (full) or (N, 2n) [x', xk']. With every
         row of rho_plant and rho_ctrl equal to rho it equals :meth:`evaluate` at rho (to
         rounding: the staged and the compiled forms sum in different orders)."""
         st = self._agent_stacks()
         N, n = Z.shape[0], self.n
         rp = np.asarray(rho_plant, float).reshape(N, -1)
-        rc = np.asarray(rho_ctrl, float).reshape(N, -1)
+        rc = np.asarray(rho_ctrl, float)
         W = np.zeros((N, self.nw)) if W is None else W
         P = self.patterns[sigma]
         X, XK, Xd, XKd = Z[:, :n], Z[:, n:], Zd[:, :n], Zd[:, n:]
@@ -424,7 +439,12 @@ class Network:
         nb = P @ np.concatenate([local, XKd], axis=1)  # one sparse product for all received terms
         q = local.shape[1]
         y = self._aug(np.concatenate([local, nb[:, :q]], axis=1), rp) @ st["y"]
-        uk = self._aug(np.concatenate([XK, y, nb[:, q:]], axis=1), rc) @ st["k"]
+        ctl_in = np.concatenate([XK, y, nb[:, q:]], axis=1)
+        if rc.ndim == 1:  # one controller rho for every agent: evaluate the gains once
+            S = st["k_stack"]
+            uk = ctl_in @ (S[0] + np.tensordot(rc, S[1:], axes=1))
+        else:
+            uk = self._aug(ctl_in, rc.reshape(N, -1)) @ st["k"]
         u = uk[:, :self.nu]
         Pu = P @ u
         xz = self._aug(np.concatenate([local, u, nb[:, :q], Pu], axis=1), rp) @ (st["x"] if full else st["x_only"])
@@ -731,7 +751,7 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
         if delta is None or not delta.any():
             return net.evaluate(rho_all[k2], sigma, Zs, Zd, W(t), full=full, mono=mono_all[k2])
         rp = rho_all[k2] + delta
-        rc = np.broadcast_to(rho_all[k2], rp.shape) if common_ctrl else rp
+        rc = rho_all[k2] if common_ctrl else rp
         return net.evaluate_agents(rp, rc, sigma, Zs, Zd, W(t), full=full)
 
     rec_idx = np.arange(0, n_steps + 1, record_every)
@@ -811,6 +831,9 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
                         offsets.description if off_kind == "held" else "user function delta(t)"),
         "controller_rho": controller_rho if off_kind is not None else "common (no offsets)",
         "mismatch_max": [float(v) for v in mis_max],
+        # each agent's plant rho over the recorded samples: [min, max] per parameter (with
+        # offsets rho_i may leave the box; MATH 9.3 only needs rho_bar inside it)
+        "rho_agent_range": [[float(rho_rec[..., j].min()), float(rho_rec[..., j].max())] for j in range(s_par)],
     }
     md.update(meta or {})
     return SimResult(

@@ -12,6 +12,14 @@
   chosen agents and channels: :func:`step`, :func:`pulse` (the paper's 0.5 (H(t) - H(t - 5))),
   :func:`disturbance_function` (any scalar profile), or a user function returning (N, nw).
 
+* Delay profiles tau(t) for ``simulate(delay=)``: :class:`PlantDelay` (the plant's
+  tau(rho_bar(t)), the default), :class:`ConstantDelay`, :class:`FunctionDelay` (any tau(t)
+  with a declared bound, for falsifiers) and :class:`SampledExchange` (sample-and-hold
+  exchange with transport delay, whole-network packet loss with at most K losses in a row, and
+  jitter; certified bound :attr:`SampledExchange.tau_bar_eff`, MATH §9.1).
+* Per-agent scheduling offsets delta_i(t) (MATH §9.3): :class:`RhoOffsets` (piecewise
+  constant) and :func:`random_offsets` (seeded, uniform in [-D, D]).
+
 Random constructors take ``rng: numpy.random.Generator | int | None``; the same seed gives the
 same signal.
 """
