@@ -158,8 +158,9 @@ def test_scene_steps_under_bounded_random_control():
 
 @pytest.mark.parametrize("n", [1, 2, 5])
 def test_assembled_scene(n):
-    """N agents attached under agent{i}/ to the arena with its collision floor: they stand on it
-    (every tyre and caster in contact), apart from each other, and step without warnings."""
+    """N agents attached under agent{i}/ to the arena with its collision floor: parked apart from
+    each other, they step under random setpoints without warnings, and once stopped stand on the
+    floor on both tyres and the caster."""
     scene = build_scene("diffdrive", n)
     model = scene.model
     assert model.nu == 2 * n and model.njnt == 3 * n
@@ -183,6 +184,10 @@ def test_assembled_scene(n):
             data.ctrl[:] = rng.uniform(lo, hi) * 0.5
         mujoco.mj_step(model, data)
     assert not _warnings(data), _warnings(data)
+    # hard braking may lift a caster for a moment; stopped, every robot stands on all three
+    data.ctrl[:] = 0.0
+    for _ in range(500):
+        mujoco.mj_step(model, data)
     touching = {model.geom(g).name for c in data.contact[:data.ncon] for g in (c.geom1, c.geom2)}
     for i in range(n):
         for g in ("tyre_left", "tyre_right", "caster"):

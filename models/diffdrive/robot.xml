@@ -10,7 +10,8 @@
     Modelled on MuJoCo's model/car/car.xml (two hinge wheels on a free chassis plus a
     frictionless sphere); written anew, with different geometry, inertias and actuators.
     Units: SI (m, s, rad, kg). Frame: body x forward, y left (towards the left wheel), z up;
-    the body origin is the axle midpoint, at wheel-radius height above the ground.
+    the body origin is the axle midpoint; it starts at its rest height, 0.04983 m (the wheel
+    radius r = 0.05 m less the tyres' static contact penetration).
   -->
   <compiler angle="radian" autolimits="true"/>
 
@@ -61,7 +62,7 @@
   </default>
 
   <worldbody>
-    <body name="base" pos="0 0 0.05" childclass="diffdrive">
+    <body name="base" pos="0 0 0.04983" childclass="diffdrive">
       <freejoint name="root"/>
       <!-- chassis 2.4 kg: a 0.22 x 0.16 x 0.08 m box, centre of mass 3 cm behind the axle so
            that the wheels carry ~70 % of the weight and the caster the rest -->
@@ -120,9 +121,9 @@
   <keyframe>
     <!-- orbit operating point: hand on a 2 m circle, heading tangent (counter-clockwise),
          v = 1 m/s, yaw rate 0.5 rad/s, wheel speeds (v -+ omega b / 2) / r; axle height
-         0.0498 m = r less the tyres' static contact penetration -->
+         0.04983 m = r less the tyres' static contact penetration -->
     <key name="orbit"
-      qpos="2 -0.1 0.0498 0.70710678 0 0 0.70710678 0 0"
+      qpos="2 -0.1 0.04983 0.70710678 0 0 0.70710678 0 0"
       qvel="0 1 0 0 0 0.5 19.15 20.85"
       ctrl="19.15 20.85"/>
   </keyframe>

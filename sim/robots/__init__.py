@@ -140,3 +140,4 @@ def get(name) -> Robot:
 # one line per robot: importing the module registers it
 from . import unicycle  # noqa: E402,F401
 from . import vtol  # noqa: E402,F401
+from . import diffdrive  # noqa: E402,F401

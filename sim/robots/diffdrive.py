@@ -1,0 +1,555 @@
+"""The differential-drive robot with real wheels (issue 7 item 4): LPV interface, orbit scenario,
+fidelity rig, camera and push-as-disturbance map, registered as ``"diffdrive"`` (model
+``models/diffdrive/``, plant ``unicycle``).
+
+The rigid body: a chassis on a free joint, two rubber-tyred hinge wheels (radius r, track b)
+driven by velocity-servo motors (gain kv, torque limit), a frictionless ball caster, contacts and
+friction with the floor. No force acts on it but gravity, the contacts and the wheel motors.
+
+LPV interface: the hand-point model of the kinematic unicycle (MATH §7.1), so the unicycle plant
+and its controllers apply unchanged:
+    u = (v, omega)  ->  wheel speed setpoints  (v -+ omega b / 2) / r  (left, right),
+    x_i = R(phi_i)^T (p_h,i - r_i(t))  (hand site, d = 0.1 m ahead of the axle),
+    rho1 = the measured yaw rate (world z component of the chassis angular velocity),
+    rho2 = |cos 5t| (exogenous, schedules the delay only).
+The model holds exactly only for rolling without slip and ideal wheel servos; the fidelity report
+(:func:`fidelity_report`) measures how far the wheeled body departs from it: the steady-state
+input map over rho1, trajectory errors against input amplitude, wheel slip (rim speed against
+the ground speed of the wheel centre) and the wheel servos' step response (lag). There is no
+paper-faithful mode (b): the wheels cannot move the hand point holonomically.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+
+from ..fidelity import _input_sequence, _lpv_zoh_sim
+from ..scenes import MODELS_DIR, build_scene
+from . import Robot, register
+from .unicycle import (
+    HAND_OFFSET, HandPointOrbit, hand_feedforward, hand_state, orbit_camera, orbit_slots,
+    rotation_zoh_step,
+)
+
+__all__ = [
+    "NAME", "DiffDriveInterface", "DiffDriveOrbit", "push_w", "anchors", "input_map_table",
+    "trajectory_errors", "step_response", "fidelity_report", "fidelity_plot", "DiffDrive",
+]
+
+NAME = "diffdrive"
+ROBOT_FILE = "diffdrive/robot.xml"
+#: push on the pushed agent (world N, over 0.3 s): a shove the tyres hold without skidding. Measured
+#: on one robot rolling at 1 m/s with a side push: 5 and 10 N turn it at 0.09 and 0.18 rad/s as
+#: :func:`push_w` predicts (0.087, 0.173) with side slip < 5 mm/s; 15 N already skids it (yaw rate
+#: 1.1 rad/s), 20 N spins it round. The unicycle's 60 N would throw this 2.9 kg robot across the floor.
+PUSH_FORCE = (0.0, 8.0)
+
+
+@functools.lru_cache(maxsize=1)
+def rest_height() -> float:
+    """Axle height at rest (m): the robot file's ``orbit`` keyframe (r less the static penetration)."""
+    m = mujoco.MjModel.from_xml_path(str(MODELS_DIR / ROBOT_FILE))
+    return float(m.key("orbit").qpos[2])
+
+
+def _yaw(quat: np.ndarray) -> np.ndarray:
+    """Heading (N,) of unit quaternions (N, 4) (w, x, y, z): the yaw of the body x axis."""
+    w, x, y, z = quat.T
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def _rotmats(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of unit quaternions (N, 4)."""
+    out = np.empty((quat.shape[0], 9))
+    for i, q in enumerate(quat):
+        mujoco.mju_quat2Mat(out[i], q)
+    return out.reshape(-1, 3, 3)
+
+
+class DiffDriveInterface:
+    """The LPV interface of ``n_agents`` differential-drive robots in one MuJoCo model.
+
+    model: scene with agent i's free joint ``agent{i}/root``, hinges ``wheel_left``,
+    ``wheel_right``, actuators ``motor_left``, ``motor_right`` and site ``hand``; mode: only
+    ``"physical"`` (rho1 = measured yaw rate); omega_limit: saturate the commanded yaw rate to
+    +-omega_limit (None: no saturation). Wheel radius r, track b and the motor gain kv are read
+    from the model (geom ``tyre_left``, the wheel bodies, ``motor_left``).
+    """
+
+    nx, nu, ny, nw = 2, 2, 2, 2
+
+    def __init__(self, model: mujoco.MjModel, n_agents: int, mode: str = "physical",
+                 d: float = HAND_OFFSET, omega_limit: float | None = 5.0,
+                 prefixes: list[str] | None = None):
+        if mode != "physical":
+            raise ValueError(f"mode: expected 'physical' (the wheels cannot realise the exogenous "
+                             f"mode), got {mode!r}")
+        self.model = model
+        self.mode = mode
+        self.d = float(d)
+        self.omega_limit = omega_limit
+        self.n_agents = int(n_agents)
+        prefixes = prefixes if prefixes is not None else [f"agent{i}/" for i in range(self.n_agents)]
+        if len(prefixes) != self.n_agents:
+            raise ValueError(f"prefixes: expected {self.n_agents}, got {len(prefixes)}")
+        root = [model.joint(p + "root") for p in prefixes]
+        self.qpos_root = np.array([j.qposadr[0] for j in root])
+        self.dof_root = np.array([j.dofadr[0] for j in root])
+        self.dof_left = np.array([model.joint(p + "wheel_left").dofadr[0] for p in prefixes])
+        self.dof_right = np.array([model.joint(p + "wheel_right").dofadr[0] for p in prefixes])
+        self.act_left = np.array([model.actuator(p + "motor_left").id for p in prefixes])
+        self.act_right = np.array([model.actuator(p + "motor_right").id for p in prefixes])
+        self.site_hand = np.array([model.site(p + "hand").id for p in prefixes])
+        self.body = np.array([model.body(p + "base").id for p in prefixes])
+        p0 = prefixes[0]
+        self.r = float(model.geom(p0 + "tyre_left").size[0])
+        self.b = float(model.body(p0 + "wheel_left").pos[1] - model.body(p0 + "wheel_right").pos[1])
+        self.kv = float(model.actuator(p0 + "motor_left").gainprm[0])
+        self.torque_limit = float(model.actuator(p0 + "motor_left").forcerange[1])
+        offs = np.array([model.site_pos[s] for s in self.site_hand])
+        if not np.allclose(offs, [self.d, 0.0, 0.0]):
+            raise ValueError(f"model: the hand site must be d = {self.d} m ahead of the axle, got {offs}")
+
+    # ---------------------------------------------------------------- state
+    def _quat(self, data) -> np.ndarray:
+        return data.qpos[self.qpos_root[:, None] + np.arange(3, 7)]
+
+    def heading(self, data: mujoco.MjData) -> np.ndarray:
+        """phi (N,), rad: the yaw of the chassis (from qpos, current after any step)."""
+        return _yaw(self._quat(data))
+
+    def hand(self, data: mujoco.MjData) -> np.ndarray:
+        """Hand-point positions p_h (N, 2), world frame, from qpos (axle + d R e_x)."""
+        pos = data.qpos[self.qpos_root[:, None] + np.arange(3)]
+        R = _rotmats(self._quat(data))
+        return (pos + self.d * R[:, :, 0])[:, :2]
+
+    def state(self, data: mujoco.MjData, ref=None) -> np.ndarray:
+        """LPV state x = R(phi)^T (p_h - ref): (N, 2); ref (N, 2) or None (the origin)."""
+        return hand_state(self.heading(data), self.hand(data), ref)
+
+    def body_velocity(self, data: mujoco.MjData) -> np.ndarray:
+        """(v_forward, v_lateral, yaw rate) (N, 3) of the axle midpoint, in the heading frame."""
+        R = _rotmats(self._quat(data))
+        lin = data.qvel[self.dof_root[:, None] + np.arange(3)]
+        ang = np.einsum("nij,nj->ni", R, data.qvel[self.dof_root[:, None] + np.arange(3, 6)])
+        phi = self.heading(data)
+        c, s = np.cos(phi), np.sin(phi)
+        return np.stack([c * lin[:, 0] + s * lin[:, 1], -s * lin[:, 0] + c * lin[:, 1], ang[:, 2]], axis=1)
+
+    def yaw_rate(self, data: mujoco.MjData) -> np.ndarray:
+        """Measured yaw rate (N,), rad/s: the scheduling parameter rho1."""
+        return self.body_velocity(data)[:, 2]
+
+    def wheel_speeds(self, data: mujoco.MjData) -> np.ndarray:
+        """(left, right) wheel angular speeds (N, 2), rad/s."""
+        return np.stack([data.qvel[self.dof_left], data.qvel[self.dof_right]], axis=1)
+
+    def odometry(self, data: mujoco.MjData) -> np.ndarray:
+        """(v, omega) (N, 2) the wheel speeds would give when rolling without slip."""
+        w = self.wheel_speeds(data)
+        return np.stack([self.r * (w[:, 0] + w[:, 1]) / 2, self.r * (w[:, 1] - w[:, 0]) / self.b], axis=1)
+
+    def slip(self, data: mujoco.MjData) -> dict:
+        """Wheel slip: longitudinal slip speed r theta' - (ground speed of the wheel centre along
+        the heading) per wheel (N, 2) and the lateral (side-slip) speed of the axle (N,), m/s."""
+        v = self.body_velocity(data)
+        ground = np.stack([v[:, 0] - v[:, 2] * self.b / 2, v[:, 0] + v[:, 2] * self.b / 2], axis=1)
+        return {"longitudinal": self.r * self.wheel_speeds(data) - ground, "lateral": v[:, 1]}
+
+    def feedforward(self, data: mujoco.MjData, ref_dot) -> np.ndarray:
+        """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels the moving slot exactly."""
+        return hand_feedforward(self.heading(data), ref_dot, self.d)
+
+    def place(self, data: mujoco.MjData, hand_xy, phi) -> None:
+        """Stand the robots on the floor (rest height, upright) with their hand points at hand_xy
+        (N, 2) and headings phi (N,); their chassis and wheels at rest."""
+        phi = np.broadcast_to(np.asarray(phi, dtype=float), (self.n_agents,))
+        hand_xy = np.asarray(hand_xy, dtype=float)
+        q = self.qpos_root
+        data.qpos[q] = hand_xy[:, 0] - self.d * np.cos(phi)
+        data.qpos[q + 1] = hand_xy[:, 1] - self.d * np.sin(phi)
+        data.qpos[q + 2] = rest_height()
+        data.qpos[q + 3] = np.cos(phi / 2)
+        data.qpos[q + 4] = 0.0
+        data.qpos[q + 5] = 0.0
+        data.qpos[q + 6] = np.sin(phi / 2)
+        data.qvel[self.dof_root[:, None] + np.arange(6)] = 0.0
+        data.qvel[self.dof_left] = 0.0
+        data.qvel[self.dof_right] = 0.0
+
+    def set_rolling(self, data: mujoco.MjData, u) -> None:
+        """Set the velocities of rolling without slip at u = (v, omega) (N, 2)."""
+        u = np.asarray(u, dtype=float).reshape(self.n_agents, 2)
+        phi = self.heading(data)
+        d = self.dof_root
+        data.qvel[d] = u[:, 0] * np.cos(phi)
+        data.qvel[d + 1] = u[:, 0] * np.sin(phi)
+        data.qvel[d + 2] = 0.0
+        data.qvel[d + 3] = 0.0  # angular velocity in the body frame: upright, so omega about z
+        data.qvel[d + 4] = 0.0
+        data.qvel[d + 5] = u[:, 1]
+        sp = self.wheel_setpoints(data, u)
+        data.qvel[self.dof_left] = sp[:, 0]
+        data.qvel[self.dof_right] = sp[:, 1]
+
+    # ---------------------------------------------------------------- inputs
+    def wheel_setpoints(self, data: mujoco.MjData, u, w=None) -> np.ndarray:
+        """Wheel speed setpoints (N, 2) = ((v - omega b/2) / r, (v + omega b/2) / r) for inputs
+        u (N, 2) (+ w (N, 2)), omega saturated to +-omega_limit if set. MuJoCo clamps them to the
+        motors' ctrlrange."""
+        u = np.asarray(u, dtype=float).reshape(self.n_agents, 2)
+        if w is not None:
+            u = u + np.asarray(w, dtype=float).reshape(self.n_agents, 2)
+        v, om = u[:, 0], u[:, 1]
+        if self.omega_limit is not None:
+            om = np.clip(om, -self.omega_limit, self.omega_limit)
+        return np.stack([(v - om * self.b / 2) / self.r, (v + om * self.b / 2) / self.r], axis=1)
+
+    def apply(self, data: mujoco.MjData, u, w=None, rho1_exo=None) -> np.ndarray:
+        """Write the wheel setpoints of :meth:`wheel_setpoints` into data.ctrl; returns them (N, 2)."""
+        if rho1_exo is not None:
+            raise ValueError("rho1_exo: the differential drive has no exogenous-rho1 mode")
+        sp = self.wheel_setpoints(data, u, w=w)
+        data.ctrl[self.act_left] = sp[:, 0]
+        data.ctrl[self.act_right] = sp[:, 1]
+        return sp
+
+
+# ===================================================================== scenario
+class DiffDriveOrbit(HandPointOrbit):
+    """:class:`sim.robots.unicycle.HandPointOrbit` with wheeled robots. They start rolling at
+    their slot's feedforward (v, omega), as a formation already under way would, so the run
+    shows the controller, not the motors spinning up; the push defaults to ``PUSH_FORCE``."""
+
+    def __init__(self, n_agents: int, push_force=PUSH_FORCE, **kw):
+        if kw.get("mode", "physical") != "physical":
+            raise ValueError(f"mode: the differential drive runs only the physical mode, got {kw['mode']!r}")
+        super().__init__(n_agents, push_force=push_force, robot=NAME, interface=lambda model, n, mode,
+                         omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit), **kw)
+
+    def reset(self, data, rng):
+        super().reset(data, rng)
+        _, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
+        self.iface.set_rolling(data, self.iface.feedforward(data, rdot))
+        mujoco.mj_forward(self.model, data)
+
+
+# ===================================================================== network twin
+def push_w(traj, model, plant):
+    """w(t) (N, nw) equivalent to the push: a world force F at the chassis's centre of mass
+    (x_c along the heading from the axle) of a robot whose wheel servos have gain kv. Quasi-
+    statically (servo time constant << push) the motors hold the force with wheel-speed errors:
+    - along the heading, F_long = 2 kv dv / r^2, so w1 = dv = F_long r^2 / (2 kv);
+    - the moment x_c F_lat about the axle is held by opposite wheel forces, so the yaw rate
+      changes by w2 = 2 r^2 x_c F_lat / (b^2 kv);
+    - the side force F_lat itself is held by tyre friction (no side slip) while it stays below
+      mu N; beyond that the robot skids and no w describes it (the fidelity report measures
+      the side slip)."""
+    ev = traj.events
+    i = ev["push_agent"]
+    t0, t1 = ev["push_window"]
+    F = np.asarray(ev["push_force_N"], dtype=float)
+    p = f"agent{i}/"
+    r = float(model.geom(p + "tyre_left").size[0])
+    b = float(model.body(p + "wheel_left").pos[1] - model.body(p + "wheel_right").pos[1])
+    kv = float(model.actuator(p + "motor_left").gainprm[0])
+    x_c = float(model.body(p + "base").ipos[0])
+    qa = model.joint(p + "root").qposadr[0]
+    phi_t = _yaw(traj.qpos[:, qa + 3:qa + 7])
+    N = traj.n_agents
+
+    def w(t):
+        out = np.zeros((N, plant.nw))
+        if t0 <= t < t1:
+            phi = np.interp(t, traj.t, np.unwrap(phi_t))
+            c, s = np.cos(phi), np.sin(phi)
+            f_long, f_lat = c * F[0] + s * F[1], -s * F[0] + c * F[1]
+            out[i] = [f_long * r * r / (2 * kv), 2 * r * r * x_c * f_lat / (b * b * kv)]
+        return out
+
+    return w
+
+
+def anchors(n: int) -> np.ndarray:
+    """(n, 3): parked on the floor on the orbit circle, so that no two robots overlap before a
+    scenario places them (a free joint's qpos is world-absolute, the anchor is only qpos0)."""
+    radius = max(2.0, 0.45 * n / (2 * np.pi))
+    ang = 2 * np.pi * np.arange(n) / n
+    a = np.zeros((n, 3))
+    a[:, 0], a[:, 1] = radius * np.cos(ang), radius * np.sin(ang)
+    return a
+
+
+# ===================================================================== fidelity
+class _Rig:
+    """One robot on the floor, no yaw-rate saturation (the rig probes the body, not the limiter)."""
+
+    def __init__(self):
+        self.scene = build_scene(NAME, 1)
+        self.model = self.scene.model
+        self.data = mujoco.MjData(self.model)
+        self.iface = DiffDriveInterface(self.model, 1, omega_limit=None)
+        self.h = self.model.opt.timestep
+
+    def start(self, u0=(0.0, 0.0), settle: float = 0.2) -> None:
+        """Stand still for ``settle`` s (the contacts reach their static penetration), then put the
+        hand point at the origin, heading 0, rolling without slip at u0."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.iface.place(self.data, np.zeros((1, 2)), 0.0)
+        self.data.ctrl[:] = 0.0
+        for _ in range(int(round(settle / self.h))):
+            mujoco.mj_step(self.model, self.data)
+        q = self.iface.qpos_root[0]
+        self.data.qpos[q:q + 2] -= self.iface.hand(self.data)[0]
+        self.data.qvel[:] = 0.0
+        self.iface.set_rolling(self.data, np.asarray(u0, dtype=float)[None, :])
+        mujoco.mj_forward(self.model, self.data)
+
+    def steady(self, u, settle: float = 1.0, average: float = 0.5) -> np.ndarray:
+        """Mean (v, v_lat, yaw rate) after ``settle`` s of constant input u from rolling at u."""
+        self.start(u)
+        self.iface.apply(self.data, np.asarray(u)[None, :])
+        for _ in range(int(round(settle / self.h))):
+            mujoco.mj_step(self.model, self.data)
+        acc = np.zeros(3)
+        n = int(round(average / self.h))
+        for _ in range(n):
+            mujoco.mj_step(self.model, self.data)
+            acc += self.iface.body_velocity(self.data)[0]
+        return acc / n
+
+
+def input_map_table(plant, rhos, v0: float = 0.5, dv: float = 0.05, dw: float = 0.25) -> list[dict]:
+    """The wheeled body's steady-state input map against the LPV model at u = (v0, rho1).
+
+    At steady motion the hand point moves with body-frame velocity (v, v_lat + d omega) and the
+    frame turns at omega, so x' = A(omega) x + [v; v_lat + d omega] with the *achieved*
+    (v, v_lat, omega). Their central-difference Jacobian J against the commanded (v, omega) gives
+    the effective B_eff = [[J_v], [J_lat + d J_omega]] (LPV: B = diag(1, d)) and the achieved yaw
+    rate gives A(omega_achieved) (LPV: A(rho1)); relative errors as for the unicycle (A against
+    max(|A|, |B|), since A(0) = 0). Also the achieved/commanded ratios and the side-slip speed."""
+    rig = _Rig()
+    d = rig.iface.d
+    rows = []
+    for rho in rhos:
+        u0 = np.array([v0, rho])
+        base = rig.steady(u0)
+        cols = []
+        for k, eps in ((0, dv), (1, dw)):
+            du = np.zeros(2)
+            du[k] = eps
+            cols.append((rig.steady(u0 + du) - rig.steady(u0 - du)) / (2 * eps))
+        J = np.stack(cols, axis=1)  # rows (v, v_lat, omega), cols (v_cmd, omega_cmd)
+        B_eff = np.stack([J[0], J[1] + d * J[2]])
+        A_ref = plant.part("A_a1", [rho, 0.5])
+        B_ref = plant.part("B_a2", [rho, 0.5])
+        A_eff = plant.part("A_a1", [base[2], 0.5])
+        scale = max(np.linalg.norm(A_ref), np.linalg.norm(B_ref))
+        rows.append({"rho1": float(rho), "A_rel": float(np.linalg.norm(A_eff - A_ref) / scale),
+                     "B_rel": float(np.linalg.norm(B_eff - B_ref) / np.linalg.norm(B_ref)),
+                     "B_eff": B_eff.tolist(), "v_achieved": float(base[0]),
+                     "omega_achieved": float(base[2]), "side_slip_mps": float(base[1])})
+    return rows
+
+
+def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
+    """Same input u(t) = amp * shape(t) (v peak 1 m/s, omega peak 2 rad/s per unit amp) through
+    the wheeled body and through (1) the quasi-LPV model with rho1 = u2 (the commanded input),
+    (2) the frozen model at rho1 = 0 and (3) the quasi-LPV model driven by the wheel odometry
+    (v, omega) from the measured wheel speeds: (1) - (3) is the motors' share (lag, droop, torque
+    limit), (3) the slip's. Relative errors max|x_mj - x_model| / max|x_model - x0| of the motion
+    from x(0) = 0 (the unicycle's measure), plus the slip, side slip, motor-torque saturation and
+    the peak measured yaw rate over the run."""
+    rig = _Rig()
+    m, dat, iface = rig.model, rig.data, rig.iface
+    h = rig.h
+    steps = int(round(seconds / h))
+    t = np.arange(steps) * h
+    shape = _input_sequence(t, 2) * np.array([1.0, 2.0])
+    Bm = plant.part("B_a2", [0.0, 0.5])
+    A0 = plant.part("A_a1", [0.0, 0.5])
+    out = []
+    for amp in amplitudes:
+        u = amp * shape
+        rig.start(u[0])
+        x_mj = np.zeros((steps + 1, 2))
+        x_q = np.zeros((steps + 1, 2))
+        x_o = np.zeros((steps + 1, 2))
+        x_mj[0] = x_q[0] = x_o[0] = iface.state(dat)[0]
+        slip_long = slip_lat = sat = rho_max = 0.0
+        slip_sq = 0.0
+        speed_sq = 0.0
+        for k in range(steps):
+            iface.apply(dat, u[k][None, :])
+            odo0 = iface.odometry(dat)[0]
+            mujoco.mj_step(m, dat)
+            odo = 0.5 * (odo0 + iface.odometry(dat)[0])
+            x_mj[k + 1] = iface.state(dat)[0]
+            x_q[k + 1] = rotation_zoh_step(plant.part("A_a1", [u[k, 1], 0.5]), Bm, x_q[k], u[k], h)
+            x_o[k + 1] = rotation_zoh_step(plant.part("A_a1", [odo[1], 0.5]), Bm, x_o[k], odo, h)
+            s = iface.slip(dat)
+            slip_long = max(slip_long, float(np.max(np.abs(s["longitudinal"]))))
+            slip_lat = max(slip_lat, float(np.max(np.abs(s["lateral"]))))
+            slip_sq += float(np.sum(s["longitudinal"] ** 2)) / 2
+            speed_sq += float(np.sum((iface.r * iface.wheel_speeds(dat)) ** 2)) / 2
+            sat = max(sat, float(np.max(np.abs(dat.actuator_force[[iface.act_left[0], iface.act_right[0]]])))
+                      / iface.torque_limit)
+            rho_max = max(rho_max, float(abs(iface.yaw_rate(dat)[0])))
+        x_f = _lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
+        dm, dq, df, do = x_mj - x_mj[0], x_q - x_mj[0], x_f - x_mj[0], x_o - x_mj[0]
+        scale = max(np.max(np.abs(dq)), 1e-300)
+        out.append({"amplitude": float(amp),
+                    "rel_error_quasi_lpv": float(np.max(np.abs(dm - dq)) / scale),
+                    "rel_error_frozen_rho1_0": float(np.max(np.abs(dm - df)) / scale),
+                    "rel_error_odometry_lpv": float(np.max(np.abs(dm - do)) / max(np.max(np.abs(do)), 1e-300)),
+                    "max_longitudinal_slip_mps": slip_long, "max_side_slip_mps": slip_lat,
+                    "rms_slip_ratio": float(np.sqrt(slip_sq / max(speed_sq, 1e-300))),
+                    "max_motor_torque_fraction": sat, "max_abs_yaw_rate": rho_max})
+    return out
+
+
+def step_response(rig: _Rig, kind: str, size: float, v0: float = 0.0, seconds: float = 0.4) -> dict:
+    """Wheel-servo step on the floor: after 0.2 s rolling straight at v0 (m/s), the setpoints of
+    both wheels step by ``size`` rad/s (``kind="forward"``: same sign; ``"turn"``: opposite signs).
+    Returns the 63.2 % and 95 % times of the achieved wheel-speed step (mean of the two wheels'
+    magnitude) and of the body's response (v or yaw rate), and whether the motors saturated."""
+    rig.start((v0, 0.0))
+    iface, m, d = rig.iface, rig.model, rig.data
+    w0 = v0 / iface.r
+    sign = np.array([1.0, 1.0]) if kind == "forward" else np.array([-1.0, 1.0])
+    d.ctrl[iface.act_left[0]], d.ctrl[iface.act_right[0]] = w0, w0
+    for _ in range(int(round(0.2 / rig.h))):  # settle rolling at the initial setpoint
+        mujoco.mj_step(m, d)
+    w_base = float(np.mean(sign * iface.wheel_speeds(d)[0]))
+    bv = iface.body_velocity(d)[0]
+    body_base = bv[0] if kind == "forward" else bv[2]
+    d.ctrl[iface.act_left[0]], d.ctrl[iface.act_right[0]] = w0 + sign * size
+    steps = int(round(seconds / rig.h))
+    t = (np.arange(steps) + 1) * rig.h
+    wheel = np.zeros(steps)
+    body = np.zeros(steps)
+    sat = 0.0
+    for k in range(steps):
+        mujoco.mj_step(m, d)
+        wheel[k] = float(np.mean(sign * iface.wheel_speeds(d)[0])) - w_base
+        bv = iface.body_velocity(d)[0]
+        body[k] = (bv[0] if kind == "forward" else bv[2]) - body_base
+        sat = max(sat, float(np.max(np.abs(d.actuator_force[[iface.act_left[0], iface.act_right[0]]])))
+                  / iface.torque_limit)
+
+    def crossing(y, frac):
+        final = y[-1]
+        idx = np.flatnonzero(np.abs(y) >= frac * abs(final))
+        return float(t[idx[0]]) if idx.size else float("nan")
+
+    ideal_body = size * iface.r if kind == "forward" else 2 * size * iface.r / iface.b
+    return {"kind": kind, "step_rad_s": float(size), "v0_mps": float(v0),
+            "wheel_t63_s": crossing(wheel, 1 - np.exp(-1)), "wheel_t95_s": crossing(wheel, 0.95),
+            "body_t63_s": crossing(body, 1 - np.exp(-1)), "body_t95_s": crossing(body, 0.95),
+            "wheel_final_rad_s": float(wheel[-1]), "body_final": float(body[-1]),
+            "body_final_ideal": float(ideal_body), "saturated": bool(sat >= 1 - 1e-9)}
+
+
+def servo_time_constant_theory(rig: _Rig) -> float:
+    """J_eff / kv for straight motion: each wheel carries its own and its rotor's inertia plus half
+    the robot's mass at radius r (rolling without slip), J_eff = J_w + armature + M r^2 / 2."""
+    m = rig.model
+    wheel = m.body("agent0/wheel_left")
+    jnt = m.joint("agent0/wheel_left")
+    M = float(m.body_subtreemass[m.body("agent0/base").id])
+    J = float(wheel.inertia[1]) + float(m.dof_armature[jnt.dofadr[0]]) + M * rig.iface.r ** 2 / 2
+    return J / rig.iface.kv
+
+
+#: trajectory-error target for inputs inside the operating range (amp <= 1: v <= 1 m/s,
+#: omega <= 2 rad/s, where the orbit runs at v = 1 m/s, omega = 0.5 rad/s)
+TRAJECTORY_TARGET = 0.05
+
+
+def fidelity_report(plant, quick: bool = False) -> dict:
+    """Input map over rho1, trajectory errors against amplitude (with slip), servo step responses."""
+    amps = np.logspace(-3, 1, 5 if quick else 9)
+    rhos = np.linspace(-5.0, 5.0, 3 if quick else 11)
+    tab = input_map_table(plant, rhos)
+    traj = trajectory_errors(plant, amps, seconds=1.0 if quick else 4.0)
+    rig = _Rig()
+    steps = [step_response(rig, "forward", 1.0, v0=0.5), step_response(rig, "turn", 1.0, v0=0.5),
+             step_response(rig, "forward", 20.0), step_response(rig, "turn", 8.0)]
+    inside = [row for row in traj if row["amplitude"] <= 1.0 + 1e-12]
+    worst_in = max(row["rel_error_quasi_lpv"] for row in inside)
+    summary = {
+        "worst_rel_error_quasi_lpv_amp_le_1": worst_in,
+        "worst_B_rel_input_map": max(r["B_rel"] for r in tab),
+        "worst_A_rel_input_map": max(r["A_rel"] for r in tab),
+        "max_rms_slip_ratio_amp_le_1": max(row["rms_slip_ratio"] for row in inside),
+        "max_side_slip_mps_amp_le_1": max(row["max_side_slip_mps"] for row in inside),
+        "servo_t63_s": steps[0]["wheel_t63_s"], "servo_t63_theory_s": servo_time_constant_theory(rig),
+        "target": TRAJECTORY_TARGET, "meets_target": bool(worst_in < TRAJECTORY_TARGET),
+    }
+    return {"linearisation": tab, "trajectory": traj, "actuator_steps": steps, "summary": summary,
+            "geometry": {"wheel_radius_m": rig.iface.r, "track_m": rig.iface.b,
+                         "hand_offset_m": rig.iface.d, "motor_kv_Nms": rig.iface.kv,
+                         "motor_torque_limit_Nm": rig.iface.torque_limit,
+                         "mass_kg": float(rig.model.body_subtreemass[rig.iface.body[0]])}}
+
+
+def fidelity_plot(rep: dict, ax_lin, ax_traj) -> None:
+    """(a) the steady-state input map's A and B errors over rho1; (b) trajectory errors of the
+    three model variants and the RMS slip ratio against amplitude."""
+    tab = rep["linearisation"]
+    r = [x["rho1"] for x in tab]
+    ax_lin.semilogy(r, [max(x["A_rel"], 1e-17) for x in tab], "o-", label="A(omega achieved)")
+    ax_lin.semilogy(r, [max(x["B_rel"], 1e-17) for x in tab], "s--", label="B_eff (steady state)")
+    ax_lin.set_xlabel("rho1 (commanded yaw rate, rad/s), v = 0.5 m/s")
+    tr = rep["trajectory"]
+    a = [x["amplitude"] for x in tr]
+    ax_traj.loglog(a, [x["rel_error_quasi_lpv"] for x in tr], "o-", label="quasi-LPV, commanded u")
+    ax_traj.loglog(a, [x["rel_error_odometry_lpv"] for x in tr], "^-", label="quasi-LPV, wheel odometry")
+    ax_traj.loglog(a, [x["rel_error_frozen_rho1_0"] for x in tr], "s--", label="frozen rho1 = 0")
+    ax_traj.loglog(a, [max(x["rms_slip_ratio"], 1e-17) for x in tr], "k:", label="RMS slip ratio")
+    ax_traj.set_xlabel("input amplitude (x 1 m/s, x 2 rad/s)")
+
+
+# ===================================================================== registration
+class DiffDrive(Robot):
+    """Differential-drive robots with real wheels on the arena's collision floor
+    (``models/diffdrive/floor.xml``, the obstacle arena plus a contact plane)."""
+
+    name = NAME
+    plant = "unicycle"
+    robot_file = ROBOT_FILE
+    env_file = "diffdrive/floor.xml"
+    defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
+                "demo_cases": [(5, 12.0)], "video": "diffdrive_orbit"}
+    render_lift = 0.1
+    render_edge_width = 0.012
+
+    def anchors(self, n):
+        return anchors(n)
+
+    def scenario(self, n_agents, plant, **kw):
+        return DiffDriveOrbit(n_agents, **kw)
+
+    def disturbance_start(self, events):
+        return float(events["push_window"][0])
+
+    def network_inputs(self, traj, model, plant):
+        raise ValueError("robot 'diffdrive': no network twin; its rho1 is the measured yaw rate "
+                         "(the wheels cannot realise the exogenous mode (b)), which breaks the "
+                         "rate bound the network simulator's schedule must keep")
+
+    def fidelity_report(self, plant, quick=False):
+        return fidelity_report(plant, quick)
+
+    def fidelity_plot(self, rep, ax_lin, ax_traj):
+        fidelity_plot(rep, ax_lin, ax_traj)
+
+    def camera(self, traj):
+        return orbit_camera(traj)
+
+
+register(DiffDrive())
