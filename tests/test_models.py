@@ -51,7 +51,10 @@ def test_file_compiles_and_steps(path):
 
 def test_scene_files_exist():
     assert {p.parent.name for p in SCENE_FILES} >= {"unicycle", "vtol", "arena"}
-    assert {p.parent.name for p in ROBOT_FILES} == {"unicycle", "vtol"}
+    from sim.robots import ROBOTS
+
+    # one robot.xml per registered robot, and no unregistered one
+    assert {p.parent.name for p in ROBOT_FILES} == {r.robot_file.split("/")[0] for r in ROBOTS.values()}
     for folder in ("unicycle", "vtol", "arena"):
         assert (MODELS_DIR / folder / "README.md").is_file(), folder
 
