@@ -16,7 +16,9 @@ The model holds exactly only for rolling without slip and ideal wheel servos; th
 (:func:`fidelity_report`) measures how far the wheeled body departs from it: the steady-state
 input map over rho1, trajectory errors against input amplitude, wheel slip (rim speed against
 the ground speed of the wheel centre) and the wheel servos' step response (lag). There is no
-paper-faithful mode (b): the wheels cannot move the hand point holonomically.
+paper-faithful mode (b): the wheels cannot move the hand point holonomically. The network twin
+(``sim.compare``) therefore runs at the orbit's operating point, rho1 = the orbit rate
+(:func:`orbit_schedule`), with the push as w (:func:`push_w`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ import functools
 
 import mujoco
 import numpy as np
+
+import lpvctrl
 
 from ..fidelity import _input_sequence, _lpv_zoh_sim
 from ..scenes import MODELS_DIR, build_scene
@@ -35,7 +39,7 @@ from .unicycle import (
 )
 
 __all__ = [
-    "NAME", "DiffDriveInterface", "DiffDriveOrbit", "push_w", "anchors", "input_map_table",
+    "NAME", "DiffDriveInterface", "DiffDriveOrbit", "push_w", "orbit_schedule", "anchors", "input_map_table",
     "trajectory_errors", "step_response", "fidelity_report", "fidelity_plot", "DiffDrive",
 ]
 
@@ -272,6 +276,26 @@ def push_w(traj, model, plant):
         return out
 
     return w
+
+
+def orbit_schedule(omega: float):
+    """The network twin's schedule: rho1 = omega, the orbit rate (the yaw rate every agent turns
+    at in the formation, the operating point), rho2 = |cos 5t| as in the physics. The physics
+    schedules each agent on its own measured yaw rate instead; near consensus they differ by the
+    feedback's share of omega_i (``sim.compare`` reports the largest rho difference), and the
+    hand-point dynamics by (omega_i - omega) J x, second order in the error."""
+    paper = lpvctrl.signals.paper_unicycle()
+
+    def fn(t):
+        t = np.asarray(t, dtype=float)
+        return np.stack([np.full(t.shape, omega), paper.fn(t)[..., 1]], axis=-1)
+
+    def dfn(t):
+        t = np.asarray(t, dtype=float)
+        return np.stack([np.zeros(t.shape), paper.dfn(t)[..., 1]], axis=-1)
+
+    return lpvctrl.signals.schedule_from_functions(
+        fn, dfn, ("rho1", "rho2"), f"rho1 = {omega:.4g} (orbit rate), rho2 = |cos 5t|")
 
 
 def anchors(n: int) -> np.ndarray:
@@ -538,9 +562,7 @@ class DiffDrive(Robot):
         return float(events["push_window"][0])
 
     def network_inputs(self, traj, model, plant):
-        raise ValueError("robot 'diffdrive': no network twin; its rho1 is the measured yaw rate "
-                         "(the wheels cannot realise the exogenous mode (b)), which breaks the "
-                         "rate bound the network simulator's schedule must keep")
+        return orbit_schedule(float(traj.events["orbit_rate"])), push_w(traj, model, plant)
 
     def fidelity_report(self, plant, quick=False):
         return fidelity_report(plant, quick)
