@@ -235,6 +235,14 @@ class DiffDriveOrbit(HandPointOrbit):
         super().__init__(n_agents, push_force=push_force, robot=NAME, interface=lambda model, n, mode,
                          omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit), **kw)
 
+    def events(self) -> dict:
+        ev = super().events()
+        ev["certificate_covers"] = (
+            "the kinematic hand-point LPV model (MATH 7.1) with |rho1| <= 5, |rho1'| <= 5 (see the "
+            "scheduling monitor); not the wheeled body's departures from it (servo lag and droop, "
+            "tyre creep and side slip, torque limits), which `python -m sim.fidelity diffdrive` measures")
+        return ev
+
     def reset(self, data, rng):
         super().reset(data, rng)
         _, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
