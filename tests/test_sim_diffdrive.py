@@ -130,3 +130,20 @@ def test_orbit_closed_loop_converges():
     assert e[0] > 0.05
     assert e[-1] < 0.01
     assert traj.monitor["fraction_out_of_box"] == 0.0
+
+
+def test_interface_hook_on_an_assembled_scene():
+    """Robot.interface maps an assembled 3-agent scene: hand points placed on their orbit slots
+    give x = 0, and they stand upright at rest height."""
+    from sim.robots.unicycle import orbit_slots
+    from sim.scenes import build_scene
+
+    scene = build_scene("diffdrive", 3)
+    data = mujoco.MjData(scene.model)
+    iface = get("diffdrive").interface(scene.model, 3)
+    ref, rdot = orbit_slots(0.0, 3, 2.0, 0.5)
+    iface.place(data, ref, np.arctan2(rdot[:, 1], rdot[:, 0]))
+    mujoco.mj_forward(scene.model, data)
+    np.testing.assert_allclose(iface.state(data, ref), 0.0, atol=1e-12)
+    np.testing.assert_allclose(data.site_xpos[iface.site_hand, :2], ref, atol=1e-12)
+    np.testing.assert_allclose(data.qpos[iface.qpos_root + 2], dd.rest_height())

@@ -563,6 +563,9 @@ class DiffDrive(Robot):
     def anchors(self, n):
         return anchors(n)
 
+    def interface(self, model, n_agents, plant=None, **kw):
+        return DiffDriveInterface(model, n_agents, **kw)
+
     def scenario(self, n_agents, plant, **kw):
         return DiffDriveOrbit(n_agents, **kw)
 
