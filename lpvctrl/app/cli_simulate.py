@@ -23,6 +23,17 @@ def _exchange_and_mismatch(a: argparse.Namespace) -> dict:
         if given:
             raise ValueError(f"{', '.join(given)}: need --exchange-period H (the sampled exchange they describe)")
     else:
+        import math
+
+        for flag, v, lo, hi, open_lo in (("--exchange-period", a.exchange_period, 0.0, math.inf, True),
+                                         ("--transport-delay", a.transport_delay, 0.0, math.inf, False),
+                                         ("--packet-loss", a.packet_loss, 0.0, 1.0, False),
+                                         ("--jitter", a.jitter, 0.0, math.inf, False)):
+            if v is not None and not (math.isfinite(v) and (v > lo if open_lo else v >= lo) and v <= hi):
+                want = f"{'a positive' if open_lo else 'a non-negative'} number" if hi == math.inf else f"a number in [{lo}, {hi}]"
+                raise ValueError(f"{flag}: expected {want}, given {v}")
+        if a.max_losses is not None and a.max_losses < 0:
+            raise ValueError(f"--max-losses: expected a non-negative integer, given {a.max_losses}")
         P = 0.0 if a.packet_loss is None else a.packet_loss
         K = a.max_losses
         if K is None:
