@@ -1,6 +1,6 @@
 """Benchmark: cost of per-agent scheduling (MATH §9.3) and of a sampled exchange (MATH §9.1) in
 the network simulator: the VTOL network (published gains), 60 s simulated, N = 4 (and larger N
-on request), each variant the best of ``--repeat`` runs in this process:
+on request), each variant the best of ``--repeat`` interleaved runs in this process:
 
 * common:    one rho for every agent (the compiled common-rho map, the fast path);
 * own:       random piecewise-constant offsets |delta| <= 0.01 redrawn every 1 s, controllers
@@ -41,18 +41,19 @@ def variants(N: int, duration: float, repeat: int) -> list[dict]:
     ex = signals.SampledExchange(0.1, packet_loss=0.2, max_losses=2, jitter=0.02, seed=2, transport=None)
     cases = {"common": {}, "own": {"rho_offsets": off, "controller_rho": "own"},
              "common-controller": {"rho_offsets": off, "controller_rho": "common"}, "exchange": {"delay": ex}}
-    rows = []
-    for name, kw in cases.items():
-        best, cpu, res = float("inf"), float("inf"), None
-        for _ in range(repeat):
+    best = {k: [float("inf"), float("inf"), None] for k in cases}
+    for _ in range(repeat):  # interleaved, so that load from other jobs falls on every variant alike
+        for name, kw in cases.items():
             t, c = time.perf_counter(), time.process_time()
             res = netsim.simulate(net, signals.paper_vtol(), sw, duration, step=h, x0=x0,
                                   disturbance=signals.pulse(0.5, 0.0, 5.0), record_every=int(round(1 / h)), **kw)
-            best = min(best, time.perf_counter() - t)
-            cpu = min(cpu, time.process_time() - c)
+            b = best[name]
+            b[0], b[1], b[2] = min(b[0], time.perf_counter() - t), min(b[1], time.process_time() - c), res
+    rows = []
+    for name, (wall, cpu, res) in best.items():
         rows.append({"N": N, "variant": name, "duration_s": duration, "step_s": h, "n_steps": res.meta["n_steps"],
-                     "wall_s": best, "cpu_s": cpu, "us_per_step": 1e6 * best / res.meta["n_steps"], "gain": res.gain,
-                     "tau_max": res.meta["tau_max"], "tau_bound": res.meta["tau_bound"]})
+                     "wall_s": wall, "cpu_s": cpu, "us_per_step": 1e6 * wall / res.meta["n_steps"],
+                     "gain": res.gain, "tau_max": res.meta["tau_max"], "tau_bound": res.meta["tau_bound"]})
     base = rows[0]["wall_s"]
     for r in rows:
         r["vs_common"] = r["wall_s"] / base

@@ -442,7 +442,10 @@ class Network:
         ctl_in = np.concatenate([XK, y, nb[:, q:]], axis=1)
         if rc.ndim == 1:  # one controller rho for every agent: evaluate the gains once
             S = st["k_stack"]
-            uk = ctl_in @ (S[0] + np.tensordot(rc, S[1:], axes=1))
+            M = S[0].copy()
+            for j in range(rc.size):
+                M += rc[j] * S[j + 1]
+            uk = ctl_in @ M
         else:
             uk = self._aug(ctl_in, rc.reshape(N, -1)) @ st["k"]
         u = uk[:, :self.nu]
