@@ -117,7 +117,7 @@ def main(argv=None) -> int:
                 label = "first round (not certified for the physics)"
             for n, secs in r.default("demo_cases"):
                 traj = run_scenario(robot, ctrl, n, secs * scale, plant=plant)
-                summ = dict(summarize(traj), label=label)
+                summ = dict(summarize(traj, fidelity_dir=out), label=label)
                 lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
                 env = summ["envelope"]
                 verdict = "inside its envelope" if env["inside"] else f"LEFT its envelope ({', '.join(env['left'])})"
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
             if stress and label == "certified":
                 n = r.default("agents")
                 traj = run_scenario(robot, ctrl, n, r.default("seconds") * scale, plant=plant, **stress)
-                summ = dict(summarize(traj), label="outside the certificate", stress=stress)
+                summ = dict(summarize(traj, fidelity_dir=out), label="outside the certificate", stress=stress)
                 lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_stress.json")
                 env = summ["envelope"]
                 print(f"  {robot} x{n} [outside the certificate: {stress}]: envelope inside = {env['inside']}"

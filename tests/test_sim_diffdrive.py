@@ -129,7 +129,7 @@ def test_orbit_closed_loop_converges():
     e = traj.consensus_error()
     assert e[0] > 0.05
     assert e[-1] < 0.01
-    assert traj.monitor["fraction_out_of_box"] == 0.0
+    assert traj.envelope["quantities"]["rho[rho1]"]["fraction_inside"] == 1.0  # yaw rate inside [-5, 5]
 
 
 def test_interface_hook_on_an_assembled_scene():
