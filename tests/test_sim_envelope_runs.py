@@ -136,3 +136,18 @@ def test_demo_exits_1_when_a_certified_run_leaves(cache, tmp_path, monkeypatch, 
     times = json.loads((tmp_path / "demo_times.json").read_text())
     assert rc == 1 and times["certified_runs_outside"][0].startswith("unicycle x3")
     assert json.loads((tmp_path / "closedloop_unicycle_3.json").read_text())["label"] == "certified"
+
+
+def test_hold_certificate_reduces_to_the_librarys_and_costs_gamma(uni):
+    """The two-delay functional without the hold is the library's Q = 0 analysis (a second,
+    independent implementation of the same LMI: equal gamma on the same points); covering the
+    controllers' 10 ms hold costs gamma."""
+    from lpvctrl.lmi.analysis import analyze_controller
+    from sim.envelope import hold_certificate
+
+    ctrl, plant = uni
+    h = hold_certificate(plant, ctrl, 0.01, points=2)
+    ref = analyze_controller(plant, ctrl, plant.box.grid(2), delay_rate="any").gamma
+    assert h["gamma_no_hold"] == pytest.approx(ref, rel=2e-3)
+    assert h["gamma"] > 1.05 * h["gamma_no_hold"]
+    assert h["status"] == ["optimal", "optimal"]
