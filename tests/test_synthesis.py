@@ -14,8 +14,11 @@ def test_gamma_star_matches_reference(request, fixture, gamma_ref):
     """MATH §5.6: gamma_synth about 0.303 (unicycle) and 3.72 (VTOL), within 2 %."""
     res = request.getfixturevalue(fixture)
     assert res.gamma_star == pytest.approx(gamma_ref, rel=0.02)
-    # the conditioning pass keeps gamma within its 5 % slack
-    assert res.gamma_star <= res.controller.gamma <= 1.05 * res.gamma_star * (1 + 1e-6)
+    # the conditioning pass keeps the synthesis's gamma within its 5 % slack
+    claimed = res.controller.info["gamma_claimed"]
+    assert res.gamma_star <= claimed <= 1.05 * res.gamma_star * (1 + 1e-6)
+    # the guarantee is the whole-box analysis certificate, at most the synthesis's own bound
+    assert res.controller.gamma == res.certificate.gamma_certified <= claimed
 
 
 @pytest.mark.parametrize("fixture", ["synth_unicycle", "synth_vtol"])
@@ -24,8 +27,8 @@ def test_certificate_passes_and_is_independent(request, fixture):
     cert = res.certificate
     assert cert.passed, cert.summary()
     names = {c.name for c in cert.checks}
-    assert names == {"analysis", "synthesis_lmi", "lkf_transfer", "frozen_spectrum", "frozen_hinf"}
-    assert cert.gamma_certified <= res.controller.gamma
+    assert names == {"analysis_box", "analysis", "synthesis_lmi", "lkf_transfer", "frozen_spectrum", "frozen_hinf"}
+    assert cert.gamma_certified <= res.controller.info["gamma_claimed"]
     ana = next(c for c in cert.checks if c.name == "analysis")
     assert ana.data["points"] >= 5 ** res.controller.s  # at least 4x finer than the 2-point vertex grid
 
@@ -38,10 +41,11 @@ def test_certificate_fails_an_understated_gamma(synth_vtol, vtol):
     from lpvctrl.certify.certificate import certify
 
     res = synth_vtol
-    liar = dataclasses.replace(res.controller, gamma=0.5 * res.controller.gamma)
+    half = 0.5 * res.controller.info["gamma_claimed"]
+    liar = dataclasses.replace(res.controller, gamma=half, info=dict(res.controller.info, gamma_claimed=half))
     cert = certify(vtol, liar, values=res.values, synthesis_points=vtol.box.vertices())
     failed = {c.name for c in cert.checks if not c.passed}
-    assert not cert.passed and {"analysis", "lkf_transfer", "frozen_hinf"} <= failed
+    assert not cert.passed and {"analysis_box", "analysis", "lkf_transfer", "frozen_hinf"} <= failed
     assert "synthesis_lmi" not in failed  # the LMI values themselves are untouched
 
 
