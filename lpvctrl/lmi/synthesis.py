@@ -27,7 +27,7 @@ import numpy as np
 from lpvctrl.model.plant import AssumptionError, Plant
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
-__all__ = ["SynthesisProblem", "build_synthesis", "points_per_axis", "synthesis_points", "synthesis_layout", "lmi_matrix", "lmi_blocks_numeric"]
+__all__ = ["SynthesisProblem", "SynthesisMismatch", "build_synthesis", "points_per_axis", "synthesis_points", "synthesis_layout", "lmi_matrix", "lmi_blocks_numeric"]
 
 
 def points_per_axis(plant: Plant, mode: str, grid: int | None) -> int:
@@ -71,6 +71,7 @@ class SynthesisProblem:
     plant: Plant
     n_lmis: int
     delay_rate: object = "grad"
+    mismatch: tuple = ()
 
     def linear(self, fun) -> cp.Expression:
         """A scalar affine function of the variables (numpy, batched) as a cvxpy expression."""
@@ -127,20 +128,60 @@ def _affine(coeffs: list, rho: np.ndarray):
     return out
 
 
-def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: float,
-               delay_rate="grad") -> np.ndarray:
-    """L(rho, rho_dot, lam) of MATH §4.3 from variable values v (batched (B, ...) or not);
-    delay_rate as in :func:`build_synthesis` (with "any", Q~ = 0)."""
-    from lpvctrl.lmi.analysis import delay_rate_spec
-
-    _, tdot_fn = delay_rate_spec(plant.delay, plant.box, delay_rate)
-    v = full_values(plant, v)
-    n, nw, nz = plant.n, plant.nw, plant.nz
+def _blocks(plant: Plant, v: dict, rho: np.ndarray, lam: float):
+    """The transformed blocks of MATH §4.2 (A1, A2, B, C1, C2, D of the LMI) at (rho, lam)."""
+    n = plant.n
     md = plant.modal(rho, lam)
     A, Ab2 = plant.part("A_a1", rho), plant.part("A_b2", rho)
     B2, B1 = md["B2"], md["B1"]
     Cy, Dy = md["C21"], md["D21"]
     C1, C2, D11, D12 = md["C11"], md["C12"], md["D11"], md["D12"]
+    X, Y = v["X"], v["Y"]
+    Aa, Ab, Bh = _affine(v["Aa"], rho), _affine(v["Ab"], rho), _affine(v["Bh"], rho)
+    Cah, Cbh, Dh = v["Cah"], v["Cbh"], v["Dh"]
+    zX = 0 * X  # broadcasts constants to the batch
+    del n
+    A1 = bblock([[A @ Y + B2 @ Cah, A + B2 @ Dh @ Cy + zX], [Aa, X @ A + Bh @ Cy]])
+    A2 = lam * bblock([[Ab2 @ Y + B2 @ Cbh, Ab2 + zX], [Ab, X @ Ab2]])
+    Bc = bblock([[B1 + B2 @ Dh @ Dy + 0 * (X @ B1)], [X @ B1 + Bh @ Dy]])
+    C1c = bblock([[C1 @ Y + D12 @ Cah, C1 + D12 @ Dh @ Cy]])
+    C2c = bblock([[C2 @ Y + lam * (D12 @ Cbh), C2 + 0 * (D12 @ Dh @ Cy)]])
+    Dc = D11 + D12 @ Dh @ Dy + 0 * X[..., :1, :1]
+    return A1, A2, Bc, C1c, C2c, Dc
+
+
+@dataclass(frozen=True)
+class SynthesisMismatch:
+    """A mismatch channel in the synthesis (MATH §9.3 made linear): parameter j, bound dbar, a
+    FIXED S-procedure scalar eps (line-searched outside) and controller_rho ("own"/"common").
+
+    Derivation (see :mod:`lpvctrl.lmi.analysis` for the analysis side). In the slack form (34)
+    the mismatch input p enters the xi' equation, C gains a column L, and the congruence kappa
+    maps V L to Z^T V L. own: L = I (2n), p -> S p with S = (Z^T V)^-1 so that Z^T V L S = I, and
+    the multiplier D = V Z (eps I) Z^T V (a FULL-block multiplier, which the analysis allows;
+    with MATH's scalar D = eps I this step is bilinear); q' = Z^T V q = [A1_j, A2_j, B_j] xi~,
+    the rho_j-coefficients of the transformed blocks, linear in the hatted variables. common:
+    only the plant rows move, L = [I; 0], Z^T V L = [I; X], and q = the plant rows'
+    coefficients times Z = the top rows of [A1_j, A2_j, B_j], again linear. Both keep L
+    multi-affine (vertices exact). The performance output must not depend on rho_j.
+    """
+
+    param: int
+    dbar: float
+    eps: float
+    controller_rho: str = "own"
+
+
+def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: float,
+               delay_rate="grad", mismatch: tuple = ()) -> np.ndarray:
+    """L(rho, rho_dot, lam) of MATH §4.3 from variable values v (batched (B, ...) or not);
+    delay_rate as in :func:`build_synthesis` (with "any", Q~ = 0); mismatch: SynthesisMismatch
+    channels (each adds a p and a q block, see its docstring)."""
+    from lpvctrl.lmi.analysis import delay_rate_spec
+
+    _, tdot_fn = delay_rate_spec(plant.delay, plant.box, delay_rate)
+    v = full_values(plant, v)
+    n, nw, nz = plant.n, plant.nw, plant.nz
     tb = plant.delay.tau_bar
     tdot = float(tdot_fn(rdot))
     I = np.eye(n)
@@ -148,17 +189,9 @@ def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: fl
     Pt = _affine(v["Pt"], rho)
     dPt = sum(float(rd) * v["Pt"][1 + j] for j, rd in enumerate(rdot)) + 0 * v["Pt"][0]
     Qt, Rt = v["Qt"], v["Rt"]
-    Aa, Ab, Bh = _affine(v["Aa"], rho), _affine(v["Ab"], rho), _affine(v["Bh"], rho)
-    Cah, Cbh, Dh = v["Cah"], v["Cbh"], v["Dh"]
     g = v["gamma"]
-    zX = 0 * X  # broadcasts constants to the batch
-
-    A1 = bblock([[A @ Y + B2 @ Cah, A + B2 @ Dh @ Cy + zX], [Aa, X @ A + Bh @ Cy]])
-    A2 = lam * bblock([[Ab2 @ Y + B2 @ Cbh, Ab2 + zX], [Ab, X @ Ab2]])
-    Bc = bblock([[B1 + B2 @ Dh @ Dy], [X @ B1 + Bh @ Dy]])
-    C1c = bblock([[C1 @ Y + D12 @ Cah, C1 + D12 @ Dh @ Cy]])
-    C2c = bblock([[C2 @ Y + lam * (D12 @ Cbh), C2 + 0 * (D12 @ Dh @ Cy)]])
-    Dc = D11 + D12 @ Dh @ Dy
+    zX = 0 * X
+    A1, A2, Bc, C1c, C2c, Dc = _blocks(plant, v, rho, lam)
     Vt = bblock([[Y, I + zX], [I + zX, X]])
     n2 = 2 * n
     Z = lambda r, c: np.zeros((r, c))  # noqa: E731
@@ -170,14 +203,60 @@ def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: fl
         [None, None, None, None, -g * np.eye(nz), Z(nz, n2)],
         [None, None, None, None, None, -(1 + 2 * tb) * Rt],
     ]
-    for i in range(6):
+    sizes = [n2, n2, n2, nw, nz, n2]
+    for ch in mismatch:
+        e = np.zeros(plant.s)
+        e[ch.param] = 1.0
+        hi = _blocks(plant, v, rho + e, lam)
+        coef = [h - b for h, b in zip(hi, (A1, A2, Bc, C1c, C2c, Dc))]
+        r = n2 if ch.controller_rho == "own" else n
+        inj = (np.eye(n2) + zX[..., :1, :1] if ch.controller_rho == "own"
+               else bblock([[I + zX], [X]]))
+        qx, qt, qw = (c[..., :r, :] for c in coef[:3])
+        k = len(sizes)
+        for row in rows:
+            row.extend([None, None])
+        rows.append([None] * (k + 2))
+        rows.append([None] * (k + 2))
+        # p column: the injection in the zeta1, xi, xi_tau rows; -eps I on its diagonal
+        for i in range(3):
+            rows[i][k] = inj
+        for i in range(3, k):
+            rows[i][k] = Z(sizes[i], r)
+        rows[k][k] = -ch.eps * np.eye(r)
+        # q column: dbar eps q^T on (xi, xi_tau, w); -eps I on its diagonal
+        rows[0][k + 1] = Z(n2, r)
+        rows[1][k + 1] = ch.dbar * ch.eps * tr(qx)
+        rows[2][k + 1] = ch.dbar * ch.eps * tr(qt)
+        rows[3][k + 1] = ch.dbar * ch.eps * tr(qw)
+        for i in range(4, k):
+            rows[i][k + 1] = Z(sizes[i], r)
+        rows[k][k + 1] = Z(r, r)
+        rows[k + 1][k + 1] = -ch.eps * np.eye(r)
+        sizes += [r, r]
+    m = len(rows)
+    for i in range(m):
         for j in range(i):
             rows[i][j] = tr(rows[j][i])
     return bblock(rows)
 
 
+def check_mismatch_synthesis(plant: Plant, mismatch) -> None:
+    """The performance output must not depend on a mismatched parameter (its coefficient would
+    enter z, which the synthesis channel does not carry)."""
+    for ch in mismatch:
+        if ch.controller_rho not in ("own", "common"):
+            raise ValueError(f"controller_rho: expected 'own' or 'common', got {ch.controller_rho!r}")
+        if not (ch.dbar >= 0 and ch.eps > 0):
+            raise ValueError(f"mismatch: expected dbar >= 0 and eps > 0, got dbar {ch.dbar}, eps {ch.eps}")
+        for key in ("C_a11", "C_b11", "C_a12", "C_b12", "D_a11", "D_b11"):
+            if np.any(plant.parts[key][1 + ch.param]):
+                raise AssumptionError(f"matrices.{key}: the synthesis mismatch channel needs z independent of "
+                                      f"{plant.params[ch.param]!r}; got a {plant.params[ch.param]}-coefficient")
+
+
 def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None, eps: float = 1e-6,
-                    points: np.ndarray | None = None, delay_rate="grad") -> SynthesisProblem:
+                    points: np.ndarray | None = None, delay_rate="grad", mismatch: tuple = ()) -> SynthesisProblem:
     """Build the synthesis SDP (minimise gamma) for ``plant``; nothing is solved here.
 
     delay_rate: "grad" (tau_dot = grad . rho_dot), "any" (Q~ = 0, MATH §9.1) or a bound d in
@@ -187,6 +266,8 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     from lpvctrl.lmi.analysis import delay_rate_spec
 
     delay_rate_spec(plant.delay, plant.box, delay_rate)  # clear error for a bad option first
+    mismatch = tuple(mismatch)
+    check_mismatch_synthesis(plant, mismatch)
     plant.check_synthesis_assumptions()
     if mode == "vertex":
         check_vertex_exactness(plant)
@@ -200,7 +281,7 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     for rho in pts:
         for rd in rv:
             for lam in lams:
-                f0, F = lmi_coefficients(lambda v: lmi_matrix(plant, v, rho, rd, lam, delay_rate), layout, basis)
+                f0, F = lmi_coefficients(lambda v: lmi_matrix(plant, v, rho, rd, lam, delay_rate, mismatch), layout, basis)
                 cons.append(lmi_constraint(x, f0, F, eps))
     n_lmis = len(cons)
     for rho in plant.box.vertices():  # P~(rho) > 0 on the box: affine, so the vertices suffice
@@ -209,14 +290,14 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     for name in (("Qt", "Rt") if delay_rate != "any" else ("Rt",)):
         f0, F = lmi_coefficients(lambda v: -v[name], layout, basis)
         cons.append(lmi_constraint(x, f0, F, eps))
-    sp = SynthesisProblem(None, x, layout, pts, rv, lams, eps, plant, n_lmis, delay_rate)
+    sp = SynthesisProblem(None, x, layout, pts, rv, lams, eps, plant, n_lmis, delay_rate, mismatch)
     gamma = sp.linear(lambda v: v["gamma"])
     sp.problem = cp.Problem(cp.Minimize(gamma), cons + [gamma >= 0])
     return sp
 
 
-def lmi_blocks_numeric(plant: Plant, values: dict, rho, rdot, lam, delay_rate="grad") -> np.ndarray:
+def lmi_blocks_numeric(plant: Plant, values: dict, rho, rdot, lam, delay_rate="grad", mismatch=()) -> np.ndarray:
     """L(rho, rho_dot, lam) evaluated with numpy at given variable values (for certificates)."""
     v = dict(values)
     v["gamma"] = np.asarray(values["gamma"], float).reshape(1, 1)
-    return lmi_matrix(plant, v, np.asarray(rho, float), np.asarray(rdot, float), float(lam), delay_rate)
+    return lmi_matrix(plant, v, np.asarray(rho, float), np.asarray(rdot, float), float(lam), delay_rate, mismatch)

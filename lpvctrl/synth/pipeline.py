@@ -69,7 +69,7 @@ def _max_eig(sp: SynthesisProblem, values: dict) -> float:
     for rho in sp.points:
         for rd in sp.rate_vertices:
             for lam in sp.lams:
-                L = lmi_blocks_numeric(sp.plant, values, rho, rd, lam, sp.delay_rate)
+                L = lmi_blocks_numeric(sp.plant, values, rho, rd, lam, sp.delay_rate, sp.mismatch)
                 worst = max(worst, float(np.linalg.eigvalsh(0.5 * (L + L.T))[-1]))
     for rho in sp.plant.box.vertices():
         Pt = values["Pt"][0] + sum(r * P for r, P in zip(rho, values["Pt"][1:]))
@@ -85,7 +85,8 @@ def _say(progress: bool, msg: str) -> None:
 def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, solver: str = DEFAULT_SOLVER,
                eps: float = 1e-6, condition: bool = True, gamma_slack: float = 1.05, beta: float = 1.5,
                factorization: str = "svd", certify_result: bool = True, certify_solver: str = CERTIFY_SOLVER,
-               delay_rate="grad", certify_region: str = "box", progress: bool = False) -> SynthesisResult:
+               delay_rate="grad", certify_region: str = "box", mismatch=None, controller_rho: str = "own",
+               mismatch_eps=None, progress: bool = False) -> SynthesisResult:
     """Synthesise a distributed controller for ``plant`` and certify it independently.
 
     mode: "vertex" (exact for the multi-affine LMI) or "grid" (grid points per axis, default the
@@ -97,11 +98,66 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     independent of them (MATH §9.2). The certificate uses the same options. certify_region:
     "box" (the whole-box analysis certificate becomes the controller's gamma, the guarantee;
     the synthesis's own gamma is kept as info["gamma_claimed"]) or "grid".
+    mismatch: dbar (s,) per parameter (MATH §9.3) with controller_rho "own"/"common": the
+    synthesis with the mismatch channel (:class:`lpvctrl.lmi.synthesis.SynthesisMismatch`), an
+    LMI for fixed S-procedure scalars; one common scalar eps is line-searched (log grid then
+    golden section on gamma*) unless ``mismatch_eps`` fixes it. The certificate then covers dbar.
     Raises Infeasible / SolverFailed from the solver, CertificationError if a check fails.
     """
+    from lpvctrl.lmi.synthesis import SynthesisMismatch
+
     times: dict[str, float] = {}
     t = time.perf_counter()
-    sp: SynthesisProblem = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate)
+    chans = ()
+    search: list = []
+    if mismatch is not None:
+        dbar = np.asarray(mismatch, float).reshape(-1)
+        if dbar.shape != (plant.s,) or np.any(~np.isfinite(dbar)) or np.any(dbar < 0):
+            raise ValueError(f"mismatch: expected {plant.s} finite bounds >= 0 (one per parameter {list(plant.params)}), "
+                             f"got {np.asarray(mismatch).tolist()}")
+        idx = [int(j) for j in np.flatnonzero(dbar > 0)]
+
+        def make(e):
+            return tuple(SynthesisMismatch(j, float(dbar[j]), float(e), controller_rho) for j in idx)
+
+        def g_of(e):
+            spx = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate, mismatch=make(e))
+            try:
+                solve(spx.problem, solver, label=f"mismatch eps {e:.3g}")
+                g = spx.values()["gamma"]
+            except SolverFailed:
+                g = np.inf
+            search.append((float(e), float(g)))
+            _say(progress, f"  mismatch line search: eps {e:.4g} -> gamma* {g:.5g}")
+            return g
+
+        if idx and mismatch_eps is None:
+            logs = np.arange(-3.0, 3.01, 1.0)
+            gs = [g_of(10 ** q) for q in logs]
+            k = int(np.argmin(gs))
+            if not np.isfinite(gs[k]):
+                from lpvctrl.lmi.solvers import Infeasible
+
+                raise Infeasible(f"mismatch {dbar.tolist()}: no eps in 1e-3..1e3 gives a feasible synthesis")
+            a, b = logs[max(k - 1, 0)], logs[min(k + 1, len(logs) - 1)]
+            phi = (np.sqrt(5) - 1) / 2
+            c, d = b - phi * (b - a), a + phi * (b - a)
+            gc, gd = g_of(10 ** c), g_of(10 ** d)
+            for _ in range(4):
+                if gc <= gd:
+                    b, d, gd = d, c, gc
+                    c = b - phi * (b - a)
+                    gc = g_of(10 ** c)
+                else:
+                    a, c, gc = c, d, gd
+                    d = a + phi * (b - a)
+                    gd = g_of(10 ** d)
+            mismatch_eps = min(search, key=lambda p: p[1])[0]
+        chans = make(mismatch_eps if mismatch_eps is not None else 1.0) if idx else ()
+    times["mismatch_search"] = time.perf_counter() - t
+    t = time.perf_counter()
+    sp: SynthesisProblem = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate,
+                                           mismatch=chans)
     times["build"] = time.perf_counter() - t
     _say(progress, f"synthesis: {plant.name}, {mode} mode, {len(sp.points)} points x {len(sp.rate_vertices)} rate "
                    f"vertices x {len(sp.lams)} lam = {sp.n_lmis} LMIs of size {8 * plant.n + plant.nw + plant.nz}, "
@@ -145,6 +201,8 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
         "gamma_star": gamma_star, "conditioning": cond_info, "factorization": factorization,
         "solver_status": {k: r.status for k, r in reports.items()},
         "delay_rate": delay_rate, "gamma_claimed": gamma_claim,
+        "mismatch": None if mismatch is None else list(map(float, np.asarray(mismatch, float))),
+        "controller_rho": controller_rho, "mismatch_eps": mismatch_eps, "mismatch_search": search,
     }
     t = time.perf_counter()
     ctrl = recover_controller(plant, values, factorization=factorization, info=info, gamma=gamma_claim)
@@ -157,7 +215,8 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
         _say(progress, "certificate: analysis LMI on the whole box and on a 4x finer grid, LMI eigenvalues, "
                        "frozen spectra ...")
         cert = certify(plant, ctrl, synthesis_points_per_axis=k, values=values, synthesis_points=sp.points,
-                       solver=certify_solver, delay_rate=delay_rate, region=certify_region)
+                       solver=certify_solver, delay_rate=delay_rate, region=certify_region, mismatch=mismatch,
+                       controller_rho=controller_rho, gamma_claim=gamma_claim)
         times["certify"] = time.perf_counter() - t
     times["total"] = sum(times.values())
     info = dict(info, times=times, certificate=cert.to_dict() if cert else None)
