@@ -46,7 +46,8 @@ def parse_mismatch(text: str | None, s: int, params=()):
 
 def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: int | None = None,
                   solver: str = DEFAULT_SOLVER, certify_solver: str = CERTIFY_SOLVER, condition: bool = True,
-                  progress: bool = True, delay_rate="grad") -> SynthesisResult:
+                  progress: bool = True, delay_rate="grad", mismatch=None,
+                  controller_rho: str = "own") -> SynthesisResult:
     """Synthesise for ``plant`` (name or file) and save the certified controller to ``out``.
 
     Nothing is written unless the certificate passes (CertificationError otherwise)."""
@@ -55,7 +56,7 @@ def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: in
         raise ValueError(f"--out: expected a .json file name, got {str(out)!r}")
     p = load_plant(plant)
     res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_solver=certify_solver, condition=condition,
-                     progress=progress, delay_rate=delay_rate)
+                     progress=progress, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho)
     info = dict(res.controller.info, plant_source=str(plant))
     res.controller = dataclasses.replace(res.controller, info=info)
     res.controller.save(out)

@@ -10,11 +10,17 @@ __all__ = ["add_parsers"]
 def _cmd_synth(args) -> int:
     from lpvctrl.app.api import synth_to_file
 
-    from lpvctrl.app.api import parse_delay_rate
+    from lpvctrl.app.api import parse_delay_rate, parse_mismatch
+    from lpvctrl.model.plantfile import load_plant
 
+    mismatch = None
+    if args.mismatch is not None:
+        p = load_plant(args.plant)
+        mismatch = parse_mismatch(args.mismatch, p.s, p.params)
     res = synth_to_file(args.plant, args.out, mode=args.mode, grid=args.grid, solver=args.solver,
                         certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet,
-                        delay_rate=parse_delay_rate(args.delay_rate))
+                        delay_rate=parse_delay_rate(args.delay_rate), mismatch=mismatch,
+                        controller_rho=args.controller_rho)
     print(res.summary())
     return 0
 
@@ -89,6 +95,11 @@ def add_parsers(sub) -> None:
     s.add_argument("--delay-rate", default="grad", metavar="grad|any|D",
                    help="grad: tau_dot = grad tau . rho_dot (default); any: Q = 0, any delay rate incl. "
                         "sample-and-hold (MATH §9.1); D: |tau_dot| <= D < 1")
+    s.add_argument("--mismatch", default=None, metavar="D1,D2,...",
+                   help="design for per-agent scheduling mismatch |rho_ij - rho_bar_j| <= Dj (MATH §9.3; the "
+                        "S-procedure scalar is line-searched)")
+    s.add_argument("--controller-rho", choices=("own", "common"), default="own",
+                   help="with --mismatch: controllers on their own rho_i (default) or on the shared rho_bar")
     s.add_argument("--out", required=True, help="controller file to write (JSON)")
     s.add_argument("--quiet", action="store_true", help="no solver progress on stderr")
     s.set_defaults(func=_cmd_synth)
