@@ -126,14 +126,23 @@ class TextOverlay:
             self._cache[(self.h, ch)] = g
         return g
 
-    def draw(self, frame: np.ndarray, lines: list[str], xy=(8, 8)) -> np.ndarray:
+    def draw(self, frame: np.ndarray, lines: list[str], xy=(8, 8), box_rgb=None) -> np.ndarray:
+        """Draw ``lines`` at ``xy`` (a negative y counts from the bottom edge); box_rgb: the
+        colour of the translucent box behind the text (default: darkened background)."""
+        if not lines:
+            return frame
         x0, y0 = xy
         H, W = frame.shape[:2]
         width = max(len(s) for s in lines) * self.w + 8
         height = len(lines) * (self.h + 2) + 6
+        if y0 < 0:
+            y0 = max(0, H + y0 - height)
         x1, y1 = min(W, x0 + width), min(H, y0 + height)
         box = frame[y0:y1, x0:x1].astype(np.float32)
-        frame[y0:y1, x0:x1] = (0.45 * box).astype(np.uint8)
+        if box_rgb is None:
+            frame[y0:y1, x0:x1] = (0.45 * box).astype(np.uint8)
+        else:
+            frame[y0:y1, x0:x1] = (0.25 * box + 0.75 * np.asarray(box_rgb, np.float32)).astype(np.uint8)
         for li, line in enumerate(lines):
             y = y0 + 3 + li * (self.h + 2)
             for ci, ch in enumerate(line):
@@ -157,18 +166,202 @@ def _add_line(scene: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, rgba, width:
     return True
 
 
+class RobotView:
+    """What a video shows of one robot's trajectory; a robot's :meth:`sim.robots.Robot.render_view`
+    returns one (this default, or a subclass). gain: visual gain on the displayed deviations; the
+    default view has none (gain must be 1).
+
+    camera() -> MjvCamera; update_camera(cam, k) per frame; qpos(k) -> the displayed qpos;
+    positions(idx, k) -> (len(idx), N, 3) displayed agent positions of samples idx as seen in the
+    frame of sample k (trails and edges); decorate(scene, data, k) adds geometry after the scene
+    update and returns extra overlay lines; notes() -> static overlay lines (e.g. the visual gain).
+    """
+
+    def __init__(self, robot, model, traj, gain: float = 1.0):
+        gain = float(gain)
+        if not (np.isfinite(gain) and gain > 0):
+            raise ValueError(f"--visual-gain: expected a positive number, got {gain!r}")
+        if gain != 1.0 and not self.supports_gain:
+            raise ValueError(f"--visual-gain: robot {robot.name!r} has no displayed-deviation frame; "
+                             f"expected 1, got {gain:g}")
+        self.robot, self.model, self.traj, self.gain = robot, model, traj, gain
+
+    #: whether the view has a displayed-deviation frame that a visual gain can scale
+    supports_gain = False
+
+    def setup(self) -> None:
+        """Called once before the first frame (model and traj are set); the constructor only
+        stores its arguments and checks the gain, so a view can be built to check options."""
+
+    def camera(self):
+        return self.robot.camera(self.traj)
+
+    def update_camera(self, cam, k: int) -> None:
+        self.robot.follow(cam, self.traj.positions[k])
+
+    def qpos(self, k: int) -> np.ndarray:
+        return self.traj.qpos[k]
+
+    def positions(self, idx, k: int) -> np.ndarray:
+        return self.traj.positions[idx]
+
+    def decorate(self, scene, data, k: int) -> list[str]:
+        return []
+
+    def notes(self) -> list[str]:
+        return []
+
+
+def _wrap(text: str, width: int, max_lines: int = 3) -> list[str]:
+    import textwrap
+
+    lines = textwrap.wrap(text, width=max(width, 20), subsequent_indent="  ") or [""]
+    if len(lines) > max_lines:
+        lines = lines[:max_lines]
+        lines[-1] = lines[-1][: max(width - 3, 1)] + "..."
+    return lines
+
+
+class FrameMaker:
+    """Frames of a finished trajectory: the 3D view (``size``), with the plot panel
+    (:class:`sim.panel.Panel`) beside it unless ``panel=False``.
+
+    controller: the controller that ran (its gamma and certificate coverage are shown when the
+    trajectory carries no envelope summary); box: (lower, upper) certified scheduling box drawn in
+    the panel (default: the controller's); visual_gain: passed to the robot's view.
+    ``frame(t)`` -> (H, W [+ panel width], 3) uint8; ``timing`` accumulates seconds spent in
+    the 3D view and in the panel. Use as a context manager (it owns an OpenGL context).
+    """
+
+    def __init__(self, traj, model, size=(640, 480), panel: bool = True, controller=None, box=None,
+                 params=None, visual_gain: float = 1.0, hq: bool = False):
+        from .panel import Panel, certificate_view
+        from .robots import get
+
+        self.traj, self.model = traj, model
+        self.width, self.height = size
+        N = traj.n_agents
+        self.trail_len = int(round(TRAIL_SECONDS / TRAIL_STRIDE_S))
+        self.stride = max(1, int(round(TRAIL_STRIDE_S / traj.control_dt)))
+        self.max_geom = model.ngeom + 4 * N * N + N * (self.trail_len + 2) + 20 * N + 100
+        if not hq:
+            model.vis.quality.shadowsize = 0
+            model.vis.quality.offsamples = 0
+        self.robot = get(traj.robot)
+        self.view = self.robot.render_view(model, traj, visual_gain)
+        self.view.setup()
+        self.cert = certificate_view(traj, controller)
+        if box is None and controller is not None:
+            box = (controller.lower, controller.upper)
+        if params is None and controller is not None:
+            params = controller.params
+        self.panel = None
+        if panel:
+            pw = max(240, (self.width // 2) // 2 * 2)
+            if self.height < 160:
+                raise ValueError(f"--size: the plot panel needs a height of at least 160 pixels, got "
+                                 f"{self.height}; use a larger --size or --no-panel")
+            self.panel = Panel(traj, pw, self.height, box=box, params=params, cert=self.cert)
+        self.data = mujoco.MjData(model)
+        self.overlay = TextOverlay(size_px=max(12, self.height // 30))
+        self.small = TextOverlay(size_px=max(10, self.height // 40))
+        self.e = traj.consensus_error()
+        self.cam = self.view.camera()
+        self.lift = np.array([0.0, 0.0, float(self.robot.render_lift)])
+        self.edge_w = float(self.robot.render_edge_width)
+        chars = max(20, (self.width - 16) // self.small.w)
+        self.cert_lines = []
+        for ln in self.cert.lines():
+            self.cert_lines += _wrap(ln, chars)
+        self.timing = {"view_s": 0.0, "panel_s": 0.0, "frames": 0}
+        self._renderer = None
+
+    def __enter__(self):
+        self._renderer = _make_renderer(self.model, self.width, self.height, self.max_geom)
+        return self
+
+    def __exit__(self, *exc):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        return False
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(height, width) of a frame."""
+        return self.height, self.width + (self.panel.width if self.panel is not None else 0)
+
+    def sample(self, t: float) -> int:
+        return min(int(round(t / self.traj.control_dt)), self.traj.t.size - 1)
+
+    def view3d(self, s: int) -> np.ndarray:
+        """The 3D view with its overlay at control sample s: (H, W, 3) uint8."""
+        traj, model, data, view = self.traj, self.model, self.data, self.view
+        data.qpos[:] = view.qpos(s)
+        mujoco.mj_kinematics(model, data)
+        view.update_camera(self.cam, s)
+        r = self._renderer
+        r.update_scene(data, camera=self.cam)
+        sc = r.scene
+        N = traj.n_agents
+        pos = view.positions([s], s)[0]
+        P = traj.patterns[traj.sigma[s]]
+        for i in range(N):
+            for j in range(i + 1, N):
+                if P[i, j] != 0:
+                    _add_line(sc, pos[i] + self.lift, pos[j] + self.lift, EDGE_RGBA, self.edge_w)
+        k0 = max(0, s - self.trail_len * self.stride)
+        idx = np.arange(k0, s + 1, self.stride)
+        if idx.size >= 2:
+            trail = view.positions(idx, s)
+            for i in range(N):
+                hue = i / max(N, 1)
+                rgba = (0.9 - 0.6 * hue, 0.35 + 0.3 * hue, 0.2 + 0.7 * hue, 0.8)
+                pts = trail[:, i] + self.lift * 0.5
+                for a, b in zip(pts[:-1], pts[1:]):
+                    _add_line(sc, a, b, rgba, 2.0, kind=mujoco.mjtGeom.mjGEOM_LINE)
+        extra = view.decorate(sc, data, s)
+        frame = r.render().copy()
+        lines = [
+            f"t = {traj.t[s]:6.2f} s   sigma = {traj.sigma[s] + 1}   N = {N}",
+            f"tau = {traj.tau[s]:.3f} s   |x| rms = {self.e[s]:.3g}",
+        ] + view.notes() + extra
+        self.overlay.draw(frame, lines)
+        colour = None
+        if self.cert.monitored:
+            colour = (20, 110, 45) if self.cert.stayed_inside else (150, 30, 25)
+        self.small.draw(frame, self.cert_lines, xy=(8, -8), box_rgb=colour)
+        return frame
+
+    def frame(self, t: float) -> np.ndarray:
+        import time
+
+        s = self.sample(t)
+        t0 = time.perf_counter()
+        img = self.view3d(s)
+        t1 = time.perf_counter()
+        if self.panel is not None:
+            img = np.concatenate([img, self.panel.frame(s)], axis=1)
+        self.timing["view_s"] += t1 - t0
+        self.timing["panel_s"] += time.perf_counter() - t1
+        self.timing["frames"] += 1
+        return img
+
+
 def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 480), fps: int = 30,
-                      progress: bool = True, hq: bool = False) -> Path:
+                      progress: bool = True, hq: bool = False, panel: bool = True, controller=None,
+                      visual_gain: float = 1.0, box=None) -> Path:
     """Render ``traj`` (a :class:`sim.closedloop.Trajectory` on ``model``) to ``out`` (mp4).
 
     Frames at ``fps`` from t = 0 to the end of the run; qpos is taken from the nearest control
-    sample. Written to a temp file first; on any failure nothing is left at ``out``.
+    sample. panel: the plot panel beside the 3D view (:mod:`sim.panel`); controller: the
+    controller that ran (its certified gamma and coverage are shown); visual_gain: exaggerate
+    the displayed deviations (robots that support it; the video says so). Written to a temp file
+    first; on any failure nothing is left at ``out``.
     hq: shadow mapping and 4x multisampling (each about 4x slower on a CPU rasteriser); off by
     default, so a CPU renders 640x480 at tens of frames per second.
     """
     import mediapy
-
-    from .robots import get
 
     out = Path(out)
     if out.suffix.lower() != ".mp4":
@@ -176,74 +369,82 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
     if fps < 1:
         raise ValueError(f"fps: expected a positive integer, got {fps}")
     ensure_ffmpeg()
-    width, height = size
     n_frames = int(np.floor(traj.t[-1] * fps + 1e-9)) + 1
-    N = traj.n_agents
-    trail_len = int(round(TRAIL_SECONDS / TRAIL_STRIDE_S))
-    stride = max(1, int(round(TRAIL_STRIDE_S / traj.control_dt)))
-    max_geom = model.ngeom + 4 * N * N + N * (trail_len + 2) + 100
-    if not hq:
-        model.vis.quality.shadowsize = 0
-        model.vis.quality.offsamples = 0
-    data = mujoco.MjData(model)
-    overlay = TextOverlay(size_px=max(12, height // 30))
-    e = traj.consensus_error()
-    robot = get(traj.robot)
-    cam = robot.camera(traj)
-    lift = np.array([0.0, 0.0, float(robot.render_lift)])
-    edge_w = float(robot.render_edge_width)
-    trail_px = 2.0  # trails are GL lines (width in pixels): far cheaper than capsules on a CPU
+    fm = FrameMaker(traj, model, size=size, panel=panel, controller=controller, visual_gain=visual_gain,
+                    hq=hq, box=box)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=n_frames, desc=f"render {out.name}", unit="frame", leave=False)
     try:
-        with lpvctrl.atomic_output(out) as tmp, _make_renderer(model, width, height, max_geom) as renderer:
-            with mediapy.VideoWriter(tmp, shape=(height, width), fps=fps) as writer:
+        with lpvctrl.atomic_output(out) as tmp, fm:
+            with mediapy.VideoWriter(tmp, shape=fm.shape, fps=fps) as writer:
                 for f in range(n_frames):
-                    t = f / fps
-                    s = min(int(round(t / traj.control_dt)), traj.t.size - 1)
-                    data.qpos[:] = traj.qpos[s]
-                    mujoco.mj_kinematics(model, data)
-                    pos = traj.positions[s]
-                    robot.follow(cam, pos)
-                    renderer.update_scene(data, camera=cam)
-                    sc = renderer.scene
-                    P = traj.patterns[traj.sigma[s]]
-                    for i in range(N):
-                        for j in range(i + 1, N):
-                            if P[i, j] != 0:
-                                _add_line(sc, pos[i] + lift, pos[j] + lift, EDGE_RGBA, edge_w)
-                    k0 = max(0, s - trail_len * stride)
-                    idx = np.arange(k0, s + 1, stride)
-                    if idx.size >= 2:
-                        for i in range(N):
-                            hue = i / max(N, 1)
-                            rgba = (0.9 - 0.6 * hue, 0.35 + 0.3 * hue, 0.2 + 0.7 * hue, 0.8)
-                            pts = traj.positions[idx, i] + lift * 0.5
-                            for a, b in zip(pts[:-1], pts[1:]):
-                                _add_line(sc, a, b, rgba, trail_px, kind=mujoco.mjtGeom.mjGEOM_LINE)
-                    frame = renderer.render().copy()
-                    lines = [
-                        f"t = {traj.t[s]:6.2f} s   sigma = {traj.sigma[s] + 1}   N = {N}",
-                        f"tau = {traj.tau[s]:.3f} s   |x| rms = {e[s]:.3g}",
-                    ]
-                    overlay.draw(frame, lines)
-                    writer.add_image(frame)
+                    writer.add_image(fm.frame(f / fps))
                     if bar is not None:
                         bar.update(1)
     finally:
         if bar is not None:
             bar.close()
+    render_trajectory.last_timing = dict(fm.timing)
     return out
 
 
-def render(robot, controller_path, out, seconds: float | None = None, size=(640, 480),
+def parse_times(text: str | None, t_end: float, n: int = 6) -> list[float]:
+    """``t1,...,tn`` -> n times in [0, t_end]; None: spread over the run (0 to the end)."""
+    if text is None:
+        return [float(v) for v in np.linspace(0.0, t_end, n).round(3)]
+    try:
+        ts = [float(v) for v in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"--sheet-times: expected {n} comma-separated times in seconds, got {text!r}") from None
+    if len(ts) != n:
+        raise ValueError(f"--sheet-times: expected {n} times, got {len(ts)} ({text!r})")
+    bad = [t for t in ts if not (0.0 <= t <= t_end + 1e-9)]
+    if bad:
+        raise ValueError(f"--sheet-times: expected times in [0, {t_end:g}] s (the run), got {bad}")
+    return ts
+
+
+def render_sheet(traj, model, out, times=None, size=(640, 480), panel: bool = True, controller=None,
+                 visual_gain: float = 1.0, tile_width: int = 640, colours: int = 160, box=None) -> Path:
+    """A 2x3 contact sheet of frames at ``times`` (6 values; default spread over the run) as a
+    PNG at ``out``: each tile (3D view and panel) scaled to ``tile_width`` pixels, the sheet
+    quantised to ``colours`` colours to stay small. Written atomically."""
+    from PIL import Image
+
+    out = Path(out)
+    if out.suffix.lower() != ".png":
+        raise ValueError(f"--sheet: expected a .png path, got {str(out)!r}")
+    times = parse_times(None if times is None else ",".join(str(t) for t in times), float(traj.t[-1]))
+    fm = FrameMaker(traj, model, size=size, panel=panel, controller=controller, visual_gain=visual_gain, box=box)
+    tiles = []
+    with fm:
+        for t in times:
+            img = Image.fromarray(fm.frame(t))
+            h = int(round(img.height * tile_width / img.width))
+            tiles.append(img.resize((tile_width, h), Image.LANCZOS) if img.width != tile_width else img)
+    tw, th = tiles[0].size
+    gap = 4
+    sheet = Image.new("RGB", (3 * tw + 2 * gap, 2 * th + gap), (255, 255, 255))
+    for k, tile in enumerate(tiles):
+        sheet.paste(tile, ((k % 3) * (tw + gap), (k // 3) * (th + gap)))
+    sheet = sheet.quantize(colors=int(colours), method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    with lpvctrl.atomic_output(out) as tmp:
+        with open(tmp, "wb") as fh:
+            sheet.save(fh, format="PNG", optimize=True)
+    return out
+
+
+def render(robot, controller_path, out=None, seconds: float | None = None, size=(640, 480),
            n_agents: int | None = None, fps: int = 30, seed: int = 0, progress: bool = True,
-           hq: bool = False) -> Path:
+           hq: bool = False, panel: bool = True, visual_gain: float = 1.0, rerun=None, sheet=None,
+           sheet_times=None) -> Path | None:
     """Simulate ``robot``'s scenario with the controller file (None: the published gains of its
-    plant), then render it to ``out``. Defaults (agents, seconds) are the robot's."""
+    plant), then render it to ``out`` (mp4; None: no video), and/or write a contact sheet
+    (``sheet``, PNG, at ``sheet_times``) and a rerun recording (``rerun``, .rrd). Defaults
+    (agents, seconds) are the robot's. Returns ``out``."""
     from .closedloop import load_controller_for, run_scenario
     from .robots import get
     from .scenes import build_scene
@@ -253,14 +454,36 @@ def render(robot, controller_path, out, seconds: float | None = None, size=(640,
         raise ValueError(f"--agents: expected at least 2 agents, got {n_agents}")
     if seconds is not None and not seconds > 0:
         raise ValueError(f"--seconds: expected a positive duration, got {seconds}")
-    if Path(out).suffix.lower() != ".mp4":
+    if out is None and sheet is None and rerun is None:
+        raise ValueError("--out: expected an output (--out VIDEO.mp4, --sheet SHEET.png or --rerun FILE.rrd), got none")
+    if out is not None and Path(out).suffix.lower() != ".mp4":
         raise ValueError(f"--out: expected a .mp4 path, got {str(out)!r}")
+    if sheet is not None and Path(sheet).suffix.lower() != ".png":
+        raise ValueError(f"--sheet: expected a .png path, got {str(sheet)!r}")
+    if rerun is not None and Path(rerun).suffix.lower() != ".rrd":
+        raise ValueError(f"--rerun: expected a .rrd path, got {str(rerun)!r}")
+    if not (np.isfinite(visual_gain) and visual_gain > 0):
+        raise ValueError(f"--visual-gain: expected a positive number, got {visual_gain!r}")
+    r.render_view(None, None, visual_gain)  # the view checks the gain; it sets up in setup()
     ctrl, plant = load_controller_for(r, controller_path)
-    ensure_ffmpeg()
-    traj = run_scenario(r, ctrl, n_agents, seconds or r.default("render_seconds"), rng=seed, plant=plant,
-                        progress=progress)
+    if out is not None:
+        ensure_ffmpeg()
+    T = seconds or r.default("render_seconds")
+    if sheet_times is not None:
+        parse_times(sheet_times, float(T))
+    traj = run_scenario(r, ctrl, n_agents, T, rng=seed, plant=plant, progress=progress)
     model = build_scene(r, traj.n_agents).model
-    return render_trajectory(traj, model, out, size=size, fps=fps, progress=progress, hq=hq)
+    if rerun is not None:
+        from .recording import write_physics_recording
+
+        write_physics_recording(traj, model, rerun, plant=plant)
+    if sheet is not None:
+        render_sheet(traj, model, sheet, times=None if sheet_times is None else parse_times(sheet_times, traj.t[-1]),
+                     size=size, panel=panel, controller=ctrl, visual_gain=visual_gain)
+    if out is not None:
+        return render_trajectory(traj, model, out, size=size, fps=fps, progress=progress, hq=hq, panel=panel,
+                                 controller=ctrl, visual_gain=visual_gain)
+    return None
 
 
 def main(argv=None) -> int:
@@ -270,31 +493,46 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.render", description=__doc__.splitlines()[0])
     ap.add_argument("robot", metavar="ROBOT", help=f"a registered robot: {', '.join(names())}")
     ap.add_argument("--controller", required=True, help="controller JSON file, or 'published'")
-    ap.add_argument("--out", required=True, help="output .mp4")
+    ap.add_argument("--out", default=None, help="output .mp4")
     ap.add_argument("--seconds", type=float, default=None)
-    ap.add_argument("--size", default="640x480", help="WIDTHxHEIGHT (default 640x480)")
+    ap.add_argument("--size", default="640x480", help="WIDTHxHEIGHT of the 3D view (default 640x480)")
     ap.add_argument("--agents", type=int, default=None, help="number of agents (>= 2)")
     ap.add_argument("--fps", type=int, default=30)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--hq", action="store_true", help="shadows and multisampling (slower on CPU)")
+    ap.add_argument("--no-panel", action="store_true", help="no plot panel beside the 3D view")
+    ap.add_argument("--visual-gain", type=float, default=1.0, metavar="K",
+                    help="exaggerate the displayed deviations K times (robots with a trim frame, e.g. vtol)")
+    ap.add_argument("--rerun", default=None, metavar="FILE.rrd", help="also write a rerun recording of the run")
+    ap.add_argument("--sheet", default=None, metavar="SHEET.png", help="write a 2x3 contact sheet of frames")
+    ap.add_argument("--sheet-times", default=None, metavar="T1,...,T6",
+                    help="the six times of the sheet (default: spread over the run)")
     args = ap.parse_args(argv)
     try:
         if args.robot not in names():
             raise ValueError(f"robot: unknown robot {args.robot!r}; expected one of {names()}")
-        check_output(args.out, ".mp4")
+        if args.out is None and args.sheet is None and args.rerun is None:
+            raise ValueError("--out: expected an output (--out VIDEO.mp4, --sheet SHEET.png or --rerun FILE.rrd), got none")
+        for path, suffix, flag in ((args.out, ".mp4", "--out"), (args.sheet, ".png", "--sheet"),
+                                   (args.rerun, ".rrd", "--rerun")):
+            if path is not None:
+                check_output(path, suffix, flag)
         size = parse_size(args.size)
         ctrl_path = None if args.controller == "published" else args.controller
         path = render(args.robot, ctrl_path, args.out, seconds=args.seconds, size=size,
                       n_agents=args.agents, fps=args.fps, seed=args.seed, progress=not args.no_progress,
-                      hq=args.hq)
+                      hq=args.hq, panel=not args.no_panel, visual_gain=args.visual_gain, rerun=args.rerun,
+                      sheet=args.sheet, sheet_times=args.sheet_times)
     except (ValueError, RenderError) as exc:
         print(f"sim.render: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("sim.render: interrupted (no video written)", file=sys.stderr)
         return 130
-    print(f"wrote {path}")
+    for p in (path, args.sheet, args.rerun):
+        if p is not None:
+            print(f"wrote {p}")
     return 0
 
 

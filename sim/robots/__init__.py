@@ -37,6 +37,9 @@ and the methods (the ones marked * have no default)
   * fidelity_plot(rep, ax_lin, ax_traj)  draw the two fidelity panels
   * camera(traj) -> mujoco.MjvCamera     the video camera
     follow(cam, positions)               per-frame camera update (default: fixed camera)
+    render_view(model, traj, gain)       the video's view (sim.render.RobotView: camera, displayed
+                                         pose, extra geometry such as gust arrows, on-screen notes;
+                                         default: camera/follow and the recorded pose)
 
 and it registers one instance at import: ``register(MyRobot())``. Then add one line to the
 import list at the bottom of this file. Wheeled robots that use the hand-point LPV model of the
@@ -110,6 +113,14 @@ class Robot:
 
     def follow(self, cam, positions: np.ndarray) -> None:
         """Per-frame camera update from the agents' positions (N, 3); default: none."""
+
+    def render_view(self, model, traj, gain: float = 1.0):
+        """The video's view of ``traj`` on ``model``: a :class:`sim.render.RobotView` (camera,
+        displayed pose, extra geometry and notes per frame). Default: :meth:`camera` and
+        :meth:`follow`, the recorded pose, no visual gain (``gain`` other than 1 is an error)."""
+        from ..render import RobotView
+
+        return RobotView(self, model, traj, gain)
 
     def __repr__(self) -> str:
         return f"<robot {self.name!r}: plant {self.plant!r}, {self.robot_file}>"

@@ -30,6 +30,7 @@ import lpvctrl
 
 from ..closedloop import Agents, SchedulingMonitor
 from ..fidelity import _input_sequence, _lpv_zoh_sim, _max_entry_rel, _rel, _zoh_integral, central_jacobian
+from ..render import RobotView, _add_line
 from ..scenes import build_scene
 from . import Robot, register
 
@@ -560,13 +561,151 @@ class Vtol(Robot):
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         spread = float(np.ptp(traj.positions[0, :, 1])) if traj.n_agents > 1 else 20.0
         cam.distance = max(55.0, 1.1 * spread + 30.0)
-        cam.azimuth = 125.0
-        cam.elevation = -18.0
+        cam.azimuth = 150.0
+        cam.elevation = -14.0
         cam.lookat[:] = traj.positions[0].mean(axis=0)
         return cam
 
     def follow(self, cam, positions):
         cam.lookat[:] = positions.mean(axis=0)
+
+    def render_view(self, model, traj, gain=1.0):
+        return VtolView(self, model, traj, gain)
+
+
+# ===================================================================== rendering
+#: trails behind each aircraft: its deviation history, drawn receding at this speed (m/s) in the
+#: frame moving with the trim flight, so that a trail is a strip chart of the deviation
+TRAIL_RECEDE_MPS = 6.0
+GUST_RGBA = (0.1, 0.85, 0.95, 0.9)
+DISC_RGBA = (0.25, 0.25, 0.3, 0.45)
+THRUST_RGBA = (1.0, 0.55, 0.1, 0.9)
+SLOT_RGBA = (1.0, 1.0, 1.0, 0.35)
+ROTOR_HEIGHT = 2.05   # rotor centre above the airframe origin (models/vtol/robot.xml)
+DISC_RADIUS = 6.5
+
+
+def _pitch_matrix(theta):
+    """Rotation about the pitch hinge axis (0, -1, 0) by theta (nose up for theta > 0)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+
+
+class VtolView(RobotView):
+    """The VTOL video's view (a :class:`sim.render.RobotView`): everything is drawn in a frame
+    moving with the trim flight, so the picture shows the deviations from the trim slots.
+
+    * camera: looks at the formation's trim slots, moving with them at U0;
+    * displayed pose: slot + K (physics - slot) for the position, K theta for the pitch, with K the
+      visual gain (the video says so on screen when K != 1); white spheres mark the trim slots;
+    * rotor disc: tilted with the displayed pitch plus K times the cyclic input (degrees) about
+      the pitch axis; the orange arrow along the disc normal is the thrust, its length
+      5 m (1 + K dT/T) with dT the normal-force change the inputs command (collective);
+    * gust: a cyan arrow, wind direction and 3 m per m/s long, below each gusted aircraft while
+      the gust acts, and an overlay line;
+    * trails: each aircraft's deviation history, receding at ``TRAIL_RECEDE_MPS``.
+    """
+
+    supports_gain = True
+
+    def setup(self):
+        model, traj = self.model, self.traj
+        N = traj.n_agents
+        pre = [f"agent{i}/" for i in range(N)]
+        self.qx = np.array([model.joint(p + "slide_x").qposadr[0] for p in pre])
+        self.qz = np.array([model.joint(p + "slide_z").qposadr[0] for p in pre])
+        self.qth = np.array([model.joint(p + "pitch").qposadr[0] for p in pre])
+        self.body = np.array([model.body(p + "airframe").id for p in pre])
+        for p in pre:  # the drawn disc replaces the model's (which only follows the body pitch)
+            model.geom_rgba[model.geom(p + "rotor_disc").id, 3] = 0.0
+        self.U0 = float(traj.events.get("U0_mps", 0.0))
+        self.p0 = traj.positions[0].copy()
+        self.centre0 = self.p0.mean(axis=0)
+        plant = lpvctrl.load_plant("vtol")
+        d = VtolDerivatives.from_plant(plant, float(traj.events.get("rho_trim", 0.6825)), 9.80665)
+        self.B_si = d.B_si
+        self.g = 9.80665
+        self.cyc_sign = float(np.sign(d.B_si[2, 1]) or 1.0)
+
+    # camera and frame moving with the trim flight
+    def _slot(self, k):
+        k = np.atleast_1d(k)
+        off = np.zeros((k.size, 1, 3))
+        off[:, 0, 0] = self.U0 * self.traj.t[k]
+        return self.p0[None] + off
+
+    def camera(self):
+        cam = self.robot.camera(self.traj)
+        cam.lookat[:] = self.centre0
+        return cam
+
+    def update_camera(self, cam, k):
+        cam.lookat[:] = self.centre0 + np.array([self.U0 * self.traj.t[k], 0.0, 0.0])
+
+    def qpos(self, k):
+        q = self.traj.qpos[k].copy()
+        trim_x = self.U0 * self.traj.t[k]
+        K = self.gain
+        q[self.qx] = trim_x + K * (q[self.qx] - trim_x)
+        q[self.qz] = K * q[self.qz]
+        q[self.qth] = K * q[self.qth]
+        return q
+
+    def positions(self, idx, k):
+        idx = np.asarray(idx)
+        dev = self.traj.positions[idx] - self._slot(idx)
+        back = np.zeros((idx.size, 1, 3))
+        back[:, 0, 0] = -TRAIL_RECEDE_MPS * (self.traj.t[k] - self.traj.t[idx])
+        return self._slot(k) + self.gain * dev + back
+
+    def decorate(self, scene, data, k):
+        traj, K = self.traj, self.gain
+        slot = self._slot(k)[0]
+        lines = []
+        for i in range(traj.n_agents):
+            b = self.body[i]
+            pos, R = data.xpos[b].copy(), data.xmat[b].reshape(3, 3)
+            if scene.ngeom < scene.maxgeom:  # trim slot marker
+                g = scene.geoms[scene.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.6, 0.6, 0.6]), slot[i],
+                                    np.eye(3).ravel(), np.asarray(SLOT_RGBA, np.float32))
+                scene.ngeom += 1
+            u = traj.u[k, i]
+            theta = float(data.qpos[self.qth[i]])
+            tilt = np.deg2rad(K * self.cyc_sign * float(u[1]))
+            Rd = _pitch_matrix(theta + tilt)
+            centre = pos + R @ np.array([0.0, 0.0, ROTOR_HEIGHT])
+            if scene.ngeom < scene.maxgeom:
+                g = scene.geoms[scene.ngeom]
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([DISC_RADIUS, 0.04, 0.0]),
+                                    centre, Rd.ravel(), np.asarray(DISC_RGBA, np.float32))
+                scene.ngeom += 1
+            dT = -float(self.B_si[1] @ u) / self.g
+            length = max(0.5, 5.0 * (1.0 + K * dT))
+            _add_line(scene, centre, centre + Rd[:, 2] * length, THRUST_RGBA, 0.25,
+                      kind=mujoco.mjtGeom.mjGEOM_ARROW)
+        ev = traj.events
+        t = float(traj.t[k])
+        t0, t1 = ev.get("gust_window", (np.inf, np.inf))
+        if t0 <= t < t1:
+            wind = np.array([ev["gust_wind_mps"][0], 0.0, ev["gust_wind_mps"][1]], dtype=float)
+            speed = float(np.linalg.norm(wind))
+            if speed > 0:
+                d = wind / speed
+                for i in ev["gust_agents"]:
+                    if i >= traj.n_agents:
+                        continue
+                    end = data.xpos[self.body[i]] - d * 3.0
+                    _add_line(scene, end - d * 3.0 * speed, end, GUST_RGBA, 0.5, kind=mujoco.mjtGeom.mjGEOM_ARROW)
+                agents = ", ".join(str(i) for i in ev["gust_agents"] if i < traj.n_agents)
+                lines.append(f"GUST on agent {agents}: wind ({wind[0]:+.1f}, {wind[2]:+.1f}) m/s")
+        return lines
+
+    def notes(self):
+        out = [f"camera: frame moving with trim flight (U0 = {self.U0:.1f} m/s)"]
+        if self.gain != 1.0:
+            out.append(f"VISUAL GAIN x{self.gain:g}: shown deviations = {self.gain:g} x physics")
+        return out
 
 
 register(Vtol())
