@@ -15,7 +15,8 @@ simulator takes; the run records the switching as applied on the control grid.
 Each robot's scenario (``Robot.scenario``) is the population the loop drives (:class:`Agents`).
 
 ``python -m sim.closedloop ROBOT [--controller FILE.json] [--agents N] [--seconds T]
-[--out FILE.json]`` prints and writes the consensus-error summary.
+[--out FILE.json] [--rerun FILE.rrd]`` prints and writes the consensus-error summary (and a
+rerun recording of the run, :mod:`sim.recording`).
 """
 
 from __future__ import annotations
@@ -368,6 +369,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=None, help="duration (default: the robot's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="write the consensus summary JSON here")
+    ap.add_argument("--rerun", default=None, metavar="FILE.rrd", help="write a rerun recording of the run")
     args = ap.parse_args(argv)
     if args.agents is not None and args.agents < 2:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
@@ -375,6 +377,8 @@ def main(argv=None) -> int:
         ap.error(f"--seconds: expected a positive duration, got {args.seconds}")
     if args.out:
         check_output(args.out, ".json")
+    if args.rerun:
+        check_output(args.rerun, ".rrd", "--rerun")
     ctrl, plant = load_controller_for(args.robot, args.controller)
     traj = run_scenario(args.robot, ctrl, args.agents, args.seconds, rng=args.seed, plant=plant, progress=True)
     summ = summarize(traj)
@@ -386,6 +390,12 @@ def main(argv=None) -> int:
     if args.out:
         lpvctrl.write_json_atomic(summ, args.out)
         print(f"wrote {args.out}")
+    if args.rerun:
+        from .recording import write_physics_recording
+        from .scenes import build_scene
+
+        write_physics_recording(traj, build_scene(args.robot, traj.n_agents).model, args.rerun, plant=plant)
+        print(f"wrote {args.rerun}")
     return 0
 
 
