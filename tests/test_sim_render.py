@@ -79,9 +79,70 @@ def test_small_render_decodes(tmp_path, robot):
     traj = run_scenario(robot, ctrl, 3 if robot == "unicycle" else 2, 0.3)
     out = tmp_path / f"{robot}.mp4"
     R.render_trajectory(traj, build_scene(robot, traj.n_agents).model, out, size=(96, 64),
-                        fps=20, progress=False)
+                        fps=20, progress=False, panel=False)
     R.ensure_ffmpeg()
     video = mediapy.read_video(out)
     assert video.shape == (7, 64, 96, 3)       # floor(0.3 s * 20 fps) + 1 frames
     assert video.std() > 1.0                     # not a blank picture
     assert not list(tmp_path.glob(".*mp4"))     # temp file moved away
+    # with the panel: the frame is the 3D view plus a panel max(240, W/2) wide
+    out2 = tmp_path / f"{robot}_panel.mp4"
+    R.render_trajectory(traj, build_scene(robot, traj.n_agents).model, out2, size=(320, 240),
+                        fps=20, progress=False)
+    video = mediapy.read_video(out2)
+    assert video.shape == (7, 240, 320 + 240, 3)
+    assert video[:, :, 320:].mean() > 200       # the panel: mostly white plot background
+
+
+@pytest.mark.gl
+def test_sheet_is_a_2x3_grid_and_shows_the_gust(tmp_path):
+    from PIL import Image
+
+    from sim.closedloop import run_scenario
+    from sim.scenes import build_scene
+
+    traj = run_scenario("vtol", lpvctrl.published_controller("vtol"), 2, 1.6)
+    model = build_scene("vtol", 2).model
+    out = tmp_path / "sheet.png"
+    R.render_sheet(traj, model, out, times=[0, 0.3, 0.6, 1.2, 1.4, 1.6], size=(320, 240), tile_width=280)
+    with Image.open(out) as img:
+        size = img.size
+    th = round(240 * 280 / (320 + 240))
+    assert size == (3 * 280 + 2 * 4, 2 * th + 4)
+    # the gust (from t = 1 s) adds the cyan arrow geometry and an overlay line: only in frames after 1 s
+    with R.FrameMaker(traj, model, size=(160, 120), panel=False) as fm:
+        from sim.robots.vtol import GUST_RGBA
+
+        def gust_arrows():
+            sc = fm._renderer.scene
+            return sum(1 for g in sc.geoms[:sc.ngeom] if np.allclose(g.rgba, GUST_RGBA)
+                       and g.type == R.mujoco.mjtGeom.mjGEOM_ARROW)
+
+        fm.view3d(fm.sample(0.5))
+        assert gust_arrows() == 0
+        assert not fm.view.decorate(fm._renderer.scene, fm.data, fm.sample(0.5))
+        fm.view3d(fm.sample(1.2))
+        assert gust_arrows() == 2   # one gust arrow per gusted agent
+        assert fm.view.decorate(fm._renderer.scene, fm.data, fm.sample(1.2))[0].startswith("GUST on agent 0, 1")
+
+
+def test_sheet_times_and_outputs_are_checked(tmp_path, capsys):
+    assert R.parse_times(None, 10.0) == [0.0, 2.0, 4.0, 6.0, 8.0, 10.0]
+    assert R.parse_times("0,1,2,3,4,5", 5.0) == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    with pytest.raises(ValueError, match="--sheet-times: expected 6 times"):
+        R.parse_times("1,2", 5.0)
+    with pytest.raises(ValueError, match=r"--sheet-times: expected times in \[0, 5\]"):
+        R.parse_times("0,1,2,3,4,9", 5.0)
+    assert R.main(["unicycle", "--controller", "published"]) == 2
+    assert "expected an output" in capsys.readouterr().err
+    assert R.main(["unicycle", "--controller", "published", "--sheet", str(tmp_path / "s.jpg")]) == 2
+    assert ".png" in capsys.readouterr().err
+    assert R.main(["unicycle", "--controller", "published", "--rerun", str(tmp_path / "r.txt")]) == 2
+    assert ".rrd" in capsys.readouterr().err
+    assert R.main(["unicycle", "--controller", "published", "--sheet", str(tmp_path / "s.png"),
+                   "--seconds", "2", "--sheet-times", "0,1,2,3,4,5"]) == 2
+    assert "--sheet-times" in capsys.readouterr().err
+    assert R.main(["unicycle", "--controller", "published", "--out", str(tmp_path / "v.mp4"),
+                   "--visual-gain", "5"]) == 2
+    assert "--visual-gain" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
