@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["CertificateView", "certificate_view", "coverage_text", "violation_names",
+__all__ = ["CertificateView", "certificate_view", "plant_coverage", "coverage_text", "violation_names",
            "agent_errors", "Panel"]
 
 GREEN = (40, 170, 70)
@@ -129,9 +129,20 @@ def violation_names(series, k: int) -> list[str]:
     return [str(x) for x in item if x]
 
 
-def certificate_view(traj, controller=None) -> CertificateView:
+def plant_coverage(plant) -> str:
+    """What the certificate of MATH §3 covers for ``plant``: a common rho(t) in the box within
+    the rate bounds, the delay bound with tau' < 1, any N and any switching in the family."""
+    box = ", ".join(f"{nm} in [{lo:.3g}, {hi:.3g}], |{nm}'| <= {r:.3g}"
+                    for nm, lo, hi, r in zip(plant.params, plant.box.lower, plant.box.upper, plant.box.rate))
+    return (f"a common {box}; tau <= {plant.delay.tau_bar:.3g} s with tau' < 1; any N, any switching "
+            "in the family")
+
+
+def certificate_view(traj, controller=None, plant=None) -> CertificateView:
     """The certificate and envelope facts of ``traj`` (its ``envelope`` / ``envelope_series``
-    when present), else of ``controller`` (its gamma and ``info["certificate"]["coverage"]``)."""
+    when present), else of ``controller`` (its gamma and ``info["certificate"]["coverage"]``;
+    without a recorded coverage: the run's ``events["certificate_covers"]``, else what MATH §3
+    covers for ``plant``)."""
     env = getattr(traj, "envelope", None) or None
     series = getattr(traj, "envelope_series", None) or None
     cert = (env or {}).get("certificate") if isinstance(env, dict) else None
@@ -144,8 +155,9 @@ def certificate_view(traj, controller=None) -> CertificateView:
         info_cert = dict(controller.info).get("certificate") or {}
         if isinstance(info_cert, dict):
             cov = info_cert.get("coverage", cov)
-            if cov is None and gamma is not None:
-                cov = "the plant file's box and rate bounds, delay bound, any N and switching in the family"
+        if cov is None and gamma is not None:
+            events = getattr(traj, "events", None) or {}
+            cov = events.get("certificate_covers") or (plant_coverage(plant) if plant is not None else None)
     s = traj.rho.shape[2]
     inside = None
     if series is not None and series.get("inside") is not None:
@@ -235,13 +247,18 @@ class Panel:
             if box is not None:
                 blo, bhi = float(box[0][j]), float(box[1][j])
                 ax.axhspan(max(blo, ylo - 10 * pad), min(bhi, yhi + 10 * pad), color=(0.75, 0.92, 0.78), zorder=0)
+                # show the whole box when the data fill a fair part of it, else zoom on the data
+                whole = (bhi - blo) <= 4.0 * (yhi - ylo)
+                if whole:
+                    m_ = 0.06 * (bhi - blo)
+                    ylo, yhi = min(ylo, blo - m_), max(yhi, bhi + m_)
                 for b, name in ((blo, "lower"), (bhi, "upper")):
-                    if ylo - pad <= b <= yhi + pad:
+                    if ylo <= b <= yhi:
                         ax.axhline(b, color=(0.1, 0.55, 0.2), lw=1.0, ls="--")
-                        ylo, yhi = min(ylo, b - pad), max(yhi, b + pad)
                     else:
                         notes.append(f"{name} {b:.3g}")
-                title = f"{params[j]}: certified box [{blo:.3g}, {bhi:.3g}]"
+                kind = "certified" if self.cert.gamma is not None else "design"
+                title = f"{params[j]}: {kind} box [{blo:.3g}, {bhi:.3g}]"
             else:
                 title = f"{params[j]} (no box given)"
             if self.cert.delta is not None:

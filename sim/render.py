@@ -1,16 +1,21 @@
 """Render a physics closed-loop run to mp4 (simulate first, then render the finished trajectory).
 
-``python -m sim.render ROBOT --controller FILE.json --out renders/NAME.mp4
-[--seconds T] [--size WxH] [--agents N] [--fps F] [--seed S]``
+``python -m sim.render ROBOT --controller FILE.json [--out renders/NAME.mp4] [--seconds T]
+[--size WxH] [--agents N] [--fps F] [--seed S] [--no-panel] [--visual-gain K] [--rerun FILE.rrd]
+[--sheet SHEET.png [--sheet-times t1,...,t6]]``
 
-Any registered robot (:mod:`sim.robots`); its camera, edge width and lift come from the robot.
+Any registered robot (:mod:`sim.robots`); its view (camera, displayed pose, extra geometry) comes
+from ``Robot.render_view`` (:class:`RobotView`), its edge width and lift from the robot.
 Off-screen with ``mujoco.Renderer`` (MUJOCO_GL=egl on a machine without a display: the entry
 point sets it when nothing else was chosen; a program importing this module sets it itself
-before MuJoCo is imported), frames streamed into
-``mediapy.VideoWriter`` (ffmpeg from imageio-ffmpeg). Each frame shows the current graph's
-edges between communicating agents (so switching is visible), trails of the recent motion and
-an overlay with time, sigma, the delay and the consensus error. The video is written to a temp
-file and moved into place only when complete.
+before MuJoCo is imported), frames streamed into ``mediapy.VideoWriter`` (ffmpeg from
+imageio-ffmpeg). Each frame shows the current graph's edges between communicating agents (so
+switching is visible), trails of the recent motion, an overlay with time, sigma, the delay and
+the consensus error, the certified gamma with what it covers and whether the run stayed inside
+its envelope ("envelope not monitored" when the run carries none), and beside the 3D view the
+live plot panel of :mod:`sim.panel` (``--no-panel`` leaves it out). ``--sheet`` writes a 2x3
+contact sheet of frames; ``--rerun`` a rerun recording (:mod:`sim.recording`). Every output is
+written to a temp file and moved into place only when complete.
 """
 
 from __future__ import annotations
@@ -229,12 +234,13 @@ class FrameMaker:
     controller: the controller that ran (its gamma and certificate coverage are shown when the
     trajectory carries no envelope summary); box: (lower, upper) certified scheduling box drawn in
     the panel (default: the controller's); visual_gain: passed to the robot's view.
+    plant: the LPV plant (what a certificate covers when the controller does not record it).
     ``frame(t)`` -> (H, W [+ panel width], 3) uint8; ``timing`` accumulates seconds spent in
     the 3D view and in the panel. Use as a context manager (it owns an OpenGL context).
     """
 
     def __init__(self, traj, model, size=(640, 480), panel: bool = True, controller=None, box=None,
-                 params=None, visual_gain: float = 1.0, hq: bool = False):
+                 params=None, visual_gain: float = 1.0, hq: bool = False, plant=None):
         from .panel import Panel, certificate_view
         from .robots import get
 
@@ -250,7 +256,7 @@ class FrameMaker:
         self.robot = get(traj.robot)
         self.view = self.robot.render_view(model, traj, visual_gain)
         self.view.setup()
-        self.cert = certificate_view(traj, controller)
+        self.cert = certificate_view(traj, controller, plant)
         if box is None and controller is not None:
             box = (controller.lower, controller.upper)
         if params is None and controller is not None:
@@ -350,7 +356,7 @@ class FrameMaker:
 
 def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 480), fps: int = 30,
                       progress: bool = True, hq: bool = False, panel: bool = True, controller=None,
-                      visual_gain: float = 1.0, box=None) -> Path:
+                      visual_gain: float = 1.0, box=None, plant=None) -> Path:
     """Render ``traj`` (a :class:`sim.closedloop.Trajectory` on ``model``) to ``out`` (mp4).
 
     Frames at ``fps`` from t = 0 to the end of the run; qpos is taken from the nearest control
@@ -371,7 +377,7 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
     ensure_ffmpeg()
     n_frames = int(np.floor(traj.t[-1] * fps + 1e-9)) + 1
     fm = FrameMaker(traj, model, size=size, panel=panel, controller=controller, visual_gain=visual_gain,
-                    hq=hq, box=box)
+                    hq=hq, box=box, plant=plant)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -408,7 +414,8 @@ def parse_times(text: str | None, t_end: float, n: int = 6) -> list[float]:
 
 
 def render_sheet(traj, model, out, times=None, size=(640, 480), panel: bool = True, controller=None,
-                 visual_gain: float = 1.0, tile_width: int = 640, colours: int = 160, box=None) -> Path:
+                 visual_gain: float = 1.0, tile_width: int = 640, colours: int = 160, box=None,
+                 plant=None) -> Path:
     """A 2x3 contact sheet of frames at ``times`` (6 values; default spread over the run) as a
     PNG at ``out``: each tile (3D view and panel) scaled to ``tile_width`` pixels, the sheet
     quantised to ``colours`` colours to stay small. Written atomically."""
@@ -418,7 +425,8 @@ def render_sheet(traj, model, out, times=None, size=(640, 480), panel: bool = Tr
     if out.suffix.lower() != ".png":
         raise ValueError(f"--sheet: expected a .png path, got {str(out)!r}")
     times = parse_times(None if times is None else ",".join(str(t) for t in times), float(traj.t[-1]))
-    fm = FrameMaker(traj, model, size=size, panel=panel, controller=controller, visual_gain=visual_gain, box=box)
+    fm = FrameMaker(traj, model, size=size, panel=panel, controller=controller, visual_gain=visual_gain, box=box,
+                    plant=plant)
     tiles = []
     with fm:
         for t in times:
@@ -479,10 +487,10 @@ def render(robot, controller_path, out=None, seconds: float | None = None, size=
         write_physics_recording(traj, model, rerun, plant=plant)
     if sheet is not None:
         render_sheet(traj, model, sheet, times=None if sheet_times is None else parse_times(sheet_times, traj.t[-1]),
-                     size=size, panel=panel, controller=ctrl, visual_gain=visual_gain)
+                     size=size, panel=panel, controller=ctrl, visual_gain=visual_gain, plant=plant)
     if out is not None:
         return render_trajectory(traj, model, out, size=size, fps=fps, progress=progress, hq=hq, panel=panel,
-                                 controller=ctrl, visual_gain=visual_gain)
+                                 controller=ctrl, visual_gain=visual_gain, plant=plant)
     return None
 
 
