@@ -81,12 +81,14 @@ def _mismatch(coverage, s: int):
 
 @dataclass
 class CertificateView:
-    """What a video says about the certificate. gamma: the certified gamma or None; coverage:
+    """What a video says about the certificate. gamma: the certified (or only claimed, then
+    certified is False) gamma or None; coverage:
     one line of what it covers; delta: (s,) mismatch bound or None; monitored: whether the run
     carries an envelope; inside: (T,) bool or None; stayed_inside: bool or None;
     first_exit: (time, bound names) of the first sample outside, or None."""
 
     gamma: float | None
+    certified: bool
     coverage: str
     delta: np.ndarray | None
     monitored: bool
@@ -99,6 +101,8 @@ class CertificateView:
         out = []
         if self.gamma is None:
             out.append("no certified gamma for this controller")
+        elif not self.certified:
+            out.append(f"claimed gamma = {self.gamma:.4g}, NOT certified (no passed certificate recorded)")
         else:
             out.append(f"certified gamma = {self.gamma:.4g}, covers: {self.coverage}")
         if not self.monitored:
@@ -150,9 +154,13 @@ def certificate_view(traj, controller=None, plant=None) -> CertificateView:
     if isinstance(cert, dict):
         gamma = cert.get("gamma")
         cov = cert.get("coverage")
+    certified = gamma is not None
     if gamma is None and controller is not None:
-        gamma = controller.gamma
         info_cert = dict(controller.info).get("certificate") or {}
+        if isinstance(info_cert, dict) and info_cert.get("passed") and info_cert.get("gamma_certified") is not None:
+            gamma, certified = info_cert["gamma_certified"], True
+        else:
+            gamma = controller.gamma  # claimed, not certified
         if isinstance(info_cert, dict):
             cov = info_cert.get("coverage", cov)
         if cov is None and gamma is not None:
@@ -172,7 +180,8 @@ def certificate_view(traj, controller=None, plant=None) -> CertificateView:
         if inside is not None and not inside.all():
             k = int(np.flatnonzero(~inside)[0])
             first = (float(traj.t[k]), violation_names(series, k))
-    return CertificateView(gamma=None if gamma is None else float(gamma), coverage=coverage_text(cov),
+    return CertificateView(gamma=None if gamma is None else float(gamma), certified=certified,
+                           coverage=coverage_text(cov),
                            delta=_mismatch(cov, s), monitored=monitored, inside=inside,
                            stayed_inside=stayed, first_exit=first)
 
@@ -228,8 +237,11 @@ class Panel:
         # consensus error per agent
         ax = axes[0]
         e = agent_errors(traj.x)
+        # earlier agents drawn wider, so that agents with identical curves stay visible
+        lws = [0.8 + (3.0 * (N - 1 - i) / (N - 1) if 1 < N <= 10 else 0.0) for i in range(N)]
+        self.linewidths = lws
         for i in range(N):
-            ax.plot(self.t, e[:, i], color=cols[i], lw=0.9, label=f"{i}" if N <= 6 else None)
+            ax.plot(self.t, e[:, i], color=cols[i], lw=lws[i], label=f"{i}" if N <= 6 else None)
         ax.plot(self.t, np.sqrt(np.mean(e ** 2, axis=1)), color="k", lw=1.2, ls="--", label="rms")
         ax.set_title("consensus error |x_i|", fontsize=fs, pad=2)
         ax.legend(fontsize=fs - 1.5, ncol=min(N + 1, 7), loc="upper right", frameon=False,
@@ -257,7 +269,7 @@ class Panel:
                         ax.axhline(b, color=(0.1, 0.55, 0.2), lw=1.0, ls="--")
                     else:
                         notes.append(f"{name} {b:.3g}")
-                kind = "certified" if self.cert.gamma is not None else "design"
+                kind = "certified" if self.cert.certified else "design"
                 title = f"{params[j]}: {kind} box [{blo:.3g}, {bhi:.3g}]"
             else:
                 title = f"{params[j]} (no box given)"
@@ -268,7 +280,7 @@ class Panel:
                                 label=f"mismatch +-{d:.3g}")
                 ylo, yhi = min(ylo, float((m - d).min())), max(yhi, float((m + d).max()))
             for i in range(N):
-                ax.plot(self.t, r[:, i], color=cols[i], lw=0.9)
+                ax.plot(self.t, r[:, i], color=cols[i], lw=lws[i])
             ax.set_ylim(ylo, yhi)
             ax.set_title(title, fontsize=fs, pad=2)
             if notes:

@@ -256,6 +256,8 @@ class FrameMaker:
         self.robot = get(traj.robot)
         self.view = self.robot.render_view(model, traj, visual_gain)
         self.view.setup()
+        if plant is None:
+            plant = lpvctrl.load_plant(self.robot.plant)
         self.cert = certificate_view(traj, controller, plant)
         if box is None and controller is not None:
             box = (controller.lower, controller.upper)

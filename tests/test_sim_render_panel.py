@@ -144,3 +144,19 @@ def test_vtol_view_scales_deviations_from_the_trim_slots():
     slot = traj.positions[0] + np.array([trim, 0.0, 0.0])
     assert np.allclose(vK.positions([k], k)[0], slot + K * (traj.positions[k] - slot), atol=1e-9)
     assert any("VISUAL GAIN x7" in n for n in vK.notes()) and not any("GAIN" in n for n in v1.notes())
+
+
+def test_certificate_view_from_the_controller(vtol):
+    tr = fake_traj()
+    tr.events = {}
+    ctrl = SimpleNamespace(gamma=0.30, info={"certificate": {"passed": True, "gamma_certified": 0.31}})
+    cv = PN.certificate_view(tr, ctrl, vtol)
+    assert cv.gamma == 0.31 and cv.certified
+    assert cv.coverage == PN.plant_coverage(vtol)
+    assert "rho in [0, 1], |rho'| <= 0.02" in cv.coverage and "any N" in cv.coverage
+    assert cv.lines()[0].startswith("certified gamma = 0.31, covers: a common rho in [0, 1]")
+    tr.events = {"certificate_covers": "the kinematic model only"}
+    assert PN.certificate_view(tr, ctrl, vtol).coverage == "the kinematic model only"
+    failed = SimpleNamespace(gamma=0.30, info={"certificate": {"passed": False, "gamma_certified": None}})
+    cv = PN.certificate_view(tr, failed, vtol)
+    assert not cv.certified and cv.lines()[0].startswith("claimed gamma = 0.3, NOT certified")
