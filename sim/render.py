@@ -416,7 +416,7 @@ def parse_times(text: str | None, t_end: float, n: int = 6) -> list[float]:
 
 
 def render_sheet(traj, model, out, times=None, size=(640, 480), panel: bool = True, controller=None,
-                 visual_gain: float = 1.0, tile_width: int = 640, colours: int = 160, box=None,
+                 visual_gain: float = 1.0, tile_width: int = 640, colours: int = 256, box=None,
                  plant=None) -> Path:
     """A 2x3 contact sheet of frames at ``times`` (6 values; default spread over the run) as a
     PNG at ``out``: each tile (3D view and panel) scaled to ``tile_width`` pixels, the sheet
@@ -440,7 +440,7 @@ def render_sheet(traj, model, out, times=None, size=(640, 480), panel: bool = Tr
     sheet = Image.new("RGB", (3 * tw + 2 * gap, 2 * th + gap), (255, 255, 255))
     for k, tile in enumerate(tiles):
         sheet.paste(tile, ((k % 3) * (tw + gap), (k // 3) * (th + gap)))
-    sheet = sheet.quantize(colors=int(colours), method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    sheet = sheet.quantize(colors=int(colours), method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     with lpvctrl.atomic_output(out) as tmp:
         with open(tmp, "wb") as fh:
             sheet.save(fh, format="PNG", optimize=True)

@@ -560,9 +560,9 @@ class Vtol(Robot):
         cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         spread = float(np.ptp(traj.positions[0, :, 1])) if traj.n_agents > 1 else 20.0
-        cam.distance = max(55.0, 1.1 * spread + 30.0)
+        cam.distance = max(45.0, 0.9 * spread + 25.0)
         cam.azimuth = 150.0
-        cam.elevation = -14.0
+        cam.elevation = -12.0
         cam.lookat[:] = traj.positions[0].mean(axis=0)
         return cam
 
