@@ -334,6 +334,14 @@ class FrameMaker:
             f"t = {traj.t[s]:6.2f} s   sigma = {traj.sigma[s] + 1}   N = {N}",
             f"tau = {traj.tau[s]:.3f} s   |x| rms = {self.e[s]:.3g}",
         ] + view.notes() + extra
+        if self.panel is None and self.cert.inside is not None:  # the panel shows it otherwise
+            if self.cert.inside[s]:
+                lines.append("envelope: INSIDE")
+            else:
+                from .panel import violation_names
+
+                names = violation_names(getattr(traj, "envelope_series", None), s)
+                lines.append("envelope: OUTSIDE (" + (", ".join(names) or "bound not named") + ")")
         self.overlay.draw(frame, lines)
         colour = None
         if self.cert.monitored:

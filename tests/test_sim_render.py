@@ -146,3 +146,22 @@ def test_sheet_times_and_outputs_are_checked(tmp_path, capsys):
                    "--visual-gain", "5"]) == 2
     assert "--visual-gain" in capsys.readouterr().err
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.gl
+def test_envelope_is_shown_live_and_in_the_certificate_line():
+    from sim.closedloop import run_scenario
+    from sim.scenes import build_scene
+
+    traj = run_scenario("unicycle", lpvctrl.published_controller("unicycle"), 3, 1.0)
+    inside = traj.t < 0.5
+    traj.envelope_series = {"inside": inside, "violations": {"rate rho1": ~inside}}
+    traj.envelope = {"inside": False, "certificate": {"gamma": 0.5, "coverage": "box and rate only"}}
+    model = build_scene("unicycle", 3).model
+    with R.FrameMaker(traj, model, size=(320, 240), panel=True) as fm:
+        assert fm.cert_lines[0] == "certified gamma = 0.5, covers: box and rate only"
+        assert fm.cert_lines[1].startswith("run LEFT the envelope at t = 0.50 s (rate rho1)")
+        a, b = fm.frame(0.2), fm.frame(0.8)
+        assert a.shape == b.shape == (240, 320 + 240, 3)
+        pa, pb = a[4:10, 326:360].reshape(-1, 3).mean(0), b[4:10, 326:360].reshape(-1, 3).mean(0)
+        assert pa[1] > pa[0] and pb[0] > pb[1]    # panel status: green inside, red outside
