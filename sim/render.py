@@ -403,7 +403,6 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
     finally:
         if bar is not None:
             bar.close()
-    render_trajectory.last_timing = dict(fm.timing)
     return out
 
 
