@@ -52,7 +52,7 @@ def test_physics_recording_paths_and_counts(tmp_path, vtol_run):
     path = write_physics_recording(traj, model, tmp_path / "phys.rrd", plant=plant)
     got = rows_by_entity(path)
     # the network twin's recording of a run of the same shape: its paths are all here
-    net = SimpleNamespace(t=traj.t, x=traj.x, u=traj.u, rho=traj.rho.mean(axis=1), sigma=traj.sigma,
+    net = SimpleNamespace(t=traj.t, x=traj.x, u=traj.u, rho=traj.rho, rho_common=traj.rho.mean(axis=1), sigma=traj.sigma,
                           tau=traj.tau, meta={"params": list(plant.params)})
     net_path = write_recording(net, tmp_path / "net.rrd", list(traj.patterns))
     net_paths = {p for p in rows_by_entity(net_path) if not p.startswith("__")}
