@@ -22,11 +22,12 @@ carries ``envelope`` (the summary) and ``envelope_series`` (per period: ``inside
 ``violations`` (T, q) bool, ``names`` (q,)), and ``not_covered``: the parts of the run no
 certificate covers yet, each with its size.
 
-``python -m sim.closedloop ROBOT [--controller FILE.json | --published | --first-round]
-[--agents N] [--seconds T] [--exchange-period H] [--packet-loss P --max-losses K] [--jitter J]
-[--push FORCE_N | --gust SPEED] [--out FILE.json]`` prints and writes the summary; without
-``--controller`` it runs the robot's physical, certified controller (``Robot.physical_plant``,
-synthesised through the one cache).
+``python -m sim.closedloop ROBOT [--controller FILE.json | --published] [--agents N]
+[--seconds T] [--exchange-period H] [--packet-loss P --max-losses K] [--jitter J]
+[--push FORCE_N | --gust SPEED] [--out FILE.json] [--rerun FILE.rrd]`` prints and writes the
+summary (and a rerun recording of the run, :mod:`sim.recording`); without ``--controller`` it
+runs the robot's physical, certified controller (``Robot.physical_plant``, synthesised through
+the one cache).
 """
 
 from __future__ import annotations
@@ -636,6 +637,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=None, help="duration (default: the robot's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="write the consensus summary JSON here")
+    ap.add_argument("--rerun", default=None, metavar="FILE.rrd", help="write a rerun recording of the run")
     add_exchange_arguments(ap)
     args = ap.parse_args(argv)
     if args.agents is not None and args.agents < 2:
@@ -646,6 +648,8 @@ def main(argv=None) -> int:
         ap.error("--published: expected either --controller FILE or --published, got both")
     if args.out:
         check_output(args.out, ".json")
+    if args.rerun:
+        check_output(args.rerun, ".rrd", "--rerun")
     exchange, kw = exchange_from_args(args, ap)
     ctrl, plant = controller_from_args(args.robot, args)
     try:
@@ -661,6 +665,12 @@ def main(argv=None) -> int:
     if args.out:
         lpvctrl.write_json_atomic(summ, args.out)
         print(f"wrote {args.out}")
+    if args.rerun:
+        from .recording import write_physics_recording
+        from .scenes import build_scene
+
+        write_physics_recording(traj, build_scene(args.robot, traj.n_agents).model, args.rerun, plant=plant)
+        print(f"wrote {args.rerun}")
     return 0
 
 
