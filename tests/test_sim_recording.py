@@ -77,7 +77,7 @@ def test_physics_recording_paths_and_counts(tmp_path, vtol_run):
     assert {f"agent{i}/airframe" for i in range(N)} <= set(bodies)
     for b in bodies:
         assert got[f"world/bodies/{b}"] == T + 1   # T transforms + one static point
-    assert not any(p.startswith("envelope/") for p in got)   # this run carries no envelope
+    assert any(p.startswith("envelope/") for p in got)   # every physics run carries its envelope
     if RERUN.exists():
         r = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, timeout=120)
         assert r.returncode == 0, r.stderr.decode()[-2000:]
