@@ -26,7 +26,9 @@ def test_synth_and_certify_round_trip(tmp_path, capsys, monkeypatch, synth_unicy
 
 def test_certify_published(capsys):
     assert main(["certify", "--published", "unicycle"]) == 0
-    assert "certified 0.73" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    # MATH §5.3's 0.731 is the gridded value (now the cross-check); the whole box is the headline
+    assert "grid cross-check 0.73" in out and "region: whole box" in out
 
 
 def test_errors_are_clear(tmp_path, capsys):

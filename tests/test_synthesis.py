@@ -158,3 +158,49 @@ def test_decomposition_against_the_centralised_problem(vtol, synth_vtol):
     tol = 1e-4  # relative accuracy of the interior-point solves
     assert max(g_modes) <= g_central * (1 + tol)
     assert g_central <= synth_vtol.gamma_star * (1 + tol)
+
+
+@pytest.fixture(scope="module")
+def synth_unicycle_mismatch(unicycle):
+    """The unicycle designed for a common-controller mismatch |rho1_i - rho1_bar| <= 1.5, at the
+    S-procedure scalar the line search finds (eps = 4.49, gamma* = 0.792; the search itself is
+    run by bench/bench_certificate.py)."""
+    return synthesize(unicycle, mismatch=[1.5, 0.0], controller_rho="common", mismatch_eps=4.5)
+
+
+def test_mismatch_synthesis_certified_and_lkf_maps_back(unicycle, synth_unicycle_mismatch):
+    """MATH §9.3 in the synthesis: the certificate (whole box, with the mismatch) passes, and, a
+    solver-free check of the derivation, the synthesis's own LKF mapped back through Z with the
+    multiplier D = eps I (common mode) satisfies Theta_het of the analysis at the synthesis's
+    gamma on a fine grid."""
+    from lpvctrl.lmi.analysis import _factor_channel, mismatch_channels, theta_blocks
+    from lpvctrl.lmi.recover import factor_NM
+
+    res = synth_unicycle_mismatch
+    ctrl, v = res.controller, res.values
+    cert = res.certificate
+    assert cert.passed, cert.summary()
+    assert cert.coverage.mismatch == (1.5, 0.0) and cert.coverage.controller_rho == "common"
+    eps_s = ctrl.info["mismatch_eps"]
+    n = unicycle.n
+    _, MT = factor_NM(v["X"], v["Y"], ctrl.info["factorization"])
+    Z = np.block([[v["Y"], np.eye(n)], [MT, np.zeros((n, n))]])
+    Zi = np.linalg.inv(Z)
+    P = [Zi.T @ M @ Zi for M in v["Pt"]]
+    Q, R = Zi.T @ v["Qt"] @ Zi, Zi.T @ v["Rt"] @ Zi
+    ch = mismatch_channels(unicycle, ctrl, [1.5, 0.0], "common")[0]
+    cl0 = closed_loop(unicycle, ctrl.at(unicycle.box.lower), unicycle.box.lower, 0.0)
+    Lx, Lz, Rs, r = _factor_channel(ch, cl0.d, cl0.C1.shape[0], cl0.B.shape[1])
+    # the analysis factor L = [W; 0] with W orthogonal: D = W^T (eps I) W = eps I
+    np.testing.assert_allclose(Lx[:n].T @ Lx[:n], np.eye(r), atol=1e-10)
+    worst = -np.inf
+    for rho in unicycle.box.grid(5):
+        Pr = P[0] + sum(q * Pj for q, Pj in zip(rho, P[1:]))
+        for rd in unicycle.box.rate_vertices():
+            dP = sum(q * Pj for q, Pj in zip(rd, P[1:]))
+            for lam in (0.0, 2.0):
+                cl = closed_loop(unicycle, ctrl.at(rho), rho, lam)
+                T = theta_blocks(cl, Pr, dP, Q, R, ctrl.info["gamma_claimed"], unicycle.delay.tau_bar,
+                                 float(unicycle.delay.tau_dot(rd)), [(Lx, Lz, Rs[lam], 1.5, eps_s * np.eye(r))])
+                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (T + T.T))[-1]))
+    assert worst < 0

@@ -498,13 +498,18 @@ def analyze(
     for k, sv in enumerate([solver, *fallback]):
         try:
             r = evaluate(solve(prob, sv, progress=progress, label=label))
-        except Infeasible:
-            if k == 0:  # the fallbacks only retry an inaccurate solve, not an infeasible one
+        except Infeasible as exc:
+            # the fallbacks retry an inaccurate or crashed solve (Clarabel raises near the
+            # feasibility boundary), not one the solver reports infeasible
+            if k == 0 and (exc.status != "solver_error" or not fallback):
                 raise
             continue
         tried.append(r)
         if valid(r) and not r.report.inaccurate:
             break
+    if not tried and fallback:
+        raise Infeasible(f"{label}: {solver} crashed and every fallback ({fallback}) reports the LMIs infeasible or "
+                         "crashed", status="solver_error")
     if not tried:
         raise Infeasible(f"{label}: every solver ({[solver, *fallback]}) reports the LMIs infeasible")
     good = [r for r in tried if valid(r)]
