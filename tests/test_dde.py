@@ -39,3 +39,31 @@ def test_hinf_first_order_lag_closed_form():
     assert peak == pytest.approx(1.0, abs=1e-12) and w == 0.0
     cl2 = open_loop_delay_system([[-2.0]], [[0.0]], B=[[1.0]], C=[[0.0]], Cd=[[1.0]])
     assert hinf_sweep(cl2, 0.7)[0] == pytest.approx(0.5, abs=1e-12)
+
+
+def _closed_form_gain(w):
+    """|G(jw)| for x' = -x(t - 1.5) + w, z = x + w: G(s) = 1 + 1/(s + e^{-1.5 s}). With
+    c = cos 1.5w and q = w - sin 1.5w, s + e^{-1.5s} at s = jw is c + jq, so
+    |G|^2 = ((1 + c)^2 + q^2) / (c^2 + q^2)."""
+    c, q = np.cos(1.5 * w), w - np.sin(1.5 * w)
+    return np.sqrt(((1 + c) ** 2 + q ** 2) / (c ** 2 + q ** 2))
+
+
+def test_hinf_sweep_refines_a_narrow_resonance():
+    """The resonance near w = 1.032 is narrower than the log grid: the raw sweep reads 25.67,
+    the refined peak must match the closed form's maximum (25.9077) to 1e-7 relative."""
+    from scipy.optimize import minimize_scalar
+
+    cl = open_loop_delay_system([[0.0]], [[-1.0]], B=[[1.0]], C=[[1.0]], D=[[1.0]])
+    raw, _ = hinf_sweep(cl, 1.5, refine=False)
+    assert raw < 25.7  # the grid misses the top: the reason for refining
+    w = np.linspace(0.0, 20.0, 2_000_001)  # independent: dense evaluation of the closed form, then polish
+    k = int(np.argmax(_closed_form_gain(w)))
+    res = minimize_scalar(lambda x: -_closed_form_gain(x), bounds=(w[k - 1], w[k + 1]), method="bounded",
+                          options={"xatol": 1e-12})
+    exact, w_exact = -res.fun, res.x
+    assert exact == pytest.approx(25.907, abs=1e-3)
+    peak, w_peak = hinf_sweep(cl, 1.5)
+    assert peak == pytest.approx(exact, rel=1e-7)
+    assert w_peak == pytest.approx(w_exact, rel=1e-5)
+    assert _closed_form_gain(np.array([w_peak]))[0] == pytest.approx(peak, rel=1e-12)  # the sweep's G is the closed form

@@ -56,10 +56,22 @@ def spectral_abscissa(A1, A2, tau: float, M: int = 16) -> float:
     return float(np.max(characteristic_roots(A1, A2, tau, M).real))
 
 
-def hinf_sweep(cl: ClosedLoop, tau: float, omegas: np.ndarray | None = None) -> tuple[float, float]:
-    """Peak of sigma_max(G(jw)) over a frequency grid, and the frequency where it occurs.
+def _sigma_max(cl: ClosedLoop, tau: float, w: np.ndarray) -> np.ndarray:
+    """sigma_max(G(j w)) for frequencies w (F,)."""
+    e = np.exp(-1j * w * tau)[:, None, None]
+    K = 1j * w[:, None, None] * np.eye(cl.d) - cl.A1 - cl.A2 * e
+    H = (cl.C1 + cl.C2 * e) @ np.linalg.solve(K, np.broadcast_to(cl.B, (len(w), *cl.B.shape))) + cl.D
+    return np.linalg.svd(H, compute_uv=False)[:, 0]
 
-    omegas: (F,) rad/s; default 600 log-spaced points in [1e-3, 1e3] plus 0.
+
+def hinf_sweep(cl: ClosedLoop, tau: float, omegas: np.ndarray | None = None, *, refine: bool = True,
+               n_peaks: int = 3, xtol: float = 1e-10) -> tuple[float, float]:
+    """Peak of sigma_max(G(jw)) over frequency, and the frequency where it occurs.
+
+    omegas: (F,) rad/s; default 600 log-spaced points in [1e-3, 1e3] plus 0. With ``refine``,
+    the ``n_peaks`` highest local maxima of the sweep are each refined by a bounded scalar
+    search (Brent) between their neighbouring grid frequencies, so a resonance narrower than
+    the grid spacing is not under-read; the result is never below the sweep's own maximum.
     Only meaningful for a stable loop (check the spectral abscissa first).
     """
     if omegas is None:
@@ -67,9 +79,25 @@ def hinf_sweep(cl: ClosedLoop, tau: float, omegas: np.ndarray | None = None) -> 
     if cl.B.shape[1] == 0 or cl.C1.shape[0] == 0:
         return 0.0, 0.0
     w = np.asarray(omegas, float)
-    e = np.exp(-1j * w * tau)[:, None, None]
-    K = 1j * w[:, None, None] * np.eye(cl.d) - cl.A1 - cl.A2 * e
-    H = (cl.C1 + cl.C2 * e) @ np.linalg.solve(K, np.broadcast_to(cl.B, (len(w), *cl.B.shape))) + cl.D
-    sv = np.linalg.svd(H, compute_uv=False)[:, 0]
+    sv = _sigma_max(cl, tau, w)
     k = int(np.argmax(sv))
-    return float(sv[k]), float(w[k])
+    best, best_w = float(sv[k]), float(w[k])
+    if not refine or len(w) < 3:
+        return best, best_w
+    from scipy.optimize import minimize_scalar
+
+    order = np.argsort(w)
+    ws, ss = w[order], sv[order]
+    interior = np.flatnonzero((ss[1:-1] >= ss[:-2]) & (ss[1:-1] >= ss[2:])) + 1
+    cand = list(interior[np.argsort(ss[interior])[::-1][:n_peaks]])
+    if ss[-1] > ss[-2]:
+        cand.append(len(ss) - 1)  # rising at the top end: search the last interval
+    for i in cand:
+        lo, hi = ws[max(i - 1, 0)], ws[min(i + 1, len(ws) - 1)]
+        if hi <= lo:
+            continue
+        res = minimize_scalar(lambda x: -_sigma_max(cl, tau, np.array([x]))[0], bounds=(lo, hi),
+                              method="bounded", options={"xatol": xtol * max(1.0, abs(ws[i]))})
+        if -res.fun > best:
+            best, best_w = float(-res.fun), float(res.x)
+    return best, best_w
