@@ -121,6 +121,23 @@ class Controller:
         verts = np.array(list(product(*zip(self.lower, self.upper))))
         return float(max(np.max(np.abs(v)) for v in self.at_many(verts).values()))
 
+    def to_control(self, rho, *, name: str | None = None):
+        """The frozen local controller of one agent at rho as a ``control.StateSpace``.
+
+        States xk[0..n-1]; inputs y[0..ny-1] (the agent's measurement) and nbr[0..n-1], the
+        delayed neighbour combination sum_j P_ij x_k,j(t - tau); outputs u[0..nu-1]:
+            xk' = Ma xk + Mb nbr + Ba y ,   u = Ca xk + Cb nbr + Da y .
+        Needs the optional extra ``control`` (pip install lpvctrl[control])."""
+        ct = _import_control()
+        g = self.at(rho)
+        n, nu, ny = self.n, self.nu, self.ny
+        B = np.hstack([g["Ba"], g["Mb"]])
+        D = np.hstack([g["Da"], g["Cb"]])
+        return ct.ss(g["Ma"], B, g["Ca"], D, name=name or f"{self.plant_name} controller",
+                     states=[f"xk[{i}]" for i in range(n)],
+                     inputs=[f"y[{i}]" for i in range(ny)] + [f"nbr[{i}]" for i in range(n)],
+                     outputs=[f"u[{i}]" for i in range(nu)])
+
     def check_plant(self, plant) -> None:
         """Raise ValueError if this controller does not fit ``plant`` (dimensions or parameter names)."""
         want = {"n": plant.n, "nu": plant.nu, "ny": plant.ny}
@@ -174,6 +191,16 @@ def load_controller(path: str | Path) -> Controller:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"controller file {path}: not valid JSON ({exc})") from exc
     return Controller.from_dict(data, source=str(path))
+
+
+def _import_control():
+    """python-control, or a clear error naming the optional extra."""
+    try:
+        import control
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("to_control needs python-control: pip install 'lpvctrl[control]' "
+                          "(or pip install control==0.10.2)") from exc
+    return control
 
 
 def _jsonable(obj):

@@ -27,6 +27,45 @@ class ClosedLoop:
     def d(self) -> int:
         return self.A1.shape[0]
 
+    def to_control(self, tau: float, pade_order: int = 6, *, name: str = "modal loop"):
+        """This frozen loop with its delay e^{-s tau} replaced by a Pade approximant of order
+        ``pade_order`` (one per state channel), as a ``control.StateSpace``.
+
+        States xi[0..d-1] then the delay states; inputs w[0..nw-1]; outputs z[0..nz-1]. With the
+        Pade realisation (a, b, c, e) per channel, xi_tau ~ (I (x) c) x_d + e xi, so
+            xi' = (A1 + e A2) xi + A2 (I (x) c) x_d + B w ,   x_d' = (I (x) a) x_d + (I (x) b) xi ,
+            z   = (C1 + e C2) xi + C2 (I (x) c) x_d + D w .
+        tau = 0 gives the delay-free loop (A1 + A2, ...). Needs the optional extra ``control``."""
+        try:
+            import control as ct
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("to_control needs python-control: pip install 'lpvctrl[control]' "
+                              "(or pip install control==0.10.2)") from exc
+        from scipy.signal import tf2ss
+
+        if not (np.isfinite(tau) and tau >= 0):
+            raise ValueError(f"tau: expected a finite delay >= 0, got {tau}")
+        if int(pade_order) != pade_order or pade_order < 1:
+            raise ValueError(f"pade_order: expected a positive integer, got {pade_order}")
+        d, nw, nz = self.d, self.B.shape[1], self.C1.shape[0]
+        if tau == 0:
+            A, B, C, D = self.A1 + self.A2, self.B, self.C1 + self.C2, self.D
+            states = [f"xi[{i}]" for i in range(d)]
+        else:
+            num, den = ct.pade(float(tau), int(pade_order))
+            a, b, c, e = tf2ss(num, den)
+            e = float(e[0, 0])
+            eye = np.eye(d)
+            Ad, Bd, Cd = np.kron(eye, a), np.kron(eye, b), np.kron(eye, c)
+            m = Ad.shape[0]
+            A = np.block([[self.A1 + e * self.A2, self.A2 @ Cd], [Bd, Ad]])
+            B = np.vstack([self.B, np.zeros((m, nw))])
+            C = np.hstack([self.C1 + e * self.C2, self.C2 @ Cd])
+            D = self.D
+            states = [f"xi[{i}]" for i in range(d)] + [f"pade[{i}]" for i in range(m)]
+        return ct.ss(A, B, C, D, name=name, states=states, inputs=[f"w[{i}]" for i in range(nw)],
+                     outputs=[f"z[{i}]" for i in range(nz)])
+
 
 def closed_loop(plant, gains: dict, rho, lam: float) -> ClosedLoop:
     """The modal closed loop for eigenvalue lam at rho, general case under Assumption 3.1 (MATH §2).

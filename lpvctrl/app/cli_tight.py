@@ -1,0 +1,105 @@
+"""argparse wiring for ``lpvctrl tighten`` (V-K iteration, MATH §9.4) and ``lpvctrl vk-figure``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+__all__ = ["add_parsers", "vk_figure"]
+
+
+def _check_out(path: str, suffix: str, flag: str) -> Path:
+    p = Path(path)
+    if p.suffix != suffix:
+        raise ValueError(f"{flag}: expected a {suffix} file name, got {str(p)!r}")
+    if p.exists() and p.is_dir():
+        raise ValueError(f"{flag}: {str(p)!r} is a directory, expected a file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise ValueError(f"{flag}: the parent {str(parent)!r} is not a directory")
+    return p
+
+
+def _cmd_tighten(args) -> int:
+    import lpvctrl
+    from lpvctrl.model.controller import load_controller
+    from lpvctrl.synth.vk import tighten
+
+    out = _check_out(args.out, ".json", "--out")
+    fig = _check_out(args.figure, ".png", "--figure") if args.figure else None
+    if not 0 < args.rtol < 1:
+        raise ValueError(f"--rtol: expected a number in (0, 1), got {args.rtol}")
+    if args.max_iter < 1:
+        raise ValueError(f"--max-iter: expected a positive integer, got {args.max_iter}")
+    ctrl = load_controller(args.controller)
+    plant = lpvctrl.load_plant(args.plant or ctrl.info.get("plant_source", ctrl.plant_name))
+    res = tighten(plant, ctrl, rtol=args.rtol, max_iter=args.max_iter, solver=args.solver,
+                  grid_check=not args.no_grid_check, progress=not args.quiet)
+    print(res.summary())
+    if not res.passed:
+        print("lpvctrl: the tightened controller failed a check; nothing written")
+        return 1
+    res.controller.save(out)
+    if fig is not None:
+        from lpvctrl.atomic import save_figure
+
+        save_figure(vk_figure({plant.name: res.vk.gammas}), fig)
+    return 0
+
+
+def _cmd_vk_figure(args) -> int:
+    from lpvctrl.atomic import save_figure
+
+    out = _check_out(args.out, ".png", "--out")
+    curves = {}
+    for path in args.controllers:
+        try:
+            d = json.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise ValueError(f"controller file {path}: does not exist") from None
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"controller file {path}: not valid JSON ({exc})") from None
+        g = d.get("info", {}).get("vk", {}).get("gammas") if isinstance(d, dict) else None
+        if not g:
+            raise ValueError(f"controller file {path}: info.vk.gammas: expected the V-K curve of a tightened "
+                             f"controller (lpvctrl tighten), got none")
+        curves[d.get("plant", path)] = g
+    save_figure(vk_figure(curves), out)
+    print(f"wrote {out}")
+    return 0
+
+
+def vk_figure(curves: dict):
+    """Whole-box gamma per V-K round, one panel per plant, gamma relative to the start on a second axis."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.2 * len(curves), 3.4), layout="constrained")
+    axes = fig.subplots(1, len(curves), squeeze=False)[0]
+    for ax, (name, g) in zip(axes, curves.items()):
+        ax.plot(range(len(g)), g, "o-", ms=3)
+        ax.set_xlabel("V-K round (0: synthesised controller)")
+        ax.set_ylabel("whole-box certified gamma")
+        ax.set_title(f"{name}: {g[0]:.4g} -> {g[-1]:.4g} ({100 * (1 - g[-1] / g[0]):.0f} % lower)")
+        ax.grid(alpha=0.3)
+    return fig
+
+
+def add_parsers(sub) -> None:
+    t = sub.add_parser("tighten", help="lower a controller's certified gamma by V-K iteration (whole-box LMI)")
+    t.add_argument("controller", help="controller file (JSON), e.g. from lpvctrl synth")
+    t.add_argument("--out", required=True, help="tightened controller file to write (JSON)")
+    t.add_argument("--plant", default=None, help="plant name or file (default: the one recorded in the controller)")
+    t.add_argument("--rtol", type=float, default=1e-3, help="stop when a round lowers gamma by less (default 0.001)")
+    t.add_argument("--max-iter", type=int, default=30, help="at most this many rounds (default 30)")
+    t.add_argument("--solver", default="direct",
+                   help="direct: Clarabel on the problem data (default); or a cvxpy solver name (CLARABEL, SDPA)")
+    t.add_argument("--no-grid-check", action="store_true",
+                   help="skip the gridded certificate cross-check (spectra, frozen peak) of the final controller")
+    t.add_argument("--figure", default=None, help="also write the gamma-per-round curve (PNG)")
+    t.add_argument("--quiet", action="store_true", help="no per-round progress on stderr")
+    t.set_defaults(func=_cmd_tighten)
+
+    f = sub.add_parser("vk-figure", help="gamma per V-K round of tightened controllers (one PNG)")
+    f.add_argument("controllers", nargs="+", help="tightened controller files (JSON)")
+    f.add_argument("--out", required=True, help="figure to write (PNG)")
+    f.set_defaults(func=_cmd_vk_figure)
