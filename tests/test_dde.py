@@ -67,3 +67,18 @@ def test_hinf_sweep_refines_a_narrow_resonance():
     assert peak == pytest.approx(exact, rel=1e-7)
     assert w_peak == pytest.approx(w_exact, rel=1e-5)
     assert _closed_form_gain(np.array([w_peak]))[0] == pytest.approx(peak, rel=1e-12)  # the sweep's G is the closed form
+
+
+def test_batched_abscissa_matches_one_by_one():
+    """The batched generator gives the loop-by-loop abscissae, tau = 0 rows included, and the
+    scalar x' = -x(t - tau) crosses zero at pi/2 in the batch as well."""
+    from lpvctrl.certify.dde import spectral_abscissa_many
+
+    rng = np.random.default_rng(0)
+    A1 = rng.standard_normal((7, 3, 3)) - 2 * np.eye(3)
+    A2 = 0.5 * rng.standard_normal((7, 3, 3))
+    taus = np.array([0.0, 0.1, 0.3, 0.5, 1.0, 0.0, 2.0])
+    want = [spectral_abscissa(a, b, t) for a, b, t in zip(A1, A2, taus)]
+    np.testing.assert_allclose(spectral_abscissa_many(A1, A2, taus), want, rtol=1e-10, atol=1e-12)
+    s = spectral_abscissa_many(np.zeros((2, 1, 1)), -np.ones((2, 1, 1)), np.array([np.pi / 2 - 0.05, np.pi / 2 + 0.05]))
+    assert s[0] < 0 < s[1]

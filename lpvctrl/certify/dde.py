@@ -12,7 +12,7 @@ import numpy as np
 
 from lpvctrl.model.modal import ClosedLoop
 
-__all__ = ["cheb", "characteristic_roots", "spectral_abscissa", "hinf_sweep"]
+__all__ = ["cheb", "characteristic_roots", "spectral_abscissa", "spectral_abscissa_many", "hinf_sweep"]
 
 
 def cheb(M: int) -> tuple[np.ndarray, np.ndarray]:
@@ -54,6 +54,37 @@ def characteristic_roots(A1: np.ndarray, A2: np.ndarray, tau: float, M: int = 16
 def spectral_abscissa(A1, A2, tau: float, M: int = 16) -> float:
     """max Re of the characteristic roots (the frozen-parameter stability margin; < 0 is stable)."""
     return float(np.max(characteristic_roots(A1, A2, tau, M).real))
+
+
+def spectral_abscissa_many(A1: np.ndarray, A2: np.ndarray, taus: np.ndarray, M: int = 16) -> np.ndarray:
+    """spectral_abscissa for a batch: A1, A2 (B, d, d), taus (B,) >= 0 -> (B,).
+
+    The same discretised generator as :func:`characteristic_roots`, stacked and handed to one
+    batched ``np.linalg.eigvals`` call (no Python loop per loop; tau = 0 rows use eig(A1 + A2))."""
+    A1 = np.asarray(A1, float)
+    A2 = np.asarray(A2, float)
+    taus = np.asarray(taus, float).reshape(-1)
+    B, d = A1.shape[0], A1.shape[1]
+    if A1.shape != (B, d, d) or A2.shape != (B, d, d) or taus.shape != (B,):
+        raise ValueError(f"spectral_abscissa_many: expected A1, A2 (B, d, d) and taus (B,), got "
+                         f"{A1.shape}, {A2.shape}, {taus.shape}")
+    if np.any(taus < 0):
+        raise ValueError(f"taus: expected >= 0, got min {taus.min()}")
+    out = np.empty(B)
+    zero = taus == 0
+    if zero.any():
+        out[zero] = np.linalg.eigvals(A1[zero] + A2[zero]).real.max(axis=1)
+    pos = ~zero
+    if pos.any():
+        _, Dm = cheb(M)
+        t = taus[pos]
+        m = d * (M + 1)
+        G = np.kron(Dm, np.eye(d))[None] * (2.0 / t)[:, None, None]
+        G[:, :d, :] = 0.0
+        G[:, :d, :d] = A1[pos]
+        G[:, :d, M * d:] = A2[pos]
+        out[pos] = np.linalg.eigvals(G.reshape(-1, m, m)).real.max(axis=1)
+    return out
 
 
 def _sigma_max(cl: ClosedLoop, tau: float, w: np.ndarray) -> np.ndarray:

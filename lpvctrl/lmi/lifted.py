@@ -1,0 +1,248 @@
+"""A whole-box form of the analysis LMI (MATH §3.3) for a fixed controller, and for a fixed multiplier.
+
+The whole-box form. The bound of MATH §3.2 on V' + |z|^2/gamma - gamma |w|^2 is a quadratic form
+in nu = [eta; xi; xi_tau; w] (eta = xi', sizes d, d, d, nw) restricted to the subspace
+H nu = 0, H = [-I, A1, A2, B] (the closed-loop equation):
+
+    Omega = [[tbar^2 R,  P,             0,                  0        ],
+             [P,         dP + Q - R,    R,                  0        ],
+             [0,         R,             -(1 - tau_dot) Q - R, 0      ],
+             [0,         0,             0,                  -gamma I ]]  plus  C^T C / gamma,  C = [0, C1, C2, D].
+
+(Expanding the Jensen bound -(xi - xi_tau)^T R (xi - xi_tau) gives the R blocks; with eta
+eliminated this is exactly Theta of MATH §3.3.) Finsler's lemma with a multiplier G
+((3d + nw) x d) and a Schur complement on the z channel give the sufficient LMI
+
+    W(rho, rho_dot, lam) = [[Omega + He(G H), C^T], [C, -gamma I]]  < 0 .
+
+With G constant, P(rho) affine, Q, R constant and the closed loop affine in rho (plant affine,
+Ma, Mb, Ba affine, Ca, Cb, Da constant), W is multi-affine in (rho, rho_dot, lam): imposed at
+the vertices of the box x rate box x [lam_min, lam_max] it holds on the whole box (the argument
+of MATH §4.3), so the certified gamma has no gridding caveat. (At one frozen point a free G makes
+W < 0 equivalent to Theta < 0; a constant G is the only restriction, and the price of the box.)
+
+W is affine in (P, Q, R, G, gamma) for a fixed controller (:func:`analyze_whole_box`) and in
+(controller, P, Q, R, gamma) for a fixed G: the V-K iteration (lpvctrl.synth.vk) alternates them.
+Where the closed loop is not affine in rho (a plant or gain that is not), :func:`check_multi_affine`
+refuses: the vertices would not cover the box.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from lpvctrl.model.controller import GAIN_KEYS, Controller
+
+__all__ = ["WholeBoxAnalysis", "lifted_lmi", "analyze_whole_box", "check_multi_affine", "LiftedBuilder",
+           "numeric_worst", "lkf_spec", "affine_eval"]
+
+def affine_eval(coefs, rho):
+    """coefs: list of (..., p, q) arrays (s + 1 of them), rho (s,) -> coefs[0] + sum_j rho_j coefs[1 + j]."""
+    out = coefs[0]
+    for r, c in zip(rho, coefs[1:]):
+        out = out + float(r) * c
+    return out
+
+
+def _bmat(rows):
+    from lpvctrl.lmi.affine import bblock
+
+    return bblock(rows)
+
+
+def _closed_loop_blocks(md: dict, g: dict, lam: float):
+    """Closed-loop blocks of MATH §2 for possibly batched gains g (each (p, q) or (B, p, q))."""
+    B2, C21, C22, D21, D12 = md["B2"], md["C21"], md["C22"], md["D21"], md["D12"]
+    Ma, Mb, Ba, Ca, Cb, Da = (g[k] for k in GAIN_KEYS)
+    A1 = _bmat([[md["A1"] + B2 @ Da @ C21, B2 @ Ca], [Ba @ C21, Ma]])
+    A2 = _bmat([[md["A2"] + B2 @ Da @ C22, lam * (B2 @ Cb)], [Ba @ C22, lam * Mb]])
+    B = _bmat([[md["B1"] + B2 @ Da @ D21], [Ba @ D21]])
+    C1 = _bmat([[md["C11"] + D12 @ Da @ C21, D12 @ Ca]])
+    C2 = _bmat([[md["C12"] + D12 @ Da @ C22, lam * (D12 @ Cb)]])
+    D = md["D11"] + D12 @ Da @ D21
+    return A1, A2, B, C1, C2, D
+
+
+def lifted_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, Q, R, G, gamma):
+    """W(rho, rho_dot, lam) of the module docstring, (3d + nw + nz) square.
+
+    gains: GAIN_KEYS -> list of s + 1 coefficient arrays; P: s + 1 coefficient matrices (d, d);
+    Q, R (d, d); G (3d + nw, d); gamma scalar or (B, 1, 1). Any of them may carry a leading
+    batch axis (that is how the LMI's coefficients are extracted)."""
+    from lpvctrl.lmi.affine import tr
+
+    md = plant.modal(rho, lam)
+    g = {k: affine_eval(gains[k], rho) for k in GAIN_KEYS}
+    A1, A2, B, C1, C2, D = _closed_loop_blocks(md, g, lam)
+    d, nw, nz = plant.n * 2, plant.nw, plant.nz
+    tb = float(plant.delay.tau_bar)
+    tdot = float(plant.delay.tau_dot(rho_dot))
+    Pr = affine_eval(P, rho)
+    dP = sum(float(q) * Pj for q, Pj in zip(rho_dot, P[1:])) + 0 * P[0]
+    I = np.eye(d)
+    Z = np.zeros
+    H = _bmat([[-I + 0 * A1, A1, A2, B]])  # (d, 3d + nw), batched when the controller is
+    GH = G @ H
+    He = GH + tr(GH)
+    zg = 0 * Q
+    Om = _bmat([[tb ** 2 * R, Pr, zg, Z((d, nw))],
+                [Pr, dP + Q - R, R, Z((d, nw))],
+                [zg, R, -(1.0 - tdot) * Q - R, Z((d, nw))],
+                [Z((nw, d)), Z((nw, d)), Z((nw, d)), -np.asarray(gamma) * np.eye(nw)]])
+    Cz = _bmat([[Z((nz, d)) + 0 * C1[..., :, :d], C1, C2, D]])
+    return _bmat([[Om + He, tr(Cz)], [Cz, -np.asarray(gamma) * np.eye(nz)]])
+
+
+def _gains_lists(ctrl: Controller) -> dict:
+    return {k: [np.asarray(c) for c in ctrl.gains[k]] for k in GAIN_KEYS}
+
+
+@dataclass
+class WholeBoxAnalysis:
+    """gamma certified on the whole box by the lifted LMI at the vertices; the LKF (P, Q, R),
+    the multiplier G, the worst eigenvalue of the imposed LMIs re-checked with numpy, the
+    solver's report, and the number of LMIs."""
+
+    gamma: float
+    P: list
+    Q: np.ndarray
+    R: np.ndarray
+    G: np.ndarray
+    max_eig: float
+    n_lmis: int
+    status: str
+    seconds: float
+
+
+def _vertex_set(plant):
+    lams = tuple(dict.fromkeys(float(x) for x in plant.lam_range))
+    return plant.box.vertices(), plant.box.rate_vertices(), lams
+
+
+def numeric_worst(plant, gains, P, Q, R, G, gamma) -> float:
+    """Largest eigenvalue of every imposed LMI (W at the vertices, -P at the vertices, -Q, -R)."""
+    verts, rates, lams = _vertex_set(plant)
+    worst = max(float(np.linalg.eigvalsh(-Q)[-1]), float(np.linalg.eigvalsh(-R)[-1]))
+    for rho in verts:
+        worst = max(worst, float(np.linalg.eigvalsh(-affine_eval(P, rho))[-1]))
+        for rd in rates:
+            for lam in lams:
+                W = lifted_lmi(plant, rho, rd, lam, gains, P, Q, R, G, gamma)
+                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (W + W.T))[-1]))
+    return worst
+
+
+def check_multi_affine(plant, ctrl: Controller, tol: float = 1e-9) -> float:
+    """Largest deviation from affinity of the closed-loop blocks along any parameter axis (at
+    every vertex, midpoint against the mean of the ends, lam at both ends); raises ValueError
+    when it exceeds ``tol`` (relative), since then the vertices do not cover the box."""
+    gains = _gains_lists(ctrl)
+    verts, _, lams = _vertex_set(plant)
+    lo, hi = plant.box.lower, plant.box.upper
+    worst = 0.0
+    for rho in verts:
+        for j in range(plant.s):
+            a, b = rho.copy(), rho.copy()
+            a[j], b[j] = lo[j], hi[j]
+            m = 0.5 * (a + b)
+            for lam in lams:
+                blk = [_closed_loop_blocks(plant.modal(r, lam), {k: affine_eval(gains[k], r) for k in GAIN_KEYS}, lam)
+                       for r in (a, m, b)]
+                for xa, xm, xb in zip(*blk):
+                    scale = max(1.0, float(np.abs(xa).max(initial=0)), float(np.abs(xb).max(initial=0)))
+                    worst = max(worst, float(np.abs(xm - 0.5 * (xa + xb)).max(initial=0)) / scale)
+    if worst > tol:
+        raise ValueError(f"plant {plant.name!r}: the closed loop is not affine along a parameter axis "
+                         f"(relative deviation {worst:.2e}): the vertex certificate does not cover the box")
+    return worst
+
+
+class LiftedBuilder:
+    """One step's problem: the LMI W at every vertex, P > 0 at the vertices, Q, R > 0."""
+
+    def __init__(self, plant, spec, fixed, eps):
+        from lpvctrl.lmi.affine import VarLayout
+
+        self.plant, self.fixed, self.eps = plant, fixed, eps
+        self.layout = VarLayout(spec)
+
+    def vars(self, v):
+        out = dict(self.fixed)
+        out.update({k: v[k] for k in v})
+        return out
+
+    def lmis(self):
+        """[(f0, F)] of every imposed LMI (margin eps added by the solve) and the gamma index."""
+        from lpvctrl.lmi.affine import lmi_coefficients
+
+        plant, lay = self.plant, self.layout
+        basis = lay.basis_chunks()
+        out = []
+
+        def add(fun):
+            out.append(lmi_coefficients(lambda v: fun(self.vars(v)), lay, basis))
+
+        verts, rates, lams = _vertex_set(plant)
+        add(lambda v: -v["Q"])
+        add(lambda v: -v["R"])
+        for rho in verts:
+            add(lambda v, rho=rho: -affine_eval(v["P"], rho))
+            for rd in rates:
+                for lam in lams:
+                    add(lambda v, rho=rho, rd=rd, lam=lam: lifted_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["Q"],
+                                                                      v["R"], v["G"], v["gamma"]))
+        k, _ = lay.offsets[[n for n, _, _ in lay.spec].index("gamma")]
+        return out, k, len(verts) * len(rates) * len(lams)
+
+    def solve(self, solver: str):
+        """Minimise gamma; returns (unpacked values, status string, number of vertex LMIs).
+        solver "direct": Clarabel on the problem data (lpvctrl.lmi.lmisolve); otherwise through cvxpy."""
+        lmis, k, n = self.lmis()
+        e = np.zeros(self.layout.size)
+        e[k] = 1.0
+        if solver.lower() == "direct":
+            from lpvctrl.lmi.lmisolve import LMIProblem
+
+            lp = LMIProblem(self.layout.size)
+            for f0, F in lmis:
+                lp.add_lmi(f0, F, self.eps)
+            lp.add_linear(e, 0.0)
+            x, rep = lp.solve(e, label="V-K step")
+            return self.layout.unpack(x), rep.status, n
+        import cvxpy as cp
+
+        from lpvctrl.lmi.affine import lmi_constraint
+        from lpvctrl.lmi.solvers import solve
+
+        x = cp.Variable(self.layout.size, name="x")
+        cons = [lmi_constraint(x, f0, F, self.eps) for f0, F in lmis]
+        prob = cp.Problem(cp.Minimize(e @ x), cons + [e @ x >= 0])
+        rep = solve(prob, solver, label="V-K step")
+        return self.layout.unpack(x.value), rep.status, n
+
+
+def lkf_spec(plant, include_G: bool):
+    d, s, nw = 2 * plant.n, plant.s, plant.nw
+    spec = [(f"P[{j}]", (d, d), True) for j in range(s + 1)] + [("Q", (d, d), True), ("R", (d, d), True)]
+    if include_G:
+        spec.append(("G", (3 * d + nw, d), False))
+    return spec + [("gamma", (), False)]
+
+
+def analyze_whole_box(plant, ctrl: Controller, *, solver: str = "direct", eps: float = 1e-7) -> WholeBoxAnalysis:
+    """Minimise gamma over (P, Q, R, G) for a fixed controller: the lifted LMI at the vertices,
+    valid on the whole box (see the module docstring). Raises Infeasible / SolverFailed."""
+    t0 = time.perf_counter()
+    ctrl.check_plant(plant)
+    check_multi_affine(plant, ctrl)
+    gains = _gains_lists(ctrl)
+    b = LiftedBuilder(plant, lkf_spec(plant, True), {"gains": gains}, eps)
+    v, status, n = b.solve(solver)
+    g = float(np.asarray(v["gamma"]).reshape(()))
+    worst = numeric_worst(plant, gains, v["P"], v["Q"], v["R"], v["G"], g)
+    return WholeBoxAnalysis(g, list(v["P"]), v["Q"], v["R"], v["G"], worst, n, status, time.perf_counter() - t0)
+
+
