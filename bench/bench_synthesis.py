@@ -13,6 +13,14 @@
 4. The same performance problem posed centrally on the whole N-agent VTOL network (one LMI set
    per topology, a full-order centralised controller of order N n), for N = 2, 3, ... until one
    solve takes longer than --central-limit seconds: the curve that shows why decomposition matters.
+5. Issue 10 speed (``--only fast``), side by side in one run, median of ``--repeats`` runs:
+   synthesis + the fast whole-box certificate (lpvctrl.certify.fast: the synthesis LMI at the
+   vertices and the LKF transfer, solver-free, then the lifted analysis LMI at the vertices for
+   the tight gamma, Clarabel on the problem data; batched frozen spectra), against the
+   synthesis-only Clarabel path through cvxpy and the default pipeline (synthesis + the project's
+   certificate). VTOL grid mode (50 points) with the fast certificate. Targets: VTOL <= 3 s and
+   < 1 GB, unicycle <= 3 s, VTOL grid <= 5 min and <= 4 GB. ``--profile`` adds a cProfile of the
+   VTOL fast case (top functions by cumulative time).
 Each case runs in a fresh subprocess so that peak memory is its own.
 """
 
@@ -41,15 +49,61 @@ def case_vertex(plant: str, solver: str, mode: str = "vertex", grid: int | None 
     from lpvctrl.synth import synthesize
 
     p = lpvctrl.load_plant(plant)
-    t = time.perf_counter()
+    cpu, t = time.process_time(), time.perf_counter()
     res = synthesize(p, mode=mode, grid=grid, solver=solver)
     wall = time.perf_counter() - t
     c = res.certificate
     return {"plant": plant, "solver": solver, "mode": mode, "grid": grid, "wall_s": wall, "peak_mb": _peak_mb(),
+            "cpu_s": time.process_time() - cpu, "loadavg": os.getloadavg()[0],
             "times": res.times, "gamma_star": res.gamma_star, "gamma_claimed": res.controller.gamma,
             "gamma_certified": c.gamma_certified, "certificate": c.passed,
             "max_gain": res.conditioning.get("max_gain"), "cond_I_minus_XY": res.conditioning.get("cond_I_minus_XY"),
             "status": {k: r.status for k, r in res.reports.items()}}
+
+
+def case_fast(plant: str, solver: str, mode: str = "vertex", grid: int | None = None, tight: bool = True) -> dict:
+    import lpvctrl
+    from lpvctrl.certify.fast import fast_certificate
+    from lpvctrl.synth import synthesize
+
+    p = lpvctrl.load_plant(plant)
+    cpu, t = time.process_time(), time.perf_counter()
+    res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_result=False)
+    t_syn = time.perf_counter() - t
+    c = fast_certificate(p, res.controller, res.values, tight=tight)
+    wall = time.perf_counter() - t
+    return {"plant": plant, "solver": solver, "mode": mode, "grid": grid, "wall_s": wall, "synthesis_s": t_syn,
+            "cpu_s": time.process_time() - cpu, "loadavg": os.getloadavg()[0],
+            "certificate_s": c.seconds, "peak_mb": _peak_mb(), "times": res.times, "gamma_star": res.gamma_star,
+            "gamma_claimed": res.controller.gamma, "gamma_certified": c.gamma_certified, "certificate": c.passed,
+            "checks": {k.name: {"passed": k.passed, "detail": k.detail} for k in c.checks}}
+
+
+def case_synth_only(plant: str, solver: str) -> dict:
+    import lpvctrl
+    from lpvctrl.synth import synthesize
+
+    p = lpvctrl.load_plant(plant)
+    cpu, t = time.process_time(), time.perf_counter()
+    res = synthesize(p, solver=solver, certify_result=False)
+    return {"plant": plant, "solver": solver, "wall_s": time.perf_counter() - t, "peak_mb": _peak_mb(),
+            "cpu_s": time.process_time() - cpu, "loadavg": os.getloadavg()[0],
+            "times": res.times, "gamma_star": res.gamma_star, "gamma_claimed": res.controller.gamma}
+
+
+def case_profile(plant: str, solver: str) -> dict:
+    import cProfile
+    import io
+    import pstats
+
+    pr = cProfile.Profile(time.process_time)  # CPU time: the machine may be shared
+    pr.enable()
+    r = case_fast(plant, solver)
+    pr.disable()
+    buf = io.StringIO()
+    pstats.Stats(pr, stream=buf).sort_stats("cumulative").print_stats(30)
+    return {"plant": plant, "wall_s": r["wall_s"], "times": r["times"], "certificate_s": r["certificate_s"],
+            "profile": buf.getvalue().splitlines()[-45:]}
 
 
 def case_scaling(N: int) -> dict:
@@ -123,20 +177,24 @@ def main() -> None:
     ap.add_argument("--skip-grid", action="store_true")
     ap.add_argument("--skip-central", action="store_true")
     ap.add_argument("--central-limit", type=float, default=600.0)
-    ap.add_argument("--only", nargs="+", choices=("vertex", "grid", "scaling", "central"), default=None,
+    ap.add_argument("--repeats", type=int, default=3, help="runs per fast case (median reported; default 3)")
+    ap.add_argument("--profile", action="store_true", help="with the fast part: cProfile the VTOL fast case")
+    ap.add_argument("--only", nargs="+", choices=("vertex", "grid", "scaling", "central", "fast"), default=None,
                     help="run only these parts and merge them into the existing results file")
     ap.add_argument("--out", default=str(OUT))
     a = ap.parse_args()
     if a.case:
         kind, *args = a.case
         fn = {"vertex": lambda p, s: case_vertex(p, s), "grid": lambda p, s: case_vertex(p, s, "grid", 50),
-              "scaling": lambda N: case_scaling(int(N)), "central": lambda N, s: case_central(int(N), s)}[kind]
+              "scaling": lambda N: case_scaling(int(N)), "central": lambda N, s: case_central(int(N), s),
+              "fast": lambda p, s: case_fast(p, s), "fast_grid": lambda p, s: case_fast(p, s, "grid", 50),
+              "synth_only": lambda p, s: case_synth_only(p, s), "profile": lambda p, s: case_profile(p, s)}[kind]
         print(json.dumps(fn(*args)))
         return
     from lpvctrl.lmi.solvers import DEFAULT_SOLVER, available_solvers
 
     out = Path(a.out)
-    parts = set(a.only or ("vertex", "grid", "scaling", "central"))
+    parts = set(a.only or ("vertex", "grid", "scaling", "central", "fast"))
     if a.skip_grid:
         parts.discard("grid")
     if a.skip_central:
@@ -146,6 +204,8 @@ def main() -> None:
     solvers = [DEFAULT_SOLVER] if a.quick else [s for s in ("SDPA", "CLARABEL", "SCS") if s in available_solvers()]
     if "vertex" in parts:
         _vertex(results, solvers)
+    if "fast" in parts:
+        _fast(results, a.repeats, a.profile, grid="grid" in parts or not a.only)
     if "grid" in parts:
         r = _run("grid", "vtol", DEFAULT_SOLVER, timeout=1800)
         results["grid_vtol_50"] = r
@@ -168,6 +228,53 @@ def main() -> None:
 
     lpvctrl.write_json_atomic(results, out)
     print(f"wrote {out}")
+
+
+def _median_run(kind, plant, solver, repeats, timeout=900):
+    import statistics
+
+    runs = [_run(kind, plant, solver, timeout=timeout) for _ in range(repeats)]
+    ok = [r for r in runs if "error" not in r]
+    if not ok:
+        return runs[0]
+    med = dict(sorted(ok, key=lambda r: r["wall_s"])[len(ok) // 2])
+    med["runs_wall_s"] = [r["wall_s"] for r in ok]
+    med["runs_process_s"] = [r["process_wall_s"] for r in ok]
+    med["median_wall_s"] = statistics.median(med["runs_wall_s"])
+    med["median_process_s"] = statistics.median(med["runs_process_s"])
+    med["runs_cpu_s"] = [r.get("cpu_s") for r in ok]
+    med["median_cpu_s"] = statistics.median([r.get("cpu_s", 0.0) for r in ok])
+    return med
+
+
+def _fast(results: dict, repeats: int, profile: bool, grid: bool) -> None:
+    from lpvctrl.lmi.solvers import DEFAULT_SOLVER
+
+    rows = []
+    print(f"{'case':40s} {'median s':>8s} {'process s':>9s} {'cpu s':>6s} {'load':>5s} {'peak MB':>8s} {'gamma*':>8s} {'claimed':>8s} "
+          f"{'certified':>9s} {'cert':>5s}")
+    cases = [("fast", p, DEFAULT_SOLVER, repeats, f"{p}: synthesis + fast whole-box certificate") for p in ("unicycle", "vtol")]
+    cases += [("synth_only", p, "CLARABEL", repeats, f"{p}: synthesis only, Clarabel via cvxpy") for p in ("unicycle", "vtol")]
+    cases += [("vertex", "vtol", DEFAULT_SOLVER, 1, "vtol: synthesis + project certificate")]
+    if grid:
+        cases.append(("fast_grid", "vtol", DEFAULT_SOLVER, 1, "vtol grid 50: synthesis + fast certificate"))
+    for kind, plant, solver, rep, label in cases:
+        r = _median_run(kind, plant, solver, rep, timeout=1800)
+        r["label"] = label
+        rows.append(r)
+        if "error" in r:
+            print(f"{label:40s} error: {r['error']}", flush=True)
+            continue
+        g = lambda k: f"{r[k]:8.4f}" if r.get(k) is not None else f"{'-':>8s}"  # noqa: E731
+        print(f"{label:40s} {r.get('median_wall_s', r['wall_s']):8.1f} {r.get('median_process_s', r['process_wall_s']):9.1f} "
+              f"{r.get('median_cpu_s', r.get('cpu_s', 0.0)):6.1f} {r.get('loadavg', 0.0):5.1f} "
+              f"{r['peak_mb']:8.0f} {g('gamma_star')} {g('gamma_claimed')} {g('gamma_certified'):>9s} "
+              f"{str(r.get('certificate', '-')):>5s}", flush=True)
+    results["fast"] = rows
+    if profile:
+        r = _run("profile", "vtol", DEFAULT_SOLVER, timeout=900)
+        results["fast_profile_vtol"] = r
+        print("\n".join(r.get("profile", [str(r.get("error"))])))
 
 
 def _vertex(results: dict, solvers: list[str]) -> None:

@@ -34,7 +34,7 @@ def _cmd_tighten(args) -> int:
     ctrl = load_controller(args.controller)
     plant = lpvctrl.load_plant(args.plant or ctrl.info.get("plant_source", ctrl.plant_name))
     res = tighten(plant, ctrl, rtol=args.rtol, max_iter=args.max_iter, solver=args.solver,
-                  grid_check=not args.no_grid_check, progress=not args.quiet)
+                  certificate=not args.no_certificate, progress=not args.quiet)
     print(res.summary())
     if not res.passed:
         print("lpvctrl: the tightened controller failed a check; nothing written")
@@ -93,8 +93,8 @@ def add_parsers(sub) -> None:
     t.add_argument("--max-iter", type=int, default=30, help="at most this many rounds (default 30)")
     t.add_argument("--solver", default="direct",
                    help="direct: Clarabel on the problem data (default); or a cvxpy solver name (CLARABEL, SDPA)")
-    t.add_argument("--no-grid-check", action="store_true",
-                   help="skip the gridded certificate cross-check (spectra, frozen peak) of the final controller")
+    t.add_argument("--no-certificate", action="store_true",
+                   help="skip the project's certificate of the final controller (whole box, grid, spectra, frozen peak)")
     t.add_argument("--figure", default=None, help="also write the gamma-per-round curve (PNG)")
     t.add_argument("--quiet", action="store_true", help="no per-round progress on stderr")
     t.set_defaults(func=_cmd_tighten)

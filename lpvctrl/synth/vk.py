@@ -169,13 +169,16 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
 
 @dataclass
 class TightenResult:
-    """vk: the iteration; certificate: the project's certificate of the final controller run with
-    no claimed gamma (its gridded analysis gives the grid's gamma, its frozen checks the spectra
-    and the frozen H-infinity peak); whole_box_gamma: what holds on the whole box; peak_ok: the
-    frozen peak is at or below whole_box_gamma."""
+    """vk: the iteration; certificate: the project's certificate (lpvctrl.certify) of the final
+    controller with no claimed gamma: its whole-box analysis (vertices + multi-convexity), the
+    gridded cross-check, spectra and frozen peak; lifted_gamma: the V-K's own whole-box gamma
+    (lifted LMI at the vertices); whole_box_gamma: the smaller of the two whole-box values (both
+    hold on the whole box), which becomes the controller's gamma; peak_ok: the frozen H-inf peak
+    is at or below it."""
 
     vk: VKResult
     certificate: object | None
+    lifted_gamma: float
     whole_box_gamma: float
     frozen_peak: float | None
     peak_ok: bool | None
@@ -189,14 +192,17 @@ class TightenResult:
         g = self.vk.gammas
         lines = [f"V-K iteration: whole-box gamma per round {', '.join(f'{x:.4f}' for x in g)} "
                  f"({len(g) - 1} rounds, {self.seconds:.1f} s)",
-                 f"  certified on the whole box (lifted LMI at the {self.vk.analysis.n_lmis} vertex LMIs, "
-                 f"max eig {self.vk.analysis.max_eig:.2e}): gamma = {self.whole_box_gamma:.4f}"]
+                 f"  lifted LMI (Finsler multiplier, {self.vk.analysis.n_lmis} vertex LMIs, max eig "
+                 f"{self.vk.analysis.max_eig:.2e}): gamma = {self.lifted_gamma:.4f} on the whole box"]
+        if self.certificate is not None:
+            c = self.certificate
+            lines.append(f"  certificate (whole box, multi-convexity): gamma = {_fmt(c.gamma_certified)}; "
+                         f"gridded cross-check {_fmt(getattr(c, 'gamma_grid', None))}")
+            lines.append("  " + c.summary().replace("\n", "\n  "))
+        lines.append(f"  guarantee: gamma = {self.whole_box_gamma:.4f} on the whole box")
         if self.frozen_peak is not None:
             lines.append(f"  frozen H-inf peak {self.frozen_peak:.4f} <= {self.whole_box_gamma:.4f}: "
                          f"{'yes' if self.peak_ok else 'NO'}")
-        if self.certificate is not None:
-            lines.append("  cross-check on a grid (the project's certificate, gamma unclaimed):")
-            lines.append("  " + self.certificate.summary().replace("\n", "\n  "))
         return "\n".join(lines)
 
     @property
@@ -205,28 +211,44 @@ class TightenResult:
         return ok and (self.certificate is None or self.certificate.passed)
 
 
+def _fmt(x):
+    return "-" if x is None else f"{x:.4f}"
+
+
 def tighten(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "direct",
-            eps: float = 1e-7, grid_check: bool = True, progress: bool = False) -> TightenResult:
-    """V-K iteration from ``ctrl``, then the final controller's checks: whole-box gamma (lifted
-    LMI), the project's certificate as a gridded cross-check with spectra and frozen peak."""
+            eps: float = 1e-7, certificate: bool = True, progress: bool = False) -> TightenResult:
+    """V-K iteration from ``ctrl``, then the final controller's certificate: the project's
+    whole-box certificate (with its gridded cross-check, spectra and frozen peak) run with no
+    claimed gamma, beside the iteration's own lifted whole-box gamma."""
     from lpvctrl.certify.certificate import certify
 
     t0 = time.perf_counter()
     vk = vk_iterate(plant, ctrl, rtol=rtol, max_iter=max_iter, solver=solver, eps=eps, progress=progress)
-    gwb = vk.analysis.gamma
+    glift = vk.analysis.gamma
+    gwb = glift
     cert, peak, ok = None, None, None
-    if grid_check:
+    if certificate:
         from lpvctrl.lmi.synthesis import points_per_axis
 
+        if progress:
+            import sys
+
+            print("certificate of the final controller (whole box, grid cross-check, frozen spectra) ...",
+                  file=sys.stderr, flush=True)
         k = points_per_axis(plant, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
-        cert = certify(plant, dataclasses.replace(vk.controller, gamma=None), synthesis_points_per_axis=k)
+        cert = certify(plant, dataclasses.replace(vk.controller, gamma=None), synthesis_points_per_axis=k,
+                       region="box", gamma_claim=None)
+        if cert.gamma_certified is not None:
+            gwb = min(glift, float(cert.gamma_certified))
         hinf = next(c for c in cert.checks if c.name == "frozen_hinf")
         peak = float(hinf.data["peak"])
         ok = peak <= gwb
     info = dict(vk.controller.info)
-    info["whole_box"] = dict(info["whole_box"], frozen_peak=peak, frozen_peak_ok=ok)
+    info["whole_box"] = dict(info["whole_box"], lifted_gamma=glift, frozen_peak=peak, frozen_peak_ok=ok,
+                             certificate_gamma=None if cert is None else cert.gamma_certified,
+                             gamma_grid=None if cert is None else getattr(cert, "gamma_grid", None))
     if cert is not None:
         info["certificate"] = cert.to_dict()
     info["source"] = "V-K iteration"
-    vk.controller = dataclasses.replace(vk.controller, info=info)
-    return TightenResult(vk, cert, gwb, peak, ok, time.perf_counter() - t0)
+    vk.controller = dataclasses.replace(vk.controller, gamma=gwb, info=info)
+    return TightenResult(vk, cert, glift, gwb, peak, ok, time.perf_counter() - t0)

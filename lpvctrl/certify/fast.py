@@ -1,0 +1,100 @@
+"""A fast whole-box certificate of a synthesised controller (issue 10, speed).
+
+The chain of MATH §4.6 proves the synthesis's claimed gamma on the whole box without a solver:
+the synthesis LMI L is multi-affine in (rho, rho_dot, lam), so L < 0 re-checked with numpy at
+the vertices of box x rate box x [lam_min, lam_max] holds on the whole box, and the congruence
+by the constant Z turns it into Theta < 0 (the LKF mapped back), which ``lkf_transfer`` checks
+numerically on a grid. The tight whole-box gamma then comes from one small solve: the lifted
+analysis LMI (lpvctrl.lmi.lifted) at the vertices, Clarabel on the problem data. The frozen
+spectra (a sanity bound, not part of the proof) are computed in one batched eigenvalue call.
+
+:func:`fast_certificate` is a separate function the project's :func:`lpvctrl.certify.certify`
+orchestration can call; it returns the same :class:`Certificate`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from lpvctrl.certify.certificate import Certificate, Check, _check_lkf_transfer, _check_synthesis_lmi, coverage_for
+from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa_many
+from lpvctrl.lmi.analysis import certificate_points
+from lpvctrl.model.controller import Controller
+from lpvctrl.model.modal import closed_loop
+
+__all__ = ["fast_certificate", "frozen_checks_batched"]
+
+
+def frozen_checks_batched(plant, ctrl: Controller, rho_pts, n_lam: int = 9, n_tau: int = 5,
+                          gamma: float | None = None) -> tuple[Check, Check]:
+    """The frozen_spectrum and frozen_hinf checks of the certificate, spectra batched."""
+    lams = np.linspace(*plant.lam_range, n_lam)
+    taus = np.linspace(0.0, plant.delay.tau_bar, n_tau)
+    A1s, A2s, tt, where = [], [], [], []
+    peak, peak_at = 0.0, None
+    for rho in rho_pts:
+        g = ctrl.at(rho)
+        for lam in lams:
+            cl = closed_loop(plant, g, rho, lam)
+            for tau in taus:
+                A1s.append(cl.A1), A2s.append(cl.A2), tt.append(tau), where.append((rho.tolist(), float(lam), float(tau)))
+            tau = float(plant.delay.tau(rho))
+            h, w = hinf_sweep(cl, tau)
+            if h > peak:
+                peak, peak_at = h, (rho.tolist(), float(lam), tau, w)
+    ab = spectral_abscissa_many(np.array(A1s), np.array(A2s), np.array(tt))
+    k = int(np.argmax(ab))
+    worst_re, worst_at = float(ab[k]), where[k]
+    spec = Check("frozen_spectrum", worst_re < 0, -worst_re,
+                 f"max Re of characteristic roots over {len(rho_pts)} rho x {n_lam} lam x {n_tau} tau (batched): "
+                 f"{worst_re:.4f} at (rho, lam, tau) = {worst_at}", {"max_re": worst_re, "at": worst_at})
+    ok = worst_re < 0 and (gamma is None or peak <= gamma * (1 + 1e-9))
+    hinf = Check("frozen_hinf", ok, (gamma - peak) if gamma is not None else 0.0,
+                 f"peak frozen gain {peak:.4f} (at rho, lam, tau(rho), omega = {peak_at}) <= gamma "
+                 f"{'-' if gamma is None else f'{gamma:.4f}'}", {"peak": peak, "at": peak_at})
+    return spec, hinf
+
+
+def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool = True, factor: int = 4,
+                     n_lam: int = 9, n_tau: int = 5, solver: str = "direct") -> Certificate:
+    """Whole-box certificate of a vertex-synthesised controller from its synthesis ``values``.
+
+    Checks: ``synthesis_lmi`` at the vertices (proves gamma_claimed on the whole box, solver-free);
+    ``lkf_transfer`` on the certificate grid (the LKF mapped back satisfies Theta, solver-free);
+    with ``tight``, ``analysis_lifted``: the lifted analysis LMI at the vertices, gamma minimised
+    (whole box), re-checked with numpy; the batched frozen spectra and the frozen peak.
+    gamma_certified: the lifted gamma (tight) or gamma_claimed. Only for the synthesis's own
+    options (delay rate from the gradient, no mismatch)."""
+    t0 = time.perf_counter()
+    ctrl.check_plant(plant)
+    if ctrl.info.get("delay_rate", "grad") != "grad":
+        raise ValueError(f"fast_certificate: expected a controller synthesised with delay_rate 'grad', "
+                         f"got {ctrl.info.get('delay_rate')!r}")
+    verts = plant.box.vertices()
+    pts = certificate_points(plant.box, 2, factor)
+    checks = [_check_synthesis_lmi(plant, values, verts)]
+    g_syn = float(ctrl.info.get("gamma_claimed", ctrl.gamma))
+    checks.append(_check_lkf_transfer(plant, ctrl, values, pts, ctrl.info.get("factorization", "svd"), g_syn))
+    g_cert = float(ctrl.gamma)
+    if tight:
+        from lpvctrl.lmi.lifted import analyze_whole_box
+        from lpvctrl.lmi.solvers import SolverFailed
+
+        try:
+            a = analyze_whole_box(plant, ctrl, solver=solver)
+            ok = a.max_eig < 0 and a.gamma <= ctrl.gamma * (1 + 1e-6)
+            checks.append(Check("analysis_lifted", ok, -a.max_eig,
+                                f"gamma {a.gamma:.4f} on the whole box: lifted LMI at {a.n_lmis} vertex LMIs "
+                                f"({a.status}, {a.seconds:.2f} s); max eig re-checked {a.max_eig:.2e}",
+                                {"gamma": a.gamma, "max_eig": a.max_eig, "seconds": a.seconds}))
+            if ok:
+                g_cert = a.gamma
+        except SolverFailed as exc:
+            checks.append(Check("analysis_lifted", False, -np.inf, f"no lifted certificate: {exc}"))
+    with threadpool_limits(1):
+        checks.extend(frozen_checks_batched(plant, ctrl, pts, n_lam, n_tau, g_cert))
+    cov = coverage_for(plant, region="whole box")
+    return Certificate(ctrl.gamma, g_cert, checks, time.perf_counter() - t0, coverage=cov)
