@@ -1,5 +1,6 @@
 """V-K iteration and its whole-box LMI (lpvctrl.synth.vk) against the analysis LMI of MATH §3.3."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -121,3 +122,23 @@ def test_cli_tighten_errors_and_figure(tmp_path, capsys):
     assert main(["vk-figure", str(src), "--out", str(tmp_path / "f.png")]) == 0
     assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
     assert not (tmp_path / "o.json").exists()
+
+
+@pytest.mark.slow
+def test_fast_certificate_proves_the_claim_and_rejects_an_understated_one(vtol, synth_vtol):
+    """The solver-free part (synthesis LMI at the vertices, LKF transfer) proves the synthesis
+    gamma on the whole box; the lifted analysis tightens it; an understated gamma in the
+    synthesis values makes the vertex re-check fail."""
+    from lpvctrl.certify.fast import fast_certificate
+
+    ctrl = synth_vtol.controller
+    claim = float(ctrl.info["gamma_claimed"])
+    c = fast_certificate(vtol, dataclasses.replace(ctrl, gamma=claim), synth_vtol.values)
+    assert c.passed, c.summary()
+    names = [k.name for k in c.checks]
+    assert names == ["synthesis_lmi", "lkf_transfer", "analysis_lifted", "frozen_spectrum", "frozen_hinf"]
+    peak = c.checks[-1].data["peak"]
+    assert peak <= c.gamma_certified <= claim
+    bad = dict(synth_vtol.values, gamma=0.9 * synth_vtol.values["gamma"])
+    c2 = fast_certificate(vtol, dataclasses.replace(ctrl, gamma=claim), bad, tight=False)
+    assert not c2.checks[0].passed

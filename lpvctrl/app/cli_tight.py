@@ -21,8 +21,8 @@ def _check_out(path: str, suffix: str, flag: str) -> Path:
 
 
 def _cmd_tighten(args) -> int:
-    import lpvctrl
     from lpvctrl.model.controller import load_controller
+    from lpvctrl.model.plantfile import load_plant
     from lpvctrl.synth.vk import tighten
 
     out = _check_out(args.out, ".json", "--out")
@@ -32,7 +32,7 @@ def _cmd_tighten(args) -> int:
     if args.max_iter < 1:
         raise ValueError(f"--max-iter: expected a positive integer, got {args.max_iter}")
     ctrl = load_controller(args.controller)
-    plant = lpvctrl.load_plant(args.plant or ctrl.info.get("plant_source", ctrl.plant_name))
+    plant = load_plant(args.plant or ctrl.info.get("plant_source", ctrl.plant_name))
     res = tighten(plant, ctrl, rtol=args.rtol, max_iter=args.max_iter, solver=args.solver,
                   certificate=not args.no_certificate, progress=not args.quiet)
     print(res.summary())
