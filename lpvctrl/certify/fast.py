@@ -59,7 +59,7 @@ def frozen_checks_batched(plant, ctrl: Controller, rho_pts, n_lam: int = 9, n_ta
 
 
 def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool = True, factor: int = 4,
-                     n_lam: int = 9, n_tau: int = 5, solver: str = "direct") -> Certificate:
+                     n_lam: int = 9, n_tau: int = 5, solver: str = "SDPA") -> Certificate:
     """Whole-box certificate of a vertex-synthesised controller from its synthesis ``values``.
 
     Checks: ``synthesis_lmi`` at the vertices (proves gamma_claimed on the whole box, solver-free);

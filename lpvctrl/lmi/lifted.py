@@ -232,7 +232,7 @@ def lkf_spec(plant, include_G: bool):
     return spec + [("gamma", (), False)]
 
 
-def analyze_whole_box(plant, ctrl: Controller, *, solver: str = "direct", eps: float = 1e-7) -> WholeBoxAnalysis:
+def analyze_whole_box(plant, ctrl: Controller, *, solver: str = "SDPA", eps: float = 1e-7) -> WholeBoxAnalysis:
     """Minimise gamma over (P, Q, R, G) for a fixed controller: the lifted LMI at the vertices,
     valid on the whole box (see the module docstring). Raises Infeasible / SolverFailed."""
     t0 = time.perf_counter()

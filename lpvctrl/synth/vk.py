@@ -92,7 +92,7 @@ def _controller_from(ctrl: Controller, gains: dict, gamma: float, info: dict) ->
     return dataclasses.replace(ctrl, gains={k: np.array(gains[k]) for k in GAIN_KEYS}, gamma=gamma, info=info)
 
 
-def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "direct",
+def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "SDPA",
                eps: float = 1e-7, progress: bool = False, callback=None) -> VKResult:
     """V-K iteration from ``ctrl``: analysis (controller fixed; P, Q, R, G, gamma free), then the
     controller step (G fixed; controller, P, Q, R, gamma free), until one round lowers the whole-box
@@ -215,7 +215,7 @@ def _fmt(x):
     return "-" if x is None else f"{x:.4f}"
 
 
-def tighten(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "direct",
+def tighten(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "SDPA",
             eps: float = 1e-7, certificate: bool = True, progress: bool = False) -> TightenResult:
     """V-K iteration from ``ctrl``, then the final controller's certificate: the project's
     whole-box certificate (with its gridded cross-check, spectra and frozen peak) run with no
