@@ -88,17 +88,31 @@ def _controller_step(plant, G, eps, solver):
     return _gains_from(v, plant), v, status
 
 
+def _fallback(fn, solver: str, fallback: str | None):
+    """fn(solver); on a solver failure, once more with ``fallback`` (another algorithm)."""
+    from lpvctrl.lmi.solvers import SolverFailed
+
+    try:
+        return fn(solver)
+    except SolverFailed:
+        if not fallback or fallback.lower() == solver.lower():
+            raise
+        return fn(fallback)
+
+
 def _controller_from(ctrl: Controller, gains: dict, gamma: float, info: dict) -> Controller:
     return dataclasses.replace(ctrl, gains={k: np.array(gains[k]) for k in GAIN_KEYS}, gamma=gamma, info=info)
 
 
 def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "SDPA",
-               eps: float = 1e-7, progress: bool = False, callback=None) -> VKResult:
+               eps: float = 1e-7, progress: bool = False, callback=None, fallback: str | None = "direct") -> VKResult:
     """V-K iteration from ``ctrl``: analysis (controller fixed; P, Q, R, G, gamma free), then the
     controller step (G fixed; controller, P, Q, R, gamma free), until one round lowers the whole-box
     gamma by less than ``rtol`` (relative) or ``max_iter`` rounds. A step whose solution violates
     an imposed LMI numerically (max eigenvalue >= 0) is rejected and the iteration stops there.
-    Returns the last accepted controller with its whole-box gamma (from an analysis step)."""
+    A step whose solver fails is retried once with ``fallback`` (Clarabel on the problem data:
+    SDPA breaks down on some VTOL controller steps). Returns the last accepted controller with
+    its whole-box gamma (from an analysis step)."""
     import sys
 
     from lpvctrl.lmi.solvers import SolverFailed
@@ -109,7 +123,7 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
 
     hist: list[VKStep] = []
     t = time.perf_counter()
-    ana = analyze_whole_box(plant, ctrl, solver=solver, eps=eps)
+    ana = _fallback(lambda sv: analyze_whole_box(plant, ctrl, solver=sv, eps=eps), solver, fallback)
     hist.append(VKStep("analysis", ana.gamma, ana.max_eig, time.perf_counter() - t, ana.max_eig < 0, ana.status))
     if ana.max_eig >= 0:
         raise SolverFailed(f"V-K: the whole-box analysis of the starting controller violates an LMI "
@@ -121,7 +135,7 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
     for it in range(1, max_iter + 1):
         t = time.perf_counter()
         try:
-            new_gains, v, status = _controller_step(plant, best_ana.G, eps, solver)
+            new_gains, v, status = _fallback(lambda sv: _controller_step(plant, best_ana.G, eps, sv), solver, fallback)
         except SolverFailed as exc:
             hist.append(VKStep("controller", float("nan"), float("nan"), time.perf_counter() - t, False, str(exc)))
             say(f"V-K: controller step {it} failed ({exc}); stopping")
@@ -137,7 +151,7 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
         cand = _controller_from(ctrl, gains, gk, dict(ctrl.info))
         t = time.perf_counter()
         try:
-            ana = analyze_whole_box(plant, cand, solver=solver, eps=eps)
+            ana = _fallback(lambda sv: analyze_whole_box(plant, cand, solver=sv, eps=eps), solver, fallback)
         except SolverFailed as exc:
             hist.append(VKStep("analysis", float("nan"), float("nan"), time.perf_counter() - t, False, str(exc)))
             say(f"V-K: analysis {it} failed ({exc}); stopping")
