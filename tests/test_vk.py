@@ -142,3 +142,21 @@ def test_fast_certificate_proves_the_claim_and_rejects_an_understated_one(vtol, 
     bad = dict(synth_vtol.values, gamma=0.9 * synth_vtol.values["gamma"])
     c2 = fast_certificate(vtol, dataclasses.replace(ctrl, gamma=claim), bad, tight=False)
     assert not c2.checks[0].passed
+
+
+def test_direct_clarabel_lmi_known_answer():
+    """minimise t subject to M - t I <= 0 and t >= -10: t = lambda_max(M); the svec of
+    off-diagonal entries (sqrt 2 scaling, upper triangle by columns) must be right for this."""
+    from scipy import sparse
+
+    from lpvctrl.lmi.lmisolve import LMIProblem
+
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((5, 5))
+    M = A + A.T
+    lp = LMIProblem(1)
+    lp.add_lmi(M, sparse.csr_matrix(-np.eye(5).reshape(1, -1)))
+    lp.add_linear(np.array([1.0]), -10.0)
+    x, rep = lp.solve(np.array([1.0]))
+    assert rep.status == "Solved"
+    assert x[0] == pytest.approx(np.linalg.eigvalsh(M)[-1], abs=1e-6)
