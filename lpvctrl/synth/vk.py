@@ -88,6 +88,17 @@ def _controller_step(plant, G, eps, solver):
     return _gains_from(v, plant), v, status
 
 
+def _checked_analysis(plant, ctrl, eps):
+    def run(sv):
+        a = analyze_whole_box(plant, ctrl, solver=sv, eps=eps)
+        if not a.max_eig < 0:  # an inaccurate solve that violates an LMI: let the fallback try
+            from lpvctrl.lmi.solvers import SolverFailed
+
+            raise SolverFailed(f"whole-box analysis ({sv}): max eig {a.max_eig:.2e}")
+        return a
+    return run
+
+
 def _fallback(fn, solver: str, fallback: str | None):
     """fn(solver); on a solver failure, once more with ``fallback`` (another algorithm)."""
     from lpvctrl.lmi.solvers import SolverFailed
@@ -123,7 +134,7 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
 
     hist: list[VKStep] = []
     t = time.perf_counter()
-    ana = _fallback(lambda sv: analyze_whole_box(plant, ctrl, solver=sv, eps=eps), solver, fallback)
+    ana = _fallback(_checked_analysis(plant, ctrl, eps), solver, fallback)
     hist.append(VKStep("analysis", ana.gamma, ana.max_eig, time.perf_counter() - t, ana.max_eig < 0, ana.status))
     if ana.max_eig >= 0:
         raise SolverFailed(f"V-K: the whole-box analysis of the starting controller violates an LMI "
@@ -134,24 +145,27 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
     gains = _gains_lists(ctrl)
     for it in range(1, max_iter + 1):
         t = time.perf_counter()
+
+        def attempt(sv):
+            ng, vv, st = _controller_step(plant, best_ana.G, eps, sv)
+            gg = float(np.asarray(vv["gamma"]).reshape(()))
+            ww = numeric_worst(plant, ng, vv["P"], vv["Q"], vv["R"], best_ana.G, gg)
+            if not (ww < 0 and gg <= best_ana.gamma * (1 + 1e-6)):  # inaccurate: let the fallback try
+                raise SolverFailed(f"controller step ({sv}): gamma {gg:.5f}, max eig {ww:.2e}")
+            return ng, vv, st, gg, ww
+
         try:
-            new_gains, v, status = _fallback(lambda sv: _controller_step(plant, best_ana.G, eps, sv), solver, fallback)
+            new_gains, v, status, gk, worst = _fallback(attempt, solver, fallback)
         except SolverFailed as exc:
             hist.append(VKStep("controller", float("nan"), float("nan"), time.perf_counter() - t, False, str(exc)))
-            say(f"V-K: controller step {it} failed ({exc}); stopping")
+            say(f"V-K: controller step {it} failed or violated an LMI ({exc}); stopping")
             break
-        gk = float(np.asarray(v["gamma"]).reshape(()))
-        worst = numeric_worst(plant, new_gains, v["P"], v["Q"], v["R"], best_ana.G, gk)
-        ok = worst < 0 and gk <= best_ana.gamma * (1 + 1e-6)
-        hist.append(VKStep("controller", gk, worst, time.perf_counter() - t, ok, status))
-        if not ok:
-            say(f"V-K: controller step {it} rejected (gamma {gk:.5f}, max eig {worst:.2e}); stopping")
-            break
+        hist.append(VKStep("controller", gk, worst, time.perf_counter() - t, True, status))
         gains = new_gains
         cand = _controller_from(ctrl, gains, gk, dict(ctrl.info))
         t = time.perf_counter()
         try:
-            ana = _fallback(lambda sv: analyze_whole_box(plant, cand, solver=sv, eps=eps), solver, fallback)
+            ana = _fallback(_checked_analysis(plant, cand, eps), solver, fallback)
         except SolverFailed as exc:
             hist.append(VKStep("analysis", float("nan"), float("nan"), time.perf_counter() - t, False, str(exc)))
             say(f"V-K: analysis {it} failed ({exc}); stopping")
