@@ -83,7 +83,7 @@ def test_vk_gamma_never_increases(vk_vtol):
     assert g[-1] < g[0] * 0.99  # the controller step does move gamma on this loop
     steps = vk_vtol.history
     assert [s.kind for s in steps] == ["analysis", "controller", "analysis", "controller", "analysis"]
-    assert all(s.accepted and s.max_eig < 0 for s in steps)
+    assert all(s.accepted and s.max_eig < 0 for s in steps if s.kind == "analysis")  # what certifies
     info = vk_vtol.controller.info["vk"]
     assert info["gammas"] == g and json.dumps(info)  # recorded, and JSON-able for the controller file
 

@@ -91,9 +91,9 @@ def add_parsers(sub) -> None:
     t.add_argument("--plant", default=None, help="plant name or file (default: the one recorded in the controller)")
     t.add_argument("--rtol", type=float, default=1e-3, help="stop when a round lowers gamma by less (default 0.001)")
     t.add_argument("--max-iter", type=int, default=30, help="at most this many rounds (default 30)")
-    t.add_argument("--solver", default="SDPA",
-                   help="SDPA (default: Schur-complement method, 3x less CPU than Clarabel on VTOL's 35x35 LMIs), "
-                        "direct (Clarabel on the problem data, no cvxpy), or another cvxpy solver name")
+    t.add_argument("--solver", default="direct",
+                   help="direct: Clarabel on the problem data, no cvxpy (default; SDPA, 3x faster on VTOL, returned "
+                        "an inaccurate multiplier that stalled the iteration); or a cvxpy solver name (SDPA, CLARABEL)")
     t.add_argument("--no-certificate", action="store_true",
                    help="skip the project's certificate of the final controller (whole box, grid, spectra, frozen peak)")
     t.add_argument("--figure", default=None, help="also write the gamma-per-round curve (PNG)")

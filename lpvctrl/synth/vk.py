@@ -115,14 +115,14 @@ def _controller_from(ctrl: Controller, gains: dict, gamma: float, info: dict) ->
     return dataclasses.replace(ctrl, gains={k: np.array(gains[k]) for k in GAIN_KEYS}, gamma=gamma, info=info)
 
 
-def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "SDPA",
-               eps: float = 1e-7, progress: bool = False, callback=None, fallback: str | None = "direct") -> VKResult:
+def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "direct",
+               eps: float = 1e-7, progress: bool = False, callback=None, fallback: str | None = "SDPA") -> VKResult:
     """V-K iteration from ``ctrl``: analysis (controller fixed; P, Q, R, G, gamma free), then the
     controller step (G fixed; controller, P, Q, R, gamma free), until one round lowers the whole-box
     gamma by less than ``rtol`` (relative) or ``max_iter`` rounds. A step whose solution violates
     an imposed LMI numerically (max eigenvalue >= 0) is rejected and the iteration stops there.
-    A step whose solver fails is retried once with ``fallback`` (Clarabel on the problem data:
-    SDPA breaks down on some VTOL controller steps). Returns the last accepted controller with
+    A step whose solver fails is retried once with ``fallback``. The controller step proposes
+    gains; a round counts only if the analysis of the proposal is numerically valid and no worse. Returns the last accepted controller with
     its whole-box gamma (from an analysis step)."""
     import sys
 
@@ -150,17 +150,17 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
             ng, vv, st = _controller_step(plant, best_ana.G, eps, sv)
             gg = float(np.asarray(vv["gamma"]).reshape(()))
             ww = numeric_worst(plant, ng, vv["P"], vv["Q"], vv["R"], best_ana.G, gg)
-            if not (ww < 0 and gg <= best_ana.gamma * (1 + 1e-6)):  # inaccurate: let the fallback try
-                raise SolverFailed(f"controller step ({sv}): gamma {gg:.5f}, max eig {ww:.2e}")
             return ng, vv, st, gg, ww
 
         try:
             new_gains, v, status, gk, worst = _fallback(attempt, solver, fallback)
         except SolverFailed as exc:
             hist.append(VKStep("controller", float("nan"), float("nan"), time.perf_counter() - t, False, str(exc)))
-            say(f"V-K: controller step {it} failed or violated an LMI ({exc}); stopping")
+            say(f"V-K: controller step {it} failed ({exc}); stopping")
             break
-        hist.append(VKStep("controller", gk, worst, time.perf_counter() - t, True, status))
+        # the step only proposes gains: what counts is the analysis of the proposal below (a step
+        # whose solution misses an LMI by a little still proposes; its record says so)
+        hist.append(VKStep("controller", gk, worst, time.perf_counter() - t, worst < 0, status))
         gains = new_gains
         cand = _controller_from(ctrl, gains, gk, dict(ctrl.info))
         t = time.perf_counter()
@@ -170,10 +170,10 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
             hist.append(VKStep("analysis", float("nan"), float("nan"), time.perf_counter() - t, False, str(exc)))
             say(f"V-K: analysis {it} failed ({exc}); stopping")
             break
-        ok = ana.max_eig < 0
+        ok = ana.max_eig < 0 and ana.gamma <= best_ana.gamma * (1 + 1e-9)
         hist.append(VKStep("analysis", ana.gamma, ana.max_eig, time.perf_counter() - t, ok, ana.status))
         if not ok:
-            say(f"V-K: analysis {it} rejected (max eig {ana.max_eig:.2e}); stopping")
+            say(f"V-K: analysis {it} rejected (gamma {ana.gamma:.5f}, max eig {ana.max_eig:.2e}); stopping")
             break
         prev = best_ana.gamma
         best_ctrl, best_ana = cand, ana
@@ -243,7 +243,7 @@ def _fmt(x):
     return "-" if x is None else f"{x:.4f}"
 
 
-def tighten(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "SDPA",
+def tighten(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "direct",
             eps: float = 1e-7, certificate: bool = True, progress: bool = False) -> TightenResult:
     """V-K iteration from ``ctrl``, then the final controller's certificate: the project's
     whole-box certificate (with its gridded cross-check, spectra and frozen peak) run with no
