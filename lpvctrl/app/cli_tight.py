@@ -72,6 +72,7 @@ def _cmd_vk_figure(args) -> int:
 def vk_figure(curves: dict):
     """Whole-box gamma per V-K round, one panel per plant, gamma relative to the start on a second axis."""
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     fig = Figure(figsize=(4.2 * len(curves), 3.4), layout="constrained")
     axes = fig.subplots(1, len(curves), squeeze=False)[0]
@@ -80,6 +81,7 @@ def vk_figure(curves: dict):
         ax.set_xlabel("V-K round (0: synthesised controller)")
         ax.set_ylabel("whole-box certified gamma")
         ax.set_title(f"{name}: {g[0]:.4g} -> {g[-1]:.4g} ({100 * (1 - g[-1] / g[0]):.0f} % lower)")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     return fig
 
