@@ -12,7 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 #: the pipeline, bottom first: a module may import its own layer and the layers before it
-LAYERS = ["atomic", "model", "paper", "lmi", "certify", "synth", "netsim", "app"]
+LAYERS = ["atomic", "model", "paper", "lmi", "certify", "synth", "netsim", "campaign", "app"]
 
 
 def _layer(module: str) -> int:

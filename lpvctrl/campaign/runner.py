@@ -1,0 +1,230 @@
+"""Running a campaign on Dask: a LocalCluster by default, or any scheduler by address.
+
+:func:`run_campaign` validates the spec and the output location, creates (or reopens) the
+results store, submits every scenario that is not done as one Dask task
+(:func:`lpvctrl.campaign.tasks.run_scenario`), and writes results in batches as futures
+complete (:class:`lpvctrl.campaign.store.ResultStore`). Submission is windowed (a bounded number
+of futures in flight), so memory stays flat for any campaign size. Nothing here is a process
+pool or a queue of our own: Dask schedules, retries lost workers and moves data.
+
+Ctrl-C: the results that have arrived are written, the remaining futures are cancelled, the
+cluster is closed, and KeyboardInterrupt propagates (the CLI exits 130).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lpvctrl.campaign.spec import CampaignSpec
+from lpvctrl.campaign.store import ResultStore, controller_sha256, create_store, git_commit
+from lpvctrl.campaign.tasks import STATUS, resolve_engine, run_scenario
+
+__all__ = ["run_campaign", "campaign_context", "certified_gamma", "check_output", "dask_client"]
+
+
+def certified_gamma(spec: CampaignSpec, plant, ctrl) -> tuple[float, str]:
+    """(gamma_certified or nan, what it covers) per the spec's ``gamma_certified`` source."""
+    cover = ("||z||_2 <= gamma ||w||_2 from zero initial state, for every rho(t) in the plant box with |rho'| "
+             "within its rate bound, tau = tau(rho(t)), and any switching among pattern families whose "
+             "eigenvalues lie in the design range (MATH §3.4)")
+    if spec.gamma_source == "none":
+        return math.nan, "not certified (gamma_certified = 'none' in the spec)"
+    if spec.gamma_source == "controller":
+        cert = dict(ctrl.info).get("certificate", {})
+        g = cert.get("gamma_certified")
+        if g is None or not cert.get("passed"):
+            raise ValueError(f"gamma_certified: 'controller' asks for the certificate recorded in the controller, "
+                             f"but {spec.controller!r} records no passed certificate; use 'certify'")
+        return float(g), cover + "; certificate as recorded in the controller file"
+    from lpvctrl.certify.certificate import certify
+    from lpvctrl.lmi.synthesis import points_per_axis
+
+    k = points_per_axis(plant, dict(ctrl.info).get("mode", "vertex"), dict(ctrl.info).get("grid"))
+    cert = certify(plant, ctrl, synthesis_points_per_axis=k)
+    if cert.gamma_certified is None:
+        return math.nan, "the certificate's analysis LMI failed: no gamma certified"
+    return float(cert.gamma_certified), cover + f"; certificate {'PASSED' if cert.passed else 'FAILED'} when run"
+
+
+def campaign_context(spec: CampaignSpec) -> dict[str, str]:
+    return {"plant": spec.resolve(spec.plant), "controller": spec.resolve(spec.controller)}
+
+
+def check_output(out: str | Path, spec: CampaignSpec) -> bool:
+    """Check the output location before any work; True if it holds this campaign (resume)."""
+    import zarr
+
+    out = Path(out)
+    if out.suffix != ".zarr":
+        raise ValueError(f"--out: expected a results store name ending in .zarr, given {str(out)!r}")
+    if not out.parent.is_dir():
+        raise ValueError(f"--out: the folder {str(out.parent)!r} does not exist")
+    if not out.exists():
+        return False
+    if not (out / ".zgroup").is_file():
+        raise ValueError(f"--out: {str(out)!r} exists and is not a results store; remove it or choose another name")
+    g = zarr.open_group(str(out), mode="r", zarr_format=2)
+    if g.attrs.get("spec_digest") != spec.digest():
+        raise ValueError(f"--out: {str(out)!r} holds a different campaign (spec digest "
+                         f"{str(g.attrs.get('spec_digest'))[:12]}, this spec {spec.digest()[:12]}); "
+                         "choose another name to start afresh")
+    return True
+
+
+def dask_client(workers: int | None = None, scheduler: str | None = None):
+    """(client, cluster or None): a client of ``scheduler``, or of a new LocalCluster of
+    ``workers`` processes with one thread each (default: the number of CPUs)."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler is not None and workers is not None:
+        raise ValueError("give either --workers K (a local cluster) or --scheduler ADDRESS, not both")
+    if scheduler is not None:
+        try:
+            return Client(scheduler, timeout=30), None
+        except OSError as exc:
+            raise ValueError(f"--scheduler: no Dask scheduler answers at {scheduler!r} ({exc})") from None
+    k = (os.cpu_count() or 1) if workers is None else int(workers)
+    if k < 1:
+        raise ValueError(f"--workers: expected a positive integer, given {workers!r}")
+    cluster = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=40)
+    return Client(cluster), cluster
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
+                 progress: bool = True, batch: int = 256, flush_seconds: float = 5.0, retry_failed: bool = False,
+                 limit: int | None = None, client=None) -> dict[str, Any]:
+    """Run (or resume) the campaign ``spec`` into ``out`` (.zarr); returns a summary dict.
+
+    limit: run at most this many of the pending scenarios (a measured fraction); client: an
+    existing dask.distributed Client to use instead of making one (it is not closed).
+    """
+    from lpvctrl.model.plantfile import load_plant
+    from lpvctrl.netsim.network import controller_for
+
+    resume = check_output(out, spec)
+    ctx = campaign_context(spec)
+    eng = resolve_engine(spec.engine)
+    if resume:
+        import zarr
+
+        attrs = dict(zarr.open_group(str(out), mode="r", zarr_format=2).attrs)
+        gamma = float(attrs.get("gamma_certified", math.nan))
+    else:
+        plant = load_plant(ctx["plant"])
+        ctrl = controller_for(ctx["controller"], plant)
+        gamma, cover = certified_gamma(spec, plant, ctrl)
+        from lpvctrl import __version__
+
+        attrs = {"spec": spec.text(), "spec_digest": spec.digest(), "spec_source": spec.source, "name": spec.name,
+                 "engine": spec.engine, "plant": spec.plant, "controller": spec.controller,
+                 "controller_sha256": controller_sha256(ctrl), "gamma_certified": gamma, "gamma_covers": cover,
+                 "lpvctrl_version": __version__, "git_commit": git_commit(), "dims": list(spec.dims),
+                 "metrics": dict(eng.metrics)}
+        create_store(out, spec, eng.metrics, attrs)
+    store = ResultStore(out, spec, eng.metrics)
+    done = store.done_mask().reshape(-1)
+    if retry_failed:
+        import zarr
+
+        st = np.asarray(zarr.open_group(str(out), mode="r", zarr_format=2)["status"][...]).reshape(-1)
+        done &= st != 2
+    todo = np.flatnonzero(~done)
+    if limit is not None:
+        todo = todo[: int(limit)]
+    summary: dict[str, Any] = {"scenarios": spec.size, "skipped": int(spec.size - (~done).sum()),
+                               "submitted": int(todo.size), "gamma_certified": gamma, "out": str(out)}
+    if todo.size == 0:
+        summary.update(completed=0, wall_s=0.0, status={}, interrupted=False)
+        return summary
+    rv = spec.random_values()
+    own = client is None
+    cluster = None
+    if own:
+        client, cluster = dask_client(workers, scheduler)
+    summary["workers"] = len(client.nthreads())
+    from dask.distributed import as_completed
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(todo.size), unit="scenario", desc=f"campaign {spec.name}", mininterval=0.5,
+                   file=sys.stderr)
+    counts = {v: 0 for v in STATUS.values()}
+    t0 = time.perf_counter()
+    last_flush = t0
+    window = max(256, 64 * max(1, summary["workers"] or 1))
+    it = iter(todo.tolist())
+    tag = spec.digest()[:10]
+
+    def submit(i: int):
+        return client.submit(run_scenario, spec.engine, ctx, i, spec.scenario(i, rv), key=f"scenario-{tag}-{i}",
+                             pure=False)
+
+    futures = {}
+    ac = as_completed()
+    interrupted = False
+    try:
+        for i in it:
+            f = submit(i)
+            futures[f.key] = (f, i)
+            ac.add(f)
+            if len(futures) >= window:
+                break
+        for f in ac:
+            _, i = futures.pop(f.key)
+            try:
+                res = f.result()
+            except Exception as exc:  # a worker lost for good, a scheduler error: record, go on
+                res = {"index": i, "status": 2, "error": f"{type(exc).__name__}: {exc} (on the cluster)",
+                       "metrics": {}, "seconds": math.nan}
+            f.release()
+            store.add(res)
+            counts[STATUS[res["status"]]] += 1
+            if bar is not None:
+                bar.update(1)
+            nxt = next(it, None)
+            if nxt is not None:
+                g = submit(nxt)
+                futures[g.key] = (g, nxt)
+                ac.add(g)
+            now = time.perf_counter()
+            if store.pending >= batch or now - last_flush >= flush_seconds:
+                store.flush()
+                last_flush = now
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        store.flush()
+        wall = time.perf_counter() - t0
+        if bar is not None:
+            bar.close()
+        try:
+            if futures:
+                client.cancel([f for f, _ in futures.values()])
+            if not interrupted:
+                mem = client.run(_peak_rss_mb)
+                summary["worker_peak_rss_mb"] = {str(k): float(v) for k, v in mem.items()}
+        finally:
+            if own:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        summary.update(completed=sum(counts.values()), wall_s=wall, status={k: v for k, v in counts.items() if v},
+                       interrupted=interrupted,
+                       scenarios_per_s=sum(counts.values()) / wall if wall > 0 else math.nan)
+    return summary

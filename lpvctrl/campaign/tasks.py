@@ -1,0 +1,241 @@
+"""Campaign engines: a registry of pure task functions f(scenario, context) -> metrics.
+
+An engine is named in the spec: ``"netsim"`` (built in: :func:`netsim_task`, the N-agent DDE
+simulator of :mod:`lpvctrl.netsim`) or ``"python:MODULE:FUNCTION"``, resolved at run time by
+import (so lpvctrl never imports the physics package; ``python:sim.campaign:physics_task`` is the
+MuJoCo one). A task function carries ``AXES`` ({name: :class:`lpvctrl.campaign.spec.Axis`}) and
+``METRICS`` ({name: doc}) attributes, and is called as ``fn(scenario, context, save=None)``:
+
+* ``scenario``: every axis value (a plain dict, see :meth:`CampaignSpec.scenario`), its ``seed``
+  included; the result must depend on nothing else (no clock, no global random state), so a
+  scenario rerun anywhere gives the same numbers and, with ``save``, the same bytes;
+* ``context``: what the spec fixes for all scenarios (plant and controller references), small
+  and picklable: workers load and cache the objects themselves;
+* ``save``: a file stem; the task then also writes its run there (``.npz``; physics: and ``.mp4``).
+
+It returns ``{metric: float}`` for the metrics it knows. :func:`run_scenario` wraps it for the
+runner: the outcome is ``status`` 0 (ran), 1 (diverged: the run blew up, recorded, not an error)
+or 2 (failed: the error text is kept), and a failure never escapes.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import math
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from lpvctrl.campaign.spec import Axis, suggest
+
+__all__ = ["Engine", "resolve_engine", "register_engine", "netsim_task", "run_scenario", "trajectory_metrics",
+           "STATUS", "NETSIM_AXES", "NETSIM_METRICS"]
+
+#: scenario outcome codes stored in the results' ``status``
+STATUS = {0: "ok", 1: "diverged", 2: "failed", -1: "not run"}
+
+DISTURBANCES = ("none", "pulse", "step", "sine", "chirp")
+
+NETSIM_AXES: dict[str, Axis] = {
+    "agents": Axis("int?", "none", "number of agents N ('none': the plant family's N; other N: rings sigma = 1..m)"),
+    "seed": Axis("int", 0, "seed of the switching draws and the random initial state"),
+    "switch_period": Axis("float?", "none", "resampling period of the paper's switching (46)/(52), s"),
+    "min_dwell": Axis("float?", "none", "if set: random switching with this minimum dwell time, s"),
+    "duration": Axis("float", 20.0, "simulated time, s"),
+    "disturbance": Axis("str", "pulse", "disturbance kind", DISTURBANCES),
+    "amplitude": Axis("float", 0.5, "disturbance amplitude"),
+    "t_on": Axis("float", 0.0, "disturbance start, s"),
+    "width": Axis("float", 5.0, "pulse length, and the active window of sine/chirp, s"),
+    "frequency": Axis("float", 1.0, "sine frequency (chirp: start frequency), rad/s"),
+    "frequency_end": Axis("float", 10.0, "chirp end frequency, rad/s"),
+    "channels": Axis("str", "all", "disturbed channels, 'all' or comma-separated indices like '0,2'"),
+    "disturbed_agents": Axis("str", "all", "disturbed agents, 'all' or indices like '0,3'"),
+    "initial": Axis("str", "random", "initial state: uniform in [-1, 1] from the seed, or zero", ("random", "zero")),
+    "step": Axis("float?", "none", "integration step, s ('none': chosen from the loop)"),
+    "record_every": Axis("int", 1, "keep every k-th step in a saved run (metrics use every kept sample)"),
+}
+
+NETSIM_METRICS = {
+    "ratio": "||z||_2 / ||w||_2 over the run (nan when w = 0; inf when the run diverged)",
+    "z_l2": "||z||_2 over the run (all agents)",
+    "w_l2": "||w||_2 over the run (all agents)",
+    "peak_z": "max over samples of |z(t)| (2-norm over all agents and channels)",
+    "peak_x": "max over samples and agents of |x_i(t)|_inf",
+    "settling_time": "last time max_i |x_i(t)| exceeds 2 % of its peak, s (nan: not settled by the end)",
+    "consensus_final": "max_i |x_i(T) - mean_j x_j(T)| at the end",
+    "t_diverged": "time of divergence, s (nan when the run did not diverge)",
+}
+
+
+@dataclass(frozen=True)
+class Engine:
+    """A task function and what it declares: its axes and metrics."""
+
+    name: str
+    fn: Callable
+    axes: dict[str, Axis]
+    metrics: dict[str, str]
+
+    def check(self, spec) -> None:
+        """Engine-specific checks of a spec (a task function may carry a ``check(spec)`` attribute)."""
+        chk = getattr(self.fn, "check", None)
+        if chk is not None:
+            chk(spec)
+
+
+_REGISTRY: dict[str, Engine] = {}
+
+
+def register_engine(name: str, fn: Callable) -> Engine:
+    """Register ``fn`` (with AXES and METRICS attributes) under ``name``."""
+    for att in ("AXES", "METRICS"):
+        if not isinstance(getattr(fn, att, None), dict):
+            raise ValueError(f"engine {name!r}: the task function must carry a dict attribute {att}")
+    eng = Engine(name, fn, dict(fn.AXES), dict(fn.METRICS))
+    _REGISTRY[name] = eng
+    return eng
+
+
+def resolve_engine(name: str) -> Engine:
+    """The engine named ``name``: a registered one ("netsim") or "python:MODULE:FUNCTION" (imported)."""
+    if name in _REGISTRY:
+        return _REGISTRY[name]
+    if not name.startswith("python:"):
+        raise ValueError(f"engine: unknown engine {name!r}{suggest(name, _REGISTRY)}; expected one of "
+                         f"{sorted(_REGISTRY)} or 'python:MODULE:FUNCTION'")
+    parts = name.split(":")
+    if len(parts) != 3 or not parts[1] or not parts[2]:
+        raise ValueError(f"engine: expected 'python:MODULE:FUNCTION' (e.g. 'python:sim.campaign:physics_task'), "
+                         f"given {name!r}")
+    try:
+        mod = importlib.import_module(parts[1])
+    except ImportError as exc:
+        raise ValueError(f"engine: cannot import module {parts[1]!r} for {name!r}: {exc}") from None
+    fn = getattr(mod, parts[2], None)
+    if not callable(fn):
+        raise ValueError(f"engine: module {parts[1]!r} has no function {parts[2]!r}")
+    return register_engine(name, fn)
+
+
+# ============================================================================ metrics
+def trajectory_metrics(t: np.ndarray, x: np.ndarray, z: np.ndarray | None, z_l2: float, w_l2: float,
+                       settle_fraction: float = 0.02) -> dict[str, float]:
+    """The common metrics of one run: t (T,), x (T, N, n) agent states, z (T, N, nz) or None."""
+    amp = np.abs(x).max(axis=2).max(axis=1)  # (T,) max_i |x_i|_inf
+    peak = float(amp.max()) if amp.size else 0.0
+    above = np.flatnonzero(amp > settle_fraction * peak) if peak > 0 else np.array([], int)
+    if above.size == 0:
+        settle = 0.0
+    elif above[-1] == amp.size - 1:
+        settle = math.nan
+    else:
+        settle = float(t[above[-1] + 1] - t[0])
+    xf = x[-1]
+    cons = float(np.abs(xf - xf.mean(axis=0)).max()) if xf.size else 0.0
+    out = {"ratio": z_l2 / w_l2 if w_l2 > 0 else math.nan, "z_l2": float(z_l2), "w_l2": float(w_l2),
+           "peak_x": peak, "settling_time": settle, "consensus_final": cons, "t_diverged": math.nan}
+    out["peak_z"] = float(np.sqrt((z ** 2).sum(axis=(1, 2))).max()) if z is not None and z.size else math.nan
+    return out
+
+
+# ============================================================================ netsim engine
+@functools.lru_cache(maxsize=8)
+def _plant_and_controller(plant_ref: str, controller_ref: str):
+    from lpvctrl.model.plantfile import load_plant
+    from lpvctrl.netsim.network import controller_for
+
+    plant = load_plant(plant_ref)
+    return plant, controller_for(controller_ref, plant)
+
+
+def _indices(name: str, text: str):
+    if text.strip() in ("", "all"):
+        return None
+    try:
+        return [int(p) for p in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{name}: expected 'all' or comma-separated indices like '0,2', given {text!r}") from None
+
+
+def netsim_disturbance(sc: dict[str, Any]):
+    """The scenario's w(t) (:class:`lpvctrl.netsim.signals.Disturbance`)."""
+    from lpvctrl.netsim.signals import disturbance_function, no_disturbance, pulse, step
+
+    ch, ag = _indices("channels", sc["channels"]), _indices("disturbed_agents", sc["disturbed_agents"])
+    kind, a, t0, wd = sc["disturbance"], float(sc["amplitude"]), float(sc["t_on"]), float(sc["width"])
+    if kind == "none":
+        return no_disturbance()
+    if kind == "pulse":
+        return pulse(a, t0, t0 + wd, channels=ch, agents=ag)
+    if kind == "step":
+        return step(a, t0, channels=ch, agents=ag)
+    f0 = float(sc["frequency"])
+    if kind == "sine":
+        return disturbance_function(lambda t: a * math.sin(f0 * (t - t0)) if t0 <= t < t0 + wd else 0.0,
+                                    channels=ch, agents=ag)
+    if kind == "chirp":  # instantaneous frequency f0 -> f1 linearly over the window
+        f1 = float(sc["frequency_end"])
+        k = (f1 - f0) / wd
+        return disturbance_function(
+            lambda t: a * math.sin(f0 * (t - t0) + 0.5 * k * (t - t0) ** 2) if t0 <= t < t0 + wd else 0.0,
+            channels=ch, agents=ag)
+    raise ValueError(f"disturbance: expected one of {list(DISTURBANCES)}, given {kind!r}")
+
+
+def _opt(v):
+    return None if v == "none" else v
+
+
+def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | None = None) -> dict[str, float]:
+    """One network DDE run (:func:`lpvctrl.netsim.network.run`) for ``scenario``; its metrics.
+
+    context: {"plant": plant reference, "controller": controller reference}. With ``save`` the
+    run is also written to ``save + '.npz'`` (deterministic bytes: :meth:`SimResult.save`)."""
+    from lpvctrl.netsim.network import DivergenceError, run
+
+    plant, ctrl = _plant_and_controller(context["plant"], context["controller"])
+    sc = scenario
+    dist = netsim_disturbance(sc)
+    try:
+        res = run(plant, ctrl, duration=float(sc["duration"]), agents=_opt(sc["agents"]), seed=int(sc["seed"]),
+                  switch_period=_opt(sc["switch_period"]), min_dwell=_opt(sc["min_dwell"]), disturbance=dist,
+                  step=_opt(sc["step"]), initial=sc["initial"], record_every=int(sc["record_every"]))
+    except DivergenceError as exc:
+        m = {k: math.nan for k in NETSIM_METRICS}
+        m.update(ratio=math.inf, t_diverged=exc.t)
+        m["_diverged"] = True
+        return m
+    if save is not None:
+        res.meta["scenario"] = {k: sc[k] for k in sorted(sc)}
+        res.save(str(save) + ".npz")
+    return trajectory_metrics(res.t, res.x, res.z, res.z_l2, res.w_l2)
+
+
+netsim_task.AXES = NETSIM_AXES
+netsim_task.METRICS = NETSIM_METRICS
+register_engine("netsim", netsim_task)
+
+
+# ============================================================================ runner wrapper
+def run_scenario(engine_name: str, context: dict, index: int, scenario: dict) -> dict[str, Any]:
+    """Run one scenario, never raising: {"index", "status", "error", "metrics", "seconds"}."""
+    t = time.perf_counter()
+    try:
+        eng = resolve_engine(engine_name)
+        m = dict(eng.fn(scenario, context))
+        status = 1 if m.pop("_diverged", False) else 0
+        err = ""
+        unknown = set(m) - set(eng.metrics)
+        if unknown:
+            raise ValueError(f"task returned unknown metrics {sorted(unknown)}; expected {sorted(eng.metrics)}")
+    except Exception as exc:  # a failed scenario is recorded, never stops the campaign
+        status, m = 2, {}
+        tb = traceback.extract_tb(exc.__traceback__)
+        where = f" ({tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})" if tb else ""
+        err = f"{type(exc).__name__}: {exc}{where}"
+    return {"index": int(index), "status": status, "error": err, "metrics": m,
+            "seconds": time.perf_counter() - t}
