@@ -17,6 +17,7 @@ __all__ = ["main", "build_parser", "COMMAND_MODULES"]
 COMMAND_MODULES = (
     "lpvctrl.app.cli_core",       # synth, certify, examples, delay-margin
     "lpvctrl.app.cli_simulate",   # simulate, figures
+    "lpvctrl.app.cli_campaign",   # campaign, campaign-report, campaign-replay, falsify
 )
 
 

@@ -30,19 +30,21 @@ from lpvctrl.campaign.tasks import STATUS, resolve_engine, run_scenario
 __all__ = ["run_campaign", "campaign_context", "certified_gamma", "check_output", "dask_client"]
 
 
-def certified_gamma(spec: CampaignSpec, plant, ctrl) -> tuple[float, str]:
-    """(gamma_certified or nan, what it covers) per the spec's ``gamma_certified`` source."""
+def certified_gamma(spec: CampaignSpec | str, plant, ctrl) -> tuple[float, str]:
+    """(gamma_certified or nan, what it covers) per the spec's ``gamma_certified`` source (or
+    the source itself: "certify", "controller" or "none")."""
+    source = spec if isinstance(spec, str) else spec.gamma_source
     cover = ("||z||_2 <= gamma ||w||_2 from zero initial state, for every rho(t) in the plant box with |rho'| "
              "within its rate bound, tau = tau(rho(t)), and any switching among pattern families whose "
              "eigenvalues lie in the design range (MATH §3.4)")
-    if spec.gamma_source == "none":
+    if source == "none":
         return math.nan, "not certified (gamma_certified = 'none' in the spec)"
-    if spec.gamma_source == "controller":
+    if source == "controller":
         cert = dict(ctrl.info).get("certificate", {})
         g = cert.get("gamma_certified")
         if g is None or not cert.get("passed"):
             raise ValueError(f"gamma_certified: 'controller' asks for the certificate recorded in the controller, "
-                             f"but {spec.controller!r} records no passed certificate; use 'certify'")
+                             "but the controller records no passed certificate; use 'certify'")
         return float(g), cover + "; certificate as recorded in the controller file"
     from lpvctrl.certify.certificate import certify
     from lpvctrl.lmi.synthesis import points_per_axis

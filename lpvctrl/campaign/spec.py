@@ -171,7 +171,7 @@ class CampaignSpec:
 
     def text(self) -> str:
         """The canonical JSON of the parsed spec (stored in the results' attrs)."""
-        return json.dumps(self.raw, sort_keys=True, default=str)
+        return json.dumps(self.raw, default=str)  # key order kept: it fixes the grid order
 
     def digest(self) -> str:
         return hashlib.sha256(self.text().encode()).hexdigest()
