@@ -20,7 +20,7 @@ def _cmd_campaign(a) -> int:
     spec = load_spec(a.spec)
     try:
         s = run_campaign(spec, a.out, workers=a.workers, scheduler=a.scheduler, progress=not a.quiet,
-                         retry_failed=a.retry_failed, limit=a.limit)
+                         retry_failed=a.retry_failed, limit=a.limit, batch=a.batch)
     except KeyboardInterrupt:
         return _interrupted("campaign")
     st = ", ".join(f"{v} {k}" for k, v in s.get("status", {}).items()) or "nothing to run"
@@ -79,6 +79,8 @@ def add_parsers(sub) -> None:
     g.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://10.0.0.1:8786")
     c.add_argument("--retry-failed", action="store_true", help="also rerun scenarios recorded as failed")
     c.add_argument("--limit", type=int, default=None, help="run at most this many pending scenarios (a fraction)")
+    c.add_argument("--batch", type=int, default=256,
+                   help="results per store write (default 256; also written every 5 s)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.set_defaults(func=_cmd_campaign)
 

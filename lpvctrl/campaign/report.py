@@ -95,8 +95,15 @@ def make_report(results: str | Path, out_dir: str | Path, *, worst: int = 10, re
     # histogram of the ratio against gamma
     fig = Figure(figsize=(7.5, 4.2))
     ax = fig.add_subplot(1, 1, 1)
+    cov = (ds["covered"].values.reshape(-1) == 1) if "covered" in ds else np.full(st.shape, zero_init)
     if ok.any():
-        ax.hist(ratio[ok], bins=bins, color="tab:blue", alpha=0.8, label=f"{int(ok.sum())} scenarios")
+        edges = np.histogram_bin_edges(ratio[ok], bins=bins)
+        if math.isfinite(gamma):
+            edges = np.linspace(0.0, max(float(ratio[ok].max()), gamma) * 1.05, bins + 1)
+        for sel, col, lab in ((ok & cov, "tab:blue", "inside the certificate's coverage"),
+                              (ok & ~cov, "tab:orange", "outside it (exchange/loss, mismatch or x0 != 0)")):
+            if sel.any():
+                ax.hist(ratio[sel], bins=edges, color=col, alpha=0.7, label=f"{int(sel.sum())} {lab}")
     if math.isfinite(gamma):
         ax.axvline(gamma, color="tab:red", lw=2, label=f"certified gamma = {gamma:.4g}")
     ax.set_xlabel("||z||_2 / ||w||_2")
@@ -145,11 +152,13 @@ def make_report(results: str | Path, out_dir: str | Path, *, worst: int = 10, re
         if v.size:
             stats[k] = {"min": float(v.min()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
                         "max": float(v.max()), "count": int(v.size)}
-    above = int((ratio[ok] > gamma).sum()) if math.isfinite(gamma) else None
+    cov = (ds["covered"].values.reshape(-1) == 1) if "covered" in ds else np.full(st.shape, zero_init)
+    above = int((ratio[ok & cov] > gamma).sum()) if math.isfinite(gamma) else None
+    summ_cov = {"covered_ran": int((ok & cov).sum()), "outside_coverage_ran": int((ok & ~cov).sum())}
     summ = {"results": str(results), "name": spec.name, "engine": spec.engine, "scenarios": spec.size,
             "dims": dict(zip(spec.dims, spec.shape)), "status": counts, "gamma_certified": gamma,
             "gamma_covers": ds.attrs.get("gamma_covers"), "zero_initial_state": zero_init,
-            "ratio_above_gamma": above, "stats": stats, "worst": rows, "failures": errors,
+            "ratio_above_gamma": above, **summ_cov, "stats": stats, "worst": rows, "failures": errors,
             "controller": ds.attrs.get("controller"), "controller_sha256": ds.attrs.get("controller_sha256"),
             "lpvctrl_version": ds.attrs.get("lpvctrl_version"), "git_commit": ds.attrs.get("git_commit"),
             "seconds_total": float(np.nansum(ds["seconds"].values))}
@@ -166,13 +175,16 @@ def make_report(results: str | Path, out_dir: str | Path, *, worst: int = 10, re
          f"- certified gamma: {_fmt(gamma)}. It covers: {ds.attrs.get('gamma_covers')}.",
          ]
     if math.isfinite(gamma):
-        inside = ("every scenario starts from zero initial state, runs the plant's own delay model and a "
-                  "rho(t) inside the box and rate bound, so each ratio is a lower bound on the true gain and "
-                  "must stay below gamma" if zero_init else
-                  "scenarios with a nonzero initial state are outside what gamma bounds (it is a zero-initial-"
-                  "state gain): a ratio above gamma there is no counterexample")
-        L.append(f"- coverage: {inside}. Ratios above gamma: {above} of {int(ok.sum())}"
-                 + (f"; largest ratio / gamma = {np.max(ratio[ok]) / gamma:.4f}" if ok.any() else "") + ".")
+        inside = ("a scenario is inside the coverage when it starts from zero initial state, runs the plant's "
+                  "own delay tau(rho(t)) and one common rho(t) in the box and rate bound: its ratio is then a "
+                  "lower bound on the gain gamma bounds and must stay below gamma. Sampled exchanges with "
+                  "loss and jitter, per-agent mismatch and nonzero initial states are outside it: a ratio above "
+                  "gamma there is no counterexample")
+        mx = float(np.max(ratio[ok & cov])) / gamma if (ok & cov).any() else math.nan
+        mo = float(np.max(ratio[ok & ~cov])) / gamma if (ok & ~cov).any() else math.nan
+        L.append(f"- coverage: {inside}. Inside: {summ_cov['covered_ran']} scenarios ran, {above} above gamma, "
+                 f"largest ratio / gamma = {mx:.4f}; outside: {summ_cov['outside_coverage_ran']} ran, "
+                 f"largest ratio / gamma = {mo:.4f}.")
     L += ["", "![ratio histogram](ratio_hist.png)", ""]
     if spec.grid and ok.any():
         L += ["![ratio by axis](ratio_by_axis.png)", ""]

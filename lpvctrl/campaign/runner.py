@@ -116,6 +116,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
     from lpvctrl.model.plantfile import load_plant
     from lpvctrl.netsim.network import controller_for
 
+    if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
+        raise ValueError(f"--batch: expected a positive integer, given {batch!r}")
     resume = check_output(out, spec)
     ctx = campaign_context(spec)
     eng = resolve_engine(spec.engine)

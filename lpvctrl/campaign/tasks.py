@@ -57,6 +57,20 @@ NETSIM_AXES: dict[str, Axis] = {
     "initial": Axis("str", "random", "initial state: uniform in [-1, 1] from the seed, or zero", ("random", "zero")),
     "step": Axis("float?", "none", "integration step, s ('none': chosen from the loop)"),
     "record_every": Axis("int", 1, "keep every k-th step in a saved run (metrics use every kept sample)"),
+    "delay": Axis("str", "plant", "delay profile: the plant's tau(rho(t)), a sampled exchange (sample-and-hold "
+                  "with loss and jitter, lpvctrl.netsim.signals.SampledExchange) or a constant tau",
+                  ("plant", "exchange", "constant")),
+    "exchange_period": Axis("float", 0.05, "sampled exchange: send period h_s, s"),
+    "transport": Axis("float?", "none", "sampled exchange: transport delay, s ('none': the plant's tau(rho) at send)"),
+    "packet_loss": Axis("float", 0.0, "sampled exchange: probability a round is lost (whole network)"),
+    "max_losses": Axis("int", 3, "sampled exchange: at most this many rounds lost in a row"),
+    "jitter": Axis("float", 0.0, "sampled exchange: arrival jitter, uniform in [0, J], s"),
+    "tau": Axis("float", 0.0, "constant delay tau, s (delay = 'constant')"),
+    "rho_mismatch": Axis("float?", "none", "per-agent scheduling offsets uniform in [-D, D] on every parameter "
+                         "(MATH 9.3), redrawn every mismatch_period s"),
+    "mismatch_period": Axis("float", 1.0, "redraw period of the rho mismatch, s"),
+    "controller_rho": Axis("str", "own", "with a mismatch: each controller schedules on its agent's rho ('own') or "
+                           "on the common rho ('common')", ("own", "common")),
 }
 
 NETSIM_METRICS = {
@@ -68,6 +82,9 @@ NETSIM_METRICS = {
     "settling_time": "last time max_i |x_i(t)| exceeds 2 % of its peak, s (nan: not settled by the end)",
     "consensus_final": "max_i |x_i(T) - mean_j x_j(T)| at the end",
     "t_diverged": "time of divergence, s (nan when the run did not diverge)",
+    "covered": "1 if the scenario lies inside what the certificate covers (zero initial state, the plant's "
+               "delay tau(rho(t)), a common rho), else 0: only covered ratios are bounded by gamma",
+    "tau_max": "largest delay the run saw, s",
 }
 
 
@@ -190,6 +207,28 @@ def _opt(v):
     return None if v == "none" else v
 
 
+def netsim_delay(sc: dict[str, Any]):
+    """The scenario's delay profile (None: the plant's tau(rho(t)))."""
+    from lpvctrl.netsim.signals import ConstantDelay, SampledExchange
+
+    if sc["delay"] == "plant":
+        return None
+    if sc["delay"] == "constant":
+        return ConstantDelay(float(sc["tau"]))
+    if sc["delay"] == "exchange":
+        return SampledExchange(period=float(sc["exchange_period"]), transport=_opt(sc["transport"]),
+                               packet_loss=float(sc["packet_loss"]),
+                               max_losses=int(sc["max_losses"]) if float(sc["packet_loss"]) > 0 else 0,
+                               jitter=float(sc["jitter"]), seed=int(sc["seed"]))
+    raise ValueError(f"delay: expected 'plant', 'exchange' or 'constant', given {sc['delay']!r}")
+
+
+def covered(sc: dict[str, Any]) -> bool:
+    """Inside the certificate's coverage (MATH §3.4): zero initial state, the plant's delay,
+    no per-agent mismatch, the paper's schedule (in the box and rate bound by construction)."""
+    return (sc["initial"] == "zero" and sc["delay"] == "plant" and _opt(sc["rho_mismatch"]) in (None, 0.0))
+
+
 def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | None = None) -> dict[str, float]:
     """One network DDE run (:func:`lpvctrl.netsim.network.run`) for ``scenario``; its metrics.
 
@@ -200,19 +239,28 @@ def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | N
     plant, ctrl = _plant_and_controller(context["plant"], context["controller"])
     sc = scenario
     dist = netsim_disturbance(sc)
+    mis = _opt(sc["rho_mismatch"])
+    extra = {}
+    if mis is not None and mis > 0:
+        extra = {"rho_mismatch": [float(mis)] * len(plant.params), "mismatch_period": float(sc["mismatch_period"]),
+                 "controller_rho": sc["controller_rho"]}
     try:
         res = run(plant, ctrl, duration=float(sc["duration"]), agents=_opt(sc["agents"]), seed=int(sc["seed"]),
                   switch_period=_opt(sc["switch_period"]), min_dwell=_opt(sc["min_dwell"]), disturbance=dist,
-                  step=_opt(sc["step"]), initial=sc["initial"], record_every=int(sc["record_every"]))
+                  step=_opt(sc["step"]), initial=sc["initial"], record_every=int(sc["record_every"]),
+                  delay=netsim_delay(sc), **extra)
     except DivergenceError as exc:
         m = {k: math.nan for k in NETSIM_METRICS}
-        m.update(ratio=math.inf, t_diverged=exc.t)
+        m.update(ratio=math.inf, t_diverged=exc.t, covered=float(covered(sc)))
         m["_diverged"] = True
         return m
     if save is not None:
         res.meta["scenario"] = {k: sc[k] for k in sorted(sc)}
         res.save(str(save) + ".npz")
-    return trajectory_metrics(res.t, res.x, res.z, res.z_l2, res.w_l2)
+    m = trajectory_metrics(res.t, res.x, res.z, res.z_l2, res.w_l2)
+    m["covered"] = float(covered(sc))
+    m["tau_max"] = float(np.max(res.tau)) if res.tau.size else math.nan
+    return m
 
 
 netsim_task.AXES = NETSIM_AXES
