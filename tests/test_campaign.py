@@ -98,8 +98,11 @@ def test_netsim_task_is_the_simulator_and_pure():
               disturbance=pulse(sc["amplitude"], 0.0, 1.0))
     assert m["ratio"] == pytest.approx(res.z_l2 / res.w_l2, rel=1e-12)
     assert m["consensus_final"] == pytest.approx(np.abs(res.x[-1] - res.x[-1].mean(0)).max(), rel=1e-12)
-    # a pulse of amplitude a on every agent and channel for 1 s: ||w||_2 = a sqrt(N nw * 1 s)
-    assert m["w_l2"] == pytest.approx(sc["amplitude"] * math.sqrt(4 * 5 * 1.0), rel=1e-9)
+    # a pulse of amplitude a on every agent and channel on [0, 1) s, trapezoid on the step grid
+    # h = 0.05 (samples t = 0 .. 0.95 are on, the first counts half): ||w||^2 = a^2 N nw (1 - h/2)
+    h = res.meta["step"]
+    assert h == 0.05
+    assert m["w_l2"] == pytest.approx(sc["amplitude"] * math.sqrt(4 * 5 * (1.0 - h / 2)), rel=1e-12)
 
 
 def test_a_failing_scenario_is_recorded_not_raised():

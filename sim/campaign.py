@@ -1,0 +1,113 @@
+"""The physics engine of lpvctrl campaigns: ``engine = "python:sim.campaign:physics_task"``.
+
+lpvctrl never imports sim; the campaign runner resolves this function by its dotted path at run
+time (:func:`lpvctrl.campaign.tasks.resolve_engine`). :func:`physics_task` runs one robot
+scenario of the registry (:func:`sim.closedloop.run_scenario`, MuJoCo in the loop with the
+distributed controller, delay buffer and switching) and returns its consensus metrics; with
+``save`` it writes the trajectory (``.npz``, deterministic bytes) and a video (``.mp4``).
+
+The physics runs are outside the certificate's coverage (measured rho_i per agent, rates above
+the bound, rigid-body contact: MATH §9): ``covered`` is 0 and no ratio against gamma is claimed.
+The envelope result of the certified-physics issue is not on this branch; no metric stands in
+for it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import zipfile
+from typing import Any
+
+import numpy as np
+
+from lpvctrl.campaign.spec import Axis
+
+__all__ = ["physics_task"]
+
+AXES: dict[str, Axis] = {
+    "robot": Axis("str", "unicycle", "robot of the sim registry (sim.robots)"),
+    "controller_file": Axis("str", "spec", "'spec': the spec's controller; else a controller file for this robot"),
+    "agents": Axis("int", 5, "number of agents N"),
+    "seconds": Axis("float", 12.0, "simulated time, s"),
+    "seed": Axis("int", 0, "seed of the switching draws and the scenario's random start"),
+    "switch_period": Axis("float", 1.0, "switching resampling period, s"),
+    "push_force": Axis("float", 60.0, "lateral push on one agent, N (unicycle-type robots)"),
+    "push_start": Axis("float", 4.0, "push start, s"),
+    "push_duration": Axis("float", 0.3, "push length, s"),
+    "push_agent": Axis("int", 0, "pushed agent"),
+    "mode": Axis("str", "physical", "rho1 measured ('physical') or the paper's 5 sin t ('exogenous')",
+                 ("physical", "exogenous")),
+    "omega_rate_limit": Axis("float?", "none", "rate limit on the commanded yaw rate, rad/s^2 ('none': monitored only)"),
+}
+
+METRICS = {
+    "consensus_initial": "consensus error at t = 0",
+    "consensus_peak": "peak consensus error after the disturbance starts",
+    "consensus_final": "consensus error at the end",
+    "disagreement_final": "disagreement at the end",
+    "settling_time": "from the peak to the last time e > final + 5 % (peak - final), s",
+    "switches": "topology switches applied",
+    "rho_max_abs_rate": "largest measured |rho'| (against the design rate bound)",
+    "rho_fraction_over_rate": "fraction of control ticks with |rho'| over the rate bound",
+    "rho_in_bounds": "1 if the measured rho stayed in the box and rate bound, else 0",
+    "covered": "0: physics runs are outside the certificate's coverage (MATH §9)",
+}
+
+_UNICYCLE_KW = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit")
+
+
+def _save_npz(traj, path: str, scenario: dict) -> None:
+    arrays = {"t": traj.t, "x": traj.x, "u": traj.u, "rho": traj.rho, "sigma": traj.sigma, "tau": traj.tau,
+              "qpos": traj.qpos, "positions": traj.positions, "patterns": traj.patterns,
+              "meta": np.array(json.dumps({"robot": traj.robot, "scenario": scenario, "control_dt": traj.control_dt,
+                                           "physics_dt": traj.physics_dt, "events": traj.events}, default=str))}
+    from lpvctrl.atomic import atomic_output
+
+    with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as zf:
+        for name, arr in arrays.items():
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.asanyarray(arr), allow_pickle=False)
+            zf.writestr(zipfile.ZipInfo(name + ".npy", date_time=(1980, 1, 1, 0, 0, 0)), buf.getvalue())
+
+
+def physics_task(scenario: dict[str, Any], context: dict[str, Any], save: str | None = None) -> dict[str, float]:
+    """One MuJoCo closed-loop run of ``scenario``; context {"plant", "controller"} from the spec."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # a worker renders only for a replay with save
+    from .closedloop import load_controller_for, run_scenario, summarize
+    from .robots import get
+
+    sc = scenario
+    robot = get(sc["robot"])
+    cfile = sc["controller_file"]
+    ref = context.get("controller", "published") if cfile == "spec" else cfile
+    ctrl, plant = load_controller_for(sc["robot"], None if ref == "published" else ref)
+    kw = {}
+    if robot.plant == "unicycle":
+        kw = {k: sc[k] for k in _UNICYCLE_KW}
+        kw["push_force"] = (0.0, float(sc["push_force"]))
+        kw["omega_rate_limit"] = None if sc["omega_rate_limit"] == "none" else float(sc["omega_rate_limit"])
+    traj = run_scenario(sc["robot"], ctrl, n_agents=int(sc["agents"]), seconds=float(sc["seconds"]),
+                        rng=int(sc["seed"]), plant=plant, switch_period=float(sc["switch_period"]), **kw)
+    s = summarize(traj)
+    mon = s.get("scheduling_monitor") or {}
+    if save is not None:
+        _save_npz(traj, str(save) + ".npz", {k: sc[k] for k in sorted(sc)})
+        from .render import render_trajectory
+        from .scenes import build_scene
+
+        render_trajectory(traj, build_scene(sc["robot"], int(sc["agents"])).model, str(save) + ".mp4",
+                          progress=False)
+    return {"consensus_initial": s["initial"], "consensus_peak": s["peak_after_disturbance"],
+            "consensus_final": s["final"], "disagreement_final": s["final_disagreement"],
+            "settling_time": s["settling_time_5pct"], "switches": float(s["switches"]),
+            "rho_max_abs_rate": float(mon.get("max_abs_rate", math.nan)),
+            "rho_fraction_over_rate": float(mon.get("fraction_over_rate", math.nan)),
+            "rho_in_bounds": float(bool(mon.get("ok"))) if mon else math.nan, "covered": 0.0}
+
+
+physics_task.AXES = AXES
+physics_task.METRICS = METRICS
