@@ -10,6 +10,7 @@ The library is laid out as its pipeline, each layer importing only the layers be
     certify  the independent certificate, DDE spectra and H-inf sweeps
     synth    build -> solve -> condition -> recover -> certify, cache, centralised problem
     netsim   the N-agent DDE simulator, signals, delay buffer, recordings
+    campaign Monte Carlo campaigns and the falsifier on Dask (optional extra "campaign")
     app      command line, examples table, figures
 
 The public names below are loaded lazily on first use (in the manner of scikit-image), so
@@ -39,6 +40,10 @@ for _mod, _names in {
     "lpvctrl.synth.cache": ["cache_key", "cached_synthesis"],
     "lpvctrl.netsim.delaybuffer": ["DelayBuffer"],
     "lpvctrl.netsim.network": ["DivergenceError", "Network", "SimResult", "load_run", "run_to_file", "simulate"],
+    "lpvctrl.campaign.spec": ["CampaignSpec", "load_spec"],
+    "lpvctrl.campaign.runner": ["run_campaign"],
+    "lpvctrl.campaign.report": ["make_report"],
+    "lpvctrl.campaign.falsify": ["falsify"],
     "lpvctrl.app.api": ["certify_controller", "examples_table"],
     "lpvctrl.app.figures": ["make_figures"],
 }.items():
@@ -47,7 +52,7 @@ for _mod, _names in {
 
 #: namespaces kept from the flat layout: lpvctrl.patterns, lpvctrl.signals
 _ALIASES = {"patterns": "lpvctrl.model.patterns", "signals": "lpvctrl.netsim.signals"}
-_SUBPACKAGES = ("model", "paper", "lmi", "certify", "synth", "netsim", "app", "atomic")
+_SUBPACKAGES = ("model", "paper", "lmi", "certify", "synth", "netsim", "campaign", "app", "atomic")
 
 __all__ = sorted([*_NAMES, *_ALIASES, *_SUBPACKAGES])
 

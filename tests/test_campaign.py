@@ -128,7 +128,7 @@ def test_trajectory_metrics_on_a_known_signal():
 def client():
     from dask.distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40)
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40)
     c = Client(cluster)
     yield c
     c.close()

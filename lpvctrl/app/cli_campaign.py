@@ -54,7 +54,8 @@ def _cmd_falsify(a) -> int:
 
     try:
         res = falsify(a.plant, a.controller, budget=a.budget, out=a.out, workers=a.workers, scheduler=a.scheduler,
-                      seed=a.seed, duration=a.duration, progress=not a.quiet, seed_frozen=not a.no_seed)
+                      seed=a.seed, duration=a.duration, progress=not a.quiet, seed_frozen=not a.no_seed,
+                      gamma_source=a.gamma)
     except KeyboardInterrupt:
         print("lpvctrl falsify: interrupted; nothing written", file=sys.stderr)
         return 130
@@ -119,5 +120,8 @@ def add_parsers(sub) -> None:
                    help="horizon of each simulation, s (default: from the slowest frozen mode)")
     f.add_argument("--no-seed", action="store_true",
                    help="do not start the search at the frozen worst case (frequency, direction, mode)")
+    f.add_argument("--gamma", choices=("certify", "controller", "none"), default="certify",
+                   help="gamma_certified from lpvctrl's certificate run now (default), from the certificate "
+                        "recorded in the controller file, or none")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
     f.set_defaults(func=_cmd_falsify)

@@ -96,7 +96,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     k = (os.cpu_count() or 1) if workers is None else int(workers)
     if k < 1:
         raise ValueError(f"--workers: expected a positive integer, given {workers!r}")
-    cluster = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=None,
+    cluster = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=40)
     return Client(cluster), cluster
 
