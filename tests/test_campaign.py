@@ -80,6 +80,20 @@ def test_example_specs_load():
     assert s.size <= 20
     v = load_spec(ROOT / "lpvctrl" / "examples" / "campaigns" / "campaign_vtol.toml")
     assert v.size == 10**4 and v.scenario(0)["duration"] == 60.0 and v.plant == "vtol"
+    ph = load_spec(ROOT / "lpvctrl" / "examples" / "campaigns" / "campaign_unicycle_physics.toml")
+    assert ph.size == 10**3 and ph.engine == "python:sim.campaign:physics_task" and ph.scenario(0)["agents"] == 5
+
+
+def test_physics_engine_by_dotted_path():
+    # lpvctrl resolves sim's task at run time; one MuJoCo scenario runs and reaches consensus
+    s = load_spec(ROOT / "lpvctrl" / "examples" / "campaigns" / "campaign_unicycle_physics.toml")
+    sc = dict(s.scenario(0), seconds=6.0)
+    r = run_scenario(s.engine, {"plant": "unicycle", "controller": "published"}, 0, sc)
+    assert r["status"] == 0, r["error"]
+    m = r["metrics"]
+    assert m["covered"] == 0.0 and m["consensus_final"] < 0.1 * m["consensus_initial"]
+    assert r == {**r, "metrics": run_scenario(s.engine, {"plant": "unicycle", "controller": "published"}, 0,
+                                              sc)["metrics"]}  # pure: the same numbers again
 
 
 # ---------------------------------------------------------------------------- tasks

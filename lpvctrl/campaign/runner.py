@@ -102,6 +102,15 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
 
 
 def _peak_rss_mb() -> float:
+    """This process's peak resident memory, MB: VmHWM of its own address space (ru_maxrss would
+    carry the high-water mark of the process a worker was forked from)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -130,7 +139,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
         plant = load_plant(ctx["plant"])
         ctrl = controller_for(ctx["controller"], plant)
         gamma, cover = certified_gamma(spec, plant, ctrl)
-        from lpvctrl import __version__
+        __version__ = sys.modules["lpvctrl"].__version__  # the parent package, loaded before this module
 
         attrs = {"spec": spec.text(), "spec_digest": spec.digest(), "spec_source": spec.source, "name": spec.name,
                  "engine": spec.engine, "plant": spec.plant, "controller": spec.controller,
@@ -146,6 +155,9 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
         st = np.asarray(zarr.open_group(str(out), mode="r", zarr_format=2)["status"][...]).reshape(-1)
         done &= st != 2
     todo = np.flatnonzero(~done)
+    # draw-major order: every grid cell of draw 0, then of draw 1, ...; a prefix of the run (an
+    # interrupted or --limit run) then covers the whole grid evenly
+    todo = todo[np.argsort(np.unravel_index(todo, spec.shape)[-1], kind="stable")]
     if limit is not None:
         todo = todo[: int(limit)]
     summary: dict[str, Any] = {"scenarios": spec.size, "skipped": int(spec.size - (~done).sum()),
