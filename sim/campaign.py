@@ -8,8 +8,9 @@ distributed controller, delay buffer and switching) and returns its consensus me
 
 The physics runs are outside the certificate's coverage (measured rho_i per agent, rates above
 the bound, rigid-body contact: MATH §9): ``covered`` is 0 and no ratio against gamma is claimed.
-The envelope result of the certified-physics issue is not on this branch; no metric stands in
-for it.
+The envelope result of the certified-physics issue is read from the trajectory
+(``envelope_series["inside"]``) when the closed loop carries one; nan otherwise (on this branch the
+closed loop does not monitor an envelope yet).
 """
 
 from __future__ import annotations
@@ -53,6 +54,8 @@ METRICS = {
     "rho_fraction_over_rate": "fraction of control ticks with |rho'| over the rate bound",
     "rho_in_bounds": "1 if the measured rho stayed in the box and rate bound, else 0",
     "covered": "0: physics runs are outside the certificate's coverage (MATH §9)",
+    "envelope_inside": "1/0: the run stayed inside the certified envelope (the trajectory's envelope_series, "
+                       "when the closed loop monitors one); nan when it carries none",
 }
 
 _UNICYCLE_KW = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit")
@@ -94,6 +97,9 @@ def physics_task(scenario: dict[str, Any], context: dict[str, Any], save: str | 
                         rng=int(sc["seed"]), plant=plant, switch_period=float(sc["switch_period"]), **kw)
     s = summarize(traj)
     mon = s.get("scheduling_monitor") or {}
+    series = getattr(traj, "envelope_series", None) or {}
+    inside = series.get("inside") if isinstance(series, dict) else None
+    env = float(bool(np.all(np.asarray(inside, bool)))) if inside is not None else math.nan
     if save is not None:
         _save_npz(traj, str(save) + ".npz", {k: sc[k] for k in sorted(sc)})
         from .render import render_trajectory
@@ -106,7 +112,8 @@ def physics_task(scenario: dict[str, Any], context: dict[str, Any], save: str | 
             "settling_time": s["settling_time_5pct"], "switches": float(s["switches"]),
             "rho_max_abs_rate": float(mon.get("max_abs_rate", math.nan)),
             "rho_fraction_over_rate": float(mon.get("fraction_over_rate", math.nan)),
-            "rho_in_bounds": float(bool(mon.get("ok"))) if mon else math.nan, "covered": 0.0}
+            "rho_in_bounds": float(bool(mon.get("ok"))) if mon else math.nan, "covered": 0.0,
+            "envelope_inside": env}
 
 
 physics_task.AXES = AXES

@@ -219,7 +219,9 @@ def evaluate(space: SignalSpace, theta, step: float | None = None, save: str | N
     if energy <= 0:
         return math.nan
     try:
-        res = simulate(net, sched, sw, space.T, step=h, disturbance=dist, record_every=1 if save else 10 ** 9,
+        n_steps = int(math.ceil(space.T / h - 1e-9))
+        keep = max(1, n_steps // 2000) if save else 10 ** 9  # norms use every step whatever is kept
+        res = simulate(net, sched, sw, space.T, step=h, disturbance=dist, record_every=keep,
                        meta={"falsifier": space.decode(theta)})
     except DivergenceError:
         return math.inf
