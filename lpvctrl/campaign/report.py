@@ -100,15 +100,16 @@ def make_report(results: str | Path, out_dir: str | Path, *, worst: int = 10, re
         edges = np.histogram_bin_edges(ratio[ok], bins=bins)
         if math.isfinite(gamma):
             edges = np.linspace(0.0, max(float(ratio[ok].max()), gamma) * 1.05, bins + 1)
-        for sel, col, lab in ((ok & cov, "tab:blue", "inside the certificate's coverage"),
-                              (ok & ~cov, "tab:orange", "outside it (exchange/loss, mismatch or x0 != 0)")):
+        for sel, col, kind, lab in ((ok & cov, "tab:blue", "stepfilled", "inside the certificate's coverage"),
+                                    (ok & ~cov, "tab:orange", "step", "outside it (exchange/loss, mismatch or x0 != 0)")):
             if sel.any():
-                ax.hist(ratio[sel], bins=edges, color=col, alpha=0.7, label=f"{int(sel.sum())} {lab}")
+                ax.hist(ratio[sel], bins=edges, color=col, alpha=0.6 if kind == "stepfilled" else 1.0,
+                        histtype=kind, lw=2, label=f"{int(sel.sum())} {lab}")
     if math.isfinite(gamma):
         ax.axvline(gamma, color="tab:red", lw=2, label=f"certified gamma = {gamma:.4g}")
     ax.set_xlabel("||z||_2 / ||w||_2")
     ax.set_ylabel("scenarios")
-    ax.set_title(f"campaign {spec.name}: {spec.size} scenarios, engine {spec.engine}")
+    ax.set_title(f"campaign {spec.name}: {int((st >= 0).sum())} of {spec.size} scenarios ran, engine {spec.engine}")
     ax.legend(loc="upper right", fontsize=8)
     paths.append(save_figure(fig, out_dir / "ratio_hist.png"))
 
