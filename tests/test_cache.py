@@ -1,6 +1,7 @@
 """The synthesis cache: hit on the same key, re-done when stale or corrupt."""
 
 import dataclasses
+import functools
 import json
 
 import pytest
@@ -32,6 +33,7 @@ def counted_synthesis(monkeypatch, synth_unicycle):
 
     calls = []
 
+    @functools.wraps(pipeline.synthesize)  # the cache reads synthesize()'s signature for its defaults
     def fake(plant, **options):
         assert plant.name == "unicycle" and options.get("mode") == "vertex"
         calls.append(options)
