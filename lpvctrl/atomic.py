@@ -13,7 +13,63 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_output", "write_json_atomic", "save_figure"]
+__all__ = ["atomic_output", "write_json_atomic", "save_figure", "check_output_path", "discard_pending_outputs"]
+
+#: temp files of atomic_output blocks in progress (removed by discard_pending_outputs on a hard exit)
+_PENDING: set[Path] = set()
+
+
+def discard_pending_outputs() -> None:
+    """Remove the temp files of every atomic_output in progress (for an exit that skips ``finally``
+    blocks, such as Ctrl-C during a native solve); the targets themselves are never touched."""
+    for tmp in list(_PENDING):
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+def check_output_path(path: str | Path, option: str, suffixes: tuple[str, ...] | None = None,
+                      *, directory: bool = False) -> Path:
+    """Check, before any work, that ``path`` can be written; raise ValueError naming ``option``.
+
+    A file output (``directory=False``): a known suffix (one of ``suffixes``), not an existing
+    directory, its parent an existing writable directory or creatable (the nearest existing
+    ancestor is a writable directory). A directory output: not an existing file, and the directory
+    (or its nearest existing ancestor) writable. Nothing is created here.
+    """
+    p = Path(path)
+    text = str(path)
+    if not text.strip():
+        raise ValueError(f"{option}: expected a file name, got an empty string")
+    if directory:
+        if p.exists() and not p.is_dir():
+            raise ValueError(f"{option}: expected a directory, got the existing file {text!r}")
+        _writable_dir(p if p.exists() else p.parent, option, text)
+        return p
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        want = " or ".join(suffixes)
+        raise ValueError(f"{option}: expected a {want} file name, got {text!r}")
+    if p.is_dir():
+        raise ValueError(f"{option}: {text!r} is a directory; expected a file name")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ValueError(f"{option}: {text!r} exists and is not writable")
+    _writable_dir(p.parent, option, text)
+    return p
+
+
+def _writable_dir(d: Path, option: str, text: str) -> None:
+    d = Path(d) if str(d) else Path(".")
+    probe = d
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{option}: cannot create {text!r}: {str(probe)!r} is a file, not a directory")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        where = "its folder" if probe == d else "the nearest existing folder"
+        raise ValueError(f"{option}: cannot write {text!r}: {where} {str(probe)!r} is not writable")
 
 
 @contextmanager
@@ -25,11 +81,13 @@ def atomic_output(path: str | Path, mode: int = 0o644) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}")
     os.close(fd)
     tmp_path = Path(tmp)
+    _PENDING.add(tmp_path)
     try:
         yield tmp_path
         os.chmod(tmp_path, mode)
         os.replace(tmp_path, path)
     finally:
+        _PENDING.discard(tmp_path)
         tmp_path.unlink(missing_ok=True)
 
 

@@ -30,8 +30,11 @@ def counted_synthesis(monkeypatch, synth_unicycle):
     a hit must not synthesise, a miss must."""
     import lpvctrl.synth.pipeline as pipeline
 
+    import functools
+
     calls = []
 
+    @functools.wraps(pipeline.synthesize)  # cache_key reads synthesize's signature for its defaults
     def fake(plant, **options):
         assert plant.name == "unicycle" and options.get("mode") == "vertex"
         calls.append(options)

@@ -10,10 +10,30 @@ from lpvctrl.certify.certificate import Certificate, certify
 from lpvctrl.model.controller import Controller, load_controller
 from lpvctrl.model.plantfile import EXAMPLES, load_plant
 from lpvctrl.paper.published import published_controller
-from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
+from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, check_solver
 from lpvctrl.synth.pipeline import SynthesisResult, synthesize
 
-__all__ = ["synth_to_file", "certify_file", "examples_table", "certify_controller"]
+__all__ = ["synth_to_file", "certify_file", "examples_table", "certify_controller", "resolve_plant",
+           "check_synthesis_options"]
+
+
+def check_synthesis_options(mode: str, grid, solver: str, certify_solver: str) -> None:
+    """Refuse, before any work, option combinations the synthesis would only find out later."""
+    if mode not in ("vertex", "grid"):
+        raise ValueError(f"--mode: expected 'vertex' or 'grid', got {mode!r}")
+    if grid is not None:
+        if mode != "grid":
+            raise ValueError(f"--grid: only used with --mode grid, got --grid {grid} with --mode {mode}")
+        if isinstance(grid, bool) or not isinstance(grid, int) or grid < 2:
+            raise ValueError(f"--grid: expected an integer >= 2 points per axis, got {grid!r}")
+    try:
+        check_solver(solver)
+    except ValueError as exc:
+        raise ValueError(f"--solver: {exc}") from None
+    try:
+        check_solver(certify_solver)
+    except ValueError as exc:
+        raise ValueError(f"--certify-solver: {exc}") from None
 
 
 def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: int | None = None,
@@ -21,24 +41,60 @@ def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: in
                   progress: bool = True) -> SynthesisResult:
     """Synthesise for ``plant`` (name or file) and save the certified controller to ``out``.
 
-    Nothing is written unless the certificate passes (CertificationError otherwise)."""
-    out = Path(out)
-    if out.suffix != ".json":
-        raise ValueError(f"--out: expected a .json file name, got {str(out)!r}")
+    Nothing is written unless the certificate passes (CertificationError otherwise). The file
+    carries the plant's full data and its sha256, which ``certify`` checks against."""
+    from lpvctrl.atomic import check_output_path
+
+    out = check_output_path(out, "--out", (".json",))
+    check_synthesis_options(mode, grid, solver, certify_solver)
     p = load_plant(plant)
     res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_solver=certify_solver, condition=condition,
                      progress=progress)
-    info = dict(res.controller.info, plant_source=str(plant))
-    res.controller = dataclasses.replace(res.controller, info=info)
+    res.controller = res.controller.with_plant(p)
     res.controller.save(out)
     return res
 
 
-def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SOLVER) -> Certificate:
-    """Certify ``ctrl`` on ``plant`` (default: the plant recorded in the controller)."""
+def resolve_plant(ctrl: Controller, plant=None):
+    """(Plant, one line saying which plant and its sha256) that ``ctrl`` is to be certified on.
+
+    Without ``plant``: the plant data the controller carries (a file path it may once have
+    recorded is never trusted). With ``plant`` (name, file or Plant): that plant, which must have
+    the sha256 the controller records; a controller that carries no plant data (files written
+    before plant data was embedded, the published gains) is certified on the named plant, said
+    to be unverified. ValueError when the plant cannot be decided or does not match.
+    """
+    from lpvctrl.model.plantfile import plant_sha256
+
     if plant is None:
-        plant = ctrl.info.get("plant_source", ctrl.plant_name)
+        if ctrl.plant_data is None:
+            raise ValueError(
+                f"controller for {ctrl.plant_name!r}: carries no plant data (written before controller files "
+                f"embedded their plant), so there is no plant to certify it on; re-create it with "
+                f"`lpvctrl synth PLANT --out FILE.json`, or name the plant with --plant PLANT (the plant "
+                f"is then not verified against the controller)")
+        p = ctrl.embedded_plant()
+        return p, f"plant {p.name!r} sha256 {ctrl.plant_sha256} (embedded in the controller file)"
     p = load_plant(plant) if isinstance(plant, (str, Path)) else plant
+    h = plant_sha256(p)
+    if ctrl.plant_data is None:
+        return p, (f"plant {p.name!r} sha256 {h} (given by --plant; unverified: the controller carries no "
+                   f"plant hash to compare with)")
+    if h != ctrl.plant_sha256:
+        raise ValueError(
+            f"--plant {plant if isinstance(plant, (str, Path)) else p.name}: sha256 {h[:16]}... is not the plant "
+            f"this controller was designed for ({ctrl.plant_name!r}, sha256 {ctrl.plant_sha256[:16]}...); "
+            f"omit --plant to certify on the plant the controller carries")
+    return p, f"plant {p.name!r} sha256 {h} (given by --plant; matches the controller)"
+
+
+def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SOLVER, on_plant=None) -> Certificate:
+    """Certify ``ctrl`` on ``plant`` (default: the plant data the controller carries; see
+    :func:`resolve_plant`). ``on_plant``: called with the line naming the plant and its sha256."""
+    check_solver(solver)
+    p, line = resolve_plant(ctrl, plant)
+    if on_plant is not None:
+        on_plant(line)
     from lpvctrl.lmi.synthesis import points_per_axis
 
     k = points_per_axis(p, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
@@ -46,12 +102,18 @@ def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SO
 
 
 def certify_file(path: str | None, *, plant: str | None = None, solver: str = CERTIFY_SOLVER,
-                 published: str | None = None) -> Certificate:
-    """Certify a saved controller file, or with ``published`` the paper's published gains."""
+                 published: str | None = None, on_plant=None) -> Certificate:
+    """Certify a saved controller file, or with ``published`` the paper's published gains (on
+    the example plant of that name). ``on_plant``: see :func:`certify_controller`."""
     if (path is None) == (published is None):
         raise ValueError("certify: give either a controller file or --published {unicycle|vtol}, not both or neither")
+    try:
+        check_solver(solver)
+    except ValueError as exc:
+        raise ValueError(f"--solver: {exc}") from None
     ctrl = published_controller(published) if published else load_controller(path)
-    return certify_controller(ctrl, plant if plant is not None else (published or None), solver=solver)
+    return certify_controller(ctrl, plant if plant is not None else (published or None), solver=solver,
+                              on_plant=on_plant)
 
 
 def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str = DEFAULT_SOLVER,

@@ -19,13 +19,18 @@ def _cmd_synth(args) -> int:
 def _cmd_certify(args) -> int:
     from lpvctrl.app.api import certify_file
 
-    cert = certify_file(args.controller, plant=args.plant, solver=args.solver, published=args.published)
+    cert = certify_file(args.controller, plant=args.plant, solver=args.solver, published=args.published,
+                        on_plant=lambda line: print(line, flush=True))
     print(cert.summary())
     return 0 if cert.passed else 1
 
 
 def _cmd_examples(args) -> int:
-    from lpvctrl.app.api import examples_table
+    from lpvctrl.app.api import check_synthesis_options, examples_table
+    from lpvctrl.atomic import check_output_path
+
+    check_output_path(args.out, "--out", directory=True)
+    check_synthesis_options("vertex", None, args.solver, args.certify_solver)
 
     table, _ = examples_table(out_dir=args.out, solver=args.solver, certify_solver=args.certify_solver,
                               published=not args.no_published, progress=not args.quiet)
@@ -33,14 +38,47 @@ def _cmd_examples(args) -> int:
     return 0
 
 
+def _matrix_arg(text: str, option: str, size: int | None = None):
+    import numpy as np
+
+    from lpvctrl.model.plantfile import _nested
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{option}: expected a JSON matrix such as '[[-2, 0], [0, -1]]', got {text!r} ({exc.msg})") from None
+    M = _nested(value, option, 2)
+    if M.shape[0] != M.shape[1]:
+        raise ValueError(f"{option}: expected a square matrix, got shape {M.shape}")
+    if size is not None and M.shape[0] != size:
+        raise ValueError(f"{option}: expected a {size} x {size} matrix (the size of --A), got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ValueError(f"{option}: expected finite entries, got NaN or inf")
+    if M.shape[0] > 200:
+        raise ValueError(f"{option}: expected at most a 200 x 200 matrix, got shape {M.shape}")
+    return M
+
+
 def _cmd_delay_margin(args) -> int:
     import numpy as np
 
     from lpvctrl.lmi.analysis import max_delay
 
-    A = np.array(json.loads(args.A), dtype=float)
-    Ad = np.array(json.loads(args.Ad), dtype=float)
+    A = _matrix_arg(args.A, "--A")
+    Ad = _matrix_arg(args.Ad, "--Ad", A.shape[0])
+    for name, v, lo in (("--hi", args.hi, 0.0), ("--tol", args.tol, 0.0)):
+        if not (np.isfinite(v) and v > lo):
+            raise ValueError(f"{name}: expected a positive finite number, got {v}")
+    if args.tol >= args.hi:
+        raise ValueError(f"--tol: expected a tolerance smaller than --hi = {args.hi}, got {args.tol}")
     tau = max_delay(A, Ad, hi=args.hi, tol=args.tol)
+    if tau <= 0:
+        # bisection from lo = 0 found nothing: no delay tau > 0 is certified
+        abscissa = float(np.max(np.linalg.eigvals(A + Ad).real))
+        why = "the system is unstable without delay" if abscissa >= 0 else "the LMI certifies no tau > 0"
+        print(f"no delay is certified: {why} (max Re eig(A + Ad) = {abscissa:.4g}); "
+              f"the delay-dependent LMI (§3.3) fails for every tau in (0, {args.hi:g}] tried")
+        return 1
     print(f"largest delay certified by the delay-dependent LMI (§3.3): tau = {tau:.6g}")
     return 0
 

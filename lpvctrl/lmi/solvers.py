@@ -6,6 +6,7 @@ import contextlib
 import logging
 import os
 import re
+import signal
 import sys
 import threading
 import time
@@ -14,7 +15,8 @@ from dataclasses import dataclass, field
 
 import cvxpy as cp
 
-__all__ = ["SolveReport", "SolverFailed", "Infeasible", "solve", "available_solvers", "DEFAULT_SOLVER", "CERTIFY_SOLVER"]
+__all__ = ["SolveReport", "SolverFailed", "Infeasible", "Inaccurate", "solve", "available_solvers", "check_solver", "DEFAULT_SOLVER",
+           "CERTIFY_SOLVER", "SOLVER_LIMITS", "exit_on_interrupt"]
 
 #: Synthesis default, chosen by bench/bench_synthesis.py (time and certificate on both examples):
 #: SDPA works on the Schur complement in the decision variables and was 7-8x faster than
@@ -48,6 +50,117 @@ class Infeasible(SolverFailed):
     """The solver reports the LMIs infeasible (or broke down at the feasibility boundary)."""
 
 
+class Inaccurate(SolverFailed):
+    """The solver stopped at its iteration or time limit, or reports an inaccurate result that is
+    not acceptable (e.g. "infeasible_inaccurate"): neither a solution nor a proof of infeasibility."""
+
+
+#: Iteration and time limits passed to each solver unless the caller gives its own, so that a
+#: failing solve ends in seconds, not minutes (SCS's default is 100000 iterations with no time
+#: limit: an infeasible plant ran 10 minutes). The time limit is per solve, in seconds, and can be
+#: raised with $LPVCTRL_SOLVER_TIME_LIMIT.
+SOLVER_LIMITS = {
+    "SCS": {"max_iters": 20000},
+    "CLARABEL": {"max_iter": 200},
+    "SDPA": {"maxIteration": 100},
+    "CVXOPT": {"max_iters": 200},
+}
+_TIME_LIMIT_OPTION = {"SCS": "time_limit_secs", "CLARABEL": "time_limit"}
+DEFAULT_TIME_LIMIT = 600.0
+
+
+def _time_limit() -> float:
+    raw = os.environ.get("LPVCTRL_SOLVER_TIME_LIMIT")
+    if raw is None:
+        return DEFAULT_TIME_LIMIT
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not value > 0:
+        raise ValueError(f"$LPVCTRL_SOLVER_TIME_LIMIT: expected a positive number of seconds, got {raw!r}")
+    return value
+
+
+# -- Ctrl-C ----------------------------------------------------------------------------------
+# SIGINT during a solve used to be raised inside _FdCapture.write, which Clarabel's native code
+# calls and whose exceptions it drops: the interrupt was lost and the command went on. During a
+# solve SIGINT is now caught by our own handler and never raised into native code. In a command
+# line tool (exit_on_interrupt(True), set by the entry points) a watcher thread woken by the
+# signal's wakeup fd prints one line and ends the process with status 130 at once, whatever the
+# solver is doing; outputs are written atomically after the solve, so none is touched. In a
+# library caller (the default) the interrupt is held until the solver returns and then raised
+# as KeyboardInterrupt, so it is never lost.
+_EXIT_ON_INTERRUPT = False
+
+
+def exit_on_interrupt(enabled: bool = True) -> None:
+    """Make Ctrl-C during a solve end the process at once with status 130 and one line on
+    stderr (for command line entry points; a library caller gets KeyboardInterrupt after the
+    solver returns instead)."""
+    global _EXIT_ON_INTERRUPT
+    _EXIT_ON_INTERRUPT = bool(enabled)
+
+
+_EXITING = threading.Lock()
+
+
+def _hard_exit(label: str, solver: str) -> None:
+    if not _EXITING.acquire(blocking=False):  # the watcher and the handler may both get here
+        time.sleep(60)
+        os._exit(130)
+    from lpvctrl.atomic import discard_pending_outputs
+
+    discard_pending_outputs()
+    try:
+        os.write(2, f"\ninterrupted (Ctrl-C) during the {solver} solve '{label}'; stopped, no output written\n".encode())
+    finally:
+        os._exit(130)
+
+
+@contextlib.contextmanager
+def _interruptible(label: str, solver: str):
+    """Hold SIGINT out of the solver's native code for the duration of a solve (see above)."""
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield None  # not ours to manage (a worker thread, or the caller installed its own handler)
+        return
+    hit = []
+
+    def handler(signum, frame):  # runs in the main thread, possibly inside a native callback
+        hit.append(signum)
+        if _EXIT_ON_INTERRUPT:
+            _hard_exit(label, solver)
+
+    r = w = None
+    old_wakeup = None
+    if _EXIT_ON_INTERRUPT:
+        r, w = os.pipe()
+        os.set_blocking(w, False)
+
+        def watch() -> None:
+            try:
+                data = os.read(r, 64)
+            except OSError:
+                return
+            if data and signal.SIGINT in data:
+                _hard_exit(label, solver)
+
+        old_wakeup = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        threading.Thread(target=watch, daemon=True, name="lpvctrl-sigint-watch").start()
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield hit
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        if w is not None:
+            signal.set_wakeup_fd(old_wakeup if old_wakeup is not None else -1)
+            os.close(w)  # the watcher's read returns b"" and it ends
+            os.close(r)
+    if hit:
+        raise KeyboardInterrupt
+
+
 @dataclass
 class SolveReport:
     """What one solve did: solver name, status, wall time (s), iterations and the objective per iteration."""
@@ -64,6 +177,26 @@ class SolveReport:
 
 def available_solvers() -> list[str]:
     return [s for s in cp.installed_solvers() if s in ("CLARABEL", "SCS", "SDPA", "CVXOPT", "MOSEK")]
+
+
+def check_solver(solver) -> str:
+    """The upper-cased name of an installed SDP solver, or ValueError naming the choices (used by
+    the entry points before any work starts)."""
+    name = str(solver).upper()
+    if name not in available_solvers():
+        raise ValueError(f"solver: expected one of the installed SDP solvers {available_solvers()}, got {solver!r}")
+    return name
+
+
+_WORDS = re.compile(r"(status|infeasib|unbounded|singular|max(imum)? ?iter|time ?limit|stalled|"
+                    r"insufficient|numerical|error|failed|pdINF|pFEAS|dFEAS|noINFO|UNBOUNDED)", re.I)
+
+
+def _solver_words(lines: list[str]) -> str:
+    """The solver's own last words about why it stopped (its status lines), for error messages."""
+    said = [ln.strip() for ln in lines
+            if ln.strip() and _WORDS.search(ln) and not ln.lstrip().startswith(("-", "=", "(CVXPY)"))]
+    return "; ".join(dict.fromkeys(said[-3:]))[:300]
 
 
 class _FdCapture:
@@ -118,7 +251,7 @@ class _FdCapture:
         os.dup2(self._saved, 1)
         os.close(self._saved)
         self._reader.join(timeout=5)
-        if self.progress and self.history:  # a terminal saw the live line; a log gets one line
+        if self.progress and self.history and exc[0] is None:  # a terminal saw the live line; a log gets one
             it, obj = self.history[-1]
             print("" if self._tty else f"  {self.label}: {it} iterations, objective {obj:.6e}", file=sys.stderr)
         return False
@@ -132,28 +265,42 @@ def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool =
     LMIs numerically in either case. A SolverError (Clarabel raises one near the feasibility
     boundary) counts as infeasible.
     """
-    solver = solver.upper()
-    if solver not in cp.installed_solvers():
-        raise ValueError(f"solver: {solver!r} is not installed; installed SDP solvers: {available_solvers()}")
+    solver = check_solver(solver)
+    limits = dict(SOLVER_LIMITS.get(solver, {}))
+    if solver in _TIME_LIMIT_OPTION:
+        limits[_TIME_LIMIT_OPTION[solver]] = _time_limit()
+    opts = {**limits, **opts}
     t0 = time.perf_counter()
     cap = _FdCapture(_ITER_PATTERNS.get(solver), progress, label)
     logger = logging.getLogger("__cvxpy__")
     level = logger.level
     logger.setLevel(logging.WARNING)  # keep the solver's own log (parsed for progress), not cvxpy's
     try:
-        with cap, warnings.catch_warnings(record=True) as caught:
+        with _interruptible(label, solver), cap, warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             problem.solve(solver=solver, verbose=True, **opts)
     except cp.error.SolverError as exc:
-        raise Infeasible(f"{label}: solver {solver} failed ({exc}); treated as infeasible", status="solver_error") from exc
+        if any("interrupted" in ln.lower() for ln in cap.lines[-5:]):
+            # SCS installs its own SIGINT handler during a solve and returns "interrupted"
+            if _EXIT_ON_INTERRUPT:
+                _hard_exit(label, solver)
+            raise KeyboardInterrupt from exc
+        words = _solver_words(cap.lines)
+        raise Infeasible(f"{label}: solver {solver} failed ({exc}{'; ' + words if words else ''}); treated as infeasible",
+                         status="solver_error") from exc
     finally:
         logger.setLevel(level)
     wall = time.perf_counter() - t0
     status = problem.status
+    words = _solver_words(cap.lines)
+    said = f" (solver says: {words})" if words else ""
     if status in _INFEASIBLE:
-        raise Infeasible(f"{label}: solver {solver} reports the LMIs {status}", status=status)
+        raise Infeasible(f"{label}: solver {solver} reports the LMIs {status}{said}", status=status)
     if status not in _ACCEPTED:
-        raise SolverFailed(f"{label}: solver {solver} stopped with status {status!r}", status=status)
+        if status in (cp.USER_LIMIT, "user_limit") or "inaccurate" in str(status):
+            raise Inaccurate(f"{label}: solver {solver} stopped without a solution: status {status!r}{said} "
+                             f"after {wall:.1f} s (limits {opts})", status=status)
+        raise SolverFailed(f"{label}: solver {solver} failed with status {status!r}{said}", status=status)
     stats = problem.solver_stats
     compile_time = float(getattr(problem, "compilation_time", 0.0) or 0.0)
     return SolveReport(

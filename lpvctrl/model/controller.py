@@ -18,11 +18,19 @@ from typing import Any, Mapping
 import numpy as np
 
 from lpvctrl.atomic import write_json_atomic
+from lpvctrl.model.plantfile import (_integer, _kind, _known_keys, _nested, _numbers, _strings, data_sha256,
+                                     plant_from_dict, plant_to_dict, read_capped)
 
 __all__ = ["Controller", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT"]
 
 GAIN_KEYS = ("Ma", "Mb", "Ba", "Ca", "Cb", "Da")
 CONTROLLER_FORMAT = "lpvctrl-controller/1"
+#: the keys of a controller file; plant_data / plant_sha256: the full data of the plant it was
+#: designed for (canonical plant-file data, lpvctrl.model.plantfile.plant_to_dict) and its sha256
+_FILE_KEYS = ("format", "plant", "params", "lower", "upper", "dims", "gamma", "gains", "info",
+              "plant_data", "plant_sha256")
+#: the largest controller file read (bytes)
+MAX_CONTROLLER_BYTES = 64 * 2**20
 
 
 def _gain_shapes(n: int, nu: int, ny: int) -> dict[str, tuple[int, int]]:
@@ -36,7 +44,9 @@ class Controller:
     plant_name: the plant it was designed for; params: scheduling parameter names (s,);
     lower, upper: (s,) the box it is valid on; gains: mapping GAIN_KEYS -> (s + 1, p, q);
     gamma: the certified (or claimed) L2 gain bound, None if unknown; info: free metadata
-    (solver, times, options, certificate report).
+    (solver, times, options, certificate report); plant_data: the full data of the plant it was
+    designed for (:func:`lpvctrl.model.plantfile.plant_to_dict`, set by :meth:`with_plant`), None
+    for controllers that do not carry it (the published gains, old files).
     """
 
     plant_name: str
@@ -46,8 +56,18 @@ class Controller:
     gains: Mapping[str, np.ndarray]
     gamma: float | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
+    plant_data: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
+        if self.gamma is not None:
+            g = self.gamma
+            if isinstance(g, bool) or not isinstance(g, (int, float, np.floating, np.integer)) \
+                    or not np.isfinite(g) or g <= 0:
+                raise ValueError(f"controller.gamma: expected a positive finite L2-gain bound or null, got {g!r}")
+        if self.plant_data is not None:
+            if not isinstance(self.plant_data, Mapping):
+                raise ValueError(f"controller.plant_data: expected a table of plant data, got {_kind(self.plant_data)}")
+            object.__setattr__(self, "plant_data", json.loads(json.dumps(self.plant_data)))
         params = tuple(self.params)
         s = len(params)
         lo = np.asarray(self.lower, dtype=float).reshape(-1)
@@ -121,6 +141,25 @@ class Controller:
         verts = np.array(list(product(*zip(self.lower, self.upper))))
         return float(max(np.max(np.abs(v)) for v in self.at_many(verts).values()))
 
+    @property
+    def plant_sha256(self) -> str | None:
+        """sha256 of the embedded plant data (None when the controller carries none)."""
+        return None if self.plant_data is None else data_sha256(self.plant_data)
+
+    def with_plant(self, plant) -> "Controller":
+        """This controller carrying the full data of ``plant`` (checked to fit), so that a
+        certificate of its file is checked against that plant and no other."""
+        import dataclasses
+
+        self.check_plant(plant)
+        return dataclasses.replace(self, plant_name=plant.name, plant_data=plant_to_dict(plant))
+
+    def embedded_plant(self):
+        """The Plant this controller carries (ValueError if it carries none)."""
+        if self.plant_data is None:
+            raise ValueError(f"controller for {self.plant_name!r}: carries no plant data")
+        return plant_from_dict(dict(self.plant_data), source="controller.plant_data")
+
     def check_plant(self, plant) -> None:
         """Raise ValueError if this controller does not fit ``plant`` (dimensions or parameter names)."""
         want = {"n": plant.n, "nu": plant.nu, "ny": plant.ny}
@@ -143,7 +182,7 @@ class Controller:
             "gamma": self.gamma,
             "gains": {k: v.tolist() for k, v in self.gains.items()},
             "info": _jsonable(dict(self.info)),
-        }
+        } | ({} if self.plant_data is None else {"plant_data": self.plant_data, "plant_sha256": self.plant_sha256})
 
     def save(self, path: str | Path) -> Path:
         """Write the controller as versioned JSON, atomically (temp file + rename)."""
@@ -151,28 +190,82 @@ class Controller:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], source: str = "<dict>") -> "Controller":
+        """A controller from file data; every field's type is checked and unknown keys are refused
+        (ValueError "controller file SOURCE: FIELD: expected ..., got ...")."""
+        try:
+            return cls._from_dict(d)
+        except ValueError as exc:
+            raise ValueError(f"controller file {source}: {exc}") from None
+
+    @classmethod
+    def _from_dict(cls, d) -> "Controller":
         if not isinstance(d, Mapping) or d.get("format") != CONTROLLER_FORMAT:
             got = d.get("format") if isinstance(d, Mapping) else type(d).__name__
-            raise ValueError(f"controller file {source}: format: expected {CONTROLLER_FORMAT!r}, got {got!r}")
-        try:
-            return cls(
-                plant_name=d["plant"], params=tuple(d["params"]), lower=d["lower"], upper=d["upper"],
-                gains={k: np.asarray(v, dtype=float) for k, v in d["gains"].items()},
-                gamma=d.get("gamma"), info=d.get("info", {}),
-            )
-        except KeyError as exc:
-            raise ValueError(f"controller file {source}: missing field {exc.args[0]!r}") from exc
+            raise ValueError(f"format: expected {CONTROLLER_FORMAT!r}, got {got!r}")
+        _known_keys(d, _FILE_KEYS, "")
+        for k in ("plant", "params", "lower", "upper", "gains"):
+            if k not in d:
+                raise ValueError(f"{k}: missing field")
+        if not isinstance(d["plant"], str):
+            raise ValueError(f"plant: expected the plant's name (a string), got {_kind(d['plant'])}")
+        params = _strings(d["params"], "params")
+        s = len(params)
+        lower, upper = (_numbers(d[k], k, s) for k in ("lower", "upper"))
+        gamma = d.get("gamma")
+        if gamma is not None and (isinstance(gamma, bool) or not isinstance(gamma, (int, float))):
+            raise ValueError(f"gamma: expected a positive number or null, got {_kind(gamma)}")
+        gains = d["gains"]
+        if not isinstance(gains, Mapping):
+            raise ValueError(f"gains: expected a table of the gains {list(GAIN_KEYS)}, got {_kind(gains)}")
+        _known_keys(gains, GAIN_KEYS, "gains")
+        for k in GAIN_KEYS:
+            if k not in gains:
+                raise ValueError(f"gains.{k}: missing")
+        arrays = {k: _nested(gains[k], f"gains.{k}", 3) for k in GAIN_KEYS}
+        info = d.get("info", {})
+        if not isinstance(info, Mapping):
+            raise ValueError(f"info: expected a table, got {_kind(info)}")
+        if "dims" in d:
+            dims = d["dims"]
+            if not isinstance(dims, Mapping):
+                raise ValueError(f"dims: expected a table with n, nu, ny, got {_kind(dims)}")
+            _known_keys(dims, ("n", "nu", "ny"), "dims")
+            have = {"n": arrays["Ma"].shape[-1], "nu": arrays["Ca"].shape[-2], "ny": arrays["Ba"].shape[-1]}
+            for k, v in dims.items():
+                if _integer(v, f"dims.{k}", 1, 10**6) != have[k]:
+                    raise ValueError(f"dims.{k}: expected {have[k]} (the gains' shape), got {v}")
+        plant_data = d.get("plant_data")
+        if ("plant_data" in d) != ("plant_sha256" in d):
+            raise ValueError("plant_data, plant_sha256: expected both or neither, got one")
+        if plant_data is not None:
+            if not isinstance(plant_data, Mapping):
+                raise ValueError(f"plant_data: expected a table of plant data, got {_kind(plant_data)}")
+            try:
+                real = data_sha256(plant_data)
+            except ValueError as exc:  # NaN or inf inside
+                raise ValueError(f"plant_data: not canonical plant data ({exc})") from None
+            if d["plant_sha256"] != real:
+                raise ValueError(f"plant_sha256: expected the sha256 of plant_data ({real[:16]}...), got "
+                                 f"{str(d['plant_sha256'])[:16]!r}...: the file was edited after it was written")
+        ctrl = cls(plant_name=d["plant"], params=tuple(params), lower=lower, upper=upper, gains=arrays,
+                   gamma=gamma, info=info, plant_data=plant_data)
+        if plant_data is not None:
+            ctrl.check_plant(ctrl.embedded_plant())
+        return ctrl
 
 
 def load_controller(path: str | Path) -> Controller:
     """Load a controller saved by :meth:`Controller.save`; clear errors for missing/corrupt files."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise ValueError(f"controller file {path}: does not exist")
+    raw = read_capped(path, "controller file", MAX_CONTROLLER_BYTES)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(raw.decode("utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"controller file {path}: not valid JSON ({exc})") from exc
+    except RecursionError:
+        raise ValueError(f"controller file {path}: not valid JSON (nested too deeply)") from None
     return Controller.from_dict(data, source=str(path))
 
 

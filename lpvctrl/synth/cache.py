@@ -4,8 +4,12 @@ The key is a sha256 over the plant file's bytes, the synthesis options (defaults
 sources of every lpvctrl module that shapes a controller (:data:`SOURCE_PACKAGES`: editing any of
 them invalidates the cache, whether or not anyone bumps ``__version__``) and the versions of the
 numerical packages (cvxpy, the SDP solvers, numpy, scipy). A cached controller is reused only when
-its key matches; a stale entry or a corrupt file is re-synthesised, and only certified controllers
-are ever stored. The default location is :func:`default_cache_dir` (``renders/cache`` under the
+its key matches, its content hash (over gains, plant data and certificate: ``info.entry_sha256``)
+is what the synthesis wrote, and the solver-free re-checks of :func:`recheck_entry` pass (gains
+finite and shaped, the embedded plant the one asked for, the stored certificate's numbers
+consistent, every frozen loop at the box vertices stable and no worse than the certificate
+says). Anything else is a miss that is synthesised again, with a one-line reason on stderr; only
+certified controllers are ever stored. The default location is :func:`default_cache_dir` (``renders/cache`` under the
 working directory, or ``$LPVCTRL_CACHE_DIR``); the demo, the examples table and the figures share it.
 """
 
@@ -20,10 +24,14 @@ from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
-from lpvctrl.model.controller import Controller, load_controller
-from lpvctrl.model.plantfile import EXAMPLES, example_path, load_plant
+import numpy as np
 
-__all__ = ["cache_key", "cached_synthesis", "code_fingerprint", "default_cache_dir", "SOURCE_PACKAGES"]
+from lpvctrl.atomic import write_json_atomic
+from lpvctrl.model.controller import MAX_CONTROLLER_BYTES, Controller
+from lpvctrl.model.plantfile import EXAMPLES, MAX_PLANT_BYTES, example_path, load_plant, plant_sha256, read_capped
+
+__all__ = ["cache_key", "cached_synthesis", "code_fingerprint", "default_cache_dir", "SOURCE_PACKAGES",
+           "entry_sha256", "recheck_entry"]
 
 #: lpvctrl subpackages whose code decides what a synthesis returns (plant reading, LMIs, solver
 #: calls, recovery, certificate, pipeline); the simulators and the applications do not.
@@ -58,9 +66,9 @@ def code_fingerprint() -> str:
 
 def _plant_bytes(plant: str) -> bytes:
     path = example_path(plant) if plant in EXAMPLES else Path(plant)
-    if not path.is_file():
+    if not path.exists():
         raise ValueError(f"plant: {plant!r} is neither a known example {list(EXAMPLES)} nor an existing plant file")
-    return path.read_bytes()
+    return read_capped(path, "plant file", int(os.environ.get("LPVCTRL_MAX_PLANT_BYTES") or MAX_PLANT_BYTES))
 
 
 def _full_options(options: dict) -> dict:
@@ -90,13 +98,92 @@ def cache_key(plant: str, options: dict) -> str:
     return h.hexdigest()
 
 
+def entry_sha256(data: dict) -> str:
+    """sha256 over a cache entry's file data (everything: gains, plant data, certificate, key,
+    history) except ``info.entry_sha256`` itself."""
+    d = dict(data)
+    d["info"] = {k: v for k, v in dict(d.get("info") or {}).items() if k != "entry_sha256"}
+    text = json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def recheck_entry(ctrl: Controller, plant, key: str) -> str | None:
+    """The solver-free checks a cache hit must pass; None if all pass, else the first reason.
+
+    (The synthesis-LMI re-check needs the solution, which is not stored, and the analysis LMI
+    needs a solver: a hit relies on the certificate having run when the entry was written, and
+    these checks make sure the entry is still what that certificate was about.)
+    """
+    from lpvctrl.certify.dde import spectral_abscissa
+    from lpvctrl.model.modal import closed_loop
+
+    if ctrl.info.get("cache_key") != key:
+        return "its key does not match"
+    if ctrl.plant_data is None:
+        return "it carries no plant data"
+    if ctrl.plant_sha256 != plant_sha256(plant):
+        return "its plant data is not the plant asked for"
+    try:
+        ctrl.check_plant(plant)
+    except ValueError as exc:
+        return str(exc)
+    cert = ctrl.info.get("certificate")
+    if not isinstance(cert, dict) or cert.get("passed") is not True:
+        return "its certificate does not match (missing or not passed)"
+    checks = cert.get("checks")
+    if not isinstance(checks, list) or not checks or not all(isinstance(c, dict) and c.get("passed") is True
+                                                             for c in checks):
+        return "its certificate does not match (a check is missing or failed)"
+    g, g_claim, g_cert = ctrl.gamma, cert.get("gamma_claimed"), cert.get("gamma_certified")
+    if g is None or not isinstance(g_claim, (int, float)) or not isinstance(g_cert, (int, float)) \
+            or abs(g_claim - g) > 1e-12 * g or not 0 < g_cert <= g * (1 + 1e-6):
+        return (f"its certificate's numbers are inconsistent (gamma {g}, certificate claims {g_claim}, "
+                f"certified {g_cert})")
+    by_name = {c.get("name"): c for c in checks}
+    stored_re = (by_name.get("frozen_spectrum") or {}).get("data", {}).get("max_re")
+    peak = (by_name.get("frozen_hinf") or {}).get("data", {}).get("peak")
+    if not isinstance(stored_re, (int, float)) or not isinstance(peak, (int, float)) or peak > g * (1 + 1e-9):
+        return "its certificate's frozen-loop numbers are missing or exceed gamma"
+    # the vertices x lam ends x tau ends are points of the certificate's frozen grid: their
+    # rightmost root cannot be to the right of what the certificate recorded over that grid
+    worst = -np.inf
+    for rho in plant.box.vertices():
+        gains = ctrl.at(rho)
+        for lam in dict.fromkeys(plant.lam_range):
+            cl = closed_loop(plant, gains, rho, lam)
+            for tau in dict.fromkeys((0.0, plant.delay.tau_bar)):
+                worst = max(worst, spectral_abscissa(cl.A1, cl.A2, tau))
+    if not worst < 0 or worst > stored_re + 1e-6 * max(1.0, abs(stored_re)):
+        return (f"its gains do not match its certificate (rightmost frozen root at the vertices {worst:.6g}, "
+                f"certificate {stored_re:.6g})")
+    return None
+
+
+def _read_entry(path: Path, plant, key: str) -> tuple[Controller | None, str]:
+    try:
+        raw = read_capped(path, "cache entry", MAX_CONTROLLER_BYTES)
+        data = json.loads(raw.decode("utf-8"))
+        if not isinstance(data, dict) or not isinstance(data.get("info"), dict):
+            return None, "it is corrupt (not a controller file)"
+        stored = data["info"].get("entry_sha256")
+        if stored != entry_sha256(data):
+            return None, ("its content hash does not match (edited after it was written)" if stored
+                          else "it has no content hash (written by an older version)")
+        ctrl = Controller.from_dict(data, source=str(path))
+    except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
+        return None, f"it is corrupt ({str(exc)[:200]})"
+    reason = recheck_entry(ctrl, plant, key)
+    return (None, reason) if reason else (ctrl, "")
+
+
 def cached_synthesis(plant: str, cache_dir: str | Path | None = None, *, progress: bool = False,
                      **options) -> tuple[Controller, list[tuple[int, float]], bool]:
     """(controller, gamma history, cache hit) for ``plant`` synthesised with ``options``.
 
     options are passed to :func:`lpvctrl.synth.synthesize` (mode, grid, solver, ...). The file is
-    ``<cache_dir>/<plant stem>-<key[:12]>.json``. Raises CertificationError (nothing cached) if the
-    new controller fails its certificate.
+    ``<cache_dir>/<plant stem>-<key[:12]>.json``. A hit must pass the content hash and
+    :func:`recheck_entry`; a miss is synthesised again with a one-line reason on stderr. Raises
+    CertificationError (nothing cached) if the new controller fails its certificate.
     """
     from lpvctrl.synth.pipeline import synthesize
 
@@ -104,18 +191,18 @@ def cached_synthesis(plant: str, cache_dir: str | Path | None = None, *, progres
     key = cache_key(plant, options)
     name = Path(plant).stem
     path = Path(cache_dir) / f"{name}-{key[:12]}.json"
-    if path.is_file():
-        try:
-            ctrl = load_controller(path)
-            if ctrl.info.get("cache_key") == key and ctrl.info.get("certificate", {}).get("passed"):
-                return ctrl, [tuple(h) for h in ctrl.info.get("history", [])], True
-            reason = "its key or certificate does not match"
-        except (ValueError, KeyError, TypeError, AttributeError) as exc:
-            reason = f"it is corrupt ({exc})"
-        print(f"synthesis cache: {path} is stale because {reason}; synthesising again", file=sys.stderr)
-    res = synthesize(load_plant(plant), progress=progress, **options)
-    ctrl = res.controller
-    info = dict(ctrl.info, cache_key=key, plant_source=plant, history=[list(map(float, h)) for h in res.history])
+    p = load_plant(plant)
+    if path.exists():
+        ctrl, reason = _read_entry(path, p, key)
+        if ctrl is not None:
+            return ctrl, [tuple(h) for h in ctrl.info.get("history", [])], True
+        print(f"synthesis cache: {path} not used because {reason}; synthesising again", file=sys.stderr)
+    res = synthesize(p, progress=progress, **options)
+    ctrl = res.controller.with_plant(p)
+    info = dict(ctrl.info, cache_key=key, history=[list(map(float, h)) for h in res.history])
+    info.pop("entry_sha256", None)
     ctrl = dataclasses.replace(ctrl, info=info)
-    ctrl.save(path)
+    data = ctrl.to_dict()
+    data["info"]["entry_sha256"] = entry_sha256(data)
+    write_json_atomic(data, path)
     return ctrl, [tuple(h) for h in res.history], False
