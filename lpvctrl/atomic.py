@@ -36,7 +36,8 @@ def check_output_path(path: str | Path, option: str, suffixes: tuple[str, ...] |
     A file output (``directory=False``): a known suffix (one of ``suffixes``), not an existing
     directory, its parent an existing writable directory or creatable (the nearest existing
     ancestor is a writable directory). A directory output: not an existing file, and the directory
-    (or its nearest existing ancestor) writable. Nothing is created here.
+    (or its nearest existing ancestor) writable. Writability is tested with a probe file that is
+    removed at once; nothing else is created.
     """
     p = Path(path)
     text = str(path)
@@ -67,9 +68,14 @@ def _writable_dir(d: Path, option: str, text: str) -> None:
         probe = probe.parent
     if not probe.is_dir():
         raise ValueError(f"{option}: cannot create {text!r}: {str(probe)!r} is a file, not a directory")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        where = "its folder" if probe == d else "the nearest existing folder"
-        raise ValueError(f"{option}: cannot write {text!r}: {where} {str(probe)!r} is not writable")
+    where = "its folder" if probe == d else "the nearest existing folder"
+    try:  # os.access is not enough (root, read-only mounts, /proc): try a probe file
+        fd, tmp = tempfile.mkstemp(dir=probe, prefix=".lpvctrl-probe-")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise ValueError(f"{option}: cannot write {text!r}: {where} {str(probe)!r} is not writable "
+                         f"({exc.strerror or exc})") from None
 
 
 @contextmanager

@@ -12,10 +12,64 @@ import sys
 __all__ = ["add_parsers", "add_simulate_parser", "add_figures_parser"]
 
 
+MAX_AGENTS = 10**6
+
+
+def simulation_bytes(T: int, N: int, width: int) -> float:
+    """Estimated bytes of a run's recorded arrays (T samples x N agents x width numbers, float64),
+    twice over for the copy the .npz writer makes."""
+    return 2 * 8.0 * T * N * width
+
+
+def _check_simulate_args(a: argparse.Namespace) -> None:
+    """Everything that can be refused before the run: output locations, numbers, memory."""
+    import math
+
+    from lpvctrl.atomic import check_output_path
+    from lpvctrl.lmi.size import memory_limit_bytes
+
+    check_output_path(a.out, "--out", (".npz",))
+    if a.rerun is not None:
+        check_output_path(a.rerun, "--rerun", (".rrd",))
+        if a.rerun == a.out:
+            raise ValueError("--rerun: expected a file other than --out")
+    if not (math.isfinite(a.duration) and a.duration > 0):
+        raise ValueError(f"--duration: expected a positive finite number of seconds, got {a.duration}")
+    if a.agents is not None and not 3 <= a.agents <= MAX_AGENTS:
+        raise ValueError(f"--agents: expected an integer in [3, {MAX_AGENTS}], got {a.agents}")
+    if a.step is not None and not (math.isfinite(a.step) and a.step > 0):
+        raise ValueError(f"--step: expected a positive finite step in seconds, got {a.step}")
+    if a.record_every < 1:
+        raise ValueError(f"--record-every: expected a positive integer, got {a.record_every}")
+    for name in ("switch_period", "min_dwell"):
+        v = getattr(a, name)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')}: expected a positive finite number of seconds, got {v}")
+    from lpvctrl.model.plantfile import load_plant
+    from lpvctrl.netsim.network import Network, controller_for, default_step, network_patterns
+
+    plant = load_plant(a.plant)
+    ctrl = controller_for(a.controller, plant)
+    N = a.agents or plant.patterns.N
+    h = a.step
+    if h is None:
+        pats, eig, _ = network_patterns(plant, a.agents)
+        h = default_step(Network(plant, ctrl, pats, eig))
+    T = int(math.ceil(a.duration / h)) // a.record_every + 1
+    est = simulation_bytes(T, N, 2 * plant.n + plant.nu + plant.ny + plant.nz + plant.nw)
+    limit = memory_limit_bytes()
+    if est > limit:
+        raise ValueError(
+            f"--duration/--agents: {T} samples of {N} agents (step {h:g} s, every {a.record_every}) would need about "
+            f"{est / 1e9:.3g} GB, above the limit of {limit / 1e9:.3g} GB; shorten --duration, use fewer --agents, "
+            f"raise --record-every, or raise the limit with LPVCTRL_MAX_MEMORY_GB=...")
+
+
 def _simulate(a: argparse.Namespace) -> int:
     from lpvctrl.netsim.network import DivergenceError, run_to_file
 
     try:
+        _check_simulate_args(a)
         res = run_to_file(
             a.plant, a.controller, a.out, rerun=a.rerun, disturbance=a.disturbance,
             disturbance_channels=a.disturbance_channels, disturbance_agents=a.disturbance_agents,
@@ -64,8 +118,10 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
 
 def _figures(a: argparse.Namespace) -> int:
     from lpvctrl.app.figures import make_figures
+    from lpvctrl.atomic import check_output_path
 
     try:
+        check_output_path(a.out, "--out", directory=True)
         paths = make_figures(a.out, only=a.only, synthesis=not a.no_synthesis)
     except ValueError as exc:
         print(f"lpvctrl figures: error: {exc}", file=sys.stderr)

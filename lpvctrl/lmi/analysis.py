@@ -15,6 +15,8 @@ from typing import Callable, Sequence
 import cvxpy as cp
 import numpy as np
 
+from lpvctrl.lmi.size import check_analysis_size
+
 from lpvctrl.model.modal import ClosedLoop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, solve
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
@@ -88,6 +90,7 @@ def analyze(
     d, nw, nz = cl0.d, cl0.B.shape[1], cl0.C1.shape[0]
     perf = nw > 0 and nz > 0
     nP = (s + 1) if affine_P else 1
+    check_analysis_size(d, s, len(points), len(rate_vertices), len(lams), nw, nz, affine_P)  # lmi/size.py
     layout = VarLayout([(f"P[{j}]", (d, d), True) for j in range(nP)]
                        + [("Q", (d, d), True), ("R", (d, d), True), ("gamma", (), False)])
     basis = layout.basis_chunks()

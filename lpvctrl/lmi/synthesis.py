@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
+from lpvctrl.lmi.size import check_synthesis_size
+
 from lpvctrl.model.plant import AssumptionError, Plant
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
@@ -151,6 +153,7 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     if mode == "vertex":
         check_vertex_exactness(plant)
     pts = synthesis_points(plant, mode, grid) if points is None else np.atleast_2d(points)
+    check_synthesis_size(plant, len(pts))  # refuse before allocating what cannot fit (lmi/size.py)
     layout = synthesis_layout(plant)
     x = cp.Variable(layout.size, name="x")
     basis = layout.basis_chunks()
