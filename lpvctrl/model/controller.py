@@ -74,6 +74,8 @@ class Controller:
         hi = np.asarray(self.upper, dtype=float).reshape(-1)
         if lo.shape != (s,) or hi.shape != (s,):
             raise ValueError(f"controller.lower/upper: expected shape ({s},), got {lo.shape}, {hi.shape}")
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError(f"controller.lower/upper: expected finite bounds, got {lo.tolist()}, {hi.tolist()}")
         missing = set(GAIN_KEYS) - set(self.gains)
         if missing:
             raise ValueError(f"controller.gains: missing {sorted(missing)}")
@@ -231,6 +233,9 @@ class Controller:
                 raise ValueError(f"dims: expected a table with n, nu, ny, got {_kind(dims)}")
             _known_keys(dims, ("n", "nu", "ny"), "dims")
             have = {"n": arrays["Ma"].shape[-1], "nu": arrays["Ca"].shape[-2], "ny": arrays["Ba"].shape[-1]}
+            for k in have:
+                if k not in dims:
+                    raise ValueError(f"dims.{k}: missing")
             for k, v in dims.items():
                 if _integer(v, f"dims.{k}", 1, 10**6) != have[k]:
                     raise ValueError(f"dims.{k}: expected {have[k]} (the gains' shape), got {v}")
