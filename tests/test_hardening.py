@@ -194,9 +194,9 @@ def test_ctrl_c_during_synth_solve(tmp_path, solver):
                                 "synthesis:", 0.8, tmp_path)
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert rc == 130, err
-    # Clarabel calls back into Python and SCS returns "interrupted" at once; SDPA's native code
-    # holds the GIL for its whole iteration loop, so there the interrupt lands when it returns
-    assert dt < (3.0 if solver != "SDPA" else 60.0)
+    # Clarabel calls back into Python, SCS returns "interrupted" at once, and SDPA (whose native
+    # loop holds the GIL) runs in a forked child that the parent kills
+    assert dt < 3.0
     assert len(lines) == 2 and lines[0].startswith("synthesis:") and "interrupted (Ctrl-C)" in lines[1]
     assert "Traceback" not in err
     assert out.read_text() == '{"before": true}' and sorted(os.listdir(tmp_path)) == ["x.json"]

@@ -103,6 +103,68 @@ def exit_on_interrupt(enabled: bool = True) -> None:
 
 
 _EXITING = threading.Lock()
+#: solvers whose native code holds the GIL for the whole solve and never calls back into Python:
+#: no Python signal handler can run until they return, so in a command line tool they run in a
+#: forked child that the parent (waiting in Python) kills on Ctrl-C
+_HOLDS_GIL = {"SDPA"}
+_CHILDREN: set[int] = set()
+
+
+def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
+    """problem.solve in a forked child; the status, value, statistics and variable values come
+    back through a pipe (pickled) and are set on ``problem`` as cvxpy's own unpacking does. A
+    cvxpy SolverError in the child is raised here."""
+    import pickle
+
+    r, w = os.pipe()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:  # child: solve, send the result, leave without running any parent cleanup
+        code = 0
+        try:
+            os.close(r)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides
+            try:
+                problem.solve(solver=solver, verbose=True, **opts)
+                payload = {"status": problem.status, "value": problem._value,
+                           "stats": problem.solver_stats, "compile": problem.compilation_time,
+                           "vars": [v.value for v in problem.variables()]}
+            except cp.error.SolverError as exc:
+                payload = {"solver_error": str(exc)}
+            data = pickle.dumps(payload)
+            with os.fdopen(w, "wb") as f:
+                f.write(data)
+        except BaseException:  # noqa: BLE001 - anything else: the parent reports it
+            code = 1
+        finally:
+            sys.stdout.flush()
+            os._exit(code)
+    os.close(w)
+    _CHILDREN.add(pid)
+    try:
+        chunks = []
+        while True:
+            chunk = os.read(r, 1 << 20)  # Python-level wait: Ctrl-C is handled here at once
+            if not chunk:
+                break
+            chunks.append(chunk)
+        _, status = os.waitpid(pid, 0)
+    finally:
+        _CHILDREN.discard(pid)
+        os.close(r)
+    if not chunks or os.waitstatus_to_exitcode(status) != 0:
+        raise SolverFailed(f"solver {solver}: the solve process ended without a result "
+                           f"(exit status {os.waitstatus_to_exitcode(status)})", status="crashed")
+    payload = pickle.loads(b"".join(chunks))
+    if "solver_error" in payload:
+        raise cp.error.SolverError(payload["solver_error"])
+    for v, val in zip(problem.variables(), payload["vars"]):
+        v.value = val
+    problem._status = payload["status"]
+    problem._value = payload["value"]
+    problem._solver_stats = payload["stats"]
+    problem._compilation_time = payload["compile"]
 
 
 def _hard_exit(label: str, solver: str) -> None:
@@ -111,6 +173,11 @@ def _hard_exit(label: str, solver: str) -> None:
         os._exit(130)
     from lpvctrl.atomic import discard_pending_outputs
 
+    for pid in list(_CHILDREN):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
     discard_pending_outputs()
     try:
         os.write(2, f"\ninterrupted (Ctrl-C) during the {solver} solve '{label}'; stopped, no output written\n".encode())
@@ -278,7 +345,11 @@ def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool =
     try:
         with _interruptible(label, solver), cap, warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            problem.solve(solver=solver, verbose=True, **opts)
+            if solver in _HOLDS_GIL and _EXIT_ON_INTERRUPT and hasattr(os, "fork") \
+                    and threading.current_thread() is threading.main_thread():
+                _solve_in_child(problem, solver, opts)
+            else:
+                problem.solve(solver=solver, verbose=True, **opts)
     except cp.error.SolverError as exc:
         if any("interrupted" in ln.lower() for ln in cap.lines[-5:]):
             # SCS installs its own SIGINT handler during a solve and returns "interrupted"
