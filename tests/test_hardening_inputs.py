@@ -203,3 +203,27 @@ def test_negative_gamma_in_a_controller_file(tmp_path, capsys, synth_vtol, vtol)
     assert main(["certify", str(f)]) == 2
     assert time.perf_counter() - t < 5
     assert "gamma: expected a positive finite L2-gain bound" in capsys.readouterr().err
+
+
+def test_iteration_limit_is_a_failure_not_a_solution(vtol):
+    """SCS stopped at its iteration limit returns "optimal_inaccurate"; that is where it gave up."""
+    from lpvctrl.lmi.solvers import Inaccurate, solve
+    from lpvctrl.lmi.synthesis import build_synthesis
+
+    sp = build_synthesis(vtol)
+    with pytest.raises(Inaccurate, match=r"minimise gamma: solver SCS stopped at its iteration limit \(50 iterations"):
+        solve(sp.problem, "SCS", label="minimise gamma", max_iters=50)
+
+
+@pytest.mark.slow
+def test_infeasible_plant_gives_the_solvers_words(tmp_path, capsys):
+    """VTOL with no control input (B2 = 0) and unstable open-loop modes: no controller exists."""
+    d = raw("vtol")
+    del d["matrices"]["B_a2"]
+    f = tmp_path / "nocontrol.toml"
+    f.write_text(to_toml(d))
+    out = tmp_path / "c.json"
+    assert main(["synth", str(f), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "solver SDPA reports the LMIs infeasible (solver says: phase.value  = pdINF" in err
+    assert err.count("\n") == 1 and not out.exists()

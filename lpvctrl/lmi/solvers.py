@@ -60,13 +60,13 @@ class Inaccurate(SolverFailed):
 #: limit: an infeasible plant ran 10 minutes). The time limit is per solve, in seconds, and can be
 #: raised with $LPVCTRL_SOLVER_TIME_LIMIT.
 SOLVER_LIMITS = {
-    "SCS": {"max_iters": 20000},
+    "SCS": {"max_iters": 10000},
     "CLARABEL": {"max_iter": 200},
     "SDPA": {"maxIteration": 100},
     "CVXOPT": {"max_iters": 200},
 }
 _TIME_LIMIT_OPTION = {"SCS": "time_limit_secs", "CLARABEL": "time_limit"}
-DEFAULT_TIME_LIMIT = 600.0
+DEFAULT_TIME_LIMIT = 300.0
 
 
 def _time_limit() -> float:
@@ -262,7 +262,8 @@ _WORDS = re.compile(r"(status|infeasib|unbounded|singular|max(imum)? ?iter|time 
 def _solver_words(lines: list[str]) -> str:
     """The solver's own last words about why it stopped (its status lines), for error messages."""
     said = [ln.strip() for ln in lines
-            if ln.strip() and _WORDS.search(ln) and not ln.lstrip().startswith(("-", "=", "(CVXPY)"))]
+            if ln.strip() and _WORDS.search(ln) and not ln.lstrip().startswith(("-", "=", "(CVXPY)"))
+            and ln.strip() not in ("Numerical solver", "Summary")]
     return "; ".join(dict.fromkeys(said[-3:]))[:300]
 
 
@@ -373,6 +374,13 @@ def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool =
                              f"after {wall:.1f} s (limits {opts})", status=status)
         raise SolverFailed(f"{label}: solver {solver} failed with status {status!r}{said}", status=status)
     stats = problem.solver_stats
+    iters = getattr(stats, "num_iters", None)
+    cap_iters = next((v for k, v in opts.items() if k in ("max_iters", "max_iter", "maxIteration")), None)
+    if _ACCEPTED[status] and iters is not None and cap_iters is not None and iters >= cap_iters:
+        # an "inaccurate" answer at the iteration limit is where the solver gave up, not a solution
+        raise Inaccurate(f"{label}: solver {solver} stopped at its iteration limit ({iters} iterations, status "
+                         f"{status!r}{said}) after {wall:.1f} s: neither a solution nor a proof of infeasibility",
+                         status=status)
     compile_time = float(getattr(problem, "compilation_time", 0.0) or 0.0)
     return SolveReport(
         solver=solver, status=status, inaccurate=_ACCEPTED[status],
