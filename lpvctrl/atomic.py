@@ -15,6 +15,11 @@ from typing import Iterator
 
 __all__ = ["atomic_output", "write_json_atomic", "save_figure", "check_output_path", "discard_pending_outputs"]
 
+#: set by command line entry points (lpvctrl, python -m sim.*): Ctrl-C during a native solve ends
+#: the process at once with status 130 (see lpvctrl.lmi.solvers); a plain flag here so that
+#: entry points can set it without importing the solvers (and cvxpy)
+EXIT_ON_INTERRUPT = False
+
 #: temp files of atomic_output blocks in progress (removed by discard_pending_outputs on a hard exit)
 _PENDING: set[Path] = set()
 

@@ -25,6 +25,9 @@ import os
 
 if __name__ == "__main__":  # entry point: choose the GL backend before MuJoCo loads
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from sim._cli import require_gl
+
+    require_gl("python -m sim.closedloop")  # an unavailable backend: one line and exit 2, not a traceback
 
 import argparse  # noqa: E402
 import math  # noqa: E402

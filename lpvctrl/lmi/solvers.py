@@ -91,15 +91,19 @@ def _time_limit() -> float:
 # solver is doing; outputs are written atomically after the solve, so none is touched. In a
 # library caller (the default) the interrupt is held until the solver returns and then raised
 # as KeyboardInterrupt, so it is never lost.
-_EXIT_ON_INTERRUPT = False
-
-
 def exit_on_interrupt(enabled: bool = True) -> None:
     """Make Ctrl-C during a solve end the process at once with status 130 and one line on
     stderr (for command line entry points; a library caller gets KeyboardInterrupt after the
-    solver returns instead)."""
-    global _EXIT_ON_INTERRUPT
-    _EXIT_ON_INTERRUPT = bool(enabled)
+    solver returns instead). The flag is ``lpvctrl.atomic.EXIT_ON_INTERRUPT``."""
+    import lpvctrl.atomic
+
+    lpvctrl.atomic.EXIT_ON_INTERRUPT = bool(enabled)
+
+
+def _exit_mode() -> bool:
+    import lpvctrl.atomic
+
+    return lpvctrl.atomic.EXIT_ON_INTERRUPT
 
 
 _EXITING = threading.Lock()
@@ -196,12 +200,12 @@ def _interruptible(label: str, solver: str):
 
     def handler(signum, frame):  # runs in the main thread, possibly inside a native callback
         hit.append(signum)
-        if _EXIT_ON_INTERRUPT:
+        if _exit_mode():
             _hard_exit(label, solver)
 
     r = w = None
     old_wakeup = None
-    if _EXIT_ON_INTERRUPT:
+    if _exit_mode():
         r, w = os.pipe()
         os.set_blocking(w, False)
 
@@ -346,7 +350,7 @@ def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool =
     try:
         with _interruptible(label, solver), cap, warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            if solver in _HOLDS_GIL and _EXIT_ON_INTERRUPT and hasattr(os, "fork") \
+            if solver in _HOLDS_GIL and _exit_mode() and hasattr(os, "fork") \
                     and threading.current_thread() is threading.main_thread():
                 _solve_in_child(problem, solver, opts)
             else:
@@ -354,7 +358,7 @@ def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool =
     except cp.error.SolverError as exc:
         if any("interrupted" in ln.lower() for ln in cap.lines[-5:]):
             # SCS installs its own SIGINT handler during a solve and returns "interrupted"
-            if _EXIT_ON_INTERRUPT:
+            if _exit_mode():
                 _hard_exit(label, solver)
             raise KeyboardInterrupt from exc
         words = _solver_words(cap.lines)
