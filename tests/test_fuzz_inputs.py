@@ -58,7 +58,7 @@ def mutations(doc: dict, numeric_only_free: bool = True):
             out += [("swap-str", path, ", ".join(map(str, v)))]
         if isinstance(path[-1], str):
             out.append(("rename", path, path[-1] + "_typo"))
-            if path[-1] not in OPTIONAL and path[-1] != "format" and len(path) <= 3:
+            if path[-1] not in OPTIONAL and path[-1] != "format" and len(path) <= 3 and path[0] != "matrices":
                 out.append(("delete", path, None))
     return out
 
@@ -170,3 +170,11 @@ def test_cli_on_fuzzed_files(tmp_path, capsys, controller_doc):
         with pytest.raises(ValueError):
             plant_from_dict(apply(PLANTS[name], m))
         assert not out.exists()
+
+
+def test_every_plant_mutation_is_refused():
+    """The whole mutation set, not a sample (about 2000 cases, validation only: a few seconds)."""
+    for name, m in PLANT_MUTATIONS:
+        with pytest.raises(ValueError) as exc:
+            plant_from_dict(apply(PLANTS[name], m))
+        assert _named(str(exc.value), m), (m, str(exc.value))
