@@ -54,18 +54,17 @@ def _sym(k: int) -> int:
     return k * (k + 1) // 2
 
 
-def check_synthesis_size(plant, n_points: int) -> float:
-    """The synthesis LMIs of MATH §4.3 on ``n_points`` parameter points (layout of
-    :func:`lpvctrl.lmi.synthesis.synthesis_layout`)."""
+def check_synthesis_size(plant, n_points: int, n_vars: int | None = None) -> float:
+    """The synthesis LMIs of MATH §4.3 on ``n_points`` parameter points; ``n_vars``: the decision
+    variables of the layout (default: the count of :func:`lpvctrl.lmi.synthesis.synthesis_layout`
+    without the extra delay-rate variables)."""
     n, nu, ny, s = plant.n, plant.nu, plant.ny, plant.s
-    n_vars = 2 * _sym(n) + (s + 3) * _sym(2 * n) + (s + 1) * (2 * n * n + n * ny) + 2 * nu * n + nu * ny + 1
+    if n_vars is None:
+        n_vars = 2 * _sym(n) + (s + 3) * _sym(2 * n) + (s + 1) * (2 * n * n + n * ny) + 2 * nu * n + nu * ny + 1
     n_lmis = n_points * 2 ** s * len(set(plant.lam_range)) + 2 ** s + 2
     return check_size(f"synthesis for plant {plant.name!r}", n_vars, n_lmis, 8 * n + plant.nw + plant.nz)
 
 
-def check_analysis_size(d: int, s: int, n_points: int, n_rate: int, n_lam: int, nw: int, nz: int,
-                        affine_P: bool = True) -> float:
-    """The analysis LMI of MATH §3.3 for a closed loop of order d."""
-    n_vars = ((s + 1) if affine_P else 1) * _sym(d) + 2 * _sym(d) + 1
-    n_lmis = n_points * n_rate * n_lam + n_points + 2
+def check_analysis_size(n_vars: int, n_lmis: int, d: int, nw: int, nz: int) -> float:
+    """The analysis LMI of MATH §3.3 for a closed loop of order d (LMIs of size about 3 d + nw + nz)."""
     return check_size("analysis LMI", n_vars, n_lmis, 3 * d + nw + nz)
