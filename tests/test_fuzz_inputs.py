@@ -51,7 +51,9 @@ def mutations(doc: dict, numeric_only_free: bool = True):
             out += [("swap-str", path, "1.5"), ("swap-bool", path, True), ("swap-table", path, {"x": 1}),
                     ("swap-list", path, [v, v])]
             if isinstance(v, float):
-                out += [("nan", path, math.nan), ("inf", path, math.inf)]
+                out.append(("nan", path, math.nan))
+                if "rate" not in keys:  # an infinite rate bound is allowed (arbitrarily fast parameters)
+                    out.append(("inf", path, math.inf))
         elif isinstance(v, str):
             out += [("swap-num", path, 7), ("swap-list", path, [v])]
         elif isinstance(v, list) and v and not isinstance(v[0], list):

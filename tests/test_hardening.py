@@ -141,7 +141,7 @@ def test_a_rehashed_tampered_entry_fails_the_solver_free_checks(tmp_path, capsys
     _, _, hit = cached_synthesis("unicycle", tmp_path, mode="vertex")
     assert not hit and "gains do not match its certificate" in capsys.readouterr().err
     d = json.loads(path.read_text())
-    d["info"]["certificate"]["gamma_certified"] = d["gamma"] * 2  # numbers that contradict each other
+    d["info"]["certificate"]["gamma_certified"] = d["info"]["certificate"]["gamma_claimed"] * 2  # contradictory
     d["info"]["entry_sha256"] = entry_sha256(d)
     path.write_text(json.dumps(d))
     _, _, hit = cached_synthesis("unicycle", tmp_path, mode="vertex")

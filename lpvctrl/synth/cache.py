@@ -135,14 +135,16 @@ def recheck_entry(ctrl: Controller, plant, key: str) -> str | None:
                                                              for c in checks):
         return "its certificate does not match (a check is missing or failed)"
     g, g_claim, g_cert = ctrl.gamma, cert.get("gamma_claimed"), cert.get("gamma_certified")
-    if g is None or not isinstance(g_claim, (int, float)) or not isinstance(g_cert, (int, float)) \
-            or abs(g_claim - g) > 1e-12 * g or not 0 < g_cert <= g * (1 + 1e-6):
+    num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0  # noqa: E731
+    # the controller's gamma is the synthesis claim or, when the certificate certified less, that
+    if g is None or not (num(g_claim) and num(g_cert)) or not g_cert <= g_claim * (1 + 1e-6) \
+            or not g_cert * (1 - 1e-9) <= g <= g_claim * (1 + 1e-9):
         return (f"its certificate's numbers are inconsistent (gamma {g}, certificate claims {g_claim}, "
                 f"certified {g_cert})")
     by_name = {c.get("name"): c for c in checks}
     stored_re = (by_name.get("frozen_spectrum") or {}).get("data", {}).get("max_re")
     peak = (by_name.get("frozen_hinf") or {}).get("data", {}).get("peak")
-    if not isinstance(stored_re, (int, float)) or not isinstance(peak, (int, float)) or peak > g * (1 + 1e-9):
+    if not isinstance(stored_re, (int, float)) or not isinstance(peak, (int, float)) or peak > g_claim * (1 + 1e-9):
         return "its certificate's frozen-loop numbers are missing or exceed gamma"
     # the vertices x lam ends x tau ends are points of the certificate's frozen grid: their
     # rightmost root cannot be to the right of what the certificate recorded over that grid
