@@ -48,7 +48,10 @@ def test_synthesised_controller_records_its_coverage(synth_unicycle, tmp_path):
 def test_cli_certify_options(synth_unicycle, tmp_path, capsys):
     """--delay-rate any and --mismatch on a saved controller: gamma(dbar), the largest dbar at
     --at-gamma, and the coverage lines; bad options are one line and exit 2."""
-    f = synth_unicycle.controller.save(tmp_path / "u.json")
+    from lpvctrl.model.plantfile import load_plant
+
+    # a controller file as `lpvctrl synth` writes it: carrying its plant (certify refuses one without)
+    f = synth_unicycle.controller.with_plant(load_plant("unicycle")).save(tmp_path / "u.json")
     assert main(["certify", str(f), "--delay-rate", "any", "--mismatch", "0.5,0", "--at-gamma", "0.6"]) == 0
     out = capsys.readouterr().out
     assert "any rate" in out and "|rho1_i - rho1_bar| <= 0.5" in out
