@@ -1,6 +1,7 @@
 """The synthesis cache: hit on the same key, re-done when stale or corrupt."""
 
 import dataclasses
+import functools
 import json
 
 import pytest
@@ -30,11 +31,9 @@ def counted_synthesis(monkeypatch, synth_unicycle):
     a hit must not synthesise, a miss must."""
     import lpvctrl.synth.pipeline as pipeline
 
-    import functools
-
     calls = []
 
-    @functools.wraps(pipeline.synthesize)  # cache_key reads synthesize's signature for its defaults
+    @functools.wraps(pipeline.synthesize)  # the cache reads synthesize()'s signature for its defaults
     def fake(plant, **options):
         assert plant.name == "unicycle" and options.get("mode") == "vertex"
         calls.append(options)

@@ -19,7 +19,7 @@ __all__ = ["load_plant", "plant_from_dict", "plant_to_dict", "plant_sha256", "ca
            "read_capped", "EXAMPLES", "example_path"]
 
 FORMAT = "lpvctrl-plant/1"
-EXAMPLES = ("unicycle", "vtol")
+EXAMPLES = ("unicycle", "vtol", "unicycle_physical", "vtol_physical")
 
 
 def example_path(name: str) -> Path:

@@ -1,0 +1,342 @@
+"""The envelope monitor: is a physics run inside what its controller's certificate covers?
+
+A certificate (MATH §3, §9) covers a closed loop whose controllers all schedule on one common
+trajectory rho_bar(t) in the box with |rho_bar'| <= rate (``inf`` allowed, MATH §9.2), whose
+plants run on rho_i(t) = rho_bar(t) + delta_i(t) with |delta_ij| <= delta_bar_j (MATH §9.3; no
+rate bound on delta), with one delay tau(t) <= tau_bar shared by every link whose rate is
+bounded or "any" (MATH §9.1), and pattern eigenvalues in the design range (any N, any
+switching in the family). The monitor checks exactly these, per control period:
+
+==========================  =====================================================================
+bound name                  measured quantity (max over agents) and its certified bound
+==========================  =====================================================================
+``rho_bar[p]``              the common scheduling signal the controllers use: in [lower, upper]
+``rho_bar_rate[p]``         |d rho_bar / dt| (backward difference over T_c) <= rate (inf: always)
+``rho[p]``                  each plant's own rho_i: in [lower - delta_bar, upper + delta_bar]
+``rho_rate[p]``             |d rho_i / dt| <= rate when delta_bar = 0; unbounded (inf) otherwise
+``mismatch[p]``             |rho_i - rho_bar| <= delta_bar (plant side)
+``controller_mismatch[p]``  |rho_c,i - rho_bar| for the controller's schedule: <= delta_bar when the
+                            certificate covers mismatch in the controller too, else 0
+``age``                     the age of the neighbour sample in effect, transport + hold (its
+                            supremum over the control period), <= tau_bar
+``age_rate``                d age / dt (slope 1 between samples): <= the certified delay-rate
+                            bound, or inf when the certificate covers any delay rate
+``actuator_demand``         max |ctrl| / ctrlrange over the range-limited MuJoCo actuators: <= 1
+                            (beyond it the actuator saturates and the applied input is no longer the
+                            controller's u: outside the LPV model; absent without such actuators)
+==========================  =====================================================================
+
+rho_bar: each scenario defines it (its ``signals``); for the physical controllers it is the
+formation's commanded value (the orbit rate Omega for the unicycle, the trim airspeed for the
+VTOL), known to every agent without communication, so it is exactly common.
+
+The run's JSON carries :meth:`EnvelopeMonitor.report` as ``envelope`` (``inside``,
+``fraction_inside``, per quantity the measured maximum, the bound, whether and when it was
+left worst, and ``certificate``: the coverage and gamma) and the per-period series
+(:meth:`EnvelopeMonitor.series`: ``inside`` (T,) bool, ``violations`` (T, q) bool with
+``names`` (q,)).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["coverage_of", "EnvelopeMonitor", "INF"]
+
+INF = float("inf")
+
+
+def _num(v):
+    """A JSON-safe number: inf -> "inf"."""
+    if v is None:
+        return None
+    v = float(v)
+    return "inf" if math.isinf(v) and v > 0 else ("-inf" if math.isinf(v) else v)
+
+
+def _as_float(v) -> float:
+    return INF if (isinstance(v, str) and v.strip().lower() in ("inf", "any")) else float(v)
+
+
+def coverage_of(ctrl, plant) -> dict:
+    """What ``ctrl``'s certificate covers, as one dict:
+
+    ``box`` {names, lower, upper}; ``rate`` (s,) (inf allowed); ``tau_bar``; ``delay_rate``
+    (inf for "any", else sup |tau'|); ``mismatch`` (s,) delta_bar; ``mismatch_in`` ("plant":
+    the controllers run on rho_bar, or "plant and controller"); ``lam_range``; ``network``;
+    ``gamma`` (certified), ``source`` and ``record`` (the certificate's own record).
+
+    Read from the certificate's coverage record (``lpvctrl`` Coverage: ``ctrl.info["certificate"]
+    ["coverage"]``) when there is one, else derived from the plant file it was certified on (the
+    first-round certificate: rate bounds and tau' < 1 as in the plant, no mismatch).
+    """
+    info = dict(getattr(ctrl, "info", {}) or {})
+    cert = info.get("certificate") or {}
+    # the certificate's own record first (sim.closedloop.physical_controller may replace the
+    # synthesis certificate by one that covers more), then the controller's
+    cov = ((cert.get("coverage") if isinstance(cert, dict) else None) or info.get("coverage")
+           or getattr(ctrl, "coverage", None))
+    if cov is not None and not isinstance(cov, dict):
+        cov = cov.to_dict() if hasattr(cov, "to_dict") else dict(vars(cov))
+    box = plant.box
+    s = box.s
+    gamma = cert.get("gamma_certified") if isinstance(cert, dict) else None
+    if gamma is None:
+        gamma = ctrl.gamma
+    out = {
+        "box": {"names": list(box.names), "lower": box.lower.tolist(), "upper": box.upper.tolist()},
+        "rate": [float(r) for r in box.rate],
+        "tau_bar": float(plant.delay.tau_bar),
+        "delay_rate": float(np.abs(plant.delay.grad) @ box.rate) if np.all(np.isfinite(box.rate)) else INF,
+        "mismatch": [0.0] * s,
+        "mismatch_in": "plant and controller",
+        "lam_range": [float(x) for x in plant.lam_range],
+        "network": "any N, any switching in the family (pattern eigenvalues in lam_range)",
+        "gamma": None if gamma is None else float(gamma),
+        "source": "plant file (the certificate records no coverage)" if cov is None else "certificate coverage",
+        "plant": plant.name,
+    }
+    if cov:
+        out["record"] = cov
+        if cov.get("params") is not None:  # lpvctrl's Coverage record
+            out["box"] = {"names": list(cov["params"]), "lower": list(cov["lower"]), "upper": list(cov["upper"])}
+        elif cov.get("box") is not None:
+            out["box"] = cov["box"]
+        if cov.get("lam_range") is not None:
+            out["lam_range"] = list(cov["lam_range"])
+        if cov.get("family") or cov.get("network"):
+            out["network"] = cov.get("family") or cov.get("network")
+        if cov.get("region"):
+            out["region"] = cov["region"]
+        if cov.get("rate") is not None:
+            out["rate"] = [_as_float(r) for r in cov["rate"]]
+        if cov.get("tau_bar") is not None:
+            out["tau_bar"] = float(cov["tau_bar"])
+        dr = cov.get("delay_rate")
+        if dr == "grad":
+            out["delay_rate"] = float(cov.get("tau_dot_max") or 0.0)
+        elif dr is not None:
+            out["delay_rate"] = _as_float(dr)
+        if cov.get("mismatch") is not None:
+            m = cov["mismatch"]
+            out["mismatch"] = [float(x) for x in (m if np.ndim(m) else [m] * s)]
+        if cov.get("controller_rho") is not None:
+            out["mismatch_in"] = "plant" if cov["controller_rho"] == "common" else "plant and controller"
+        elif cov.get("mismatch_in") is not None:
+            out["mismatch_in"] = cov["mismatch_in"]
+    return out
+
+
+class EnvelopeMonitor:
+    """Per control period checks of a run against a coverage dict (:func:`coverage_of`).
+
+    update(t, rho_plant (N, s), rho_ctrl (N, s), rho_bar (s,), age) once per control period,
+    in order; ``age`` is the supremum over the period of the age of the neighbour sample in
+    effect (s). report() and series() at the end.
+    """
+
+    def __init__(self, coverage: dict, control_dt: float, extra: dict | None = None):
+        self.cov = coverage
+        self.dt = float(control_dt)
+        b = coverage["box"]
+        self.pnames = list(b["names"])
+        self.lo = np.asarray(b["lower"], float)
+        self.hi = np.asarray(b["upper"], float)
+        self.rate = np.asarray([_as_float(r) for r in coverage["rate"]], float)
+        self.dbar = np.asarray(coverage.get("mismatch") or [0.0] * len(self.pnames), float)
+        self.ctrl_dbar = self.dbar if coverage.get("mismatch_in", "plant and controller") != "plant" else np.zeros_like(self.dbar)
+        self.tau_bar = float(coverage["tau_bar"])
+        self.delay_rate = _as_float(coverage["delay_rate"])
+        p = self.pnames
+        self.names = ([f"rho_bar[{n}]" for n in p] + [f"rho_bar_rate[{n}]" for n in p] + [f"rho[{n}]" for n in p]
+                      + [f"rho_rate[{n}]" for n in p] + [f"mismatch[{n}]" for n in p]
+                      + [f"controller_mismatch[{n}]" for n in p] + ["age", "age_rate"])
+        #: extra one-sided bounds {name: upper bound} checked on values given to update()
+        self.extra = dict(extra or {})
+        self.names += list(self.extra)
+        self._t: list[float] = []
+        self._val: list[np.ndarray] = []  # measured values, one per name (excess is val - bound)
+        self._rho: list[np.ndarray] = []
+        self._rho_bar: list[np.ndarray] = []
+        self._age: list[float] = []
+        self._last = None
+
+    # bounds in the order of self.names: (lower, upper) per name for the value recorded
+    def _bounds(self):
+        s = len(self.pnames)
+        rho_rate_bound = np.where(self.dbar > 0, INF, self.rate)
+        e = len(self.extra)
+        lo = np.concatenate([self.lo, np.full(s, -INF), self.lo - self.dbar, np.full(s, -INF), np.full(s, -INF),
+                             np.full(s, -INF), [-INF, -INF], np.full(e, -INF)])
+        hi = np.concatenate([self.hi, self.rate, self.hi + self.dbar, rho_rate_bound, self.dbar, self.ctrl_dbar,
+                             [self.tau_bar, self.delay_rate], [float(b) for b in self.extra.values()]])
+        return lo, hi
+
+    def update(self, t: float, rho_plant, rho_ctrl, rho_bar, age: float, extra: dict | None = None) -> None:
+        rp = np.atleast_2d(np.asarray(rho_plant, float))
+        rc = np.atleast_2d(np.asarray(rho_ctrl, float))
+        rb = np.asarray(rho_bar, float).reshape(-1)
+        if self._last is None:
+            rb_rate = np.zeros_like(rb)
+            rp_rate = np.zeros(rp.shape[1])
+            age_rate = 0.0
+        else:
+            t0, rp0, rb0, a0 = self._last
+            h = t - t0
+            rb_rate = np.abs(rb - rb0) / h
+            rp_rate = np.max(np.abs(rp - rp0), axis=0) / h
+            age_rate = (age - a0) / h
+        self._last = (t, rp.copy(), rb.copy(), float(age))
+        # for the two-sided quantities keep the extreme that is further outside
+        lo, hi = self.lo, self.hi
+        rb_v = rb
+        rp_lo, rp_hi = rp.min(axis=0), rp.max(axis=0)
+        lo_p, hi_p = lo - self.dbar, hi + self.dbar
+        rp_v = np.where((lo_p - rp_lo) > (rp_hi - hi_p), rp_lo, rp_hi)
+        val = np.concatenate([rb_v, rb_rate, rp_v, rp_rate, np.max(np.abs(rp - rb), axis=0),
+                              np.max(np.abs(rc - rb), axis=0), [age, age_rate],
+                              [float((extra or {}).get(k, 0.0)) for k in self.extra]])
+        self._t.append(float(t))
+        self._val.append(val)
+        self._rho.append(rp.copy())
+        self._rho_bar.append(rb.copy())
+        self._age.append(float(age))
+
+    def _violations(self) -> np.ndarray:
+        V = np.array(self._val)
+        lo, hi = self._bounds()
+        scale = 1e-9 * np.maximum(1.0, np.where(np.isfinite(hi), np.abs(hi), 1.0))
+        return (V > hi + scale) | (V < lo - scale)
+
+    def series(self) -> dict:
+        """{"t": (T,), "inside": (T,) bool, "violations": (T, q) bool, "names": (q,)}"""
+        viol = self._violations()
+        return {"t": np.array(self._t), "inside": ~viol.any(axis=1), "violations": viol, "names": list(self.names),
+                "rho": np.array(self._rho), "rho_bar": np.array(self._rho_bar), "age": np.array(self._age)}
+
+    def report(self) -> dict:
+        """The run's ``envelope`` object (JSON-safe)."""
+        V = np.array(self._val)
+        t = np.array(self._t)
+        viol = self._violations()
+        lo, hi = self._bounds()
+        q = {}
+        for k, name in enumerate(self.names):
+            v = V[:, k]
+            excess = np.maximum(v - hi[k], lo[k] - v)
+            two_sided = np.isfinite(lo[k])
+            bound = [float(lo[k]), _num(hi[k])] if two_sided else _num(hi[k])
+            worst = int(np.argmax(excess)) if viol[:, k].any() else None
+            q[name] = {
+                "max": float(v.max()), "min": float(v.min()) if two_sided else None, "bound": bound,
+                "inside": bool(not viol[:, k].any()), "fraction_inside": float(1 - viol[:, k].mean()),
+                "t_worst_violation": None if worst is None else float(t[worst]),
+                "worst_excess": None if worst is None else float(excess[worst]),
+            }
+        inside_t = ~viol.any(axis=1)
+        left = [n for n in self.names if not q[n]["inside"]]
+        cov = {k: (_num(v) if isinstance(v, float) else ([_num(x) for x in v] if k in ("rate", "mismatch") else v))
+               for k, v in self.cov.items()}
+        return {"inside": bool(inside_t.all()), "fraction_inside": float(inside_t.mean()), "samples": int(t.size),
+                "left": left, "first_exit": float(t[np.argmax(~inside_t)]) if left else None,
+                "quantities": q, "certificate": cov}
+
+
+def hold_certificate(plant, ctrl, hold: float, *, points: int = 5, eps: float = 1e-7, solver: str | None = None,
+                     tau_bar: float | None = None) -> dict:
+    """gamma of the loop with the controllers' own sample-and-hold as a second delay (issue 9 item 6).
+
+    Each controller computes u (and the inputs of its state equation, y and the received term) at
+    its ticks and holds them for ``hold`` = T_c seconds; all agents tick together, so the hold is
+    one more delay tau_2(t) = t - t_k in [0, T_c), common to every agent (the network stays
+    decomposable). Per mode, xi' = Ac xi + Ah xi(t - tau_2) + A2 xi(t - tau_1) + B w, with Ac the
+    unheld part ([[A, 0], [0, Ma]]), Ah the held local feedback ([[B2 Da Cy, B2 Ca], [Ba Cy, 0]]),
+    A2 the neighbour term (its delay tau_1 is the age of the sample in use, which already counts
+    the hold), and z likewise. The functional of MATH §9.1 with one Jensen term per delay,
+        V = xi^T P(rho) xi + sum_i tau_bar_i int_{-tau_bar_i}^0 int_{t+s}^t xi'^T R_i xi',   Q = 0,
+    gives, by the same steps as MATH §3 (one Jensen bound per delay, any rates of tau_1, tau_2),
+    the LMI in (xi, xi_1, xi_2, w, z, s_1, s_2)
+        [ He(P Ac) + P' - R1 - R2   P A2 + R1   P Ah + R2   P B    Cc^T   t1 Ac^T R1   t2 Ac^T R2 ]
+        [ *                          -R1         0           0      C2^T   t1 A2^T R1   t2 A2^T R2 ]
+        [ *                          *           -R2         0      Ch^T   t1 Ah^T R1   t2 Ah^T R2 ]
+        [ *                          *           *           -g I   D^T    t1 B^T R1    t2 B^T R2  ]  < 0
+        [ *                          *           *           *      -g I   0            0          ]
+        [ *                          *           *           *      *      -R1          0          ]
+        [ *                          *           *           *      *      *            -R2        ]
+    which with Ah merged into Ac and t2 = 0 is MATH §9.1's. The disturbance is taken unheld (the
+    sensor-noise channel of the VTOL, zero in the physics runs, would be sampled too). Imposed on a
+    grid of ``points`` per axis x rate vertices x lam at both ends (the gridding caveat), no
+    mismatch. Returns {"gamma", "gamma_no_hold" (same grid, t2 = 0 and Ah in Ac), "hold", ...}.
+    """
+    import cvxpy as cp
+
+    from lpvctrl.lmi.solvers import CERTIFY_SOLVER, solve
+    from lpvctrl.model.modal import closed_loop
+
+    t1 = float(plant.delay.tau_bar if tau_bar is None else tau_bar)
+    pts = plant.box.grid(points)
+    rates = plant.box.rate_vertices()
+    lams = tuple(dict.fromkeys(float(x) for x in plant.lam_range))
+    bounded = np.isfinite(plant.box.rate)
+
+    def loops(rho, lam):
+        g = ctrl.at(rho)
+        g0 = dict(g, Ca=0 * g["Ca"], Da=0 * g["Da"], Ba=0 * g["Ba"])
+        cl, cl0 = closed_loop(plant, g, rho, lam), closed_loop(plant, g0, rho, lam)
+        return cl0.A1, cl.A1 - cl0.A1, cl.A2, cl.B, cl0.C1, cl.C1 - cl0.C1, cl.C2, cl.D
+
+    def one(t2: float, split: bool):
+        cl = closed_loop(plant, ctrl.at(pts[0]), pts[0], lams[0])
+        d, nw, nz = cl.d, cl.B.shape[1], cl.C1.shape[0]
+        P = [cp.Variable((d, d), symmetric=True) for _ in range(1 + int(bounded.sum()))]
+        R1 = cp.Variable((d, d), symmetric=True)
+        R2 = cp.Variable((d, d), symmetric=True)
+        gam = cp.Variable()
+        cons = [R1 >> eps * np.eye(d), R2 >> eps * np.eye(d)]
+        Zd = np.zeros((d, d))
+
+        def Pof(rho):
+            it = iter(P[1:])
+            return P[0] + sum(float(r) * next(it) for r, b in zip(rho, bounded) if b)
+
+        def dPof(rd):
+            it = iter(P[1:])
+            return sum((float(v) * next(it) for v, b in zip(rd, bounded) if b), 0 * P[0])
+
+        for rho in pts:
+            Pr = Pof(rho)
+            cons.append(Pr >> eps * np.eye(d))
+            for lam in lams:
+                Ac, Ah, A2, B, Cc, Ch, C2, D = loops(rho, lam)
+                if not split:
+                    Ac, Ah, Cc, Ch = Ac + Ah, 0 * Ah, Cc + Ch, 0 * Ch
+                for rd in rates:
+                    dP = dPof(rd)
+                    r2 = R2 if split else 0 * R2
+                    rows = [
+                        [Pr @ Ac + Ac.T @ Pr + dP - R1 - r2, Pr @ A2 + R1, Pr @ Ah + r2, Pr @ B, Cc.T,
+                         t1 * Ac.T @ R1, t2 * Ac.T @ R2],
+                        [None, -R1, Zd, np.zeros((d, nw)), C2.T, t1 * A2.T @ R1, t2 * A2.T @ R2],
+                        [None, None, -R2 if split else -np.eye(d), np.zeros((d, nw)), Ch.T,
+                         t1 * Ah.T @ R1, t2 * Ah.T @ R2],
+                        [None, None, None, -gam * np.eye(nw), D.T, t1 * B.T @ R1, t2 * B.T @ R2],
+                        [None, None, None, None, -gam * np.eye(nz), np.zeros((nz, d)), np.zeros((nz, d))],
+                        [None, None, None, None, None, -R1, Zd],
+                        [None, None, None, None, None, None, -R2 if split else -np.eye(d)],
+                    ]
+                    for i in range(7):
+                        for j in range(i):
+                            rows[i][j] = rows[j][i].T
+                    M = cp.bmat(rows)
+                    cons.append(0.5 * (M + M.T) << -eps * np.eye(M.shape[0]))
+        prob = cp.Problem(cp.Minimize(gam), cons)
+        rep = solve(prob, solver or CERTIFY_SOLVER, label=f"hold certificate (t2 = {t2})")
+        return float(gam.value), rep.status
+
+    g_hold, st_hold = one(float(hold), True)
+    g_none, st_none = one(0.0, False)
+    return {"gamma": g_hold, "gamma_no_hold": g_none, "hold_s": float(hold), "tau_bar": t1,
+            "points_per_axis": points, "status": [st_hold, st_none],
+            "covers": "any delay rate of both delays (Q = 0), common rho, no mismatch, on the grid"}
