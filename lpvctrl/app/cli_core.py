@@ -26,18 +26,24 @@ def _cmd_synth(args) -> int:
 
 
 def _cmd_certify(args) -> int:
-    from lpvctrl.app.api import _plant_of, certify_controller, mismatch_report, parse_delay_rate, parse_mismatch
+    from lpvctrl.app.api import certify_controller, mismatch_report, parse_delay_rate, parse_mismatch, resolve_plant
+    from lpvctrl.lmi.solvers import check_solver
     from lpvctrl.model.controller import load_controller
     from lpvctrl.paper.published import published_controller
 
     if (args.controller is None) == (args.published is None):
         raise ValueError("certify: give either a controller file or --published {unicycle|vtol}, not both or neither")
+    try:
+        check_solver(args.solver)
+    except ValueError as exc:
+        raise ValueError(f"--solver: {exc}") from None
     if args.at_gamma is not None and not args.at_gamma > 0:
         raise ValueError(f"--at-gamma: expected a positive gamma, got {args.at_gamma}")
     if args.at_gamma is not None and args.mismatch is None:
         raise ValueError("--at-gamma: needs --mismatch D1,D2,... (the direction of the largest mismatch)")
     ctrl = published_controller(args.published) if args.published else load_controller(args.controller)
-    plant = _plant_of(ctrl, args.plant if args.plant is not None else (args.published or None))
+    plant, line = resolve_plant(ctrl, args.plant if args.plant is not None else (args.published or None))
+    print(line, flush=True)
     delay_rate = parse_delay_rate(args.delay_rate)
     mismatch = parse_mismatch(args.mismatch, plant.s, plant.params)
     opts = dict(solver=args.solver, delay_rate=delay_rate, controller_rho=args.controller_rho, region=args.region)
@@ -58,7 +64,11 @@ def _cmd_certify(args) -> int:
 
 
 def _cmd_examples(args) -> int:
-    from lpvctrl.app.api import examples_table
+    from lpvctrl.app.api import check_synthesis_options, examples_table
+    from lpvctrl.atomic import check_output_path
+
+    check_output_path(args.out, "--out", directory=True)
+    check_synthesis_options("vertex", None, args.solver, args.certify_solver)
 
     table, _ = examples_table(out_dir=args.out, solver=args.solver, certify_solver=args.certify_solver,
                               published=not args.no_published, progress=not args.quiet)
@@ -66,14 +76,47 @@ def _cmd_examples(args) -> int:
     return 0
 
 
+def _matrix_arg(text: str, option: str, size: int | None = None):
+    import numpy as np
+
+    from lpvctrl.model.plantfile import _nested
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{option}: expected a JSON matrix such as '[[-2, 0], [0, -1]]', got {text!r} ({exc.msg})") from None
+    M = _nested(value, option, 2)
+    if M.shape[0] != M.shape[1]:
+        raise ValueError(f"{option}: expected a square matrix, got shape {M.shape}")
+    if size is not None and M.shape[0] != size:
+        raise ValueError(f"{option}: expected a {size} x {size} matrix (the size of --A), got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ValueError(f"{option}: expected finite entries, got NaN or inf")
+    if M.shape[0] > 200:
+        raise ValueError(f"{option}: expected at most a 200 x 200 matrix, got shape {M.shape}")
+    return M
+
+
 def _cmd_delay_margin(args) -> int:
     import numpy as np
 
     from lpvctrl.lmi.analysis import max_delay
 
-    A = np.array(json.loads(args.A), dtype=float)
-    Ad = np.array(json.loads(args.Ad), dtype=float)
+    A = _matrix_arg(args.A, "--A")
+    Ad = _matrix_arg(args.Ad, "--Ad", A.shape[0])
+    for name, v, lo in (("--hi", args.hi, 0.0), ("--tol", args.tol, 0.0)):
+        if not (np.isfinite(v) and v > lo):
+            raise ValueError(f"{name}: expected a positive finite number, got {v}")
+    if args.tol >= args.hi:
+        raise ValueError(f"--tol: expected a tolerance smaller than --hi = {args.hi}, got {args.tol}")
     tau = max_delay(A, Ad, hi=args.hi, tol=args.tol)
+    if tau <= 0:
+        # bisection from lo = 0 found nothing: no delay tau > 0 is certified
+        abscissa = float(np.max(np.linalg.eigvals(A + Ad).real))
+        why = "the system is unstable without delay" if abscissa >= 0 else "the LMI certifies no tau > 0"
+        print(f"no delay is certified: {why} (max Re eig(A + Ad) = {abscissa:.4g}); "
+              f"the delay-dependent LMI (§3.3) fails for every tau in (0, {args.hi:g}] tried")
+        return 1
     print(f"largest delay certified by the delay-dependent LMI (§3.3): tau = {tau:.6g}")
     return 0
 

@@ -71,6 +71,8 @@ from typing import Callable, Sequence
 import cvxpy as cp
 import numpy as np
 
+from lpvctrl.lmi.size import check_analysis_size
+
 from lpvctrl.model.modal import ClosedLoop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, solve
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
@@ -362,6 +364,7 @@ def analyze(
     if gamma_fixed is None:
         spec.append(("gamma", (), False))
     layout = VarLayout(spec)
+    check_analysis_size(layout.size, len(points) * len(rate_vertices) * len(lams) + len(points) + 2, d, nw, nz)  # lmi/size.py
     basis = layout.basis_chunks()
     x = cp.Variable(layout.size, name="x")
     p_floor = eps if perf else 1.0
