@@ -14,6 +14,7 @@ MODULES = ["closedloop", "compare", "demo", "fidelity", "render"]
 
 def _run(args, gl="egl", timeout=240):
     env = dict(os.environ, MUJOCO_GL=gl, PYTHONPATH=str(ROOT))
+    env.pop("PYOPENGL_PLATFORM", None)  # MuJoCo sets it in this process once a test has rendered
     return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, env=env, capture_output=True, text=True,
                           timeout=timeout)
 
