@@ -62,6 +62,34 @@ def coverage_text(coverage) -> str:
     return _fmt(coverage)
 
 
+def envelope_coverage_text(cert: dict) -> str | None:
+    """One line from an envelope's ``certificate`` record (``sim.envelope.coverage_of``: box,
+    rate, tau_bar, delay_rate, mismatch, lam_range, network, region), or None if it has no box."""
+    box = cert.get("box")
+    if not isinstance(box, dict) or "names" not in box:
+        return None
+    parts = []
+    rates = list(cert.get("rate") or [None] * len(box["names"]))
+    for name, lo, hi, r in zip(box["names"], box["lower"], box["upper"], rates):
+        rate = "any rate" if r is None or str(r) in ("inf", "None") or (isinstance(r, float) and not np.isfinite(r)) \
+            else f"|rate| <= {_fmt(r)}"
+        parts.append(f"{name} in [{_fmt(lo)}, {_fmt(hi)}], {rate}")
+    if cert.get("tau_bar") is not None:
+        dr = str(cert.get("delay_rate"))
+        parts.append(f"tau <= {_fmt(cert['tau_bar'])} s, " + ("any delay rate" if dr in ("inf", "any") else f"delay rate {dr}"))
+    mm = cert.get("mismatch")
+    if mm is not None and np.any(np.asarray(mm, dtype=float) > 0):
+        parts.append(f"mismatch <= {_fmt(mm)} ({cert.get('mismatch_in', '')})")
+    else:
+        parts.append("one common rho (no mismatch)")
+    if cert.get("lam_range") is not None:
+        parts.append(f"lambda in {_fmt(cert['lam_range'])}")
+    parts.append(str(cert.get("network", "any N, any switching in the family")))
+    if cert.get("region"):
+        parts.append(str(cert["region"]))
+    return "; ".join(parts)
+
+
 def _mismatch(coverage, s: int):
     """(s,) mismatch bound delta from a coverage mapping (a key naming 'mismatch' or 'delta'),
     or None. A scalar applies to every parameter; a zero bound is no band."""
@@ -153,7 +181,7 @@ def certificate_view(traj, controller=None, plant=None) -> CertificateView:
     gamma, cov = None, None
     if isinstance(cert, dict):
         gamma = cert.get("gamma")
-        cov = cert.get("coverage")
+        cov = cert.get("coverage") or envelope_coverage_text(cert)
     certified = gamma is not None
     if gamma is None and controller is not None:
         info_cert = dict(controller.info).get("certificate") or {}
@@ -182,7 +210,8 @@ def certificate_view(traj, controller=None, plant=None) -> CertificateView:
             first = (float(traj.t[k]), violation_names(series, k))
     return CertificateView(gamma=None if gamma is None else float(gamma), certified=certified,
                            coverage=coverage_text(cov),
-                           delta=_mismatch(cov, s), monitored=monitored, inside=inside,
+                           delta=_mismatch(cert if isinstance(cert, dict) and "mismatch" in cert else cov, s),
+                           monitored=monitored, inside=inside,
                            stayed_inside=stayed, first_exit=first)
 
 
