@@ -155,7 +155,8 @@ def main(argv=None) -> int:
             for robot in robots:
                 name = get(robot).default("video") or f"{robot}_demo"
                 p = render(robot, phys_files.get(robot) or controller_file(robot), out / f"{name}.mp4",
-                           seconds=4.0 if args.quick else None, progress=True)
+                           seconds=4.0 if args.quick else None, progress=True,
+                           visual_gain=get(robot).default("video_gain"))
                 print(f"  wrote {p}")
         st.run("videos", videos)
 

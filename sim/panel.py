@@ -145,12 +145,18 @@ class CertificateView:
 
 def violation_names(series, k: int) -> list[str]:
     """Names of the bounds violated at sample ``k`` of ``envelope_series``: its ``violations``
-    may map bound name -> (T,) or (T, ...) bool, or be a length-T sequence of names / lists."""
+    may map bound name -> (T,) or (T, ...) bool, be a (T, q) bool array with the q bound names in
+    ``names`` (the physics envelope monitor's layout), or a length-T sequence of names / lists."""
     if not series:
         return []
     v = series.get("violations")
     if v is None:
         return []
+    names = series.get("names")
+    if names is not None and not isinstance(v, dict):
+        row = np.asarray(v[k], dtype=bool).reshape(-1)
+        if row.size == len(names):
+            return [str(nm) for nm, bad in zip(names, row) if bad]
     if isinstance(v, dict):
         return [str(name) for name, arr in v.items() if np.any(np.asarray(arr)[k])]
     item = v[k]

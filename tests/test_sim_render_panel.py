@@ -44,6 +44,9 @@ def test_violation_names_forms():
     assert PN.violation_names({"violations": [None, "rate", ["delay", "box"]]}, 2) == ["delay", "box"]
     assert PN.violation_names({"violations": [None, "rate"]}, 0) == []
     assert PN.violation_names(None, 0) == []
+    # the physics monitor's layout: (T, q) booleans and the q bound names
+    env = {"violations": np.array([[False, False], [True, False], [True, True]]), "names": ["age", "mismatch[rho]"]}
+    assert [PN.violation_names(env, k) for k in range(3)] == [[], ["age"], ["age", "mismatch[rho]"]]
 
 
 def test_certificate_view_without_envelope_says_not_monitored():

@@ -15,7 +15,8 @@ A subclass of :class:`Robot` with the class attributes
     env_file      environment MJCF, relative to ``models/``, that the agents are attached to
     model_dir     folder under ``models/`` holding ``scene.xml`` (default: ``name``)
     defaults      CLI defaults: {"agents": N, "seconds": T, "render_seconds": T,
-                  "compare_seconds": T, "demo_cases": [(N, T), ...], "video": "file stem"}
+                  "compare_seconds": T, "demo_cases": [(N, T), ...], "video": "file stem",
+                  "video_gain": K (the demo video's visual gain, default 1)}
     render_lift, render_edge_width   z offset (m) and width of the graph edges in videos
 
 and the methods (the ones marked * have no default)
@@ -67,7 +68,7 @@ class Robot:
     env_file: str = ""
     model_dir: str | None = None
     defaults: dict = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
-                      "demo_cases": [(5, 12.0)], "video": None}
+                      "demo_cases": [(5, 12.0)], "video": None, "video_gain": 1.0}
     render_lift: float = 0.0
     render_edge_width: float = 0.35
 

@@ -544,7 +544,8 @@ class Vtol(Robot):
     robot_file = "vtol/robot.xml"
     env_file = "vtol/airspace.xml"
     defaults = {"agents": 4, "seconds": 15.0, "render_seconds": 16.0, "compare_seconds": 16.0,
-                "demo_cases": [(4, 20.0)], "video": "vtol_gust"}
+                "demo_cases": [(4, 20.0)], "video": "vtol_gust",
+                "video_gain": 5.0}  # the demo's video exaggerates deviations (it says so on screen)
     render_lift = 0.0
     render_edge_width = 0.35
 
