@@ -29,7 +29,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from lpvctrl.model.controller import Controller
-from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa
+from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa_many
 from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_rate_spec, theta_blocks
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed
@@ -254,23 +254,28 @@ def _check_lkf_transfer(plant, ctrl, values, pts, factorization: str, gamma: flo
                  f"= {worst:.2e} (relative {worst / scale:.2e})", {"max_eig": worst, "scale": scale})
 
 
-def _frozen(plant, ctrl, rho_pts, n_lam: int, n_tau: int, gamma: float | None) -> tuple[Check, Check]:
+def frozen_checks(plant, ctrl: Controller, rho_pts, n_lam: int = 9, n_tau: int = 5,
+                  gamma: float | None = None) -> tuple[Check, Check]:
+    """The frozen_spectrum and frozen_hinf checks: the rightmost characteristic root over rho x lam x
+    tau in [0, tau_bar] (spectra of every frozen loop in one batched call) and the frozen H-inf peak
+    at tau(rho), which must not exceed gamma."""
     lams = np.linspace(*plant.lam_range, n_lam)
     taus = np.linspace(0.0, plant.delay.tau_bar, n_tau)
-    worst_re, worst_at = -np.inf, None
+    A1s, A2s, tt, where = [], [], [], []
     peak, peak_at = 0.0, None
     for rho in rho_pts:
         g = ctrl.at(rho)
         for lam in lams:
             cl = closed_loop(plant, g, rho, lam)
             for tau in taus:
-                a = spectral_abscissa(cl.A1, cl.A2, tau)
-                if a > worst_re:
-                    worst_re, worst_at = a, (rho.tolist(), float(lam), float(tau))
+                A1s.append(cl.A1), A2s.append(cl.A2), tt.append(tau), where.append((rho.tolist(), float(lam), float(tau)))
             tau = float(plant.delay.tau(rho))
             h, w = hinf_sweep(cl, tau)
             if h > peak:
                 peak, peak_at = h, (rho.tolist(), float(lam), tau, w)
+    ab = spectral_abscissa_many(np.array(A1s), np.array(A2s), np.array(tt))
+    k = int(np.argmax(ab))
+    worst_re, worst_at = float(ab[k]), where[k]
     spec = Check("frozen_spectrum", worst_re < 0, -worst_re,
                  f"max Re of characteristic roots over {len(rho_pts)} rho x {n_lam} lam x {n_tau} tau: "
                  f"{worst_re:.4f} at (rho, lam, tau) = {worst_at}", {"max_re": worst_re, "at": worst_at})
@@ -326,7 +331,7 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     g_head = g_box if region == "box" else g_grid
     gamma_ref = gamma_claim if gamma_claim is not None else g_head
     with threadpool_limits(1):  # thousands of small eigenproblems: threads only contend
-        checks.extend(_frozen(plant, ctrl, pts, n_lam, n_tau, gamma_ref))
+        checks.extend(frozen_checks(plant, ctrl, pts, n_lam, n_tau, gamma_ref))
     k = pts.shape[0]
     reg = "whole box" if region == "box" else "grid " + "x".join(str(len(np.unique(pts[:, j]))) for j in range(plant.s))
     cov = coverage_for(plant, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=reg)

@@ -19,43 +19,13 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from lpvctrl.certify.certificate import Certificate, Check, _check_lkf_transfer, _check_synthesis_lmi, coverage_for
-from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa_many
+from lpvctrl.certify.certificate import (
+    Certificate, Check, _check_lkf_transfer, _check_synthesis_lmi, coverage_for, frozen_checks,
+)
 from lpvctrl.lmi.analysis import certificate_points
 from lpvctrl.model.controller import Controller
-from lpvctrl.model.modal import closed_loop
 
-__all__ = ["fast_certificate", "frozen_checks_batched"]
-
-
-def frozen_checks_batched(plant, ctrl: Controller, rho_pts, n_lam: int = 9, n_tau: int = 5,
-                          gamma: float | None = None) -> tuple[Check, Check]:
-    """The frozen_spectrum and frozen_hinf checks of the certificate, spectra batched."""
-    lams = np.linspace(*plant.lam_range, n_lam)
-    taus = np.linspace(0.0, plant.delay.tau_bar, n_tau)
-    A1s, A2s, tt, where = [], [], [], []
-    peak, peak_at = 0.0, None
-    for rho in rho_pts:
-        g = ctrl.at(rho)
-        for lam in lams:
-            cl = closed_loop(plant, g, rho, lam)
-            for tau in taus:
-                A1s.append(cl.A1), A2s.append(cl.A2), tt.append(tau), where.append((rho.tolist(), float(lam), float(tau)))
-            tau = float(plant.delay.tau(rho))
-            h, w = hinf_sweep(cl, tau)
-            if h > peak:
-                peak, peak_at = h, (rho.tolist(), float(lam), tau, w)
-    ab = spectral_abscissa_many(np.array(A1s), np.array(A2s), np.array(tt))
-    k = int(np.argmax(ab))
-    worst_re, worst_at = float(ab[k]), where[k]
-    spec = Check("frozen_spectrum", worst_re < 0, -worst_re,
-                 f"max Re of characteristic roots over {len(rho_pts)} rho x {n_lam} lam x {n_tau} tau (batched): "
-                 f"{worst_re:.4f} at (rho, lam, tau) = {worst_at}", {"max_re": worst_re, "at": worst_at})
-    ok = worst_re < 0 and (gamma is None or peak <= gamma * (1 + 1e-9))
-    hinf = Check("frozen_hinf", ok, (gamma - peak) if gamma is not None else 0.0,
-                 f"peak frozen gain {peak:.4f} (at rho, lam, tau(rho), omega = {peak_at}) <= gamma "
-                 f"{'-' if gamma is None else f'{gamma:.4f}'}", {"peak": peak, "at": peak_at})
-    return spec, hinf
+__all__ = ["fast_certificate"]
 
 
 def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool = True, factor: int = 4,
@@ -95,6 +65,6 @@ def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool = Tru
         except SolverFailed as exc:
             checks.append(Check("analysis_lifted", False, -np.inf, f"no lifted certificate: {exc}"))
     with threadpool_limits(1):
-        checks.extend(frozen_checks_batched(plant, ctrl, pts, n_lam, n_tau, g_cert))
+        checks.extend(frozen_checks(plant, ctrl, pts, n_lam, n_tau, g_cert))
     cov = coverage_for(plant, region="whole box")
     return Certificate(ctrl.gamma, g_cert, checks, time.perf_counter() - t0, coverage=cov)
