@@ -12,23 +12,29 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["DEFAULT_MAX_MEMORY_GB", "memory_limit_bytes", "lmi_bytes", "check_size", "check_synthesis_size",
+__all__ = ["DEFAULT_MAX_MEMORY_GB", "positive_env", "memory_limit_bytes", "lmi_bytes", "check_size", "check_synthesis_size",
            "check_analysis_size"]
 
 DEFAULT_MAX_MEMORY_GB = 8.0
 
 
-def memory_limit_bytes() -> float:
-    raw = os.environ.get("LPVCTRL_MAX_MEMORY_GB")
+def positive_env(name: str, default: float, unit: str) -> float:
+    """The positive number in environment variable ``name`` (``default`` when unset); anything
+    else is an error naming the variable, the unit expected and what was given."""
+    raw = os.environ.get(name)
     if raw is None:
-        return DEFAULT_MAX_MEMORY_GB * 1e9
+        return default
     try:
-        gb = float(raw)
+        value = float(raw)
     except ValueError:
-        gb = float("nan")
-    if not gb > 0:
-        raise ValueError(f"$LPVCTRL_MAX_MEMORY_GB: expected a positive number of gigabytes, got {raw!r}")
-    return gb * 1e9
+        value = float("nan")
+    if not value > 0:
+        raise ValueError(f"${name}: expected a positive number of {unit}, got {raw!r}")
+    return value
+
+
+def memory_limit_bytes() -> float:
+    return positive_env("LPVCTRL_MAX_MEMORY_GB", DEFAULT_MAX_MEMORY_GB, "gigabytes") * 1e9
 
 
 def lmi_bytes(n_vars: int, n_lmis: int, lmi_size: int) -> float:

@@ -70,16 +70,9 @@ DEFAULT_TIME_LIMIT = 300.0
 
 
 def _time_limit() -> float:
-    raw = os.environ.get("LPVCTRL_SOLVER_TIME_LIMIT")
-    if raw is None:
-        return DEFAULT_TIME_LIMIT
-    try:
-        value = float(raw)
-    except ValueError:
-        value = float("nan")
-    if not value > 0:
-        raise ValueError(f"$LPVCTRL_SOLVER_TIME_LIMIT: expected a positive number of seconds, got {raw!r}")
-    return value
+    from lpvctrl.lmi.size import positive_env
+
+    return positive_env("LPVCTRL_SOLVER_TIME_LIMIT", DEFAULT_TIME_LIMIT, "seconds")
 
 
 # -- Ctrl-C ----------------------------------------------------------------------------------

@@ -46,7 +46,8 @@ _PAT_KEYS = ("lambda_range", "names", "matrices", "circulant")
 _CIRC_KEYS = ("N", "sigmas")
 
 
-def _max_bytes() -> int:
+def max_plant_bytes() -> int:
+    """The plant-file size cap: $LPVCTRL_MAX_PLANT_BYTES (validated) or :data:`MAX_PLANT_BYTES`."""
     raw = os.environ.get("LPVCTRL_MAX_PLANT_BYTES")
     if raw is None:
         return MAX_PLANT_BYTES
@@ -82,7 +83,7 @@ def load_plant(name_or_path: str | Path) -> Plant:
             raise ValueError(
                 f"plant: {text!r} is neither a known example {list(EXAMPLES)} nor an existing plant file"
             )
-    raw = read_capped(path, "plant file", _max_bytes())
+    raw = read_capped(path, "plant file", max_plant_bytes())
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:

@@ -28,7 +28,7 @@ import numpy as np
 
 from lpvctrl.atomic import write_json_atomic
 from lpvctrl.model.controller import MAX_CONTROLLER_BYTES, Controller
-from lpvctrl.model.plantfile import EXAMPLES, MAX_PLANT_BYTES, example_path, load_plant, plant_sha256, read_capped
+from lpvctrl.model.plantfile import EXAMPLES, example_path, load_plant, max_plant_bytes, plant_sha256, read_capped
 
 __all__ = ["cache_key", "cached_synthesis", "code_fingerprint", "default_cache_dir", "SOURCE_PACKAGES",
            "entry_sha256", "recheck_entry"]
@@ -68,7 +68,7 @@ def _plant_bytes(plant: str) -> bytes:
     path = example_path(plant) if plant in EXAMPLES else Path(plant)
     if not path.exists():
         raise ValueError(f"plant: {plant!r} is neither a known example {list(EXAMPLES)} nor an existing plant file")
-    return read_capped(path, "plant file", int(os.environ.get("LPVCTRL_MAX_PLANT_BYTES") or MAX_PLANT_BYTES))
+    return read_capped(path, "plant file", max_plant_bytes())
 
 
 def _full_options(options: dict) -> dict:
