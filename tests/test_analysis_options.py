@@ -144,9 +144,12 @@ def test_box_needs_an_affine_loop():
 
 
 # --- the examples: today's values, the box, Q = 0 --------------------------------------------
-@pytest.mark.parametrize("fixture,grid_ref", [("synth_unicycle", 0.1348), ("synth_vtol", 3.796)])
+#: gridded gamma of the examples' synthesised controllers: 0.1279 (unicycle) is what SDPA finds on
+#: the Schur form and both solvers on the reduced form (test_reduced_form_is_theta_het); the 0.1348
+#: reported before the reduced form was Clarabel stopping early on the Schur form
+@pytest.mark.parametrize("fixture,grid_ref", [("synth_unicycle", 0.1279), ("synth_vtol", 3.796)])
 def test_examples_box_between_grid_and_claim(request, fixture, grid_ref):
-    """The default options reproduce today's gridded gamma; the whole-box gamma (the headline)
+    """The default options reproduce the gridded gamma; the whole-box gamma (the headline)
     lies between it and the synthesis's own gamma, and is the controller's guarantee."""
     res = request.getfixturevalue(fixture)
     cert = res.certificate
@@ -207,3 +210,34 @@ def test_mismatch_continuous_and_monotone(unicycle, synth_unicycle):
     assert g0 * (1 - SOLVER_REL) <= g_half.gamma <= g_one.gamma * (1 + SOLVER_REL)
     g_scalar = analyze_controller(unicycle, ctrl, mismatch=[1.0, 0.0], multiplier="scalar", **kw).gamma
     assert g_one.gamma <= g_scalar * (1 + SOLVER_REL)
+
+
+# --- the reduced form against Theta_het ------------------------------------------------------
+@pytest.mark.parametrize("region", ["grid", "box"])
+def test_reduced_form_is_theta_het(synth_unicycle, region):
+    """form="reduced" (z and s blocks eliminated, LKF scaled by gamma, mu = gamma^2) is the same
+    condition as Theta_het: the same optimum on the same problem (SDPA, both forms, a second
+    computation), and the returned LKF, mapped back, satisfies Theta_het itself (numpy)."""
+    from lpvctrl.lmi.analysis import theta_blocks
+    from lpvctrl.model.modal import closed_loop
+
+    plant = lpvctrl.load_plant("unicycle")
+    ctrl = synth_unicycle.controller
+    pts = plant.box.vertices() if region == "grid" else None
+    red = analyze_controller(plant, ctrl, pts, region=region, solver="SDPA", fallback=())
+    sch = analyze_controller(plant, ctrl, pts, region=region, solver="SDPA", fallback=(), form="schur")
+    assert red.form == "reduced" and sch.form == "schur"
+    assert red.max_eig < 0 and red.schur_max_eig < 0 and sch.max_eig < 0
+    assert red.gamma == pytest.approx(sch.gamma, rel=SOLVER_REL)
+    # Theta_het at the reduced solution, evaluated here from the returned P, Q, R and gamma
+    tdot = lambda rd: float(rd @ plant.delay.grad)  # noqa: E731
+    worst = -np.inf
+    for rho in plant.box.vertices():
+        P = red.P[0] + sum(r * Pj for r, Pj in zip(rho, red.P[1:]))
+        for rd in plant.box.rate_vertices():
+            dP = sum(v * Pj for v, Pj in zip(rd, red.P[1:]))
+            for lam in plant.lam_range:
+                T = theta_blocks(closed_loop(plant, ctrl.at(rho), rho, lam), P, dP, red.Q, red.R, red.gamma,
+                                 plant.delay.tau_bar, tdot(rd))
+                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (T + T.T))[-1]))
+    assert worst < 0

@@ -77,7 +77,7 @@ from lpvctrl.model.modal import ClosedLoop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, solve
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
-__all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "max_delay", "analyze_controller",
+__all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "theta_reduced", "max_delay", "analyze_controller",
            "certificate_points", "delay_rate_spec", "mismatch_channels", "largest_mismatch"]
 
 
@@ -207,6 +207,8 @@ class AnalysisResult:
     fine_points: int = 0
     seconds: float = 0.0
     x: np.ndarray | None = field(default=None, repr=False)
+    form: str = "schur"
+    schur_max_eig: float = float("nan")
 
 
 def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: float, chans=()):
@@ -260,6 +262,67 @@ def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: fl
     return bblock([[rows[i][j] for j in keep] for i in keep])
 
 
+def theta_reduced(cl: ClosedLoop, P, dP, Q, R, mu, tau_bar: float, tau_dot: float, chans=()):
+    """The reduced form of Theta (``form="reduced"`` of :func:`analyze`), blocks (xi, xi_tau, w,
+    p_1..p_m, q_1..q_m): the z and s blocks of Theta_het eliminated by their Schur complements,
+
+        Theta_core(P, Q, R, D; w block -mu I) + tb^2 Ar^T R Ar + Cr^T Cr,
+        Ar = [A1, A2, B, Lx_1..Lx_m],  Cr = [C1, C2, D, Lz_1..Lz_m],
+
+    in the LKF scaled by gamma (P = gamma P_schur, likewise Q, R, D) and mu = gamma^2. Multiplying
+    Theta_het < 0 by gamma > 0 and taking both Schur complements shows the two are the same
+    condition; this one is linear in (P, Q, R, D, mu) for a FIXED closed loop and smaller by nz + d
+    rows, which is what makes the analysis solve cheaper (the Schur complement of an SDP
+    interior-point step grows with the square of the block size)."""
+    d, nw = cl.d, cl.B.shape[1]
+    A1, A2, B, C1, C2, Dd = cl.A1, cl.A2, cl.B, cl.C1, cl.C2, cl.D
+    tb = tau_bar
+    m_ = np.asarray(mu, float) if not hasattr(mu, "shape") else mu
+    if np.ndim(m_) >= 1:
+        m_ = m_.reshape(m_.shape[:1] + (1, 1))
+    Qz = 0 * R if Q is None else Q
+    m = len(chans)
+    sizes = [d, d, nw] + [c[2].shape[0] for c in chans] + [c[2].shape[0] for c in chans]
+    U: dict = {}
+    U[0, 0] = P @ A1 + tr(A1) @ tr(P) + dP + Qz - R
+    U[0, 1] = P @ A2 + R
+    U[0, 2] = P @ B
+    U[1, 1] = -(1.0 - tau_dot) * Qz - R
+    U[2, 2] = -m_ * np.eye(nw)
+    for k, (Lx, Lz, Rk, dbar, Dk) in enumerate(chans):
+        ip, iq = 3 + k, 3 + m + k
+        U[0, ip] = P @ Lx
+        U[ip, ip] = -Dk
+        Rx, Rt, Rw = Rk[:, :d], Rk[:, d:2 * d], Rk[:, 2 * d:]
+        U[0, iq] = dbar * (tr(Rx) @ Dk)
+        U[1, iq] = dbar * (tr(Rt) @ Dk)
+        U[2, iq] = dbar * (tr(Rw) @ Dk)
+        U[iq, iq] = -Dk
+    n_b = len(sizes)
+    rows = []
+    for i in range(n_b):
+        row = []
+        for j in range(n_b):
+            if (i, j) in U:
+                row.append(U[i, j])
+            elif (j, i) in U:
+                row.append(tr(U[j, i]))
+            else:
+                row.append(np.zeros((sizes[i], sizes[j])))
+        rows.append(row)
+    keep = [i for i, sz in enumerate(sizes) if sz > 0]
+    core = bblock([[rows[i][j] for j in keep] for i in keep])
+    nq = sum(c[2].shape[0] for c in chans)
+    Ar = np.concatenate([A1, A2, B] + [c[0] for c in chans], axis=-1)
+    Cr = np.concatenate([C1, C2, Dd] + [c[1] for c in chans], axis=-1)
+    quad = tb ** 2 * (tr(Ar) @ R @ Ar) + tr(Cr) @ Cr
+    if nq:
+        z = np.zeros(np.shape(quad)[:-2] + (quad.shape[-2], nq))
+        zz = np.zeros(np.shape(quad)[:-2] + (nq, nq))
+        quad = bblock([[quad, z], [tr(z), zz]])
+    return core + quad
+
+
 def _affine_check(system, lower, upper, lams) -> None:
     """region="box" needs the closed loop affine in rho: compare it at a random point with the
     affine interpolation from the centre and the axis points."""
@@ -298,6 +361,7 @@ def analyze(
     fine: int = 9,
     gamma_fixed: float | None = None,
     eps: float = 1e-7,
+    form: str = "reduced",
     solver: str = CERTIFY_SOLVER,
     fallback: Sequence[str] = ("SDPA",),
     progress: bool = False,
@@ -311,6 +375,11 @@ def analyze(
     parameters P depends on (default all when affine_P, none otherwise). gamma_fixed: a
     feasibility test at that gamma instead of minimising. With no performance channel
     (nw = nz = 0) this is a stability test and gamma is nan (P >= I then normalises).
+    form: "reduced" (default) imposes :func:`theta_reduced` (the z and s blocks eliminated, the
+    LKF scaled by gamma, mu = gamma^2 minimised); "schur" imposes Theta_het itself. Both are the
+    same condition; the returned P, Q, R, D are always in the scale of Theta_het, and with
+    "reduced" Theta_het is re-evaluated by numpy at the imposed points as a second check
+    (``schur_max_eig``, which must be negative too).
     Raises Infeasible when no certificate exists.
     """
     call = dict(locals())  # for a retry with a larger margin (region="box", below)
@@ -321,6 +390,10 @@ def analyze(
         raise ValueError(f"region: expected 'grid' or 'box', got {region!r}")
     if multiplier not in ("full", "scalar"):
         raise ValueError(f"multiplier: expected 'full' or 'scalar', got {multiplier!r}")
+    if form not in ("reduced", "schur"):
+        raise ValueError(f"form: expected 'reduced' or 'schur', got {form!r}")
+    if gamma_fixed is not None and not (np.isfinite(gamma_fixed) and gamma_fixed > 0):
+        raise ValueError(f"gamma_fixed: expected a finite gamma > 0, got {gamma_fixed!r}")
     if region == "box":
         if box is None:
             raise ValueError("region='box' needs box=(lower, upper)")
@@ -371,9 +444,12 @@ def analyze(
     cons: list = []
     lmis: list = []  # (kind, fun, margin): "neg": fun <= -margin I
 
+    reduced = form == "reduced"
+
     def gam(v):
+        """gamma in Theta_het, or mu = gamma^2 in the reduced form (the variable "gamma" holds it)."""
         if gamma_fixed is not None:
-            return float(gamma_fixed)
+            return float(gamma_fixed) ** (2 if reduced else 1)
         return v["gamma"] if perf else 0.0
 
     def Dof(v, k):
@@ -394,7 +470,13 @@ def analyze(
         return [(Lx, Lz, Rs[lam], ch.dbar, Dof(v, k)) for k, ((Lx, Lz, Rs, _), ch) in enumerate(zip(facs, channels))]
 
     def theta(v, cl, rho, rd, lam):
-        return theta_blocks(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["R"], gam(v),
+        f = theta_reduced if reduced else theta_blocks
+        return f(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["R"], gam(v),
+                 tau_bar, tdot_fn(rd), chans_of(v, lam))
+
+    def theta_schur(v, cl, rho, rd, lam, g):
+        """Theta_het at the solution mapped back to its own scale (values v already divided by g)."""
+        return theta_blocks(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["R"], g if perf else 0.0,
                             tau_bar, tdot_fn(rd), chans_of(v, lam))
 
     def add(fun, margin, kind="neg"):
@@ -460,21 +542,43 @@ def analyze(
     else:
         prob = cp.Problem(cp.Minimize(0), cons)
     def evaluate(rep: SolveReport) -> AnalysisResult:
-        """The solution at x.value, every imposed LMI re-checked by numpy eigenvalues."""
-        v = layout.unpack(x.value)
-        vb = layout.unpack(x.value[None])
+        """The solution at x.value, every imposed LMI re-checked by numpy eigenvalues; with the
+        reduced form the LKF is mapped back to the scale of Theta_het (divided by gamma) and
+        Theta_het is evaluated at every imposed point as well."""
+        xv = np.array(x.value, float)
+        vb = layout.unpack(xv[None])
         worst = -np.inf
         for kind, fun, _ in lmis:
             M = fun(vb)[0]
             worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+        if gamma_fixed is not None:
+            g = float(gamma_fixed)
+        elif perf:
+            g = float(np.sqrt(max(xv[-1], 0.0))) if reduced else float(xv[-1])
+        else:
+            g = float("nan")
+        scale = g if (reduced and perf) else 1.0
+        xs = xv / scale
+        if gamma_fixed is None:
+            xs[-1] = g if perf else 0.0
+        v = layout.unpack(xs)
+        vs = layout.unpack(xs[None])
+        schur_worst = worst
+        if reduced:
+            schur_worst = -np.inf
+            for i, rho in enumerate(points):
+                for rd in rate_vertices:
+                    for lam in lams:
+                        M = theta_schur(vs, systems[(i, lam)], rho, rd, lam, g)[0]
+                        schur_worst = max(schur_worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
         Pfull = [v["P"][0]] + [np.zeros((d, d)) for _ in range(s)]
         for q, j in enumerate(pidx):
             Pfull[1 + j] = v["P"][1 + q]
         res = AnalysisResult(
-            gamma=(float(gamma_fixed) if gamma_fixed is not None else float(x.value[-1])) if perf else float("nan"),
+            gamma=g if perf else float("nan"),
             P=Pfull, Q=v["Q"] if use_Q else np.zeros((d, d)), R=v["R"], report=rep, n_lmis=n_lmis, points=points,
-            D=[np.asarray(Dof(vb, k))[0] for k in range(len(facs))], region=region, max_eig=worst,
-            x=np.array(x.value, float),
+            D=[np.asarray(Dof(vs, k))[0] for k in range(len(facs))], region=region, max_eig=worst,
+            x=xv, form=form, schur_max_eig=schur_worst,
         )
         if region == "box":
             eta = {}
@@ -489,7 +593,7 @@ def analyze(
         return res
 
     def valid(r: AnalysisResult) -> bool:
-        return r.max_eig < 0 and (region != "box" or r.box_bound < 0)
+        return r.max_eig < 0 and r.schur_max_eig < 0 and (region != "box" or r.box_bound < 0)
 
     # Solve; an inaccurate solve is retried with the fallback solvers on the same problem and the
     # smallest numerically valid gamma is kept (Clarabel stalls on some of these problems: on the
@@ -560,7 +664,8 @@ def certificate_points(box, synthesis_points_per_axis: int | Sequence[int], fact
 def analyze_controller(plant, ctrl, points: np.ndarray | None = None, *, region: str = "grid",
                        delay_rate="grad", mismatch=None, controller_rho: str = "own", multiplier: str = "full",
                        gamma_fixed: float | None = None, solver: str = CERTIFY_SOLVER, eps: float = 1e-7,
-                       fallback: Sequence[str] = ("SDPA",), progress: bool = False) -> AnalysisResult:
+                       fallback: Sequence[str] = ("SDPA",), progress: bool = False,
+                       form: str = "reduced") -> AnalysisResult:
     """The analysis LMI for a controller on ``plant``: at points (K, s) (region="grid") or on the
     whole box (region="box"), all rate vertices, lam at both ends, with the options of
     :func:`analyze` (module docstring). mismatch: dbar (s,) per parameter, or None.
@@ -579,7 +684,7 @@ def analyze_controller(plant, ctrl, points: np.ndarray | None = None, *, region:
         plant.delay.tau_bar, plant.delay.grad, p_params=plant.box.bounded, delay_rate=delay_rate,
         tau_dot=None if delay_rate == "any" else tdot, channels=chans, multiplier=multiplier, region=region,
         box=(plant.box.lower, plant.box.upper), gamma_fixed=gamma_fixed, eps=eps, solver=solver,
-        fallback=fallback, progress=progress, label=f"analysis on {what}",
+        fallback=fallback, progress=progress, label=f"analysis on {what}", form=form,
     )
 
 
