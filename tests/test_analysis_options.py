@@ -241,3 +241,18 @@ def test_reduced_form_is_theta_het(synth_unicycle, region):
                                  plant.delay.tau_bar, tdot(rd))
                 worst = max(worst, float(np.linalg.eigvalsh(0.5 * (T + T.T))[-1]))
     assert worst < 0
+
+
+def test_reduced_form_with_mismatch_channel(synth_unicycle):
+    """The mismatch channel's p and q blocks survive the reduction (Lx, Lz join the eliminated
+    rows): the same optimum as Theta_het with the channel, and Theta_het < 0 at the solution."""
+    plant = lpvctrl.load_plant("unicycle")
+    ctrl = synth_unicycle.controller
+    pts = plant.box.vertices()
+    kw = dict(region="grid", solver="SDPA", fallback=(), mismatch=[1.0, 0.0])
+    red = analyze_controller(plant, ctrl, pts, **kw)
+    sch = analyze_controller(plant, ctrl, pts, form="schur", **kw)
+    assert red.max_eig < 0 and red.schur_max_eig < 0 and sch.max_eig < 0
+    assert red.gamma == pytest.approx(sch.gamma, rel=SOLVER_REL)
+    nominal = analyze_controller(plant, ctrl, pts, region="grid", solver="SDPA", fallback=())
+    assert red.gamma >= nominal.gamma * (1 - SOLVER_REL)  # the channel only adds uncertainty

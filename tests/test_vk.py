@@ -127,8 +127,9 @@ def test_cli_tighten_errors_and_figure(tmp_path, capsys):
 @pytest.mark.slow
 def test_fast_certificate_proves_the_claim_and_rejects_an_understated_one(vtol, synth_vtol):
     """The solver-free part (synthesis LMI at the vertices, LKF transfer) proves the synthesis
-    gamma on the whole box; the lifted analysis tightens it; an understated gamma in the
-    synthesis values makes the vertex re-check fail."""
+    gamma on the whole box; the reduced whole-box analysis tightens it, and so does the lifted
+    one, to the same value within solver accuracy (two computations); an understated gamma in
+    the synthesis values makes the vertex re-check fail."""
     from lpvctrl.certify.fast import fast_certificate
 
     ctrl = synth_vtol.controller
@@ -136,9 +137,14 @@ def test_fast_certificate_proves_the_claim_and_rejects_an_understated_one(vtol, 
     c = fast_certificate(vtol, dataclasses.replace(ctrl, gamma=claim), synth_vtol.values)
     assert c.passed, c.summary()
     names = [k.name for k in c.checks]
-    assert names == ["synthesis_lmi", "lkf_transfer", "analysis_lifted", "frozen_spectrum", "frozen_hinf"]
+    assert names == ["synthesis_lmi", "lkf_transfer", "analysis_box", "frozen_spectrum", "frozen_hinf"]
     peak = c.checks[-1].data["peak"]
     assert peak <= c.gamma_certified <= claim
+    cl = fast_certificate(vtol, dataclasses.replace(ctrl, gamma=claim), synth_vtol.values, tight="lifted")
+    assert cl.passed and [k.name for k in cl.checks][2] == "analysis_lifted"
+    assert cl.gamma_certified == pytest.approx(c.gamma_certified, rel=0.01)
+    with pytest.raises(ValueError, match="tight: expected"):
+        fast_certificate(vtol, ctrl, synth_vtol.values, tight="grid")
     bad = dict(synth_vtol.values, gamma=0.9 * synth_vtol.values["gamma"])
     c2 = fast_certificate(vtol, dataclasses.replace(ctrl, gamma=claim), bad, tight=False)
     assert not c2.checks[0].passed

@@ -4,9 +4,12 @@ The chain of MATH §4.6 proves the synthesis's claimed gamma on the whole box wi
 the synthesis LMI L is multi-affine in (rho, rho_dot, lam), so L < 0 re-checked with numpy at
 the vertices of box x rate box x [lam_min, lam_max] holds on the whole box, and the congruence
 by the constant Z turns it into Theta < 0 (the LKF mapped back), which ``lkf_transfer`` checks
-numerically on a grid. The tight whole-box gamma then comes from one small solve: the lifted
-analysis LMI (lpvctrl.lmi.lifted) at the vertices, Clarabel on the problem data. The frozen
-spectra (a sanity bound, not part of the proof) are computed in one batched eigenvalue call.
+numerically on a grid. The tight whole-box gamma then comes from one small solve: by default the
+analysis LMI in its reduced form (lpvctrl.lmi.analysis, form="reduced") at the vertices with the
+multi-convexity conditions (``tight="box"``: 145 variables and 21-row LMIs for the VTOL, 1.4 s),
+or the lifted analysis LMI (lpvctrl.lmi.lifted, ``tight="lifted"``: 377 variables, about 6 s,
+sometimes a little tighter: it is what the V-K iteration uses). The frozen spectra (a sanity
+bound, not part of the proof) are computed in one batched eigenvalue call.
 
 :func:`fast_certificate` is a separate function the project's :func:`lpvctrl.certify.certify`
 orchestration can call; it returns the same :class:`Certificate`.
@@ -28,16 +31,18 @@ from lpvctrl.model.controller import Controller
 __all__ = ["fast_certificate"]
 
 
-def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool = True, factor: int = 4,
+def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool | str = True, factor: int = 4,
                      n_lam: int = 9, n_tau: int = 5, solver: str = "SDPA") -> Certificate:
     """Whole-box certificate of a vertex-synthesised controller from its synthesis ``values``.
 
     Checks: ``synthesis_lmi`` at the vertices (proves gamma_claimed on the whole box, solver-free);
     ``lkf_transfer`` on the certificate grid (the LKF mapped back satisfies Theta, solver-free);
-    with ``tight``, ``analysis_lifted``: the lifted analysis LMI at the vertices, gamma minimised
-    (whole box), re-checked with numpy; the batched frozen spectra and the frozen peak.
-    gamma_certified: the lifted gamma (tight) or gamma_claimed. Only for the synthesis's own
-    options (delay rate from the gradient, no mismatch)."""
+    with ``tight`` (True or "box": ``analysis_box``, the reduced analysis LMI at the vertices plus
+    multi-convexity; "lifted": ``analysis_lifted``), gamma minimised on the whole box, re-checked
+    with numpy; then the batched frozen spectra and the frozen peak. gamma_certified: the tight
+    gamma or gamma_claimed (tight=False). Only for the synthesis's own options (delay rate from the
+    gradient, no mismatch). solver: the first solver of the tight step (the other of SDPA and
+    Clarabel is its fallback for the box form)."""
     t0 = time.perf_counter()
     ctrl.check_plant(plant)
     if ctrl.info.get("delay_rate", "grad") != "grad":
@@ -49,7 +54,10 @@ def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool = Tru
     g_syn = float(ctrl.info.get("gamma_claimed", ctrl.gamma))
     checks.append(_check_lkf_transfer(plant, ctrl, values, pts, ctrl.info.get("factorization", "svd"), g_syn))
     g_cert = float(ctrl.gamma)
-    if tight:
+    mode = {True: "box", False: None}.get(tight, tight)
+    if mode not in ("box", "lifted", None):
+        raise ValueError(f"tight: expected True, False, 'box' or 'lifted', got {tight!r}")
+    if mode == "lifted":
         from lpvctrl.lmi.lifted import analyze_whole_box
         from lpvctrl.lmi.solvers import SolverFailed
 
@@ -64,6 +72,20 @@ def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool = Tru
                 g_cert = a.gamma
         except SolverFailed as exc:
             checks.append(Check("analysis_lifted", False, -np.inf, f"no lifted certificate: {exc}"))
+    elif mode == "box":
+        from lpvctrl.certify.certificate import _check_analysis
+
+        # the other solver only when the first gives no valid certificate (a numpy-valid answer
+        # flagged inaccurate is kept: certify's retry for a possibly smaller gamma costs a solve)
+        other = "CLARABEL" if solver.upper() == "SDPA" else "SDPA"
+        chk, g = _check_analysis(plant, ctrl, None, ctrl.gamma, solver, region="box", name="analysis_box",
+                                 fallback=())
+        if not chk.passed:
+            chk, g = _check_analysis(plant, ctrl, None, ctrl.gamma, other, region="box", name="analysis_box",
+                                     fallback=())
+        checks.append(chk)
+        if chk.passed and g is not None:
+            g_cert = g
     with threadpool_limits(1):
         checks.extend(frozen_checks(plant, ctrl, pts, n_lam, n_tau, g_cert))
     cov = coverage_for(plant, region="whole box")
