@@ -256,3 +256,18 @@ def test_reduced_form_with_mismatch_channel(synth_unicycle):
     assert red.gamma == pytest.approx(sch.gamma, rel=SOLVER_REL)
     nominal = analyze_controller(plant, ctrl, pts, region="grid", solver="SDPA", fallback=())
     assert red.gamma >= nominal.gamma * (1 - SOLVER_REL)  # the channel only adds uncertainty
+
+
+def test_reduced_form_falls_back_to_theta_het_on_the_published_vtol_gains():
+    """The published VTOL gains (gamma 10.5): the reduced form's scaling defeats SDPA (it reports
+    infeasible); the default form then solves Theta_het and reproduces the published 10.5."""
+    from lpvctrl.paper import published_controller
+
+    plant = lpvctrl.load_plant("vtol")
+    ctrl = published_controller("vtol")
+    r = analyze_controller(plant, ctrl, region="box", solver="SDPA", fallback=())
+    assert r.max_eig < 0 and r.box_bound < 0
+    assert r.gamma == pytest.approx(10.5, rel=0.01)
+    if r.form == "schur":  # the fallback ran: the reduced form alone must then have failed
+        with pytest.raises(Infeasible):
+            analyze_controller(plant, ctrl, region="box", solver="SDPA", fallback=(), form="reduced-only")

@@ -74,7 +74,7 @@ import numpy as np
 from lpvctrl.lmi.size import check_analysis_size
 
 from lpvctrl.model.modal import ClosedLoop
-from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, solve
+from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, SolverFailed, solve
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
 __all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "theta_reduced", "max_delay", "analyze_controller",
@@ -376,8 +376,9 @@ def analyze(
     feasibility test at that gamma instead of minimising. With no performance channel
     (nw = nz = 0) this is a stability test and gamma is nan (P >= I then normalises).
     form: "reduced" (default) imposes :func:`theta_reduced` (the z and s blocks eliminated, the
-    LKF scaled by gamma, mu = gamma^2 minimised); "schur" imposes Theta_het itself. Both are the
-    same condition; the returned P, Q, R, D are always in the scale of Theta_het, and with
+    LKF scaled by gamma, mu = gamma^2 minimised) and, if that gives no valid certificate (a solver
+    failure or a numpy re-check that fails), Theta_het; "reduced-only" never falls back; "schur"
+    imposes Theta_het itself. Both are the same condition; the returned P, Q, R, D are always in the scale of Theta_het, and with
     "reduced" Theta_het is re-evaluated by numpy at the imposed points as a second check
     (``schur_max_eig``, which must be negative too).
     Raises Infeasible when no certificate exists.
@@ -386,11 +387,26 @@ def analyze(
     import time
 
     t_start = time.perf_counter()
+    if form == "reduced":
+        # the reduced form is the same condition, but its scaling (LKF x gamma, mu = gamma^2) can
+        # defeat the solvers where gamma or the gains are large (the published VTOL gains, gamma
+        # 10.5: SDPA reports it infeasible, Clarabel breaks down); Theta_het is then solved instead
+        try:
+            r = analyze(**{**call, "form": "reduced-only"})
+            if r.max_eig < 0 and r.schur_max_eig < 0 and (region != "box" or (r.box_bound < 0 and r.fine_max_eig < 0)):
+                return r
+        except SolverFailed:
+            pass
+        r = analyze(**{**call, "form": "schur"})
+        r.seconds = time.perf_counter() - t_start
+        return r
+    if form == "reduced-only":
+        form = "reduced"
     if region not in ("grid", "box"):
         raise ValueError(f"region: expected 'grid' or 'box', got {region!r}")
     if multiplier not in ("full", "scalar"):
         raise ValueError(f"multiplier: expected 'full' or 'scalar', got {multiplier!r}")
-    if form not in ("reduced", "schur"):
+    if form not in ("reduced", "schur", "reduced-only"):
         raise ValueError(f"form: expected 'reduced' or 'schur', got {form!r}")
     if gamma_fixed is not None and not (np.isfinite(gamma_fixed) and gamma_fixed > 0):
         raise ValueError(f"gamma_fixed: expected a finite gamma > 0, got {gamma_fixed!r}")
