@@ -211,6 +211,25 @@ class AnalysisResult:
     schur_max_eig: float = float("nan")
 
 
+def _assemble(U: dict, sizes: list) -> np.ndarray:
+    """The symmetric block matrix with upper blocks U[i, j] (i <= j; the lower ones transposed,
+    missing ones zero), empty block rows dropped; batched blocks allowed."""
+    n_b = len(sizes)
+    rows = []
+    for i in range(n_b):
+        row = []
+        for j in range(n_b):
+            if (i, j) in U:
+                row.append(U[i, j])
+            elif (j, i) in U:
+                row.append(tr(U[j, i]))
+            else:
+                row.append(np.zeros((sizes[i], sizes[j])))
+        rows.append(row)
+    keep = [i for i, sz in enumerate(sizes) if sz > 0]
+    return bblock([[rows[i][j] for j in keep] for i in keep])
+
+
 def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: float, chans=()):
     """Theta (Theta_het with mismatch channels) of the module docstring from numpy values of P, dP,
     Q (None: Q = 0), R (d, d) and gamma, batched (B, ...) or not. chans: tuples
@@ -224,7 +243,6 @@ def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: fl
     Qz = 0 * R if Q is None else Q
     m = len(chans)
     sizes = [d, d, nw] + [c[2].shape[0] for c in chans] + [nz, d] + [c[2].shape[0] for c in chans]
-    n_b = len(sizes)
     iz, i_s = 3 + m, 4 + m
     U: dict = {}
     U[0, 0] = P @ A1 + tr(A1) @ tr(P) + dP + Qz - R
@@ -247,19 +265,7 @@ def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: fl
         U[1, iq] = dbar * (tr(Rt) @ Dk)
         U[2, iq] = dbar * (tr(Rw) @ Dk)
         U[iq, iq] = -Dk
-    rows = []
-    for i in range(n_b):
-        row = []
-        for j in range(n_b):
-            if (i, j) in U:
-                row.append(U[i, j])
-            elif (j, i) in U:
-                row.append(tr(U[j, i]))
-            else:
-                row.append(np.zeros((sizes[i], sizes[j])))
-        rows.append(row)
-    keep = [i for i, sz in enumerate(sizes) if sz > 0]
-    return bblock([[rows[i][j] for j in keep] for i in keep])
+    return _assemble(U, sizes)
 
 
 def theta_reduced(cl: ClosedLoop, P, dP, Q, R, mu, tau_bar: float, tau_dot: float, chans=()):
@@ -298,20 +304,7 @@ def theta_reduced(cl: ClosedLoop, P, dP, Q, R, mu, tau_bar: float, tau_dot: floa
         U[1, iq] = dbar * (tr(Rt) @ Dk)
         U[2, iq] = dbar * (tr(Rw) @ Dk)
         U[iq, iq] = -Dk
-    n_b = len(sizes)
-    rows = []
-    for i in range(n_b):
-        row = []
-        for j in range(n_b):
-            if (i, j) in U:
-                row.append(U[i, j])
-            elif (j, i) in U:
-                row.append(tr(U[j, i]))
-            else:
-                row.append(np.zeros((sizes[i], sizes[j])))
-        rows.append(row)
-    keep = [i for i, sz in enumerate(sizes) if sz > 0]
-    core = bblock([[rows[i][j] for j in keep] for i in keep])
+    core = _assemble(U, sizes)
     nq = sum(c[2].shape[0] for c in chans)
     Ar = np.concatenate([A1, A2, B] + [c[0] for c in chans], axis=-1)
     Cr = np.concatenate([C1, C2, Dd] + [c[1] for c in chans], axis=-1)
