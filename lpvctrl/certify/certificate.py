@@ -186,12 +186,11 @@ def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", nam
         return Check(name, False, -np.inf, f"no certificate on {where}: {exc}"), None
     g = res.gamma
     worst = res.max_eig
-    ok_lmi = worst < 0
+    ok_lmi = res.holds
     extra = ""
     data = {"gamma": g, "max_eig": worst, "points": len(res.points), "solver_status": res.report.status,
             "lmis": res.n_lmis, "seconds": res.seconds}
     if region == "box":
-        ok_lmi = ok_lmi and res.box_bound < 0 and res.fine_max_eig < 0
         extra = (f"; box bound {res.box_bound:.2e}, min curvature eig "
                  f"{min(res.curvature_min_eig.values(), default=0.0):.1e}, "
                  f"fine grid ({res.fine_points} LMIs) max eig {res.fine_max_eig:.2e}")

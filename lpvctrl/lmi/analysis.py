@@ -210,6 +210,13 @@ class AnalysisResult:
     form: str = "schur"
     schur_max_eig: float = float("nan")
 
+    @property
+    def holds(self) -> bool:
+        """The numpy re-checks all pass: every imposed LMI and Theta_het at the solution, and with
+        region="box" the solver-free box bound and the fine grid between the vertices."""
+        return bool(self.max_eig < 0 and self.schur_max_eig < 0
+                    and (self.region != "box" or (self.box_bound < 0 and self.fine_max_eig < 0)))
+
 
 def _assemble(U: dict, sizes: list) -> np.ndarray:
     """The symmetric block matrix with upper blocks U[i, j] (i <= j; the lower ones transposed,
@@ -230,19 +237,19 @@ def _assemble(U: dict, sizes: list) -> np.ndarray:
     return bblock([[rows[i][j] for j in keep] for i in keep])
 
 
-def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: float, chans=()):
-    """Theta (Theta_het with mismatch channels) of the module docstring from numpy values of P, dP,
-    Q (None: Q = 0), R (d, d) and gamma, batched (B, ...) or not. chans: tuples
-    (Lx (d, r), Lz (nz, r), R (r, 2d + nw), dbar, D (r, r) or batched)."""
+def _theta(cl: ClosedLoop, P, dP, Q, R, g, tau_bar: float, tau_dot: float, chans, reduced: bool):
+    """Theta_het (``reduced`` False; g = gamma) or its reduced form (g = mu): one builder, the
+    blocks they share written once. Block order (xi, xi_tau, w, p_1..p_m, [z, s,] q_1..q_m)."""
     d, nw, nz = cl.d, cl.B.shape[1], cl.C1.shape[0]
     A1, A2, B, C1, C2, Dd = cl.A1, cl.A2, cl.B, cl.C1, cl.C2, cl.D
     tb = tau_bar
-    g = np.asarray(gamma, float) if not hasattr(gamma, "shape") else gamma
+    g = np.asarray(g, float) if not hasattr(g, "shape") else g
     if np.ndim(g) >= 1:
         g = g.reshape(g.shape[:1] + (1, 1))
     Qz = 0 * R if Q is None else Q
     m = len(chans)
-    sizes = [d, d, nw] + [c[2].shape[0] for c in chans] + [nz, d] + [c[2].shape[0] for c in chans]
+    rs = [c[2].shape[0] for c in chans]
+    sizes = [d, d, nw] + rs + ([] if reduced else [nz, d]) + rs
     iz, i_s = 3 + m, 4 + m
     U: dict = {}
     U[0, 0] = P @ A1 + tr(A1) @ tr(P) + dP + Qz - R
@@ -250,22 +257,42 @@ def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: fl
     U[0, 2] = P @ B
     U[1, 1] = -(1.0 - tau_dot) * Qz - R
     U[2, 2] = -g * np.eye(nw)
-    U[0, iz], U[1, iz], U[2, iz] = tr(C1), tr(C2), tr(Dd)
-    U[0, i_s], U[1, i_s], U[2, i_s] = tb * (tr(A1) @ R), tb * (tr(A2) @ R), tb * (tr(B) @ R)
-    U[iz, iz] = -g * np.eye(nz)
-    U[i_s, i_s] = -R
+    if not reduced:
+        U[0, iz], U[1, iz], U[2, iz] = tr(C1), tr(C2), tr(Dd)
+        U[0, i_s], U[1, i_s], U[2, i_s] = tb * (tr(A1) @ R), tb * (tr(A2) @ R), tb * (tr(B) @ R)
+        U[iz, iz] = -g * np.eye(nz)
+        U[i_s, i_s] = -R
     for k, (Lx, Lz, Rk, dbar, Dk) in enumerate(chans):
-        ip, iq = 3 + k, 5 + m + k
+        ip, iq = 3 + k, (3 if reduced else 5) + m + k
         U[0, ip] = P @ Lx
         U[ip, ip] = -Dk
-        U[ip, iz] = tr(Lz)
-        U[ip, i_s] = tb * (tr(Lx) @ R)
+        if not reduced:
+            U[ip, iz] = tr(Lz)
+            U[ip, i_s] = tb * (tr(Lx) @ R)
         Rx, Rt, Rw = Rk[:, :d], Rk[:, d:2 * d], Rk[:, 2 * d:]
         U[0, iq] = dbar * (tr(Rx) @ Dk)
         U[1, iq] = dbar * (tr(Rt) @ Dk)
         U[2, iq] = dbar * (tr(Rw) @ Dk)
         U[iq, iq] = -Dk
-    return _assemble(U, sizes)
+    out = _assemble(U, sizes)
+    if not reduced:
+        return out
+    # the eliminated z and s blocks: tb^2 Ar^T R Ar + Cr^T Cr on (xi, xi_tau, w, p), zero on q
+    Ar = np.concatenate([A1, A2, B] + [c[0] for c in chans], axis=-1)
+    Cr = np.concatenate([C1, C2, Dd] + [c[1] for c in chans], axis=-1)
+    quad = tb ** 2 * (tr(Ar) @ R @ Ar) + tr(Cr) @ Cr
+    nq = sum(rs)
+    if nq:
+        z = np.zeros(np.shape(quad)[:-2] + (quad.shape[-2], nq))
+        quad = bblock([[quad, z], [tr(z), np.zeros(np.shape(quad)[:-2] + (nq, nq))]])
+    return out + quad
+
+
+def theta_blocks(cl: ClosedLoop, P, dP, Q, R, gamma, tau_bar: float, tau_dot: float, chans=()):
+    """Theta (Theta_het with mismatch channels) of the module docstring from numpy values of P, dP,
+    Q (None: Q = 0), R (d, d) and gamma, batched (B, ...) or not. chans: tuples
+    (Lx (d, r), Lz (nz, r), R (r, 2d + nw), dbar, D (r, r) or batched)."""
+    return _theta(cl, P, dP, Q, R, gamma, tau_bar, tau_dot, chans, reduced=False)
 
 
 def theta_reduced(cl: ClosedLoop, P, dP, Q, R, mu, tau_bar: float, tau_dot: float, chans=()):
@@ -279,41 +306,9 @@ def theta_reduced(cl: ClosedLoop, P, dP, Q, R, mu, tau_bar: float, tau_dot: floa
     Theta_het < 0 by gamma > 0 and taking both Schur complements shows the two are the same
     condition; this one is linear in (P, Q, R, D, mu) for a FIXED closed loop and smaller by nz + d
     rows, which is what makes the analysis solve cheaper (the Schur complement of an SDP
-    interior-point step grows with the square of the block size)."""
-    d, nw = cl.d, cl.B.shape[1]
-    A1, A2, B, C1, C2, Dd = cl.A1, cl.A2, cl.B, cl.C1, cl.C2, cl.D
-    tb = tau_bar
-    m_ = np.asarray(mu, float) if not hasattr(mu, "shape") else mu
-    if np.ndim(m_) >= 1:
-        m_ = m_.reshape(m_.shape[:1] + (1, 1))
-    Qz = 0 * R if Q is None else Q
-    m = len(chans)
-    sizes = [d, d, nw] + [c[2].shape[0] for c in chans] + [c[2].shape[0] for c in chans]
-    U: dict = {}
-    U[0, 0] = P @ A1 + tr(A1) @ tr(P) + dP + Qz - R
-    U[0, 1] = P @ A2 + R
-    U[0, 2] = P @ B
-    U[1, 1] = -(1.0 - tau_dot) * Qz - R
-    U[2, 2] = -m_ * np.eye(nw)
-    for k, (Lx, Lz, Rk, dbar, Dk) in enumerate(chans):
-        ip, iq = 3 + k, 3 + m + k
-        U[0, ip] = P @ Lx
-        U[ip, ip] = -Dk
-        Rx, Rt, Rw = Rk[:, :d], Rk[:, d:2 * d], Rk[:, 2 * d:]
-        U[0, iq] = dbar * (tr(Rx) @ Dk)
-        U[1, iq] = dbar * (tr(Rt) @ Dk)
-        U[2, iq] = dbar * (tr(Rw) @ Dk)
-        U[iq, iq] = -Dk
-    core = _assemble(U, sizes)
-    nq = sum(c[2].shape[0] for c in chans)
-    Ar = np.concatenate([A1, A2, B] + [c[0] for c in chans], axis=-1)
-    Cr = np.concatenate([C1, C2, Dd] + [c[1] for c in chans], axis=-1)
-    quad = tb ** 2 * (tr(Ar) @ R @ Ar) + tr(Cr) @ Cr
-    if nq:
-        z = np.zeros(np.shape(quad)[:-2] + (quad.shape[-2], nq))
-        zz = np.zeros(np.shape(quad)[:-2] + (nq, nq))
-        quad = bblock([[quad, z], [tr(z), zz]])
-    return core + quad
+    interior-point step grows with the square of the block size). Arguments as
+    :func:`theta_blocks`, with mu in place of gamma."""
+    return _theta(cl, P, dP, Q, R, mu, tau_bar, tau_dot, chans, reduced=True)
 
 
 def _affine_check(system, lower, upper, lams) -> None:
@@ -386,11 +381,10 @@ def analyze(
         # 10.5: SDPA reports it infeasible, Clarabel breaks down); Theta_het is then solved instead
         try:
             r = analyze(**{**call, "form": "reduced-only"})
-            if r.max_eig < 0 and r.schur_max_eig < 0 and (region != "box" or (r.box_bound < 0 and r.fine_max_eig < 0)):
-                return r
         except SolverFailed:
-            pass
-        r = analyze(**{**call, "form": "schur"})
+            r = None
+        if r is None or not r.holds:
+            r = analyze(**{**call, "form": "schur"})
         r.seconds = time.perf_counter() - t_start
         return r
     if form == "reduced-only":
@@ -399,8 +393,8 @@ def analyze(
         raise ValueError(f"region: expected 'grid' or 'box', got {region!r}")
     if multiplier not in ("full", "scalar"):
         raise ValueError(f"multiplier: expected 'full' or 'scalar', got {multiplier!r}")
-    if form not in ("reduced", "schur", "reduced-only"):
-        raise ValueError(f"form: expected 'reduced' or 'schur', got {form!r}")
+    if form not in ("reduced", "schur"):
+        raise ValueError(f"form: expected 'reduced', 'reduced-only' or 'schur', got {form!r}")
     if gamma_fixed is not None and not (np.isfinite(gamma_fixed) and gamma_fixed > 0):
         raise ValueError(f"gamma_fixed: expected a finite gamma > 0, got {gamma_fixed!r}")
     if region == "box":
