@@ -121,6 +121,20 @@ def _cmd_delay_margin(args) -> int:
     return 0
 
 
+def _add_delay_rate(p) -> None:
+    """--delay-rate, the same coverage option for the synthesis and the certificate."""
+    p.add_argument("--delay-rate", default="grad", metavar="grad|any|D",
+                   help="grad: tau_dot = grad tau . rho_dot (default); any: Q = 0, any delay rate incl. "
+                        "sample-and-hold (MATH §9.1); D: |tau_dot| <= D < 1")
+
+
+def _add_controller_rho(p) -> None:
+    """--controller-rho, the same mismatch option for the synthesis and the certificate."""
+    p.add_argument("--controller-rho", choices=("own", "common"), default="own",
+                   help="with --mismatch: own: each controller runs on its agent's rho_i (default); common: on "
+                        "the shared rho_bar")
+
+
 def add_parsers(sub) -> None:
     """Register the synthesis and certificate commands on ``sub`` (argparse subparsers)."""
     from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
@@ -135,14 +149,11 @@ def add_parsers(sub) -> None:
     s.add_argument("--certify-solver", default=CERTIFY_SOLVER,
                    help=f"SDP solver for the certificate's analysis LMI (default {CERTIFY_SOLVER})")
     s.add_argument("--no-condition", action="store_true", help="skip the conditioning pass (MATH §4.7)")
-    s.add_argument("--delay-rate", default="grad", metavar="grad|any|D",
-                   help="grad: tau_dot = grad tau . rho_dot (default); any: Q = 0, any delay rate incl. "
-                        "sample-and-hold (MATH §9.1); D: |tau_dot| <= D < 1")
+    _add_delay_rate(s)
     s.add_argument("--mismatch", default=None, metavar="D1,D2,...",
                    help="design for per-agent scheduling mismatch |rho_ij - rho_bar_j| <= Dj (MATH §9.3; the "
                         "S-procedure scalar is line-searched)")
-    s.add_argument("--controller-rho", choices=("own", "common"), default="own",
-                   help="with --mismatch: controllers on their own rho_i (default) or on the shared rho_bar")
+    _add_controller_rho(s)
     s.add_argument("--out", required=True, help="controller file to write (JSON)")
     s.add_argument("--quiet", action="store_true", help="no solver progress on stderr")
     s.set_defaults(func=_cmd_synth)
@@ -152,16 +163,13 @@ def add_parsers(sub) -> None:
     c.add_argument("--published", choices=("unicycle", "vtol"), help="certify the paper's published gains instead")
     c.add_argument("--plant", default=None, help="plant name or file (default: the one recorded in the controller)")
     c.add_argument("--solver", default=CERTIFY_SOLVER, help=f"SDP solver for the analysis LMI (default {CERTIFY_SOLVER})")
-    c.add_argument("--delay-rate", default="grad", metavar="grad|any|D",
-                   help="grad: tau_dot = grad tau . rho_dot (default); any: Q = 0, any delay rate (MATH §9.1); "
-                        "D: |tau_dot| <= D < 1")
+    _add_delay_rate(c)
     c.add_argument("--mismatch", default=None, metavar="D1,D2,...",
                    help="per-agent scheduling mismatch |rho_ij - rho_bar_j| <= Dj (MATH §9.3): prints gamma(dbar) "
                         "and the largest dbar in this direction certified at --at-gamma")
     c.add_argument("--at-gamma", type=float, default=None, metavar="G",
                    help="gamma for the largest mismatch (default: twice the nominal certified gamma)")
-    c.add_argument("--controller-rho", choices=("own", "common"), default="own",
-                   help="own: each controller runs on its agent's rho_i (default); common: on the shared rho_bar")
+    _add_controller_rho(c)
     c.add_argument("--region", choices=("box", "grid"), default="box",
                    help="box: certificate on the whole box (default); grid: on a grid 4x finer than the synthesis")
     c.set_defaults(func=_cmd_certify)
