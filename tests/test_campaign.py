@@ -222,14 +222,17 @@ def test_cli_bad_spec_exits_2_without_traceback(tmp_path):
 
 
 def test_ctrl_c_keeps_what_finished(tmp_path):
+    # 240 scenarios (about 80 s of work on 2 cores): the signal comes after the first 2, long
+    # before the end; with 24 the whole campaign (7 s) could finish while a loaded test process
+    # was still polling, and the signal then met a finished process (exit 0)
     d = tiny(gamma_certified="none", grid={"disturbance": ["pulse", "step", "sine", "chirp"]},
-             random={"draws": 6, "seed": 1}, fixed={"duration": 30.0, "initial": "zero"})
+             random={"draws": 60, "seed": 1}, fixed={"duration": 30.0, "initial": "zero"})
     import tomllib  # noqa: F401  (the spec is written as TOML by hand below)
 
     spec_file = tmp_path / "c.toml"
     spec_file.write_text(
         'format = "lpvctrl-campaign/1"\nname = "ctrlc"\nplant = "vtol"\ngamma_certified = "none"\n'
-        '[grid]\ndisturbance = ["pulse", "step", "sine", "chirp"]\n[random]\ndraws = 6\nseed = 1\n'
+        '[grid]\ndisturbance = ["pulse", "step", "sine", "chirp"]\n[random]\ndraws = 60\nseed = 1\n'
         '[fixed]\nduration = 30.0\ninitial = "zero"\n')
     out = tmp_path / "c.zarr"
     p = subprocess.Popen([sys.executable, "-m", "lpvctrl", "campaign", str(spec_file), "--out", str(out),
@@ -247,6 +250,7 @@ def test_ctrl_c_keeps_what_finished(tmp_path):
                 if n >= 2:
                     break
         assert n >= 2, "no results arrived in time"
+        assert p.poll() is None, "the campaign finished before it could be interrupted"
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=120)
     finally:
@@ -256,9 +260,9 @@ def test_ctrl_c_keeps_what_finished(tmp_path):
     assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err
     ds = open_results(out)
     done = ds["done"].values.reshape(-1)
-    assert 2 <= done.sum() < 24
+    assert 2 <= done.sum() < 240
     spec = spec_from_dict(d | {"name": "ctrlc"})
-    assert spec.size == 24
+    assert spec.size == 240
     for i in np.flatnonzero(done)[:2]:  # what finished is kept and is the task's own result
         sc = load_spec(spec_file).scenario(int(i))
         assert float(ds["ratio"].values.reshape(-1)[i]) == netsim_task(sc, {"plant": "vtol", "controller": "published"})["ratio"]
