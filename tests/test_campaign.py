@@ -223,8 +223,7 @@ def test_cli_bad_spec_exits_2_without_traceback(tmp_path):
 
 def test_ctrl_c_keeps_what_finished(tmp_path):
     # 240 scenarios (about 80 s of work on 2 cores): the signal comes after the first 2, long
-    # before the end; with 24 the whole campaign (7 s) could finish while a loaded test process
-    # was still polling, and the signal then met a finished process (exit 0)
+    # before the end, and the process is checked to be still running when signalled
     d = tiny(gamma_certified="none", grid={"disturbance": ["pulse", "step", "sine", "chirp"]},
              random={"draws": 60, "seed": 1}, fixed={"duration": 30.0, "initial": "zero"})
     import tomllib  # noqa: F401  (the spec is written as TOML by hand below)
