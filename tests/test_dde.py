@@ -82,3 +82,40 @@ def test_batched_abscissa_matches_one_by_one():
     np.testing.assert_allclose(spectral_abscissa_many(A1, A2, taus), want, rtol=1e-10, atol=1e-12)
     s = spectral_abscissa_many(np.zeros((2, 1, 1)), -np.ones((2, 1, 1)), np.array([np.pi / 2 - 0.05, np.pi / 2 + 0.05]))
     assert s[0] < 0 < s[1]
+
+
+def _full_collocation(A1, A2, tau, M):
+    """The textbook collocation of every coordinate (d (M + 1) rows), written out independently."""
+    from lpvctrl.certify.dde import cheb
+
+    d = A1.shape[0]
+    _, Dm = cheb(M)
+    G = np.kron(Dm * (2.0 / tau), np.eye(d))
+    G[:d, :] = 0.0
+    G[:d, :d] = A1
+    G[:d, M * d:] = A2
+    return np.linalg.eigvals(G)
+
+
+def test_reduced_generator_keeps_every_root_of_the_full_collocation():
+    """A2 of rank 2 on 6 states (as in the closed loops, where only the controller states are
+    exchanged): the reduced generator has d + r M = 38 roots instead of 102, each of them a root
+    of the full collocation, the rightmost ones equal; the batch with two different row spaces
+    (their union is the basis) agrees with the one-by-one values."""
+    from lpvctrl.certify.dde import spectral_abscissa_many
+
+    rng = np.random.default_rng(3)
+    d, M, tau = 6, 16, 0.7
+    A1 = rng.standard_normal((d, d)) - 3 * np.eye(d)
+    A2 = rng.standard_normal((d, 2)) @ rng.standard_normal((2, d))
+    red = characteristic_roots(A1, A2, tau, M)
+    full = _full_collocation(A1, A2, tau, M)
+    assert red.shape == (d + 2 * M,) and full.shape == (d * (M + 1),)
+    dist = np.abs(red[:, None] - full[None, :]).min(axis=1)
+    assert np.all(dist <= 1e-6 * np.maximum(1.0, np.abs(red)))
+    top = lambda r: np.sort_complex(r[np.argsort(-r.real)[:4]])  # noqa: E731
+    np.testing.assert_allclose(top(red), top(full), rtol=1e-8)
+    A2b = rng.standard_normal((d, 1)) @ rng.standard_normal((1, d))
+    A1s, A2s = np.stack([A1, A1 + 0.1]), np.stack([A2, A2b])
+    want = [float(np.max(_full_collocation(a, b, tau, M).real)) for a, b in zip(A1s, A2s)]
+    np.testing.assert_allclose(spectral_abscissa_many(A1s, A2s, np.array([tau, tau]), M), want, rtol=1e-8, atol=1e-10)

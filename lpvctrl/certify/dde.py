@@ -28,27 +28,60 @@ def cheb(M: int) -> tuple[np.ndarray, np.ndarray]:
     return x, Dm
 
 
-def characteristic_roots(A1: np.ndarray, A2: np.ndarray, tau: float, M: int = 16) -> np.ndarray:
-    """Approximate characteristic roots (d (M + 1),) of xi' = A1 xi + A2 xi(t - tau), complex.
+def _delayed_basis(A2: np.ndarray) -> np.ndarray:
+    """Orthonormal basis V (d, r) of the row space of every A2 in the batch (B, d, d): A2 = A2 V V^T.
 
-    The generator's discretisation on the M + 1 Chebyshev nodes of [-tau, 0]: the rows of the
-    nodes theta_k < 0 differentiate the interpolant; the row of theta_0 = 0 applies the equation.
-    The rightmost roots converge spectrally in M. tau = 0 gives eig(A1 + A2).
+    Only v = V^T xi enters the delayed term, so only its history needs discretising (see
+    :func:`_generators`). Directions with singular values below 1e-13 of the largest are dropped."""
+    d = A2.shape[-1]
+    _, s, Vt = np.linalg.svd(A2.reshape(-1, d), full_matrices=False)
+    if s.size == 0 or s[0] == 0.0:
+        return np.zeros((d, 0))
+    return Vt[s > 1e-13 * s[0]].T
+
+
+def _generators(A1: np.ndarray, A2: np.ndarray, taus: np.ndarray, M: int) -> np.ndarray:
+    """The discretised infinitesimal generators (B, d + r M, d + r M) for taus > 0.
+
+    State: xi(0) and the delayed coordinates v = V^T xi at the Chebyshev nodes theta_1..theta_M of
+    [-tau, 0) (theta_M = -tau). Row block 0 is the equation xi' = A1 xi + (A2 V) v(theta_M); the
+    others differentiate the interpolant through (V^T xi(0), v_1..v_M). The full collocation of
+    every coordinate of xi (Breda, Maset & Vermiglio) is block triangular in the basis (V, W) with
+    A2 W = 0: its W-history is driven but drives nothing, so its spectrum is this matrix's plus
+    eig(D_M[1:, 1:] 2 / tau) repeated d - r times, the collocation's own spurious modes. Dropping
+    them changes no characteristic-root approximation and shrinks the eigenvalue problem from
+    d (M + 1) to d + r M rows (VTOL closed loop: 136 -> 72)."""
+    B, d = A1.shape[0], A1.shape[1]
+    V = _delayed_basis(A2)
+    r = V.shape[1]
+    _, Dm = cheb(M)
+    m = d + r * M
+    G = np.zeros((B, m, m))
+    G[:, :d, :d] = A1
+    if r == 0:
+        return G[:, :d, :d]
+    scale = (2.0 / taus)[:, None, None]
+    G[:, :d, d + (M - 1) * r:] = A2 @ V
+    G[:, d:, :d] = np.kron(Dm[1:, :1], V.T)[None] * scale
+    G[:, d:, d:] = np.kron(Dm[1:, 1:], np.eye(r))[None] * scale
+    return G
+
+
+def characteristic_roots(A1: np.ndarray, A2: np.ndarray, tau: float, M: int = 16) -> np.ndarray:
+    """Approximate characteristic roots (d + r M,) of xi' = A1 xi + A2 xi(t - tau), complex; r = rank A2.
+
+    The generator's discretisation on the M + 1 Chebyshev nodes of [-tau, 0] (nodes theta = tau
+    (x - 1) / 2): the equation at theta_0 = 0, the interpolant's derivative at the others, for the
+    coordinates that enter the delayed term (:func:`_generators`). The rightmost roots converge
+    spectrally in M. tau = 0 gives eig(A1 + A2).
     """
     A1 = np.atleast_2d(np.asarray(A1, float))
     A2 = np.atleast_2d(np.asarray(A2, float))
-    d = A1.shape[0]
     if tau < 0:
         raise ValueError(f"tau: expected >= 0, got {tau}")
     if tau == 0:
         return np.linalg.eigvals(A1 + A2)
-    _, Dm = cheb(M)
-    Dm = Dm * (2.0 / tau)  # nodes theta = tau (x - 1) / 2: x = 1 -> theta = 0, x = -1 -> theta = -tau
-    G = np.kron(Dm, np.eye(d))
-    G[:d, :] = 0.0
-    G[:d, :d] = A1
-    G[:d, M * d:] = A2
-    return np.linalg.eigvals(G)
+    return np.linalg.eigvals(_generators(A1[None], A2[None], np.array([float(tau)]), M)[0])
 
 
 def spectral_abscissa(A1, A2, tau: float, M: int = 16) -> float:
@@ -59,8 +92,9 @@ def spectral_abscissa(A1, A2, tau: float, M: int = 16) -> float:
 def spectral_abscissa_many(A1: np.ndarray, A2: np.ndarray, taus: np.ndarray, M: int = 16) -> np.ndarray:
     """spectral_abscissa for a batch: A1, A2 (B, d, d), taus (B,) >= 0 -> (B,).
 
-    The same discretised generator as :func:`characteristic_roots`, stacked and handed to one
-    batched ``np.linalg.eigvals`` call (no Python loop per loop; tau = 0 rows use eig(A1 + A2))."""
+    The same discretised generator as :func:`characteristic_roots` (its delayed coordinates: the
+    row space of all the A2 together), stacked and handed to one batched ``np.linalg.eigvals``
+    call (no Python loop per loop; tau = 0 rows use eig(A1 + A2))."""
     A1 = np.asarray(A1, float)
     A2 = np.asarray(A2, float)
     taus = np.asarray(taus, float).reshape(-1)
@@ -76,14 +110,7 @@ def spectral_abscissa_many(A1: np.ndarray, A2: np.ndarray, taus: np.ndarray, M: 
         out[zero] = np.linalg.eigvals(A1[zero] + A2[zero]).real.max(axis=1)
     pos = ~zero
     if pos.any():
-        _, Dm = cheb(M)
-        t = taus[pos]
-        m = d * (M + 1)
-        G = np.kron(Dm, np.eye(d))[None] * (2.0 / t)[:, None, None]
-        G[:, :d, :] = 0.0
-        G[:, :d, :d] = A1[pos]
-        G[:, :d, M * d:] = A2[pos]
-        out[pos] = np.linalg.eigvals(G.reshape(-1, m, m)).real.max(axis=1)
+        out[pos] = np.linalg.eigvals(_generators(A1[pos], A2[pos], taus[pos], M)).real.max(axis=1)
     return out
 
 
