@@ -13,14 +13,19 @@
 4. The same performance problem posed centrally on the whole N-agent VTOL network (one LMI set
    per topology, a full-order centralised controller of order N n), for N = 2, 3, ... until one
    solve takes longer than --central-limit seconds: the curve that shows why decomposition matters.
-5. Issue 10 speed (``--only fast``), side by side in one run, median of ``--repeats`` runs:
-   synthesis + the fast whole-box certificate (lpvctrl.certify.fast: the synthesis LMI at the
-   vertices and the LKF transfer, solver-free, then the lifted analysis LMI at the vertices for
-   the tight gamma, Clarabel on the problem data; batched frozen spectra), against the
-   synthesis-only Clarabel path through cvxpy and the default pipeline (synthesis + the project's
-   certificate). VTOL grid mode (50 points) with the fast certificate. Targets: VTOL <= 3 s and
-   < 1 GB, unicycle <= 3 s, VTOL grid <= 5 min and <= 4 GB. ``--profile`` adds a cProfile of the
-   VTOL fast case (top functions by cumulative time).
+5. Issue 10 speed (``--only fast``), side by side in one run, median of ``--repeats`` runs, each
+   the user's path ``synthesize(certificate=...)`` (``lpvctrl synth --certificate``):
+   - claim, without the conditioning pass (one SDPA solve): the synthesis LMI re-checked at the
+     vertices and the LKF transfer, solver-free, prove gamma* on the whole box; batched frozen
+     spectra and peaks;
+   - fast, without and with the conditioning pass: the same plus the reduced analysis LMI at the
+     vertices with multi-convexity (SDPA) for the tight whole-box gamma;
+   against the synthesis-only Clarabel path through cvxpy and the default pipeline (synthesis +
+   the project's full certificate); VTOL grid mode (50 points) with the fast certificate, with
+   and without conditioning. Targets: VTOL <= 3 s and < 1 GB, unicycle <= 3 s, VTOL grid <= 5 min
+   and <= 4 GB. "median s" is in-process wall (synthesis + certificate), "process s" the whole
+   subprocess (imports included: cvxpy alone takes about 1.3 s). ``--profile`` adds a cProfile
+   of the VTOL fast case (top functions by cumulative time).
 Each case runs in a fresh subprocess so that peak memory is its own.
 """
 
@@ -61,21 +66,23 @@ def case_vertex(plant: str, solver: str, mode: str = "vertex", grid: int | None 
             "status": {k: r.status for k, r in res.reports.items()}}
 
 
-def case_fast(plant: str, solver: str, mode: str = "vertex", grid: int | None = None, tight: bool = True) -> dict:
+def case_fast(plant: str, solver: str, mode: str = "vertex", grid: int | None = None, certificate: str = "fast",
+              condition: bool = True) -> dict:
+    """synthesize(certificate="fast" | "claim"), the user's path (``lpvctrl synth --certificate``)."""
     import lpvctrl
-    from lpvctrl.certify.fast import fast_certificate
     from lpvctrl.synth import synthesize
 
     p = lpvctrl.load_plant(plant)
     cpu, t = time.process_time(), time.perf_counter()
-    res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_result=False)
-    t_syn = time.perf_counter() - t
-    c = fast_certificate(p, res.controller, res.values, tight=tight)
+    res = synthesize(p, mode=mode, grid=grid, solver=solver, certificate=certificate, condition=condition)
     wall = time.perf_counter() - t
-    return {"plant": plant, "solver": solver, "mode": mode, "grid": grid, "wall_s": wall, "synthesis_s": t_syn,
+    c = res.certificate
+    return {"plant": plant, "solver": solver, "mode": mode, "grid": grid, "certificate_kind": certificate,
+            "condition": condition, "wall_s": wall, "synthesis_s": wall - res.times["certify"],
             "cpu_s": time.process_time() - cpu, "loadavg": os.getloadavg()[0],
             "certificate_s": c.seconds, "peak_mb": _peak_mb(), "times": res.times, "gamma_star": res.gamma_star,
-            "gamma_claimed": res.controller.gamma, "gamma_certified": c.gamma_certified, "certificate": c.passed,
+            "gamma_claimed": res.controller.info["gamma_claimed"], "gamma_certified": c.gamma_certified,
+            "certificate": c.passed, "max_gain": res.conditioning.get("max_gain"),
             "checks": {k.name: {"passed": k.passed, "detail": k.detail} for k in c.checks}}
 
 
@@ -188,6 +195,9 @@ def main() -> None:
         fn = {"vertex": lambda p, s: case_vertex(p, s), "grid": lambda p, s: case_vertex(p, s, "grid", 50),
               "scaling": lambda N: case_scaling(int(N)), "central": lambda N, s: case_central(int(N), s),
               "fast": lambda p, s: case_fast(p, s), "fast_grid": lambda p, s: case_fast(p, s, "grid", 50),
+              "fast_nc": lambda p, s: case_fast(p, s, condition=False),
+              "claim_nc": lambda p, s: case_fast(p, s, certificate="claim", condition=False),
+              "fast_grid_nc": lambda p, s: case_fast(p, s, "grid", 50, condition=False),
               "synth_only": lambda p, s: case_synth_only(p, s), "profile": lambda p, s: case_profile(p, s)}[kind]
         print(json.dumps(fn(*args)))
         return
@@ -251,22 +261,25 @@ def _fast(results: dict, repeats: int, profile: bool, grid: bool) -> None:
     from lpvctrl.lmi.solvers import DEFAULT_SOLVER
 
     rows = []
-    print(f"{'case':40s} {'median s':>8s} {'process s':>9s} {'cpu s':>6s} {'load':>5s} {'peak MB':>8s} {'gamma*':>8s} {'claimed':>8s} "
+    print(f"{'case':42s} {'median s':>8s} {'process s':>9s} {'cpu s':>6s} {'load':>5s} {'peak MB':>8s} {'gamma*':>8s} {'claimed':>8s} "
           f"{'certified':>9s} {'cert':>5s}")
-    cases = [("fast", p, DEFAULT_SOLVER, repeats, f"{p}: synthesis + fast whole-box certificate") for p in ("unicycle", "vtol")]
+    cases = [("claim_nc", p, DEFAULT_SOLVER, repeats, f"{p}: --no-condition --certificate claim") for p in ("unicycle", "vtol")]
+    cases += [("fast_nc", p, DEFAULT_SOLVER, repeats, f"{p}: --no-condition --certificate fast") for p in ("unicycle", "vtol")]
+    cases += [("fast", p, DEFAULT_SOLVER, repeats, f"{p}: --certificate fast (conditioned)") for p in ("unicycle", "vtol")]
     cases += [("synth_only", p, "CLARABEL", repeats, f"{p}: synthesis only, Clarabel via cvxpy") for p in ("unicycle", "vtol")]
     cases += [("vertex", "vtol", DEFAULT_SOLVER, 1, "vtol: synthesis + project certificate")]
     if grid:
-        cases.append(("fast_grid", "vtol", DEFAULT_SOLVER, 1, "vtol grid 50: synthesis + fast certificate"))
+        cases.append(("fast_grid", "vtol", DEFAULT_SOLVER, 1, "vtol grid 50: --certificate fast"))
+        cases.append(("fast_grid_nc", "vtol", DEFAULT_SOLVER, 1, "vtol grid 50: --no-condition --cert. fast"))
     for kind, plant, solver, rep, label in cases:
         r = _median_run(kind, plant, solver, rep, timeout=1800)
         r["label"] = label
         rows.append(r)
         if "error" in r:
-            print(f"{label:40s} error: {r['error']}", flush=True)
+            print(f"{label:42s} error: {r['error']}", flush=True)
             continue
         g = lambda k: f"{r[k]:8.4f}" if r.get(k) is not None else f"{'-':>8s}"  # noqa: E731
-        print(f"{label:40s} {r.get('median_wall_s', r['wall_s']):8.1f} {r.get('median_process_s', r['process_wall_s']):9.1f} "
+        print(f"{label:42s} {r.get('median_wall_s', r['wall_s']):8.1f} {r.get('median_process_s', r['process_wall_s']):9.1f} "
               f"{r.get('median_cpu_s', r.get('cpu_s', 0.0)):6.1f} {r.get('loadavg', 0.0):5.1f} "
               f"{r['peak_mb']:8.0f} {g('gamma_star')} {g('gamma_claimed')} {g('gamma_certified'):>9s} "
               f"{str(r.get('certificate', '-')):>5s}", flush=True)

@@ -16,7 +16,7 @@ __all__ = ["synth_to_file", "certify_file", "examples_table", "certify_controlle
            "check_synthesis_options", "parse_delay_rate", "parse_mismatch", "mismatch_report"]
 
 
-def check_synthesis_options(mode: str, grid, solver: str, certify_solver: str) -> None:
+def check_synthesis_options(mode: str, grid, solver: str, certify_solver: str | None) -> None:
     """Refuse, before any work, option combinations the synthesis would only find out later."""
     if mode not in ("vertex", "grid"):
         raise ValueError(f"--mode: expected 'vertex' or 'grid', got {mode!r}")
@@ -29,10 +29,11 @@ def check_synthesis_options(mode: str, grid, solver: str, certify_solver: str) -
         check_solver(solver)
     except ValueError as exc:
         raise ValueError(f"--solver: {exc}") from None
-    try:
-        check_solver(certify_solver)
-    except ValueError as exc:
-        raise ValueError(f"--certify-solver: {exc}") from None
+    if certify_solver is not None:
+        try:
+            check_solver(certify_solver)
+        except ValueError as exc:
+            raise ValueError(f"--certify-solver: {exc}") from None
 
 
 
@@ -65,9 +66,9 @@ def parse_mismatch(text: str | None, s: int, params=()):
 
 
 def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: int | None = None,
-                  solver: str = DEFAULT_SOLVER, certify_solver: str = CERTIFY_SOLVER, condition: bool = True,
+                  solver: str = DEFAULT_SOLVER, certify_solver: str | None = None, condition: bool = True,
                   progress: bool = True, delay_rate="grad", mismatch=None,
-                  controller_rho: str = "own") -> SynthesisResult:
+                  controller_rho: str = "own", certificate: str = "full") -> SynthesisResult:
     """Synthesise for ``plant`` (name or file) and save the certified controller to ``out``.
 
     Nothing is written unless the certificate passes (CertificationError otherwise). The file
@@ -78,7 +79,8 @@ def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: in
     check_synthesis_options(mode, grid, solver, certify_solver)
     p = load_plant(plant)
     res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_solver=certify_solver, condition=condition,
-                     progress=progress, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho)
+                     progress=progress, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho,
+                     certificate=certificate)
     res.controller = res.controller.with_plant(p)
     res.controller.save(out)
     return res

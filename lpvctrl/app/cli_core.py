@@ -20,7 +20,7 @@ def _cmd_synth(args) -> int:
     res = synth_to_file(args.plant, args.out, mode=args.mode, grid=args.grid, solver=args.solver,
                         certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet,
                         delay_rate=parse_delay_rate(args.delay_rate), mismatch=mismatch,
-                        controller_rho=args.controller_rho)
+                        controller_rho=args.controller_rho, certificate=args.certificate)
     print(res.summary())
     return 0
 
@@ -146,9 +146,17 @@ def add_parsers(sub) -> None:
     s.add_argument("--grid", type=int, default=None, metavar="K",
                    help="grid points per parameter axis in grid mode (default: 50 points in all, as the paper)")
     s.add_argument("--solver", default=DEFAULT_SOLVER, help=f"SDP solver for the synthesis (default {DEFAULT_SOLVER})")
-    s.add_argument("--certify-solver", default=CERTIFY_SOLVER,
-                   help=f"SDP solver for the certificate's analysis LMI (default {CERTIFY_SOLVER})")
-    s.add_argument("--no-condition", action="store_true", help="skip the conditioning pass (MATH §4.7)")
+    s.add_argument("--certify-solver", default=None,
+                   help=f"SDP solver for the certificate's analysis LMI (default {CERTIFY_SOLVER} for the full "
+                        f"certificate, SDPA for the fast one)")
+    s.add_argument("--certificate", choices=("full", "fast", "claim"), default="full",
+                   help="full: whole-box analysis, grid cross-check, LMI re-checks, frozen spectra (default); "
+                        "fast: the synthesis LMI re-checked at the vertices and one small whole-box analysis "
+                        "solve for the tight gamma, no grid cross-check; claim: the synthesis's own gamma proved "
+                        "on the whole box without a solver. fast and claim: vertex-exact plants, "
+                        "--delay-rate grad, no --mismatch")
+    s.add_argument("--no-condition", action="store_true",
+                   help="skip the conditioning pass (MATH §4.7): one solve instead of two, larger gains")
     _add_delay_rate(s)
     s.add_argument("--mismatch", default=None, metavar="D1,D2,...",
                    help="design for per-agent scheduling mismatch |rho_ij - rho_bar_j| <= Dj (MATH §9.3; the "

@@ -41,10 +41,14 @@ def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool | str
     multi-convexity; "lifted": ``analysis_lifted``), gamma minimised on the whole box, re-checked
     with numpy; then the batched frozen spectra and the frozen peak. gamma_certified: the tight
     gamma or gamma_claimed (tight=False). Only for the synthesis's own options (delay rate from the
-    gradient, no mismatch). solver: the first solver of the tight step (the other of SDPA and
+    gradient, no mismatch) and a plant whose synthesis LMI is multi-affine (AssumptionError
+    otherwise). solver: the first solver of the tight step (the other of SDPA and
     Clarabel is its fallback for the box form)."""
+    from lpvctrl.lmi.synthesis import check_vertex_exactness
+
     t0 = time.perf_counter()
     ctrl.check_plant(plant)
+    check_vertex_exactness(plant)  # the vertex re-check proves the whole box only for a multi-affine L
     if ctrl.info.get("delay_rate", "grad") != "grad":
         raise ValueError(f"fast_certificate: expected a controller synthesised with delay_rate 'grad', "
                          f"got {ctrl.info.get('delay_rate')!r}")

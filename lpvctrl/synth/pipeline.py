@@ -50,7 +50,8 @@ class SynthesisResult:
         lines = [
             f"plant {c.plant_name}: guarantee gamma = {c.gamma:.4f} "
             f"({'certified on the ' + self.certificate.coverage.region if self.certificate and self.certificate.passed else 'synthesis claim, not certified'}); "
-            f"synthesis gamma* = {self.gamma_star:.4f} (first pass), {c.info.get('gamma_claimed', c.gamma):.4f} (conditioned)",
+            f"synthesis gamma* = {self.gamma_star:.4f} (first pass), {c.info.get('gamma_claimed', c.gamma):.4f} "
+            f"({'conditioned' if self.conditioning.get('enabled', True) else 'claimed, not conditioned'})",
             f"  solver {c.info.get('solver')}: {', '.join(f'{k} {r.status} ({len(r.history)} it)' for k, r in self.reports.items())}",
             f"  largest gain entry {self.conditioning.get('max_gain', float('nan')):.3g}, "
             f"cond(I - XY) {self.conditioning.get('cond_I_minus_XY', float('nan')):.3g}",
@@ -84,9 +85,9 @@ def _say(progress: bool, msg: str) -> None:
 
 def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, solver: str = DEFAULT_SOLVER,
                eps: float = 1e-6, condition: bool = True, gamma_slack: float = 1.05, beta: float = 1.5,
-               factorization: str = "svd", certify_result: bool = True, certify_solver: str = CERTIFY_SOLVER,
+               factorization: str = "svd", certify_result: bool = True, certify_solver: str | None = None,
                delay_rate="grad", certify_region: str = "box", mismatch=None, controller_rho: str = "own",
-               mismatch_eps=None, progress: bool = False) -> SynthesisResult:
+               mismatch_eps=None, certificate: str = "full", progress: bool = False) -> SynthesisResult:
     """Synthesise a distributed controller for ``plant`` and certify it independently.
 
     mode: "vertex" (exact for the multi-affine LMI) or "grid" (grid points per axis, default the
@@ -102,8 +103,30 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     synthesis with the mismatch channel (:class:`lpvctrl.lmi.synthesis.SynthesisMismatch`), an
     LMI for fixed S-procedure scalars; one common scalar eps is line-searched (log grid then
     golden section on gamma*) unless ``mismatch_eps`` fixes it. The certificate then covers dbar.
+    certificate (with certify_result): "full" (:func:`lpvctrl.certify.certify`: the whole-box
+    analysis, the grid cross-check, the LMI re-checks, frozen spectra), "fast"
+    (:func:`lpvctrl.certify.fast.fast_certificate`: the synthesis LMI at the vertices and the LKF
+    transfer, solver-free, then the reduced analysis LMI on the whole box for the tight gamma; no
+    grid cross-check) or "claim" (the fast one without its solve: the synthesis's own gamma,
+    proved on the whole box without a solver). "fast" and "claim" need a plant whose synthesis
+    LMI is multi-affine, delay_rate "grad", no mismatch and certify_region "box" (ValueError
+    before any solve otherwise). certify_solver: the analysis solver (default: CERTIFY_SOLVER for
+    "full", SDPA for "fast", whose other solver is its fallback).
     Raises Infeasible / SolverFailed from the solver, CertificationError if a check fails.
     """
+    if certificate not in ("full", "fast", "claim"):
+        raise ValueError(f"certificate: expected 'full', 'fast' or 'claim', got {certificate!r}")
+    if certify_result and certificate != "full":
+        from lpvctrl.lmi.synthesis import check_vertex_exactness
+
+        why = [w for w, bad in (("delay_rate 'grad'", delay_rate != "grad"), ("no mismatch", mismatch is not None),
+                                ("certify_region 'box'", certify_region != "box")) if bad]
+        if why:
+            raise ValueError(f"certificate {certificate!r}: needs {', '.join(why)}; got delay_rate {delay_rate!r}, "
+                             f"mismatch {mismatch!r}, certify_region {certify_region!r} (use certificate='full')")
+        check_vertex_exactness(plant)
+    if certify_solver is None:
+        certify_solver = CERTIFY_SOLVER if certificate == "full" else "SDPA"
     from lpvctrl.lmi.synthesis import SynthesisMismatch
 
     times: dict[str, float] = {}
@@ -203,13 +226,22 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
         "delay_rate": delay_rate, "gamma_claimed": gamma_claim,
         "mismatch": None if mismatch is None else list(map(float, np.asarray(mismatch, float))),
         "controller_rho": controller_rho, "mismatch_eps": mismatch_eps, "mismatch_search": search,
+        "certificate_kind": certificate if certify_result else None,
     }
     t = time.perf_counter()
     ctrl = recover_controller(plant, values, factorization=factorization, info=info, gamma=gamma_claim)
     times["recover"] = time.perf_counter() - t
     cond_info["max_gain"] = ctrl.max_gain()
     cert = None
-    if certify_result:
+    if certify_result and certificate != "full":
+        from lpvctrl.certify.fast import fast_certificate
+
+        t = time.perf_counter()
+        _say(progress, f"certificate ({certificate}): synthesis LMI at the vertices, LKF transfer"
+                       f"{', reduced analysis LMI on the whole box' if certificate == 'fast' else ''}, frozen spectra ...")
+        cert = fast_certificate(plant, ctrl, values, tight=certificate == "fast", solver=certify_solver)
+        times["certify"] = time.perf_counter() - t
+    elif certify_result:
         t = time.perf_counter()
         k = points_per_axis(plant, mode, grid)
         _say(progress, "certificate: analysis LMI on the whole box and on a 4x finer grid, LMI eigenvalues, "
