@@ -126,7 +126,7 @@ def _plant_of(ctrl: Controller, plant):
 
 def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SOLVER, delay_rate="grad",
                        mismatch=None, controller_rho: str = "own", region: str = "box",
-                       multiplier: str = "full", on_plant=None) -> Certificate:
+                       multiplier: str = "full", on_plant=None, functional: str = "jensen") -> Certificate:
     """Certify ``ctrl`` on ``plant`` (default: the plant data the controller carries, see
     :func:`resolve_plant`) with the analysis options of :func:`lpvctrl.certify.certify` (whole box
     by default). ``on_plant``: called with the line naming the plant and its sha256."""
@@ -138,7 +138,7 @@ def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SO
 
     k = points_per_axis(p, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
     return certify(p, ctrl, synthesis_points_per_axis=k, solver=solver, delay_rate=delay_rate, mismatch=mismatch,
-                   controller_rho=controller_rho, region=region, multiplier=multiplier)
+                   controller_rho=controller_rho, region=region, multiplier=multiplier, functional=functional)
 
 
 def mismatch_report(ctrl: Controller, plant=None, direction=None, *, at_gamma: float | None = None,

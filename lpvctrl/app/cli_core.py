@@ -41,13 +41,16 @@ def _cmd_certify(args) -> int:
         raise ValueError(f"--at-gamma: expected a positive gamma, got {args.at_gamma}")
     if args.at_gamma is not None and args.mismatch is None:
         raise ValueError("--at-gamma: needs --mismatch D1,D2,... (the direction of the largest mismatch)")
+    if args.functional == "wirtinger" and (args.mismatch is not None or args.delay_rate not in (None, "grad")):
+        raise ValueError(f"--functional wirtinger: needs --delay-rate grad and no --mismatch, got --delay-rate "
+                         f"{args.delay_rate} and --mismatch {args.mismatch}")
     ctrl = published_controller(args.published) if args.published else load_controller(args.controller)
     plant, line = resolve_plant(ctrl, args.plant if args.plant is not None else (args.published or None))
     print(line, flush=True)
     delay_rate = parse_delay_rate(args.delay_rate)
     mismatch = parse_mismatch(args.mismatch, plant.s, plant.params)
     opts = dict(solver=args.solver, delay_rate=delay_rate, controller_rho=args.controller_rho, region=args.region)
-    cert = certify_controller(ctrl, plant, mismatch=mismatch, **opts)
+    cert = certify_controller(ctrl, plant, mismatch=mismatch, functional=args.functional, **opts)
     print(cert.summary())
     if mismatch is not None:
         rep = mismatch_report(ctrl, plant, mismatch, at_gamma=args.at_gamma, **opts)
@@ -109,7 +112,7 @@ def _cmd_delay_margin(args) -> int:
             raise ValueError(f"{name}: expected a positive finite number, got {v}")
     if args.tol >= args.hi:
         raise ValueError(f"--tol: expected a tolerance smaller than --hi = {args.hi}, got {args.tol}")
-    tau = max_delay(A, Ad, hi=args.hi, tol=args.tol)
+    tau = max_delay(A, Ad, hi=args.hi, tol=args.tol, functional=args.functional)
     if tau <= 0:
         # bisection from lo = 0 found nothing: no delay tau > 0 is certified
         abscissa = float(np.max(np.linalg.eigvals(A + Ad).real))
@@ -117,7 +120,7 @@ def _cmd_delay_margin(args) -> int:
         print(f"no delay is certified: {why} (max Re eig(A + Ad) = {abscissa:.4g}); "
               f"the delay-dependent LMI (§3.3) fails for every tau in (0, {args.hi:g}] tried")
         return 1
-    print(f"largest delay certified by the delay-dependent LMI (§3.3): tau = {tau:.6g}")
+    print(f"largest delay certified by the delay-dependent LMI (§3.3, {args.functional} functional): tau = {tau:.6g}")
     return 0
 
 
@@ -133,6 +136,14 @@ def _add_controller_rho(p) -> None:
     p.add_argument("--controller-rho", choices=("own", "common"), default="own",
                    help="with --mismatch: own: each controller runs on its agent's rho_i (default); common: on "
                         "the shared rho_bar")
+
+
+def _add_functional(p, what: str) -> None:
+    """--functional, the Lyapunov-Krasovskii functional of an analysis LMI."""
+    p.add_argument("--functional", choices=("jensen", "wirtinger"), default="jensen",
+                   help=f"the functional of {what}: jensen (Theta_het, default) or wirtinger (augmented with the "
+                        "integrals of the state, Wirtinger's inequality and the reciprocally convex lemma: tighter, "
+                        "about 10-25x slower; --delay-rate grad only, no --mismatch)")
 
 
 def add_parsers(sub) -> None:
@@ -180,6 +191,7 @@ def add_parsers(sub) -> None:
     _add_controller_rho(c)
     c.add_argument("--region", choices=("box", "grid"), default="box",
                    help="box: certificate on the whole box (default); grid: on a grid 4x finer than the synthesis")
+    _add_functional(c, "the whole-box analysis")
     c.set_defaults(func=_cmd_certify)
 
     e = sub.add_parser("examples", help="synthesise and certify both paper examples; print the table")
@@ -195,4 +207,5 @@ def add_parsers(sub) -> None:
     d.add_argument("--Ad", required=True, help="JSON matrix, e.g. '[[-1, 0], [-1, -1]]'")
     d.add_argument("--hi", type=float, default=10.0, help="upper end of the bisection (default 10)")
     d.add_argument("--tol", type=float, default=1e-3, help="bisection tolerance (default 1e-3)")
+    _add_functional(d, "the delay-dependent LMI")
     d.set_defaults(func=_cmd_delay_margin)

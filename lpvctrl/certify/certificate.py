@@ -189,7 +189,7 @@ def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", nam
     ok_lmi = res.holds
     extra = ""
     data = {"gamma": g, "max_eig": worst, "points": len(res.points), "solver_status": res.report.status,
-            "lmis": res.n_lmis, "seconds": res.seconds}
+            "lmis": res.n_lmis, "seconds": res.seconds, "functional": res.functional}
     if region == "box":
         extra = (f"; box bound {res.box_bound:.2e}, min curvature eig "
                  f"{min(res.curvature_min_eig.values(), default=0.0):.1e}, "
@@ -198,7 +198,8 @@ def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", nam
     ok_gamma = gamma_claim is None or g <= gamma_claim * (1 + 1e-6)
     margin = min(-worst, (gamma_claim - g) / gamma_claim if gamma_claim else np.inf)
     nr = len(plant.box.rate_vertices())
-    detail = (f"gamma {g:.4f} on {where} ({len(res.points)} points x {nr} rate vertices x lam in "
+    fun = "" if res.functional == "jensen" else f", {res.functional} functional"
+    detail = (f"gamma {g:.4f} on {where}{fun} ({len(res.points)} points x {nr} rate vertices x lam in "
               f"{list(dict.fromkeys(plant.lam_range))}, {res.n_lmis} LMIs, {res.report.solver} {res.report.status}, "
               f"{res.seconds:.1f} s); max eig {worst:.2e}{extra}")
     return Check(name, bool(ok_lmi and ok_gamma), margin, detail, data), g
@@ -289,7 +290,7 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
             synthesis_points: np.ndarray | None = None, solver: str = CERTIFY_SOLVER, factor: int = 4,
             n_lam: int = 9, n_tau: int = 5, region: str = "box", delay_rate="grad", mismatch=None,
             controller_rho: str = "own", multiplier: str = "full", grid_check: bool = True,
-            gamma_claim: float | None | str = "auto") -> Certificate:
+            gamma_claim: float | None | str = "auto", functional: str = "jensen") -> Certificate:
     """Run every independent check on ``ctrl`` for ``plant``; see the module docstring.
 
     region: "box" (headline: the whole-box certificate; the grid analysis stays as a
@@ -301,6 +302,9 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     (made with the delay_rate the synthesis used, ``ctrl.info["delay_rate"]``).
     gamma_claim: "auto" = ctrl.gamma when the options are those the controller records (no
     mismatch, the same delay_rate), else none; the analysis must certify at most the claim.
+    functional: the headline analysis's Lyapunov-Krasovskii functional, "jensen" (default) or
+    "wirtinger" (:func:`lpvctrl.lmi.analysis.theta_wirtinger`: tighter, slower; the grid
+    cross-check stays with the Jensen one).
     """
     t0 = time.perf_counter()
     ctrl.check_plant(plant)
@@ -313,13 +317,15 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     checks = []
     g_box = g_grid = None
     if region == "box":
-        ana, g_box = _check_analysis(plant, ctrl, pts, gamma_claim, solver, region="box", name="analysis_box", **opts)
+        ana, g_box = _check_analysis(plant, ctrl, pts, gamma_claim, solver, region="box", name="analysis_box",
+                                     functional=functional, **opts)
         checks.append(ana)
     if region == "grid" or grid_check:
         # the grid covers less than the box, so its optimum is at most the box value; the solvers'
         # optima are accurate to a few per cent here (Clarabel's "optimal" 0.1348 on the unicycle
         # grid, where SDPA finds a numpy-verified 0.1279), so only the claim is enforced
-        ana, g_grid = _check_analysis(plant, ctrl, pts, gamma_claim, solver, region="grid", name="analysis", **opts)
+        ana, g_grid = _check_analysis(plant, ctrl, pts, gamma_claim, solver, region="grid", name="analysis",
+                                      functional=functional if region == "grid" else "jensen", **opts)
         checks.append(ana)
     if values is not None:
         sp = pts if synthesis_points is None else np.vstack([synthesis_points, pts])

@@ -209,6 +209,8 @@ class AnalysisResult:
     x: np.ndarray | None = field(default=None, repr=False)
     form: str = "schur"
     schur_max_eig: float = float("nan")
+    extra: dict = field(default_factory=dict, repr=False)
+    functional: str = "jensen"
 
     @property
     def holds(self) -> bool:
@@ -311,6 +313,59 @@ def theta_reduced(cl: ClosedLoop, P, dP, Q, R, mu, tau_bar: float, tau_dot: floa
     return _theta(cl, P, dP, Q, R, mu, tau_bar, tau_dot, chans, reduced=True)
 
 
+def theta_wirtinger(cl: ClosedLoop, P, dP, Q1, Q2, R, Pa: dict, S, gamma, tau: float, tau_bar: float,
+                    tau_dot: float):
+    """The bounded-real LMI of the augmented Wirtinger functional (``functional="wirtinger"`` of
+    :func:`analyze`), blocks (eta = [xi, xi_tau, xi_h, nu1, nu2, w], z, s), h = tau_bar:
+
+        V = zeta^T Pa zeta + int_{t-tau(t)}^t xi^T Q1 xi + int_{t-h}^t xi^T Q2 xi
+            + h int_{-h}^0 int_{t+theta}^t xi'^T R xi',
+        zeta = [xi; tau nu1; (h - tau) nu2],  nu1 = mean of xi on [t - tau, t], nu2 on [t - h, t - tau],
+        Pa = [[P(rho), P12, P13], [*, P22, P23], [*, *, P33]].
+
+    zeta' = [xi'; xi - (1 - tau_dot) xi_tau; (1 - tau_dot) xi_tau - xi_h]. The R-integral is split
+    at t - tau; Wirtinger's inequality (Seuret & Gouaisbaut 2013) bounds each piece by its length's
+    reciprocal times e^T diag(R, 3R) e, with e = [xi - xi_tau; xi + xi_tau - 2 nu1] and
+    [xi_tau - xi_h; xi_tau + xi_h - 2 nu2], and the reciprocally convex lemma (Park, Ko & Jeong
+    2011) bounds the sum by Gamma^T [[R~, S], [S^T, R~]] Gamma for any S with that matrix >= 0,
+    for every tau in [0, h] (the 1/tau and 1/(h - tau) weights never enter). The result,
+        Psi = He(Z^T Pa Z') + E_xi^T (P_dot + Q1 + Q2) E_xi - (1 - tau_dot) E_tau^T Q1 E_tau
+              - E_h^T Q2 E_h - Gamma^T [[R~, S], [S^T, R~]] Gamma - gamma E_w^T E_w,
+        [[Psi, C_eta^T, h A_eta^T R], [*, -gamma I, 0], [*, *, -R]] < 0,
+    with xi' = A_eta eta = A1 xi + A2 xi_tau + B w and z = C_eta eta, is affine in tau (for fixed
+    rho), affine in tau_dot and linear in (P, Q1, Q2, R, Pa, S, gamma). With the extra blocks of
+    Pa near zero, S = 0 and Q2 = 0 it contains the Jensen bound of Theta_het, so its optimum is
+    never worse. Pa: dict P12, P13, P23 (d, d), P22, P33 (d, d) symmetric; S (2d, 2d); batched
+    arrays allowed; Q1 None: no Q1 term.
+    """
+    d, nw, nz = cl.d, cl.B.shape[1], cl.C1.shape[0]
+    h = float(tau_bar)
+    tau, td = float(tau), float(tau_dot)
+    N = 5 * d + nw
+    eye = np.eye(N)
+    E = [eye[k * d:(k + 1) * d] for k in range(5)] + [eye[5 * d:]]
+    E0, E1, E2, E3, E4, E5 = E
+    A_eta = cl.A1 @ E0 + cl.A2 @ E1 + cl.B @ E5
+    C_eta = cl.C1 @ E0 + cl.C2 @ E1 + cl.D @ E5
+    Z = np.vstack([E0, tau * E3, (h - tau) * E4])
+    Zd = np.vstack([A_eta, E0 - (1.0 - td) * E1, (1.0 - td) * E1 - E2])
+    Paug = bblock([[P, Pa["P12"], Pa["P13"]], [tr(Pa["P12"]), Pa["P22"], Pa["P23"]],
+                   [tr(Pa["P13"]), tr(Pa["P23"]), Pa["P33"]]])
+    Q1z = 0 * R if Q1 is None else Q1
+    zd = np.zeros((d, d))
+    Rt = bblock([[R, zd], [zd, 3.0 * R]])
+    Mrc = bblock([[Rt, S], [tr(S), Rt]])
+    G = np.vstack([E0 - E1, E0 + E1 - 2.0 * E3, E1 - E2, E1 + E2 - 2.0 * E4])
+    g = np.asarray(gamma, float) if not hasattr(gamma, "shape") else gamma
+    if np.ndim(g) >= 1:
+        g = g.reshape(g.shape[:1] + (1, 1))
+    M = tr(Z) @ Paug @ Zd
+    Psi = (M + tr(M) + E0.T @ (dP + Q1z + Q2) @ E0 - (1.0 - td) * (E1.T @ Q1z @ E1) - E2.T @ Q2 @ E2
+           - G.T @ Mrc @ G - g * (E5.T @ E5))
+    U = {(0, 0): Psi, (0, 1): C_eta.T, (0, 2): h * (A_eta.T @ R), (1, 1): -g * np.eye(nz), (2, 2): -R}
+    return _assemble(U, [N, nz, d])
+
+
 def _affine_check(system, lower, upper, lams) -> None:
     """region="box" needs the closed loop affine in rho: compare it at a random point with the
     affine interpolation from the centre and the axis points."""
@@ -350,6 +405,8 @@ def analyze(
     gamma_fixed: float | None = None,
     eps: float = 1e-7,
     form: str = "reduced",
+    functional: str = "jensen",
+    tau_of: Callable[[np.ndarray], float] | None = None,
     solver: str = CERTIFY_SOLVER,
     fallback: Sequence[str] = ("SDPA",),
     progress: bool = False,
@@ -369,8 +426,23 @@ def analyze(
     imposes Theta_het itself. Both are the same condition; the returned P, Q, R, D are always in the scale of Theta_het, and with
     "reduced" Theta_het is re-evaluated by numpy at the imposed points as a second check
     (``schur_max_eig``, which must be negative too).
+    functional: "jensen" (Theta_het / its reduced form, above) or "wirtinger"
+    (:func:`theta_wirtinger`: the augmented functional with Wirtinger's inequality and the
+    reciprocally convex lemma; no reduced form, no mismatch channels, delay_rate "grad" or
+    tau_dot; the returned ``extra`` holds Q2, S and Pa's blocks). tau_of(rho): the delay at rho
+    (affine in rho, as the plant's); None: tau anywhere in [0, tau_bar], imposed at both ends
+    (the LMI is affine in tau). Only "wirtinger" uses tau itself.
     Raises Infeasible when no certificate exists.
     """
+    if functional not in ("jensen", "wirtinger"):
+        raise ValueError(f"functional: expected 'jensen' or 'wirtinger', got {functional!r}")
+    if functional == "wirtinger":
+        if channels:
+            raise ValueError("functional='wirtinger': mismatch channels are not supported (use functional='jensen')")
+        if tau_dot is None and delay_rate != "grad":
+            raise ValueError(f"functional='wirtinger': needs delay_rate 'grad' (tau_dot enters the augmented LKF's "
+                             f"derivative, so it must be bounded and known at each rate vertex), got {delay_rate!r}")
+        form = "schur"  # no reduced form of this one
     call = dict(locals())  # for a retry with a larger margin (region="box", below)
     import time
 
@@ -389,6 +461,7 @@ def analyze(
         return r
     if form == "reduced-only":
         form = "reduced"
+    wirt = functional == "wirtinger"
     if region not in ("grid", "box"):
         raise ValueError(f"region: expected 'grid' or 'box', got {region!r}")
     if multiplier not in ("full", "scalar"):
@@ -435,12 +508,17 @@ def analyze(
     if use_Q:
         spec.append(("Q", (d, d), True))
     spec.append(("R", (d, d), True))
+    if wirt:
+        spec += [("Q2", (d, d), True), ("P12", (d, d), False), ("P13", (d, d), False), ("P23", (d, d), False),
+                 ("P22", (d, d), True), ("P33", (d, d), True), ("S", (2 * d, 2 * d), False)]
     for k, (_, _, _, r) in enumerate(facs):
         spec.append((f"D[{k}]", (r, r), True) if multiplier == "full" else (f"D[{k}]", (), False))
     if gamma_fixed is None:
         spec.append(("gamma", (), False))
     layout = VarLayout(spec)
-    check_analysis_size(layout.size, len(points) * len(rate_vertices) * len(lams) + len(points) + 2, d, nw, nz)  # lmi/size.py
+    n_tau = (1 if tau_of is not None else 2) if wirt else 1
+    check_analysis_size(layout.size, len(points) * len(rate_vertices) * len(lams) * n_tau + len(points) + 2, d, nw, nz,
+                        6 * d + nw + nz if wirt else None)  # lmi/size.py
     basis = layout.basis_chunks()
     x = cp.Variable(layout.size, name="x")
     p_floor = eps if perf else 1.0
@@ -472,10 +550,27 @@ def analyze(
     def chans_of(v, lam):
         return [(Lx, Lz, Rs[lam], ch.dbar, Dof(v, k)) for k, ((Lx, Lz, Rs, _), ch) in enumerate(zip(facs, channels))]
 
-    def theta(v, cl, rho, rd, lam):
+    def taus_at(rho):
+        """The delays imposed at rho: tau_of(rho), or both ends of [0, tau_bar] (Wirtinger only)."""
+        if not wirt:
+            return (None,)
+        return (float(tau_of(rho)),) if tau_of is not None else (0.0, float(tau_bar))
+
+    def theta(v, cl, rho, rd, lam, tau=None):
+        if wirt:
+            return theta_wirtinger(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["Q2"], v["R"],
+                                   v, v["S"], gam(v), tau, tau_bar, tdot_fn(rd))
         f = theta_reduced if reduced else theta_blocks
         return f(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["R"], gam(v),
                  tau_bar, tdot_fn(rd), chans_of(v, lam))
+
+    def lkf_pos(v, rho):
+        """The LKF's quadratic part at rho: P(rho), or Pa(rho) for the Wirtinger functional."""
+        P = Pof(v, rho)
+        if not wirt:
+            return P
+        return bblock([[P, v["P12"], v["P13"]], [tr(v["P12"]), v["P22"], v["P23"]],
+                       [tr(v["P13"]), tr(v["P23"]), v["P33"]]])
 
     def theta_schur(v, cl, rho, rd, lam, g):
         """Theta_het at the solution mapped back to its own scale (values v already divided by g)."""
@@ -490,16 +585,26 @@ def analyze(
     if use_Q:
         add(lambda v: -v["Q"], eps)
     add(lambda v: -v["R"], eps)
+    if wirt:
+        add(lambda v: -v["Q2"], eps)
+        zd = np.zeros((d, d))
+
+        def rc_matrix(v):
+            Rt = bblock([[v["R"], zd], [zd, 3.0 * v["R"]]])
+            return bblock([[Rt, v["S"]], [tr(v["S"]), Rt]])
+
+        add(lambda v: -rc_matrix(v), eps)  # the reciprocally convex lemma's condition
     for k in range(len(facs)):
         add(lambda v, k=k: -Dof(v, k) if multiplier == "full" else -Dof(v, k), eps)
     n_lmis = 0
     for i, rho in enumerate(points):
-        add(lambda v, rho=rho: -Pof(v, rho), p_floor)
+        add(lambda v, rho=rho: -lkf_pos(v, rho), p_floor)
         for rd in rate_vertices:
             for lam in lams:
                 cl = systems[(i, lam)]
-                add(lambda v, cl=cl, rho=rho, rd=rd, lam=lam: theta(v, cl, rho, rd, lam), eps)
-                n_lmis += 1
+                for tau in taus_at(rho):
+                    add(lambda v, cl=cl, rho=rho, rd=rd, lam=lam, tau=tau: theta(v, cl, rho, rd, lam, tau), eps)
+                    n_lmis += 1
     curv_funs = []
     if region == "box":
         c, h = 0.5 * (lower + upper), 0.5 * (upper - lower)
@@ -512,7 +617,10 @@ def analyze(
                 pts3 = [c + e, c - e, c]
 
                 def curv(v, cls=cls, pts3=pts3, lam=lam, hj=h[j]):
-                    f = [theta(v, cl, r, rd0, lam) for cl, r in zip(cls, pts3)]
+                    # tau = tau_of(rho) moves with rho (Theta stays quadratic: tau is affine and
+                    # never multiplies P(rho)); with tau free, its rho_j^2 coefficient is tau-free
+                    taus = [taus_at(r)[0] for r in pts3]
+                    f = [theta(v, cl, r, rd0, lam, t) for cl, r, t in zip(cls, pts3, taus)]
                     return (f[0] + f[1] - 2 * f[2]) / (2 * hj * hj)  # the rho_j^2 coefficient
 
                 f0, F = lmi_coefficients(curv, layout, basis)
@@ -582,6 +690,8 @@ def analyze(
             P=Pfull, Q=v["Q"] if use_Q else np.zeros((d, d)), R=v["R"], report=rep, n_lmis=n_lmis, points=points,
             D=[np.asarray(Dof(vs, k))[0] for k in range(len(facs))], region=region, max_eig=worst,
             x=xv, form=form, schur_max_eig=schur_worst,
+            extra={k: v[k] for k in ("Q2", "P12", "P13", "P23", "P22", "P33", "S")} if wirt else {},
+            functional=functional,
         )
         if region == "box":
             eta = {}
@@ -645,14 +755,15 @@ def analyze(
         nf = 0
         for rho in itertools.product(*axes):
             rho = np.array(rho)
-            P = Pof(vb, rho)[0]
+            P = lkf_pos(vb, rho)[0]
             fw = max(fw, float(-np.linalg.eigvalsh(P)[0]))
             for lam in lams:
                 cl = system(rho, lam)
                 for rd in rate_vertices:
-                    M = theta(vb, cl, rho, rd, lam)[0]
-                    fw = max(fw, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
-                    nf += 1
+                    for tau in taus_at(rho):
+                        M = theta(vb, cl, rho, rd, lam, tau)[0]
+                        fw = max(fw, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+                        nf += 1
         res.fine_max_eig, res.fine_points = fw, nf
     res.seconds = time.perf_counter() - t_start
     return res
@@ -668,11 +779,12 @@ def analyze_controller(plant, ctrl, points: np.ndarray | None = None, *, region:
                        delay_rate="grad", mismatch=None, controller_rho: str = "own", multiplier: str = "full",
                        gamma_fixed: float | None = None, solver: str = CERTIFY_SOLVER, eps: float = 1e-7,
                        fallback: Sequence[str] = ("SDPA",), progress: bool = False,
-                       form: str = "reduced") -> AnalysisResult:
+                       form: str = "reduced", functional: str = "jensen") -> AnalysisResult:
     """The analysis LMI for a controller on ``plant``: at points (K, s) (region="grid") or on the
     whole box (region="box"), all rate vertices, lam at both ends, with the options of
     :func:`analyze` (module docstring). mismatch: dbar (s,) per parameter, or None.
-    P depends only on the parameters with a finite rate bound (MATH §9.2)."""
+    P depends only on the parameters with a finite rate bound (MATH §9.2). functional="wirtinger":
+    the augmented functional (:func:`theta_wirtinger`) with tau = the plant's tau(rho)."""
     from lpvctrl.model.modal import closed_loop
 
     ctrl.check_plant(plant)
@@ -688,6 +800,7 @@ def analyze_controller(plant, ctrl, points: np.ndarray | None = None, *, region:
         tau_dot=None if delay_rate == "any" else tdot, channels=chans, multiplier=multiplier, region=region,
         box=(plant.box.lower, plant.box.upper), gamma_fixed=gamma_fixed, eps=eps, solver=solver,
         fallback=fallback, progress=progress, label=f"analysis on {what}", form=form,
+        functional=functional, tau_of=plant.delay.tau,
     )
 
 
@@ -724,13 +837,14 @@ def largest_mismatch(plant, ctrl, direction, gamma: float, *, rtol: float = 0.01
 
 
 def max_delay(A, Ad, *, lo: float = 0.0, hi: float = 10.0, tol: float = 1e-3,
-              solver: str = CERTIFY_SOLVER, eps: float = 1e-6, delay_rate="grad") -> float:
+              solver: str = CERTIFY_SOLVER, eps: float = 1e-6, delay_rate="grad", functional: str = "jensen") -> float:
     """Largest delay tau for which x' = A x + Ad x(t - tau) is certified stable by the LMI.
 
     Bisection on tau_bar; delay_rate "grad" here means a constant delay (tau_dot = 0), "any" a
     delay of any rate in [0, tau_bar] (Q = 0), a float d: |tau_dot| <= d. A (d, d), Ad (d, d).
     Returns the largest certified value found (lo if even lo fails). The LMI is conservative:
-    the true delay margin may be larger.
+    the true delay margin may be larger. functional: "jensen" or "wirtinger" (:func:`analyze`;
+    the Wirtinger LMI is imposed at tau = 0 and tau = tau_bar: any delay in between).
     """
     from lpvctrl.model.modal import open_loop_delay_system
 
@@ -739,7 +853,7 @@ def max_delay(A, Ad, *, lo: float = 0.0, hi: float = 10.0, tol: float = 1e-3,
     def ok(tau: float) -> bool:
         try:
             res = analyze(lambda rho, lam: cl, np.zeros((1, 0)), np.zeros((1, 0)), (0.0,), tau, solver=solver, eps=eps,
-                          delay_rate=delay_rate)
+                          delay_rate=delay_rate, functional=functional)
         except Infeasible:
             return False
         return not res.report.inaccurate and res.max_eig < 0  # a feasibility claim must be accurate to count

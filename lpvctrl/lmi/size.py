@@ -71,6 +71,7 @@ def check_synthesis_size(plant, n_points: int, n_vars: int | None = None) -> flo
     return check_size(f"synthesis for plant {plant.name!r}", n_vars, n_lmis, 8 * n + plant.nw + plant.nz)
 
 
-def check_analysis_size(n_vars: int, n_lmis: int, d: int, nw: int, nz: int) -> float:
-    """The analysis LMI of MATH §3.3 for a closed loop of order d (LMIs of size about 3 d + nw + nz)."""
-    return check_size("analysis LMI", n_vars, n_lmis, 3 * d + nw + nz)
+def check_analysis_size(n_vars: int, n_lmis: int, d: int, nw: int, nz: int, lmi_size: int | None = None) -> float:
+    """The analysis LMI of MATH §3.3 for a closed loop of order d (LMIs of size about 3 d + nw + nz,
+    or ``lmi_size``: 6 d + nw + nz for the Wirtinger functional)."""
+    return check_size("analysis LMI", n_vars, n_lmis, 3 * d + nw + nz if lmi_size is None else lmi_size)

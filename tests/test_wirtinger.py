@@ -1,0 +1,107 @@
+"""The augmented Wirtinger functional (analysis.theta_wirtinger, functional="wirtinger"), anchored
+in known answers: published and closed-form delay margins, containment of the Jensen bound
+(checked with numpy on a Jensen solution), the frozen H-inf peak as a floor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lpvctrl.certify.dde import spectral_abscissa
+from lpvctrl.lmi.analysis import analyze_controller, max_delay, theta_wirtinger
+
+A_CLASSIC = np.array([[-2.0, 0.0], [0.0, -0.9]])
+AD_CLASSIC = np.array([[-1.0, 0.0], [-1.0, -1.0]])
+
+
+def _true_margin(A, Ad, lo, hi):
+    """The first delay at which a characteristic root crosses into Re s >= 0 (bisection on the
+    spectral abscissa, an independent computation from the LMIs)."""
+    assert spectral_abscissa(A, Ad, lo, M=40) < 0 < spectral_abscissa(A, Ad, hi, M=40)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if spectral_abscissa(A, Ad, mid, M=40) < 0 else (lo, mid)
+    return lo
+
+
+def test_delay_margins_lie_between_jensen_and_the_true_margin():
+    """The classic example (A = diag(-2, -0.9), Ad = [[-1, 0], [-1, -1]]): Jensen's bound gives the
+    published 4.47 and the true margin is 6.17 (both in Seuret & Gouaisbaut 2013, Table 1); the
+    Wirtinger LMI, imposed for any delay in [0, tau_bar], must lie strictly between. The scalar
+    x' = -x(t - tau) has the closed-form margin pi/2."""
+    true = _true_margin(A_CLASSIC, AD_CLASSIC, 5.0, 7.0)
+    assert true == pytest.approx(6.1725, abs=1e-3)
+    jen = max_delay(A_CLASSIC, AD_CLASSIC, tol=1e-3, solver="SDPA")
+    wir = max_delay(A_CLASSIC, AD_CLASSIC, tol=1e-3, solver="SDPA", functional="wirtinger")
+    assert jen == pytest.approx(4.47, abs=0.01)
+    assert jen + 0.5 < wir < true
+    s_jen = max_delay([[0.0]], [[-1.0]], hi=3.0, tol=1e-3, solver="SDPA")
+    s_wir = max_delay([[0.0]], [[-1.0]], hi=3.0, tol=1e-3, solver="SDPA", functional="wirtinger")
+    assert s_jen < s_wir <= np.pi / 2
+    assert s_wir > 0.99 * np.pi / 2  # within 1 % of the closed form
+
+
+def test_wirtinger_lmi_contains_the_jensen_one(unicycle, synth_unicycle):
+    """A Jensen (Theta_het) solution on the whole box, with the extra LKF blocks near zero, S = 0
+    and Q2 near zero, satisfies the Wirtinger LMI at every vertex, rate vertex, lam end and delay:
+    the containment the docstring argues, checked with numpy (a sign or block error fails it)."""
+    from lpvctrl.model.modal import closed_loop
+
+    ctrl = synth_unicycle.controller
+    r = analyze_controller(unicycle, ctrl, region="box", form="schur", solver="SDPA")
+    assert r.holds
+    d = r.R.shape[0]
+    small = 1e-9 * np.eye(d)
+    Pa = {"P12": np.zeros((d, d)), "P13": np.zeros((d, d)), "P23": np.zeros((d, d)), "P22": small, "P33": small}
+    worst = -np.inf
+    tb = unicycle.delay.tau_bar
+    for rho in unicycle.box.vertices():
+        P = r.P[0] + sum(x * Pj for x, Pj in zip(rho, r.P[1:]))
+        for rd in unicycle.box.rate_vertices():
+            dP = sum(x * Pj for x, Pj in zip(rd, r.P[1:]))
+            for lam in dict.fromkeys(unicycle.lam_range):
+                cl = closed_loop(unicycle, ctrl.at(rho), rho, lam)
+                for tau in (0.0, float(unicycle.delay.tau(rho)), tb):
+                    M = theta_wirtinger(cl, P, dP, r.Q, small, r.R, Pa, np.zeros((2 * d, 2 * d)), r.gamma, tau, tb,
+                                        float(unicycle.delay.tau_dot(rd)))
+                    worst = max(worst, float(np.linalg.eigvalsh(M)[-1]))
+    assert worst < 0
+
+
+def test_wirtinger_certificate_is_tighter_and_above_the_frozen_peak(unicycle, synth_unicycle):
+    """On the whole box the Wirtinger gamma of the synthesised unicycle controller is at most the
+    Jensen one and at least the frozen H-inf peak; every numpy re-check holds (vertex LMIs, box
+    bound, the fine grid between the vertices)."""
+    from lpvctrl.certify.certificate import frozen_checks
+    from lpvctrl.lmi.analysis import certificate_points
+
+    ctrl = synth_unicycle.controller
+    jen = analyze_controller(unicycle, ctrl, region="box", solver="SDPA")
+    wir = analyze_controller(unicycle, ctrl, region="box", solver="SDPA", functional="wirtinger")
+    assert wir.holds and wir.functional == "wirtinger"
+    assert wir.fine_max_eig < 0 and wir.box_bound < 0
+    _, hinf = frozen_checks(unicycle, ctrl, certificate_points(unicycle.box, 2, 4))
+    assert hinf.data["peak"] <= wir.gamma <= jen.gamma * (1 + 1e-3)
+    assert wir.gamma < 0.99 * jen.gamma
+
+
+def test_wirtinger_refuses_what_it_does_not_cover(unicycle, synth_unicycle):
+    ctrl = synth_unicycle.controller
+    with pytest.raises(ValueError, match="functional='wirtinger': needs delay_rate 'grad'"):
+        analyze_controller(unicycle, ctrl, region="box", delay_rate="any", functional="wirtinger")
+    with pytest.raises(ValueError, match="functional='wirtinger': mismatch channels are not supported"):
+        analyze_controller(unicycle, ctrl, region="box", mismatch=[0.1, 0.0], functional="wirtinger")
+    with pytest.raises(ValueError, match="functional: expected 'jensen' or 'wirtinger', got 'seuret'"):
+        analyze_controller(unicycle, ctrl, region="box", functional="seuret")
+
+
+def test_cli_delay_margin_with_the_wirtinger_functional(capsys):
+    from lpvctrl.app.cli import main
+
+    assert main(["delay-margin", "--A", "[[0.0]]", "--Ad", "[[-1.0]]", "--hi", "3", "--functional", "wirtinger"]) == 0
+    out = capsys.readouterr().out
+    assert "wirtinger functional" in out
+    tau = float(out.strip().split("tau = ")[-1])
+    assert 0.99 * np.pi / 2 < tau <= np.pi / 2
+    with pytest.raises(SystemExit):
+        main(["delay-margin", "--A", "[[0.0]]", "--Ad", "[[-1.0]]", "--functional", "nope"])
