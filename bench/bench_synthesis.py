@@ -283,7 +283,10 @@ def _fast(results: dict, repeats: int, profile: bool, grid: bool) -> None:
               f"{r.get('median_cpu_s', r.get('cpu_s', 0.0)):6.1f} {r.get('loadavg', 0.0):5.1f} "
               f"{r['peak_mb']:8.0f} {g('gamma_star')} {g('gamma_claimed')} {g('gamma_certified'):>9s} "
               f"{str(r.get('certificate', '-')):>5s}", flush=True)
-    results["fast"] = rows
+    # the grid rows under their own key, so that a later --only fast run keeps them
+    results["fast"] = [r for r in rows if r.get("mode") != "grid"]
+    if grid:
+        results["fast_grid"] = [r for r in rows if r.get("mode") == "grid"]
     if profile:
         r = _run("profile", "vtol", DEFAULT_SOLVER, timeout=900)
         results["fast_profile_vtol"] = r
