@@ -166,3 +166,14 @@ def test_direct_clarabel_lmi_known_answer():
     x, rep = lp.solve(np.array([1.0]))
     assert rep.status == "Solved"
     assert x[0] == pytest.approx(np.linalg.eigvalsh(M)[-1], abs=1e-6)
+
+
+def test_vk_figure_draws_one_line_per_controller_of_a_plant():
+    """Two tightened controllers of one plant share its panel (a second file used to replace the
+    first one silently); a second plant gets its own panel."""
+    from lpvctrl.app.cli_tight import vk_figure
+
+    fig = vk_figure({"unicycle": [("a", [0.13, 0.12]), ("b", [0.119, 0.116, 0.1158])], "vtol": [("c", [3.8, 3.4])]})
+    assert len(fig.axes) == 2
+    assert [len(ax.lines) for ax in fig.axes] == [2, 1]
+    assert fig.axes[0].lines[1].get_ydata()[-1] == pytest.approx(0.1158)

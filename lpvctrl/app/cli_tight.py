@@ -44,7 +44,7 @@ def _cmd_tighten(args) -> int:
     if fig is not None:
         from lpvctrl.atomic import save_figure
 
-        save_figure(vk_figure({plant.name: res.vk.gammas}), fig)
+        save_figure(vk_figure({plant.name: [(Path(out).stem, res.vk.gammas)]}), fig)
     return 0
 
 
@@ -64,24 +64,29 @@ def _cmd_vk_figure(args) -> int:
         if not g:
             raise ValueError(f"controller file {path}: info.vk.gammas: expected the V-K curve of a tightened "
                              f"controller (lpvctrl tighten), got none")
-        curves[d.get("plant", path)] = g
+        curves.setdefault(d.get("plant", path), []).append((Path(path).stem, g))  # several files per plant: one line each
     save_figure(vk_figure(curves), out)
     print(f"wrote {out}")
     return 0
 
 
 def vk_figure(curves: dict):
-    """Whole-box gamma per V-K round, one panel per plant, gamma relative to the start on a second axis."""
+    """Whole-box gamma per V-K round: one panel per plant, one line per tightened controller.
+
+    curves: plant name -> list of (label, gammas per round)."""
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    fig = Figure(figsize=(4.2 * len(curves), 3.4), layout="constrained")
+    fig = Figure(figsize=(4.6 * len(curves), 3.6), layout="constrained")
     axes = fig.subplots(1, len(curves), squeeze=False)[0]
-    for ax, (name, g) in zip(axes, curves.items()):
-        ax.plot(range(len(g)), g, "o-", ms=3)
+    for ax, (name, lines) in zip(axes, curves.items()):
+        for label, g in lines:
+            ax.plot(range(len(g)), g, "o-", ms=3,
+                    label=f"{label}: {g[0]:.4g} -> {g[-1]:.4g} ({100 * (1 - g[-1] / g[0]):.0f} % lower)")
         ax.set_xlabel("V-K round (0: synthesised controller)")
         ax.set_ylabel("whole-box certified gamma")
-        ax.set_title(f"{name}: {g[0]:.4g} -> {g[-1]:.4g} ({100 * (1 - g[-1] / g[0]):.0f} % lower)")
+        ax.set_title(name)
+        ax.legend(fontsize=7)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     return fig
