@@ -24,21 +24,51 @@ def _true_margin(A, Ad, lo, hi):
     return lo
 
 
-def test_delay_margins_lie_between_jensen_and_the_true_margin():
-    """The classic example (A = diag(-2, -0.9), Ad = [[-1, 0], [-1, -1]]): Jensen's bound gives the
-    published 4.47 and the true margin is 6.17 (both in Seuret & Gouaisbaut 2013, Table 1); the
-    Wirtinger LMI, imposed for any delay in [0, tau_bar], must lie strictly between. The scalar
-    x' = -x(t - tau) has the closed-form margin pi/2."""
+def test_delay_margins_reproduce_the_published_values():
+    """The classic example (A = diag(-2, -0.9), Ad = [[-1, 0], [-1, -1]]), Seuret & Gouaisbaut 2013,
+    Table 1: Jensen's bound 4.47, the Wirtinger-based one 6.059, the true margin 6.1725 (here
+    computed independently from the characteristic roots). The scalar x' = -x(t - tau) has the
+    closed-form margin pi/2."""
     true = _true_margin(A_CLASSIC, AD_CLASSIC, 5.0, 7.0)
     assert true == pytest.approx(6.1725, abs=1e-3)
-    jen = max_delay(A_CLASSIC, AD_CLASSIC, tol=1e-3, solver="SDPA")
-    wir = max_delay(A_CLASSIC, AD_CLASSIC, tol=1e-3, solver="SDPA", functional="wirtinger")
+    jen = max_delay(A_CLASSIC, AD_CLASSIC, tol=1e-3)
+    wir = max_delay(A_CLASSIC, AD_CLASSIC, tol=1e-3, functional="wirtinger")
     assert jen == pytest.approx(4.47, abs=0.01)
-    assert jen + 0.5 < wir < true
-    s_jen = max_delay([[0.0]], [[-1.0]], hi=3.0, tol=1e-3, solver="SDPA")
-    s_wir = max_delay([[0.0]], [[-1.0]], hi=3.0, tol=1e-3, solver="SDPA", functional="wirtinger")
+    assert wir == pytest.approx(6.059, abs=0.005)
+    assert wir < true
+    s_jen = max_delay([[0.0]], [[-1.0]], hi=3.0, tol=1e-3)
+    s_wir = max_delay([[0.0]], [[-1.0]], hi=3.0, tol=1e-3, functional="wirtinger")
     assert s_jen < s_wir <= np.pi / 2
     assert s_wir > 0.99 * np.pi / 2  # within 1 % of the closed form
+
+
+def test_wirtinger_delay_margins_are_sound_and_no_worse_than_jensen():
+    """Random stable delay systems of order 1-3: Jensen <= Wirtinger <= the true margin from the
+    characteristic roots (a delay-independent system reaches the bisection's upper end). A
+    stability test normalises P >= I; the Wirtinger functional's extra blocks must not be
+    normalised with it, or it loses to Jensen on large delays (which it did)."""
+    rng = np.random.default_rng(11)
+    finite = independent = 0
+    while finite < 3:
+        n = int(rng.integers(1, 4))
+        A = rng.standard_normal((n, n)) - 1.5 * np.eye(n)
+        Ad = rng.standard_normal((n, n))
+        if np.max(np.linalg.eigvals(A + Ad).real) >= -0.05:
+            continue
+        hi = 8.0
+        unstable_at_hi = spectral_abscissa(A, Ad, hi, M=40) >= 0
+        if not unstable_at_hi and independent >= 2:
+            continue
+        finite += unstable_at_hi
+        independent += not unstable_at_hi
+        jen = max_delay(A, Ad, hi=hi, tol=2e-3)
+        wir = max_delay(A, Ad, hi=hi, tol=2e-3, functional="wirtinger")
+        assert wir >= jen - 2e-3
+        if unstable_at_hi:
+            scan = np.linspace(1e-3, hi, 200)
+            k = next(i for i, t in enumerate(scan) if spectral_abscissa(A, Ad, t, M=40) >= 0)
+            assert k > 0
+            assert wir < _true_margin(A, Ad, scan[k - 1], scan[k])
 
 
 def test_wirtinger_lmi_contains_the_jensen_one(unicycle, synth_unicycle):

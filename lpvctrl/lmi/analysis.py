@@ -597,8 +597,16 @@ def analyze(
     for k in range(len(facs)):
         add(lambda v, k=k: -Dof(v, k) if multiplier == "full" else -Dof(v, k), eps)
     n_lmis = 0
+    # V > 0: P(rho) >= p_floor I; for the Wirtinger functional Pa(rho) >= diag(p_floor I, eps I, eps I),
+    # so that the normalisation of a stability test (p_floor = 1) does not also force its extra blocks up
+    # (which would lose the Jensen LMI it contains: P22 = P33 = I costs terms of order tau_bar)
+    shift = np.zeros((3 * d, 3 * d))
+    shift[:d, :d] = (p_floor - eps) * np.eye(d)
     for i, rho in enumerate(points):
-        add(lambda v, rho=rho: -lkf_pos(v, rho), p_floor)
+        if wirt:
+            add(lambda v, rho=rho: shift - lkf_pos(v, rho), eps)
+        else:
+            add(lambda v, rho=rho: -lkf_pos(v, rho), p_floor)
         for rd in rate_vertices:
             for lam in lams:
                 cl = systems[(i, lam)]
