@@ -135,3 +135,21 @@ def test_cli_delay_margin_with_the_wirtinger_functional(capsys):
     assert 0.99 * np.pi / 2 < tau <= np.pi / 2
     with pytest.raises(SystemExit):
         main(["delay-margin", "--A", "[[0.0]]", "--Ad", "[[-1.0]]", "--functional", "nope"])
+
+
+def test_cli_certify_with_the_wirtinger_functional(tmp_path, capsys, synth_unicycle, unicycle):
+    """`lpvctrl certify FILE --functional wirtinger`: the headline whole-box check says which
+    functional it used and certifies no more than the Jensen guarantee the file carries; options
+    it does not cover are refused before any solve."""
+    from lpvctrl.app.cli import main
+
+    f = tmp_path / "u.json"
+    synth_unicycle.controller.with_plant(unicycle).save(f)
+    assert main(["certify", str(f), "--functional", "wirtinger"]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if "analysis_box" in ln)
+    assert "wirtinger functional" in line and "[ok]" in line
+    g = float(line.split("gamma ")[1].split()[0])
+    assert g <= synth_unicycle.controller.gamma * (1 + 1e-3)
+    assert main(["certify", str(f), "--functional", "wirtinger", "--mismatch", "0.1,0"]) == 2
+    assert "--functional wirtinger: needs --delay-rate grad and no --mismatch" in capsys.readouterr().err
