@@ -153,3 +153,79 @@ def test_cli_certify_with_the_wirtinger_functional(tmp_path, capsys, synth_unicy
     assert g <= synth_unicycle.controller.gamma * (1 + 1e-3)
     assert main(["certify", str(f), "--functional", "wirtinger", "--mismatch", "0.1,0"]) == 2
     assert "--functional wirtinger: needs --delay-rate grad and no --mismatch" in capsys.readouterr().err
+
+
+def _random_wirtinger_lkf(rng, d, s):
+    sym = lambda: (lambda M: M + M.T)(rng.standard_normal((d, d)))  # noqa: E731
+    P = [sym() for _ in range(s + 1)]
+    W = {"Q2": sym(), "P12": rng.standard_normal((d, d)), "P13": rng.standard_normal((d, d)),
+         "P23": rng.standard_normal((d, d)), "P22": sym(), "P33": sym(), "S": rng.standard_normal((2 * d, 2 * d))}
+    return P, sym(), sym(), W
+
+
+def test_lifted_wirtinger_lmi_is_theta_wirtinger_on_the_closed_loop_subspace(unicycle, synth_unicycle):
+    """Two implementations of one bound: on nu = [A_eta eta; eta] (the closed-loop equation holds,
+    so the Finsler term G H vanishes for any G), the lifted LMI equals theta_wirtinger with its
+    s block eliminated (+ h^2 A_eta^T R A_eta), for random LKF values at a vertex and an inner point."""
+    from lpvctrl.lmi.lifted import _gains_lists, lifted_wirtinger_lmi
+    from lpvctrl.model.modal import closed_loop
+
+    rng = np.random.default_rng(5)
+    ctrl = synth_unicycle.controller
+    d, nw, nz, s = 2 * unicycle.n, unicycle.nw, unicycle.nz, unicycle.s
+    P, Q, R, W = _random_wirtinger_lkf(rng, d, s)
+    G = rng.standard_normal((6 * d + nw, d))
+    tb = unicycle.delay.tau_bar
+    for rho, rd, lam in ((unicycle.box.vertices()[1], unicycle.box.rate_vertices()[2], 2.0),
+                         (np.array([1.3, 0.4]), np.array([-2.0, 3.0]), 0.7)):
+        L = lifted_wirtinger_lmi(unicycle, rho, rd, lam, _gains_lists(ctrl), P, Q, R, W, G, 0.37)
+        cl = closed_loop(unicycle, ctrl.at(rho), rho, lam)
+        N = 5 * d + nw
+        eye = np.eye(N)
+        A_eta = cl.A1 @ eye[:d] + cl.A2 @ eye[d:2 * d] + cl.B @ eye[5 * d:]
+        T = np.zeros((6 * d + nw + nz, N + nz))
+        T[:d, :N] = A_eta
+        T[d:6 * d + nw, :N] = np.eye(N)
+        T[6 * d + nw:, N:] = np.eye(nz)
+        Pr = P[0] + sum(r * Pj for r, Pj in zip(rho, P[1:]))
+        dP = sum(r * Pj for r, Pj in zip(rd, P[1:]))
+        Th = theta_wirtinger(cl, Pr, dP, Q, W["Q2"], R, W, W["S"], 0.37, float(unicycle.delay.tau(rho)), tb,
+                             float(unicycle.delay.tau_dot(rd)))
+        want = Th[:N + nz, :N + nz].copy()
+        want[:N, :N] += tb ** 2 * A_eta.T @ R @ A_eta
+        np.testing.assert_allclose(T.T @ L @ T, want, rtol=1e-10, atol=1e-9 * np.abs(want).max())
+
+
+def test_lifted_wirtinger_analysis_is_tighter_than_lifted_jensen(unicycle, synth_unicycle):
+    """The lifted whole-box analysis of the synthesised unicycle controller: the Wirtinger gamma is
+    at most the Jensen one (it contains it) and at least the frozen H-inf peak, with every vertex
+    LMI re-checked by numpy."""
+    from lpvctrl.certify.certificate import frozen_checks
+    from lpvctrl.lmi.analysis import certificate_points
+    from lpvctrl.lmi.lifted import analyze_whole_box
+
+    ctrl = synth_unicycle.controller
+    jen = analyze_whole_box(unicycle, ctrl)
+    wir = analyze_whole_box(unicycle, ctrl, functional="wirtinger")
+    assert jen.max_eig < 0 and wir.max_eig < 0 and wir.functional == "wirtinger" and set(wir.W) >= {"S", "Q2"}
+    _, hinf = frozen_checks(unicycle, ctrl, certificate_points(unicycle.box, 2, 4))
+    assert hinf.data["peak"] <= wir.gamma <= jen.gamma * (1 + 1e-3)
+    assert wir.gamma < 0.97 * jen.gamma
+    with pytest.raises(ValueError, match="functional: expected 'jensen' or 'wirtinger'"):
+        analyze_whole_box(unicycle, ctrl, functional="free")
+
+
+def test_vk_with_the_wirtinger_functional_never_raises_gamma(unicycle, synth_unicycle):
+    """One V-K round on the lifted Wirtinger LMI (SDPA): gamma per round never rises, the final
+    analysis is re-checked by numpy at every vertex, and the result stays above the frozen peak
+    of the controller it certifies."""
+    from lpvctrl.certify.certificate import frozen_checks
+    from lpvctrl.lmi.analysis import certificate_points
+    from lpvctrl.synth.vk import vk_iterate
+
+    r = vk_iterate(unicycle, synth_unicycle.controller, functional="wirtinger", max_iter=1, solver="SDPA")
+    assert r.analysis.functional == "wirtinger" and r.analysis.max_eig < 0
+    assert all(b <= a * (1 + 1e-9) for a, b in zip(r.gammas, r.gammas[1:]))
+    assert r.controller.info["vk"]["functional"] == "wirtinger"
+    _, hinf = frozen_checks(unicycle, r.controller, certificate_points(unicycle.box, 2, 4))
+    assert hinf.data["peak"] <= r.controller.gamma

@@ -35,7 +35,7 @@ def _cmd_tighten(args) -> int:
 
     plant, _ = resolve_plant(ctrl, args.plant)  # the plant the controller carries, not a recorded path
     res = tighten(plant, ctrl, rtol=args.rtol, max_iter=args.max_iter, solver=args.solver,
-                  certificate=not args.no_certificate, progress=not args.quiet)
+                  certificate=not args.no_certificate, progress=not args.quiet, functional=args.functional)
     print(res.summary())
     if not res.passed:
         print("lpvctrl: the tightened controller failed a check; nothing written")
@@ -83,7 +83,7 @@ def vk_figure(curves: dict):
         for label, g in lines:
             ax.plot(range(len(g)), g, "o-", ms=3,
                     label=f"{label}: {g[0]:.4g} -> {g[-1]:.4g} ({100 * (1 - g[-1] / g[0]):.0f} % lower)")
-        ax.set_xlabel("V-K round (0: synthesised controller)")
+        ax.set_xlabel("V-K round (0: the starting controller)")
         ax.set_ylabel("whole-box certified gamma")
         ax.set_title(name)
         ax.legend(fontsize=7)
@@ -104,6 +104,10 @@ def add_parsers(sub) -> None:
                         "an inaccurate multiplier that stalled the iteration); or a cvxpy solver name (SDPA, CLARABEL)")
     t.add_argument("--no-certificate", action="store_true",
                    help="skip the project's certificate of the final controller (whole box, grid, spectra, frozen peak)")
+    t.add_argument("--functional", choices=("jensen", "wirtinger"), default="jensen",
+                   help="the functional of both steps' lifted LMI and of the final certificate: jensen (default) "
+                        "or wirtinger (augmented, Wirtinger's inequality, reciprocally convex lemma: tighter, "
+                        "about 5x slower a step)")
     t.add_argument("--figure", default=None, help="also write the gamma-per-round curve (PNG)")
     t.add_argument("--quiet", action="store_true", help="no per-round progress on stderr")
     t.set_defaults(func=_cmd_tighten)

@@ -25,6 +25,10 @@ W is affine in (P, Q, R, G, gamma) for a fixed controller (:func:`analyze_whole_
 (controller, P, Q, R, gamma) for a fixed G: the V-K iteration (lpvctrl.synth.vk) alternates them.
 Where the closed loop is not affine in rho (a plant or gain that is not), :func:`check_multi_affine`
 refuses: the vertices would not cover the box.
+
+:func:`lifted_wirtinger_lmi` is the same construction for the augmented Wirtinger functional of
+:func:`lpvctrl.lmi.analysis.theta_wirtinger` (``functional="wirtinger"`` here and in the V-K
+iteration): still multi-affine, still affine in the controller for a fixed G.
 """
 
 from __future__ import annotations
@@ -36,8 +40,8 @@ import numpy as np
 
 from lpvctrl.model.controller import GAIN_KEYS, Controller
 
-__all__ = ["WholeBoxAnalysis", "lifted_lmi", "analyze_whole_box", "check_multi_affine", "LiftedBuilder",
-           "numeric_worst", "lkf_spec", "affine_eval"]
+__all__ = ["WholeBoxAnalysis", "lifted_lmi", "lifted_wirtinger_lmi", "analyze_whole_box", "check_multi_affine",
+           "LiftedBuilder", "numeric_worst", "lkf_spec", "affine_eval"]
 
 def affine_eval(coefs, rho):
     """coefs: list of (..., p, q) arrays (s + 1 of them), rho (s,) -> coefs[0] + sum_j rho_j coefs[1 + j]."""
@@ -96,6 +100,57 @@ def lifted_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, Q, R, G, gamma):
     return _bmat([[Om + He, tr(Cz)], [Cz, -np.asarray(gamma) * np.eye(nz)]])
 
 
+def lifted_wirtinger_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, Q, R, W: dict, G, gamma):
+    """The lifted form of the Wirtinger LMI (lpvctrl.lmi.analysis.theta_wirtinger), (6d + nw + nz) square.
+
+    The same bound on V' + |z|^2/gamma - gamma |w|^2, written as a quadratic form Omega in
+    nu = [xi'; xi; xi_tau; xi_h; nu1; nu2; w] (xi' a coordinate: zeta' = [xi'; xi - (1 - tau_dot)
+    xi_tau; (1 - tau_dot) xi_tau - xi_h], and h^2 xi'^T R xi' a block), restricted to
+    H nu = 0, H = [-I, A1, A2, 0, 0, 0, B] by Finsler's lemma with a constant multiplier G
+    ((6d + nw) x d), z by a Schur complement:
+
+        [[Omega + He(G H), Cz^T], [Cz, -gamma I]] < 0,  Cz = [0, C1, C2, 0, 0, 0, D].
+
+    Omega is multi-affine in (rho, rho_dot): P(rho) and tau(rho) are affine and never multiply
+    each other or the closed loop, and the only product of two of them, tau(rho) tau_dot(rho_dot),
+    is affine in each coordinate. H and Cz are affine in rho (an affine closed loop). So the
+    vertices of box x rate box x [lam_min, lam_max] cover the whole box with no curvature
+    condition, and with G fixed the LMI is affine in (controller, LKF, gamma): the V-K controller
+    step. W: Q2, P12, P13, P23, P22, P33 (d, d) and S (2d, 2d); Q: Q1. Batched arguments allowed."""
+    from lpvctrl.lmi.affine import tr
+
+    md = plant.modal(rho, lam)
+    g = {k: affine_eval(gains[k], rho) for k in GAIN_KEYS}
+    A1, A2, B, C1, C2, D = _closed_loop_blocks(md, g, lam)
+    d, nw, nz = plant.n * 2, plant.nw, plant.nz
+    h = float(plant.delay.tau_bar)
+    tau = float(plant.delay.tau(rho))
+    td = float(plant.delay.tau_dot(rho_dot))
+    N = 6 * d + nw
+    eye = np.eye(N)
+    Ed, Ex, Et, Eh, E1, E2 = (eye[k * d:(k + 1) * d] for k in range(6))
+    Ew = eye[6 * d:]
+    Pr = affine_eval(P, rho)
+    dP = sum(float(q) * Pj for q, Pj in zip(rho_dot, P[1:])) + 0 * P[0]
+    Z = np.vstack([Ex, tau * E1, (h - tau) * E2])
+    Zd = np.vstack([Ed, Ex - (1.0 - td) * Et, (1.0 - td) * Et - Eh])
+    Pa = _bmat([[Pr, W["P12"], W["P13"]], [tr(W["P12"]), W["P22"], W["P23"]], [tr(W["P13"]), tr(W["P23"]), W["P33"]]])
+    zd = np.zeros((d, d))
+    Rt = _bmat([[R, zd], [zd, 3.0 * R]])
+    Mrc = _bmat([[Rt, W["S"]], [tr(W["S"]), Rt]])
+    Gam = np.vstack([Ex - Et, Ex + Et - 2.0 * E1, Et - Eh, Et + Eh - 2.0 * E2])
+    gam = np.asarray(gamma, float) if not hasattr(gamma, "shape") else gamma
+    if np.ndim(gam) >= 1:
+        gam = gam.reshape(gam.shape[:1] + (1, 1))
+    M = Z.T @ Pa @ Zd
+    Om = (M + tr(M) + h * h * (Ed.T @ R @ Ed) + Ex.T @ (dP + Q + W["Q2"]) @ Ex - (1.0 - td) * (Et.T @ Q @ Et)
+          - Eh.T @ W["Q2"] @ Eh - Gam.T @ Mrc @ Gam - gam * (Ew.T @ Ew))
+    H = -Ed + A1 @ Ex + A2 @ Et + B @ Ew
+    GH = G @ H
+    Cz = C1 @ Ex + C2 @ Et + D @ Ew
+    return _bmat([[Om + GH + tr(GH), tr(Cz)], [Cz, -gam * np.eye(nz)]])
+
+
 def _gains_lists(ctrl: Controller) -> dict:
     return {k: [np.asarray(c) for c in ctrl.gains[k]] for k in GAIN_KEYS}
 
@@ -115,6 +170,43 @@ class WholeBoxAnalysis:
     n_lmis: int
     status: str
     seconds: float
+    W: dict | None = None  # the Wirtinger functional's extra LKF blocks (None: Jensen)
+    functional: str = "jensen"
+
+
+_W_KEYS = ("Q2", "P12", "P13", "P23", "P22", "P33", "S")
+
+
+def _check_functional(functional: str) -> None:
+    if functional not in ("jensen", "wirtinger"):
+        raise ValueError(f"functional: expected 'jensen' or 'wirtinger', got {functional!r}")
+
+
+def _rc_matrix(R, S):
+    """The reciprocally convex lemma's matrix [[R~, S], [S^T, R~]], R~ = diag(R, 3R)."""
+    from lpvctrl.lmi.affine import tr
+
+    d = R.shape[-1]
+    zd = np.zeros((d, d))
+    Rt = _bmat([[R, zd], [zd, 3.0 * R]])
+    return _bmat([[Rt, S], [tr(S), Rt]])
+
+
+def _neg_lkf(v, rho, W):
+    """-P(rho) (Jensen) or -Pa(rho) (Wirtinger): must be < 0 at the vertices (Pa is affine in rho)."""
+    from lpvctrl.lmi.affine import tr
+
+    Pr = affine_eval(v["P"], rho)
+    if W is None:
+        return -Pr
+    return -_bmat([[Pr, W["P12"], W["P13"]], [tr(W["P12"]), W["P22"], W["P23"]],
+                   [tr(W["P13"]), tr(W["P23"]), W["P33"]]])
+
+
+def _vertex_lmi(plant, rho, rd, lam, v, functional):
+    if functional == "wirtinger":
+        return lifted_wirtinger_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["Q"], v["R"], v["W"], v["G"], v["gamma"])
+    return lifted_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["Q"], v["R"], v["G"], v["gamma"])
 
 
 def _vertex_set(plant):
@@ -122,16 +214,20 @@ def _vertex_set(plant):
     return plant.box.vertices(), plant.box.rate_vertices(), lams
 
 
-def numeric_worst(plant, gains, P, Q, R, G, gamma) -> float:
-    """Largest eigenvalue of every imposed LMI (W at the vertices, -P at the vertices, -Q, -R)."""
+def numeric_worst(plant, gains, P, Q, R, G, gamma, W: dict | None = None) -> float:
+    """Largest eigenvalue of every imposed LMI (the vertex LMIs, the LKF's positivity at the
+    vertices, -Q, -R; with the Wirtinger blocks W also -Q2 and the reciprocally convex matrix)."""
     verts, rates, lams = _vertex_set(plant)
-    worst = max(float(np.linalg.eigvalsh(-Q)[-1]), float(np.linalg.eigvalsh(-R)[-1]))
+    neg = [-Q, -R] + ([-W["Q2"], -_rc_matrix(R, W["S"])] if W is not None else [])
+    worst = max(float(np.linalg.eigvalsh(M)[-1]) for M in neg)
+    functional = "jensen" if W is None else "wirtinger"
+    v = {"gains": gains, "P": P, "Q": Q, "R": R, "G": G, "gamma": gamma, "W": W}
     for rho in verts:
-        worst = max(worst, float(np.linalg.eigvalsh(-affine_eval(P, rho))[-1]))
+        worst = max(worst, float(np.linalg.eigvalsh(_neg_lkf(v, rho, W))[-1]))
         for rd in rates:
             for lam in lams:
-                W = lifted_lmi(plant, rho, rd, lam, gains, P, Q, R, G, gamma)
-                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (W + W.T))[-1]))
+                M = _vertex_lmi(plant, rho, rd, lam, v, functional)
+                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
     return worst
 
 
@@ -161,24 +257,28 @@ def check_multi_affine(plant, ctrl: Controller, tol: float = 1e-9) -> float:
 
 
 class LiftedBuilder:
-    """One step's problem: the LMI W at every vertex, P > 0 at the vertices, Q, R > 0."""
+    """One step's problem: the lifted LMI at every vertex, the LKF > 0 at the vertices, Q, R > 0
+    (and for the Wirtinger functional Q2 > 0 and the reciprocally convex matrix > 0)."""
 
-    def __init__(self, plant, spec, fixed, eps):
+    def __init__(self, plant, spec, fixed, eps, functional: str = "jensen"):
         from lpvctrl.lmi.affine import VarLayout
 
-        self.plant, self.fixed, self.eps = plant, fixed, eps
+        _check_functional(functional)
+        self.plant, self.fixed, self.eps, self.functional = plant, fixed, eps, functional
         self.layout = VarLayout(spec)
 
     def vars(self, v):
         out = dict(self.fixed)
         out.update({k: v[k] for k in v})
+        if self.functional == "wirtinger":
+            out["W"] = {k: out[k] for k in _W_KEYS}
         return out
 
     def lmis(self):
         """[(f0, F)] of every imposed LMI (margin eps added by the solve) and the gamma index."""
         from lpvctrl.lmi.affine import lmi_coefficients
 
-        plant, lay = self.plant, self.layout
+        plant, lay, wirt = self.plant, self.layout, self.functional == "wirtinger"
         basis = lay.basis_chunks()
         out = []
 
@@ -188,12 +288,14 @@ class LiftedBuilder:
         verts, rates, lams = _vertex_set(plant)
         add(lambda v: -v["Q"])
         add(lambda v: -v["R"])
+        if wirt:
+            add(lambda v: -v["Q2"])
+            add(lambda v: -_rc_matrix(v["R"], v["S"]))
         for rho in verts:
-            add(lambda v, rho=rho: -affine_eval(v["P"], rho))
+            add(lambda v, rho=rho: _neg_lkf(v, rho, v.get("W")))
             for rd in rates:
                 for lam in lams:
-                    add(lambda v, rho=rho, rd=rd, lam=lam: lifted_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["Q"],
-                                                                      v["R"], v["G"], v["gamma"]))
+                    add(lambda v, rho=rho, rd=rd, lam=lam: _vertex_lmi(plant, rho, rd, lam, v, self.functional))
         k, _ = lay.offsets[[n for n, _, _ in lay.spec].index("gamma")]
         return out, k, len(verts) * len(rates) * len(lams)
 
@@ -224,25 +326,32 @@ class LiftedBuilder:
         return self.layout.unpack(x.value), rep.status, n
 
 
-def lkf_spec(plant, include_G: bool):
+def lkf_spec(plant, include_G: bool, functional: str = "jensen"):
+    _check_functional(functional)
     d, s, nw = 2 * plant.n, plant.s, plant.nw
     spec = [(f"P[{j}]", (d, d), True) for j in range(s + 1)] + [("Q", (d, d), True), ("R", (d, d), True)]
+    if functional == "wirtinger":
+        spec += [("Q2", (d, d), True), ("P12", (d, d), False), ("P13", (d, d), False), ("P23", (d, d), False),
+                 ("P22", (d, d), True), ("P33", (d, d), True), ("S", (2 * d, 2 * d), False)]
     if include_G:
-        spec.append(("G", (3 * d + nw, d), False))
+        spec.append(("G", ((6 if functional == "wirtinger" else 3) * d + nw, d), False))
     return spec + [("gamma", (), False)]
 
 
-def analyze_whole_box(plant, ctrl: Controller, *, solver: str = "SDPA", eps: float = 1e-7) -> WholeBoxAnalysis:
-    """Minimise gamma over (P, Q, R, G) for a fixed controller: the lifted LMI at the vertices,
-    valid on the whole box (see the module docstring). Raises Infeasible / SolverFailed."""
+def analyze_whole_box(plant, ctrl: Controller, *, solver: str = "SDPA", eps: float = 1e-7,
+                      functional: str = "jensen") -> WholeBoxAnalysis:
+    """Minimise gamma over (P, Q, R, G) (and the Wirtinger blocks) for a fixed controller: the
+    lifted LMI at the vertices, valid on the whole box (see the module docstring and
+    :func:`lifted_wirtinger_lmi`). Raises Infeasible / SolverFailed."""
     t0 = time.perf_counter()
+    _check_functional(functional)
     ctrl.check_plant(plant)
     check_multi_affine(plant, ctrl)
     gains = _gains_lists(ctrl)
-    b = LiftedBuilder(plant, lkf_spec(plant, True), {"gains": gains}, eps)
+    b = LiftedBuilder(plant, lkf_spec(plant, True, functional), {"gains": gains}, eps, functional)
     v, status, n = b.solve(solver)
     g = float(np.asarray(v["gamma"]).reshape(()))
-    worst = numeric_worst(plant, gains, v["P"], v["Q"], v["R"], v["G"], g)
-    return WholeBoxAnalysis(g, list(v["P"]), v["Q"], v["R"], v["G"], worst, n, status, time.perf_counter() - t0)
-
-
+    W = {k: v[k] for k in _W_KEYS} if functional == "wirtinger" else None
+    worst = numeric_worst(plant, gains, v["P"], v["Q"], v["R"], v["G"], g, W)
+    return WholeBoxAnalysis(g, list(v["P"]), v["Q"], v["R"], v["G"], worst, n, status, time.perf_counter() - t0,
+                            W=W, functional=functional)

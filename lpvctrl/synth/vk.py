@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lpvctrl.lmi.lifted import (LiftedBuilder, WholeBoxAnalysis, analyze_whole_box, check_multi_affine,  # noqa: F401
-                                lifted_lmi, lkf_spec, numeric_worst)
+from lpvctrl.lmi.lifted import (_W_KEYS, LiftedBuilder, WholeBoxAnalysis, analyze_whole_box,  # noqa: F401
+                                check_multi_affine, lifted_lmi, lkf_spec, numeric_worst)
 from lpvctrl.model.controller import GAIN_KEYS, Controller
 
 __all__ = ["VKStep", "VKResult", "TightenResult", "vk_iterate", "tighten", "analyze_whole_box", "lifted_lmi"]
@@ -74,8 +74,8 @@ def _gains_from(v, plant):
     return out
 
 
-def _controller_step(plant, G, eps, solver):
-    b = LiftedBuilder(plant, _gain_spec(plant) + lkf_spec(plant, False), {"G": G}, eps)
+def _controller_step(plant, G, eps, solver, functional="jensen"):
+    b = LiftedBuilder(plant, _gain_spec(plant) + lkf_spec(plant, False, functional), {"G": G}, eps, functional)
     orig = b.vars
 
     def vars_(v):
@@ -88,9 +88,9 @@ def _controller_step(plant, G, eps, solver):
     return _gains_from(v, plant), v, status
 
 
-def _checked_analysis(plant, ctrl, eps):
+def _checked_analysis(plant, ctrl, eps, functional="jensen"):
     def run(sv):
-        a = analyze_whole_box(plant, ctrl, solver=sv, eps=eps)
+        a = analyze_whole_box(plant, ctrl, solver=sv, eps=eps, functional=functional)
         if not a.max_eig < 0:  # an inaccurate solve that violates an LMI: let the fallback try
             from lpvctrl.lmi.solvers import SolverFailed
 
@@ -116,14 +116,17 @@ def _controller_from(ctrl: Controller, gains: dict, gamma: float, info: dict) ->
 
 
 def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "direct",
-               eps: float = 1e-7, progress: bool = False, callback=None, fallback: str | None = "SDPA") -> VKResult:
+               eps: float = 1e-7, progress: bool = False, callback=None, fallback: str | None = "SDPA",
+               functional: str = "jensen") -> VKResult:
     """V-K iteration from ``ctrl``: analysis (controller fixed; P, Q, R, G, gamma free), then the
     controller step (G fixed; controller, P, Q, R, gamma free), until one round lowers the whole-box
     gamma by less than ``rtol`` (relative) or ``max_iter`` rounds. A step whose solution violates
     an imposed LMI numerically (max eigenvalue >= 0) is rejected and the iteration stops there.
     A step whose solver fails is retried once with ``fallback``. The controller step proposes
     gains; a round counts only if the analysis of the proposal is numerically valid and no worse. Returns the last accepted controller with
-    its whole-box gamma (from an analysis step)."""
+    its whole-box gamma (from an analysis step). functional: "jensen" (:func:`lifted_lmi`) or
+    "wirtinger" (:func:`lpvctrl.lmi.lifted.lifted_wirtinger_lmi`, the augmented functional in the
+    same lifted form: G couples with the controller alone, so both steps stay convex)."""
     import sys
 
     from lpvctrl.lmi.solvers import SolverFailed
@@ -134,7 +137,7 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
 
     hist: list[VKStep] = []
     t = time.perf_counter()
-    ana = _fallback(_checked_analysis(plant, ctrl, eps), solver, fallback)
+    ana = _fallback(_checked_analysis(plant, ctrl, eps, functional), solver, fallback)
     hist.append(VKStep("analysis", ana.gamma, ana.max_eig, time.perf_counter() - t, ana.max_eig < 0, ana.status))
     if ana.max_eig >= 0:
         raise SolverFailed(f"V-K: the whole-box analysis of the starting controller violates an LMI "
@@ -147,9 +150,10 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
         t = time.perf_counter()
 
         def attempt(sv):
-            ng, vv, st = _controller_step(plant, best_ana.G, eps, sv)
+            ng, vv, st = _controller_step(plant, best_ana.G, eps, sv, functional)
             gg = float(np.asarray(vv["gamma"]).reshape(()))
-            ww = numeric_worst(plant, ng, vv["P"], vv["Q"], vv["R"], best_ana.G, gg)
+            W = {k: vv[k] for k in _W_KEYS} if functional == "wirtinger" else None
+            ww = numeric_worst(plant, ng, vv["P"], vv["Q"], vv["R"], best_ana.G, gg, W)
             return ng, vv, st, gg, ww
 
         try:
@@ -165,7 +169,7 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
         cand = _controller_from(ctrl, gains, gk, dict(ctrl.info))
         t = time.perf_counter()
         try:
-            ana = _fallback(_checked_analysis(plant, cand, eps), solver, fallback)
+            ana = _fallback(_checked_analysis(plant, cand, eps, functional), solver, fallback)
         except SolverFailed as exc:
             hist.append(VKStep("analysis", float("nan"), float("nan"), time.perf_counter() - t, False, str(exc)))
             say(f"V-K: analysis {it} failed ({exc}); stopping")
@@ -185,11 +189,11 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
             break
     info = dict(best_ctrl.info)
     info.update({
-        "vk": {"gammas": gammas, "rtol": rtol, "solver": solver, "eps": eps,
+        "vk": {"gammas": gammas, "rtol": rtol, "solver": solver, "eps": eps, "functional": functional,
                "steps": [dataclasses.asdict(h) for h in hist],
                "start_gamma": None if ctrl.gamma is None else float(ctrl.gamma)},
         "whole_box": {"gamma": best_ana.gamma, "max_eig": best_ana.max_eig, "n_lmis": best_ana.n_lmis,
-                      "lmi": "lifted (Finsler multiplier G, vertices; lpvctrl.synth.vk)"},
+                      "lmi": f"lifted (Finsler multiplier G, vertices; lpvctrl.synth.vk), {functional} functional"},
     })
     final = dataclasses.replace(best_ctrl, gamma=best_ana.gamma, info=info)
     return VKResult(final, gammas, hist, best_ana)
@@ -220,7 +224,8 @@ class TightenResult:
         g = self.vk.gammas
         lines = [f"V-K iteration: whole-box gamma per round {', '.join(f'{x:.4f}' for x in g)} "
                  f"({len(g) - 1} rounds, {self.seconds:.1f} s)",
-                 f"  lifted LMI (Finsler multiplier, {self.vk.analysis.n_lmis} vertex LMIs, max eig "
+                 f"  lifted LMI ({self.vk.analysis.functional} functional, Finsler multiplier, "
+                 f"{self.vk.analysis.n_lmis} vertex LMIs, max eig "
                  f"{self.vk.analysis.max_eig:.2e}): gamma = {self.lifted_gamma:.4f} on the whole box"]
         if self.certificate is not None:
             c = self.certificate
@@ -244,14 +249,17 @@ def _fmt(x):
 
 
 def tighten(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, solver: str = "direct",
-            eps: float = 1e-7, certificate: bool = True, progress: bool = False) -> TightenResult:
+            eps: float = 1e-7, certificate: bool = True, progress: bool = False,
+            functional: str = "jensen") -> TightenResult:
     """V-K iteration from ``ctrl``, then the final controller's certificate: the project's
     whole-box certificate (with its gridded cross-check, spectra and frozen peak) run with no
-    claimed gamma, beside the iteration's own lifted whole-box gamma."""
+    claimed gamma, beside the iteration's own lifted whole-box gamma. functional: of the lifted
+    LMI (both steps) and of the certificate's whole-box analysis ("jensen" or "wirtinger")."""
     from lpvctrl.certify.certificate import certify
 
     t0 = time.perf_counter()
-    vk = vk_iterate(plant, ctrl, rtol=rtol, max_iter=max_iter, solver=solver, eps=eps, progress=progress)
+    vk = vk_iterate(plant, ctrl, rtol=rtol, max_iter=max_iter, solver=solver, eps=eps, progress=progress,
+                    functional=functional)
     glift = vk.analysis.gamma
     gwb = glift
     cert, peak, ok = None, None, None
@@ -265,7 +273,7 @@ def tighten(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, 
                   file=sys.stderr, flush=True)
         k = points_per_axis(plant, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
         cert = certify(plant, dataclasses.replace(vk.controller, gamma=None), synthesis_points_per_axis=k,
-                       region="box", gamma_claim=None)
+                       region="box", gamma_claim=None, functional=functional)
         if cert.gamma_certified is not None:
             gwb = min(glift, float(cert.gamma_certified))
         hinf = next(c for c in cert.checks if c.name == "frozen_hinf")
