@@ -82,3 +82,19 @@ def test_cli_synth_claim_writes_the_proved_gamma(tmp_path):
     assert d["gamma"] == pytest.approx(d["info"]["gamma_claimed"], rel=1e-12)
     assert d["info"]["certificate"]["passed"] is True
     assert np.isfinite(d["gamma"]) and d["gamma"] > 0
+
+
+def test_examples_table_shows_the_claim_beside_the_certified_gamma(tmp_path, monkeypatch, synth_unicycle, synth_vtol):
+    """The table's 'claimed' column is the synthesis's own gamma (info.gamma_claimed), not the
+    certified guarantee it used to repeat."""
+    import lpvctrl.synth.cache as cache
+    from lpvctrl.app.api import examples_table
+
+    ctrls = {"unicycle": synth_unicycle.controller, "vtol": synth_vtol.controller}
+    monkeypatch.setattr(cache, "cached_synthesis", lambda name, *a, **k: (ctrls[name], [], True))
+    table, _ = examples_table(out_dir=tmp_path, cache_dir=tmp_path / "cache", published=False, progress=False)
+    for name, c in ctrls.items():
+        row = next(ln for ln in table.splitlines() if ln.startswith(name)).split()
+        star, claimed, certified = map(float, row[3:6])
+        assert claimed == pytest.approx(c.info["gamma_claimed"], abs=1e-4)
+        assert certified == pytest.approx(c.gamma, abs=1e-4) and certified < claimed

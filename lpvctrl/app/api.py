@@ -206,12 +206,13 @@ def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str =
             cert = ctrl.info["certificate"]
             cond = ctrl.info["conditioning"]
             rows.append((name, "synthesis (cached)" if hit else "synthesis (vertex)", ctrl.info["gamma_star"],
-                         ctrl.gamma, cert["gamma_certified"], time.perf_counter() - t, cert["passed"],
+                         ctrl.info.get("gamma_claimed"), cert["gamma_certified"], time.perf_counter() - t, cert["passed"],
                          cond.get("max_gain"), cond.get("cond_I_minus_XY")))
         else:
             res = synth_to_file(name, path, solver=solver, certify_solver=certify_solver, progress=progress)
             c = res.certificate
-            rows.append((name, "synthesis (vertex)", res.gamma_star, res.controller.gamma, c.gamma_certified,
+            rows.append((name, "synthesis (vertex)", res.gamma_star, res.controller.info.get("gamma_claimed"),
+                         c.gamma_certified,
                          time.perf_counter() - t, c.passed, res.conditioning.get("max_gain"),
                          res.conditioning.get("cond_I_minus_XY")))
         paths[name] = path
