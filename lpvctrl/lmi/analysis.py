@@ -77,7 +77,8 @@ from lpvctrl.model.modal import ClosedLoop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, SolverFailed, solve
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
-__all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "theta_reduced", "max_delay", "analyze_controller",
+__all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "theta_reduced", "theta_wirtinger", "wirtinger_pa",
+           "wirtinger_rc", "wirtinger_form", "max_delay", "analyze_controller",
            "certificate_points", "delay_rate_spec", "mismatch_channels", "largest_mismatch"]
 
 
@@ -245,9 +246,7 @@ def _theta(cl: ClosedLoop, P, dP, Q, R, g, tau_bar: float, tau_dot: float, chans
     d, nw, nz = cl.d, cl.B.shape[1], cl.C1.shape[0]
     A1, A2, B, C1, C2, Dd = cl.A1, cl.A2, cl.B, cl.C1, cl.C2, cl.D
     tb = tau_bar
-    g = np.asarray(g, float) if not hasattr(g, "shape") else g
-    if np.ndim(g) >= 1:
-        g = g.reshape(g.shape[:1] + (1, 1))
+    g = _gamma_batch(g)
     Qz = 0 * R if Q is None else Q
     m = len(chans)
     rs = [c[2].shape[0] for c in chans]
@@ -340,30 +339,59 @@ def theta_wirtinger(cl: ClosedLoop, P, dP, Q1, Q2, R, Pa: dict, S, gamma, tau: f
     """
     d, nw, nz = cl.d, cl.B.shape[1], cl.C1.shape[0]
     h = float(tau_bar)
-    tau, td = float(tau), float(tau_dot)
     N = 5 * d + nw
     eye = np.eye(N)
-    E = [eye[k * d:(k + 1) * d] for k in range(5)] + [eye[5 * d:]]
-    E0, E1, E2, E3, E4, E5 = E
+    E0, E1, E2, E3, E4 = (eye[k * d:(k + 1) * d] for k in range(5))
+    E5 = eye[5 * d:]
     A_eta = cl.A1 @ E0 + cl.A2 @ E1 + cl.B @ E5
     C_eta = cl.C1 @ E0 + cl.C2 @ E1 + cl.D @ E5
-    Z = np.vstack([E0, tau * E3, (h - tau) * E4])
-    Zd = np.vstack([A_eta, E0 - (1.0 - td) * E1, (1.0 - td) * E1 - E2])
-    Paug = bblock([[P, Pa["P12"], Pa["P13"]], [tr(Pa["P12"]), Pa["P22"], Pa["P23"]],
-                   [tr(Pa["P13"]), tr(Pa["P23"]), Pa["P33"]]])
-    Q1z = 0 * R if Q1 is None else Q1
-    zd = np.zeros((d, d))
-    Rt = bblock([[R, zd], [zd, 3.0 * R]])
-    Mrc = bblock([[Rt, S], [tr(S), Rt]])
-    G = np.vstack([E0 - E1, E0 + E1 - 2.0 * E3, E1 - E2, E1 + E2 - 2.0 * E4])
-    g = np.asarray(gamma, float) if not hasattr(gamma, "shape") else gamma
-    if np.ndim(g) >= 1:
-        g = g.reshape(g.shape[:1] + (1, 1))
-    M = tr(Z) @ Paug @ Zd
-    Psi = (M + tr(M) + E0.T @ (dP + Q1z + Q2) @ E0 - (1.0 - td) * (E1.T @ Q1z @ E1) - E2.T @ Q2 @ E2
-           - G.T @ Mrc @ G - g * (E5.T @ E5))
+    g = _gamma_batch(gamma)
+    Psi = wirtinger_form(wirtinger_pa(P, Pa), dP, Q1, Q2, R, S, g, tau, h, tau_dot, A_eta, (E0, E1, E2, E3, E4, E5))
     U = {(0, 0): Psi, (0, 1): C_eta.T, (0, 2): h * (A_eta.T @ R), (1, 1): -g * np.eye(nz), (2, 2): -R}
     return _assemble(U, [N, nz, d])
+
+
+def _gamma_batch(gamma):
+    """gamma as a float or a (B, 1, 1) batch (the coefficient extraction passes it batched)."""
+    g = np.asarray(gamma, float) if not hasattr(gamma, "shape") else gamma
+    return g.reshape(g.shape[:1] + (1, 1)) if np.ndim(g) >= 1 else g
+
+
+def wirtinger_pa(P, W: dict):
+    """Pa = [[P, P12, P13], [*, P22, P23], [*, *, P33]], the augmented functional's quadratic part
+    (W holds P12, P13, P23, P22, P33; batched or not)."""
+    return bblock([[P, W["P12"], W["P13"]], [tr(W["P12"]), W["P22"], W["P23"]],
+                   [tr(W["P13"]), tr(W["P23"]), W["P33"]]])
+
+
+def wirtinger_rc(R, S):
+    """[[R~, S], [S^T, R~]] with R~ = diag(R, 3R): the reciprocally convex lemma's matrix (>= 0)."""
+    zd = np.zeros(R.shape[-2:])
+    Rt = bblock([[R, zd], [zd, 3.0 * R]])
+    return bblock([[Rt, S], [tr(S), Rt]])
+
+
+def wirtinger_form(Pa, dP, Q1, Q2, R, S, g, tau: float, tau_bar: float, tau_dot: float, Xd, E):
+    """The augmented functional's bound on V' - g |w|^2, without its h^2 xi'^T R xi' term, as a
+    quadratic form in the coordinates that the selections E = (E_xi, E_tau, E_h, E_nu1, E_nu2, E_w)
+    and the map Xd of xi' are written in: Xd = A_eta with xi' eliminated (:func:`theta_wirtinger`),
+    or the selection of xi' when it is a coordinate (the lifted form in lpvctrl.lmi.lifted).
+
+        He(Z^T Pa Z') + E_xi^T (P_dot + Q1 + Q2) E_xi - (1 - tau_dot) E_tau^T Q1 E_tau - E_h^T Q2 E_h
+        - Gamma^T wirtinger_rc(R, S) Gamma - g E_w^T E_w,
+    Z = [E_xi; tau E_nu1; (h - tau) E_nu2], Z' = [Xd; E_xi - (1 - tau_dot) E_tau; (1 - tau_dot) E_tau - E_h],
+    Gamma = [E_xi - E_tau; E_xi + E_tau - 2 E_nu1; E_tau - E_h; E_tau + E_h - 2 E_nu2]. Q1 None: no Q1."""
+    Ex, Et, Eh, E1, E2, Ew = E
+    h, tau, td = float(tau_bar), float(tau), float(tau_dot)
+    Z = np.vstack([Ex, tau * E1, (h - tau) * E2])
+    batch = np.shape(Xd)[:-2]
+    Zd = np.concatenate([Xd, np.broadcast_to(Ex - (1.0 - td) * Et, batch + Ex.shape),
+                         np.broadcast_to((1.0 - td) * Et - Eh, batch + Ex.shape)], axis=-2)
+    Q1z = 0 * R if Q1 is None else Q1
+    Gam = np.vstack([Ex - Et, Ex + Et - 2.0 * E1, Et - Eh, Et + Eh - 2.0 * E2])
+    M = Z.T @ Pa @ Zd
+    return (M + tr(M) + Ex.T @ (dP + Q1z + Q2) @ Ex - (1.0 - td) * (Et.T @ Q1z @ Et) - Eh.T @ Q2 @ Eh
+            - Gam.T @ wirtinger_rc(R, S) @ Gam - g * (Ew.T @ Ew))
 
 
 def _affine_check(system, lower, upper, lams) -> None:
@@ -566,11 +594,7 @@ def analyze(
 
     def lkf_pos(v, rho):
         """The LKF's quadratic part at rho: P(rho), or Pa(rho) for the Wirtinger functional."""
-        P = Pof(v, rho)
-        if not wirt:
-            return P
-        return bblock([[P, v["P12"], v["P13"]], [tr(v["P12"]), v["P22"], v["P23"]],
-                       [tr(v["P13"]), tr(v["P23"]), v["P33"]]])
+        return wirtinger_pa(Pof(v, rho), v) if wirt else Pof(v, rho)
 
     def theta_schur(v, cl, rho, rd, lam, g):
         """Theta_het at the solution mapped back to its own scale (values v already divided by g)."""
@@ -587,13 +611,7 @@ def analyze(
     add(lambda v: -v["R"], eps)
     if wirt:
         add(lambda v: -v["Q2"], eps)
-        zd = np.zeros((d, d))
-
-        def rc_matrix(v):
-            Rt = bblock([[v["R"], zd], [zd, 3.0 * v["R"]]])
-            return bblock([[Rt, v["S"]], [tr(v["S"]), Rt]])
-
-        add(lambda v: -rc_matrix(v), eps)  # the reciprocally convex lemma's condition
+        add(lambda v: -wirtinger_rc(v["R"], v["S"]), eps)  # the reciprocally convex lemma's condition
     for k in range(len(facs)):
         add(lambda v, k=k: -Dof(v, k) if multiplier == "full" else -Dof(v, k), eps)
     n_lmis = 0

@@ -78,14 +78,10 @@ def lifted_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, Q, R, G, gamma):
     batch axis (that is how the LMI's coefficients are extracted)."""
     from lpvctrl.lmi.affine import tr
 
-    md = plant.modal(rho, lam)
-    g = {k: affine_eval(gains[k], rho) for k in GAIN_KEYS}
-    A1, A2, B, C1, C2, D = _closed_loop_blocks(md, g, lam)
+    (A1, A2, B, C1, C2, D), Pr, dP = _vertex_data(plant, rho, rho_dot, lam, gains, P)
     d, nw, nz = plant.n * 2, plant.nw, plant.nz
     tb = float(plant.delay.tau_bar)
     tdot = float(plant.delay.tau_dot(rho_dot))
-    Pr = affine_eval(P, rho)
-    dP = sum(float(q) * Pj for q, Pj in zip(rho_dot, P[1:])) + 0 * P[0]
     I = np.eye(d)
     Z = np.zeros
     H = _bmat([[-I + 0 * A1, A1, A2, B]])  # (d, 3d + nw), batched when the controller is
@@ -118,37 +114,32 @@ def lifted_wirtinger_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, Q, R, W
     condition, and with G fixed the LMI is affine in (controller, LKF, gamma): the V-K controller
     step. W: Q2, P12, P13, P23, P22, P33 (d, d) and S (2d, 2d); Q: Q1. Batched arguments allowed."""
     from lpvctrl.lmi.affine import tr
+    from lpvctrl.lmi.analysis import _gamma_batch, wirtinger_form, wirtinger_pa
 
-    md = plant.modal(rho, lam)
-    g = {k: affine_eval(gains[k], rho) for k in GAIN_KEYS}
-    A1, A2, B, C1, C2, D = _closed_loop_blocks(md, g, lam)
+    (A1, A2, B, C1, C2, D), Pr, dP = _vertex_data(plant, rho, rho_dot, lam, gains, P)
     d, nw, nz = plant.n * 2, plant.nw, plant.nz
     h = float(plant.delay.tau_bar)
-    tau = float(plant.delay.tau(rho))
-    td = float(plant.delay.tau_dot(rho_dot))
     N = 6 * d + nw
     eye = np.eye(N)
     Ed, Ex, Et, Eh, E1, E2 = (eye[k * d:(k + 1) * d] for k in range(6))
     Ew = eye[6 * d:]
-    Pr = affine_eval(P, rho)
-    dP = sum(float(q) * Pj for q, Pj in zip(rho_dot, P[1:])) + 0 * P[0]
-    Z = np.vstack([Ex, tau * E1, (h - tau) * E2])
-    Zd = np.vstack([Ed, Ex - (1.0 - td) * Et, (1.0 - td) * Et - Eh])
-    Pa = _bmat([[Pr, W["P12"], W["P13"]], [tr(W["P12"]), W["P22"], W["P23"]], [tr(W["P13"]), tr(W["P23"]), W["P33"]]])
-    zd = np.zeros((d, d))
-    Rt = _bmat([[R, zd], [zd, 3.0 * R]])
-    Mrc = _bmat([[Rt, W["S"]], [tr(W["S"]), Rt]])
-    Gam = np.vstack([Ex - Et, Ex + Et - 2.0 * E1, Et - Eh, Et + Eh - 2.0 * E2])
-    gam = np.asarray(gamma, float) if not hasattr(gamma, "shape") else gamma
-    if np.ndim(gam) >= 1:
-        gam = gam.reshape(gam.shape[:1] + (1, 1))
-    M = Z.T @ Pa @ Zd
-    Om = (M + tr(M) + h * h * (Ed.T @ R @ Ed) + Ex.T @ (dP + Q + W["Q2"]) @ Ex - (1.0 - td) * (Et.T @ Q @ Et)
-          - Eh.T @ W["Q2"] @ Eh - Gam.T @ Mrc @ Gam - gam * (Ew.T @ Ew))
+    gam = _gamma_batch(gamma)
+    Om = wirtinger_form(wirtinger_pa(Pr, W), dP, Q, W["Q2"], R, W["S"], gam, float(plant.delay.tau(rho)), h,
+                        float(plant.delay.tau_dot(rho_dot)), Ed, (Ex, Et, Eh, E1, E2, Ew)) + h * h * (Ed.T @ R @ Ed)
     H = -Ed + A1 @ Ex + A2 @ Et + B @ Ew
     GH = G @ H
     Cz = C1 @ Ex + C2 @ Et + D @ Ew
     return _bmat([[Om + GH + tr(GH), tr(Cz)], [Cz, -gam * np.eye(nz)]])
+
+
+def _vertex_data(plant, rho, rho_dot, lam, gains: dict, P: list):
+    """The closed-loop blocks (A1, A2, B, C1, C2, D) at (rho, lam) for the (possibly batched)
+    gains, P(rho) and P_dot(rho_dot): what both lifted LMIs start from."""
+    md = plant.modal(rho, lam)
+    g = {k: affine_eval(gains[k], rho) for k in GAIN_KEYS}
+    Pr = affine_eval(P, rho)
+    dP = sum(float(q) * Pj for q, Pj in zip(rho_dot, P[1:])) + 0 * P[0]
+    return _closed_loop_blocks(md, g, lam), Pr, dP
 
 
 def _gains_lists(ctrl: Controller) -> dict:
@@ -182,25 +173,12 @@ def _check_functional(functional: str) -> None:
         raise ValueError(f"functional: expected 'jensen' or 'wirtinger', got {functional!r}")
 
 
-def _rc_matrix(R, S):
-    """The reciprocally convex lemma's matrix [[R~, S], [S^T, R~]], R~ = diag(R, 3R)."""
-    from lpvctrl.lmi.affine import tr
-
-    d = R.shape[-1]
-    zd = np.zeros((d, d))
-    Rt = _bmat([[R, zd], [zd, 3.0 * R]])
-    return _bmat([[Rt, S], [tr(S), Rt]])
-
-
 def _neg_lkf(v, rho, W):
     """-P(rho) (Jensen) or -Pa(rho) (Wirtinger): must be < 0 at the vertices (Pa is affine in rho)."""
-    from lpvctrl.lmi.affine import tr
+    from lpvctrl.lmi.analysis import wirtinger_pa
 
     Pr = affine_eval(v["P"], rho)
-    if W is None:
-        return -Pr
-    return -_bmat([[Pr, W["P12"], W["P13"]], [tr(W["P12"]), W["P22"], W["P23"]],
-                   [tr(W["P13"]), tr(W["P23"]), W["P33"]]])
+    return -Pr if W is None else -wirtinger_pa(Pr, W)
 
 
 def _vertex_lmi(plant, rho, rd, lam, v, functional):
@@ -218,7 +196,9 @@ def numeric_worst(plant, gains, P, Q, R, G, gamma, W: dict | None = None) -> flo
     """Largest eigenvalue of every imposed LMI (the vertex LMIs, the LKF's positivity at the
     vertices, -Q, -R; with the Wirtinger blocks W also -Q2 and the reciprocally convex matrix)."""
     verts, rates, lams = _vertex_set(plant)
-    neg = [-Q, -R] + ([-W["Q2"], -_rc_matrix(R, W["S"])] if W is not None else [])
+    from lpvctrl.lmi.analysis import wirtinger_rc
+
+    neg = [-Q, -R] + ([-W["Q2"], -wirtinger_rc(R, W["S"])] if W is not None else [])
     worst = max(float(np.linalg.eigvalsh(M)[-1]) for M in neg)
     functional = "jensen" if W is None else "wirtinger"
     v = {"gains": gains, "P": P, "Q": Q, "R": R, "G": G, "gamma": gamma, "W": W}
@@ -277,6 +257,7 @@ class LiftedBuilder:
     def lmis(self):
         """[(f0, F)] of every imposed LMI (margin eps added by the solve) and the gamma index."""
         from lpvctrl.lmi.affine import lmi_coefficients
+        from lpvctrl.lmi.analysis import wirtinger_rc
 
         plant, lay, wirt = self.plant, self.layout, self.functional == "wirtinger"
         basis = lay.basis_chunks()
@@ -290,7 +271,7 @@ class LiftedBuilder:
         add(lambda v: -v["R"])
         if wirt:
             add(lambda v: -v["Q2"])
-            add(lambda v: -_rc_matrix(v["R"], v["S"]))
+            add(lambda v: -wirtinger_rc(v["R"], v["S"]))
         for rho in verts:
             add(lambda v, rho=rho: _neg_lkf(v, rho, v.get("W")))
             for rd in rates:
