@@ -229,3 +229,12 @@ def test_vk_with_the_wirtinger_functional_never_raises_gamma(unicycle, synth_uni
     assert r.controller.info["vk"]["functional"] == "wirtinger"
     _, hinf = frozen_checks(unicycle, r.controller, certificate_points(unicycle.box, 2, 4))
     assert hinf.data["peak"] <= r.controller.gamma
+
+
+def test_wirtinger_refuses_a_bound_on_the_delay_rate(unicycle, synth_unicycle):
+    """A bound |tau_dot| <= d covers Theta_het at tau_dot = d (it is increasing in tau_dot), not
+    the Wirtinger LMI, which is affine but not monotone in tau_dot: refused, not imposed at d only."""
+    with pytest.raises(ValueError, match="functional='wirtinger': needs delay_rate 'grad'.*got 0.3"):
+        analyze_controller(unicycle, synth_unicycle.controller, region="box", delay_rate=0.3, functional="wirtinger")
+    with pytest.raises(ValueError, match="functional='wirtinger': needs delay_rate 'grad'"):
+        max_delay([[0.0]], [[-1.0]], delay_rate=0.5, functional="wirtinger")

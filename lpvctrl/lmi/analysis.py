@@ -78,7 +78,7 @@ from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, SolverF
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
 __all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "theta_reduced", "theta_wirtinger", "wirtinger_pa",
-           "wirtinger_rc", "wirtinger_form", "max_delay", "analyze_controller",
+           "wirtinger_rc", "wirtinger_form", "wirtinger_spec", "WIRTINGER_KEYS", "check_functional", "max_delay", "analyze_controller",
            "certificate_points", "delay_rate_spec", "mismatch_channels", "largest_mismatch"]
 
 
@@ -351,6 +351,22 @@ def theta_wirtinger(cl: ClosedLoop, P, dP, Q1, Q2, R, Pa: dict, S, gamma, tau: f
     return _assemble(U, [N, nz, d])
 
 
+WIRTINGER_KEYS = ("Q2", "P12", "P13", "P23", "P22", "P33", "S")
+
+
+def check_functional(functional: str) -> None:
+    """ValueError unless ``functional`` is "jensen" or "wirtinger"."""
+    if functional not in ("jensen", "wirtinger"):
+        raise ValueError(f"functional: expected 'jensen' or 'wirtinger', got {functional!r}")
+
+
+def wirtinger_spec(d: int) -> list:
+    """The decision variables the Wirtinger functional adds to P, Q (Q1), R: VarLayout spec entries
+    named as WIRTINGER_KEYS (Q2, P22, P33 symmetric; P12, P13, P23 and S full)."""
+    return [("Q2", (d, d), True), ("P12", (d, d), False), ("P13", (d, d), False), ("P23", (d, d), False),
+            ("P22", (d, d), True), ("P33", (d, d), True), ("S", (2 * d, 2 * d), False)]
+
+
 def _gamma_batch(gamma):
     """gamma as a float or a (B, 1, 1) batch (the coefficient extraction passes it batched)."""
     g = np.asarray(gamma, float) if not hasattr(gamma, "shape") else gamma
@@ -462,12 +478,12 @@ def analyze(
     (the LMI is affine in tau). Only "wirtinger" uses tau itself.
     Raises Infeasible when no certificate exists.
     """
-    if functional not in ("jensen", "wirtinger"):
-        raise ValueError(f"functional: expected 'jensen' or 'wirtinger', got {functional!r}")
+    check_functional(functional)
     if functional == "wirtinger":
         if channels:
             raise ValueError("functional='wirtinger': mismatch channels are not supported (use functional='jensen')")
-        if tau_dot is None and delay_rate != "grad":
+        # a bound d on |tau_dot| is not enough: unlike Theta_het this LMI is not monotone in tau_dot
+        if delay_rate != "grad":
             raise ValueError(f"functional='wirtinger': needs delay_rate 'grad' (tau_dot enters the augmented LKF's "
                              f"derivative, so it must be bounded and known at each rate vertex), got {delay_rate!r}")
         form = "schur"  # no reduced form of this one
@@ -537,8 +553,7 @@ def analyze(
         spec.append(("Q", (d, d), True))
     spec.append(("R", (d, d), True))
     if wirt:
-        spec += [("Q2", (d, d), True), ("P12", (d, d), False), ("P13", (d, d), False), ("P23", (d, d), False),
-                 ("P22", (d, d), True), ("P33", (d, d), True), ("S", (2 * d, 2 * d), False)]
+        spec += wirtinger_spec(d)
     for k, (_, _, _, r) in enumerate(facs):
         spec.append((f"D[{k}]", (r, r), True) if multiplier == "full" else (f"D[{k}]", (), False))
     if gamma_fixed is None:
@@ -716,7 +731,7 @@ def analyze(
             P=Pfull, Q=v["Q"] if use_Q else np.zeros((d, d)), R=v["R"], report=rep, n_lmis=n_lmis, points=points,
             D=[np.asarray(Dof(vs, k))[0] for k in range(len(facs))], region=region, max_eig=worst,
             x=xv, form=form, schur_max_eig=schur_worst,
-            extra={k: v[k] for k in ("Q2", "P12", "P13", "P23", "P22", "P33", "S")} if wirt else {},
+            extra={k: v[k] for k in WIRTINGER_KEYS} if wirt else {},
             functional=functional,
         )
         if region == "box":

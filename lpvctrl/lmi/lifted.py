@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lpvctrl.lmi.analysis import (WIRTINGER_KEYS, _gamma_batch, check_functional, wirtinger_form, wirtinger_pa,
+                                  wirtinger_rc, wirtinger_spec)
 from lpvctrl.model.controller import GAIN_KEYS, Controller
 
 __all__ = ["WholeBoxAnalysis", "lifted_lmi", "lifted_wirtinger_lmi", "analyze_whole_box", "check_multi_affine",
@@ -114,7 +116,6 @@ def lifted_wirtinger_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, Q, R, W
     condition, and with G fixed the LMI is affine in (controller, LKF, gamma): the V-K controller
     step. W: Q2, P12, P13, P23, P22, P33 (d, d) and S (2d, 2d); Q: Q1. Batched arguments allowed."""
     from lpvctrl.lmi.affine import tr
-    from lpvctrl.lmi.analysis import _gamma_batch, wirtinger_form, wirtinger_pa
 
     (A1, A2, B, C1, C2, D), Pr, dP = _vertex_data(plant, rho, rho_dot, lam, gains, P)
     d, nw, nz = plant.n * 2, plant.nw, plant.nz
@@ -165,18 +166,8 @@ class WholeBoxAnalysis:
     functional: str = "jensen"
 
 
-_W_KEYS = ("Q2", "P12", "P13", "P23", "P22", "P33", "S")
-
-
-def _check_functional(functional: str) -> None:
-    if functional not in ("jensen", "wirtinger"):
-        raise ValueError(f"functional: expected 'jensen' or 'wirtinger', got {functional!r}")
-
-
 def _neg_lkf(v, rho, W):
     """-P(rho) (Jensen) or -Pa(rho) (Wirtinger): must be < 0 at the vertices (Pa is affine in rho)."""
-    from lpvctrl.lmi.analysis import wirtinger_pa
-
     Pr = affine_eval(v["P"], rho)
     return -Pr if W is None else -wirtinger_pa(Pr, W)
 
@@ -196,8 +187,6 @@ def numeric_worst(plant, gains, P, Q, R, G, gamma, W: dict | None = None) -> flo
     """Largest eigenvalue of every imposed LMI (the vertex LMIs, the LKF's positivity at the
     vertices, -Q, -R; with the Wirtinger blocks W also -Q2 and the reciprocally convex matrix)."""
     verts, rates, lams = _vertex_set(plant)
-    from lpvctrl.lmi.analysis import wirtinger_rc
-
     neg = [-Q, -R] + ([-W["Q2"], -wirtinger_rc(R, W["S"])] if W is not None else [])
     worst = max(float(np.linalg.eigvalsh(M)[-1]) for M in neg)
     functional = "jensen" if W is None else "wirtinger"
@@ -243,7 +232,7 @@ class LiftedBuilder:
     def __init__(self, plant, spec, fixed, eps, functional: str = "jensen"):
         from lpvctrl.lmi.affine import VarLayout
 
-        _check_functional(functional)
+        check_functional(functional)
         self.plant, self.fixed, self.eps, self.functional = plant, fixed, eps, functional
         self.layout = VarLayout(spec)
 
@@ -251,13 +240,12 @@ class LiftedBuilder:
         out = dict(self.fixed)
         out.update({k: v[k] for k in v})
         if self.functional == "wirtinger":
-            out["W"] = {k: out[k] for k in _W_KEYS}
+            out["W"] = {k: out[k] for k in WIRTINGER_KEYS}
         return out
 
     def lmis(self):
         """[(f0, F)] of every imposed LMI (margin eps added by the solve) and the gamma index."""
         from lpvctrl.lmi.affine import lmi_coefficients
-        from lpvctrl.lmi.analysis import wirtinger_rc
 
         plant, lay, wirt = self.plant, self.layout, self.functional == "wirtinger"
         basis = lay.basis_chunks()
@@ -308,12 +296,11 @@ class LiftedBuilder:
 
 
 def lkf_spec(plant, include_G: bool, functional: str = "jensen"):
-    _check_functional(functional)
+    check_functional(functional)
     d, s, nw = 2 * plant.n, plant.s, plant.nw
     spec = [(f"P[{j}]", (d, d), True) for j in range(s + 1)] + [("Q", (d, d), True), ("R", (d, d), True)]
     if functional == "wirtinger":
-        spec += [("Q2", (d, d), True), ("P12", (d, d), False), ("P13", (d, d), False), ("P23", (d, d), False),
-                 ("P22", (d, d), True), ("P33", (d, d), True), ("S", (2 * d, 2 * d), False)]
+        spec += wirtinger_spec(d)
     if include_G:
         spec.append(("G", ((6 if functional == "wirtinger" else 3) * d + nw, d), False))
     return spec + [("gamma", (), False)]
@@ -325,14 +312,14 @@ def analyze_whole_box(plant, ctrl: Controller, *, solver: str = "SDPA", eps: flo
     lifted LMI at the vertices, valid on the whole box (see the module docstring and
     :func:`lifted_wirtinger_lmi`). Raises Infeasible / SolverFailed."""
     t0 = time.perf_counter()
-    _check_functional(functional)
+    check_functional(functional)
     ctrl.check_plant(plant)
     check_multi_affine(plant, ctrl)
     gains = _gains_lists(ctrl)
     b = LiftedBuilder(plant, lkf_spec(plant, True, functional), {"gains": gains}, eps, functional)
     v, status, n = b.solve(solver)
     g = float(np.asarray(v["gamma"]).reshape(()))
-    W = {k: v[k] for k in _W_KEYS} if functional == "wirtinger" else None
+    W = {k: v[k] for k in WIRTINGER_KEYS} if functional == "wirtinger" else None
     worst = numeric_worst(plant, gains, v["P"], v["Q"], v["R"], v["G"], g, W)
     return WholeBoxAnalysis(g, list(v["P"]), v["Q"], v["R"], v["G"], worst, n, status, time.perf_counter() - t0,
                             W=W, functional=functional)

@@ -18,8 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lpvctrl.lmi.lifted import (_W_KEYS, LiftedBuilder, WholeBoxAnalysis, analyze_whole_box,  # noqa: F401
-                                check_multi_affine, lifted_lmi, lkf_spec, numeric_worst)
+from lpvctrl.lmi.analysis import WIRTINGER_KEYS
+from lpvctrl.lmi.lifted import (LiftedBuilder, WholeBoxAnalysis, analyze_whole_box, check_multi_affine,  # noqa: F401
+                                lifted_lmi, lkf_spec, numeric_worst)
 from lpvctrl.model.controller import GAIN_KEYS, Controller
 
 __all__ = ["VKStep", "VKResult", "TightenResult", "vk_iterate", "tighten", "analyze_whole_box", "lifted_lmi"]
@@ -152,7 +153,7 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
         def attempt(sv):
             ng, vv, st = _controller_step(plant, best_ana.G, eps, sv, functional)
             gg = float(np.asarray(vv["gamma"]).reshape(()))
-            W = {k: vv[k] for k in _W_KEYS} if functional == "wirtinger" else None
+            W = {k: vv[k] for k in WIRTINGER_KEYS} if functional == "wirtinger" else None
             ww = numeric_worst(plant, ng, vv["P"], vv["Q"], vv["R"], best_ana.G, gg, W)
             return ng, vv, st, gg, ww
 
