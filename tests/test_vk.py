@@ -177,3 +177,17 @@ def test_vk_figure_draws_one_line_per_controller_of_a_plant():
     assert len(fig.axes) == 2
     assert [len(ax.lines) for ax in fig.axes] == [2, 1]
     assert fig.axes[0].lines[1].get_ydata()[-1] == pytest.approx(0.1158)
+
+
+def test_vk_figure_says_what_the_certificates_cover(synth_unicycle):
+    """Each panel carries the coverage of its controllers' certificates (read from the file, which
+    is untrusted: a missing or malformed coverage is said, not invented)."""
+    from lpvctrl.app.cli_tight import _coverage_text, vk_figure
+
+    info = dict(synth_unicycle.controller.info)
+    text = _coverage_text(info)
+    assert text.startswith("covers: box: rho1 in [-5, 5]") and "region: whole box" in text
+    assert _coverage_text({}) == "coverage: not recorded in the file"
+    assert _coverage_text({"coverage": {"params": ["a"]}}).startswith("coverage: unreadable in the file")
+    fig = vk_figure({"unicycle": [("a", [0.13, 0.12])]}, {"unicycle": text})
+    assert "region: whole box" in fig.axes[0].get_xlabel().replace("\n", " ")

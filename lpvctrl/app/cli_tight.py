@@ -44,7 +44,8 @@ def _cmd_tighten(args) -> int:
     if fig is not None:
         from lpvctrl.atomic import save_figure
 
-        save_figure(vk_figure({plant.name: [(Path(out).stem, res.vk.gammas)]}), fig)
+        cov = _coverage_text(res.controller.info)
+        save_figure(vk_figure({plant.name: [(Path(out).stem, res.vk.gammas)]}, {plant.name: cov}), fig)
     return 0
 
 
@@ -52,7 +53,7 @@ def _cmd_vk_figure(args) -> int:
     from lpvctrl.atomic import save_figure
 
     out = _check_out(args.out, ".png", "--out")
-    curves = {}
+    curves, covers = {}, {}
     for path in args.controllers:
         try:
             d = json.loads(Path(path).read_text())
@@ -64,26 +65,46 @@ def _cmd_vk_figure(args) -> int:
         if not g:
             raise ValueError(f"controller file {path}: info.vk.gammas: expected the V-K curve of a tightened "
                              f"controller (lpvctrl tighten), got none")
-        curves.setdefault(d.get("plant", path), []).append((Path(path).stem, g))  # several files per plant: one line each
-    save_figure(vk_figure(curves), out)
+        name = d.get("plant", path)
+        curves.setdefault(name, []).append((Path(path).stem, g))  # several files per plant: one line each
+        covers.setdefault(name, set()).add(_coverage_text(d.get("info", {})))
+    save_figure(vk_figure(curves, {n: " | ".join(sorted(c)) for n, c in covers.items()}), out)
     print(f"wrote {out}")
     return 0
 
 
-def vk_figure(curves: dict):
-    """Whole-box gamma per V-K round: one panel per plant, one line per tightened controller.
+def _coverage_text(info: dict) -> str:
+    """What a tightened controller's certificate covers, one line (from its file: untrusted)."""
+    from lpvctrl.certify.certificate import Coverage
 
-    curves: plant name -> list of (label, gammas per round)."""
+    cov = info.get("coverage") or (info.get("certificate") or {}).get("coverage")
+    if not cov:
+        return "coverage: not recorded in the file"
+    try:
+        return "covers: " + "; ".join(Coverage.from_dict(cov).lines())
+    except (TypeError, ValueError, KeyError) as exc:
+        return f"coverage: unreadable in the file ({exc})"
+
+
+def vk_figure(curves: dict, coverage: dict | None = None):
+    """Whole-box gamma per V-K round: one panel per plant, one line per tightened controller, and
+    under each panel what the certificates cover.
+
+    curves: plant name -> list of (label, gammas per round); coverage: plant name -> one line."""
+    import textwrap
+
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    fig = Figure(figsize=(4.6 * len(curves), 3.6), layout="constrained")
+    coverage = coverage or {}
+    fig = Figure(figsize=(4.6 * len(curves), 4.4), layout="constrained")
     axes = fig.subplots(1, len(curves), squeeze=False)[0]
     for ax, (name, lines) in zip(axes, curves.items()):
         for label, g in lines:
             ax.plot(range(len(g)), g, "o-", ms=3,
                     label=f"{label}: {g[0]:.4g} -> {g[-1]:.4g} ({100 * (1 - g[-1] / g[0]):.0f} % lower)")
-        ax.set_xlabel("V-K round (0: the starting controller)")
+        cov = coverage.get(name, "coverage: not given")
+        ax.set_xlabel("V-K round (0: the starting controller)\n\n" + textwrap.fill(cov, 62), fontsize=7)
         ax.set_ylabel("whole-box certified gamma")
         ax.set_title(name)
         ax.legend(fontsize=7)
