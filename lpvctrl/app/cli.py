@@ -36,13 +36,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; exit codes: 0 done, 1 a certificate failed (or nothing is certified),
-    2 bad input or a solver failure (one line on stderr, no traceback), 130 Ctrl-C."""
-    from lpvctrl.lmi.solvers import SolverFailed, exit_on_interrupt
-    from lpvctrl.synth.pipeline import CertificationError
+    2 bad input or a solver failure (one line on stderr, no traceback), 130 Ctrl-C.
 
+    Parsing imports no solver: ``--help`` and usage errors answer without loading cvxpy."""
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+        from lpvctrl.lmi.solvers import exit_on_interrupt
+
         exit_on_interrupt(True)  # Ctrl-C inside a native solve: one line, status 130, at once
         try:
             return int(args.func(args) or 0)
@@ -51,12 +52,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("\nlpvctrl: interrupted (Ctrl-C); stopped, no output written", file=sys.stderr)
         return 130
-    except CertificationError as exc:
-        print(f"lpvctrl: {exc}", file=sys.stderr)
-        return 1
-    except (ValueError, SolverFailed, OSError) as exc:
-        print(f"lpvctrl: error: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, OSError, RuntimeError) as exc:
+        from lpvctrl.lmi.solvers import SolverFailed
+        from lpvctrl.synth.pipeline import CertificationError
+
+        if isinstance(exc, CertificationError):
+            print(f"lpvctrl: {exc}", file=sys.stderr)
+            return 1
+        if isinstance(exc, (ValueError, SolverFailed, OSError)):
+            print(f"lpvctrl: error: {exc}", file=sys.stderr)
+            return 2
+        raise
     except MemoryError:
         print("lpvctrl: error: out of memory; lower the problem size (see the size limits in --help)",
               file=sys.stderr)

@@ -148,7 +148,7 @@ def _add_functional(p, what: str) -> None:
 
 def add_parsers(sub) -> None:
     """Register the synthesis and certificate commands on ``sub`` (argparse subparsers)."""
-    from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
+    from lpvctrl.lmi.defaults import CERTIFY_SOLVER, DEFAULT_SOLVER
 
     s = sub.add_parser("synth", help="synthesise and certify a distributed controller, save it as JSON")
     s.add_argument("plant", help="an example name (unicycle, vtol) or a path to a plant file (.toml)")

@@ -18,13 +18,8 @@ import cvxpy as cp
 __all__ = ["SolveReport", "SolverFailed", "Infeasible", "Inaccurate", "solve", "available_solvers", "check_solver", "DEFAULT_SOLVER",
            "CERTIFY_SOLVER", "SOLVER_LIMITS", "exit_on_interrupt"]
 
-#: Synthesis default, chosen by bench/bench_synthesis.py (time and certificate on both examples):
-#: SDPA works on the Schur complement in the decision variables and was 7-8x faster than
-#: Clarabel on the VTOL synthesis; see README "Solvers".
-DEFAULT_SOLVER = "SDPA"
-#: Certificate default: a different algorithm from the synthesis default, and one that reports
-#: "optimal" (not "optimal_inaccurate") on the analysis LMIs of both examples.
-CERTIFY_SOLVER = "CLARABEL"
+#: the default solvers (chosen by bench/bench_synthesis.py) live in a light module for the CLI parsers
+from lpvctrl.lmi.defaults import CERTIFY_SOLVER, DEFAULT_SOLVER  # noqa: E402  (re-exported)
 
 _ACCEPTED = {cp.OPTIMAL: False, cp.OPTIMAL_INACCURATE: True}  # status -> inaccurate flag
 _INFEASIBLE = {cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED, cp.UNBOUNDED_INACCURATE}
