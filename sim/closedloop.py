@@ -327,8 +327,8 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     out_p = np.zeros((T, N, 3))
     bar = None
     if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=steps, desc=f"physics {agents.robot} x{N}", unit="tick", leave=False)
+        from lpvctrl.console import progress_bar
+        bar = progress_bar(progress, steps, f"physics {agents.robot} x{N}", "tick", leave=False)
     wall0 = time.perf_counter()
     for s in range(T):
         t = out_t[s]

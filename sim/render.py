@@ -393,9 +393,9 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
                     hq=hq, box=box, plant=plant)
     bar = None
     if progress:
-        from tqdm import tqdm
+        from lpvctrl.console import progress_bar
 
-        bar = tqdm(total=n_frames, desc=f"render {out.name}", unit="frame", leave=False)
+        bar = progress_bar(progress, n_frames, f"render {out.name}", "frame", leave=False)
     try:
         with lpvctrl.atomic_output(out) as tmp, fm:
             with mediapy.VideoWriter(tmp, shape=fm.shape, fps=fps) as writer:
@@ -519,7 +519,9 @@ def main(argv=None) -> int:
     ap.add_argument("--agents", type=int, default=None, help="number of agents (>= 2)")
     ap.add_argument("--fps", type=int, default=30)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--progress", action="store_true",
+                    help="a progress bar even where stderr is not a terminal (default: only on a terminal)")
     ap.add_argument("--hq", action="store_true", help="shadows and multisampling (slower on CPU)")
     ap.add_argument("--no-panel", action="store_true", help="no plot panel beside the 3D view")
     ap.add_argument("--visual-gain", type=float, default=1.0, metavar="K",
@@ -541,7 +543,7 @@ def main(argv=None) -> int:
         size = parse_size(args.size)
         ctrl_path = None if args.controller == "published" else args.controller
         path = render(args.robot, ctrl_path, args.out, seconds=args.seconds, size=size,
-                      n_agents=args.agents, fps=args.fps, seed=args.seed, progress=not args.no_progress,
+                      n_agents=args.agents, fps=args.fps, seed=args.seed, progress=False if args.no_progress else ("always" if args.progress else True),
                       hq=args.hq, panel=not args.no_panel, visual_gain=args.visual_gain, rerun=args.rerun,
                       sheet=args.sheet, sheet_times=args.sheet_times)
     except (ValueError, RenderError) as exc:

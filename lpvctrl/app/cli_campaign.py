@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from lpvctrl.console import progress_option
+
 __all__ = ["add_parsers"]
 
 
@@ -19,7 +21,7 @@ def _cmd_campaign(a) -> int:
 
     spec = load_spec(a.spec)
     try:
-        s = run_campaign(spec, a.out, workers=a.workers, scheduler=a.scheduler, progress=not a.quiet,
+        s = run_campaign(spec, a.out, workers=a.workers, scheduler=a.scheduler, progress=progress_option(a),
                          retry_failed=a.retry_failed, limit=a.limit, batch=a.batch)
     except KeyboardInterrupt:
         return _interrupted("campaign")
@@ -54,7 +56,7 @@ def _cmd_falsify(a) -> int:
 
     try:
         res = falsify(a.plant, a.controller, budget=a.budget, out=a.out, workers=a.workers, scheduler=a.scheduler,
-                      seed=a.seed, duration=a.duration, progress=not a.quiet, seed_frozen=not a.no_seed,
+                      seed=a.seed, duration=a.duration, progress=progress_option(a), seed_frozen=not a.no_seed,
                       gamma_source=a.gamma)
     except KeyboardInterrupt:
         print("lpvctrl falsify: interrupted; nothing written", file=sys.stderr)
@@ -83,6 +85,8 @@ def add_parsers(sub) -> None:
     c.add_argument("--batch", type=int, default=256,
                    help="results per store write (default 256; also written every 5 s)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument("--progress", action="store_true",
+                   help="a progress bar even where stderr is not a terminal (default: only on a terminal)")
     c.set_defaults(func=_cmd_campaign)
 
     r = sub.add_parser("campaign-report", help="histograms against the certified gamma, worst scenarios, summary",
@@ -124,4 +128,6 @@ def add_parsers(sub) -> None:
                    help="gamma_certified from lpvctrl's certificate run now (default), from the certificate "
                         "recorded in the controller file, or none")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
+    f.add_argument("--progress", action="store_true",
+                   help="a progress bar even where stderr is not a terminal (default: only on a terminal)")
     f.set_defaults(func=_cmd_falsify)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from lpvctrl.console import progress_option
+
 __all__ = ["add_parsers", "add_simulate_parser", "add_figures_parser"]
 
 
@@ -125,7 +127,7 @@ def _simulate(a: argparse.Namespace) -> int:
             disturbance_channels=a.disturbance_channels, disturbance_agents=a.disturbance_agents,
             duration=a.duration, agents=a.agents, seed=a.seed, switch_period=a.switch_period,
             min_dwell=a.min_dwell, step=a.step, initial=a.initial, record_every=a.record_every,
-            progress=not a.quiet, **extra)
+            progress=progress_option(a), **extra)
     except (ValueError, DivergenceError) as exc:
         print(f"lpvctrl simulate: error: {exc}", file=sys.stderr)
         return 2
@@ -182,6 +184,8 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     g.add_argument("--controller-rho", choices=("own", "common"), default=None,
                    help="controllers on their agent's rho_i (own, default: the physical case) or on rho_bar (common)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--progress", action="store_true",
+                   help="a progress bar even where stderr is not a terminal (default: only on a terminal)")
     p.set_defaults(func=_simulate)
     return p
 

@@ -290,9 +290,9 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         client, cluster = dask_client(workers, scheduler)
     bar = None
     if progress:
-        from tqdm import tqdm
+        from lpvctrl.console import progress_bar
 
-        bar = tqdm(total=budget, unit="sim", desc=f"falsify {plant.name}", mininterval=0.5, file=sys.stderr)
+        bar = progress_bar(progress, budget, f"falsify {plant.name}", "sim")
     used, best_f, best_x, history = 0, -math.inf, x0.copy(), []
     try:
         def run_batch(X):

@@ -175,10 +175,9 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
 
     bar = None
     if progress:
-        from tqdm import tqdm
+        from lpvctrl.console import progress_bar
 
-        bar = tqdm(total=int(todo.size), unit="scenario", desc=f"campaign {spec.name}", mininterval=0.5,
-                   file=sys.stderr)
+        bar = progress_bar(progress, int(todo.size), f"campaign {spec.name}", "scenario")
     counts = {v: 0 for v in STATUS.values()}
     t0 = time.perf_counter()
     last_flush = t0

@@ -789,8 +789,8 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
     record(0, F, t0, d0)
     bar = None
     if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=n_steps, unit="step", desc=f"simulate N={N}", mininterval=0.5)
+        from lpvctrl.console import progress_bar
+        bar = progress_bar(progress, n_steps, f"simulate N={N}", "step")
     dz = rows["dZ"]
     for k in range(n_steps):
         sig = int(sig_grid[k])
