@@ -50,6 +50,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import lpvctrl  # noqa: E402
+from lpvctrl.console import fmt  # noqa: E402
 
 from ._cli import check_output, entry_point  # noqa: E402
 from .metrics import consensus_error, disagreement  # noqa: E402
@@ -617,7 +618,7 @@ def controller_from_args(robot, args):
 def print_envelope(env: dict, label: str = "") -> None:
     cert = env.get("certificate", {})
     print(f"envelope{label}: inside = {env['inside']} ({env['fraction_inside']:.1%} of the periods); "
-          f"certificate of plant {cert.get('plant')!r}, gamma {cert.get('gamma')}")
+          f"certificate of plant {cert.get('plant')!r}, gamma {fmt(cert.get('gamma'))}")
     for name, q in env["quantities"].items():
         flag = "ok " if q["inside"] else "OUT"
         extra = "" if q["inside"] else f"  (worst at t = {q['t_worst_violation']:.2f} s, by {q['worst_excess']:.3g})"

@@ -39,6 +39,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import lpvctrl  # noqa: E402
+from lpvctrl.console import fmt  # noqa: E402
 
 from ._cli import entry_point  # noqa: E402
 
@@ -124,7 +125,7 @@ def main(argv=None) -> int:
                 lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
                 env = summ["envelope"]
                 verdict = "inside its envelope" if env["inside"] else f"LEFT its envelope ({', '.join(env['left'])})"
-                print(f"  {robot} x{n} [{label}, gamma {env['certificate'].get('gamma')}]: {verdict}; "
+                print(f"  {robot} x{n} [{label}, gamma {fmt(env['certificate'].get('gamma'))}]: {verdict}; "
                       f"consensus error {summ['initial']:.3g} -> peak {summ['peak_after_disturbance']:.3g} at "
                       f"{summ['t_peak']:.2f} s -> {summ['final']:.3g} at {summ['seconds']:.0f} s "
                       f"(real time x{summ['realtime_factor']:.1f})")

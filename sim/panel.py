@@ -75,8 +75,9 @@ def envelope_coverage_text(cert: dict) -> str | None:
             else f"|rate| <= {_fmt(r)}"
         parts.append(f"{name} in [{_fmt(lo)}, {_fmt(hi)}], {rate}")
     if cert.get("tau_bar") is not None:
-        dr = str(cert.get("delay_rate"))
-        parts.append(f"tau <= {_fmt(cert['tau_bar'])} s, " + ("any delay rate" if dr in ("inf", "any") else f"delay rate {dr}"))
+        dr = cert.get("delay_rate")
+        parts.append(f"tau <= {_fmt(cert['tau_bar'])} s, "
+                     + ("any delay rate" if str(dr) in ("inf", "any") else f"delay rate {_fmt(dr)}"))
     mm = cert.get("mismatch")
     if mm is not None and np.any(np.asarray(mm, dtype=float) > 0):
         parts.append(f"mismatch <= {_fmt(mm)} ({cert.get('mismatch_in', '')})")
