@@ -14,6 +14,12 @@ def test_key_depends_on_plant_and_options(tmp_path):
     assert cache_key("unicycle", {"mode": "vertex"}) != cache_key("unicycle", {"mode": "grid"})
     # a default spelled out gives the same key as leaving it implicit
     assert cache_key("unicycle", {"mode": "vertex"}) == cache_key("unicycle", {})
+    # ... the certificate's default solver too (the examples table names it, the figures did not:
+    # one problem, two keys, solved twice in one main job)
+    assert cache_key("unicycle", {"certify_solver": "CLARABEL"}) == cache_key("unicycle", {})
+    assert cache_key("unicycle", {"certificate": "fast", "certify_solver": "SDPA"}) == \
+        cache_key("unicycle", {"certificate": "fast"})
+    assert cache_key("unicycle", {"certify_solver": "SDPA"}) != cache_key("unicycle", {})
     with pytest.raises(ValueError, match=r"unknown \['colour'\]"):
         cache_key("unicycle", {"colour": "red"})
     f = tmp_path / "p.toml"

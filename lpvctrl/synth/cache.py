@@ -76,7 +76,7 @@ def _full_options(options: dict) -> dict:
     spelling a default out or leaving it implicit gives the same key."""
     import inspect
 
-    from lpvctrl.synth.pipeline import synthesize
+    from lpvctrl.synth.pipeline import certificate_solver, synthesize
 
     sig = inspect.signature(synthesize)
     unknown = set(options) - set(sig.parameters) - {"progress"}
@@ -85,6 +85,8 @@ def _full_options(options: dict) -> dict:
     full = {k: p.default for k, p in sig.parameters.items() if p.default is not inspect.Parameter.empty}
     full.update(options)
     full.pop("progress", None)
+    # the solver synthesize() picks by default, spelled out: leaving it implicit or naming it is one key
+    full["certify_solver"] = certificate_solver(full.get("certificate", "full"), full.get("certify_solver"))
     return full
 
 

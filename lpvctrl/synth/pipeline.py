@@ -28,6 +28,14 @@ class CertificationError(RuntimeError):
         self.result = result
 
 
+def certificate_solver(certificate: str, certify_solver: str | None) -> str:
+    """The analysis solver a certificate uses: ``certify_solver``, or by default CERTIFY_SOLVER
+    for the full certificate and SDPA for the fast one."""
+    if certify_solver is not None:
+        return certify_solver
+    return CERTIFY_SOLVER if certificate == "full" else "SDPA"
+
+
 @dataclass
 class SynthesisResult:
     """controller: the recovered controller (gamma = its guarantee: the whole-box certified gamma
@@ -125,8 +133,7 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
             raise ValueError(f"certificate {certificate!r}: needs {', '.join(why)}; got delay_rate {delay_rate!r}, "
                              f"mismatch {mismatch!r}, certify_region {certify_region!r} (use certificate='full')")
         check_vertex_exactness(plant)
-    if certify_solver is None:
-        certify_solver = CERTIFY_SOLVER if certificate == "full" else "SDPA"
+    certify_solver = certificate_solver(certificate, certify_solver)
     from lpvctrl.lmi.synthesis import SynthesisMismatch
 
     times: dict[str, float] = {}
