@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import os
 import re
@@ -235,7 +236,14 @@ class SolveReport:
 
 
 def available_solvers() -> list[str]:
-    return [s for s in cp.installed_solvers() if s in ("CLARABEL", "SCS", "SDPA", "CVXOPT", "MOSEK")]
+    """The installed SDP solvers (asked once per process: cvxpy probes every solver it knows by
+    importing it, about 25 ms a call, and a bisection asks before every solve)."""
+    return list(_installed_sdp_solvers())
+
+
+@functools.lru_cache(maxsize=1)
+def _installed_sdp_solvers() -> tuple[str, ...]:
+    return tuple(s for s in cp.installed_solvers() if s in ("CLARABEL", "SCS", "SDPA", "CVXOPT", "MOSEK"))
 
 
 def check_solver(solver) -> str:
