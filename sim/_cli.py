@@ -55,7 +55,9 @@ def entry_point(prog: str):
         @functools.wraps(fn)
         def main(argv=None) -> int:
             import lpvctrl.atomic
+            from lpvctrl.lmi import witness
 
+            folder_before = witness.use_folder(witness.cache_root() / "witness")  # solved once, re-checked after
             before = lpvctrl.atomic.EXIT_ON_INTERRUPT
             lpvctrl.atomic.EXIT_ON_INTERRUPT = True
             try:
@@ -75,5 +77,6 @@ def entry_point(prog: str):
                 raise
             finally:
                 lpvctrl.atomic.EXIT_ON_INTERRUPT = before
+                witness.use_folder(folder_before)
         return main
     return deco

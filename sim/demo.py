@@ -17,7 +17,8 @@
    which must leave it (``renders/closedloop_<robot>_stress.json``); a robot without a physical
    plant runs its paper controller, labelled "first round (not certified for the physics)";
    then the comparison with the network simulation (``renders/compare_*.png``);
-4. one video per robot (``renders/<robot's video>.mp4``, e.g. ``unicycle_orbit.mp4``);
+4. one video per robot (``renders/<robot's video>.mp4``, e.g. ``unicycle_orbit.mp4``) of its first physics
+   run of stage 3 (rendered from that trajectory, not simulated again);
 5. the paper's figures under ``renders/figures/`` (our controllers from the same cache).
 Prints the wall time of each stage and writes ``renders/demo_times.json``. Exits 1 if a run
 labelled certified leaves its envelope (the list is printed and in ``demo_times.json``).
@@ -84,6 +85,9 @@ def main(argv=None) -> int:
     if out.exists() and not out.is_dir():
         ap.error(f"--out: expected a folder, got the file {str(out)!r}")
     out.mkdir(parents=True, exist_ok=True)
+    from lpvctrl.lmi import witness
+
+    witness.use_folder(out / "cache" / "witness")  # beside the synthesis cache the stages share
     st = _Stages()
     wall0 = time.perf_counter()
 
@@ -107,6 +111,7 @@ def main(argv=None) -> int:
 
     failures: list[str] = []  # certified runs that left their envelope
     phys_files: dict[str, Path] = {}  # robot -> physical controller file (for the videos)
+    video_runs: dict = {}  # robot -> its first demo case's trajectory: the video shows that run, not a re-run
 
     def physics():
         scale = 0.5 if args.quick else 1.0
@@ -121,6 +126,7 @@ def main(argv=None) -> int:
                 label = "first round (not certified for the physics)"
             for n, secs in r.default("demo_cases"):
                 traj = run_scenario(robot, ctrl, n, secs * scale, plant=plant)
+                video_runs.setdefault(robot, traj)
                 summ = dict(summarize(traj, fidelity_dir=out), label=label)
                 lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
                 env = summ["envelope"]
@@ -157,7 +163,7 @@ def main(argv=None) -> int:
                 name = get(robot).default("video") or f"{robot}_demo"
                 p = render(robot, phys_files.get(robot) or controller_file(robot), out / f"{name}.mp4",
                            seconds=4.0 if args.quick else None, progress=True,
-                           visual_gain=get(robot).default("video_gain"))
+                           visual_gain=get(robot).default("video_gain"), trajectory=video_runs.get(robot))
                 print(f"  wrote {p}")
         st.run("videos", videos)
 

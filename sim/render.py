@@ -460,11 +460,13 @@ def render_sheet(traj, model, out, times=None, size=(640, 480), panel: bool = Tr
 def render(robot, controller_path, out=None, seconds: float | None = None, size=(640, 480),
            n_agents: int | None = None, fps: int = 30, seed: int = 0, progress: bool = True,
            hq: bool = False, panel: bool = True, visual_gain: float = 1.0, rerun=None, sheet=None,
-           sheet_times=None) -> Path | None:
+           sheet_times=None, trajectory=None) -> Path | None:
     """Simulate ``robot``'s scenario with the controller file (None: the published gains of its
     plant), then render it to ``out`` (mp4; None: no video), and/or write a contact sheet
     (``sheet``, PNG, at ``sheet_times``) and a rerun recording (``rerun``, .rrd). Defaults
-    (agents, seconds) are the robot's. Returns ``out``."""
+    (agents, seconds) are the robot's. ``trajectory``: a run of this robot with this controller
+    already made (:func:`sim.closedloop.run_scenario`), rendered as it is instead of simulating
+    again (``n_agents``, ``seconds`` and ``seed`` are then its own). Returns ``out``."""
     from .closedloop import load_controller_for, run_scenario
     from .robots import get
     from .scenes import build_scene
@@ -491,7 +493,12 @@ def render(robot, controller_path, out=None, seconds: float | None = None, size=
     T = seconds or r.default("render_seconds")
     if sheet_times is not None:
         parse_times(sheet_times, float(T))
-    traj = run_scenario(r, ctrl, n_agents, T, rng=seed, plant=plant, progress=progress)
+    if trajectory is None:
+        traj = run_scenario(r, ctrl, n_agents, T, rng=seed, plant=plant, progress=progress)
+    else:
+        traj = trajectory
+        if traj.robot != r.name:
+            raise ValueError(f"trajectory: a run of robot {traj.robot!r}, expected one of {r.name!r}")
     model = build_scene(r, traj.n_agents).model
     if rerun is not None:
         from .recording import write_physics_recording

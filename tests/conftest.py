@@ -4,7 +4,19 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo picks its GL backend at first import: before any test module
 
+import atexit  # noqa: E402
+import shutil  # noqa: E402
 import signal  # noqa: E402
+import tempfile  # noqa: E402
+
+# One cache for the whole session, outside the checkout: a synthesis or an analysis LMI that one
+# test solved is served to the next (re-checked, never trusted: lpvctrl/synth/cache.py,
+# lpvctrl/lmi/witness.py), also to the commands the tests start as processes, and nothing is left
+# in renders/. A user's own LPVCTRL_CACHE_DIR is not touched.
+if "LPVCTRL_CACHE_DIR" not in os.environ:
+    _session_cache = tempfile.mkdtemp(prefix="lpvctrl-test-cache-")
+    os.environ["LPVCTRL_CACHE_DIR"] = _session_cache
+    atexit.register(shutil.rmtree, _session_cache, True)
 
 # A suite started as a background job of a non-interactive shell (`bash -c '... &'`, nohup) inherits
 # SIGINT ignored, and so would every command a test starts: the Ctrl-C tests would then signal a

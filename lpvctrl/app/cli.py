@@ -42,13 +42,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
+        from lpvctrl.lmi import witness
         from lpvctrl.lmi.solvers import exit_on_interrupt
 
+        folder_before = witness.use_folder(witness.cache_root() / "witness")  # solved once, re-checked after
         exit_on_interrupt(True)  # Ctrl-C inside a native solve: one line, status 130, at once
         try:
             return int(args.func(args) or 0)
         finally:
             exit_on_interrupt(False)
+            witness.use_folder(folder_before)
     except KeyboardInterrupt:
         print("\nlpvctrl: interrupted (Ctrl-C); stopped, no output written", file=sys.stderr)
         return 130

@@ -71,6 +71,7 @@ from typing import Callable, Sequence
 import cvxpy as cp
 import numpy as np
 
+from lpvctrl.lmi import witness
 from lpvctrl.lmi.size import check_analysis_size
 
 from lpvctrl.model.modal import ClosedLoop
@@ -564,6 +565,9 @@ def analyze(
                         6 * d + nw + nz if wirt else None)  # lmi/size.py
     basis = layout.basis_chunks()
     x = cp.Variable(layout.size, name="x")
+    # the problem's own numbers, for the witness store (lmi/witness.py): each LMI is added as it is built
+    pkey = witness.ProblemKey("analysis", form, functional, region, solver, tuple(fallback), eps, gamma_fixed,
+                              layout.size, perf, fine, spec)
     p_floor = eps if perf else 1.0
     cons: list = []
     lmis: list = []  # (kind, fun, margin): "neg": fun <= -margin I
@@ -620,6 +624,7 @@ def analyze(
         f0, F = lmi_coefficients(fun, layout, basis)
         cons.append(lmi_constraint(x, f0, F, margin))
         lmis.append((kind, fun, margin))
+        pkey.add(kind, margin, f0, F)
 
     if use_Q:
         add(lambda v: -v["Q"], eps)
@@ -665,6 +670,7 @@ def analyze(
                     return (f[0] + f[1] - 2 * f[2]) / (2 * hj * hj)  # the rho_j^2 coefficient
 
                 f0, F = lmi_coefficients(curv, layout, basis)
+                pkey.add("curvature", j, lam, f0, F)
                 m = f0.shape[0]
                 Fd = F.toarray().reshape(F.shape[0], m, m)
                 live = (np.abs(f0) > 0) | np.any(Fd != 0, axis=0)
@@ -749,11 +755,56 @@ def analyze(
     def valid(r: AnalysisResult) -> bool:
         return r.max_eig < 0 and r.schur_max_eig < 0 and (region != "box" or r.box_bound < 0)
 
+    def _finish(res: AnalysisResult, store: bool = False) -> AnalysisResult:
+        """The fine-grid sanity check between the vertices (region="box"), the time, and the
+        witness kept for this problem (a solved one that passed every check)."""
+        if region == "box":
+            # sanity check between the vertices: Theta on a fine grid (and P > 0 there)
+            import itertools
+
+            vb = layout.unpack(res.x[None])
+            axes = [np.linspace(lo, hi, fine) for lo, hi in zip(lower, upper)]
+            fw = -np.inf
+            nf = 0
+            for rho in itertools.product(*axes):
+                rho = np.array(rho)
+                P = lkf_pos(vb, rho)[0]
+                fw = max(fw, float(-np.linalg.eigvalsh(P)[0]))
+                for lam in lams:
+                    cl = system(rho, lam)
+                    for rd in rate_vertices:
+                        for tau in taus_at(rho):
+                            M = theta(vb, cl, rho, rd, lam, tau)[0]
+                            fw = max(fw, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+                            nf += 1
+            res.fine_max_eig, res.fine_points = fw, nf
+        res.seconds = time.perf_counter() - t_start
+        if store and res.holds and not res.report.inaccurate:
+            witness.store(key, res.x)
+        elif store and reduced and not res.holds:
+            witness.mark_failed(key)  # the caller falls back to Theta_het; next time at once
+        return res
+
+    key = pkey.hexdigest()
+    known = witness.lookup(key, layout.size)
+    if known is not None:
+        # this very problem was solved before: re-check its witness in full instead of solving
+        x.value = known
+        r = evaluate(SolveReport(solver="witness", status="stored witness re-checked", inaccurate=False,
+                                 solve_time=0.0, compile_time=0.0, objective=float(known[-1])))
+        if valid(r):
+            r = _finish(r)
+            if r.holds:
+                return r
+    if reduced and witness.failed(key):
+        # the reduced form of this very problem gave no valid certificate before (its scaling defeats
+        # the solvers on large gains): the caller solves Theta_het, as it did then
+        raise Infeasible(f"{label}: the reduced form failed on this problem before", status="solver_error")
+    from lpvctrl.lmi.solvers import available_solvers
+
     # Solve; an inaccurate solve is retried with the fallback solvers on the same problem and the
     # smallest numerically valid gamma is kept (Clarabel stalls on some of these problems: on the
     # unicycle with Q = 0 it stops at 0.44 where SDPA finds 0.22, both re-checked by numpy).
-    from lpvctrl.lmi.solvers import available_solvers
-
     fallback = [f for f in fallback if f.upper() in available_solvers() and f.upper() != solver.upper()]
     tried = []
     for k, sv in enumerate([solver, *fallback]):
@@ -763,11 +814,15 @@ def analyze(
             # the fallbacks retry an inaccurate or crashed solve (Clarabel raises near the
             # feasibility boundary), not one the solver reports infeasible
             if k == 0 and (exc.status != "solver_error" or not fallback):
+                if reduced:
+                    witness.mark_failed(key)
                 raise
             continue
         tried.append(r)
         if valid(r) and not r.report.inaccurate:
             break
+    if not tried and reduced:
+        witness.mark_failed(key)
     if not tried and fallback:
         raise Infeasible(f"{label}: {solver} crashed and every fallback ({fallback}) reports the LMIs infeasible or "
                          "crashed", status="solver_error")
@@ -786,28 +841,10 @@ def analyze(
                 again = None
             if again is not None and valid(again) and (not valid(res) or again.gamma < res.gamma):
                 again.seconds += time.perf_counter() - t_start
+                if again.holds:
+                    witness.store(key, again.x)  # it satisfies this problem's (smaller) margins too
                 return again
-        # sanity check between the vertices: Theta on a fine grid (and P > 0 there)
-        import itertools
-
-        vb = layout.unpack(res.x[None])
-        axes = [np.linspace(lo, hi, fine) for lo, hi in zip(lower, upper)]
-        fw = -np.inf
-        nf = 0
-        for rho in itertools.product(*axes):
-            rho = np.array(rho)
-            P = lkf_pos(vb, rho)[0]
-            fw = max(fw, float(-np.linalg.eigvalsh(P)[0]))
-            for lam in lams:
-                cl = system(rho, lam)
-                for rd in rate_vertices:
-                    for tau in taus_at(rho):
-                        M = theta(vb, cl, rho, rd, lam, tau)[0]
-                        fw = max(fw, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
-                        nf += 1
-        res.fine_max_eig, res.fine_points = fw, nf
-    res.seconds = time.perf_counter() - t_start
-    return res
+    return _finish(res, store=True)
 
 
 def certificate_points(box, synthesis_points_per_axis: int | Sequence[int], factor: int = 4) -> np.ndarray:

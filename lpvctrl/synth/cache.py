@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import sys
 from functools import lru_cache
 from importlib import metadata
@@ -27,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from lpvctrl.atomic import write_json_atomic
+from lpvctrl.lmi.witness import cache_root
 from lpvctrl.model.controller import MAX_CONTROLLER_BYTES, Controller
 from lpvctrl.model.plantfile import EXAMPLES, example_path, load_plant, max_plant_bytes, plant_sha256, read_capped
 
@@ -41,8 +41,9 @@ NUMERIC_DISTRIBUTIONS = ("cvxpy", "clarabel", "sdpa-python", "scs", "numpy", "sc
 
 
 def default_cache_dir() -> Path:
-    """``$LPVCTRL_CACHE_DIR`` if set, else ``renders/cache`` under the working directory."""
-    return Path(os.environ.get("LPVCTRL_CACHE_DIR") or Path("renders") / "cache")
+    """``$LPVCTRL_CACHE_DIR`` if set, else ``renders/cache`` under the working directory (the
+    analysis witnesses live in its ``witness/`` folder, :mod:`lpvctrl.lmi.witness`)."""
+    return cache_root()
 
 
 @lru_cache(maxsize=1)

@@ -1,0 +1,180 @@
+"""Witnesses of solved analysis LMIs, kept so that one problem is solved once.
+
+An analysis LMI is a proof with a witness: the decision vector x at which every imposed LMI is
+negative definite. Checking a witness needs no solver (numpy eigenvalues of the LMIs at x, the
+checks :func:`lpvctrl.lmi.analysis.analyze` runs on every solution anyway); finding one is the
+expensive part. This store keeps the witness of each problem solved, keyed by the sha256 of the
+problem's own numbers (every LMI's coefficient matrices, margins, the objective, the solver
+names), so that the same problem met again, in this process or in a later run, is answered by
+re-checking the stored witness instead of solving. A stored witness is never trusted: it is
+re-checked in full, and one that fails (edited, truncated, from another problem) is ignored and
+the problem is solved as usual. Since the key is the problem itself, a change in the code that
+builds the LMIs changes the key.
+
+Where: always in memory (per process, the last :data:`MEMORY_ENTRIES` problems); on disk only
+when a folder is configured: the folder an entry point names with :func:`use_folder` (``lpvctrl``
+and ``python -m sim.*`` name the one cache's ``witness/`` folder, ``renders/cache/witness`` or
+``$LPVCTRL_CACHE_DIR/witness``; ``python -m sim.demo`` its own ``--out``'s cache), else
+``$LPVCTRL_CACHE_DIR/witness`` if that variable is set. ``LPVCTRL_WITNESS=0`` turns the store off (the
+benchmarks do, to time the solvers).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections import OrderedDict
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+__all__ = ["ProblemKey", "cache_root", "lookup", "store", "mark_failed", "failed", "use_folder", "disabled", "enabled",
+           "clear_memory", "MEMORY_ENTRIES", "MAX_WITNESS_ENTRIES"]
+
+#: problems whose witness is kept in memory (each a vector of a few thousand floats at most)
+MEMORY_ENTRIES = 256
+#: the largest witness read from disk (floats): the size check happens before the file is read
+MAX_WITNESS_ENTRIES = 2_000_000
+
+_MEMORY: OrderedDict[str, np.ndarray] = OrderedDict()
+_FAILED: set[str] = set()
+_FOLDER: Path | None = None
+_DISABLED = 0
+
+
+class ProblemKey:
+    """sha256 over the numbers of a problem, fed in the order it is built."""
+
+    def __init__(self, *labels):
+        self._h = hashlib.sha256(b"lpvctrl-analysis-witness-v1")
+        self.add(*labels)
+
+    def add(self, *parts) -> "ProblemKey":
+        for p in parts:
+            if hasattr(p, "tocsr"):  # a scipy sparse matrix: its structure and values
+                p = p.tocsr()
+                for a in (p.indptr, p.indices, p.data):
+                    self._h.update(np.ascontiguousarray(a).tobytes())
+                self._h.update(repr(p.shape).encode())
+            elif isinstance(p, np.ndarray):
+                a = np.ascontiguousarray(p, dtype=float)
+                self._h.update(repr(a.shape).encode())
+                self._h.update(a.tobytes())
+            else:
+                self._h.update(repr(p).encode())
+            self._h.update(b"|")
+        return self
+
+    def hexdigest(self) -> str:
+        return self._h.hexdigest()
+
+
+def enabled() -> bool:
+    return _DISABLED == 0 and os.environ.get("LPVCTRL_WITNESS", "1") != "0"
+
+
+@contextmanager
+def disabled() -> Iterator[None]:
+    """Within the block every analysis is solved (no witness looked up or stored)."""
+    global _DISABLED
+    _DISABLED += 1
+    try:
+        yield
+    finally:
+        _DISABLED -= 1
+
+
+def use_folder(folder: str | Path | None) -> Path | None:
+    """Keep witnesses on disk in ``folder`` too (None: in memory only, unless $LPVCTRL_CACHE_DIR).
+    Returns the folder used before, for the caller to restore when its command ends."""
+    global _FOLDER
+    before, _FOLDER = _FOLDER, (None if folder is None else Path(folder))
+    return before
+
+
+def cache_root() -> Path:
+    """The one cache's folder: ``$LPVCTRL_CACHE_DIR`` if set, else ``renders/cache`` under the
+    working directory (:func:`lpvctrl.synth.cache.default_cache_dir` is this function)."""
+    return Path(os.environ.get("LPVCTRL_CACHE_DIR") or Path("renders") / "cache")
+
+
+def _folder() -> Path | None:
+    if _FOLDER is not None:
+        return _FOLDER
+    if os.environ.get("LPVCTRL_CACHE_DIR"):
+        return cache_root() / "witness"
+    return None
+
+
+def lookup(key: str, size: int) -> np.ndarray | None:
+    """The stored witness of problem ``key`` if it has ``size`` finite entries, else None. The
+    caller re-checks it; nothing here vouches for it."""
+    if not enabled():
+        return None
+    w = _MEMORY.get(key)
+    if w is None:
+        folder = _folder()
+        if folder is None:
+            return None
+        path = folder / f"{key}.npy"
+        try:
+            if not path.is_file() or path.stat().st_size > 128 + 8 * min(size, MAX_WITNESS_ENTRIES):
+                return None
+            w = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, EOFError):
+            return None  # unreadable or damaged: solve instead
+    w = np.asarray(w)
+    if w.dtype != np.float64 or w.shape != (size,) or not np.all(np.isfinite(w)):
+        return None
+    _remember(key, w)
+    return w.copy()
+
+
+def store(key: str, x: np.ndarray) -> None:
+    """Keep the witness ``x`` of problem ``key`` (in memory; on disk where a folder is set). A
+    disk that cannot be written loses the disk copy only: the analysis result stands."""
+    if not enabled() or x is None:
+        return
+    x = np.array(x, dtype=np.float64).reshape(-1)
+    if not np.all(np.isfinite(x)):
+        return
+    _remember(key, x)
+    folder = _folder()
+    if folder is None:
+        return
+    from lpvctrl.atomic import atomic_output
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_output(folder / f"{key}.npy") as tmp:
+            with open(tmp, "wb") as fh:
+                np.save(fh, x, allow_pickle=False)
+    except OSError:
+        pass
+
+
+def mark_failed(key: str) -> None:
+    """Remember (in memory only) that problem ``key`` gave no valid certificate: used for the reduced
+    analysis form alone, whose failure only sends the caller to the equivalent Theta_het form, so
+    the marker can cost a route, never a wrong answer."""
+    if enabled():
+        _FAILED.add(key)
+
+
+def failed(key: str) -> bool:
+    return enabled() and key in _FAILED
+
+
+def _remember(key: str, x: np.ndarray) -> None:
+    _MEMORY[key] = x
+    _MEMORY.move_to_end(key)
+    while len(_MEMORY) > MEMORY_ENTRIES:
+        _MEMORY.popitem(last=False)
+
+
+def clear_memory() -> None:
+    """Forget the witnesses (and failure markers) kept in memory (tests)."""
+    _MEMORY.clear()
+    _FAILED.clear()

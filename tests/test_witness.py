@@ -1,0 +1,85 @@
+"""One problem, one solve: the witness store of the analysis LMIs (lpvctrl/lmi/witness.py, issue 17).
+
+A stored witness answers the same problem again only after a full numpy re-check; a witness that
+was edited, or belongs to another problem, is ignored and the problem solved."""
+
+import numpy as np
+import pytest
+
+from lpvctrl.lmi import witness
+from lpvctrl.lmi.analysis import analyze
+from lpvctrl.model.modal import open_loop_delay_system
+
+
+def _first_order(a: float, tau_bar: float = 0.0, **kw):
+    """x' = -a x + w, z = x (tau_bar: a delayed copy -0.1 x(t - tau) too): gamma = 1/a without delay."""
+    cl = open_loop_delay_system([[-a]], [[-0.1 if tau_bar else 0.0]], B=[[1.0]], C=[[1.0]])
+    return analyze(lambda rho, lam: cl, np.zeros((1, 0)), np.zeros((1, 0)), (0.0,), tau_bar, **kw)
+
+
+@pytest.fixture
+def disk(tmp_path, monkeypatch):
+    monkeypatch.setenv("LPVCTRL_CACHE_DIR", str(tmp_path))
+    witness.clear_memory()
+    yield tmp_path / "witness"
+    witness.clear_memory()
+
+
+def test_the_same_problem_is_answered_by_its_witness(disk):
+    first = _first_order(2.0)
+    assert first.report.solver != "witness" and first.gamma == pytest.approx(0.5, abs=1e-3)  # ||1/(s+2)||_inf
+    again = _first_order(2.0)
+    assert again.report.solver == "witness" and again.holds
+    assert again.gamma == first.gamma and np.array_equal(again.x, first.x)
+    # a later process: memory forgotten, the disk copy re-checked
+    witness.clear_memory()
+    later = _first_order(2.0)
+    assert later.report.solver == "witness" and later.gamma == first.gamma
+    # another problem of the same size is solved, not answered by that witness
+    other = _first_order(4.0)
+    assert other.report.solver != "witness" and other.gamma == pytest.approx(0.25, abs=1e-3)
+
+
+def test_an_edited_witness_is_refused_and_the_problem_solved(disk):
+    first = _first_order(2.0, tau_bar=0.5)
+    (path,) = [p for p in disk.iterdir() if p.suffix == ".npy"]
+    x = np.load(path)
+    bad = x.copy()
+    bad[-1] = 0.5 * x[-1]  # claim half the gamma: the LMI at that gamma fails its eigenvalue check
+    np.save(path, bad)
+    witness.clear_memory()
+    again = _first_order(2.0, tau_bar=0.5)
+    assert again.report.solver != "witness" and again.holds
+    assert again.gamma == pytest.approx(first.gamma, rel=1e-4)
+    for junk in (b"not a numpy file", np.zeros(3)):  # unreadable, or the wrong size: solved
+        if isinstance(junk, bytes):
+            path.write_bytes(junk)
+        else:
+            np.save(path, junk)
+        witness.clear_memory()
+        r = _first_order(2.0, tau_bar=0.5)
+        assert r.report.solver != "witness" and r.gamma == pytest.approx(first.gamma, rel=1e-4)
+
+
+def test_the_store_can_be_turned_off(disk, monkeypatch):
+    _first_order(3.0)
+    with witness.disabled():
+        assert _first_order(3.0).report.solver != "witness"
+    monkeypatch.setenv("LPVCTRL_WITNESS", "0")
+    assert _first_order(3.0).report.solver != "witness"
+
+
+def test_the_command_line_keeps_witnesses_in_the_cache(disk, capsys):
+    """`lpvctrl delay-margin` twice: the second bisection re-checks the first one's witnesses
+    (the same answer, 4.47 on the classic example) instead of solving again."""
+    from lpvctrl.app.cli import main
+
+    argv = ["delay-margin", "--A", "[[-2, 0], [0, -0.9]]", "--Ad", "[[-1, 0], [-1, -1]]", "--tol", "0.01"]
+    assert main(argv) == 0
+    first = capsys.readouterr().out
+    stored = sorted(disk.glob("*.npy"))
+    assert "tau = 4.46" in first and stored  # within --tol 0.01 below the 4.47 of tol 1e-3
+    witness.clear_memory()
+    assert main(argv) == 0
+    assert capsys.readouterr().out == first
+    assert sorted(disk.glob("*.npy")) == stored  # nothing new was solved
