@@ -15,10 +15,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
 import sys
 import time
 from pathlib import Path
+
+#: these figures time the solvers: no analysis is answered by a stored witness (lpvctrl/lmi/witness.py)
+os.environ["LPVCTRL_WITNESS"] = "0"
 
 MISMATCH = {"unicycle": [[0.5, 0.0], [1.0, 0.0], [1.5, 0.0], [2.5, 0.0]], "vtol": [[0.002], [0.01], [0.05]]}
 DIRECTION = {"unicycle": [1.0, 0.0], "vtol": [0.01]}

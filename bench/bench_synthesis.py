@@ -40,6 +40,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: these figures time the solvers: no analysis is answered by a stored witness (lpvctrl/lmi/witness.py),
+#: here or in the subprocesses
+os.environ["LPVCTRL_WITNESS"] = "0"
 OUT = ROOT / "bench" / "results" / "synthesis.json"
 
 
