@@ -49,3 +49,16 @@ def synth_unicycle(unicycle):
 @pytest.fixture(scope="session")
 def synth_vtol(vtol):
     return synthesize(vtol, mode="vertex")
+
+
+@pytest.fixture(scope="session")
+def client():
+    """One local Dask cluster (one worker process, one thread) for the whole session."""
+    pytest.importorskip("dask.distributed")
+    from dask.distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40)
+    c = Client(cluster)
+    yield c
+    c.close()
+    cluster.close()

@@ -138,17 +138,6 @@ def test_trajectory_metrics_on_a_known_signal():
 
 
 # ---------------------------------------------------------------------------- runner + store
-@pytest.fixture(scope="module")
-def client():
-    from dask.distributed import Client, LocalCluster
-
-    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40)
-    c = Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
-
-
 def _same(a, b):
     for k in a.data_vars:
         if k != "seconds":
@@ -221,6 +210,7 @@ def test_cli_bad_spec_exits_2_without_traceback(tmp_path):
     assert not (tmp_path / "x.zarr").exists()
 
 
+@pytest.mark.integration
 def test_ctrl_c_keeps_what_finished(tmp_path):
     # 240 scenarios (about 80 s of work on 2 cores): the signal comes after the first 2, long
     # before the end, and the process is checked to be still running when signalled

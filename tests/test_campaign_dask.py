@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("dask.distributed")
+pytestmark = pytest.mark.integration  # a scheduler and two worker processes: .ci/run's second command
 
 from lpvctrl.campaign.store import open_results  # noqa: E402
 

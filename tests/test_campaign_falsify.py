@@ -85,17 +85,6 @@ def test_seed_ratio_is_bracketed_by_the_frozen_peak(uni_pub):
     assert 0.95 * fz["peak"] <= r <= fz["peak"] * (1 + 1e-6)
 
 
-@pytest.fixture(scope="module")
-def client():
-    from dask.distributed import Client, LocalCluster
-
-    cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40)
-    c = Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
-
-
 def test_search_within_budget_and_replay(tmp_path, client):
     res = falsify("unicycle", "published", budget=12, out=tmp_path / "f.json", duration=5.0, gamma_source="none",
                   client=client, progress=False)

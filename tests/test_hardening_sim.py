@@ -19,6 +19,7 @@ def _run(args, gl="egl", timeout=240):
                           timeout=timeout)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("module", MODULES)
 @pytest.mark.parametrize("gl", ["nonsense", "osmesa"])
 def test_unavailable_gl_backend_is_one_line(module, gl):
