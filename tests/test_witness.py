@@ -42,11 +42,13 @@ def test_the_same_problem_is_answered_by_its_witness(disk):
 
 def test_an_edited_witness_is_refused_and_the_problem_solved(disk):
     first = _first_order(2.0, tau_bar=0.5)
-    (path,) = [p for p in disk.iterdir() if p.suffix == ".npy"]
-    x = np.load(path)
-    bad = x.copy()
-    bad[-1] = 0.5 * x[-1]  # claim half the gamma: the LMI at that gamma fails its eigenvalue check
-    np.save(path, bad)
+    (path,) = [p for p in disk.iterdir() if p.suffix == ".npz"]
+    with np.load(path) as z:
+        stored = {k: z[k] for k in z.files}
+    bad = stored["x"].copy()
+    bad[-1] = 0.5 * bad[-1]  # claim half the gamma: the LMI at that gamma fails its eigenvalue check
+    with open(path, "wb") as fh:
+        np.savez(fh, **dict(stored, x=bad))
     witness.clear_memory()
     again = _first_order(2.0, tau_bar=0.5)
     assert again.report.solver != "witness" and again.holds
@@ -55,7 +57,8 @@ def test_an_edited_witness_is_refused_and_the_problem_solved(disk):
         if isinstance(junk, bytes):
             path.write_bytes(junk)
         else:
-            np.save(path, junk)
+            with open(path, "wb") as fh:
+                np.savez(fh, **dict(stored, x=junk))
         witness.clear_memory()
         r = _first_order(2.0, tau_bar=0.5)
         assert r.report.solver != "witness" and r.gamma == pytest.approx(first.gamma, rel=1e-4)
@@ -77,9 +80,9 @@ def test_the_command_line_keeps_witnesses_in_the_cache(disk, capsys):
     argv = ["delay-margin", "--A", "[[-2, 0], [0, -0.9]]", "--Ad", "[[-1, 0], [-1, -1]]", "--tol", "0.01"]
     assert main(argv) == 0
     first = capsys.readouterr().out
-    stored = sorted(disk.glob("*.npy"))
+    stored = sorted(disk.glob("*.npz"))
     assert "tau = 4.46" in first and stored  # within --tol 0.01 below the 4.47 of tol 1e-3
     witness.clear_memory()
     assert main(argv) == 0
     assert capsys.readouterr().out == first
-    assert sorted(disk.glob("*.npy")) == stored  # nothing new was solved
+    assert sorted(disk.glob("*.npz")) == stored  # nothing new was solved

@@ -779,8 +779,8 @@ def analyze(
                             nf += 1
             res.fine_max_eig, res.fine_points = fw, nf
         res.seconds = time.perf_counter() - t_start
-        if store and res.holds and not res.report.inaccurate:
-            witness.store(key, res.x)
+        if store and res.holds:  # numerically verified; what the solver said travels with it
+            witness.store(key, res.x, res.report.solver, res.report.status, res.report.inaccurate)
         elif store and reduced and not res.holds:
             witness.mark_failed(key)  # the caller falls back to Theta_het; next time at once
         return res
@@ -789,9 +789,10 @@ def analyze(
     known = witness.lookup(key, layout.size)
     if known is not None:
         # this very problem was solved before: re-check its witness in full instead of solving
-        x.value = known
-        r = evaluate(SolveReport(solver="witness", status="stored witness re-checked", inaccurate=False,
-                                 solve_time=0.0, compile_time=0.0, objective=float(known[-1])))
+        x.value = known.x
+        r = evaluate(SolveReport(solver="witness", status=f"{known.solver} {known.status}, witness re-checked",
+                                 inaccurate=known.inaccurate, solve_time=0.0, compile_time=0.0,
+                                 objective=float(known.x[-1])))
         if valid(r):
             r = _finish(r)
             if r.holds:
@@ -841,8 +842,8 @@ def analyze(
                 again = None
             if again is not None and valid(again) and (not valid(res) or again.gamma < res.gamma):
                 again.seconds += time.perf_counter() - t_start
-                if again.holds:
-                    witness.store(key, again.x)  # it satisfies this problem's (smaller) margins too
+                if again.holds:  # it satisfies this problem's (smaller) margins too
+                    witness.store(key, again.x, again.report.solver, again.report.status, again.report.inaccurate)
                 return again
     return _finish(res, store=True)
 

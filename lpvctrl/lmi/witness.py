@@ -30,7 +30,7 @@ from typing import Iterator
 
 import numpy as np
 
-__all__ = ["ProblemKey", "cache_root", "lookup", "store", "mark_failed", "failed", "use_folder", "disabled", "enabled",
+__all__ = ["Witness", "ProblemKey", "cache_root", "lookup", "store", "mark_failed", "failed", "use_folder", "disabled", "enabled",
            "clear_memory", "MEMORY_ENTRIES", "MAX_WITNESS_ENTRIES"]
 
 #: problems whose witness is kept in memory (each a vector of a few thousand floats at most)
@@ -38,10 +38,20 @@ MEMORY_ENTRIES = 256
 #: the largest witness read from disk (floats): the size check happens before the file is read
 MAX_WITNESS_ENTRIES = 2_000_000
 
-_MEMORY: OrderedDict[str, np.ndarray] = OrderedDict()
+_MEMORY: OrderedDict[str, "Witness"] = OrderedDict()
 _FAILED: set[str] = set()
 _FOLDER: Path | None = None
 _DISABLED = 0
+
+
+class Witness:
+    """A stored solution: ``x``, and what the solve that found it said (``solver``, ``status``,
+    ``inaccurate``), so that a re-checked witness reports the same as the solve did."""
+
+    __slots__ = ("x", "solver", "status", "inaccurate")
+
+    def __init__(self, x: np.ndarray, solver: str, status: str, inaccurate: bool):
+        self.x, self.solver, self.status, self.inaccurate = x, str(solver), str(status), bool(inaccurate)
 
 
 class ProblemKey:
@@ -108,9 +118,9 @@ def _folder() -> Path | None:
     return None
 
 
-def lookup(key: str, size: int) -> np.ndarray | None:
-    """The stored witness of problem ``key`` if it has ``size`` finite entries, else None. The
-    caller re-checks it; nothing here vouches for it."""
+def lookup(key: str, size: int) -> Witness | None:
+    """The stored witness of problem ``key`` if its ``x`` has ``size`` finite entries, else None.
+    The caller re-checks it; nothing here vouches for it."""
     if not enabled():
         return None
     w = _MEMORY.get(key)
@@ -118,29 +128,32 @@ def lookup(key: str, size: int) -> np.ndarray | None:
         folder = _folder()
         if folder is None:
             return None
-        path = folder / f"{key}.npy"
+        path = folder / f"{key}.npz"
         try:
-            if not path.is_file() or path.stat().st_size > 128 + 8 * min(size, MAX_WITNESS_ENTRIES):
+            if not path.is_file() or path.stat().st_size > 4096 + 8 * min(size, MAX_WITNESS_ENTRIES):
                 return None
-            w = np.load(path, allow_pickle=False)
-        except (OSError, ValueError, EOFError):
+            with np.load(path, allow_pickle=False) as z:
+                w = Witness(np.asarray(z["x"]), str(z["solver"][()])[:40], str(z["status"][()])[:80],
+                            bool(z["inaccurate"][()]))
+        except (OSError, ValueError, EOFError, KeyError, TypeError):
             return None  # unreadable or damaged: solve instead
-    w = np.asarray(w)
-    if w.dtype != np.float64 or w.shape != (size,) or not np.all(np.isfinite(w)):
+    if w.x.dtype != np.float64 or w.x.shape != (size,) or not np.all(np.isfinite(w.x)):
         return None
     _remember(key, w)
-    return w.copy()
+    return Witness(w.x.copy(), w.solver, w.status, w.inaccurate)
 
 
-def store(key: str, x: np.ndarray) -> None:
-    """Keep the witness ``x`` of problem ``key`` (in memory; on disk where a folder is set). A
-    disk that cannot be written loses the disk copy only: the analysis result stands."""
+def store(key: str, x: np.ndarray, solver: str = "", status: str = "", inaccurate: bool = False) -> None:
+    """Keep the witness ``x`` of problem ``key`` with what its solve said (in memory; on disk where
+    a folder is set). A disk that cannot be written loses the disk copy only: the analysis result
+    stands."""
     if not enabled() or x is None:
         return
     x = np.array(x, dtype=np.float64).reshape(-1)
     if not np.all(np.isfinite(x)):
         return
-    _remember(key, x)
+    w = Witness(x, solver, status, inaccurate)
+    _remember(key, w)
     folder = _folder()
     if folder is None:
         return
@@ -148,9 +161,10 @@ def store(key: str, x: np.ndarray) -> None:
 
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        with atomic_output(folder / f"{key}.npy") as tmp:
+        with atomic_output(folder / f"{key}.npz") as tmp:
             with open(tmp, "wb") as fh:
-                np.save(fh, x, allow_pickle=False)
+                np.savez(fh, x=x, solver=np.str_(w.solver), status=np.str_(w.status),
+                         inaccurate=np.bool_(w.inaccurate))
     except OSError:
         pass
 
@@ -167,8 +181,8 @@ def failed(key: str) -> bool:
     return enabled() and key in _FAILED
 
 
-def _remember(key: str, x: np.ndarray) -> None:
-    _MEMORY[key] = x
+def _remember(key: str, w: Witness) -> None:
+    _MEMORY[key] = w
     _MEMORY.move_to_end(key)
     while len(_MEMORY) > MEMORY_ENTRIES:
         _MEMORY.popitem(last=False)
