@@ -31,6 +31,20 @@ import lpvctrl  # noqa: E402
 from lpvctrl.synth import synthesize  # noqa: E402
 
 
+#: a one-state plant of the examples' structure for property and plumbing tests (tests/data/)
+TOY = os.path.join(os.path.dirname(__file__), "data", "toy_scalar.toml")
+
+
+@pytest.fixture(scope="session")
+def toy():
+    return lpvctrl.load_plant(TOY)
+
+
+@pytest.fixture(scope="session")
+def synth_toy(toy):
+    return synthesize(toy, mode="vertex")
+
+
 @pytest.fixture(scope="session")
 def unicycle():
     return lpvctrl.load_plant("unicycle")

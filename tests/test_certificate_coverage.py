@@ -45,9 +45,30 @@ def test_synthesised_controller_records_its_coverage(synth_unicycle, tmp_path):
     assert "covers: box: rho1 in [-5, 5]" in summary and "region: whole box" in summary
 
 
+def test_cli_certify_options_on_a_small_plant(synth_toy, toy, tmp_path, capsys):
+    """The same command line as below on the one-state plant of tests/data (seconds instead of
+    minutes): gamma(dbar), the largest dbar at --at-gamma (a bisection of whole-box analyses),
+    the coverage lines, and bad options as one line with exit 2."""
+    f = synth_toy.controller.with_plant(toy).save(tmp_path / "t.json")
+    assert main(["certify", str(f), "--delay-rate", "any", "--mismatch", "0.5", "--at-gamma", "0.08"]) == 0
+    out = capsys.readouterr().out
+    assert "any rate" in out and "|rho1_i - rho1_bar| <= 0.5" in out
+    assert "mismatch (rho1 0.5;" in out and "gamma(dbar) = 0." in out
+    g_nominal = float(out.split("(nominal ")[1].split(")")[0])
+    g_dbar = float(out.split("gamma(dbar) = ")[1].split()[0])
+    assert g_dbar >= g_nominal * (1 - 0.03)  # a mismatch cannot certify less than none (solver accuracy)
+    assert "largest mismatch certified at gamma 0.0800: dbar = rho1 " in out
+    for bad, msg in ((["--delay-rate", "2"], "--delay-rate: expected"), (["--mismatch", "1,2"], "--mismatch: expected 1"),
+                     (["--mismatch", "a"], "--mismatch: expected"), (["--at-gamma", "1"], "--at-gamma: needs --mismatch")):
+        assert main(["certify", str(f), *bad]) == 2
+        assert msg in capsys.readouterr().err
+
+
+@pytest.mark.slow
 def test_cli_certify_options(synth_unicycle, tmp_path, capsys):
     """--delay-rate any and --mismatch on a saved controller: gamma(dbar), the largest dbar at
-    --at-gamma, and the coverage lines; bad options are one line and exit 2."""
+    --at-gamma, and the coverage lines; bad options are one line and exit 2 (the unicycle: 112 s;
+    the small plant's version above runs in the default suite)."""
     from lpvctrl.model.plantfile import load_plant
 
     # a controller file as `lpvctrl synth` writes it: carrying its plant (certify refuses one without)
