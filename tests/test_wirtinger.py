@@ -215,20 +215,31 @@ def test_lifted_wirtinger_analysis_is_tighter_than_lifted_jensen(unicycle, synth
         analyze_whole_box(unicycle, ctrl, functional="free")
 
 
-def test_vk_with_the_wirtinger_functional_never_raises_gamma(unicycle, synth_unicycle):
-    """One V-K round on the lifted Wirtinger LMI (SDPA): gamma per round never rises, the final
-    analysis is re-checked by numpy at every vertex, and the result stays above the frozen peak
-    of the controller it certifies."""
+def _vk_wirtinger_never_raises_gamma(plant, synth):
     from lpvctrl.certify.certificate import frozen_checks
     from lpvctrl.lmi.analysis import certificate_points
     from lpvctrl.synth.vk import vk_iterate
 
-    r = vk_iterate(unicycle, synth_unicycle.controller, functional="wirtinger", max_iter=1, solver="SDPA")
+    r = vk_iterate(plant, synth.controller, functional="wirtinger", max_iter=1, solver="SDPA")
     assert r.analysis.functional == "wirtinger" and r.analysis.max_eig < 0
     assert all(b <= a * (1 + 1e-9) for a, b in zip(r.gammas, r.gammas[1:]))
     assert r.controller.info["vk"]["functional"] == "wirtinger"
-    _, hinf = frozen_checks(unicycle, r.controller, certificate_points(unicycle.box, 2, 4))
+    _, hinf = frozen_checks(plant, r.controller, certificate_points(plant.box, 2, 4))
     assert hinf.data["peak"] <= r.controller.gamma
+
+
+def test_vk_with_the_wirtinger_functional_never_raises_gamma_small_plant(toy, synth_toy):
+    """One V-K round on the lifted Wirtinger LMI (SDPA) for the one-state plant of tests/data:
+    gamma per round never rises, the final analysis is re-checked by numpy at every vertex, and the
+    result stays above the frozen peak of the controller it certifies (3 s; the unicycle's version,
+    67 s, is under slow)."""
+    _vk_wirtinger_never_raises_gamma(toy, synth_toy)
+
+
+@pytest.mark.slow
+def test_vk_with_the_wirtinger_functional_never_raises_gamma(unicycle, synth_unicycle):
+    """The same on the unicycle (67 s)."""
+    _vk_wirtinger_never_raises_gamma(unicycle, synth_unicycle)
 
 
 def test_wirtinger_refuses_a_bound_on_the_delay_rate(unicycle, synth_unicycle):
