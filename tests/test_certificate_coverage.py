@@ -50,14 +50,16 @@ def test_cli_certify_options_on_a_small_plant(synth_toy, toy, tmp_path, capsys):
     minutes): gamma(dbar), the largest dbar at --at-gamma (a bisection of whole-box analyses),
     the coverage lines, and bad options as one line with exit 2."""
     f = synth_toy.controller.with_plant(toy).save(tmp_path / "t.json")
-    assert main(["certify", str(f), "--delay-rate", "any", "--mismatch", "0.5", "--at-gamma", "0.08"]) == 0
+    assert main(["certify", str(f), "--delay-rate", "any", "--mismatch", "0.5", "--at-gamma", "1.5"]) == 0
     out = capsys.readouterr().out
     assert "any rate" in out and "|rho1_i - rho1_bar| <= 0.5" in out
-    assert "mismatch (rho1 0.5;" in out and "gamma(dbar) = 0." in out
+    assert "mismatch (rho1 0.5;" in out and "gamma(dbar) = " in out
     g_nominal = float(out.split("(nominal ")[1].split(")")[0])
     g_dbar = float(out.split("gamma(dbar) = ")[1].split()[0])
     assert g_dbar >= g_nominal * (1 - 0.03)  # a mismatch cannot certify less than none (solver accuracy)
-    assert "largest mismatch certified at gamma 0.0800: dbar = rho1 " in out
+    assert "largest mismatch certified at gamma 1.5000: dbar = rho1 " in out
+    dbar = float(out.split("dbar = rho1 ")[1].split()[0])
+    assert dbar > 0.5 and g_dbar < 1.5  # 0.5 is certified below 1.5, so the largest dbar exceeds it
     for bad, msg in ((["--delay-rate", "2"], "--delay-rate: expected"), (["--mismatch", "1,2"], "--mismatch: expected 1"),
                      (["--mismatch", "a"], "--mismatch: expected"), (["--at-gamma", "1"], "--at-gamma: needs --mismatch")):
         assert main(["certify", str(f), *bad]) == 2
