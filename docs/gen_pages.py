@@ -304,6 +304,22 @@ def gen_campaign_scale(root: Path) -> str:
     return out + f"\nMeasured {d['date']}; {d['fraction_note']}. " + source("bench/results/campaign.json")
 
 
+def gen_campaign_summary(root: Path) -> str:
+    d = _load(root, "renders/campaigns/summary.json")
+    r = d["stats"]["ratio"]
+    ok = d["status"].get("ok", 0)
+    rows = [["spec", f"`{d['name']}` (engine {d['engine']}, controller {d['controller']})"],
+            ["sweep", " × ".join(f"{k} ({v})" for k, v in d["dims"].items()) + f" = {d['scenarios']} scenarios"],
+            ["ran", f"{ok} ({', '.join(f'{v} {k}' for k, v in d['status'].items())})"],
+            ["γ certified", g(d["gamma_certified"])],
+            ["inside the coverage: ran, above γ", f"{d['covered_ran']}, {d['ratio_above_gamma']}"],
+            ["outside the coverage: ran", g(d["outside_coverage_ran"])],
+            ["‖z‖/‖w‖: median, p95, max", f"{g(r['median'])}, {g(r['p95'])}, {g(r['max'])}"],
+            ["largest ‖z‖/‖w‖ / γ", g(r["max"] / d["gamma_certified"], 3)],
+            ["task time summed over workers", f"{f(d['seconds_total'], 0)} s"]]
+    return table(["what", "value"], rows) + "\n" + source("renders/campaigns/summary.json")
+
+
 def gen_falsify(root: Path) -> str:
     rows = []
     for plant in ("unicycle", "vtol"):
@@ -443,6 +459,17 @@ def gen_limits(root: Path) -> str:
                                "lpvctrl/lmi/solvers.py", "lpvctrl/app/cli_simulate.py")
 
 
+def gen_run_file(root: Path) -> str:
+    import importlib
+
+    fields = importlib.import_module("lpvctrl.netsim.network").RESULT_FIELDS
+    rows = []
+    for k, v in fields.items():
+        shape, _, what = v.partition(" ")
+        rows.append([f"`{k}`", shape if shape.startswith("(") else "—", what if shape.startswith("(") else v])
+    return table(["array", "shape", "what"], rows) + "\n" + source("lpvctrl/netsim/network.py (RESULT_FIELDS)")
+
+
 GENERATORS = {
     "results-headline": gen_results_headline,
     "synthesis-speed": gen_synthesis_speed,
@@ -458,11 +485,13 @@ GENERATORS = {
     "render-speed": gen_render_speed,
     "campaign-scale": gen_campaign_scale,
     "falsify": gen_falsify,
+    "campaign-summary": gen_campaign_summary,
     "demo-times": gen_demo_times,
     "cli-lpvctrl": gen_cli_lpvctrl,
     "cli-sim": gen_cli_sim,
     "modules": gen_modules,
     "limits": gen_limits,
+    "run-file": gen_run_file,
 }
 
 
