@@ -213,25 +213,79 @@ _RUNS = [("renders/closedloop_unicycle_5.json", "default"), ("renders/closedloop
          ("renders/closedloop_unicycle_stress.json", "stress"), ("renders/closedloop_vtol_stress.json", "stress")]
 
 
+def _coverage_text(c: dict) -> str:
+    box = c.get("box") or {}
+    parts = [", ".join(f"{n} ∈ [{g(lo, 3)}, {g(hi, 3)}]" for n, lo, hi in
+                       zip(box.get("names", []), box.get("lower", []), box.get("upper", [])))]
+    parts.append("|ρ̇| ≤ " + ", ".join(g(r, 3) for r in c.get("rate", [])))
+    rate = c.get("delay_rate")
+    parts.append(f"τ ≤ {g(c.get('tau_bar'), 3)} s, " + ("any delay rate" if str(rate) in ("inf", "any") else
+                                                         f"|τ̇| ≤ {g(rate, 3)}" if isinstance(rate, (int, float))
+                                                         else f"delay rate {rate}"))
+    mm = c.get("mismatch") or []
+    if any(m for m in mm):
+        parts.append("mismatch ≤ " + ", ".join(g(m, 3) for m in mm) + f" ({c.get('mismatch_in')})")
+    else:
+        parts.append("no mismatch")
+    lam = c.get("lam_range") or []
+    if lam:
+        parts.append(f"λ ∈ [{g(lam[0], 3)}, {g(lam[1], 3)}]: {c.get('network', '')}")
+    parts.append(c.get("region", ""))
+    return "; ".join(p for p in parts if p)
+
+
 def gen_physics_runs(root: Path) -> str:
-    rows = []
+    rows, covers = [], {}
     for rel, kind in _RUNS:
         d = _load(root, rel)
         env = d.get("envelope") or {}
         cert = env.get("certificate") or {}
-        left = ", ".join(env.get("left") or []) or "—"
-        first = env.get("first_exit")
-        if isinstance(first, dict):
-            first = first.get("t")
-        rows.append([f"`{rel.split('/')[-1]}`", f"{d['robot']} ×{d['n_agents']}, {g(d['seconds'], 3)} s", kind,
-                     d.get("label", "—"), cert.get("plant", "—"), g(cert.get("gamma"), 4),
-                     cert.get("region", "—"), g(cert.get("tau_bar"), 3), str(cert.get("delay_rate", "—")),
+        if cert.get("plant"):
+            covers.setdefault(cert["plant"], cert)
+        left = []
+        for name, q in (env.get("quantities") or {}).items():
+            if not q.get("inside", True):
+                left.append(f"{name} {g(q['max'], 3)} > {g(q['bound'], 3)} at {g(q['t_worst_violation'], 3)} s")
+        rows.append([f"{d['robot']} ×{d['n_agents']}, {g(d['seconds'], 3)} s, {kind}", d.get("label", "—"),
+                     f"{g(cert.get('gamma'), 4)} (`{cert.get('plant', '—')}`)",
                      ("**yes**" if env.get("inside") else "no") if env else "—",
                      f"{100 * env['fraction_inside']:.1f} %" if env.get("fraction_inside") is not None else "—",
-                     left, g(first, 3) if isinstance(first, (int, float)) else "—"])
-    return (table(["run file", "run", "scenario", "label", "certificate of plant", "γ", "region", "τ̄ s",
-                   "delay rate", "inside", "time inside", "bounds left", "first exit s"], rows)
-            + "\n" + source(*(r for r, _ in _RUNS)))
+                     "; ".join(left) or "—"])
+    out = table(["run", "label", "γ (certificate of plant)", "inside", "time inside", "bounds left (worst)"], rows)
+    out += "\nWhat each certificate covers (from the run files' `envelope.certificate`):\n\n"
+    out += table(["certificate of plant", "covers"], [[f"`{k}`", _coverage_text(c)] for k, c in covers.items()])
+    return out + "\n" + source(*(r for r, _ in _RUNS))
+
+
+def gen_physics_envelope(root: Path) -> str:
+    runs = [r for r, kind in _RUNS if kind == "default"]
+    data = {r: _load(root, r) for r in runs}
+    certified = [r for r in runs if data[r].get("label") == "certified"]
+    names = []
+    for r in certified:
+        for n in data[r]["envelope"]["quantities"]:
+            if n not in names:
+                names.append(n)
+    rows = []
+    for n in names:
+        row = [f"`{n}`"]
+        for r in certified:
+            q = data[r]["envelope"]["quantities"].get(n)
+            if q is None:
+                row += ["—", "—"]
+                continue
+            meas = g(q["max"], 3) if q.get("min") is None else f"[{g(q['min'], 3)}, {g(q['max'], 3)}]"
+            b = q["bound"]
+            bound = (f"[{g(b[0], 3)}, {g(b[1], 3)}]" if isinstance(b, list) and len(b) == 2 else
+                     "none" if b is None or str(b).lower() in ("inf", "infinity")
+                     else g(b, 3) if isinstance(b, (int, float)) else str(b))
+            row += [meas, bound]
+        rows.append(row)
+    head = ["quantity"]
+    for r in certified:
+        d = data[r]
+        head += [f"{d['robot']} ×{d['n_agents']}: measured", "bound"]
+    return table(head, rows) + "\n" + source(*certified)
 
 
 def gen_fidelity(root: Path) -> str:
@@ -479,6 +533,7 @@ GENERATORS = {
     "vk": gen_vk,
     "physics-design": gen_physics_design,
     "physics-runs": gen_physics_runs,
+    "physics-envelope": gen_physics_envelope,
     "fidelity": gen_fidelity,
     "netsim": gen_netsim,
     "physics-speed": gen_physics_speed,

@@ -16,8 +16,6 @@ import logging
 import re
 from pathlib import Path
 
-from mkdocs.structure.files import File
-
 ROOT = Path(__file__).resolve().parents[1]
 log = logging.getLogger("mkdocs.hooks.lpvctrl")
 
@@ -72,6 +70,8 @@ def on_config(config, **kwargs):
 
 
 def on_files(files, config, **kwargs):
+    from mkdocs.structure.files import File  # here, so that tests read this module without MkDocs
+
     for pattern in RENDER_GLOBS:
         for path in sorted(ROOT.glob(pattern)):
             rel = path.relative_to(ROOT).as_posix()
@@ -87,8 +87,7 @@ def on_page_content(content, page, config, files, **kwargs):
         if (ROOT / src).exists():
             return m.group(0)
         how = VIDEO_COMMANDS.get(src, "python -m sim.demo")
-        return (f'<div class="admonition note"><p class="admonition-title">{html.escape(src)} is not built here</p>'
-                f"<p>Videos are not committed (<code>renders/*.mp4</code> is gitignored). Make it with "
-                f"<code>{html.escape(how)}</code>, then rebuild the site.</p></div>")
+        return (f'<div class="admonition note"><p class="admonition-title">{html.escape(src)}: not made yet</p>'
+                f"<p>Make it with <code>{html.escape(how)}</code>, then rebuild the site.</p></div>")
 
     return _VIDEO.sub(sub, content)
