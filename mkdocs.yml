@@ -25,6 +25,8 @@ validation:
   absolute_links: warn
   unrecognized_links: warn
   anchors: warn
+extra_css:
+  - stylesheets/extra.css
 markdown_extensions:
   - tables
   - toc:

@@ -5,6 +5,8 @@
   pages link them without a copy in ``docs/`` and ``mkdocs build --strict`` checks every link.
 - A ``<video src="renders/X.mp4">`` whose file is absent (videos are not committed:
   ``renders/*.mp4`` is gitignored) becomes a note that says how to make it.
+- The docstrings' Sphinx markup (``:func:`x```, RST literals in their listings) is cleaned in the
+  API pages' HTML, so that mkdocstrings shows them as code rather than as markup.
 - Pages written in parallel branches (:data:`OPTIONAL_PAGES`) are dropped from the navigation
   while their file does not exist, so the nav can name them before they land.
 """
@@ -34,6 +36,10 @@ VIDEO_COMMANDS = {
     "renders/diffdrive_orbit.mp4": "python -m sim.demo  (or: python -m sim.render diffdrive --controller published "
                                    "--out renders/diffdrive_orbit.mp4)",
 }
+#: Sphinx roles in the docstrings (``:func:`get```), which Markdown renders as ":func:" before the code
+_ROLE = re.compile(r":(?:func|class|mod|meth|attr|data|obj|exc|py:\w+):(?=<code>)")
+#: RST literal markup (``x``) left inside the docstrings' preformatted blocks
+_PRE = re.compile(r"(<pre\b.*?</pre>)", re.S)
 _VIDEO = re.compile(r'<video\b[^>]*\bsrc="(?P<src>[^"]+)"[^>]*>.*?</video>', re.S)
 
 
@@ -90,4 +96,8 @@ def on_page_content(content, page, config, files, **kwargs):
         return (f'<div class="admonition note"><p class="admonition-title">{html.escape(src)}: not made yet</p>'
                 f"<p>Make it with <code>{html.escape(how)}</code>, then rebuild the site.</p></div>")
 
-    return _VIDEO.sub(sub, content)
+    content = _VIDEO.sub(sub, content)
+    if "doc-contents" in content:  # mkdocstrings output: the docstrings are written for Sphinx
+        content = _ROLE.sub("", content)
+        content = _PRE.sub(lambda m: m.group(1).replace("``", ""), content)
+    return content
