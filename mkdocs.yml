@@ -9,6 +9,7 @@ use_directory_urls: false
 exclude_docs: |
   gen_pages.py
   hooks.py
+  __pycache__/
 hooks:
   - docs/hooks.py
 theme:

@@ -112,11 +112,20 @@ def gen_results_headline(root: Path) -> str:
                            "renders/campaigns/falsify/*_published.json"))
 
 
+def _label(text: str) -> str:
+    """``plant: --flag --flag (note)`` with the flags as code."""
+    head, sep, rest = text.partition(": ")
+    if not rest.startswith("--"):
+        return text
+    flags, _, note = rest.partition(" (")
+    return f"{head}{sep}`{flags}`" + (f" ({note}" if note else "")
+
+
 def gen_synthesis_speed(root: Path) -> str:
     syn = _load(root, "bench/results/synthesis.json")
     rows = []
     for r in syn["fast"] + syn["fast_grid"]:
-        rows.append([r["label"], f(r.get("median_wall_s"), 1), f(r.get("median_process_s"), 1),
+        rows.append([_label(r["label"]), f(r.get("median_wall_s"), 1), f(r.get("median_process_s"), 1),
                      f(r.get("median_cpu_s"), 1), f(r.get("peak_mb"), 0), g(r.get("gamma_certified")),
                      f(r.get("loadavg"), 1)])
     return (table(["case", "median wall s (in process)", "whole process s", "CPU s", "peak MB",
