@@ -68,8 +68,14 @@ def f(x, decimals: int = 1) -> str:
     return f"{x:.{decimals}f}"
 
 
+def _cell(text) -> str:
+    """A table cell: '|' escaped outside code spans (Python-Markdown keeps a code span's '|' as it is)."""
+    parts = str(text).split("`")
+    return "`".join(p if i % 2 else p.replace("|", "\\|") for i, p in enumerate(parts))
+
+
 def table(header: list[str], rows: list[list[str]]) -> str:
-    esc = [[str(c).replace("|", "\\|") for c in r] for r in rows]
+    esc = [[_cell(c) for c in r] for r in rows]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in esc]
     return "\n".join(lines) + "\n"
@@ -469,7 +475,8 @@ def gen_cli_sim(root: Path) -> str:
 def _first_line(path: Path) -> str:
     doc = ast.get_docstring(ast.parse(path.read_text(), str(path))) or ""
     line = " ".join(doc.strip().split("\n\n")[0].split())
-    return line
+    line = re.sub(r":(?:func|class|mod|meth|attr|data|obj|exc):`", "`", line)  # Sphinx roles -> code
+    return line.replace("``", "`").rstrip(":")
 
 
 def gen_modules(root: Path) -> str:
