@@ -8,7 +8,8 @@
 - The docstrings' Sphinx markup (``:func:`x```, RST literals in their listings) is cleaned in the
   API pages' HTML, so that mkdocstrings shows them as code rather than as markup.
 - Pages written in parallel branches (:data:`OPTIONAL_PAGES`) are dropped from the navigation
-  while their file does not exist, so the nav can name them before they land.
+  while their file does not exist, and a link to such a page is shown as its plain text, so the
+  nav and the pages can name them before they land (``mkdocs build --strict`` passes either way).
 """
 
 from __future__ import annotations
@@ -73,6 +74,20 @@ def on_config(config, **kwargs):
     if config.get("nav"):
         config["nav"] = _prune(config["nav"], Path(config["docs_dir"]))
     return config
+
+
+_LINK = re.compile(r"\[(?P<text>[^\]]+)\]\((?P<page>[\w-]+\.md)(?:#[^)]*)?\)")
+
+
+def on_page_markdown(markdown, page, config, files, **kwargs):
+    docs_dir = Path(config["docs_dir"])
+
+    def sub(m: re.Match) -> str:
+        if m.group("page") in OPTIONAL_PAGES and not (docs_dir / m.group("page")).exists():
+            return m.group("text")
+        return m.group(0)
+
+    return _LINK.sub(sub, markdown)
 
 
 def on_files(files, config, **kwargs):

@@ -117,7 +117,7 @@ def test_relative_links_resolve(page):
         if not rel:
             continue
         base = ROOT if (page == "README.md" or rel.startswith("renders/")) else ROOT / "docs"
-        if not (base / rel).exists() and not (rel in hooks.OPTIONAL_PAGES):
+        if not (base / rel).exists() and Path(rel).name not in hooks.OPTIONAL_PAGES:
             bad.append(target)
     assert not bad, f"{page}: links to missing files {bad}"
 
