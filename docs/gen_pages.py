@@ -109,7 +109,7 @@ def gen_results_headline(root: Path) -> str:
         fal = _load(root, f"renders/campaigns/falsify/{plant}_published.json")
         rows.append([plant, g(r["gamma_star"]), g(r["gamma_claimed"]), f"**{g(r['gamma_certified'])}**",
                      g(best["gamma"]) + (f" ({best['info']['vk'].get('functional', 'jensen')})" if best else ""),
-                     g(fal["gamma_certified"]), g(fal["gamma_found"])])
+                     g(fal["gamma_certified"], 5), g(fal["gamma_found"], 5)])
     out = table(["plant", "γ* (synthesis)", "γ claimed", "γ certified, whole box", "best certified (V-K)",
                  "paper's published gains, certified", "falsifier's lower bound for those gains"], rows)
     return out + ("\nWhole box: every ρ in the plant file's box and every rate within its bounds, "
