@@ -314,6 +314,17 @@ def gen_fidelity(root: Path) -> str:
             + "\n" + source(*(f"renders/fidelity_{r}.json" for r in ("unicycle", "vtol", "diffdrive"))))
 
 
+def gen_fidelity_trajectories(root: Path) -> str:
+    """Per robot: the trajectory error of the LPV model against the rigid body by input amplitude."""
+    out = ""
+    for robot in ("unicycle", "vtol", "diffdrive"):
+        rows = _load(root, f"renders/fidelity_{robot}.json")["trajectory"]
+        keys = [k for k, v in rows[0].items() if not isinstance(v, (list, dict))]
+        out += f"**{robot}**\n\n" + table(keys, [[g(r.get(k), 3) for k in keys] for r in rows]) + "\n"
+    return out + ("Relative errors are fractions (0.025 = 2.5 %). "
+                  + source(*(f"renders/fidelity_{r}.json (trajectory)" for r in ("unicycle", "vtol", "diffdrive"))))
+
+
 def gen_netsim(root: Path) -> str:
     d = _load(root, "bench/results/netsim.json")
     rows = [[g(r["N"]), g(r["duration_s"], 3), f(r["wall_s"], 2), f(r["sim_over_wall"], 1),
@@ -551,6 +562,7 @@ GENERATORS = {
     "physics-runs": gen_physics_runs,
     "physics-envelope": gen_physics_envelope,
     "fidelity": gen_fidelity,
+    "fidelity-trajectories": gen_fidelity_trajectories,
     "netsim": gen_netsim,
     "physics-speed": gen_physics_speed,
     "render-speed": gen_render_speed,
