@@ -57,7 +57,7 @@ from .scenes import Scene  # noqa: E402
 
 __all__ = [
     "control_substeps", "pattern_family", "default_switching", "SchedulingMonitor", "Trajectory",
-    "Agents", "Signals", "simulate", "run_scenario", "consensus_summary", "load_controller_for",
+    "Agents", "Signals", "Tick", "PhysicsLoop", "simulate", "run_scenario", "consensus_summary", "load_controller_for",
     "physical_controller", "main",
 ]
 
@@ -256,6 +256,206 @@ def _rk4_linear(Ma, x, f, h):
     return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+@dataclass
+class Tick:
+    """What the loop knows at one control tick, before the controllers act: s (index), t (s);
+    sigma (topology index) and pattern P^sigma (N, N); x (N, n) the LPV state (for the metrics,
+    not measured by the controllers); y (N, ny) the measured outputs; signals (:class:`Signals`);
+    tau the transport delay tau(rho); received (N, dim) the messages of the round in use (the
+    newest delivered one, one row per sender, the receiver's own row included) and age (the age
+    of that round, held over the coming period, at its oldest); inside: whether this period is
+    inside the certificate's envelope, violations (q,) bool (``EnvelopeMonitor.names``)."""
+
+    s: int
+    t: float
+    sigma: int
+    pattern: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    signals: Signals
+    tau: float
+    received: np.ndarray
+    age: float
+    inside: bool
+    violations: np.ndarray
+
+
+class PhysicsLoop:
+    """The physics closed loop driven one control period at a time, with the controllers outside
+    it (what :func:`simulate` runs with the certified controller, and what ``sim.envs`` runs with
+    any policy). Per period: :meth:`sense` (messages to send this tick, (N, dim)) measures, runs
+    the exchange and the envelope monitor and returns a :class:`Tick`; :meth:`act` (u (N, nu))
+    records u and, unless the horizon is reached, actuates and advances the physics by one
+    control period. :meth:`trajectory` is the :class:`Trajectory` so far.
+
+    Arguments as :func:`simulate`'s; dim: the size of each agent's message (the controller
+    state's, n, for the certified controller); nu: the size of u.
+    """
+
+    def __init__(self, agents: Agents, plant, seconds: float, dim: int, nu: int, control_dt: float = 0.01,
+                 switch_period: float = 1.0, rng: np.random.Generator | int | None = 0,
+                 patterns: np.ndarray | None = None, switching=None, exchange=None,
+                 coverage: dict | None = None, controller=None):
+        rng = np.random.default_rng(rng)
+        self.agents, self.plant = agents, plant
+        model = self.model = agents.model
+        N = self.n = agents.n
+        self.h = h = model.opt.timestep
+        self.k = control_substeps(control_dt, h)
+        if not seconds > 0:
+            raise ValueError(f"seconds: expected a positive duration, got {seconds!r}")
+        self.control_dt = float(control_dt)
+        pats = pattern_family(plant, N) if patterns is None else np.asarray(patterns, dtype=float)
+        if pats.ndim != 3 or pats.shape[1:] != (N, N):
+            raise ValueError(f"patterns: expected shape (m, {N}, {N}), got {pats.shape}")
+        if switching is None:
+            switching = default_switching(pats.shape[0], seconds, switch_period, rng)
+        switching.check_family(pats.shape[0])
+        self.patterns = pats
+        self.steps = steps = int(round(seconds / control_dt))
+        self.data = mujoco.MjData(model)
+        agents.reset(self.data, rng)
+        from .envelope import EnvelopeMonitor, coverage_of
+        from .exchange import ContinuousExchange, PhysicsExchange
+
+        if coverage is None:
+            if controller is None:
+                raise ValueError("coverage: expected the certificate's coverage or the controller it comes from")
+            coverage = coverage_of(controller, plant)
+        self.coverage = coverage
+        # range-limited actuators: MuJoCo clamps ctrl to ctrlrange; a clamped input is not the controller's u
+        lim = self._lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
+        self._c_lo, self._c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
+        self._c_scale = np.maximum(np.abs(self._c_lo), np.abs(self._c_hi))
+        has_demand = lim.size > 0 or hasattr(agents, "demand")
+        self.monitor = EnvelopeMonitor(coverage, control_dt, extra={"actuator_demand": 1.0} if has_demand else None)
+        self.demand = 0.0
+        if exchange is None:
+            self.link = ContinuousExchange(control_dt, N, dim, plant.delay.tau_bar)
+        else:
+            self.link = PhysicsExchange(exchange, control_dt, seconds, N, dim)
+        T = steps + 1
+        self.out_t = out_t = np.arange(T) * control_dt
+        # a switch at a multiple of the control period takes effect at that tick (float-safe)
+        self.sig_grid = np.asarray(switching.sigma(out_t + 1e-9 * control_dt), dtype=int).reshape(T)
+        self.out_x = None  # (T, N, n), allocated at the first tick (n: the LPV state's size)
+        self.out_u = np.zeros((T, N, nu))
+        self.out_rho = np.zeros((T, N, plant.s))
+        self.out_tau = np.zeros(T)
+        self.out_age = np.zeros(T)
+        self.out_rbar = np.zeros((T, plant.s))
+        self.du_max = np.zeros(nu)
+        self._u_prev = None
+        self.out_q = np.zeros((T, model.nq))
+        self.out_p = np.zeros((T, N, 3))
+        self.s = 0  # the next tick to sense
+        self._sensed = False
+        self.wall_s = 0.0
+
+    @property
+    def done(self) -> bool:
+        """True once the last tick (t = seconds) has been sensed."""
+        return self.s > self.steps or (self.s == self.steps and self._sensed)
+
+    def sense(self, messages) -> Tick:
+        """Tick s: measure, send ``messages`` (N, dim) as this tick's round, receive, monitor."""
+        if self._sensed or self.s > self.steps:
+            raise RuntimeError("PhysicsLoop.sense: expected act() after the previous sense() "
+                               f"(tick {self.s} of {self.steps})")
+        s, data, agents = self.s, self.data, self.agents
+        t = self.out_t[s]
+        sigma = int(self.sig_grid[s])
+        x, y = agents.measure(data, t)
+        sig = agents.signals(data, t)
+        tau = float(self.plant.delay.tau(sig.delay))
+        xd, _ = self.link.step(t, messages, tau)
+        age = self.link.last_age_sup  # the age of what is held until the next tick, at its oldest
+        self.monitor.update(t, sig.plant, sig.controller, sig.common, age, {"actuator_demand": self.demand})
+        if self.out_x is None:
+            self.out_x = np.zeros((self.steps + 1,) + np.shape(x))
+        self.out_x[s], self.out_rho[s] = x, sig.plant
+        self.out_tau[s], self.out_q[s], self.out_p[s] = tau, data.qpos, agents.positions(data)
+        self.out_age[s], self.out_rbar[s] = age, sig.common
+        self._sensed = True
+        viol = self.monitor.last_violations()
+        return Tick(s=s, t=float(t), sigma=sigma, pattern=self.patterns[sigma], x=x, y=y, signals=sig, tau=tau,
+                    received=xd, age=age, inside=not bool(viol.any()), violations=viol)
+
+    def act(self, u) -> None:
+        """Apply u (N, nu) at the sensed tick and advance the physics by one control period (at
+        the last tick, only record u)."""
+        import time
+
+        if not self._sensed:
+            raise RuntimeError("PhysicsLoop.act: expected sense() first")
+        w0 = time.perf_counter()
+        s, data, agents, model = self.s, self.data, self.agents, self.model
+        t = self.out_t[s]
+        u = np.asarray(u, dtype=float)
+        if self._u_prev is not None:
+            self.du_max = np.maximum(self.du_max, np.max(np.abs(u - self._u_prev), axis=0))
+        self._u_prev = u
+        self.out_u[s] = u
+        if not np.all(np.isfinite(u)):
+            raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite input)")
+        self._sensed = False
+        if s == self.steps:
+            self.s += 1
+            return
+        agents.actuate(data, t, u)
+        lim = self._lim
+        if lim.size:  # how far past its range each limited actuator is driven (1 = at the limit)
+            c = data.ctrl[lim]
+            c_lo, c_hi, c_scale = self._c_lo, self._c_hi, self._c_scale
+            self.demand = float(np.max(np.where(c >= 0, c / np.where(c_hi > 0, c_hi, c_scale),
+                                                c / np.where(c_lo < 0, c_lo, -c_scale))))
+        if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
+            self.demand = max(self.demand, float(agents.demand()))
+        h = self.h
+        for j in range(self.k):
+            agents.physics_substep(data, t + j * h)
+            mujoco.mj_step(model, data)
+        agents.after_control(data, t + self.control_dt, self.control_dt)
+        self.s += 1
+        self.wall_s += time.perf_counter() - w0
+
+    def warnings(self) -> dict:
+        """MuJoCo's warnings so far: {name: count} (empty when the physics stayed sane)."""
+        data = self.data
+        return {mujoco.mjtWarning(i).name: int(data.warning[i].number)
+                for i in range(len(data.warning)) if data.warning[i].number}
+
+    def trajectory(self) -> Trajectory:
+        """The :class:`Trajectory` of the ticks sensed so far."""
+        T = self.s + (1 if self._sensed else 0)
+        if T == 0:
+            raise RuntimeError("PhysicsLoop.trajectory: no tick sensed yet")
+        agents, control_dt = self.agents, self.control_dt
+        sig_grid = self.sig_grid[:T]
+        out_t = self.out_t[:T]
+        mon = agents.monitor.report() if agents.monitor is not None else {}
+        idx = np.concatenate([[0], np.flatnonzero(np.diff(sig_grid)) + 1])
+        applied = lpvctrl.signals.explicit_switching(out_t[idx], sig_grid[idx], self.patterns.shape[0])
+        ser = self.monitor.series()
+        env = self.monitor.report()
+        umax = np.max(np.abs(self.out_u[:T]), axis=(0, 1))
+        uncovered = {
+            "controller_hold_on_u": {
+                "what": "each controller computes u at its ticks and holds it for one control period (zero-order "
+                        "hold); the certificate is for the continuous-time controller (12)-(14)",
+                "hold_s": float(control_dt),
+                "largest_jump_of_u_between_ticks": self.du_max.tolist(), "largest_abs_u": umax.tolist()},
+            **agents.uncovered(),
+        }
+        return Trajectory(robot=agents.robot, t=out_t, x=self.out_x[:T], u=self.out_u[:T], rho=self.out_rho[:T],
+                          sigma=sig_grid, tau=self.out_tau[:T], qpos=self.out_q[:T], positions=self.out_p[:T],
+                          patterns=self.patterns, control_dt=control_dt, physics_dt=self.h, wall_s=self.wall_s,
+                          monitor=mon, events=agents.events(), switching=applied, envelope=env,
+                          envelope_series={k: ser[k] for k in ("inside", "violations", "names")},
+                          rho_bar=self.out_rbar[:T], age=self.out_age[:T], exchange=self.link.as_dict(),
+                          not_covered=uncovered)
+
+
 def simulate(agents: Agents, controller, plant, seconds: float, control_dt: float = 0.01,
              switch_period: float = 1.0, rng: np.random.Generator | int | None = 0,
              patterns: np.ndarray | None = None, switching=None, progress: bool = False,
@@ -271,6 +471,9 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     (default :func:`pattern_family`); switching: an ``lpvctrl.signals.Switching`` over that family
     (default :func:`default_switching` with ``switch_period``, drawn from ``rng``), sampled at
     each control instant; rng: seed or Generator (same seed, same run).
+
+    The loop is :class:`PhysicsLoop`; the controllers (one per agent, vectorised here) send
+    their states x_k,i as the messages.
     """
     import time
 
@@ -278,122 +481,36 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     if controller.plant_name != plant.name:
         raise ValueError(f"controller: designed for plant {controller.plant_name!r}, "
                          f"expected one for {plant.name!r}")
-    rng = np.random.default_rng(rng)
-    model = agents.model
-    N = agents.n
-    h = model.opt.timestep
-    k = control_substeps(control_dt, h)
-    if not seconds > 0:
-        raise ValueError(f"seconds: expected a positive duration, got {seconds!r}")
-    pats = pattern_family(plant, N) if patterns is None else np.asarray(patterns, dtype=float)
-    if pats.ndim != 3 or pats.shape[1:] != (N, N):
-        raise ValueError(f"patterns: expected shape (m, {N}, {N}), got {pats.shape}")
-    if switching is None:
-        switching = default_switching(pats.shape[0], seconds, switch_period, rng)
-    switching.check_family(pats.shape[0])
-    steps = int(round(seconds / control_dt))
-    n = controller.n
-    data = mujoco.MjData(model)
-    agents.reset(data, rng)
-    from .envelope import EnvelopeMonitor, coverage_of
-    from .exchange import ContinuousExchange, PhysicsExchange
-
-    cov = coverage_of(controller, plant) if coverage is None else coverage
-    # range-limited actuators: MuJoCo clamps ctrl to ctrlrange; a clamped input is not the controller's u
-    lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
-    c_lo, c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
-    c_scale = np.maximum(np.abs(c_lo), np.abs(c_hi))
-    has_demand = lim.size > 0 or hasattr(agents, "demand")
-    monitor = EnvelopeMonitor(cov, control_dt, extra={"actuator_demand": 1.0} if has_demand else None)
-    demand = 0.0
-    if exchange is None:
-        link = ContinuousExchange(control_dt, N, n, plant.delay.tau_bar)
-    else:
-        link = PhysicsExchange(exchange, control_dt, seconds, N, n)
-    xk = np.zeros((N, n))
-    T = steps + 1
-    out_t = np.arange(T) * control_dt
-    # a switch at a multiple of the control period takes effect at that tick (float-safe)
-    sig_grid = np.asarray(switching.sigma(out_t + 1e-9 * control_dt), dtype=int).reshape(T)
-    out_x = np.zeros((T, N, n))
-    out_u = np.zeros((T, N, controller.nu))
-    out_rho = np.zeros((T, N, plant.s))
-    out_tau = np.zeros(T)
-    out_age = np.zeros(T)
-    out_rbar = np.zeros((T, plant.s))
-    du_max = np.zeros(controller.nu)
-    u_prev = None
-    out_q = np.zeros((T, model.nq))
-    out_p = np.zeros((T, N, 3))
+    loop = PhysicsLoop(agents, plant, seconds, controller.n, controller.nu, control_dt=control_dt,
+                       switch_period=switch_period, rng=rng, patterns=patterns, switching=switching,
+                       exchange=exchange, coverage=coverage, controller=controller)
+    xk = np.zeros((agents.n, controller.n))
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=steps, desc=f"physics {agents.robot} x{N}", unit="tick", leave=False)
+        bar = tqdm(total=loop.steps, desc=f"physics {agents.robot} x{agents.n}", unit="tick", leave=False)
     wall0 = time.perf_counter()
-    for s in range(T):
-        t = out_t[s]
-        sigma = sig_grid[s]
-        x, y = agents.measure(data, t)
-        sig = agents.signals(data, t)
-        tau = float(plant.delay.tau(sig.delay))
-        xd, _ = link.step(t, xk, tau)
-        age = link.last_age_sup  # the age of what is held until the next tick, at its oldest
-        nb = pats[sigma] @ xd
-        g = controller.at_many(sig.controller)
+    for s in range(loop.steps + 1):
+        tick = loop.sense(xk)
+        nb = tick.pattern @ tick.received
+        g = controller.at_many(tick.signals.controller)
         u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
-             + np.einsum("nij,nj->ni", g["Da"], y))
-        monitor.update(t, sig.plant, sig.controller, sig.common, age, {"actuator_demand": demand})
-        if u_prev is not None:
-            du_max = np.maximum(du_max, np.max(np.abs(u - u_prev), axis=0))
-        u_prev = u
-        out_x[s], out_u[s], out_rho[s] = x, u, sig.plant
-        out_tau[s], out_q[s], out_p[s] = tau, data.qpos, agents.positions(data)
-        out_age[s], out_rbar[s] = age, sig.common
-        if not np.all(np.isfinite(u)):
-            raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite input)")
-        if s == steps:
-            break
-        f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], y)
-        xk = _rk4_linear(g["Ma"], xk, f, control_dt)
-        agents.actuate(data, t, u)
-        if lim.size:  # how far past its range each limited actuator is driven (1 = at the limit)
-            c = data.ctrl[lim]
-            demand = float(np.max(np.where(c >= 0, c / np.where(c_hi > 0, c_hi, c_scale),
-                                           c / np.where(c_lo < 0, c_lo, -c_scale))))
-        if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
-            demand = max(demand, float(agents.demand()))
-        for j in range(k):
-            agents.physics_substep(data, t + j * h)
-            mujoco.mj_step(model, data)
-        agents.after_control(data, t + control_dt, control_dt)
-        if bar is not None:
+             + np.einsum("nij,nj->ni", g["Da"], tick.y))
+        if s < loop.steps:
+            f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], tick.y)
+            xk_next = _rk4_linear(g["Ma"], xk, f, control_dt)
+        loop.act(u)
+        if s < loop.steps:
+            xk = xk_next
+        if bar is not None and s < loop.steps:
             bar.update(1)
     if bar is not None:
         bar.close()
-    wall = time.perf_counter() - wall0
-    warn = {mujoco.mjtWarning(i).name: int(data.warning[i].number)
-            for i in range(len(data.warning)) if data.warning[i].number}
+    loop.wall_s = time.perf_counter() - wall0
+    warn = loop.warnings()
     if warn:
         raise RuntimeError(f"MuJoCo warnings during the closed loop: {warn}")
-    mon = agents.monitor.report() if agents.monitor is not None else {}
-    idx = np.concatenate([[0], np.flatnonzero(np.diff(sig_grid)) + 1])
-    applied = lpvctrl.signals.explicit_switching(out_t[idx], sig_grid[idx], pats.shape[0])
-    ser = monitor.series()
-    env = monitor.report()
-    umax = np.max(np.abs(out_u), axis=(0, 1))
-    uncovered = {
-        "controller_hold_on_u": {
-            "what": "each controller computes u at its ticks and holds it for one control period (zero-order "
-                    "hold); the certificate is for the continuous-time controller (12)-(14)",
-            "hold_s": float(control_dt),
-            "largest_jump_of_u_between_ticks": du_max.tolist(), "largest_abs_u": umax.tolist()},
-        **agents.uncovered(),
-    }
-    return Trajectory(robot=agents.robot, t=out_t, x=out_x, u=out_u, rho=out_rho, sigma=sig_grid,
-                      tau=out_tau, qpos=out_q, positions=out_p, patterns=pats, control_dt=control_dt,
-                      physics_dt=h, wall_s=wall, monitor=mon, events=agents.events(), switching=applied,
-                      envelope=env, envelope_series={k: ser[k] for k in ("inside", "violations", "names")},
-                      rho_bar=out_rbar, age=out_age, exchange=link.as_dict(), not_covered=uncovered)
+    return loop.trajectory()
 
 
 _SIM_KEYS = ("control_dt", "switch_period", "progress", "patterns", "switching", "exchange", "coverage")

@@ -210,6 +210,14 @@ class EnvelopeMonitor:
         scale = 1e-9 * np.maximum(1.0, np.where(np.isfinite(hi), np.abs(hi), 1.0))
         return (V > hi + scale) | (V < lo - scale)
 
+    def last_violations(self) -> np.ndarray:
+        """(q,) bool: which bounds the latest period leaves (the last row of ``series()["violations"]``,
+        without recomputing the whole history: for callers that need it every period)."""
+        v = self._val[-1]
+        lo, hi = self._bounds()
+        scale = 1e-9 * np.maximum(1.0, np.where(np.isfinite(hi), np.abs(hi), 1.0))
+        return (v > hi + scale) | (v < lo - scale)
+
     def series(self) -> dict:
         """{"t": (T,), "inside": (T,) bool, "violations": (T, q) bool, "names": (q,)}"""
         viol = self._violations()
