@@ -30,6 +30,9 @@ and the methods (the ones marked * have no default)
                                          scheduling / actuate / physics_substep / after_control /
                                          positions / events / monitor)
   * disturbance_start(events) -> float   when the scenario's disturbance starts (s)
+    input_limits(agents) -> (nu,) | None  |u_k| limits of the LPV input u in its own units for a
+                                         built scenario (the bounds of ``sim.envs``' action
+                                         boxes; default None: no limit modelled)
     compare_kwargs() -> dict             scenario keywords for the physics-vs-network comparison
   * network_inputs(traj, model, plant)   (lpvctrl.signals.Schedule, w(t) -> (N, nw) or None):
                                          what the network simulator needs to replay ``traj``
@@ -87,6 +90,11 @@ class Robot:
 
     def disturbance_start(self, events: dict) -> float:
         raise NotImplementedError(f"robot {self.name!r}: disturbance_start() not implemented")
+
+    def input_limits(self, agents):
+        """(nu,) limits |u_k| of the LPV input u (its own units) in the scenario ``agents``, or
+        None when the robot models none (default)."""
+        return None
 
     def default(self, key: str):
         """A CLI default (the class's ``defaults`` over the base's)."""

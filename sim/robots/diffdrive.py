@@ -572,6 +572,16 @@ class DiffDrive(Robot):
     def disturbance_start(self, events):
         return float(events["push_window"][0])
 
+    def input_limits(self, agents):
+        """|v| <= r w_max and |omega| <= min(2 r w_max / b, the yaw-rate limit) from the wheel
+        motors' speed range w_max (rad/s): each alone at full speed (both together share it)."""
+        i = agents.iface
+        w_max = float(np.max(np.abs(agents.model.actuator_ctrlrange[i.act_left[0]])))
+        om = 2 * i.r * w_max / i.b
+        if i.omega_limit is not None:
+            om = min(om, float(i.omega_limit))
+        return np.array([i.r * w_max, om])
+
     def network_inputs(self, traj, model, plant):
         return orbit_schedule(float(traj.events["orbit_rate"])), push_w(traj, model, plant)
 

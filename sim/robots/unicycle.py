@@ -601,6 +601,18 @@ class Unicycle(Robot):
     def disturbance_start(self, events):
         return float(events["push_window"][0])
 
+    def input_limits(self, agents):
+        """The velocity servos' ranges in u = (hand speed, hand lateral speed / d): |u1| <= the
+        x servo's range (m/s), |u2| <= the yaw servo's range, or the yaw-rate limit when one is
+        set (rad/s). With the heading on the slot these are the servo commands less the orbit's
+        feedforward, so they are a guide: the envelope's actuator_demand is the exact check."""
+        m, i = agents.model, agents.iface
+        v = float(np.max(np.abs(m.actuator_ctrlrange[i.act_x[0]])))
+        om = float(np.max(np.abs(m.actuator_ctrlrange[i.act_phi[0]])))
+        if i.omega_limit is not None:
+            om = min(om, float(i.omega_limit))
+        return np.array([v, om])
+
     def compare_kwargs(self):
         # the network simulation needs rho1 exogenous (the measured yaw rate breaks the rate bound)
         return {"mode": "exogenous"}
