@@ -3,6 +3,7 @@ PettingZoo; :mod:`sim.envs.consensus_v0` imports this module only when an env is
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from pathlib import Path
@@ -248,9 +249,10 @@ class ConsensusParallelEnv(ParallelEnv):
         team = float(np.sqrt(np.mean(e ** 2)))
         names = self.loop.monitor.names
         left = [names[k] for k in np.flatnonzero(tk.violations)]
+        cov = copy.deepcopy(self.coverage)  # new data on every call (shared by this step's agents)
         return {a: {"consensus_error": float(e[self._index[a]]), "team_consensus_error": team,
                     "envelope_inside": bool(tk.inside), "envelope_left": list(left),
-                    "gamma_certified": self.gamma_certified, "coverage": self.coverage, "t": float(tk.t),
+                    "gamma_certified": self.gamma_certified, "coverage": cov, "t": float(tk.t),
                     "diverged": diverged}
                 for a in self.agents}
 
@@ -283,8 +285,6 @@ class ConsensusParallelEnv(ParallelEnv):
 
 
 def _copy_space(space):
-    import copy
-
     return copy.deepcopy(space)
 
 
