@@ -63,6 +63,12 @@ def test_import_is_light():
     assert out.stdout.strip() == "[]"
 
 
+def test_evaluate_help():
+    out = subprocess.run([sys.executable, "-m", "sim.envs.evaluate", "--help"], capture_output=True, text=True,
+                         cwd=ROOT, check=True)
+    assert "usage: python -m sim.envs.evaluate" in out.stdout and "MODULE:FACTORY" in out.stdout
+
+
 @pytest.mark.parametrize("robot", ["unicycle", "vtol", "diffdrive"])
 def test_pettingzoo_parallel_api(robot, uni):
     # unicycle: its physical controller; vtol: the published gains (its physical one takes minutes

@@ -155,21 +155,19 @@ def write_csv(rows, path) -> None:
 
 def plot(rows, path, title: str = "") -> None:
     """Consensus error against time, one line per policy (mean over its seeds), log scale."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from lpvctrl.atomic import save_figure
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.add_subplot()
     for name in dict.fromkeys(r["policy"] for r in rows):
         rs = [r for r in rows if r["policy"] == name]
         T = min(r["series"]["t"].size for r in rs)
         e = np.mean([r["series"]["consensus_error"][:T] for r in rs], axis=0)
         inside = all(r["envelope_inside"] for r in rs)
         ax.semilogy(rs[0]["series"]["t"][:T], np.maximum(e, 1e-12),
-                    label=f"{name} (envelope: {'inside' if inside else 'left'})")
+                    label=f"{name} (run {'inside' if inside else 'left'} the certified envelope)")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("consensus error sqrt(mean |x_i|^2)")
     ax.set_title(title or "consensus error, mean over seeds")
@@ -177,7 +175,6 @@ def plot(rows, path, title: str = "") -> None:
     ax.legend()
     fig.tight_layout()
     save_figure(fig, path)
-    plt.close(fig)
 
 
 @entry_point("sim.envs.evaluate")
