@@ -16,7 +16,7 @@ from pettingzoo import ParallelEnv
 import lpvctrl
 
 from .. import closedloop
-from ..closedloop import PhysicsLoop, _rk4_linear
+from ..closedloop import PhysicsLoop
 from ..exchange import exchange_profile
 from ..robots import get
 
@@ -138,7 +138,7 @@ class ConsensusParallelEnv(ParallelEnv):
         self.loop = None
         self._coverage_record = cov
         self._np_random = None
-        self._renderer = None
+        self._slot_cache = {}
 
     # ------------------------------------------------------------------ spaces
     @functools.lru_cache(maxsize=None)
@@ -219,29 +219,34 @@ class ConsensusParallelEnv(ParallelEnv):
             self.agents = []
         return obs, rewards, terminations, truncations, infos
 
+    def _slots(self, sigma: int):
+        """(index (N, K), weights (N, K), mask (N, K)) of pattern sigma: row i's senders j with
+        P_ij != 0 in column order, padded (index 0, weight 0, mask 0)."""
+        if sigma not in self._slot_cache:
+            P = self.patterns[sigma]
+            N, K = self.n_agents, self.slots
+            idx, w, mask = np.zeros((N, K), dtype=int), np.zeros((N, K)), np.zeros((N, K), dtype=np.int8)
+            for i in range(N):
+                cols = np.flatnonzero(P[i])
+                idx[i, :cols.size], w[i, :cols.size], mask[i, :cols.size] = cols, P[i, cols], 1
+            self._slot_cache[sigma] = (idx, w, mask)
+        return self._slot_cache[sigma]
+
     def _observations(self) -> dict:
-        tk = self.loop_tick
-        P = tk.pattern
-        K, m = self.slots, self.message_dim
-        age = np.array([max(tk.age - self.control_dt, 0.0)])
-        t = np.array([tk.t])
+        tk = self._tick
+        idx, w, mask = self._slots(tk.sigma)
+        msgs = np.asarray(tk.received, dtype=float)[idx] * mask[:, :, None]  # (N, K, m), new every call
+        y = np.array(tk.y, dtype=float)
+        rho = np.array(tk.signals.controller, dtype=float)
+        w, mask = w.copy(), mask.copy()
+        age = np.full((self.n_agents, 1), max(tk.age - self.control_dt, 0.0))
+        t = np.full((self.n_agents, 1), tk.t)
         out = {}
         for a in self.agents:
             i = self._index[a]
-            cols = np.flatnonzero(P[i])
-            msgs = np.zeros((K, m))
-            w = np.zeros(K)
-            mask = np.zeros(K, dtype=np.int8)
-            msgs[:cols.size] = tk.received[cols]
-            w[:cols.size] = P[i, cols]
-            mask[:cols.size] = 1
-            out[a] = {"y": np.array(tk.y[i], dtype=float), "rho": np.array(tk.signals.controller[i], dtype=float),
-                      "messages": msgs, "weights": w, "mask": mask, "message_age": age.copy(), "time": t.copy()}
+            out[a] = {"y": y[i], "rho": rho[i], "messages": msgs[i], "weights": w[i], "mask": mask[i],
+                      "message_age": age[i], "time": t[i]}
         return out
-
-    @property
-    def loop_tick(self):
-        return self._tick
 
     def _infos(self, diverged: bool) -> dict:
         tk = self._tick
@@ -385,23 +390,32 @@ class _CertifiedAgent:
 
     def __init__(self, controller, control_dt):
         self.ctrl, self.dt = controller, float(control_dt)
+        self._rho = None
         self.reset()
 
     def reset(self):
-        self.xk = np.zeros((1, self.ctrl.n))
+        self.xk = np.zeros(self.ctrl.n)
 
     def act(self, obs):
         if float(obs["time"][0]) == 0.0:
             self.reset()
+        rho = np.asarray(obs["rho"], dtype=float)
+        if self._rho is None or not np.array_equal(rho, self._rho):  # the gains at rho (kept while rho holds)
+            self._g, self._rho = self.ctrl.at(rho), rho.copy()
+        g = self._g
         mask = np.asarray(obs["mask"], dtype=bool)
-        nb = (np.asarray(obs["weights"])[mask] @ np.asarray(obs["messages"])[mask])[None, :]
-        y = np.asarray(obs["y"], dtype=float)[None, :]
-        g = self.ctrl.at_many(np.asarray(obs["rho"], dtype=float)[None, :])
-        u = (np.einsum("nij,nj->ni", g["Ca"], self.xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
-             + np.einsum("nij,nj->ni", g["Da"], y))
-        f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], y)
-        self.xk = _rk4_linear(g["Ma"], self.xk, f, self.dt)
-        return {"command": u[0], "message": self.xk[0].copy()}
+        nb = np.asarray(obs["weights"])[mask] @ np.asarray(obs["messages"])[mask]
+        y = np.asarray(obs["y"], dtype=float)
+        xk = self.xk
+        u = g["Ca"] @ xk + g["Cb"] @ nb + g["Da"] @ y
+        f = g["Mb"] @ nb + g["Ba"] @ y
+        Ma, h = g["Ma"], self.dt
+        k1 = Ma @ xk + f
+        k2 = Ma @ (xk + 0.5 * h * k1) + f
+        k3 = Ma @ (xk + 0.5 * h * k2) + f
+        k4 = Ma @ (xk + h * k3) + f
+        self.xk = xk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)  # as sim.closedloop's RK4 of the same step
+        return {"command": u, "message": self.xk.copy()}
 
 
 class CertifiedPolicy(_TeamPolicy):
