@@ -20,7 +20,7 @@ pytest.importorskip("pettingzoo")
 
 import gymnasium  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
-from pettingzoo.test import parallel_api_test  # noqa: E402
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test  # noqa: E402
 
 import sim.envs  # noqa: E402
 from sim import closedloop  # noqa: E402
@@ -30,7 +30,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: the checkers' advice on unbounded / unnormalised Box spaces: the physics' quantities are unbounded
 #: and the commands are in the robot's units, by design (docs/environments.md)
-ADVICE = ("minimum value is -infinity", "maximum value is infinity", "recommend using a symmetric and normalized")
+ADVICE = ("minimum value is -infinity", "maximum value is infinity", "recommend using a symmetric and normalized",
+          "minimum action space value is -infinity", "maximum action space value is infinity")
+
+
+def _no_warnings_but_advice(caught):
+    other = [str(w.message) for w in caught if not any(a in str(w.message) for a in ADVICE)]
+    assert other == []
 
 
 @pytest.fixture(scope="session")
@@ -82,6 +88,18 @@ def test_pettingzoo_parallel_api(robot, uni):
     assert env.max_steps == 8
 
 
+def test_pettingzoo_aec_api_and_seed_test(uni):
+    ctrl, _ = uni
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        api_test(consensus_v0.env("unicycle", 3, seconds=0.05, controller=ctrl), num_cycles=10)
+    _no_warnings_but_advice(caught)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_seed_test(lambda: consensus_v0.parallel_env("unicycle", 3, seconds=0.05, controller=ctrl),
+                           num_cycles=5)
+
+
 def test_gymnasium_make_and_check_env(uni, physical_cache, monkeypatch):
     monkeypatch.setenv("LPVCTRL_CACHE_DIR", str(physical_cache))
     assert sim.envs.ENV_ID in gymnasium.registry  # registered when sim.envs met an imported gymnasium
@@ -93,8 +111,7 @@ def test_gymnasium_make_and_check_env(uni, physical_cache, monkeypatch):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped)
-    other = [str(w.message) for w in caught if not any(a in str(w.message) for a in ADVICE)]
-    assert other == []
+    _no_warnings_but_advice(caught)
     env.close()
 
 
@@ -162,7 +179,7 @@ def test_observation_reward_and_info_definitions(uni):
     rng = np.random.default_rng(0)
 
     def noisy(obs):  # commands and messages a learner might send: arbitrary
-        return {a: {"command": rng.normal(0, 0.3, 2), "message": rng.normal(0, 1, env.message_dim)} for a in obs}
+        return {a: env.action(rng.normal(0, 0.3, 2), rng.normal(0, 1, env.message_dim)) for a in obs}
 
     steps = _run(env, noisy, seed=2)
     traj = env.trajectory()
@@ -170,7 +187,7 @@ def test_observation_reward_and_info_definitions(uni):
         P = traj.patterns[traj.sigma[s]]
         for a, o in obs.items():
             i = int(a.split("_")[1])
-            x_i, u_i = traj.x[s, i], act[a]["command"]
+            x_i, u_i = traj.x[s, i], env.split_action(act[a])[0]
             # reward: -(|x_i|^2 + w |u_i|^2), x_i at the new tick, u_i the command it applied
             assert rew[a] == pytest.approx(-(x_i @ x_i + w * u_i @ u_i), rel=1e-12)
             assert info[a]["consensus_error"] == pytest.approx(np.linalg.norm(x_i), rel=1e-12)
@@ -187,7 +204,8 @@ def test_observation_reward_and_info_definitions(uni):
         for i in range(5):
             o = obs[f"agent_{i}"]
             cols = np.flatnonzero(traj.patterns[traj.sigma[s]][i])
-            sent = [np.zeros(env.message_dim) if s == 3 else steps[s - 4][0][f"agent_{j}"]["message"] for j in cols]
+            sent = [np.zeros(env.message_dim) if s == 3 else env.split_action(steps[s - 4][0][f"agent_{j}"])[1]
+                    for j in cols]
             np.testing.assert_array_equal(o["messages"][:cols.size], np.stack(sent))
             assert not o["messages"][cols.size:].any()
             assert o["message_age"][0] == pytest.approx(0.03)
@@ -244,12 +262,14 @@ def test_bad_input_is_one_clear_error(uni):
     act = consensus_v0.zero_policy(env)(obs)
     with pytest.raises(ValueError, match="'agent_2' has none"):
         env.step({a: v for a, v in act.items() if a != "agent_2"})
-    act["agent_1"]["command"] = np.array([np.nan, 0.0])
+    act["agent_1"] = env.action([np.nan, 0.0])
     with pytest.raises(ValueError, match="expected finite commands"):
         env.step(act)
-    act["agent_1"]["command"] = np.zeros(3)
-    with pytest.raises(ValueError, match=r"actions\['agent_1'\]: expected command of shape \(2,\)"):
+    act["agent_1"] = np.zeros(3)
+    with pytest.raises(ValueError, match=r"actions\['agent_1'\]: expected an array of shape \(4,\)"):
         env.step(act)
+    with pytest.raises(ValueError, match=r"action: expected a command of shape \(2,\)"):
+        env.action([1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="environment: expected a sim.envs.consensus_v0 env"):
         consensus_v0.certified_policy(object())
 

@@ -129,8 +129,10 @@ class ConsensusParallelEnv(ParallelEnv):
             "message_age": spaces.Box(0.0, inf, (1,), np.float64),
             "time": spaces.Box(0.0, inf, (1,), np.float64),
         })
-        act = spaces.Dict({"command": spaces.Box(-hi, hi, (nu,), np.float64),
-                           "message": spaces.Box(-inf, inf, (m,), np.float64)})
+        # one Box (the kind learners take): the command (nu,), then the message (m,)
+        act = spaces.Box(np.concatenate([-hi, np.full(m, -inf)]), np.concatenate([hi, np.full(m, inf)]),
+                         dtype=np.float64)
+        self.state_space = spaces.Box(-inf, inf, (N, self.plant.n), np.float64)
         self._obs_spaces = {a: obs if i == 0 else _copy_space(obs) for i, a in enumerate(self.possible_agents)}
         self._act_spaces = {a: act if i == 0 else _copy_space(act) for i, a in enumerate(self.possible_agents)}
         cov = dict(self.controller.info.get("coverage") or {}) if self.controller.info else {}
@@ -149,8 +151,25 @@ class ConsensusParallelEnv(ParallelEnv):
     def action_space(self, agent):
         return self._act_spaces[agent]
 
+    def action(self, command, message=None) -> np.ndarray:
+        """An agent's action from its command (nu,) and message (m,) (None: zeros)."""
+        nu, m = self.controller.nu, self.message_dim
+        c = np.asarray(command, dtype=float).reshape(-1)
+        msg = np.zeros(m) if message is None else np.asarray(message, dtype=float).reshape(-1)
+        if c.shape != (nu,) or msg.shape != (m,):
+            raise ValueError(f"action: expected a command of shape ({nu},) and a message of shape ({m},), "
+                             f"got {np.shape(command)} and {np.shape(message)}")
+        return np.concatenate([c, msg])
+
+    def split_action(self, action) -> tuple[np.ndarray, np.ndarray]:
+        """(command (nu,), message (m,)) of an agent's action."""
+        a = np.asarray(action, dtype=float).reshape(-1)
+        return a[:self.controller.nu], a[self.controller.nu:]
+
     def state(self):
-        """The team's LPV states x (N, n) at the current tick (not seen by the agents)."""
+        """The team's LPV states x (N, n) at the current tick (``state_space``; not seen by the agents)."""
+        if self.loop is None:
+            raise RuntimeError("state: expected reset() first")
         return np.array(self._tick.x, dtype=float, copy=True)
 
     # ------------------------------------------------------------------ episode
@@ -190,17 +209,16 @@ class ConsensusParallelEnv(ParallelEnv):
         for a in self.agents:
             if a not in actions:
                 raise ValueError(f"actions: expected an action for every live agent, {a!r} has none")
-            act = actions[a]
-            i = self._index[a]
             try:
-                u[i] = np.asarray(act["command"], dtype=float).reshape(nu)
-                msg[i] = np.asarray(act["message"], dtype=float).reshape(m)
-            except (KeyError, TypeError, IndexError):
-                raise ValueError(f"actions[{a!r}]: expected {{'command': ({nu},), 'message': ({m},)}}, got {act!r}"
-                                 ) from None
-            except ValueError:
-                raise ValueError(f"actions[{a!r}]: expected command of shape ({nu},) and message of shape ({m},), "
-                                 f"got {np.shape(act['command'])} and {np.shape(act['message'])}") from None
+                act = np.asarray(actions[a], dtype=float)
+            except (TypeError, ValueError):
+                act = None
+            if act is None or act.shape != (nu + m,):
+                raise ValueError(f"actions[{a!r}]: expected an array of shape ({nu + m},) (the command ({nu},), then "
+                                 f"the message ({m},); env.action(command, message) builds one), got "
+                                 f"{np.shape(actions[a]) if act is not None else type(actions[a]).__name__}")
+            i = self._index[a]
+            u[i], msg[i] = act[:nu], act[nu:]
         if not (np.all(np.isfinite(u)) and np.all(np.isfinite(msg))):
             raise ValueError(f"actions: expected finite commands and messages at t = {self._tick.t:.3f} s, got "
                              f"{[a for a in self.agents if not np.all(np.isfinite(u[self._index[a]]))]} non-finite")
@@ -345,7 +363,7 @@ class ConsensusGymEnv(gymnasium.Env):
         return {n: spaces.unflatten(s, v) for n, s, v in zip(self.agent_names, self._obs_space, parts)}
 
     def flatten_action(self, actions):
-        """{agent: Dict action} as the flat action."""
+        """{agent: action} as the flat action (the agents' actions concatenated in agent order)."""
         return np.concatenate([spaces.flatten(s, actions[n]) for n, s in zip(self.agent_names, self._act_space)])
 
     def trajectory(self):
@@ -415,7 +433,7 @@ class _CertifiedAgent:
         k3 = Ma @ (xk + 0.5 * h * k2) + f
         k4 = Ma @ (xk + h * k3) + f
         self.xk = xk + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)  # as sim.closedloop's RK4 of the same step
-        return {"command": u, "message": self.xk.copy()}
+        return np.concatenate([u, self.xk])
 
 
 class CertifiedPolicy(_TeamPolicy):
@@ -433,7 +451,7 @@ class _ZeroAgent:
         pass
 
     def act(self, obs):
-        return {"command": np.zeros(self.nu), "message": np.zeros(self.m)}
+        return np.zeros(self.nu + self.m)
 
 
 class ZeroPolicy(_TeamPolicy):
@@ -450,7 +468,7 @@ class _ProportionalAgent(_ZeroAgent):
         rho = np.asarray(obs["rho"], dtype=float)
         CB = self.plant.part("C_a21", rho) @ self.plant.part("B_a2", rho)
         u = -self.gain * np.linalg.pinv(CB) @ np.asarray(obs["y"], dtype=float)
-        return {"command": u, "message": np.zeros(self.m)}
+        return np.concatenate([u, np.zeros(self.m)])
 
 
 class ProportionalPolicy(_TeamPolicy):

@@ -20,15 +20,15 @@ Observation of agent i (a ``Dict``), only what its distributed controller may us
     message_age  (1,)      the age of that round at this tick (s), known from its time stamp
     time         (1,)      t (s)
 
-Action of agent i (a ``Dict``):
+Action of agent i (a ``Box`` of nu + m numbers; ``env.action(command, message)`` builds one):
 
-    command      (nu,)     its actuator command u_i, the LPV input in the robot's units; the box is
-                           the robot's limits (``Robot.input_limits``; unbounded when the robot
-                           models none). It is not clipped: the actuators saturate as in the
-                           physics, and the envelope's ``actuator_demand`` records it
-    message      (m,)      what it broadcasts at the next tick (m = the certified controller's
-                           state size; the certified policy sends its state x_k,i, any policy may
-                           send anything, e.g. zeros). Before the first action every message is 0
+    [:nu]  command   its actuator command u_i, the LPV input in the robot's units; the box is
+                     the robot's limits (``Robot.input_limits``; unbounded when the robot models
+                     none). It is not clipped: the actuators saturate as in the physics, and the
+                     envelope's ``actuator_demand`` records it
+    [nu:]  message   (m,) what it broadcasts at the next tick (m = the certified controller's
+                     state size; the certified policy sends its state x_k,i, any policy may send
+                     anything, e.g. zeros). Before the first action every message is 0
 
 Reward of agent i after a step: ``-(|x_i|^2 + effort_weight * |u_i|^2)``, x_i its LPV state at
 the new tick (the consensus error: every agent goes to x = 0, lambda = 0 being in every graph's
