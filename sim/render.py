@@ -238,12 +238,14 @@ class FrameMaker:
     trajectory carries no envelope summary); box: (lower, upper) certified scheduling box drawn in
     the panel (default: the controller's); visual_gain: passed to the robot's view.
     plant: the LPV plant (what a certificate covers when the controller does not record it).
+    renderer: an open ``mujoco.Renderer`` of ``size`` on ``model`` to draw with (the caller's: it
+    stays open at exit; e.g. an environment that renders frame after frame); default: one of its own.
     ``frame(t)`` -> (H, W [+ panel width], 3) uint8; ``timing`` accumulates seconds spent in
     the 3D view and in the panel. Use as a context manager (it owns an OpenGL context).
     """
 
     def __init__(self, traj, model, size=(640, 480), panel: bool = True, controller=None, box=None,
-                 params=None, visual_gain: float = 1.0, hq: bool = False, plant=None):
+                 params=None, visual_gain: float = 1.0, hq: bool = False, plant=None, renderer=None):
         from .panel import Panel, certificate_view
         from .robots import get
 
@@ -286,15 +288,17 @@ class FrameMaker:
             self.cert_lines += _wrap(ln, chars)
         self.timing = {"view_s": 0.0, "panel_s": 0.0, "frames": 0}
         self._renderer = None
+        self._given = renderer
 
     def __enter__(self):
-        self._renderer = _make_renderer(self.model, self.width, self.height, self.max_geom)
+        self._renderer = (self._given if self._given is not None
+                          else _make_renderer(self.model, self.width, self.height, self.max_geom))
         return self
 
     def __exit__(self, *exc):
-        if self._renderer is not None:
+        if self._renderer is not None and self._renderer is not self._given:
             self._renderer.close()
-            self._renderer = None
+        self._renderer = None
         return False
 
     @property

@@ -141,6 +141,7 @@ class ConsensusParallelEnv(ParallelEnv):
         self._coverage_record = cov
         self._np_random = None
         self._slot_cache = {}
+        self._renderer = None
 
     # ------------------------------------------------------------------ spaces
     @functools.lru_cache(maxsize=None)
@@ -295,15 +296,23 @@ class ConsensusParallelEnv(ParallelEnv):
             return None
         if self.loop is None:
             raise RuntimeError("render: expected reset() first")
-        from ..render import FrameMaker
+        from ..render import FrameMaker, _make_renderer
 
         traj = self.loop.trajectory()
-        fm = FrameMaker(traj, self.agents_model.model, size=self.render_size, panel=False,
-                        controller=self.controller, plant=self.plant)
+        model = self.agents_model.model
+        kw = dict(size=self.render_size, panel=False, controller=self.controller, plant=self.plant)
+        if self._renderer is None:  # one OpenGL context for the env's life, sized for N agents' edges and trails
+            geoms = FrameMaker(traj, model, **kw).max_geom
+            self._renderer = _make_renderer(model, self.render_size[0], self.render_size[1], geoms)
+        fm = FrameMaker(traj, model, renderer=self._renderer, **kw)
         with fm:
             return fm.view3d(traj.t.size - 1)
 
     def close(self):
+        """Free the renderer (if any) and the episode."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
         self.loop = None
 
 
