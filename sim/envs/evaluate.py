@@ -8,7 +8,8 @@ Each policy runs one episode per seed in :func:`sim.envs.consensus_v0.parallel_e
 env, the same seeds, so every policy meets the same initial states, graphs and rounds). Per run:
 
     final_consensus_error   sqrt(mean_i |x_i|^2) at the last tick (sim.metrics.consensus_error)
-    reduction               initial / final consensus error
+    peak_consensus_error    its largest value over the run (the start, or the disturbance's)
+    reduction               peak / final: how far it came down from its worst
     envelope_fraction       fraction of the control periods inside what the certified
                             controller's certificate covers (sim.envelope); envelope_inside: all
     effort                  mean over the steps of mean_i |u_i|^2
@@ -44,8 +45,9 @@ __all__ = ["BASELINES", "evaluate", "run_episode", "format_table", "write_csv", 
 #: the built-in policies, by name: factory(env) -> policy
 BASELINES = ("certified", "zero", "proportional")
 
-COLUMNS = ("policy", "seed", "robot", "n_agents", "seconds", "initial_consensus_error", "final_consensus_error",
-           "reduction", "envelope_inside", "envelope_fraction", "effort", "mean_return", "diverged")
+COLUMNS = ("policy", "seed", "robot", "n_agents", "seconds", "initial_consensus_error", "peak_consensus_error",
+           "final_consensus_error", "reduction", "envelope_inside", "envelope_fraction", "effort", "mean_return",
+           "diverged")
 
 
 def _factory(name):
@@ -87,8 +89,9 @@ def run_episode(env, policy, seed: int) -> dict:
     u = traj.u[:-1] if traj.u.shape[0] > 1 else traj.u
     env_sum = traj.envelope
     return {"seed": int(seed), "robot": env.robot.name, "n_agents": env.n_agents, "seconds": float(traj.t[-1]),
-            "initial_consensus_error": float(e[0]), "final_consensus_error": float(e[-1]),
-            "reduction": float(e[0] / e[-1]) if e[-1] > 0 else float("inf"),
+            "initial_consensus_error": float(e[0]), "peak_consensus_error": float(e.max()),
+            "final_consensus_error": float(e[-1]),
+            "reduction": float(e.max() / e[-1]) if e[-1] > 0 else float("inf"),
             "envelope_inside": bool(env_sum["inside"]), "envelope_fraction": float(env_sum["fraction_inside"]),
             "effort": float(np.mean(np.sum(u ** 2, axis=2))), "mean_return": float(total.mean()),
             "diverged": bool(diverged), "series": {"t": traj.t, "consensus_error": e}}
@@ -128,7 +131,7 @@ def _mean(rows, key):
 
 def format_table(rows) -> str:
     """A Markdown table, one line per policy: the means over its seeds."""
-    out = ["| policy | seeds | final consensus error | reduction | envelope inside (fraction) | effort | "
+    out = ["| policy | seeds | final consensus error | peak / final | envelope inside (fraction) | effort | "
            "mean return |", "|---|---|---|---|---|---|---|"]
     for name in dict.fromkeys(r["policy"] for r in rows):
         rs = [r for r in rows if r["policy"] == name]
