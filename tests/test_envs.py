@@ -62,11 +62,16 @@ def _run(env, policy, seed):
     return steps
 
 
-def test_import_is_light():
+def test_import_is_light_and_registration_works_in_any_order():
+    # nothing heavy at import; imported before gymnasium, sim.envs cannot register, and the id's
+    # module syntax (gymnasium.make("sim.envs.registration:lpvctrl/Consensus-v0")) imports the
+    # module that does
     code = ("import sys, sim.envs, sim.envs.consensus_v0, sim.envs.evaluate; "
-            "print(sorted(m for m in ('mujoco', 'gymnasium', 'pettingzoo', 'matplotlib', 'cvxpy') if m in sys.modules))")
+            "print(sorted(m for m in ('mujoco', 'gymnasium', 'pettingzoo', 'matplotlib', 'cvxpy') if m in sys.modules)); "
+            "import gymnasium, importlib; print(sim.envs.ENV_ID in gymnasium.registry); "
+            "importlib.import_module('sim.envs.registration'); print(gymnasium.spec(sim.envs.ENV_ID).entry_point)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
-    assert out.stdout.strip() == "[]"
+    assert out.stdout.split("\n")[:3] == ["[]", "False", "sim.envs.consensus_v0:gym_env"]
 
 
 def test_evaluate_help():

@@ -10,8 +10,9 @@
 
 Importing this package loads neither MuJoCo, Gymnasium nor PettingZoo: they load when an
 environment is made. The Gymnasium id is registered by :func:`register`, which runs here when
-Gymnasium is already imported (``import gymnasium`` then ``import sim.envs``), and which
-``gymnasium.make("sim.envs:lpvctrl/Consensus-v0")`` reaches by importing this package.
+Gymnasium is already imported (``import gymnasium`` then ``import sim.envs``); in any order,
+``gymnasium.make("sim.envs.registration:lpvctrl/Consensus-v0", ...)`` imports
+:mod:`sim.envs.registration`, which registers it.
 """
 
 from __future__ import annotations
@@ -26,10 +27,7 @@ ENV_ID = "lpvctrl/Consensus-v0"
 
 def register() -> None:
     """Register :data:`ENV_ID` with Gymnasium (idempotent; imports Gymnasium)."""
-    import gymnasium
-
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="sim.envs.consensus_v0:gym_env", disable_env_checker=False)
+    from . import registration  # noqa: F401 - registers on import
 
 
 if "gymnasium" in sys.modules:  # registering needs Gymnasium; never import it for that
