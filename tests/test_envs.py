@@ -25,6 +25,7 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test  # n
 import sim.envs  # noqa: E402
 from sim import closedloop  # noqa: E402
 from sim.envs import consensus_v0, evaluate  # noqa: E402
+from sim.exchange import default_exchange  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -151,6 +152,22 @@ def test_certified_policy_is_the_closedloop_run(uni, physical_cache, monkeypatch
     np.testing.assert_allclose(traj.x, ref.x, rtol=0, atol=1e-12)
     np.testing.assert_allclose(traj.u[:-1], ref.u[:-1], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(traj.sigma, ref.sigma)
+
+
+@pytest.mark.parametrize("robot, scenario", [("vtol", {"gust_start": 0.05, "gust_end": 0.3}), ("diffdrive", {})])
+def test_certified_policy_is_the_loops_run_on_the_other_robots(robot, scenario):
+    """The VTOL (ny = 1 < n = 4: the policy sees only its vertical speed; its gust moved to the
+    start) and the wheeled diffdrive, with the published gains: the env's run is the closed
+    loop's, state by state."""
+    env = consensus_v0.parallel_env(robot, 3, seconds=0.4, controller="published", scenario=scenario)
+    _run(env, consensus_v0.certified_policy(env), seed=1)
+    traj = env.trajectory()
+    # the env's default exchange is python -m sim.closedloop's (a round every 50 ms) for any controller
+    ref = closedloop.run_scenario(robot, env.controller, 3, 0.4, rng=1, plant=env.plant,
+                                  exchange=default_exchange(1), **scenario)
+    assert np.ptp(ref.x) > 0  # something moves
+    np.testing.assert_allclose(traj.x, ref.x, rtol=0, atol=1e-10 * max(1.0, np.abs(ref.x).max()))
+    np.testing.assert_allclose(traj.u[:-1], ref.u[:-1], rtol=0, atol=1e-10 * max(1.0, np.abs(ref.u).max()))
 
 
 def test_lossy_jittery_exchange_is_the_closedloop_one(uni):

@@ -135,10 +135,8 @@ class ConsensusParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-inf, inf, (N, self.plant.n), np.float64)
         self._obs_spaces = {a: obs if i == 0 else _copy_space(obs) for i, a in enumerate(self.possible_agents)}
         self._act_spaces = {a: act if i == 0 else _copy_space(act) for i, a in enumerate(self.possible_agents)}
-        cov = dict(self.controller.info.get("coverage") or {}) if self.controller.info else {}
         self.gamma_certified = None if self.controller.gamma is None else float(self.controller.gamma)
         self.loop = None
-        self._coverage_record = cov
         self._np_random = None
         self._slot_cache = {}
         self._renderer = None
@@ -220,9 +218,11 @@ class ConsensusParallelEnv(ParallelEnv):
                                  f"{np.shape(actions[a]) if act is not None else type(actions[a]).__name__}")
             i = self._index[a]
             u[i], msg[i] = act[:nu], act[nu:]
-        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(msg))):
+        bad = [a for a in self.agents
+               if not (np.all(np.isfinite(u[self._index[a]])) and np.all(np.isfinite(msg[self._index[a]])))]
+        if bad:
             raise ValueError(f"actions: expected finite commands and messages at t = {self._tick.t:.3f} s, got "
-                             f"{[a for a in self.agents if not np.all(np.isfinite(u[self._index[a]]))]} non-finite")
+                             f"non-finite numbers from {bad}")
         self.loop.act(u)
         self._tick = self.loop.sense(msg)
         diverged = bool(not np.all(np.isfinite(self._tick.x)) or self.loop.warnings())
