@@ -10,7 +10,9 @@ integer, checked) each agent i
     3. computes u_i = Ca x_k,i + sum_j P^sigma_ij Cb x_k,j(t - tau) + Da y_i,
     4. advances x_k,i' = Ma x_k,i + sum_j P^sigma_ij Mb x_k,j(t - tau) + Ba y_i over T_c (RK4,
        neighbour term and y held),
-then the physics takes k steps of h. sigma(t) is an ``lpvctrl.signals.Switching`` (default: the
+then the physics takes k steps of h (:class:`PhysicsLoop` runs steps 1-2 and the physics one control
+period at a time, with the controllers outside it: :func:`simulate` drives it with the certified
+controller, :mod:`sim.envs` with any policy). sigma(t) is an ``lpvctrl.signals.Switching`` (default: the
 paper's switching (46)/(52), redrawn every ``switch_period`` seconds), the same object the network
 simulator takes; the run records the switching as applied on the control grid.
 
