@@ -279,11 +279,17 @@ def frozen_checks(plant, ctrl: Controller, rho_pts, n_lam: int = 9, n_tau: int =
     spec = Check("frozen_spectrum", worst_re < 0, -worst_re,
                  f"max Re of characteristic roots over {len(rho_pts)} rho x {n_lam} lam x {n_tau} tau: "
                  f"{worst_re:.4f} at (rho, lam, tau) = {worst_at}", {"max_re": worst_re, "at": worst_at})
-    ok = worst_re < 0 and (gamma is None or peak <= gamma * (1 + 1e-9))
-    hinf = Check("frozen_hinf", ok, (gamma - peak) if gamma is not None else 0.0,
+    return spec, frozen_hinf_check(spec, {"peak": peak, "at": peak_at}, gamma)
+
+
+def frozen_hinf_check(spec: Check, data: dict, gamma: float | None) -> Check:
+    """The frozen_hinf check from the peak found by :func:`frozen_checks` (``data``: peak, at)
+    against ``gamma``: it passes only where every frozen loop is stable and the peak is at most gamma."""
+    peak, peak_at = data["peak"], data["at"]
+    ok = spec.passed and (gamma is None or peak <= gamma * (1 + 1e-9))
+    return Check("frozen_hinf", ok, (gamma - peak) if gamma is not None else 0.0,
                  f"peak frozen gain {peak:.4f} (at rho, lam, tau(rho), omega = {peak_at}) <= gamma {_fmt(gamma)}",
-                 {"peak": peak, "at": peak_at})
-    return spec, hinf
+                 dict(data))
 
 
 def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, values: dict | None = None,
@@ -316,16 +322,26 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     opts = dict(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, multiplier=multiplier)
     checks = []
     g_box = g_grid = None
+    # the frozen loops first (numpy, under a second): where one is unstable no Lyapunov-Krasovskii
+    # functional exists (each analysis LMI covers every constant delay in [0, tau_bar] at a constant
+    # rho), the certificate fails whatever the solvers say, and their minutes are not spent
+    with threadpool_limits(1):  # thousands of small eigenproblems: threads only contend
+        spec, hinf = frozen_checks(plant, ctrl, pts, n_lam, n_tau, None)
+
+    def analysis(name, **kw):
+        if not spec.passed:
+            return Check(name, False, -np.inf, f"not solved: a frozen loop is unstable ({spec.detail}), so no "
+                                               "Lyapunov-Krasovskii functional exists"), None
+        return _check_analysis(plant, ctrl, pts, gamma_claim, solver, name=name, **kw, **opts)
+
     if region == "box":
-        ana, g_box = _check_analysis(plant, ctrl, pts, gamma_claim, solver, region="box", name="analysis_box",
-                                     functional=functional, **opts)
+        ana, g_box = analysis("analysis_box", region="box", functional=functional)
         checks.append(ana)
     if region == "grid" or grid_check:
         # the grid covers less than the box, so its optimum is at most the box value; the solvers'
         # optima are accurate to a few per cent here (Clarabel's "optimal" 0.1348 on the unicycle
         # grid, where SDPA finds a numpy-verified 0.1279), so only the claim is enforced
-        ana, g_grid = _check_analysis(plant, ctrl, pts, gamma_claim, solver, region="grid", name="analysis",
-                                      functional=functional if region == "grid" else "jensen", **opts)
+        ana, g_grid = analysis("analysis", region="grid", functional=functional if region == "grid" else "jensen")
         checks.append(ana)
     if values is not None:
         sp = pts if synthesis_points is None else np.vstack([synthesis_points, pts])
@@ -335,8 +351,7 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
                                           syn_dr))
     g_head = g_box if region == "box" else g_grid
     gamma_ref = gamma_claim if gamma_claim is not None else g_head
-    with threadpool_limits(1):  # thousands of small eigenproblems: threads only contend
-        checks.extend(frozen_checks(plant, ctrl, pts, n_lam, n_tau, gamma_ref))
+    checks.extend([spec, frozen_hinf_check(spec, hinf.data, gamma_ref)])
     k = pts.shape[0]
     reg = "whole box" if region == "box" else "grid " + "x".join(str(len(np.unique(pts[:, j]))) for j in range(plant.s))
     cov = coverage_for(plant, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=reg)
