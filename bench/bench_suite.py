@@ -2,8 +2,8 @@
 
     python bench/bench_suite.py [--only tests|main|reference] [--repo PATH] [--keep]
 
-- ``tests``: the README's test command without its install step, ``python -m pytest`` in the repo
-  (the default options deselect ``slow`` and ``integration``), and then ``.ci/run``'s second
+- ``tests``: the README's test command without its install step (``python -m pytest -n 2 --dist loadfile``;
+  the default options deselect ``slow`` and ``integration``), and then ``.ci/run``'s second
   command, ``python -m pytest -m integration``; each with an empty session cache.
 - ``main``: the main job without its install step, ``python -m sim.demo``, writing into a fresh
   temporary folder (``--out``), so that its synthesis cache starts empty as on a clean clone.
@@ -81,7 +81,8 @@ def main(argv=None) -> int:
         res["reference"] = r
         print(f"reference (VTOL synthesis LMIs, cvxpy + Clarabel): {r['wall_s']:.1f} s  {r['tail'][-1:]}")
     if "tests" in parts:
-        r = _run([py, "-m", "pytest", "-q", "-p", "no:cacheprovider"], repo, env, work / "tests.log")
+        r = _run([py, "-m", "pytest", "-n", "2", "--dist", "loadfile", "-q", "-p", "no:cacheprovider"], repo, env,
+                 work / "tests.log")
         res["tests"] = r
         print(f"tests (README command, install excluded): {r['wall_s']:.1f} s, exit {r['exit']}: {r['tail'][-1:]}")
         r = _run([py, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "integration"], repo, env,
