@@ -20,6 +20,8 @@
 4. one video per robot (``renders/<robot's video>.mp4``, e.g. ``unicycle_orbit.mp4``) of its first physics
    run of stage 3 (rendered from that trajectory, not simulated again);
 5. the paper's figures under ``renders/figures/`` (our controllers from the same cache).
+With ``--robots``, only the paper examples those robots run are synthesised (with their published
+gains), and the figures, which show both examples, are skipped unless both are run.
 Prints the wall time of each stage and writes ``renders/demo_times.json``. Exits 1 if a run
 labelled certified leaves its envelope (the list is printed and in ``demo_times.json``).
 """
@@ -92,9 +94,15 @@ def main(argv=None) -> int:
     wall0 = time.perf_counter()
 
     ctrl_files: dict[str, Path] = {}  # plant name -> controller file (absent: published gains)
+    # the paper examples the chosen robots run: only those are synthesised (all robots: both)
+    from lpvctrl.model.plantfile import EXAMPLES
+
+    all_paper_plants = {n for n in EXAMPLES if not n.endswith("_physical")}
+    paper_plants = {lpvctrl.load_plant(get(r).plant).name for r in robots} & all_paper_plants
     if not args.no_synthesis:
         def synth():
-            table, paths = lpvctrl.examples_table(out / "controllers", cache_dir=out / "cache", progress=False)
+            table, paths = lpvctrl.examples_table(out / "controllers", cache_dir=out / "cache", progress=False,
+                                                  names=sorted(paper_plants))
             print("  " + table.replace("\n", "\n  "))
             ctrl_files.update(paths)
         st.run("synthesis", synth)
@@ -167,7 +175,10 @@ def main(argv=None) -> int:
                 print(f"  wrote {p}")
         st.run("videos", videos)
 
-    if not args.no_figures:
+    if not args.no_figures and not args.no_synthesis and paper_plants != all_paper_plants:
+        print(f"[figures] skipped: the paper's figures show both examples; these robots run {sorted(paper_plants)} "
+              "(run without --robots, or with --no-synthesis)")
+    elif not args.no_figures:
         def figures():
             paths = lpvctrl.make_figures(out / "figures", synthesis=not args.no_synthesis, cache_dir=out / "cache")
             print("  wrote " + ", ".join(str(p) for p in paths))

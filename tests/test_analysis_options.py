@@ -196,20 +196,31 @@ def test_mismatch_channels_are_the_rho_coefficients(unicycle, synth_unicycle):
         mismatch_channels(unicycle, ctrl, [1.0], "own")
 
 
-def test_mismatch_continuous_and_monotone(unicycle, synth_unicycle):
-    """dbar -> 0 with the channel active reproduces the nominal gamma; gamma(dbar) is
-    non-decreasing; the full multiplier is never worse than MATH's scalar one."""
-    ctrl = synth_unicycle.controller
-    g0 = analyze_controller(unicycle, ctrl, region="box").gamma
+def _mismatch_continuous_and_monotone(plant, ctrl):
+    e = np.eye(plant.s)[0]  # the mismatch on the first parameter
+    g0 = analyze_controller(plant, ctrl, region="box").gamma
     kw = dict(region="box", controller_rho="own")
-    g_tiny = analyze_controller(unicycle, ctrl, mismatch=[1e-6, 0.0], **kw).gamma
+    g_tiny = analyze_controller(plant, ctrl, mismatch=1e-6 * e, **kw).gamma
     assert g_tiny == pytest.approx(g0, rel=SOLVER_REL)
-    g_half = analyze_controller(unicycle, ctrl, mismatch=[0.5, 0.0], **kw)
-    g_one = analyze_controller(unicycle, ctrl, mismatch=[1.0, 0.0], **kw)
+    g_half = analyze_controller(plant, ctrl, mismatch=0.5 * e, **kw)
+    g_one = analyze_controller(plant, ctrl, mismatch=1.0 * e, **kw)
     assert g_half.max_eig < 0 and g_one.max_eig < 0 and g_one.box_bound < 0
     assert g0 * (1 - SOLVER_REL) <= g_half.gamma <= g_one.gamma * (1 + SOLVER_REL)
-    g_scalar = analyze_controller(unicycle, ctrl, mismatch=[1.0, 0.0], multiplier="scalar", **kw).gamma
+    g_scalar = analyze_controller(plant, ctrl, mismatch=1.0 * e, multiplier="scalar", **kw).gamma
     assert g_one.gamma <= g_scalar * (1 + SOLVER_REL)
+
+
+def test_mismatch_continuous_and_monotone_small_plant(toy, synth_toy):
+    """dbar -> 0 with the channel active reproduces the nominal gamma; gamma(dbar) is
+    non-decreasing; the full multiplier is never worse than MATH's scalar one. On the one-state
+    plant of tests/data (3 s); the unicycle's version (74 s under load) is under slow."""
+    _mismatch_continuous_and_monotone(toy, synth_toy.controller)
+
+
+@pytest.mark.slow
+def test_mismatch_continuous_and_monotone(unicycle, synth_unicycle):
+    """The same on the unicycle."""
+    _mismatch_continuous_and_monotone(unicycle, synth_unicycle.controller)
 
 
 # --- the reduced form against Theta_het ------------------------------------------------------

@@ -186,8 +186,9 @@ def certify_file(path: str | None, *, plant: str | None = None, solver: str = CE
 
 def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str = DEFAULT_SOLVER,
                    certify_solver: str = CERTIFY_SOLVER, published: bool = True, progress: bool = True,
-                   cache_dir: str | Path | None = None) -> tuple[str, dict[str, Path]]:
-    """Synthesise and certify both paper examples (vertex mode) and certify the published gains.
+                   cache_dir: str | Path | None = None, names=None) -> tuple[str, dict[str, Path]]:
+    """Synthesise and certify the paper examples (vertex mode; ``names``, default both) and
+    certify their published gains.
 
     Writes ``<out_dir>/<name>.json`` for each synthesised controller. With ``cache_dir`` the
     synthesis goes through :func:`lpvctrl.synth.cache.cached_synthesis` (a hit takes no solver time).
@@ -196,7 +197,12 @@ def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str =
     from lpvctrl.synth.cache import cached_synthesis
 
     rows, paths = [], {}
-    for name in (n for n in EXAMPLES if not n.endswith("_physical")):  # the paper's examples
+    examples = [n for n in EXAMPLES if not n.endswith("_physical")]  # the paper's examples
+    if names is not None:
+        bad = [n for n in names if n not in examples]
+        if bad:
+            raise ValueError(f"examples: unknown {bad}; expected some of {examples}")
+    for name in (n for n in examples if names is None or n in names):
         t = time.perf_counter()
         path = Path(out_dir) / f"{name}.json"
         if cache_dir is not None:
