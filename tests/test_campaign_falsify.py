@@ -99,6 +99,19 @@ def test_search_within_budget_and_replay(tmp_path, client):
     assert res["integration_error"] < 1e-3 * res["gamma_found"]
 
 
+def test_the_search_stops_when_it_stops_gaining(tmp_path, client):
+    """patience: generations in a row that raise the best ratio by less than 0.1 % end the search
+    long before a large budget; the result says why it stopped."""
+    res = falsify("unicycle", "published", budget=400, out=tmp_path / "f.json", duration=2.0, gamma_source="none",
+                  client=client, progress=False, patience=1)
+    assert res["stopped"] != "budget" and res["simulations"] < 400
+    gens = [h["best"] for h in res["history"]]
+    assert gens[-1] <= gens[-2] * (1 + 1e-3) or res["stopped"].startswith("CMA-ES")
+    assert "stopped: " in res["summary"]
+    with pytest.raises(ValueError, match="--patience: expected an integer >= 0"):
+        falsify("unicycle", "published", budget=10, out=tmp_path / "g.json", patience=-1, client=client)
+
+
 def test_a_false_certificate_is_caught(tmp_path, uni_pub):
     import dataclasses
 

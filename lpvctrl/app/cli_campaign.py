@@ -57,7 +57,7 @@ def _cmd_falsify(a) -> int:
     try:
         res = falsify(a.plant, a.controller, budget=a.budget, out=a.out, workers=a.workers, scheduler=a.scheduler,
                       seed=a.seed, duration=a.duration, progress=progress_option(a), seed_frozen=not a.no_seed,
-                      gamma_source=a.gamma)
+                      gamma_source=a.gamma, patience=a.patience)
     except KeyboardInterrupt:
         print("lpvctrl falsify: interrupted; nothing written", file=sys.stderr)
         return 130
@@ -114,7 +114,10 @@ def add_parsers(sub) -> None:
                                    "gamma_found exceeds gamma_certified beyond the integration error.")
     f.add_argument("plant", help="unicycle, vtol or a plant file (.toml)")
     f.add_argument("--controller", default="published", help="controller JSON file or 'published' (default)")
-    f.add_argument("--budget", type=int, default=500, help="number of simulations (default 500)")
+    f.add_argument("--budget", type=int, default=500, help="the most simulations (default 500)")
+    f.add_argument("--patience", type=int, default=3, metavar="G",
+                   help="stop once G generations in a row raise the best ratio by less than 0.1 %% (default 3; "
+                        "0: spend the whole budget)")
     f.add_argument("--out", required=True, help="result file F.json (the worst signals' replay beside it, .npz)")
     g = f.add_mutually_exclusive_group()
     g.add_argument("--workers", type=int, default=None, help="local cluster of K processes (default: CPUs)")

@@ -234,9 +234,13 @@ def evaluate(space: SignalSpace, theta, step: float | None = None, save: str | N
 def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 500, out: str | Path,
             workers: int | None = None, scheduler: str | None = None, seed: int = 0, duration: float | None = None,
             progress: bool = True, seed_frozen: bool = True, gamma_source: str = "certify",
-            client=None) -> dict[str, Any]:
+            client=None, patience: int = 3, rtol: float = 1e-3) -> dict[str, Any]:
     """Run the search; write ``out`` (JSON) and the worst run beside it (``<out stem>.worst.npz``).
-    Returns the result dict (with "summary" text and "counterexample")."""
+    Returns the result dict (with "summary" text and "counterexample").
+
+    The search stops at the budget, at CMA-ES's own termination criteria, or once ``patience``
+    generations in a row have raised the best ratio by less than ``rtol`` (relative); patience 0
+    spends the whole budget. The result's "stopped" says which."""
     import cma
 
     from lpvctrl.atomic import write_json_atomic
@@ -251,6 +255,10 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         raise ValueError(f"--out: the folder {str(out.parent)!r} does not exist")
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 4:
         raise ValueError(f"--budget: expected an integer >= 4 (simulations), given {budget!r}")
+    if isinstance(patience, bool) or not isinstance(patience, int) or patience < 0:
+        raise ValueError(f"--patience: expected an integer >= 0 (generations; 0 = the whole budget), given {patience!r}")
+    if not (math.isfinite(rtol) and rtol >= 0):
+        raise ValueError(f"rtol: expected a finite number >= 0, given {rtol!r}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"--duration: expected a positive number of seconds, given {duration!r}")
     plant = load_plant(plant_ref)
@@ -310,7 +318,15 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         history.append({"sims": used, "best": best_f})
         es = cma.CMAEvolutionStrategy(x0, sigma0, {"seed": int(seed) + 1, "verbose": -9, "maxfevals": budget,
                                                    "popsize": max(8, 2 * (len(client.nthreads()) or 1) * 4)})
-        while used + es.popsize <= budget - 1 and not es.stop().get("maxfevals"):
+        stopped, flat = "budget", 0
+        while used + es.popsize <= budget - 1:
+            cma_stop = {k: v for k, v in es.stop().items() if k != "maxfevals"}
+            if es.stop().get("maxfevals"):
+                break
+            if cma_stop:
+                stopped = "CMA-ES terminated: " + ", ".join(sorted(cma_stop))
+                break
+            before = best_f
             X = es.ask()
             F = run_batch(X)
             for x, fv in zip(X, F):
@@ -321,6 +337,12 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
             es.tell(X, [-fv if math.isfinite(fv) else (-1e12 if fv > 0 else 0.0) for fv in F])
             history.append({"sims": used, "best": best_f})
             if math.isinf(best_f):
+                stopped = "a run diverged (an infinite gain)"
+                break
+            gained = best_f > before * (1 + rtol) if math.isfinite(before) and before > 0 else best_f > before
+            flat = 0 if gained else flat + 1
+            if patience and flat >= patience:
+                stopped = f"no gain over {rtol:.1%} in {patience} generations"
                 break
         # integration error: the best point again with the step halved (counts as a simulation)
         f_half = client.gather(client.submit(evaluate, space, best_x, h / 2.0, pure=False))
@@ -340,7 +362,8 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
     counter = bool(math.isfinite(gamma) and best_f > gamma + (err if math.isfinite(err) else 0.0))
     res = {
         "plant": plant.name, "plant_ref": plant_ref, "controller": controller_ref, "budget": budget,
-        "simulations": used, "duration": duration, "step": h, "seed": seed, "search_start": seed_desc,
+        "simulations": used, "stopped": stopped, "patience": patience, "duration": duration, "step": h, "seed": seed,
+        "search_start": seed_desc,
         "gamma_found": best_f, "gamma_found_half_step": f_half, "integration_error": err,
         "gamma_certified": gamma, "gamma_covers": cover,
         "frozen_peak": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in fz.items()
@@ -354,7 +377,7 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
     }
     res["summary"] = (
         f"falsify {plant.name} ({controller_ref}): gamma_found = {best_f:.6g} (lower bound; integration error "
-        f"{err:.2g} by step halving) after {used} simulations of {duration:.4g} s\n"
+        f"{err:.2g} by step halving) after {used} simulations of {duration:.4g} s (stopped: {stopped})\n"
         f"  frozen H-inf peak {fz['peak']:.6g} (at rho {np.round(fz['rho'], 4).tolist()}, lambda {fz['lam']:.4g}, "
         f"omega {fz['omega']:.4g}); over the design range of lambda {fz_all['peak']:.6g}\n"
         f"  gamma_certified {gamma:.6g}; found / frozen peak = {res['found_over_frozen']:.4f}, "
