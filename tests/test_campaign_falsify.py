@@ -102,7 +102,7 @@ def test_search_within_budget_and_replay(tmp_path, client):
 def test_the_search_stops_when_it_stops_gaining(tmp_path, client):
     """patience: generations in a row that raise the best ratio by less than 0.1 % end the search
     long before a large budget; the result says why it stopped."""
-    res = falsify("unicycle", "published", budget=400, out=tmp_path / "f.json", duration=2.0, gamma_source="none",
+    res = falsify("unicycle", "published", budget=400, out=tmp_path / "f.json", duration=1.0, gamma_source="none",
                   client=client, progress=False, patience=1)
     assert res["stopped"] != "budget" and res["simulations"] < 400
     gens = [h["best"] for h in res["history"]]

@@ -106,8 +106,11 @@ def test_wirtinger_certificate_is_tighter_and_above_the_frozen_peak(unicycle, sy
     from lpvctrl.lmi.analysis import certificate_points
 
     ctrl = synth_unicycle.controller
-    jen = analyze_controller(unicycle, ctrl, region="box", solver="SDPA")
-    wir = analyze_controller(unicycle, ctrl, region="box", solver="SDPA", functional="wirtinger")
+    # the certificate's own solvers (Clarabel, SDPA as the fallback): the Jensen problem is the
+    # synthesis certificate's and the Wirtinger one `lpvctrl certify --functional wirtinger`'s, so
+    # each is solved once in a session (lpvctrl/lmi/witness.py)
+    jen = analyze_controller(unicycle, ctrl, region="box")
+    wir = analyze_controller(unicycle, ctrl, region="box", functional="wirtinger")
     assert wir.holds and wir.functional == "wirtinger"
     assert wir.fine_max_eig < 0 and wir.box_bound < 0
     _, hinf = frozen_checks(unicycle, ctrl, certificate_points(unicycle.box, 2, 4))
