@@ -65,11 +65,14 @@ evaluated on a fine grid as a sanity check between the vertices.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import itertools
+import time
+from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import cvxpy as cp
 import numpy as np
+from scipy import sparse
 
 from lpvctrl.lmi import witness
 from lpvctrl.lmi.size import check_analysis_size
@@ -430,6 +433,518 @@ def _affine_check(system, lower, upper, lams) -> None:
                              "vertices plus multi-convexity do not cover the box); use region='grid'")
 
 
+# ---------------------------------------------------------------------------------------------
+# the analysis as a problem object: options -> build the LMIs -> solve (fallback solvers) ->
+# evaluate at a solution with numpy -> the box bound and the fine grid; the retries (the reduced
+# form falling back to Theta_het, region="box" with a ten times larger margin) are loops in
+# :func:`_solve_forms` and :func:`_solve_margins`, not recursion.
+@dataclass(frozen=True)
+class _Options:
+    """The arguments of :func:`analyze`, checked (:meth:`checked`); ``form`` is then "reduced"
+    (falls back to Theta_het), "reduced-only" or "schur"; a problem is built with "reduced" or "schur"."""
+
+    system: Callable[[np.ndarray, float], ClosedLoop]
+    points: np.ndarray | None
+    rate_vertices: np.ndarray
+    lams: Sequence[float]
+    tau_bar: float
+    tau_grad: np.ndarray | None
+    affine_P: bool
+    p_params: Sequence[bool] | None
+    delay_rate: object
+    tau_dot: Callable[[np.ndarray], float] | None
+    channels: Sequence[Channel]
+    multiplier: str
+    region: str
+    box: tuple | None
+    fine: int
+    gamma_fixed: float | None
+    eps: float
+    form: str
+    functional: str
+    tau_of: Callable[[np.ndarray], float] | None
+    solver: str
+    fallback: Sequence[str]
+    progress: bool
+    label: str
+
+    def checked(self) -> "_Options":
+        """ValueError naming the option for a bad value or combination; the Wirtinger functional has no
+        reduced form (form becomes "schur")."""
+        check_functional(self.functional)
+        o = self
+        if self.functional == "wirtinger":
+            if self.channels:
+                raise ValueError("functional='wirtinger': mismatch channels are not supported (use functional='jensen')")
+            # a bound d on |tau_dot| is not enough: unlike Theta_het this LMI is not monotone in tau_dot
+            if self.delay_rate != "grad":
+                raise ValueError(f"functional='wirtinger': needs delay_rate 'grad' (tau_dot enters the augmented LKF's "
+                                 f"derivative, so it must be bounded and known at each rate vertex), got {self.delay_rate!r}")
+            o = replace(self, form="schur")
+        if o.region not in ("grid", "box"):
+            raise ValueError(f"region: expected 'grid' or 'box', got {o.region!r}")
+        if o.multiplier not in ("full", "scalar"):
+            raise ValueError(f"multiplier: expected 'full' or 'scalar', got {o.multiplier!r}")
+        if o.form not in ("reduced", "reduced-only", "schur"):
+            raise ValueError(f"form: expected 'reduced', 'reduced-only' or 'schur', got {o.form!r}")
+        if o.gamma_fixed is not None and not (np.isfinite(o.gamma_fixed) and o.gamma_fixed > 0):
+            raise ValueError(f"gamma_fixed: expected a finite gamma > 0, got {o.gamma_fixed!r}")
+        if o.region == "box" and o.box is None:
+            raise ValueError("region='box' needs box=(lower, upper)")
+        return o
+
+
+def _tau_dot_fn(o: _Options, s: int, tau_grad: np.ndarray) -> tuple[bool, Callable[[np.ndarray], float]]:
+    """(use_Q, tau_dot(rho_dot)) of the options: tau_dot given, or delay_rate "any", "grad" or a bound d."""
+    if o.tau_dot is not None:
+        return True, o.tau_dot
+    if o.delay_rate == "any":
+        return False, (lambda rd: 0.0)
+    if o.delay_rate == "grad":
+        return True, (lambda rd: float(rd @ tau_grad) if s else 0.0)
+    d_ = float(o.delay_rate)
+    if not 0.0 <= d_ < 1.0:
+        raise ValueError(f"delay_rate: expected 'grad', 'any' or a bound in [0, 1), got {o.delay_rate!r}")
+    return True, (lambda rd: d_)
+
+
+class _AnalysisProblem:
+    """One analysis problem at one form ("reduced" or "schur") and one margin ``eps``: its LMIs
+    built (:meth:`_build_grid`, :meth:`_build_variables`, :meth:`_build_lmis`,
+    :meth:`_build_curvatures`, :meth:`_build_objective`), each fed to the witness key as it is
+    built; :meth:`from_witness` answers it from a stored witness (re-checked in full),
+    :meth:`solve` with the solver and its fallbacks, :meth:`evaluate` re-checks a solution with
+    numpy and :meth:`finish` adds the fine-grid check and keeps the witness."""
+
+    def __init__(self, o: _Options, t_start: float):
+        assert o.form in ("reduced", "schur"), o.form
+        self.o, self.t_start = o, t_start
+        self.wirt = o.functional == "wirtinger"
+        self.reduced = o.form == "reduced"
+        self.region, self.eps = o.region, o.eps
+        self._build_grid()
+        self._build_variables()
+        self.cons: list = []
+        self.lmis: list = []  # (kind, fun, margin): "neg": fun <= -margin I
+        self._build_lmis()
+        self.curv_funs: list = []
+        if self.region == "box":
+            self._build_curvatures()
+        self._build_objective()
+        self.key = self.pkey.hexdigest()
+
+    # -- build ---------------------------------------------------------------------------------
+    def _build_grid(self) -> None:
+        """The points (the box vertices for region="box"), rate vertices, lams, P's parameters, the
+        closed loops there and tau_dot."""
+        o = self.o
+        points = o.points
+        if o.region == "box":
+            self.lower, self.upper = (np.asarray(b, float).reshape(-1) for b in o.box)
+            points = np.array(list(itertools.product(*zip(self.lower, self.upper))),
+                              dtype=float).reshape(-1, len(self.lower))
+        self.points = points = np.atleast_2d(np.asarray(points, float))
+        self.s = s = points.shape[1]
+        self.rate_vertices = np.asarray(o.rate_vertices, float).reshape(-1, s) if s else np.zeros((1, 0))
+        tau_grad = np.zeros(s) if o.tau_grad is None else np.asarray(o.tau_grad, float)
+        self.use_Q, self.tdot_fn = _tau_dot_fn(o, s, tau_grad)
+        pmask = np.ones(s, bool) if o.p_params is None else np.asarray(o.p_params, bool).reshape(s)
+        if not o.affine_P:
+            pmask = np.zeros(s, bool)
+        self.pidx = [int(j) for j in np.flatnonzero(pmask)]
+        self.lams = tuple(float(l) for l in o.lams)
+        if o.region == "box":
+            _affine_check(o.system, self.lower, self.upper, self.lams)
+        self.systems = {(i, lam): o.system(rho, lam) for i, rho in enumerate(points) for lam in self.lams}
+        cl0 = next(iter(self.systems.values()))
+        self.d, self.nw, self.nz = cl0.d, cl0.B.shape[1], cl0.C1.shape[0]
+        self.perf = self.nw > 0 and self.nz > 0
+        self.facs = [_factor_channel(ch, self.d, self.nz, self.nw) for ch in o.channels]
+
+    def _build_variables(self) -> None:
+        """The decision vector's layout (P coefficients, Q, R, the Wirtinger blocks, D, gamma), the
+        size check, the cvxpy variable and the witness key's header."""
+        o, d = self.o, self.d
+        spec = [(f"P[{k}]", (d, d), True) for k in range(1 + len(self.pidx))]
+        if self.use_Q:
+            spec.append(("Q", (d, d), True))
+        spec.append(("R", (d, d), True))
+        if self.wirt:
+            spec += wirtinger_spec(d)
+        for k, (_, _, _, r) in enumerate(self.facs):
+            spec.append((f"D[{k}]", (r, r), True) if o.multiplier == "full" else (f"D[{k}]", (), False))
+        if o.gamma_fixed is None:
+            spec.append(("gamma", (), False))
+        self.layout = layout = VarLayout(spec)
+        n_tau = (1 if o.tau_of is not None else 2) if self.wirt else 1
+        check_analysis_size(layout.size, len(self.points) * len(self.rate_vertices) * len(self.lams) * n_tau
+                            + len(self.points) + 2, d, self.nw, self.nz,
+                            6 * d + self.nw + self.nz if self.wirt else None)  # lmi/size.py
+        self.basis = layout.basis_chunks()
+        self.x = cp.Variable(layout.size, name="x")
+        # the problem's own numbers, for the witness store (lmi/witness.py): each LMI is added as it is built
+        self.pkey = witness.ProblemKey("analysis", o.form, o.functional, o.region, o.solver, tuple(o.fallback), o.eps,
+                                       o.gamma_fixed, layout.size, self.perf, o.fine, spec)
+        self.p_floor = o.eps if self.perf else 1.0
+
+    # the blocks at numpy or coefficient-extraction values v (layout.unpack)
+    def gam(self, v):
+        """gamma in Theta_het, or mu = gamma^2 in the reduced form (the variable "gamma" holds it)."""
+        if self.o.gamma_fixed is not None:
+            return float(self.o.gamma_fixed) ** (2 if self.reduced else 1)
+        return v["gamma"] if self.perf else 0.0
+
+    def Dof(self, v, k):
+        Dk = v["D"][k]
+        return Dk if self.o.multiplier == "full" else Dk * np.eye(self.facs[k][3])
+
+    def Pof(self, v, rho):
+        out = v["P"][0]
+        for q, j in enumerate(self.pidx):
+            out = out + float(rho[j]) * v["P"][1 + q]
+        return out
+
+    def dPof(self, v, rd):
+        return sum(float(rd[j]) * v["P"][1 + q] for q, j in enumerate(self.pidx)) + 0 * v["R"]
+
+    def chans_of(self, v, lam):
+        return [(Lx, Lz, Rs[lam], ch.dbar, self.Dof(v, k))
+                for k, ((Lx, Lz, Rs, _), ch) in enumerate(zip(self.facs, self.o.channels))]
+
+    def taus_at(self, rho):
+        """The delays imposed at rho: tau_of(rho), or both ends of [0, tau_bar] (Wirtinger only)."""
+        if not self.wirt:
+            return (None,)
+        return (float(self.o.tau_of(rho)),) if self.o.tau_of is not None else (0.0, float(self.o.tau_bar))
+
+    def theta(self, v, cl, rho, rd, lam, tau=None):
+        Q = v["Q"] if self.use_Q else None
+        if self.wirt:
+            return theta_wirtinger(cl, self.Pof(v, rho), self.dPof(v, rd), Q, v["Q2"], v["R"],
+                                   v, v["S"], self.gam(v), tau, self.o.tau_bar, self.tdot_fn(rd))
+        f = theta_reduced if self.reduced else theta_blocks
+        return f(cl, self.Pof(v, rho), self.dPof(v, rd), Q, v["R"], self.gam(v),
+                 self.o.tau_bar, self.tdot_fn(rd), self.chans_of(v, lam))
+
+    def lkf_pos(self, v, rho):
+        """The LKF's quadratic part at rho: P(rho), or Pa(rho) for the Wirtinger functional."""
+        return wirtinger_pa(self.Pof(v, rho), v) if self.wirt else self.Pof(v, rho)
+
+    def theta_schur(self, v, cl, rho, rd, lam, g):
+        """Theta_het at the solution mapped back to its own scale (values v already divided by g)."""
+        return theta_blocks(cl, self.Pof(v, rho), self.dPof(v, rd), v["Q"] if self.use_Q else None, v["R"],
+                            g if self.perf else 0.0, self.o.tau_bar, self.tdot_fn(rd), self.chans_of(v, lam))
+
+    def add(self, fun, margin, kind="neg"):
+        f0, F = lmi_coefficients(fun, self.layout, self.basis)
+        self.cons.append(lmi_constraint(self.x, f0, F, margin))
+        self.lmis.append((kind, fun, margin))
+        self.pkey.add(kind, margin, f0, F)
+
+    def _build_lmis(self) -> None:
+        """Q, R, (Q2, the reciprocally convex matrix), D > 0; V > 0 and Theta < 0 at every point x
+        rate vertex x lam (x tau for the Wirtinger functional)."""
+        eps, d = self.eps, self.d
+        if self.use_Q:
+            self.add(lambda v: -v["Q"], eps)
+        self.add(lambda v: -v["R"], eps)
+        if self.wirt:
+            self.add(lambda v: -v["Q2"], eps)
+            self.add(lambda v: -wirtinger_rc(v["R"], v["S"]), eps)  # the reciprocally convex lemma's condition
+        for k in range(len(self.facs)):
+            self.add(lambda v, k=k: -self.Dof(v, k), eps)
+        self.n_lmis = 0
+        # V > 0: P(rho) >= p_floor I; for the Wirtinger functional Pa(rho) >= diag(p_floor I, eps I, eps I),
+        # so that the normalisation of a stability test (p_floor = 1) does not also force its extra blocks up
+        # (which would lose the Jensen LMI it contains: P22 = P33 = I costs terms of order tau_bar)
+        shift = np.zeros((3 * d, 3 * d))
+        shift[:d, :d] = (self.p_floor - eps) * np.eye(d)
+        for i, rho in enumerate(self.points):
+            if self.wirt:
+                self.add(lambda v, rho=rho: shift - self.lkf_pos(v, rho), eps)
+            else:
+                self.add(lambda v, rho=rho: -self.lkf_pos(v, rho), self.p_floor)
+            for rd in self.rate_vertices:
+                for lam in self.lams:
+                    cl = self.systems[(i, lam)]
+                    for tau in self.taus_at(rho):
+                        self.add(lambda v, cl=cl, rho=rho, rd=rd, lam=lam, tau=tau: self.theta(v, cl, rho, rd, lam, tau),
+                                 eps)
+                        self.n_lmis += 1
+
+    def _build_curvatures(self) -> None:
+        """region="box": d^2 Theta / d rho_j^2 >= 0 along each axis P depends on, at both lam ends
+        (its structurally zero rows dropped; a zero diagonal forces its row's entries to 0)."""
+        o, s, x = self.o, self.s, self.x
+        c, h = 0.5 * (self.lower + self.upper), 0.5 * (self.upper - self.lower)
+        rd0 = np.zeros(s)
+        for j in self.pidx:
+            e = np.zeros(s)
+            e[j] = h[j]
+            for lam in self.lams:
+                cls = [o.system(c + e, lam), o.system(c - e, lam), o.system(c, lam)]
+                pts3 = [c + e, c - e, c]
+
+                def curv(v, cls=cls, pts3=pts3, lam=lam, hj=h[j]):
+                    # tau = tau_of(rho) moves with rho (Theta stays quadratic: tau is affine and
+                    # never multiplies P(rho)); with tau free, its rho_j^2 coefficient is tau-free
+                    taus = [self.taus_at(r)[0] for r in pts3]
+                    f = [self.theta(v, cl, r, rd0, lam, t) for cl, r, t in zip(cls, pts3, taus)]
+                    return (f[0] + f[1] - 2 * f[2]) / (2 * hj * hj)  # the rho_j^2 coefficient
+
+                f0, F = lmi_coefficients(curv, self.layout, self.basis)
+                self.pkey.add("curvature", j, lam, f0, F)
+                m = f0.shape[0]
+                Fd = F.toarray().reshape(F.shape[0], m, m)
+                live = (np.abs(f0) > 0) | np.any(Fd != 0, axis=0)
+                diag_live = np.diag(live)
+                rows_live = live.any(axis=1)
+                keep = np.flatnonzero(diag_live)
+                # rows with a structurally zero diagonal but live off-diagonal entries: PSD forces them to 0
+                for i_ in np.flatnonzero(rows_live & ~diag_live):
+                    for k_ in np.flatnonzero(live[i_]):
+                        if diag_live[k_] or k_ > i_:  # each entry once
+                            self.cons.append(Fd[:, i_, k_] @ x + f0[i_, k_] == 0)
+                if keep.size:
+                    sel = np.ix_(keep, keep)
+                    f0k = f0[sel]
+                    Fk = Fd[:, keep][:, :, keep].reshape(F.shape[0], -1)
+                    self.cons.append(lmi_constraint(x, -f0k, sparse.csr_matrix(-Fk), 0.0))
+                self.curv_funs.append((j, lam, curv, keep))
+
+    def _build_objective(self) -> None:
+        """Minimise gamma (mu), or feasibility at gamma_fixed; gamma = 0 for a stability test."""
+        x, cons = self.x, self.cons
+        if self.o.gamma_fixed is None:
+            e_gamma = np.zeros(self.layout.size)
+            e_gamma[-1] = 1.0
+            if self.perf:
+                self.prob = cp.Problem(cp.Minimize(e_gamma @ x), cons + [e_gamma @ x >= 0])
+            else:
+                self.prob = cp.Problem(cp.Minimize(0), cons + [e_gamma @ x == 0])
+        else:
+            self.prob = cp.Problem(cp.Minimize(0), cons)
+
+    # -- check a solution ----------------------------------------------------------------------
+    def _gamma_of(self, xv: np.ndarray) -> float:
+        if self.o.gamma_fixed is not None:
+            return float(self.o.gamma_fixed)
+        if self.perf:
+            return float(np.sqrt(max(xv[-1], 0.0))) if self.reduced else float(xv[-1])
+        return float("nan")
+
+    def evaluate(self, rep: SolveReport) -> AnalysisResult:
+        """The solution at x.value, every imposed LMI re-checked by numpy eigenvalues; with the
+        reduced form the LKF is mapped back to the scale of Theta_het (divided by gamma) and
+        Theta_het is evaluated at every imposed point as well."""
+        layout, d = self.layout, self.d
+        xv = np.array(self.x.value, float)
+        vb = layout.unpack(xv[None])
+        worst = -np.inf
+        for kind, fun, _ in self.lmis:
+            M = fun(vb)[0]
+            worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+        g = self._gamma_of(xv)
+        scale = g if (self.reduced and self.perf) else 1.0
+        xs = xv / scale
+        if self.o.gamma_fixed is None:
+            xs[-1] = g if self.perf else 0.0
+        v = layout.unpack(xs)
+        vs = layout.unpack(xs[None])
+        schur_worst = worst
+        if self.reduced:
+            schur_worst = -np.inf
+            for i, rho in enumerate(self.points):
+                for rd in self.rate_vertices:
+                    for lam in self.lams:
+                        M = self.theta_schur(vs, self.systems[(i, lam)], rho, rd, lam, g)[0]
+                        schur_worst = max(schur_worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+        Pfull = [v["P"][0]] + [np.zeros((d, d)) for _ in range(self.s)]
+        for q, j in enumerate(self.pidx):
+            Pfull[1 + j] = v["P"][1 + q]
+        res = AnalysisResult(
+            gamma=g if self.perf else float("nan"),
+            P=Pfull, Q=v["Q"] if self.use_Q else np.zeros((d, d)), R=v["R"], report=rep, n_lmis=self.n_lmis,
+            points=self.points, D=[np.asarray(self.Dof(vs, k))[0] for k in range(len(self.facs))],
+            region=self.region, max_eig=worst, x=xv, form=self.o.form, schur_max_eig=schur_worst,
+            extra={k: v[k] for k in WIRTINGER_KEYS} if self.wirt else {},
+            functional=self.o.functional,
+        )
+        if self.region == "box":
+            self._box_bound(res, vb, worst)
+        return res
+
+    def _box_bound(self, res: AnalysisResult, vb, worst: float) -> None:
+        """The solver-free bound on Theta over the box: the vertex maximum plus the negative
+        curvature times the squared half widths."""
+        eta = {}
+        for j, lam, curv, keep in self.curv_funs:
+            M = curv(vb)[0]
+            mn = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0]) if M.size else 0.0
+            eta[j] = min(eta.get(j, np.inf), mn)
+            res.curvature_min_eig[f"{j}@{lam:g}"] = mn
+        h = 0.5 * (self.upper - self.lower)
+        # every imposed LMI lives at the vertices: worst is their max eig
+        res.box_bound = worst + sum(max(0.0, -e) * h[j] ** 2 for j, e in eta.items())
+
+    def valid(self, r: AnalysisResult) -> bool:
+        return r.max_eig < 0 and r.schur_max_eig < 0 and (self.region != "box" or r.box_bound < 0)
+
+    def _fine_grid(self, res: AnalysisResult) -> None:
+        """region="box": the sanity check between the vertices, Theta (and P > 0) on a fine grid."""
+        o = self.o
+        vb = self.layout.unpack(res.x[None])
+        axes = [np.linspace(lo, hi, o.fine) for lo, hi in zip(self.lower, self.upper)]
+        fw = -np.inf
+        nf = 0
+        for rho in itertools.product(*axes):
+            rho = np.array(rho)
+            P = self.lkf_pos(vb, rho)[0]
+            fw = max(fw, float(-np.linalg.eigvalsh(P)[0]))
+            for lam in self.lams:
+                cl = o.system(rho, lam)
+                for rd in self.rate_vertices:
+                    for tau in self.taus_at(rho):
+                        M = self.theta(vb, cl, rho, rd, lam, tau)[0]
+                        fw = max(fw, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+                        nf += 1
+        res.fine_max_eig, res.fine_points = fw, nf
+
+    def finish(self, res: AnalysisResult, store: bool = False) -> AnalysisResult:
+        """The fine-grid sanity check between the vertices (region="box"), the time, and the
+        witness kept for this problem (a solved one that passed every check)."""
+        if self.region == "box":
+            self._fine_grid(res)
+        res.seconds = time.perf_counter() - self.t_start
+        if store and res.holds:  # numerically verified; what the solver said travels with it
+            witness.store(self.key, res.x, res.report.solver, res.report.status, res.report.inaccurate)
+        elif store and self.reduced and not res.holds:
+            witness.mark_failed(self.key)  # the caller falls back to Theta_het; next time at once
+        return res
+
+    # -- solve ---------------------------------------------------------------------------------
+    def from_witness(self) -> AnalysisResult | None:
+        """This very problem solved before: its stored witness re-checked in full (None: no
+        witness, or one that fails a check)."""
+        known = witness.lookup(self.key, self.layout.size)
+        if known is None:
+            return None
+        self.x.value = known.x
+        r = self.evaluate(SolveReport(solver="witness", status=f"{known.solver} {known.status}, witness re-checked",
+                                      inaccurate=known.inaccurate, solve_time=0.0, compile_time=0.0,
+                                      objective=float(known.x[-1])))
+        if self.valid(r):
+            r = self.finish(r)
+            if r.holds:
+                return r
+        return None
+
+    def solve(self) -> tuple[AnalysisResult, list[AnalysisResult]]:
+        """(the best solution, every solution found): the solver, then on an inaccurate or crashed
+        solve the fallback solvers on the same problem; the smallest numerically valid gamma is
+        kept (Clarabel stalls on some of these problems: on the unicycle with Q = 0 it stops at 0.44
+        where SDPA finds 0.22, both re-checked by numpy). Raises Infeasible."""
+        from lpvctrl.lmi.solvers import available_solvers
+
+        o, key, reduced = self.o, self.key, self.reduced
+        if reduced and witness.failed(key):
+            # the reduced form of this very problem gave no valid certificate before (its scaling defeats
+            # the solvers on large gains): the caller solves Theta_het, as it did then
+            raise Infeasible(f"{o.label}: the reduced form failed on this problem before", status="solver_error")
+        fallback = [f for f in o.fallback if f.upper() in available_solvers() and f.upper() != o.solver.upper()]
+        tried = []
+        for k, sv in enumerate([o.solver, *fallback]):
+            try:
+                r = self.evaluate(solve(self.prob, sv, progress=o.progress, label=o.label))
+            except Infeasible as exc:
+                # the fallbacks retry an inaccurate or crashed solve (Clarabel raises near the
+                # feasibility boundary), not one the solver reports infeasible
+                if k == 0 and (exc.status != "solver_error" or not fallback):
+                    if reduced:
+                        witness.mark_failed(key)
+                    raise
+                continue
+            tried.append(r)
+            if self.valid(r) and not r.report.inaccurate:
+                break
+        if not tried and reduced:
+            witness.mark_failed(key)
+        if not tried and fallback:
+            raise Infeasible(f"{o.label}: {o.solver} crashed and every fallback ({fallback}) reports the LMIs "
+                             "infeasible or crashed", status="solver_error")
+        if not tried:
+            raise Infeasible(f"{o.label}: every solver ({[o.solver, *fallback]}) reports the LMIs infeasible")
+        good = [r for r in tried if self.valid(r)]
+        res = min(good, key=lambda r: r.gamma if self.perf else 0.0) if good else tried[0]
+        return res, tried
+
+    def wants_larger_margin(self, tried: list[AnalysisResult]) -> bool:
+        """region="box" with a solution whose curvature holds only to solver accuracy, which the
+        vertex margin does not absorb: solve again with a ten times larger margin."""
+        return self.region == "box" and any(not self.valid(r) for r in tried) and self.eps < 1e-5
+
+
+def _solve_margins(o: _Options) -> AnalysisResult:
+    """One form: the problem at margin eps, and (region="box", see
+    :meth:`_AnalysisProblem.wants_larger_margin`) again at 10 eps, 100 eps ... while that is
+    wanted; walking back, a larger-margin certificate replaces a smaller-margin solution when it
+    is valid there too and not worse (it satisfies the smaller margins as well, so it is stored
+    under that problem's witness key too). Infeasible at the first margin is raised; at a larger
+    one it ends the retries."""
+    levels: list[tuple[_AnalysisProblem, AnalysisResult]] = []
+    final: AnalysisResult | None = None
+    while True:
+        try:
+            pb = _AnalysisProblem(o, time.perf_counter())
+            known = pb.from_witness()
+            if known is not None:
+                final = known
+                break
+            res, tried = pb.solve()
+        except Infeasible:
+            if not levels:
+                raise
+            break  # the larger margin has no certificate: keep the smaller one's solution
+        if not pb.wants_larger_margin(tried):
+            final = pb.finish(res, store=True)
+            break
+        levels.append((pb, res))
+        o = replace(o, eps=10 * o.eps)
+    for pb, res in reversed(levels):
+        again = final
+        if again is not None and pb.valid(again) and (not pb.valid(res) or again.gamma < res.gamma):
+            again.seconds += time.perf_counter() - pb.t_start
+            if again.holds:  # it satisfies this problem's (smaller) margins too
+                witness.store(pb.key, again.x, again.report.solver, again.report.status, again.report.inaccurate)
+        else:
+            final = pb.finish(res, store=True)
+    return final
+
+
+def _solve_forms(o: _Options) -> AnalysisResult:
+    """form="reduced": the reduced form first and, if it gives no valid certificate (a solver
+    failure or a failed numpy re-check), Theta_het; "reduced-only" and "schur": that form alone.
+
+    The reduced form is the same condition, but its scaling (LKF x gamma, mu = gamma^2) can
+    defeat the solvers where gamma or the gains are large (the published VTOL gains, gamma 10.5:
+    SDPA reports it infeasible, Clarabel breaks down)."""
+    if o.form != "reduced":
+        return _solve_margins(replace(o, form="reduced" if o.form == "reduced-only" else o.form))
+    t_start = time.perf_counter()
+    r = None
+    for form in ("reduced", "schur"):
+        try:
+            r = _solve_margins(replace(o, form=form))
+        except SolverFailed:
+            if form == "schur":
+                raise
+            r = None
+        if r is not None and r.holds:
+            break
+    r.seconds = time.perf_counter() - t_start
+    return r
+
+
 def analyze(
     system: Callable[[np.ndarray, float], ClosedLoop],
     points: np.ndarray | None,
@@ -478,374 +993,15 @@ def analyze(
     (affine in rho, as the plant's); None: tau anywhere in [0, tau_bar], imposed at both ends
     (the LMI is affine in tau). Only "wirtinger" uses tau itself.
     Raises Infeasible when no certificate exists.
+
+    The steps are those of :class:`_AnalysisProblem` (build, solve, evaluate, finish); the
+    retries are :func:`_solve_forms` (reduced form -> Theta_het) and :func:`_solve_margins`
+    (region="box": a ten times larger margin).
     """
-    check_functional(functional)
-    if functional == "wirtinger":
-        if channels:
-            raise ValueError("functional='wirtinger': mismatch channels are not supported (use functional='jensen')")
-        # a bound d on |tau_dot| is not enough: unlike Theta_het this LMI is not monotone in tau_dot
-        if delay_rate != "grad":
-            raise ValueError(f"functional='wirtinger': needs delay_rate 'grad' (tau_dot enters the augmented LKF's "
-                             f"derivative, so it must be bounded and known at each rate vertex), got {delay_rate!r}")
-        form = "schur"  # no reduced form of this one
-    call = dict(locals())  # for a retry with a larger margin (region="box", below)
-    import time
-
-    t_start = time.perf_counter()
-    if form == "reduced":
-        # the reduced form is the same condition, but its scaling (LKF x gamma, mu = gamma^2) can
-        # defeat the solvers where gamma or the gains are large (the published VTOL gains, gamma
-        # 10.5: SDPA reports it infeasible, Clarabel breaks down); Theta_het is then solved instead
-        try:
-            r = analyze(**{**call, "form": "reduced-only"})
-        except SolverFailed:
-            r = None
-        if r is None or not r.holds:
-            r = analyze(**{**call, "form": "schur"})
-        r.seconds = time.perf_counter() - t_start
-        return r
-    if form == "reduced-only":
-        form = "reduced"
-    wirt = functional == "wirtinger"
-    if region not in ("grid", "box"):
-        raise ValueError(f"region: expected 'grid' or 'box', got {region!r}")
-    if multiplier not in ("full", "scalar"):
-        raise ValueError(f"multiplier: expected 'full' or 'scalar', got {multiplier!r}")
-    if form not in ("reduced", "schur"):
-        raise ValueError(f"form: expected 'reduced', 'reduced-only' or 'schur', got {form!r}")
-    if gamma_fixed is not None and not (np.isfinite(gamma_fixed) and gamma_fixed > 0):
-        raise ValueError(f"gamma_fixed: expected a finite gamma > 0, got {gamma_fixed!r}")
-    if region == "box":
-        if box is None:
-            raise ValueError("region='box' needs box=(lower, upper)")
-        lower, upper = (np.asarray(b, float).reshape(-1) for b in box)
-        import itertools
-
-        points = np.array(list(itertools.product(*zip(lower, upper))), dtype=float).reshape(-1, len(lower))
-    points = np.atleast_2d(np.asarray(points, float))
-    s = points.shape[1]
-    rate_vertices = np.asarray(rate_vertices, float).reshape(-1, s) if s else np.zeros((1, 0))
-    tau_grad = np.zeros(s) if tau_grad is None else np.asarray(tau_grad, float)
-    if tau_dot is not None:
-        use_Q, tdot_fn = True, tau_dot
-    elif delay_rate == "any":
-        use_Q, tdot_fn = False, (lambda rd: 0.0)
-    elif delay_rate == "grad":
-        use_Q, tdot_fn = True, (lambda rd: float(rd @ tau_grad) if s else 0.0)
-    else:
-        d_ = float(delay_rate)
-        if not 0.0 <= d_ < 1.0:
-            raise ValueError(f"delay_rate: expected 'grad', 'any' or a bound in [0, 1), got {delay_rate!r}")
-        use_Q, tdot_fn = True, (lambda rd: d_)
-    pmask = np.ones(s, bool) if p_params is None else np.asarray(p_params, bool).reshape(s)
-    if not affine_P:
-        pmask = np.zeros(s, bool)
-    pidx = [int(j) for j in np.flatnonzero(pmask)]
-    lams = tuple(float(l) for l in lams)
-    if region == "box":
-        _affine_check(system, lower, upper, lams)
-    systems = {(i, lam): system(rho, lam) for i, rho in enumerate(points) for lam in lams}
-    cl0 = next(iter(systems.values()))
-    d, nw, nz = cl0.d, cl0.B.shape[1], cl0.C1.shape[0]
-    perf = nw > 0 and nz > 0
-    facs = [_factor_channel(ch, d, nz, nw) for ch in channels]
-    spec = [(f"P[{k}]", (d, d), True) for k in range(1 + len(pidx))]
-    if use_Q:
-        spec.append(("Q", (d, d), True))
-    spec.append(("R", (d, d), True))
-    if wirt:
-        spec += wirtinger_spec(d)
-    for k, (_, _, _, r) in enumerate(facs):
-        spec.append((f"D[{k}]", (r, r), True) if multiplier == "full" else (f"D[{k}]", (), False))
-    if gamma_fixed is None:
-        spec.append(("gamma", (), False))
-    layout = VarLayout(spec)
-    n_tau = (1 if tau_of is not None else 2) if wirt else 1
-    check_analysis_size(layout.size, len(points) * len(rate_vertices) * len(lams) * n_tau + len(points) + 2, d, nw, nz,
-                        6 * d + nw + nz if wirt else None)  # lmi/size.py
-    basis = layout.basis_chunks()
-    x = cp.Variable(layout.size, name="x")
-    # the problem's own numbers, for the witness store (lmi/witness.py): each LMI is added as it is built
-    pkey = witness.ProblemKey("analysis", form, functional, region, solver, tuple(fallback), eps, gamma_fixed,
-                              layout.size, perf, fine, spec)
-    p_floor = eps if perf else 1.0
-    cons: list = []
-    lmis: list = []  # (kind, fun, margin): "neg": fun <= -margin I
-
-    reduced = form == "reduced"
-
-    def gam(v):
-        """gamma in Theta_het, or mu = gamma^2 in the reduced form (the variable "gamma" holds it)."""
-        if gamma_fixed is not None:
-            return float(gamma_fixed) ** (2 if reduced else 1)
-        return v["gamma"] if perf else 0.0
-
-    def Dof(v, k):
-        r = facs[k][3]
-        Dk = v["D"][k]
-        return Dk if multiplier == "full" else Dk * np.eye(r)
-
-    def Pof(v, rho):
-        out = v["P"][0]
-        for q, j in enumerate(pidx):
-            out = out + float(rho[j]) * v["P"][1 + q]
-        return out
-
-    def dPof(v, rd):
-        return sum(float(rd[j]) * v["P"][1 + q] for q, j in enumerate(pidx)) + 0 * v["R"]
-
-    def chans_of(v, lam):
-        return [(Lx, Lz, Rs[lam], ch.dbar, Dof(v, k)) for k, ((Lx, Lz, Rs, _), ch) in enumerate(zip(facs, channels))]
-
-    def taus_at(rho):
-        """The delays imposed at rho: tau_of(rho), or both ends of [0, tau_bar] (Wirtinger only)."""
-        if not wirt:
-            return (None,)
-        return (float(tau_of(rho)),) if tau_of is not None else (0.0, float(tau_bar))
-
-    def theta(v, cl, rho, rd, lam, tau=None):
-        if wirt:
-            return theta_wirtinger(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["Q2"], v["R"],
-                                   v, v["S"], gam(v), tau, tau_bar, tdot_fn(rd))
-        f = theta_reduced if reduced else theta_blocks
-        return f(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["R"], gam(v),
-                 tau_bar, tdot_fn(rd), chans_of(v, lam))
-
-    def lkf_pos(v, rho):
-        """The LKF's quadratic part at rho: P(rho), or Pa(rho) for the Wirtinger functional."""
-        return wirtinger_pa(Pof(v, rho), v) if wirt else Pof(v, rho)
-
-    def theta_schur(v, cl, rho, rd, lam, g):
-        """Theta_het at the solution mapped back to its own scale (values v already divided by g)."""
-        return theta_blocks(cl, Pof(v, rho), dPof(v, rd), v["Q"] if use_Q else None, v["R"], g if perf else 0.0,
-                            tau_bar, tdot_fn(rd), chans_of(v, lam))
-
-    def add(fun, margin, kind="neg"):
-        f0, F = lmi_coefficients(fun, layout, basis)
-        cons.append(lmi_constraint(x, f0, F, margin))
-        lmis.append((kind, fun, margin))
-        pkey.add(kind, margin, f0, F)
-
-    if use_Q:
-        add(lambda v: -v["Q"], eps)
-    add(lambda v: -v["R"], eps)
-    if wirt:
-        add(lambda v: -v["Q2"], eps)
-        add(lambda v: -wirtinger_rc(v["R"], v["S"]), eps)  # the reciprocally convex lemma's condition
-    for k in range(len(facs)):
-        add(lambda v, k=k: -Dof(v, k) if multiplier == "full" else -Dof(v, k), eps)
-    n_lmis = 0
-    # V > 0: P(rho) >= p_floor I; for the Wirtinger functional Pa(rho) >= diag(p_floor I, eps I, eps I),
-    # so that the normalisation of a stability test (p_floor = 1) does not also force its extra blocks up
-    # (which would lose the Jensen LMI it contains: P22 = P33 = I costs terms of order tau_bar)
-    shift = np.zeros((3 * d, 3 * d))
-    shift[:d, :d] = (p_floor - eps) * np.eye(d)
-    for i, rho in enumerate(points):
-        if wirt:
-            add(lambda v, rho=rho: shift - lkf_pos(v, rho), eps)
-        else:
-            add(lambda v, rho=rho: -lkf_pos(v, rho), p_floor)
-        for rd in rate_vertices:
-            for lam in lams:
-                cl = systems[(i, lam)]
-                for tau in taus_at(rho):
-                    add(lambda v, cl=cl, rho=rho, rd=rd, lam=lam, tau=tau: theta(v, cl, rho, rd, lam, tau), eps)
-                    n_lmis += 1
-    curv_funs = []
-    if region == "box":
-        c, h = 0.5 * (lower + upper), 0.5 * (upper - lower)
-        rd0 = np.zeros(s)
-        for j in pidx:
-            e = np.zeros(s)
-            e[j] = h[j]
-            for lam in lams:
-                cls = [system(c + e, lam), system(c - e, lam), system(c, lam)]
-                pts3 = [c + e, c - e, c]
-
-                def curv(v, cls=cls, pts3=pts3, lam=lam, hj=h[j]):
-                    # tau = tau_of(rho) moves with rho (Theta stays quadratic: tau is affine and
-                    # never multiplies P(rho)); with tau free, its rho_j^2 coefficient is tau-free
-                    taus = [taus_at(r)[0] for r in pts3]
-                    f = [theta(v, cl, r, rd0, lam, t) for cl, r, t in zip(cls, pts3, taus)]
-                    return (f[0] + f[1] - 2 * f[2]) / (2 * hj * hj)  # the rho_j^2 coefficient
-
-                f0, F = lmi_coefficients(curv, layout, basis)
-                pkey.add("curvature", j, lam, f0, F)
-                m = f0.shape[0]
-                Fd = F.toarray().reshape(F.shape[0], m, m)
-                live = (np.abs(f0) > 0) | np.any(Fd != 0, axis=0)
-                diag_live = np.diag(live)
-                rows_live = live.any(axis=1)
-                keep = np.flatnonzero(diag_live)
-                # rows with a structurally zero diagonal but live off-diagonal entries: PSD forces them to 0
-                for i_ in np.flatnonzero(rows_live & ~diag_live):
-                    for k_ in np.flatnonzero(live[i_]):
-                        if diag_live[k_] or k_ > i_:  # each entry once
-                            cons.append(Fd[:, i_, k_] @ x + f0[i_, k_] == 0)
-                if keep.size:
-                    sel = np.ix_(keep, keep)
-                    f0k = f0[sel]
-                    Fk = Fd[:, keep][:, :, keep].reshape(F.shape[0], -1)
-                    from scipy import sparse
-
-                    cons.append(lmi_constraint(x, -f0k, sparse.csr_matrix(-Fk), 0.0))
-                curv_funs.append((j, lam, curv, keep))
-    if gamma_fixed is None:
-        e_gamma = np.zeros(layout.size)
-        e_gamma[-1] = 1.0
-        if perf:
-            prob = cp.Problem(cp.Minimize(e_gamma @ x), cons + [e_gamma @ x >= 0])
-        else:
-            prob = cp.Problem(cp.Minimize(0), cons + [e_gamma @ x == 0])
-    else:
-        prob = cp.Problem(cp.Minimize(0), cons)
-    def evaluate(rep: SolveReport) -> AnalysisResult:
-        """The solution at x.value, every imposed LMI re-checked by numpy eigenvalues; with the
-        reduced form the LKF is mapped back to the scale of Theta_het (divided by gamma) and
-        Theta_het is evaluated at every imposed point as well."""
-        xv = np.array(x.value, float)
-        vb = layout.unpack(xv[None])
-        worst = -np.inf
-        for kind, fun, _ in lmis:
-            M = fun(vb)[0]
-            worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
-        if gamma_fixed is not None:
-            g = float(gamma_fixed)
-        elif perf:
-            g = float(np.sqrt(max(xv[-1], 0.0))) if reduced else float(xv[-1])
-        else:
-            g = float("nan")
-        scale = g if (reduced and perf) else 1.0
-        xs = xv / scale
-        if gamma_fixed is None:
-            xs[-1] = g if perf else 0.0
-        v = layout.unpack(xs)
-        vs = layout.unpack(xs[None])
-        schur_worst = worst
-        if reduced:
-            schur_worst = -np.inf
-            for i, rho in enumerate(points):
-                for rd in rate_vertices:
-                    for lam in lams:
-                        M = theta_schur(vs, systems[(i, lam)], rho, rd, lam, g)[0]
-                        schur_worst = max(schur_worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
-        Pfull = [v["P"][0]] + [np.zeros((d, d)) for _ in range(s)]
-        for q, j in enumerate(pidx):
-            Pfull[1 + j] = v["P"][1 + q]
-        res = AnalysisResult(
-            gamma=g if perf else float("nan"),
-            P=Pfull, Q=v["Q"] if use_Q else np.zeros((d, d)), R=v["R"], report=rep, n_lmis=n_lmis, points=points,
-            D=[np.asarray(Dof(vs, k))[0] for k in range(len(facs))], region=region, max_eig=worst,
-            x=xv, form=form, schur_max_eig=schur_worst,
-            extra={k: v[k] for k in WIRTINGER_KEYS} if wirt else {},
-            functional=functional,
-        )
-        if region == "box":
-            eta = {}
-            for j, lam, curv, keep in curv_funs:
-                M = curv(vb)[0]
-                mn = float(np.linalg.eigvalsh(0.5 * (M + M.T))[0]) if M.size else 0.0
-                eta[j] = min(eta.get(j, np.inf), mn)
-                res.curvature_min_eig[f"{j}@{lam:g}"] = mn
-            h = 0.5 * (upper - lower)
-            # every imposed LMI lives at the vertices: worst is their max eig
-            res.box_bound = worst + sum(max(0.0, -e) * h[j] ** 2 for j, e in eta.items())
-        return res
-
-    def valid(r: AnalysisResult) -> bool:
-        return r.max_eig < 0 and r.schur_max_eig < 0 and (region != "box" or r.box_bound < 0)
-
-    def _finish(res: AnalysisResult, store: bool = False) -> AnalysisResult:
-        """The fine-grid sanity check between the vertices (region="box"), the time, and the
-        witness kept for this problem (a solved one that passed every check)."""
-        if region == "box":
-            # sanity check between the vertices: Theta on a fine grid (and P > 0 there)
-            import itertools
-
-            vb = layout.unpack(res.x[None])
-            axes = [np.linspace(lo, hi, fine) for lo, hi in zip(lower, upper)]
-            fw = -np.inf
-            nf = 0
-            for rho in itertools.product(*axes):
-                rho = np.array(rho)
-                P = lkf_pos(vb, rho)[0]
-                fw = max(fw, float(-np.linalg.eigvalsh(P)[0]))
-                for lam in lams:
-                    cl = system(rho, lam)
-                    for rd in rate_vertices:
-                        for tau in taus_at(rho):
-                            M = theta(vb, cl, rho, rd, lam, tau)[0]
-                            fw = max(fw, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
-                            nf += 1
-            res.fine_max_eig, res.fine_points = fw, nf
-        res.seconds = time.perf_counter() - t_start
-        if store and res.holds:  # numerically verified; what the solver said travels with it
-            witness.store(key, res.x, res.report.solver, res.report.status, res.report.inaccurate)
-        elif store and reduced and not res.holds:
-            witness.mark_failed(key)  # the caller falls back to Theta_het; next time at once
-        return res
-
-    key = pkey.hexdigest()
-    known = witness.lookup(key, layout.size)
-    if known is not None:
-        # this very problem was solved before: re-check its witness in full instead of solving
-        x.value = known.x
-        r = evaluate(SolveReport(solver="witness", status=f"{known.solver} {known.status}, witness re-checked",
-                                 inaccurate=known.inaccurate, solve_time=0.0, compile_time=0.0,
-                                 objective=float(known.x[-1])))
-        if valid(r):
-            r = _finish(r)
-            if r.holds:
-                return r
-    if reduced and witness.failed(key):
-        # the reduced form of this very problem gave no valid certificate before (its scaling defeats
-        # the solvers on large gains): the caller solves Theta_het, as it did then
-        raise Infeasible(f"{label}: the reduced form failed on this problem before", status="solver_error")
-    from lpvctrl.lmi.solvers import available_solvers
-
-    # Solve; an inaccurate solve is retried with the fallback solvers on the same problem and the
-    # smallest numerically valid gamma is kept (Clarabel stalls on some of these problems: on the
-    # unicycle with Q = 0 it stops at 0.44 where SDPA finds 0.22, both re-checked by numpy).
-    fallback = [f for f in fallback if f.upper() in available_solvers() and f.upper() != solver.upper()]
-    tried = []
-    for k, sv in enumerate([solver, *fallback]):
-        try:
-            r = evaluate(solve(prob, sv, progress=progress, label=label))
-        except Infeasible as exc:
-            # the fallbacks retry an inaccurate or crashed solve (Clarabel raises near the
-            # feasibility boundary), not one the solver reports infeasible
-            if k == 0 and (exc.status != "solver_error" or not fallback):
-                if reduced:
-                    witness.mark_failed(key)
-                raise
-            continue
-        tried.append(r)
-        if valid(r) and not r.report.inaccurate:
-            break
-    if not tried and reduced:
-        witness.mark_failed(key)
-    if not tried and fallback:
-        raise Infeasible(f"{label}: {solver} crashed and every fallback ({fallback}) reports the LMIs infeasible or "
-                         "crashed", status="solver_error")
-    if not tried:
-        raise Infeasible(f"{label}: every solver ({[solver, *fallback]}) reports the LMIs infeasible")
-    good = [r for r in tried if valid(r)]
-    res = min(good, key=lambda r: r.gamma if perf else 0.0) if good else tried[0]
-    if region == "box":
-        if any(not valid(r) for r in tried) and eps < 1e-5:
-            # a solution whose curvature holds only to solver accuracy, which the vertex margin does
-            # not absorb: solve again with a ten times larger margin at the vertices, keep the best
-            call.update(eps=10 * eps)
-            try:
-                again = analyze(**call)
-            except Infeasible:
-                again = None
-            if again is not None and valid(again) and (not valid(res) or again.gamma < res.gamma):
-                again.seconds += time.perf_counter() - t_start
-                if again.holds:  # it satisfies this problem's (smaller) margins too
-                    witness.store(key, again.x, again.report.solver, again.report.status, again.report.inaccurate)
-                return again
-    return _finish(res, store=True)
+    o = _Options(system, points, rate_vertices, lams, tau_bar, tau_grad, affine_P, p_params, delay_rate, tau_dot,
+                 channels, multiplier, region, box, fine, gamma_fixed, eps, form, functional, tau_of, solver,
+                 fallback, progress, label)
+    return _solve_forms(o.checked())
 
 
 def certificate_points(box, synthesis_points_per_axis: int | Sequence[int], factor: int = 4) -> np.ndarray:
