@@ -3,7 +3,7 @@
 An engine is named in the spec: ``"netsim"`` (built in: :func:`netsim_task`, the N-agent DDE
 simulator of :mod:`lpvctrl.netsim`) or ``"python:MODULE:FUNCTION"``, resolved at run time by
 import (so lpvctrl never imports the physics package; ``python:sim.campaign:physics_task`` is the
-MuJoCo one). A task function carries ``AXES`` ({name: :class:`lpvctrl.campaign.spec.Axis`}) and
+MuJoCo one). A task function carries ``AXES`` ({name: :class:`lpvctrl.campaign.axes.Axis`}) and
 ``METRICS`` ({name: doc}) attributes, and is called as ``fn(scenario, context, save=None)``:
 
 * ``scenario``: every axis value (a plain dict, see :meth:`CampaignSpec.scenario`), its ``seed``
@@ -30,7 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from lpvctrl.campaign.spec import Axis, suggest
+from lpvctrl.campaign.axes import Axis, suggest
 
 __all__ = ["Engine", "resolve_engine", "register_engine", "netsim_task", "run_scenario", "trajectory_metrics",
            "STATUS", "NETSIM_AXES", "NETSIM_METRICS"]
