@@ -2,6 +2,7 @@
 imports sim, ``import lpvctrl, sim`` is cheap, and no library module picks a GL or plot backend."""
 
 import ast
+import functools
 import os
 import subprocess
 import sys
@@ -108,3 +109,208 @@ def test_no_library_module_picks_a_backend(pkg):
             if "MUJOCO_GL" in ast.unparse(node):
                 bad.append(f"{p}:{node.lineno} sets MUJOCO_GL at import time")
     assert not bad, "\n".join(bad)
+
+
+# ---------------------------------------------------------------------------------------------
+# no import circle, no long function (issue 18)
+#: import circles known to exist, each named, as the set of modules it may involve. Every entry
+#: is being removed on another branch; the list can only shrink: a circle outside every entry
+#: fails, and so does an entry no circle touches any more (delete it then).
+KNOWN_CIRCLES = {
+    # the registry imports the robots, the robots the engine, the engine the registry back (issue 18
+    # point 2): being untangled on the sim/robots branch, not here
+    "sim registry <-> robots <-> engine": {
+        "sim.robots", "sim.robots.diffdrive", "sim.robots.unicycle", "sim.robots.vtol", "sim.closedloop",
+        "sim.fidelity", "sim.panel", "sim.recording", "sim.render", "sim.scenes",
+    },
+    # sim/envs/__init__.py imports .registration, which takes ENV_ID from the package back (issue 21's
+    # code, not edited here)
+    "sim.envs <-> sim.envs.registration": {"sim.envs", "sim.envs.registration"},
+}
+
+#: functions known to be longer than MAX_FUNCTION_LINES, each named "path:qualified name"; the
+#: same rule as KNOWN_CIRCLES: the list can only shrink
+KNOWN_LONG_FUNCTIONS = {
+    # the mismatch line search is being moved into its own function on the pipeline branch (issue 18 point 3)
+    "lpvctrl/synth/pipeline.py:synthesize",
+}
+
+MAX_FUNCTION_LINES = 150
+
+
+def _tree(path: Path) -> ast.Module:
+    """A file's syntax tree, parsed once per session for each text it has (the trees are only read)."""
+    return _parse(path.read_text(), str(path))
+
+
+@functools.lru_cache(maxsize=None)
+def _parse(text: str, name: str) -> ast.Module:
+    return ast.parse(text, name)
+
+
+def _package_modules(pkg: str) -> dict[str, Path]:
+    """{dotted module name: file} of every module of a package folder (``a/__init__.py`` is ``a``)."""
+    out = {}
+    for p in sorted((ROOT / pkg).rglob("*.py")):
+        parts = p.relative_to(ROOT).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = p
+    return out
+
+
+def _resolve(name: str, modules) -> str | None:
+    """The module an imported dotted name is: itself, or its longest prefix that is a module
+    (``import a.b.f`` of a function f reads a.b); None outside the given modules."""
+    parts = name.split(".")
+    for k in range(len(parts), 0, -1):
+        cand = ".".join(parts[:k])
+        if cand in modules:
+            return cand
+    return None
+
+
+def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
+    """{module: the modules it imports}, module-level and function-level imports alike, relative
+    ones resolved; ``from a import b`` is the module a.b when that is one, else a."""
+    graph: dict[str, set[str]] = {m: set() for m in modules}
+    for mod, path in modules.items():
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        for node in ast.walk(_tree(path)):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = package.split(".")
+                    anchor = anchor[:len(anchor) - (node.level - 1)]
+                    base = ".".join(anchor + ([base] if base else []))
+                targets = [f"{base}.{a.name}" for a in node.names]
+            for t in targets:
+                r = _resolve(t, modules)
+                if r is not None and r != mod:
+                    graph[mod].add(r)
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> dict[frozenset, list[str]]:
+    """The circles of an import graph: {strongly connected component with more than one module
+    (Tarjan): one cycle through it, a list of modules with the first repeated at the end}."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    comps: list[set[str]] = []
+
+    def visit(v: str) -> None:  # recursion depth <= number of modules (a few dozen)
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                comps.append(comp)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    cycles = {}
+    for comp in comps:  # one cycle through the component's first module: a breadth-first walk back to it
+        start = min(comp)
+        prev = {start: None}
+        queue = [start]
+        end = None
+        while queue and end is None:
+            v = queue.pop(0)
+            for w in sorted(graph[v] & comp):
+                if w == start:
+                    end = v
+                    break
+                if w not in prev:
+                    prev[w] = v
+                    queue.append(w)
+        path = [end]
+        while prev[path[-1]] is not None:
+            path.append(prev[path[-1]])
+        cycles[frozenset(comp)] = path[::-1] + [start]
+    return cycles
+
+
+def test_no_import_circle():
+    found = {}
+    for pkg in ("lpvctrl", "sim"):
+        found.update(import_circles(import_graph(_package_modules(pkg))))
+    bad = {comp: c for comp, c in found.items() if not any(comp <= allowed for allowed in KNOWN_CIRCLES.values())}
+    stale = [name for name, allowed in KNOWN_CIRCLES.items() if not any(comp & allowed for comp in found)]
+    assert not bad, "import circles (one cycle each, of the modules {...}):\n" + "\n".join(
+        f"{' -> '.join(c)}   {{{', '.join(sorted(comp))}}}" for comp, c in bad.items())
+    assert not stale, f"KNOWN_CIRCLES entries that no circle touches any more (remove them): {stale}"
+
+
+def test_the_circle_checker_finds_a_planted_circle(tmp_path):
+    # a throw-away package a <- b <- c <- a (module-level, function-level and relative imports), and d
+    # importing a without a way back: the one circle is a, b, c, printed from a back to a
+    pkg = tmp_path / "planted"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("import planted.b\n")
+    (pkg / "b.py").write_text("def f():\n    from planted.c import g\n")
+    (pkg / "c.py").write_text("from . import a\ndef g():\n    pass\n")
+    (pkg / "d.py").write_text("from planted import a\n")
+    mods = {}
+    for p in sorted(pkg.glob("*.py")):
+        mods["planted" if p.stem == "__init__" else f"planted.{p.stem}"] = p
+    graph = import_graph(mods)
+    assert graph["planted.c"] == {"planted.a"} and graph["planted.d"] == {"planted.a"}
+    circle = ["planted.a", "planted.b", "planted.c", "planted.a"]
+    assert import_circles(graph) == {frozenset(circle): circle}
+    (pkg / "c.py").write_text("def g():\n    pass\n")  # the circle broken: none found
+    assert import_circles(import_graph(mods)) == {}
+
+
+def _functions(pkg: str):
+    """(name "path:Class.function", lines) of every function and method of a package, nested ones too."""
+    for p in sorted((ROOT / pkg).rglob("*.py")):
+        rel = p.relative_to(ROOT).as_posix()
+
+        def walk(node, prefix):
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    yield f"{rel}:{prefix}{child.name}", child.end_lineno - child.lineno + 1
+                    yield from walk(child, f"{prefix}{child.name}.")
+                elif isinstance(child, ast.ClassDef):
+                    yield from walk(child, f"{prefix}{child.name}.")
+                else:
+                    yield from walk(child, prefix)
+
+        yield from walk(_tree(p), "")
+
+
+def test_no_function_is_longer_than_150_lines():
+    long = {name: n for pkg in ("lpvctrl", "sim") for name, n in _functions(pkg) if n > MAX_FUNCTION_LINES}
+    bad = {name: n for name, n in long.items() if name not in KNOWN_LONG_FUNCTIONS}
+    stale = sorted(KNOWN_LONG_FUNCTIONS - set(long))
+    assert not bad, f"functions over {MAX_FUNCTION_LINES} lines (split them): {bad}"
+    assert not stale, f"KNOWN_LONG_FUNCTIONS entries no longer over {MAX_FUNCTION_LINES} lines (remove them): {stale}"
+
+
+def test_the_length_checker_counts_a_long_function(tmp_path, monkeypatch):
+    pkg = tmp_path / "planted"
+    pkg.mkdir()
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    (pkg / "m.py").write_text(f"class C:\n    def short(self):\n        pass\n\n\ndef long():\n{body}\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    assert dict(_functions("planted")) == {"planted/m.py:C.short": 2, "planted/m.py:long": MAX_FUNCTION_LINES + 1}
