@@ -543,12 +543,12 @@ def gen_limits(root: Path) -> str:
 def gen_run_file(root: Path) -> str:
     import importlib
 
-    fields = importlib.import_module("lpvctrl.netsim.network").RESULT_FIELDS
+    fields = importlib.import_module("lpvctrl.netsim.result").RESULT_FIELDS
     rows = []
     for k, v in fields.items():
         shape, _, what = v.partition(" ")
         rows.append([f"`{k}`", shape if shape.startswith("(") else "—", what if shape.startswith("(") else v])
-    return table(["array", "shape", "what"], rows) + "\n" + source("lpvctrl/netsim/network.py (RESULT_FIELDS)")
+    return table(["array", "shape", "what"], rows) + "\n" + source("lpvctrl/netsim/result.py (RESULT_FIELDS)")
 
 
 GENERATORS = {
