@@ -1,9 +1,11 @@
 """The integrator of the networked closed loop (:mod:`lpvctrl.netsim.network`, "Integrator"):
-fixed-step RK4 over the compiled :class:`~lpvctrl.netsim.compiled.Network`, delayed values from
-one :class:`~lpvctrl.netsim.delaybuffer.DelayBuffer`. :func:`simulate` checks its arguments,
+fixed-step RK4 over the compiled :class:`lpvctrl.netsim.compiled.Network`, delayed values from
+one :class:`lpvctrl.netsim.delaybuffer.DelayBuffer`.
+
+:func:`simulate` checks its arguments,
 samples the schedule, topology and delay on the stage grid (:func:`_delay_samples`), steps
 (:func:`_rk4` with the right-hand side :class:`_Stages`), records (:class:`_Recorder`) and
-returns a :class:`~lpvctrl.netsim.result.SimResult` with its meta (:func:`_run_meta`)."""
+returns a :class:`lpvctrl.netsim.result.SimResult` with its meta (:func:`_run_meta`)."""
 
 from __future__ import annotations
 
