@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_output", "write_json_atomic", "save_figure", "check_output_path", "discard_pending_outputs"]
+__all__ = ["atomic_output", "write_json_atomic", "save_figure", "check_output_path", "discard_pending_outputs",
+           "Terminated", "sigterm_as_interrupt", "sigterm_handled", "stop_exit_code", "stop_words"]
 
 #: set by command line entry points (lpvctrl, python -m sim.*): Ctrl-C during a native solve ends
 #: the process at once with status 130 (see lpvctrl.lmi.solvers); a plain flag here so that
@@ -22,6 +25,47 @@ EXIT_ON_INTERRUPT = False
 
 #: temp files of atomic_output blocks in progress (removed by discard_pending_outputs on a hard exit)
 _PENDING: set[Path] = set()
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what ``timeout``, a CI cancel, ``docker stop`` and batch schedulers send), raised
+    where Ctrl-C's KeyboardInterrupt would be, so that it takes the same clean path: solver child
+    processes ended, temp files removed, nothing half-written; entry points exit 143 for it."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM into :class:`Terminated` (a KeyboardInterrupt) while the block runs, in the
+    main thread only (elsewhere, or where the caller set its own handler, nothing changes). The
+    command line entry points (``lpvctrl``, ``python -m sim.*``) run their command inside it."""
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, _on_sigterm):
+        yield
+        return
+    before = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
+def sigterm_handled() -> bool:
+    """Whether SIGTERM is turned into :class:`Terminated` now (see :func:`sigterm_as_interrupt`)."""
+    return signal.getsignal(signal.SIGTERM) is _on_sigterm
+
+
+def stop_exit_code(exc: BaseException) -> int:
+    """The exit status of a clean stop: 143 (128 + SIGTERM) for :class:`Terminated`, 130 (Ctrl-C) else."""
+    return 128 + signal.SIGTERM if isinstance(exc, Terminated) else 130
+
+
+def stop_words(exc: BaseException) -> str:
+    """How a stop is named in the one line an entry point prints."""
+    return "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted (Ctrl-C)"
 
 
 def discard_pending_outputs() -> None:

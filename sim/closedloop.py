@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 
 import lpvctrl  # noqa: E402
 
-from ._cli import check_output, entry_point  # noqa: E402
+from ._cli import check_finite_args, check_output, check_physics_run, entry_point  # noqa: E402
 from .metrics import consensus_error, disagreement  # noqa: E402
 from .scenes import Scene  # noqa: E402
 
@@ -330,51 +330,61 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         from tqdm import tqdm
         bar = tqdm(total=steps, desc=f"physics {agents.robot} x{N}", unit="tick", leave=False)
     wall0 = time.perf_counter()
-    for s in range(T):
-        t = out_t[s]
-        sigma = sig_grid[s]
-        x, y = agents.measure(data, t)
-        sig = agents.signals(data, t)
-        tau = float(plant.delay.tau(sig.delay))
-        xd, _ = link.step(t, xk, tau)
-        age = link.last_age_sup  # the age of what is held until the next tick, at its oldest
-        nb = pats[sigma] @ xd
-        g = controller.at_many(sig.controller)
-        u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
-             + np.einsum("nij,nj->ni", g["Da"], y))
-        monitor.update(t, sig.plant, sig.controller, sig.common, age, {"actuator_demand": demand})
-        if u_prev is not None:
-            du_max = np.maximum(du_max, np.max(np.abs(u - u_prev), axis=0))
-        u_prev = u
-        out_x[s], out_u[s], out_rho[s] = x, u, sig.plant
-        out_tau[s], out_q[s], out_p[s] = tau, data.qpos, agents.positions(data)
-        out_age[s], out_rbar[s] = age, sig.common
-        if not np.all(np.isfinite(u)):
-            raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite input)")
-        if s == steps:
-            break
-        f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], y)
-        xk = _rk4_linear(g["Ma"], xk, f, control_dt)
-        agents.actuate(data, t, u)
-        if lim.size:  # how far past its range each limited actuator is driven (1 = at the limit)
-            c = data.ctrl[lim]
-            demand = float(np.max(np.where(c >= 0, c / np.where(c_hi > 0, c_hi, c_scale),
-                                           c / np.where(c_lo < 0, c_lo, -c_scale))))
-        if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
-            demand = max(demand, float(agents.demand()))
-        for j in range(k):
-            agents.physics_substep(data, t + j * h)
-            mujoco.mj_step(model, data)
-        agents.after_control(data, t + control_dt, control_dt)
-        if bar is not None:
-            bar.update(1)
+    prev_warning = mujoco.get_mju_user_warning()
+    said: list[str] = []
+    mujoco.set_mju_user_warning(said.append)  # warnings come here, not into a stray MUJOCO_LOG.TXT
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging loop: one line below, no numpy noise
+            for s in range(T):
+                t = out_t[s]
+                sigma = sig_grid[s]
+                x, y = agents.measure(data, t)
+                sig = agents.signals(data, t)
+                tau = float(plant.delay.tau(sig.delay))
+                xd, _ = link.step(t, xk, tau)
+                age = link.last_age_sup  # the age of what is held until the next tick, at its oldest
+                nb = pats[sigma] @ xd
+                g = controller.at_many(sig.controller)
+                u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
+                     + np.einsum("nij,nj->ni", g["Da"], y))
+                monitor.update(t, sig.plant, sig.controller, sig.common, age, {"actuator_demand": demand})
+                if u_prev is not None:
+                    du_max = np.maximum(du_max, np.max(np.abs(u - u_prev), axis=0))
+                u_prev = u
+                out_x[s], out_u[s], out_rho[s] = x, u, sig.plant
+                out_tau[s], out_q[s], out_p[s] = tau, data.qpos, agents.positions(data)
+                out_age[s], out_rbar[s] = age, sig.common
+                if not np.all(np.isfinite(u)):
+                    raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite input)")
+                if s == steps:
+                    break
+                f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], y)
+                xk = _rk4_linear(g["Ma"], xk, f, control_dt)
+                agents.actuate(data, t, u)
+                if lim.size:  # how far past its range each limited actuator is driven (1 = at the limit)
+                    c = data.ctrl[lim]
+                    demand = float(np.max(np.where(c >= 0, c / np.where(c_hi > 0, c_hi, c_scale),
+                                                   c / np.where(c_lo < 0, c_lo, -c_scale))))
+                if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
+                    demand = max(demand, float(agents.demand()))
+                for j in range(k):
+                    agents.physics_substep(data, t + j * h)
+                    mujoco.mj_step(model, data)
+                if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:  # the physics blew up: stop now
+                    raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (MuJoCo: bad acceleration, "
+                                             f"{said[-1] if said else 'mjWARN_BADQACC'})")
+                agents.after_control(data, t + control_dt, control_dt)
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        mujoco.set_mju_user_warning(prev_warning)
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - wall0
     warn = {mujoco.mjtWarning(i).name: int(data.warning[i].number)
             for i in range(len(data.warning)) if data.warning[i].number}
-    if warn:
-        raise RuntimeError(f"MuJoCo warnings during the closed loop: {warn}")
+    if warn:  # the physics is not to be trusted (one line and exit 2 at the entry points)
+        raise FloatingPointError(f"MuJoCo warnings during the closed loop: {warn}" + (f" ({said[-1]})" if said else ""))
     mon = agents.monitor.report() if agents.monitor is not None else {}
     idx = np.concatenate([[0], np.flatnonzero(np.diff(sig_grid)) + 1])
     applied = lpvctrl.signals.explicit_switching(out_t[idx], sig_grid[idx], pats.shape[0])
@@ -408,6 +418,7 @@ def run_scenario(robot, controller, n_agents: int | None = None, seconds: float 
     from .robots import get
 
     r = get(robot)
+    check_physics_run(n_agents, seconds)
     plant = lpvctrl.load_plant(r.plant) if plant is None else plant
     sim_kw = {k: kw.pop(k) for k in _SIM_KEYS if k in kw}
     if "exchange" not in sim_kw and plant.name == getattr(r, "physical_plant", None):
@@ -585,6 +596,10 @@ def add_exchange_arguments(ap) -> None:
                    help="vertical gust speed on the gusted agents, m/s (VTOL)")
 
 
+#: the largest magnitudes of the stress options (a 1e308 N push is finite but breaks the physics)
+STRESS_LIMITS = {"push": 1e6, "gust": 1e3}
+
+
 def exchange_from_args(args, ap):
     """The exchange profile of the parsed flags (None: continuous) and the scenario keywords."""
     from .exchange import exchange_profile
@@ -647,6 +662,10 @@ def main(argv=None) -> int:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
     if args.seconds is not None and not args.seconds > 0:
         ap.error(f"--seconds: expected a positive duration, got {args.seconds}")
+    # finite values at the door (--push nan ran into a MuJoCo-warning traceback and a stray
+    # MUJOCO_LOG.TXT), and a run size the scene and the recorder can hold
+    check_finite_args(args, STRESS_LIMITS)
+    check_physics_run(args.agents, args.seconds)
     if args.controller and args.published:
         ap.error("--published: expected either --controller FILE or --published, got both")
     if args.out:

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 import lpvctrl  # noqa: E402
 
-from ._cli import check_output, entry_point  # noqa: E402
+from ._cli import check_finite_args, check_output, entry_point  # noqa: E402
 from .metrics import consensus_error, rho_per_agent  # noqa: E402
 
 __all__ = ["network_twin", "compare", "run_comparison", "plot", "main"]
@@ -138,6 +138,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None)
     ap.add_argument("--plot", default=None)
     args = ap.parse_args(argv)
+    check_finite_args(args)
     if args.agents is not None and args.agents < 2:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
     if args.out:

@@ -31,7 +31,7 @@ import scipy.linalg  # noqa: E402
 
 import lpvctrl  # noqa: E402
 
-from ._cli import check_output, entry_point  # noqa: E402
+from ._cli import check_finite_args, check_output, entry_point  # noqa: E402
 
 __all__ = ["central_jacobian", "report", "plot", "main"]
 
@@ -140,6 +140,7 @@ def main(argv=None) -> int:
     ap.add_argument("--plot", default=None, help="PNG path (default renders/fidelity_ROBOT.png)")
     ap.add_argument("--quick", action="store_true", help="coarse grid, short horizon")
     args = ap.parse_args(argv)
+    check_finite_args(args)
     check_output(args.out, ".json")
     if args.plot:
         check_output(args.plot, ".png", "--plot")

@@ -474,6 +474,9 @@ def render(robot, controller_path, out=None, seconds: float | None = None, size=
         raise ValueError(f"--agents: expected at least 2 agents, got {n_agents}")
     if seconds is not None and not seconds > 0:
         raise ValueError(f"--seconds: expected a positive duration, got {seconds}")
+    from ._cli import check_physics_run
+
+    check_physics_run(n_agents, seconds)  # before the physics: --seconds 1e9 ran 108 s into an allocation error
     if out is None and sheet is None and rerun is None:
         raise ValueError("--out: expected an output (--out VIDEO.mp4, --sheet SHEET.png or --rerun FILE.rrd), got none")
     if out is not None and Path(out).suffix.lower() != ".mp4":
@@ -529,7 +532,22 @@ def main(argv=None) -> int:
     ap.add_argument("--sheet-times", default=None, metavar="T1,...,T6",
                     help="the six times of the sheet (default: spread over the run)")
     args = ap.parse_args(argv)
+    from lpvctrl.atomic import sigterm_as_interrupt, stop_exit_code, stop_words
+
     try:
+        with sigterm_as_interrupt():  # SIGTERM during encoding: the temp video removed, exit 143
+            return _main(args)
+    except KeyboardInterrupt as exc:
+        print(f"sim.render: {stop_words(exc)} (no video written)", file=sys.stderr)
+        return stop_exit_code(exc)
+
+
+def _main(args) -> int:
+    from ._cli import check_finite_args
+    from .robots import names
+
+    try:
+        check_finite_args(args)
         if args.robot not in names():
             raise ValueError(f"robot: unknown robot {args.robot!r}; expected one of {names()}")
         if args.out is None and args.sheet is None and args.rerun is None:
@@ -544,12 +562,9 @@ def main(argv=None) -> int:
                       n_agents=args.agents, fps=args.fps, seed=args.seed, progress=not args.no_progress,
                       hq=args.hq, panel=not args.no_panel, visual_gain=args.visual_gain, rerun=args.rerun,
                       sheet=args.sheet, sheet_times=args.sheet_times)
-    except (ValueError, RenderError) as exc:
+    except (ValueError, RenderError, FloatingPointError) as exc:
         print(f"sim.render: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("sim.render: interrupted (no video written)", file=sys.stderr)
-        return 130
     for p in (path, args.sheet, args.rerun):
         if p is not None:
             print(f"wrote {p}")

@@ -36,21 +36,45 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; exit codes: 0 done, 1 a certificate failed (or nothing is certified),
-    2 bad input or a solver failure (one line on stderr, no traceback), 130 Ctrl-C."""
+    2 bad input or a solver failure (one line on stderr, no traceback), 130 Ctrl-C, 143 SIGTERM
+    (the same clean stop as Ctrl-C: solver child processes ended, temp files removed)."""
+    from lpvctrl.atomic import sigterm_as_interrupt, stop_exit_code, stop_words
+
+    try:
+        with sigterm_as_interrupt():
+            return _run(argv)
+    except KeyboardInterrupt as exc:  # also Terminated (SIGTERM), before the command started or after it
+        print(f"\nlpvctrl: {stop_words(exc)}; stopped, no output written", file=sys.stderr)
+        return stop_exit_code(exc)
+
+
+def _check_finite(args: argparse.Namespace) -> None:
+    """Every float option finite (argparse's type=float takes 'nan' and 'inf')."""
+    import math
+
+    for name, v in vars(args).items():
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"--{name.replace('_', '-')}: expected a finite number, got {v}")
+
+
+def _run(argv) -> int:
     from lpvctrl.lmi.solvers import SolverFailed, exit_on_interrupt
     from lpvctrl.synth.pipeline import CertificationError
 
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
-        exit_on_interrupt(True)  # Ctrl-C inside a native solve: one line, status 130, at once
+        _check_finite(args)
+        exit_on_interrupt(True)  # Ctrl-C (SIGTERM) inside a native solve: one line, status 130 (143), at once
         try:
             return int(args.func(args) or 0)
         finally:
             exit_on_interrupt(False)
-    except KeyboardInterrupt:
-        print("\nlpvctrl: interrupted (Ctrl-C); stopped, no output written", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        from lpvctrl.atomic import stop_exit_code, stop_words
+
+        print(f"\nlpvctrl: {stop_words(exc)}; stopped, no output written", file=sys.stderr)
+        return stop_exit_code(exc)
     except CertificationError as exc:
         print(f"lpvctrl: {exc}", file=sys.stderr)
         return 1

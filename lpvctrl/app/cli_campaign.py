@@ -7,10 +7,12 @@ import sys
 __all__ = ["add_parsers"]
 
 
-def _interrupted(what: str) -> int:
-    print(f"lpvctrl {what}: interrupted; results that finished are kept (rerun the same command to resume)",
+def _interrupted(what: str, exc: BaseException) -> int:
+    from lpvctrl.atomic import stop_exit_code, stop_words
+
+    print(f"lpvctrl {what}: {stop_words(exc)}; results that finished are kept (rerun the same command to resume)",
           file=sys.stderr)
-    return 130
+    return stop_exit_code(exc)
 
 
 def _cmd_campaign(a) -> int:
@@ -21,8 +23,8 @@ def _cmd_campaign(a) -> int:
     try:
         s = run_campaign(spec, a.out, workers=a.workers, scheduler=a.scheduler, progress=not a.quiet,
                          retry_failed=a.retry_failed, limit=a.limit, batch=a.batch)
-    except KeyboardInterrupt:
-        return _interrupted("campaign")
+    except KeyboardInterrupt as exc:  # also SIGTERM (lpvctrl.atomic.Terminated)
+        return _interrupted("campaign", exc)
     st = ", ".join(f"{v} {k}" for k, v in s.get("status", {}).items()) or "nothing to run"
     rate = f", {s['scenarios_per_s']:.3g} scenarios/s" if s.get("completed") else ""
     print(f"wrote {a.out}: {s['scenarios']} scenarios, {s['skipped']} already done, {st} "
@@ -56,9 +58,11 @@ def _cmd_falsify(a) -> int:
         res = falsify(a.plant, a.controller, budget=a.budget, out=a.out, workers=a.workers, scheduler=a.scheduler,
                       seed=a.seed, duration=a.duration, progress=not a.quiet, seed_frozen=not a.no_seed,
                       gamma_source=a.gamma)
-    except KeyboardInterrupt:
-        print("lpvctrl falsify: interrupted; nothing written", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # also SIGTERM (lpvctrl.atomic.Terminated)
+        from lpvctrl.atomic import stop_exit_code, stop_words
+
+        print(f"lpvctrl falsify: {stop_words(exc)}; nothing written", file=sys.stderr)
+        return stop_exit_code(exc)
     print(res["summary"])
     if res["counterexample"]:
         print("!" * 78 + "\nCOUNTEREXAMPLE: gamma_found exceeds gamma_certified beyond the integration error; "

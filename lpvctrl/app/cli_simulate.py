@@ -13,6 +13,8 @@ __all__ = ["add_parsers", "add_simulate_parser", "add_figures_parser"]
 
 
 MAX_AGENTS = 10**6
+#: the most integration steps a run may ask for (--duration / --step), checked before the run
+MAX_STEPS = 10**9
 
 
 def simulation_bytes(T: int, N: int, width: int) -> float:
@@ -55,7 +57,11 @@ def _check_simulate_args(a: argparse.Namespace) -> None:
     if h is None:
         pats, eig, _ = network_patterns(plant, a.agents)
         h = default_step(Network(plant, ctrl, pats, eig))
-    T = int(math.ceil(a.duration / h)) // a.record_every + 1
+    steps = a.duration / h
+    if not steps <= MAX_STEPS:  # also inf: --duration 1e308 overflowed the sample count
+        raise ValueError(f"--duration: {a.duration:g} s at a step of {h:g} s is {steps:.3g} integration steps, more "
+                         f"than the limit of {MAX_STEPS:.0e}; expected a shorter --duration or a larger --step")
+    T = int(math.ceil(steps)) // a.record_every + 1
     est = simulation_bytes(T, N, 2 * plant.n + plant.nu + plant.ny + plant.nz + plant.nw)
     limit = memory_limit_bytes()
     if est > limit:

@@ -189,10 +189,15 @@ def load_spec(path: str | Path) -> CampaignSpec:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"spec: {str(path)!r} is not a file")
+    from lpvctrl.model.plantfile import read_capped
+
+    raw = read_capped(path, "spec", 4 * 2**20)
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"spec {path}: not valid TOML ({exc})") from exc
+        data = tomllib.loads(raw.decode("utf-8-sig"))  # a leading byte-order mark is accepted
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"spec {path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except ValueError as exc:  # TOMLDecodeError, and Python's int-digits limit
+        raise ValueError(f"spec {path}: not valid TOML ({str(exc)[:200]})") from None
     return spec_from_dict(data, source=str(path))
 
 

@@ -122,6 +122,7 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
         try:
             os.close(r)
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a SIGTERM of its own (or the parent's kill) ends it
             try:
                 problem.solve(solver=solver, verbose=True, **opts)
                 payload = {"status": problem.status, "value": problem._value,
@@ -139,15 +140,22 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
             os._exit(code)
     os.close(w)
     _CHILDREN.add(pid)
+    status = None
     try:
         chunks = []
         while True:
-            chunk = os.read(r, 1 << 20)  # Python-level wait: Ctrl-C is handled here at once
+            chunk = os.read(r, 1 << 20)  # Python-level wait: Ctrl-C / SIGTERM is handled here at once
             if not chunk:
                 break
             chunks.append(chunk)
         _, status = os.waitpid(pid, 0)
     finally:
+        if status is None:  # left by an exception (an interrupt, SIGTERM): the child must not outlive us
+            try:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+            except OSError:
+                pass
         _CHILDREN.discard(pid)
         os.close(r)
     if not chunks or os.waitstatus_to_exitcode(status) != 0:
@@ -164,10 +172,11 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
     problem._compilation_time = payload["compile"]
 
 
-def _hard_exit(label: str, solver: str) -> None:
+def _hard_exit(label: str, solver: str, signum: int = signal.SIGINT) -> None:
+    code = 128 + int(signum)  # 130 for Ctrl-C, 143 for SIGTERM
     if not _EXITING.acquire(blocking=False):  # the watcher and the handler may both get here
         time.sleep(60)
-        os._exit(130)
+        os._exit(code)
     from lpvctrl.atomic import discard_pending_outputs
 
     for pid in list(_CHILDREN):
@@ -177,9 +186,10 @@ def _hard_exit(label: str, solver: str) -> None:
             pass
     discard_pending_outputs()
     try:
-        os.write(2, f"\ninterrupted (Ctrl-C) during the {solver} solve '{label}'; stopped, no output written\n".encode())
+        what = "terminated (SIGTERM)" if signum == signal.SIGTERM else "interrupted (Ctrl-C)"
+        os.write(2, f"\n{what} during the {solver} solve '{label}'; stopped, no output written\n".encode())
     finally:
-        os._exit(130)
+        os._exit(code)
 
 
 @contextlib.contextmanager
@@ -189,12 +199,15 @@ def _interruptible(label: str, solver: str):
             or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         yield None  # not ours to manage (a worker thread, or the caller installed its own handler)
         return
+    from lpvctrl.atomic import Terminated, sigterm_handled
+
+    term = sigterm_handled()  # an entry point turns SIGTERM into a clean stop: hold it out too
     hit = []
 
     def handler(signum, frame):  # runs in the main thread, possibly inside a native callback
         hit.append(signum)
         if _exit_mode():
-            _hard_exit(label, solver)
+            _hard_exit(label, solver, signum)
 
     r = w = None
     old_wakeup = None
@@ -209,20 +222,25 @@ def _interruptible(label: str, solver: str):
                 return
             if data and signal.SIGINT in data:
                 _hard_exit(label, solver)
+            if data and term and signal.SIGTERM in data:
+                _hard_exit(label, solver, signal.SIGTERM)
 
         old_wakeup = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
         threading.Thread(target=watch, daemon=True, name="lpvctrl-sigint-watch").start()
     signal.signal(signal.SIGINT, handler)
+    before_term = signal.signal(signal.SIGTERM, handler) if term else None
     try:
         yield hit
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+        if term:
+            signal.signal(signal.SIGTERM, before_term)
         if w is not None:
             signal.set_wakeup_fd(old_wakeup if old_wakeup is not None else -1)
             os.close(w)  # the watcher's read returns b"" and it ends
             os.close(r)
     if hit:
-        raise KeyboardInterrupt
+        raise Terminated() if signal.SIGTERM in hit else KeyboardInterrupt
 
 
 @dataclass

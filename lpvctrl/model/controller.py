@@ -283,9 +283,9 @@ def load_controller(path: str | Path) -> Controller:
         raise ValueError(f"controller file {path}: does not exist")
     raw = read_capped(path, "controller file", MAX_CONTROLLER_BYTES)
     try:
-        data = json.loads(raw.decode("utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"controller file {path}: not valid JSON ({exc})") from exc
+        data = json.loads(raw.decode("utf-8-sig"))  # a leading byte-order mark is accepted
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError, Python's int-digits limit
+        raise ValueError(f"controller file {path}: not valid JSON ({str(exc)[:200]})") from None
     except RecursionError:
         raise ValueError(f"controller file {path}: not valid JSON (nested too deeply)") from None
     return Controller.from_dict(data, source=str(path))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
+import math
 import os
 import tomllib
 from importlib import resources
@@ -37,6 +38,13 @@ MAX_DIM = 1000          # any of n, nw, nu, nz, ny
 MAX_PARAMS = 12         # s: the box has 2^s vertices and 2^s rate vertices
 MAX_AGENTS = 1000       # N of a pattern family (dense N x N matrices, eigendecomposed)
 MAX_PATTERN_ENTRIES = 2**25  # m N^2 over the family (256 MiB of float64)
+#: the largest magnitude of a finite number read from a file: 1e308 in a plant overflowed inside
+#: the LMI builders (numpy warnings, then a solver that ended without a result)
+MAX_MAGNITUDE = 1e12
+#: the longest name (plant, parameter, pattern) read from a file
+MAX_NAME_CHARS = 200
+#: parameter names that would collide with a matrix term's key ('const' is the constant part)
+RESERVED_NAMES = ("const",)
 
 _TOP_KEYS = ("format", "name", "description", "units", "dimensions", "parameters", "delay", "patterns", "matrices")
 _DIM_KEYS = ("n", "nw", "nu", "nz", "ny")
@@ -85,11 +93,11 @@ def load_plant(name_or_path: str | Path) -> Plant:
             )
     raw = read_capped(path, "plant file", max_plant_bytes())
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        data = tomllib.loads(raw.decode("utf-8-sig"))  # a leading byte-order mark is accepted
     except UnicodeDecodeError as exc:
         raise ValueError(f"plant file {path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"plant file {path}: not valid TOML ({exc})") from exc
+    except ValueError as exc:  # TOMLDecodeError, and Python's int-digits limit (a 5000-digit integer)
+        raise ValueError(f"plant file {path}: not valid TOML ({str(exc)[:200]})") from None
     return plant_from_dict(data, source=str(path))
 
 
@@ -130,9 +138,19 @@ def _table(data: dict, key: str, field: str | None = None, required: bool = True
 
 
 def _number(value, field: str) -> float:
+    """A number (inf and nan pass through, for the callers that allow or refuse them); a finite
+    one beyond :data:`MAX_MAGNITUDE` is refused, so nothing downstream overflows."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{field}: expected a number, got {_kind(value)}")
-    return float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond the float range
+        d = int(math.log10(abs(value)))
+        raise ValueError(f"{field}: expected a number of magnitude at most {MAX_MAGNITUDE:g}, got an integer "
+                         f"of {d + (10 ** d <= abs(value))} digits") from None
+    if math.isfinite(v) and abs(v) > MAX_MAGNITUDE:
+        raise ValueError(f"{field}: expected a number of magnitude at most {MAX_MAGNITUDE:g}, got {v:g}")
+    return v
 
 
 def _integer(value, field: str, lo: int, hi: int) -> int:
@@ -147,6 +165,20 @@ def _string(value, field: str) -> str:
     if not isinstance(value, str):
         raise ValueError(f"{field}: expected a string, got {_kind(value)}")
     return value
+
+
+def _label(value, field: str) -> str:
+    """A name: a string of 1 to :data:`MAX_NAME_CHARS` printable characters (no newline, NUL or
+    other control character, which would reach logs, file names and figure titles raw)."""
+    text = _string(value, field)
+    if not text.strip():
+        raise ValueError(f"{field}: expected a non-empty name, got {text!r}")
+    if len(text) > MAX_NAME_CHARS:
+        raise ValueError(f"{field}: expected a name of at most {MAX_NAME_CHARS} characters, got {len(text)}")
+    bad = next((c for c in text if not c.isprintable()), None)
+    if bad is not None:
+        raise ValueError(f"{field}: expected printable characters, got the control character {bad!r} in {text[:60]!r}")
+    return text
 
 
 def _strings(value, field: str) -> list[str]:
@@ -201,7 +233,7 @@ def _plant_from_dict(data, source: str) -> Plant:
     if fmt != FORMAT:
         raise ValueError(f"format: expected {FORMAT!r}, got {fmt!r}")
     _known_keys(data, _TOP_KEYS, "")
-    name = _string(data["name"], "name") if "name" in data else Path(source).stem
+    name = _label(data["name"] if "name" in data else Path(source).stem, "name")
     description = _string(data.get("description", ""), "description")
     units_tbl = _table(data, "units", required=False)
     units = {str(k): _string(v, f"units.{k}") for k, v in units_tbl.items()}
@@ -219,7 +251,11 @@ def _plant_from_dict(data, source: str) -> Plant:
     for k in _PAR_KEYS:
         if k not in par:
             raise ValueError(f"parameters.{k}: missing")
-    names = _strings(par["names"], "parameters.names")
+    names = [_label(v, f"parameters.names[{i}]") for i, v in enumerate(_strings(par["names"], "parameters.names"))]
+    for i, nm in enumerate(names):
+        if nm in RESERVED_NAMES:  # matrices.KEY.const is the constant part: a parameter 'const' doubled it
+            raise ValueError(f"parameters.names[{i}]: {nm!r} is reserved (the constant term of [matrices]); "
+                             f"expected another name")
     if not 1 <= len(names) <= MAX_PARAMS:
         raise ValueError(f"parameters.names: expected 1 to {MAX_PARAMS} scheduling parameters, got {len(names)}")
     s = len(names)
@@ -242,7 +278,8 @@ def _plant_from_dict(data, source: str) -> Plant:
         m, N = mats.shape[0], mats.shape[1]
         if mats.shape[1] != mats.shape[2]:
             raise ValueError(f"patterns.matrices: expected square N x N matrices, got shape {mats.shape[1:]}")
-        pnames = tuple(_strings(pat["names"], "patterns.names")) if "names" in pat else ()
+        pnames = tuple(_label(v, f"patterns.names[{i}]") for i, v in enumerate(_strings(pat["names"], "patterns.names"))) \
+            if "names" in pat else ()
         if pnames and len(pnames) != m:
             raise ValueError(f"patterns.names: expected {m} names (one per matrix), got {len(pnames)}")
     elif "circulant" in pat:

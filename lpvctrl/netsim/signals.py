@@ -337,16 +337,25 @@ def _norm_idx(name, idx):
     return tuple(int(i) for i in idx)
 
 
+def _finite(value, field: str, limit: float = 1e12) -> float:
+    """A finite float of magnitude at most ``limit``; ValueError naming ``field`` otherwise (a NaN
+    pulse was run and then blamed on divergence)."""
+    v = float(value)
+    if not (np.isfinite(v) and abs(v) <= limit):
+        raise ValueError(f"{field}: expected a finite number of magnitude at most {limit:g}, given {value!r}")
+    return v
+
+
 def step(amplitude: float = 1.0, t_on: float = 0.0, channels=None, agents=None) -> Disturbance:
     """amplitude * H(t - t_on) on the chosen channels and agents (None = all)."""
-    a, t0 = float(amplitude), float(t_on)
+    a, t0 = _finite(amplitude, "step.amplitude"), _finite(t_on, "step.t_on")
     return Disturbance((_Term(lambda t: a * float(t >= t0), _norm_idx("agents", agents),
                               _norm_idx("channels", channels), f"step {a} at {t0} s"),))
 
 
 def pulse(amplitude: float = 0.5, t_on: float = 0.0, t_off: float = 5.0, channels=None, agents=None) -> Disturbance:
     """amplitude * (H(t - t_on) - H(t - t_off)); the paper's Example 2 uses 0.5 (H(t) - H(t - 5))."""
-    a, t0, t1 = float(amplitude), float(t_on), float(t_off)
+    a, t0, t1 = _finite(amplitude, "pulse.amplitude"), _finite(t_on, "pulse.t_on"), _finite(t_off, "pulse.t_off")
     if not t1 > t0:
         raise ValueError(f"pulse.t_off: expected t_off > t_on = {t0}, given {t1}")
     return Disturbance((_Term(lambda t: a * float(t0 <= t < t1), _norm_idx("agents", agents),
