@@ -58,9 +58,10 @@ def _check_simulate_args(a: argparse.Namespace) -> None:
         pats, eig, _ = network_patterns(plant, a.agents)
         h = default_step(Network(plant, ctrl, pats, eig))
     steps = a.duration / h
-    if not steps <= MAX_STEPS:  # also inf: --duration 1e308 overflowed the sample count
-        raise ValueError(f"--duration: {a.duration:g} s at a step of {h:g} s is {steps:.3g} integration steps, more "
-                         f"than the limit of {MAX_STEPS:.0e}; expected a shorter --duration or a larger --step")
+    too_many = ValueError(f"--duration: {a.duration:g} s at a step of {h:g} s is {steps:.3g} integration steps, more "
+                          f"than the limit of {MAX_STEPS:.0e}; expected a shorter --duration or a larger --step")
+    if not math.isfinite(steps):  # --duration 1e308 overflowed the sample count
+        raise too_many
     T = int(math.ceil(steps)) // a.record_every + 1
     est = simulation_bytes(T, N, 2 * plant.n + plant.nu + plant.ny + plant.nz + plant.nw)
     limit = memory_limit_bytes()
@@ -69,6 +70,8 @@ def _check_simulate_args(a: argparse.Namespace) -> None:
             f"--duration/--agents: {T} samples of {N} agents (step {h:g} s, every {a.record_every}) would need about "
             f"{est / 1e9:.3g} GB, above the limit of {limit / 1e9:.3g} GB; shorten --duration, use fewer --agents, "
             f"raise --record-every, or raise the limit with LPVCTRL_MAX_MEMORY_GB=...")
+    if steps > MAX_STEPS:
+        raise too_many
 
 
 def _exchange_and_mismatch(a: argparse.Namespace) -> dict:
