@@ -555,9 +555,9 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     if path.is_file():
         try:
             cert = json.loads(path.read_text())
-            if cert.get("key") != key or not cert.get("passed"):
-                cert = None
-        except (ValueError, OSError):
+            if cert.get("key") != key or not cert.get("passed") or cert.get("sha256") != _cert_sha256(cert):
+                cert = None  # another key, not passed, or edited after it was written: certify again
+        except (ValueError, OSError, AttributeError):
             cert = None
     if cert is None:
         if progress:
@@ -569,10 +569,23 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
             raise lpvctrl.CertificationError(f"physical controller of {r.name!r}: no certificate with {post}:\n"
                                              + c.summary(), None)
         cert = dict(c.to_dict(), key=key, options=cert_opts)
+        cert["sha256"] = _cert_sha256(cert)
         lpvctrl.write_json_atomic(cert, path)
+        note = "certified in this run"
+    else:
+        note = f"recorded, not re-checked (certificate cache {path.name}; its hash matches)"
     info = dict(ctrl.info, certificate=cert, coverage=cert["coverage"],
                 certificate_synthesis=ctrl.info.get("certificate"))
-    return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info), plant
+    return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info)._set_record(note), plant
+
+
+def _cert_sha256(cert: dict) -> str:
+    """sha256 of a cached physical certificate (everything but its own ``sha256``)."""
+    import hashlib
+    import json
+
+    text = json.dumps({k: v for k, v in cert.items() if k != "sha256"}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def add_exchange_arguments(ap) -> None:
@@ -632,7 +645,7 @@ def controller_from_args(robot, args):
 def print_envelope(env: dict, label: str = "") -> None:
     cert = env.get("certificate", {})
     print(f"envelope{label}: inside = {env['inside']} ({env['fraction_inside']:.1%} of the periods); "
-          f"certificate of plant {cert.get('plant')!r}, gamma {cert.get('gamma')}")
+          f"certificate of plant {cert.get('plant')!r}, gamma {cert.get('gamma')} ({cert.get('checked', 'not recorded')})")
     for name, q in env["quantities"].items():
         flag = "ok " if q["inside"] else "OUT"
         extra = "" if q["inside"] else f"  (worst at t = {q['t_worst_violation']:.2f} s, by {q['worst_excess']:.3g})"

@@ -43,6 +43,8 @@ import math
 
 import numpy as np
 
+from lpvctrl.model.controller import record_note
+
 __all__ = ["coverage_of", "EnvelopeMonitor", "INF"]
 
 INF = float("inf")
@@ -66,7 +68,9 @@ def coverage_of(ctrl, plant) -> dict:
     ``box`` {names, lower, upper}; ``rate`` (s,) (inf allowed); ``tau_bar``; ``delay_rate``
     (inf for "any", else sup |tau'|); ``mismatch`` (s,) delta_bar; ``mismatch_in`` ("plant":
     the controllers run on rho_bar, or "plant and controller"); ``lam_range``; ``network``;
-    ``gamma`` (certified), ``source`` and ``record`` (the certificate's own record).
+    ``gamma`` (certified), ``source`` and ``record`` (the certificate's own record), ``checked``
+    (:func:`lpvctrl.model.controller.record_note`: "certified in this run" or "recorded ..., not
+    re-checked").
 
     Read from the certificate's coverage record (``lpvctrl`` Coverage: ``ctrl.info["certificate"]
     ["coverage"]``) when there is one, else derived from the plant file it was certified on (the
@@ -97,6 +101,8 @@ def coverage_of(ctrl, plant) -> dict:
         "gamma": None if gamma is None else float(gamma),
         "source": "plant file (the certificate records no coverage)" if cov is None else "certificate coverage",
         "plant": plant.name,
+        # whether what is printed as certified was checked here or is only read from a record
+        "checked": record_note(ctrl) if gamma is not None else "no certified gamma",
     }
     if cov:
         out["record"] = cov

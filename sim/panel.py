@@ -123,6 +123,8 @@ class CertificateView:
     inside: np.ndarray | None
     stayed_inside: bool | None
     first_exit: tuple[float, list[str]] | None
+    #: where the gamma comes from: "certified in this run" or "recorded ..., not re-checked"
+    checked: str | None = None
 
     def lines(self) -> list[str]:
         """The text every video shows: gamma with its coverage and whether the run stayed inside."""
@@ -132,7 +134,8 @@ class CertificateView:
         elif not self.certified:
             out.append(f"claimed gamma = {self.gamma:.4g}, NOT certified (no passed certificate recorded)")
         else:
-            out.append(f"certified gamma = {self.gamma:.4g}, covers: {self.coverage}")
+            how = f" ({self.checked})" if self.checked else ""
+            out.append(f"certified gamma = {self.gamma:.4g}{how}, covers: {self.coverage}")
         if not self.monitored:
             out.append("envelope not monitored")
         elif self.stayed_inside:
@@ -184,10 +187,11 @@ def certificate_view(traj, controller=None, plant=None) -> CertificateView:
     env = getattr(traj, "envelope", None) or None
     series = getattr(traj, "envelope_series", None) or None
     cert = (env or {}).get("certificate") if isinstance(env, dict) else None
-    gamma, cov = None, None
+    gamma, cov, checked = None, None, None
     if isinstance(cert, dict):
         gamma = cert.get("gamma")
         cov = cert.get("coverage") or envelope_coverage_text(cert)
+        checked = cert.get("checked")
     certified = gamma is not None
     if gamma is None and controller is not None:
         info_cert = dict(controller.info).get("certificate") or {}
@@ -197,6 +201,9 @@ def certificate_view(traj, controller=None, plant=None) -> CertificateView:
             gamma = controller.gamma  # claimed, not certified
         if isinstance(info_cert, dict):
             cov = info_cert.get("coverage", cov)
+        from lpvctrl.model.controller import record_note
+
+        checked = record_note(controller)
         if cov is None and gamma is not None:
             events = getattr(traj, "events", None) or {}
             cov = events.get("certificate_covers") or (plant_coverage(plant) if plant is not None else None)
@@ -218,7 +225,7 @@ def certificate_view(traj, controller=None, plant=None) -> CertificateView:
                            coverage=coverage_text(cov),
                            delta=_mismatch(cert if isinstance(cert, dict) and "mismatch" in cert else cov, s),
                            monitored=monitored, inside=inside,
-                           stayed_inside=stayed, first_exit=first)
+                           stayed_inside=stayed, first_exit=first, checked=checked)
 
 
 def agent_errors(x) -> np.ndarray:

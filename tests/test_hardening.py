@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from lpvctrl.app.cli import main
+from lpvctrl.model.controller import content_sha256
 from lpvctrl.model.plantfile import example_path, load_plant, plant_from_dict, plant_sha256, plant_to_dict
 from lpvctrl.synth.cache import cached_synthesis
 
@@ -53,6 +54,7 @@ def test_certify_uses_the_embedded_plant_not_plant_source(tmp_path, capsys, vtol
     easy = tmp_path / "easy.toml"  # a plant on which the tampered controller would not even fit
     easy.write_text(example_path("unicycle").read_text())
     d["info"]["plant_source"] = str(easy)
+    d["content_sha256"] = content_sha256(d)  # whoever edits a gain can rehash the file (issue 22 item 3)
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(d))
     rc = main(["certify", str(bad)])
@@ -136,12 +138,14 @@ def test_a_rehashed_tampered_entry_fails_the_solver_free_checks(tmp_path, capsys
     (path,) = tmp_path.glob("unicycle-*.json")
     d = json.loads(path.read_text())
     d["gains"]["Ma"][0][0][0] += 1000.0
+    d["content_sha256"] = content_sha256(d)
     d["info"]["entry_sha256"] = entry_sha256(d)
     path.write_text(json.dumps(d))
     _, _, hit = cached_synthesis("unicycle", tmp_path, mode="vertex")
     assert not hit and "gains do not match its certificate" in capsys.readouterr().err
     d = json.loads(path.read_text())
     d["info"]["certificate"]["gamma_certified"] = d["info"]["certificate"]["gamma_claimed"] * 2  # contradictory
+    d["content_sha256"] = content_sha256(d)
     d["info"]["entry_sha256"] = entry_sha256(d)
     path.write_text(json.dumps(d))
     _, _, hit = cached_synthesis("unicycle", tmp_path, mode="vertex")

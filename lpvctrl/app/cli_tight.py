@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 __all__ = ["add_parsers", "vk_figure"]
@@ -55,19 +54,17 @@ def _cmd_vk_figure(args) -> int:
     out = _check_out(args.out, ".png", "--out")
     curves, covers = {}, {}
     for path in args.controllers:
-        try:
-            d = json.loads(Path(path).read_text())
-        except FileNotFoundError:
-            raise ValueError(f"controller file {path}: does not exist") from None
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"controller file {path}: not valid JSON ({exc})") from None
-        g = d.get("info", {}).get("vk", {}).get("gammas") if isinstance(d, dict) else None
+        from lpvctrl.model.controller import load_controller, record_note
+
+        ctrl = load_controller(path)  # every field checked, and its gains and record against its content hash
+        d = ctrl.to_dict()
+        g = d.get("info", {}).get("vk", {}).get("gammas")
         if not g:
             raise ValueError(f"controller file {path}: info.vk.gammas: expected the V-K curve of a tightened "
                              f"controller (lpvctrl tighten), got none")
         name = d.get("plant", path)
         curves.setdefault(name, []).append((Path(path).stem, g))  # several files per plant: one line each
-        covers.setdefault(name, set()).add(_coverage_text(d.get("info", {})))
+        covers.setdefault(name, set()).add(_coverage_text(d.get("info", {})) + f" [{record_note(ctrl)}]")
     save_figure(vk_figure(curves, {n: " | ".join(sorted(c)) for n, c in covers.items()}), out)
     print(f"wrote {out}")
     return 0

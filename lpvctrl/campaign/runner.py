@@ -45,7 +45,9 @@ def certified_gamma(spec: CampaignSpec | str, plant, ctrl) -> tuple[float, str]:
         if g is None or not cert.get("passed"):
             raise ValueError(f"gamma_certified: 'controller' asks for the certificate recorded in the controller, "
                              "but the controller records no passed certificate; use 'certify'")
-        return float(g), cover + "; certificate as recorded in the controller file"
+        from lpvctrl.model.controller import record_note
+
+        return float(g), cover + f"; certificate {record_note(ctrl)}"
     from lpvctrl.certify.certificate import certify
     from lpvctrl.lmi.synthesis import points_per_axis
 

@@ -9,6 +9,7 @@ Per agent i (MATH §1.6):
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,14 +22,28 @@ from lpvctrl.atomic import write_json_atomic
 from lpvctrl.model.plantfile import (_integer, _kind, _known_keys, _nested, _numbers, _strings, data_sha256,
                                      plant_from_dict, plant_to_dict, read_capped)
 
-__all__ = ["Controller", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT"]
+__all__ = ["Controller", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT", "content_sha256", "record_note"]
 
 GAIN_KEYS = ("Ma", "Mb", "Ba", "Ca", "Cb", "Da")
 CONTROLLER_FORMAT = "lpvctrl-controller/1"
 #: the keys of a controller file; plant_data / plant_sha256: the full data of the plant it was
 #: designed for (canonical plant-file data, lpvctrl.model.plantfile.plant_to_dict) and its sha256
 _FILE_KEYS = ("format", "plant", "params", "lower", "upper", "dims", "gamma", "gains", "info",
-              "plant_data", "plant_sha256")
+              "plant_data", "plant_sha256", "content_sha256")
+#: info keys a content hash leaves out: the synthesis cache's own hash over the whole entry
+_UNHASHED_INFO = ("entry_sha256",)
+
+
+def content_sha256(data: Mapping[str, Any]) -> str:
+    """sha256 over a controller file's data: the gains, gamma, box, embedded plant and the whole
+    record in ``info`` (certificate, coverage, gamma claims, options), everything except
+    ``content_sha256`` itself and the cache's ``info.entry_sha256``. Written by :meth:`Controller.to_dict`
+    and checked on load, so an edited gain, gamma or coverage is refused instead of trusted."""
+    d = {k: v for k, v in data.items() if k != "content_sha256"}
+    if isinstance(d.get("info"), Mapping):
+        d["info"] = {k: v for k, v in d["info"].items() if k not in _UNHASHED_INFO}
+    text = json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
 #: the largest controller file read (bytes)
 MAX_CONTROLLER_BYTES = 64 * 2**20
 
@@ -191,6 +206,12 @@ class Controller:
 
     # files -------------------------------------------------------------------------------
     def to_dict(self) -> dict:
+        """The file data, with ``content_sha256`` over all of it (:func:`content_sha256`)."""
+        d = self._data()
+        d["content_sha256"] = content_sha256(d)
+        return d
+
+    def _data(self) -> dict:
         return {
             "format": CONTROLLER_FORMAT,
             "plant": self.plant_name,
@@ -273,7 +294,35 @@ class Controller:
                    gamma=gamma, info=info, plant_data=plant_data)
         if plant_data is not None:
             ctrl.check_plant(ctrl.embedded_plant())
+        # last, so that a malformed field is named first: the gains and the record as written
+        if "content_sha256" in d:
+            real = content_sha256(d)
+            if d["content_sha256"] != real:
+                raise ValueError(f"content_sha256: expected the sha256 of the file's gains and record "
+                                 f"({real[:16]}...), got {str(d['content_sha256'])[:16]!r}...: the file was edited "
+                                 "after it was written (gains, gamma, certificate or coverage); synthesise it again")
+            ctrl._set_record("recorded, not re-checked (controller file; its content hash matches)")
+        else:
+            ctrl._set_record("recorded, not re-checked (controller file without a content hash: written by "
+                             "hand or by an older version)")
         return ctrl
+
+    def _set_record(self, note: str) -> "Controller":
+        """Say where this controller's record (certificate, coverage, gamma) comes from and
+        whether it was re-checked (:func:`record_note`); not copied by ``dataclasses.replace``."""
+        object.__setattr__(self, "_record_note", str(note))
+        return self
+
+
+def record_note(ctrl) -> str:
+    """Where ``ctrl``'s recorded certificate comes from, for every print of it as certified: a
+    controller read from a file says "recorded, not re-checked (...)"; one made in this process
+    (synthesised and certified, or certified after loading) "certified in this run"."""
+    cert = dict(getattr(ctrl, "info", {}) or {}).get("certificate")
+    if not (isinstance(cert, Mapping) and cert.get("passed") is True):
+        return "not certified (no passed certificate recorded)"
+    note = getattr(ctrl, "_record_note", None)
+    return note if note else "certified in this run"
 
 
 def load_controller(path: str | Path) -> Controller:

@@ -175,7 +175,10 @@ def _read_entry(path: Path, plant, key: str) -> tuple[Controller | None, str]:
     except (ValueError, KeyError, TypeError, AttributeError, RecursionError) as exc:
         return None, f"it is corrupt ({str(exc)[:200]})"
     reason = recheck_entry(ctrl, plant, key)
-    return (None, reason) if reason else (ctrl, "")
+    if reason:
+        return None, reason
+    return ctrl._set_record(f"recorded, not re-checked (synthesis cache entry {path.name}: its hashes and the "
+                            "solver-free re-checks passed, the analysis LMI not re-solved)"), ""
 
 
 def cached_synthesis(plant: str, cache_dir: str | Path | None = None, *, progress: bool = False,
