@@ -10,6 +10,7 @@ import lpvctrl
 from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa
 from lpvctrl.lmi.analysis import theta_blocks
 from lpvctrl.model.modal import closed_loop
+from lpvctrl.model.controller import content_sha256
 from lpvctrl.paper.published import published_controller
 from lpvctrl.synth import vk
 
@@ -118,6 +119,10 @@ def test_cli_tighten_errors_and_figure(tmp_path, capsys):
     assert "info.vk.gammas" in capsys.readouterr().err
     d = json.loads(src.read_text())
     d["info"]["vk"] = {"gammas": [3.9, 3.5, 3.4]}
+    src.write_text(json.dumps(d))
+    assert main(["vk-figure", str(src), "--out", str(tmp_path / "f.png")]) == 2  # an edited record (issue 22)
+    assert "content_sha256" in capsys.readouterr().err
+    d["content_sha256"] = content_sha256(d)
     src.write_text(json.dumps(d))
     assert main(["vk-figure", str(src), "--out", str(tmp_path / "f.png")]) == 0
     assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"

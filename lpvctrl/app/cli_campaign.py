@@ -29,6 +29,11 @@ def _cmd_campaign(a) -> int:
     rate = f", {s['scenarios_per_s']:.3g} scenarios/s" if s.get("completed") else ""
     print(f"wrote {a.out}: {s['scenarios']} scenarios, {s['skipped']} already done, {st} "
           f"in {s['wall_s']:.1f} s{rate}; certified gamma {s['gamma_certified']:.4g}")
+    if s.get("completed") and s.get("status", {}).get("failed", 0) == s["completed"]:
+        # nothing ran to the end: not a finished campaign (a memory cap used to fail all and exit 0)
+        print(f"lpvctrl campaign: every one of the {s['completed']} scenarios run failed (see campaign-report "
+              "for their errors)", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -75,6 +75,9 @@ def make_report(results: str | Path, out_dir: str | Path, *, worst: int = 10, re
     summary.md, summary.json (and, with replay_worst = k, the k worst runs as worst_<i>.npz)."""
     from matplotlib.figure import Figure
 
+    for flag, v in (("--worst", worst), ("--replay-worst", replay_worst), ("bins", bins)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < (1 if flag == "bins" else 0) or v > 10**6:
+            raise ValueError(f"{flag}: expected a non-negative count (at most 10^6), given {v!r}")  # -5 listed 43
     results = Path(results)
     out_dir = Path(out_dir)
     ds = open_results(results)

@@ -27,7 +27,8 @@ from lpvctrl.campaign.spec import CampaignSpec
 from lpvctrl.campaign.store import ResultStore, controller_sha256, create_store, git_commit
 from lpvctrl.campaign.tasks import STATUS, resolve_engine, run_scenario
 
-__all__ = ["run_campaign", "campaign_context", "certified_gamma", "check_output", "dask_client"]
+__all__ = ["run_campaign", "campaign_context", "certified_gamma", "check_output", "dask_client", "check_campaign_size",
+           "check_workers", "scenario_bytes", "axis_values"]
 
 
 def certified_gamma(spec: CampaignSpec | str, plant, ctrl) -> tuple[float, str]:
@@ -58,6 +59,70 @@ def certified_gamma(spec: CampaignSpec | str, plant, ctrl) -> tuple[float, str]:
     return float(cert.gamma_certified), cover + f"; certificate {'PASSED' if cert.passed else 'FAILED'} when run"
 
 
+def axis_values(spec: CampaignSpec, name: str) -> list:
+    """Every value (or, for a continuous draw, the ends of the range) that axis ``name`` takes
+    in the sweep: its grid list, its fixed value, its draw's choices or [low, high], else the default."""
+    if name in spec.grid:
+        return list(spec.grid[name])
+    if name in spec.fixed:
+        return [spec.fixed[name]]
+    if name in spec.random:
+        kind, args = spec.random[name]
+        return list(args)
+    return [spec.axes[name].default] if name in spec.axes else []
+
+
+def scenario_bytes(spec: CampaignSpec, plant, ctrl) -> tuple[float, dict]:
+    """Estimated peak bytes of the largest netsim scenario of ``spec`` on one worker (its recorded
+    arrays: T samples x N agents x (2n + nu + ny + nz + nw) float64, twice over as the run file
+    writer copies them) and that scenario's sizes. The largest N, the longest duration, the
+    smallest step and record_every among the values the sweep takes."""
+    from lpvctrl.netsim.network import Network, default_step, network_patterns
+
+    num = lambda vals: [v for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool)]  # noqa: E731
+    N = max(num(axis_values(spec, "agents")) or [plant.patterns.N])
+    duration = max(num(axis_values(spec, "duration")) or [20.0])
+    steps = num(axis_values(spec, "step"))
+    if len(steps) < len(axis_values(spec, "step")) or not steps:  # 'none' among them: the loop's own step
+        pats, eig, _ = network_patterns(plant, None)
+        steps.append(default_step(Network(plant, ctrl, pats, eig)))
+    h = min(steps)
+    if not h > 0:
+        raise ValueError(f"spec {spec.source}: step: expected positive integration steps, given {h}")
+    k = max(1, min(int(v) for v in num(axis_values(spec, "record_every")) or [1]))
+    T = duration / h / k + 1
+    width = 2 * plant.n + plant.nu + plant.ny + plant.nz + plant.nw
+    return 2 * 8.0 * T * N * width, {"agents": N, "duration": duration, "step": h, "record_every": k}
+
+
+def check_campaign_size(spec: CampaignSpec, plant, ctrl) -> None:
+    """Refuse, before the store is created or a worker starts, a netsim campaign whose largest
+    scenario would not fit in $LPVCTRL_MAX_MEMORY_GB on one worker ([fixed] agents = 1000000 took
+    a worker to 9.4 GB; under a memory cap every scenario then failed)."""
+    if spec.engine != "netsim":
+        return
+    from lpvctrl.lmi.size import memory_limit_bytes
+
+    est, big = scenario_bytes(spec, plant, ctrl)
+    limit = memory_limit_bytes()
+    if est > limit:
+        raise ValueError(
+            f"spec {spec.source}: agents/duration: the largest scenario ({big['agents']} agents for {big['duration']:g} s "
+            f"at a step of {big['step']:g} s, record_every {big['record_every']}) would need about {est / 1e9:.3g} GB "
+            f"per worker, above the limit of {limit / 1e9:.3g} GB; use fewer agents, a shorter duration or a larger "
+            "record_every (or raise the limit with LPVCTRL_MAX_MEMORY_GB=...)")
+
+
+def check_workers(workers, scheduler) -> None:
+    """--workers / --scheduler checked before anything is created (--workers 0 was refused only
+    after the store had been written)."""
+    if scheduler is not None and workers is not None:
+        raise ValueError("give either --workers K (a local cluster) or --scheduler ADDRESS, not both")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
+                                or not 1 <= int(workers) <= 1024):
+        raise ValueError(f"--workers: expected a positive integer (at most 1024), given {workers!r}")
+
+
 def campaign_context(spec: CampaignSpec) -> dict[str, str]:
     return {"plant": spec.resolve(spec.plant), "controller": spec.resolve(spec.controller)}
 
@@ -75,6 +140,9 @@ def check_output(out: str | Path, spec: CampaignSpec) -> bool:
         return False
     if not (out / ".zgroup").is_file():
         raise ValueError(f"--out: {str(out)!r} exists and is not a results store; remove it or choose another name")
+    from lpvctrl.campaign.store import data_variables
+
+    data_variables(out)  # its metadata readable (a '{not json' .zattrs was a JSON traceback naming no file)
     g = zarr.open_group(str(out), mode="r", zarr_format=2)
     if g.attrs.get("spec_digest") != spec.digest():
         raise ValueError(f"--out: {str(out)!r} holds a different campaign (spec digest "
@@ -88,8 +156,7 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     ``workers`` processes with one thread each (default: the number of CPUs)."""
     from dask.distributed import Client, LocalCluster
 
-    if scheduler is not None and workers is not None:
-        raise ValueError("give either --workers K (a local cluster) or --scheduler ADDRESS, not both")
+    check_workers(workers, scheduler)
     if scheduler is not None:
         try:
             return Client(scheduler, timeout=30), None
@@ -129,17 +196,22 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
 
     if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
         raise ValueError(f"--batch: expected a positive integer, given {batch!r}")
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
+        raise ValueError(f"--limit: expected a non-negative integer, given {limit!r}")  # -5 sliced off the last 5
+    if client is None:
+        check_workers(workers, scheduler)
     resume = check_output(out, spec)
     ctx = campaign_context(spec)
     eng = resolve_engine(spec.engine)
+    plant = load_plant(ctx["plant"])
+    ctrl = controller_for(ctx["controller"], plant)
+    check_campaign_size(spec, plant, ctrl)
     if resume:
         import zarr
 
         attrs = dict(zarr.open_group(str(out), mode="r", zarr_format=2).attrs)
         gamma = float(attrs.get("gamma_certified", math.nan))
     else:
-        plant = load_plant(ctx["plant"])
-        ctrl = controller_for(ctx["controller"], plant)
         gamma, cover = certified_gamma(spec, plant, ctrl)
         __version__ = sys.modules["lpvctrl"].__version__  # the parent package, loaded before this module
 
@@ -149,7 +221,10 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
                  "lpvctrl_version": __version__, "git_commit": git_commit(), "dims": list(spec.dims),
                  "metrics": dict(eng.metrics)}
         create_store(out, spec, eng.metrics, attrs)
-    store = ResultStore(out, spec, eng.metrics)
+    store = ResultStore(out, spec, eng.metrics)  # every chunk checked: what a damaged chunk held is redone
+    if store.lost[1]:
+        print(f"campaign: {out}: damaged chunks ({store.lost[1]}); {store.lost[0]} finished scenarios lost their "
+              "results and run again", file=sys.stderr)
     done = store.done_mask().reshape(-1)
     if retry_failed:
         import zarr

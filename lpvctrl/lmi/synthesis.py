@@ -45,6 +45,8 @@ def points_per_axis(plant: Plant, mode: str, grid: int | None) -> int:
 def synthesis_points(plant: Plant, mode: str, grid: int | None) -> np.ndarray:
     """Scheduling points the LMIs are imposed on: (K, s). vertex mode: the 2^s corners."""
     k = points_per_axis(plant, mode, grid)
+    # the size check before the grid is built: --grid 100000000 reached 10.5 GB building it
+    check_synthesis_size(plant, 2 ** plant.s if mode == "vertex" else k ** plant.s)
     return plant.box.vertices() if mode == "vertex" else plant.box.grid(k)
 
 

@@ -50,6 +50,10 @@ def _finite_vector(name: str, value, s: int | None = None) -> np.ndarray:
     return arr
 
 
+#: the most points a parameter grid may have (ParameterBox.grid)
+MAX_GRID_POINTS = 10**6
+
+
 @dataclass(frozen=True)
 class ParameterBox:
     """The compact box P of scheduling parameters and their rate bounds v.
@@ -117,6 +121,10 @@ class ParameterBox:
         ks = (k,) * self.s if np.isscalar(k) else tuple(k)
         if len(ks) != self.s or any(int(q) < 2 for q in ks):
             raise ValueError(f"grid: expected >= 2 points on each of {self.s} axes, got {ks}")
+        count = int(np.prod([int(q) for q in ks], dtype=object))
+        if count > MAX_GRID_POINTS:  # before anything is allocated (a list of tuples of this size)
+            raise ValueError(f"grid: {' x '.join(str(int(q)) for q in ks)} = {count} points, more than the limit of "
+                             f"{MAX_GRID_POINTS}; expected fewer points per axis")
         axes = [np.linspace(lo, hi, int(q)) for lo, hi, q in zip(self.lower, self.upper, ks)]
         return np.array(list(itertools.product(*axes)), dtype=float)
 
