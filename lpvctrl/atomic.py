@@ -6,6 +6,7 @@ through :func:`atomic_output`, so an error or an interrupt never leaves a half-w
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import signal
@@ -92,11 +93,18 @@ def check_output_path(path: str | Path, option: str, suffixes: tuple[str, ...] |
     text = str(path)
     if not text.strip():
         raise ValueError(f"{option}: expected a file name, got an empty string")
+    _check_name_lengths(p, option, text, 0 if directory else _TMP_EXTRA)
     if directory:
         if p.exists() and not p.is_dir():
             raise ValueError(f"{option}: expected a directory, got the existing file {text!r}")
         _writable_dir(p if p.exists() else p.parent, option, text)
         return p
+    if os.path.lexists(p) and not p.exists():
+        try:
+            os.stat(p)
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:  # writing through it fails only at the end, after the work
+                raise ValueError(f"{option}: {text!r} is a symbolic link loop; expected a file name") from None
     if suffixes is not None and p.suffix.lower() not in suffixes:
         want = " or ".join(suffixes)
         raise ValueError(f"{option}: expected a {want} file name, got {text!r}")
@@ -108,10 +116,44 @@ def check_output_path(path: str | Path, option: str, suffixes: tuple[str, ...] |
     return p
 
 
+#: characters a temp file of atomic_output adds to its target's name (".", ".", 8 random, ".tmp")
+_TMP_EXTRA = 14
+
+
+def _check_name_lengths(p: Path, option: str, text: str, extra: int) -> None:
+    """Every component within the file system's name limit (the last one with room for the temp
+    file's marks) and the whole path within its path limit: a 300-character name failed only
+    when the output was written, after the work."""
+    try:
+        name_max = os.pathconf(_nearest_existing(p), "PC_NAME_MAX")
+        path_max = os.pathconf(_nearest_existing(p), "PC_PATH_MAX")
+    except (OSError, ValueError):
+        name_max, path_max = 255, 4096
+    parts = p.parts
+    for i, part in enumerate(parts):
+        room = name_max - (extra if i == len(parts) - 1 else 0)
+        if len(os.fsencode(part)) > room:
+            raise ValueError(f"{option}: the name {part[:40]!r}... is {len(os.fsencode(part))} bytes long; expected at "
+                             f"most {room} (the file system allows {name_max} per name)")
+    if len(os.fsencode(os.path.abspath(p))) + extra > path_max:
+        raise ValueError(f"{option}: the path is {len(os.fsencode(os.path.abspath(p)))} bytes long; expected at most "
+                         f"{path_max - extra}")
+
+
+def _nearest_existing(p: Path) -> Path:
+    probe = Path(os.path.abspath(p))
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    return probe if probe.is_dir() else probe.parent
+
+
 def _writable_dir(d: Path, option: str, text: str) -> None:
     d = Path(d) if str(d) else Path(".")
     probe = d
     while not probe.exists():
+        if os.path.lexists(probe):  # a link that cannot be followed: a loop, or a missing target
+            raise ValueError(f"{option}: cannot write {text!r}: {str(probe)!r} is a symbolic link that cannot be "
+                             f"followed (a loop or a missing target)")
         if probe.parent == probe:
             break
         probe = probe.parent

@@ -83,7 +83,7 @@ def test_embedded_plant_data_and_hash_must_agree(tmp_path, capsys, vtol_file):
 
 def test_old_controller_without_plant_data(tmp_path, capsys, vtol_file, vtol):
     d = json.loads(vtol_file.read_text())
-    del d["plant_data"], d["plant_sha256"]
+    del d["plant_data"], d["plant_sha256"], d["content_sha256"]  # as an older version wrote it
     d["info"]["plant_source"] = "vtol"
     old = tmp_path / "old.json"
     old.write_text(json.dumps(d))

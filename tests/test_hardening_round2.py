@@ -212,3 +212,116 @@ def test_closedloop_divergence_is_one_line(tmp_path, capsys, monkeypatch):
     assert rc == 2, err
     assert err and "diverged" in err[-1] and "Traceback" not in "\n".join(err), err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+# -- item 4: the synthesis size check before the grid is built --------------------------------------
+def test_huge_grid_refused_before_it_is_built(tmp_path, capsys, monkeypatch):
+    import lpvctrl.model.plant as plant_mod
+
+    built = []
+    real = plant_mod.ParameterBox.grid
+    monkeypatch.setattr(plant_mod.ParameterBox, "grid", lambda self, k: built.append(k) or real(self, k))
+    refused(capsys, ["synth", "vtol", "--mode", "grid", "--grid", "100000000", "--out", str(tmp_path / "v.json")],
+            r"synthesis for plant 'vtol': .* GB, above the limit")
+    assert built == [] and not list(tmp_path.iterdir())
+
+
+def test_parameter_grid_has_a_point_limit(unicycle):
+    from lpvctrl.model.plant import MAX_GRID_POINTS
+
+    assert unicycle.box.grid(3).shape == (9, 2)
+    with pytest.raises(ValueError, match=r"grid: 1001 x 1001 = 1002001 points, more than the limit"):
+        unicycle.box.grid(1001)
+    assert MAX_GRID_POINTS == 10**6
+
+
+# -- item 13: output locations and the cache folder checked before the work ----------------------
+def test_cache_dir_that_is_a_file_is_named(tmp_path, monkeypatch):
+    import lpvctrl.synth.pipeline as pipeline
+    from lpvctrl.synth.cache import cached_synthesis
+
+    f = tmp_path / "afile"
+    f.write_text("")
+    monkeypatch.setenv("LPVCTRL_CACHE_DIR", str(f))
+    monkeypatch.setattr(pipeline, "synthesize", lambda *a, **k: pytest.fail("work started before the check"))
+    with pytest.raises(ValueError, match=r"\$LPVCTRL_CACHE_DIR: expected a directory, got the existing file"):
+        cached_synthesis("unicycle")
+
+
+@pytest.mark.parametrize("make,pattern", [
+    (lambda d: (d / "loop").symlink_to(d / "loop") or d / "loop" / "c.json", r"symbolic link that cannot be followed"),
+    (lambda d: (d / "self.json").symlink_to(d / "self.json") or d / "self.json", r"symbolic link loop"),
+    (lambda d: d / ("x" * 300 + ".json"), r"is 305 bytes long; expected at most 241"),
+    (lambda d: d / ("x" * 240 + ".json"), r"is 245 bytes long; expected at most 241"),  # its temp file would not fit
+])
+def test_out_paths_refused_before_the_work(tmp_path, capsys, make, pattern):
+    out = make(tmp_path)
+    refused(capsys, ["synth", "unicycle", "--out", str(out), "--quiet"], "--out: .*" + pattern)
+
+
+def test_out_name_at_the_limit_is_written(tmp_path):
+    from lpvctrl.atomic import atomic_output, check_output_path
+
+    out = tmp_path / ("x" * 236 + ".json")  # 241 bytes: the temp file's 14 more make 255
+    check_output_path(out, "--out", (".json",))
+    with atomic_output(out) as tmp:
+        tmp.write_text("{}")
+    assert out.read_text() == "{}"
+
+
+# -- item 16: a cross-check above the box value is a failed check, never [ok] ---------------------
+def test_inconsistent_cross_check_fails(monkeypatch, synth_unicycle, unicycle):
+    import lpvctrl.certify.certificate as C
+
+    assert C.cross_check(10.4997, 10.2).passed and C.cross_check(10.4997, 11.4).passed  # within 10 %
+    bad = C.cross_check(10.4997, 29.2844)
+    assert not bad.passed and "inconsistent" in bad.detail and bad.margin < 0
+
+    answers = {("box", "CLARABEL"): 10.4997, ("grid", "CLARABEL"): 29.2844, ("grid", "SDPA"): 29.2844}
+    tried = []
+
+    def fake(plant, ctrl, pts, gamma_claim, solver, *, region="grid", name="analysis", **opts):
+        tried.append((region, solver))
+        g = answers[(region, solver)]
+        return C.Check(name, True, 1.0, f"gamma {g}"), g
+
+    monkeypatch.setattr(C, "_check_analysis", fake)
+    monkeypatch.setattr(C, "frozen_checks", lambda *a, **k: [])
+    cert = C.certify(unicycle, synth_unicycle.controller, gamma_claim=None)
+    assert tried == [("box", "CLARABEL"), ("grid", "CLARABEL"), ("grid", "SDPA")]  # retried with another solver
+    assert not cert.passed
+    assert "[FAIL] cross_check" in cert.summary()
+    answers[("grid", "SDPA")] = 10.31  # the other solver agrees with the box: the retry's value is used
+    cert = C.certify(unicycle, synth_unicycle.controller, gamma_claim=None)
+    assert cert.passed and cert.gamma_grid == 10.31
+    assert "retried with SDPA: CLARABEL gave 29.2844" in cert.summary()
+
+
+# -- item 17: one process fills a cache entry, the others wait and read it ------------------------
+def test_cache_fill_is_locked(tmp_path, monkeypatch, synth_unicycle):
+    import dataclasses
+    import functools
+    import threading
+    import time
+
+    import lpvctrl.synth.pipeline as pipeline
+    from lpvctrl.synth.cache import cached_synthesis
+
+    calls = []
+
+    @functools.wraps(pipeline.synthesize)
+    def slow(plant, **options):
+        calls.append(1)
+        time.sleep(1.0)
+        return dataclasses.replace(synth_unicycle)
+
+    monkeypatch.setattr(pipeline, "synthesize", slow)
+    hits = []
+    threads = [threading.Thread(target=lambda: hits.append(cached_synthesis("unicycle", tmp_path, mode="vertex")[2]))
+               for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert len(calls) == 1 and sorted(hits) == [False, True, True]
+    assert len(list(tmp_path.glob("unicycle-*.json"))) == 1  # (the lock file stays beside it: removing it races)

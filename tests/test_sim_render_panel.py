@@ -157,7 +157,8 @@ def test_certificate_view_from_the_controller(vtol):
     assert cv.gamma == 0.31 and cv.certified
     assert cv.coverage == PN.plant_coverage(vtol)
     assert "rho in [0, 1], |rho'| <= 0.02" in cv.coverage and "any N" in cv.coverage
-    assert cv.lines()[0].startswith("certified gamma = 0.31, covers: a common rho in [0, 1]")
+    # where the gamma comes from (issue 22 item 3): made in this process, not read from a file
+    assert cv.lines()[0].startswith("certified gamma = 0.31 (certified in this run), covers: a common rho in [0, 1]")
     tr.events = {"certificate_covers": "the kinematic model only"}
     assert PN.certificate_view(tr, ctrl, vtol).coverage == "the kinematic model only"
     failed = SimpleNamespace(gamma=0.30, info={"certificate": {"passed": False, "gamma_certified": None}})

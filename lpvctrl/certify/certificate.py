@@ -32,7 +32,7 @@ from lpvctrl.model.controller import Controller
 from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa_many
 from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_rate_spec, theta_blocks
 from lpvctrl.model.modal import closed_loop
-from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed
+from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed, available_solvers
 
 __all__ = ["Check", "Certificate", "Coverage", "certify", "coverage_for"]
 
@@ -175,6 +175,22 @@ def _jsonable_check(c: Check) -> dict:
 
 def _fmt(x):
     return "-" if x is None else f"{x:.4f}"
+
+
+#: how far the grid cross-check may lie above the whole-box value (the solvers' optima differ by a
+#: few per cent: Clarabel's "optimal" 0.1348 on the unicycle grid where SDPA finds 0.1279)
+CROSS_CHECK_RTOL = 0.10
+
+
+def cross_check(g_box: float, g_grid: float, rtol: float = CROSS_CHECK_RTOL) -> Check:
+    """The grid covers less than the box, so its optimal gamma is at most the box value: a grid
+    value above it by more than ``rtol`` is a failed check, never [ok] ("grid cross-check 29.28"
+    beside a certified 10.50 was printed [ok] on the published VTOL gains)."""
+    ok = bool(g_grid <= g_box * (1 + rtol))
+    return Check("cross_check", ok, (g_box * (1 + rtol) - g_grid) / g_box,
+                 f"grid gamma {g_grid:.4f} {'<=' if ok else '>'} whole-box gamma {g_box:.4f} (+{rtol:.0%}): "
+                 + ("consistent" if ok else "inconsistent, one of the two solver answers is wrong"),
+                 {"gamma_box": g_box, "gamma_grid": g_grid, "rtol": rtol})
 
 
 def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", name="analysis", **opts):
@@ -326,7 +342,20 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
         # grid, where SDPA finds a numpy-verified 0.1279), so only the claim is enforced
         ana, g_grid = _check_analysis(plant, ctrl, pts, gamma_claim, solver, region="grid", name="analysis",
                                       functional=functional if region == "grid" else "jensen", **opts)
+        if g_box is not None and g_grid is not None and functional == "jensen" \
+                and not cross_check(g_box, g_grid).passed:
+            # a grid value above the box value is a wrong solver answer (one of the two): the grid
+            # analysis once more with another algorithm before the cross-check is judged
+            other = next((sv for sv in ("SDPA", "CLARABEL", "SCS") if sv != solver and sv in available_solvers()), None)
+            if other is not None:
+                ana2, g2 = _check_analysis(plant, ctrl, pts, gamma_claim, other, region="grid", name="analysis",
+                                           functional="jensen", **opts)
+                if g2 is not None and cross_check(g_box, g2).passed:
+                    ana2.detail += f" (retried with {other}: {solver} gave {g_grid:.4f}, above the box value)"
+                    ana, g_grid = ana2, g2
         checks.append(ana)
+        if g_box is not None and g_grid is not None and functional == "jensen":
+            checks.append(cross_check(g_box, g_grid))
     if values is not None:
         sp = pts if synthesis_points is None else np.vstack([synthesis_points, pts])
         checks.append(_check_synthesis_lmi(plant, values, sp, syn_dr))

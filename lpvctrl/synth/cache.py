@@ -188,15 +188,47 @@ def cached_synthesis(plant: str, cache_dir: str | Path | None = None, *, progres
     options are passed to :func:`lpvctrl.synth.synthesize` (mode, grid, solver, ...). The file is
     ``<cache_dir>/<plant stem>-<key[:12]>.json``. A hit must pass the content hash and
     :func:`recheck_entry`; a miss is synthesised again with a one-line reason on stderr. Raises
-    CertificationError (nothing cached) if the new controller fails its certificate.
+    CertificationError (nothing cached) if the new controller fails its certificate. The cache
+    folder is checked before any work; an entry is filled under a file lock (``ENTRY.json.lock``,
+    the ``filelock`` package), so that processes asking for the same entry at once synthesise it
+    once: the others wait and read it.
     """
-    from lpvctrl.synth.pipeline import synthesize
+    from lpvctrl.atomic import check_output_path
 
+    # the cache folder checked before the work (a $LPVCTRL_CACHE_DIR naming a file failed after it)
+    what = "$LPVCTRL_CACHE_DIR" if cache_dir is None and os.environ.get("LPVCTRL_CACHE_DIR") else "cache folder"
     cache_dir = default_cache_dir() if cache_dir is None else cache_dir
+    check_output_path(cache_dir, what, directory=True)
     key = cache_key(plant, options)
     name = Path(plant).stem
     path = Path(cache_dir) / f"{name}-{key[:12]}.json"
     p = load_plant(plant)
+    if path.exists():
+        ctrl, reason = _read_entry(path, p, key)
+        if ctrl is not None:
+            return ctrl, [tuple(h) for h in ctrl.info.get("history", [])], True
+    # one process fills an entry, the others wait for it and read it (three processes into one
+    # empty cache used to synthesise three times); the lock is the file beside the entry
+    from filelock import FileLock, Timeout
+
+    Path(cache_dir).mkdir(parents=True, exist_ok=True)
+    lock = FileLock(str(path) + ".lock")
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        print(f"synthesis cache: another process is synthesising {path.name}; waiting for it", file=sys.stderr)
+        lock.acquire()
+    try:
+        return _fill(path, plant, p, key, progress, options)
+    finally:
+        lock.release()
+
+
+def _fill(path: Path, plant: str, p, key: str, progress: bool, options: dict):
+    """The entry at ``path`` (the cache lock held): read it if another process wrote it while we
+    waited, else synthesise and write it."""
+    from lpvctrl.synth.pipeline import synthesize
+
     if path.exists():
         ctrl, reason = _read_entry(path, p, key)
         if ctrl is not None:
