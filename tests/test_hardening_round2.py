@@ -94,6 +94,19 @@ def test_parameter_and_pattern_names_checked(tmp_path):
         load_plant(p)
 
 
+def test_controller_and_spec_names_checked(tmp_path, synth_unicycle):
+    from lpvctrl.campaign.spec import spec_from_dict
+    from lpvctrl.model.controller import Controller
+
+    d = synth_unicycle.controller.to_dict()
+    for field, value in (("plant", "uni\ncycle"), ("plant", "u" * 100_000)):
+        bad = dict(d, **{field: value})
+        with pytest.raises(ValueError, match=r"controller file c\.json: plant: expected (printable|a name of at most)"):
+            Controller.from_dict(bad, source="c.json")
+    with pytest.raises(ValueError, match=r"spec <dict>: name: expected printable characters"):
+        spec_from_dict({"format": "lpvctrl-campaign/1", "name": "a\x00b", "plant": "vtol"})
+
+
 def test_plant_file_with_bom_accepted(tmp_path):
     p = tmp_path / "bom.toml"
     p.write_bytes(b"\xef\xbb\xbf" + example_path("unicycle").read_bytes())

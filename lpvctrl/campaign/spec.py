@@ -210,7 +210,13 @@ def spec_from_dict(data: dict, source: str = "<dict>") -> CampaignSpec:
         raise ValueError(f"{where}: format: expected {FORMAT!r}, given {data.get('format')!r}")
     for k in ("name", "plant"):
         if not isinstance(data.get(k), str) or not data[k]:
-            raise ValueError(f"{where}: {k}: expected a non-empty string, given {data.get(k)!r}")
+            raise ValueError(f"{where}: {k}: expected a non-empty string, given {str(data.get(k))[:60]!r}")
+    from lpvctrl.model.plantfile import _label
+
+    try:
+        _label(data["name"], "name")  # printable and short: it names the progress bar and the report
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
     engine_name = data.get("engine", "netsim")
     if not isinstance(engine_name, str):
         raise ValueError(f"{where}: engine: expected 'netsim' or 'python:MODULE:FUNCTION', given {engine_name!r}")

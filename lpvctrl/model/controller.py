@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from lpvctrl.atomic import write_json_atomic
-from lpvctrl.model.plantfile import (_integer, _kind, _known_keys, _nested, _numbers, _strings, data_sha256,
+from lpvctrl.model.plantfile import (_integer, _kind, _known_keys, _label, _nested, _numbers, _strings, data_sha256,
                                      plant_from_dict, plant_to_dict, read_capped)
 
 __all__ = ["Controller", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT", "content_sha256", "record_note"]
@@ -248,7 +248,8 @@ class Controller:
                 raise ValueError(f"{k}: missing field")
         if not isinstance(d["plant"], str):
             raise ValueError(f"plant: expected the plant's name (a string), got {_kind(d['plant'])}")
-        params = _strings(d["params"], "params")
+        _label(d["plant"], "plant")  # printable, at most 200 characters: it reaches logs and titles
+        params = [_label(v, f"params[{i}]") for i, v in enumerate(_strings(d["params"], "params"))]
         s = len(params)
         lower, upper = (_numbers(d[k], k, s) for k in ("lower", "upper"))
         gamma = d.get("gamma")
