@@ -113,3 +113,41 @@ def test_cache_hit_says_recorded(tmp_path, monkeypatch, synth_unicycle):
     assert (hit1, hit2) == (False, True)
     assert record_note(c1) == "certified in this run"
     assert record_note(c2).startswith("recorded, not re-checked (synthesis cache entry unicycle-")
+
+
+def test_physical_certificate_cache_is_hashed(tmp_path, monkeypatch):
+    """sim.closedloop.physical_controller caches the certificate of options the synthesis does not
+    take (VTOL: mismatch); an edited cache file is certified again, a kept one says 'recorded'."""
+    import numpy as np
+
+    import lpvctrl
+    import lpvctrl.certify.certificate as C
+    from sim.closedloop import physical_controller
+
+    plant = lpvctrl.load_plant("vtol_physical")
+    s, n, nu, ny = plant.s, plant.n, plant.nu, plant.ny
+    shapes = {"Ma": (n, n), "Mb": (n, n), "Ba": (n, ny), "Ca": (nu, n), "Cb": (nu, n), "Da": (nu, ny)}
+    ctrl = Controller(plant.name, plant.params, plant.box.lower, plant.box.upper,
+                      {k: np.zeros((s + 1, *v)) for k, v in shapes.items()}, gamma=5.0,
+                      info={"cache_key": "k" * 64, "certificate": {"passed": True, "gamma_certified": 5.0}})
+    monkeypatch.setattr(lpvctrl, "cached_synthesis", lambda *a, **k: (ctrl, [], True))
+    runs = []
+
+    class FakeCert:
+        passed = True
+
+        def to_dict(self):
+            return {"passed": True, "gamma_certified": 7.5, "coverage": {"mismatch": [0.03]}}
+
+    monkeypatch.setattr(C, "certify", lambda *a, **k: runs.append(1) or FakeCert())
+    c1, _ = physical_controller("vtol", cache_dir=tmp_path)
+    c2, _ = physical_controller("vtol", cache_dir=tmp_path)
+    assert len(runs) == 1 and c1.gamma == c2.gamma == 7.5
+    assert record_note(c1) == "certified in this run"
+    assert record_note(c2).startswith("recorded, not re-checked (certificate cache vtol_physical-cert-")
+    (path,) = tmp_path.glob("vtol_physical-cert-*.json")
+    d = json.loads(path.read_text())
+    d["gamma_certified"] = 0.0075  # edited: a hundred times better
+    path.write_text(json.dumps(d))
+    c3, _ = physical_controller("vtol", cache_dir=tmp_path)
+    assert len(runs) == 2 and c3.gamma == 7.5
