@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Iterator
 
 __all__ = ["atomic_output", "write_json_atomic", "save_figure", "check_output_path", "discard_pending_outputs",
-           "Terminated", "sigterm_as_interrupt", "sigterm_handled", "stop_exit_code", "stop_words"]
+           "Terminated", "sigterm_as_interrupt", "sigterm_handled", "stop_exit_code", "stop_words", "signal_words",
+           "STOP_SIGNALS"]
 
 #: set by command line entry points (lpvctrl, python -m sim.*): Ctrl-C during a native solve ends
 #: the process at once with status 130 (see lpvctrl.lmi.solvers); a plain flag here so that
@@ -28,45 +29,65 @@ EXIT_ON_INTERRUPT = False
 _PENDING: set[Path] = set()
 
 
+#: the signals that stop a command cleanly, as Ctrl-C does: SIGTERM (``timeout``, a CI cancel,
+#: ``docker stop``, batch schedulers) and SIGHUP (the terminal closed)
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
 class Terminated(KeyboardInterrupt):
-    """SIGTERM (what ``timeout``, a CI cancel, ``docker stop`` and batch schedulers send), raised
-    where Ctrl-C's KeyboardInterrupt would be, so that it takes the same clean path: solver child
-    processes ended, temp files removed, nothing half-written; entry points exit 143 for it."""
+    """SIGTERM or SIGHUP (``signum``), raised where Ctrl-C's KeyboardInterrupt would be, so that it
+    takes the same clean path: solver child processes ended, temp files removed, nothing
+    half-written; entry points exit 128 + signum for it (143 for SIGTERM)."""
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        super().__init__()
+        self.signum = int(signum)
 
 
 def _on_sigterm(signum, frame):
-    raise Terminated()
+    raise Terminated(signum)
 
 
 @contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
-    """Turn SIGTERM into :class:`Terminated` (a KeyboardInterrupt) while the block runs, in the
-    main thread only (elsewhere, or where the caller set its own handler, nothing changes). The
-    command line entry points (``lpvctrl``, ``python -m sim.*``) run their command inside it."""
-    if threading.current_thread() is not threading.main_thread() \
-            or signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, _on_sigterm):
+    """Turn SIGTERM and SIGHUP into :class:`Terminated` (a KeyboardInterrupt) while the block
+    runs, in the main thread only, and only where the signal has its default disposition (a
+    caller's own handler, or SIGHUP ignored under ``nohup``, is left alone). The command line
+    entry points (``lpvctrl``, ``python -m sim.*``) run their command inside it."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    before = signal.signal(signal.SIGTERM, _on_sigterm)
+    before = {}
+    for sig in STOP_SIGNALS:
+        if signal.getsignal(sig) in (signal.SIG_DFL, _on_sigterm):
+            before[sig] = signal.signal(sig, _on_sigterm)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, before)
+        for sig, old in before.items():
+            signal.signal(sig, old)
 
 
-def sigterm_handled() -> bool:
-    """Whether SIGTERM is turned into :class:`Terminated` now (see :func:`sigterm_as_interrupt`)."""
-    return signal.getsignal(signal.SIGTERM) is _on_sigterm
+def sigterm_handled(sig: int = signal.SIGTERM) -> bool:
+    """Whether ``sig`` is turned into :class:`Terminated` now (see :func:`sigterm_as_interrupt`)."""
+    return signal.getsignal(sig) is _on_sigterm
 
 
 def stop_exit_code(exc: BaseException) -> int:
-    """The exit status of a clean stop: 143 (128 + SIGTERM) for :class:`Terminated`, 130 (Ctrl-C) else."""
-    return 128 + signal.SIGTERM if isinstance(exc, Terminated) else 130
+    """The exit status of a clean stop: 128 + the signal for :class:`Terminated` (143 for SIGTERM,
+    129 for SIGHUP), 130 for Ctrl-C."""
+    return 128 + exc.signum if isinstance(exc, Terminated) else 130
 
 
 def stop_words(exc: BaseException) -> str:
     """How a stop is named in the one line an entry point prints."""
-    return "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted (Ctrl-C)"
+    return signal_words(exc.signum) if isinstance(exc, Terminated) else "interrupted (Ctrl-C)"
+
+
+def signal_words(signum: int) -> str:
+    if signum == signal.SIGINT:
+        return "interrupted (Ctrl-C)"
+    return f"{'hung up' if signum == signal.SIGHUP else 'terminated'} ({signal.Signals(signum).name})"
 
 
 def discard_pending_outputs() -> None:

@@ -91,8 +91,8 @@ def check_physics_run(n_agents, seconds, control_dt: float = 0.01) -> None:
 def entry_point(prog: str):
     """Decorate a ``main(argv)`` the way ``lpvctrl`` runs its commands: bad input (ValueError),
     an unwritable output (OSError), a solver failure or a diverging run is one line on stderr and
-    exit code 2; a failed certificate (CertificationError) exit code 1; Ctrl-C exit code 130 and
-    SIGTERM exit code 143 (the same clean stop)
+    exit code 2; a failed certificate (CertificationError) exit code 1; Ctrl-C exit code 130,
+    SIGTERM 143 and SIGHUP 129 (the same clean stop)
     with one line, at once even inside a native solve (lpvctrl.atomic.EXIT_ON_INTERRUPT)."""
     def deco(fn):
         @functools.wraps(fn)

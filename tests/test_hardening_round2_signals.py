@@ -24,6 +24,7 @@ def test_stop_exit_codes_and_words():
     from lpvctrl.atomic import Terminated, stop_exit_code, stop_words
 
     assert stop_exit_code(Terminated()) == 143 == 128 + signal.SIGTERM
+    assert stop_exit_code(Terminated(signal.SIGHUP)) == 129 and "SIGHUP" in stop_words(Terminated(signal.SIGHUP))
     assert stop_exit_code(KeyboardInterrupt()) == 130
     assert "SIGTERM" in stop_words(Terminated()) and "Ctrl-C" in stop_words(KeyboardInterrupt())
     assert isinstance(Terminated(), KeyboardInterrupt)  # every Ctrl-C cleanup path runs for it
@@ -33,9 +34,16 @@ def test_sigterm_handler_only_inside_the_block():
     from lpvctrl.atomic import sigterm_as_interrupt, sigterm_handled
 
     assert not sigterm_handled()
-    with sigterm_as_interrupt():
-        assert sigterm_handled()
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    before = signal.signal(signal.SIGHUP, signal.SIG_DFL)  # (the suite may run under nohup)
+    try:
+        with sigterm_as_interrupt():
+            assert sigterm_handled() and sigterm_handled(signal.SIGHUP)
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)  # nohup: left ignored
+        with sigterm_as_interrupt():
+            assert sigterm_handled() and not sigterm_handled(signal.SIGHUP)
+    finally:
+        signal.signal(signal.SIGHUP, before)
 
 
 @pytest.mark.integration
@@ -102,21 +110,24 @@ def test_sigterm_while_writing_removes_the_temp_file(tmp_path, entry):
 
 
 @pytest.mark.integration
-def test_sigterm_in_sim_entry_point(tmp_path):
-    """python -m sim.* entry points (sim._cli.entry_point): SIGTERM exits 143 with one line."""
-    code = textwrap.dedent("""
+@pytest.mark.parametrize("sig,code,words", [("SIGTERM", 143, "terminated (SIGTERM)"), ("SIGHUP", 129, "hung up (SIGHUP)")])
+def test_stop_signal_in_sim_entry_point(tmp_path, sig, code, words):
+    """python -m sim.* entry points (sim._cli.entry_point): SIGTERM exits 143, SIGHUP 129, one line."""
+    src = textwrap.dedent(f"""
         import os, signal, sys, time
         from sim._cli import entry_point
 
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)  # as in a terminal (the suite may run under nohup)
+
         @entry_point("sim.test")
         def main(argv=None):
-            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signal.{sig})
             time.sleep(30)
             return 0
 
         sys.exit(main())
     """)
-    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=_env(tmp_path), capture_output=True,
-                          timeout=60)
-    assert proc.returncode == 143, proc.stderr.decode()
-    assert proc.stderr.decode().strip() == "sim.test: terminated (SIGTERM); stopped, no output written"
+    proc = subprocess.run([sys.executable, "-c", src], cwd=tmp_path, env=_env(tmp_path), capture_output=True,
+                          timeout=60, start_new_session=True)
+    assert proc.returncode == code, proc.stderr.decode()
+    assert proc.stderr.decode().strip() == f"sim.test: {words}; stopped, no output written"

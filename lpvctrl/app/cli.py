@@ -36,8 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; exit codes: 0 done, 1 a certificate failed (or nothing is certified),
-    2 bad input or a solver failure (one line on stderr, no traceback), 130 Ctrl-C, 143 SIGTERM
-    (the same clean stop as Ctrl-C: solver child processes ended, temp files removed)."""
+    2 bad input or a solver failure (one line on stderr, no traceback), 130 Ctrl-C, 143 SIGTERM,
+    129 SIGHUP (the same clean stop as Ctrl-C: solver child processes ended, temp files removed)."""
     from lpvctrl.atomic import sigterm_as_interrupt, stop_exit_code, stop_words
 
     try:

@@ -122,7 +122,9 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
         try:
             os.close(r)
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a SIGTERM of its own (or the parent's kill) ends it
+            for sig in (signal.SIGTERM, signal.SIGHUP):  # a signal of its own (or the parent's kill) ends it
+                if signal.getsignal(sig) is not signal.SIG_IGN:  # (SIGHUP stays ignored under nohup)
+                    signal.signal(sig, signal.SIG_DFL)
             try:
                 problem.solve(solver=solver, verbose=True, **opts)
                 payload = {"status": problem.status, "value": problem._value,
@@ -186,8 +188,9 @@ def _hard_exit(label: str, solver: str, signum: int = signal.SIGINT) -> None:
             pass
     discard_pending_outputs()
     try:
-        what = "terminated (SIGTERM)" if signum == signal.SIGTERM else "interrupted (Ctrl-C)"
-        os.write(2, f"\n{what} during the {solver} solve '{label}'; stopped, no output written\n".encode())
+        from lpvctrl.atomic import signal_words
+
+        os.write(2, f"\n{signal_words(signum)} during the {solver} solve '{label}'; stopped, no output written\n".encode())
     finally:
         os._exit(code)
 
@@ -199,9 +202,9 @@ def _interruptible(label: str, solver: str):
             or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         yield None  # not ours to manage (a worker thread, or the caller installed its own handler)
         return
-    from lpvctrl.atomic import Terminated, sigterm_handled
+    from lpvctrl.atomic import STOP_SIGNALS, Terminated, sigterm_handled
 
-    term = sigterm_handled()  # an entry point turns SIGTERM into a clean stop: hold it out too
+    term = [s for s in STOP_SIGNALS if sigterm_handled(s)]  # an entry point's clean stops: held out too
     hit = []
 
     def handler(signum, frame):  # runs in the main thread, possibly inside a native callback
@@ -222,25 +225,27 @@ def _interruptible(label: str, solver: str):
                 return
             if data and signal.SIGINT in data:
                 _hard_exit(label, solver)
-            if data and term and signal.SIGTERM in data:
-                _hard_exit(label, solver, signal.SIGTERM)
+            for sig in term:
+                if data and sig in data:
+                    _hard_exit(label, solver, sig)
 
         old_wakeup = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
         threading.Thread(target=watch, daemon=True, name="lpvctrl-sigint-watch").start()
     signal.signal(signal.SIGINT, handler)
-    before_term = signal.signal(signal.SIGTERM, handler) if term else None
+    before_term = {sig: signal.signal(sig, handler) for sig in term}
     try:
         yield hit
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        if term:
-            signal.signal(signal.SIGTERM, before_term)
+        for sig, old in before_term.items():
+            signal.signal(sig, old)
         if w is not None:
             signal.set_wakeup_fd(old_wakeup if old_wakeup is not None else -1)
             os.close(w)  # the watcher's read returns b"" and it ends
             os.close(r)
     if hit:
-        raise Terminated() if signal.SIGTERM in hit else KeyboardInterrupt
+        stop = next((sig for sig in hit if sig != signal.SIGINT), None)
+        raise Terminated(stop) if stop is not None else KeyboardInterrupt
 
 
 @dataclass
