@@ -205,3 +205,20 @@ def test_resume_recomputes_a_deleted_chunk(tmp_path):
     finally:
         client.close()
         cluster.close()
+
+
+def test_edited_store_attributes_refused(finished, tmp_path, capsys):
+    """The store's record (spec, gamma_certified, what it covers) is hashed: an edit is refused."""
+    spec, eng, out = finished
+    import zarr
+
+    g = zarr.open_group(str(out), mode="r", zarr_format=2)
+    from lpvctrl.campaign.store import attrs_sha256
+
+    assert g.attrs["attrs_sha256"] == attrs_sha256(g.attrs)  # as zarr read them back
+    attrs = json.loads((out / ".zattrs").read_text())
+    attrs["gamma_certified"] = 1e-3
+    (out / ".zattrs").write_text(json.dumps(attrs))
+    assert main(["campaign-report", str(out), "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "were edited after it was written" in err

@@ -140,10 +140,11 @@ def check_output(out: str | Path, spec: CampaignSpec) -> bool:
         return False
     if not (out / ".zgroup").is_file():
         raise ValueError(f"--out: {str(out)!r} exists and is not a results store; remove it or choose another name")
-    from lpvctrl.campaign.store import data_variables
+    from lpvctrl.campaign.store import check_attrs, data_variables
 
     data_variables(out)  # its metadata readable (a '{not json' .zattrs was a JSON traceback naming no file)
     g = zarr.open_group(str(out), mode="r", zarr_format=2)
+    check_attrs(out, g.attrs)  # the recorded spec and gamma as written
     if g.attrs.get("spec_digest") != spec.digest():
         raise ValueError(f"--out: {str(out)!r} holds a different campaign (spec digest "
                          f"{str(g.attrs.get('spec_digest'))[:12]}, this spec {spec.digest()[:12]}); "

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["RESULTS_FORMAT", "ResultStore", "create_store", "open_results", "controller_sha256", "git_commit",
-           "chunk_damage", "data_variables"]
+           "chunk_damage", "data_variables", "attrs_sha256", "check_attrs"]
 
 RESULTS_FORMAT = "lpvctrl-campaign-results/1"
 
@@ -93,12 +93,45 @@ def create_store(path: str | Path, spec, metrics: dict[str, str], attrs: dict[st
     ds["status"].attrs["doc"] = "-1 not run, 0 ok, 1 diverged, 2 failed (see attrs['errors'])"
     ds["seconds"].attrs["doc"] = "wall time of the task on its worker, s (not reproducible)"
     ds.attrs.update({"format": RESULTS_FORMAT, **attrs, "errors": "{}", "all_chunks_written": 1})
+    ds.attrs["attrs_sha256"] = attrs_sha256(ds.attrs)
     ch = _chunks(shape)
     enc = {v: {"chunks": ch} for v in data}
     ds.to_zarr(str(path), mode="w", consolidated=False, zarr_format=2, encoding=enc, write_empty_chunks=True)
 
 
 # -- integrity -------------------------------------------------------------------------------
+#: attributes a run changes (the errors of failed scenarios) and the hash itself
+_MUTABLE_ATTRS = ("errors", "attrs_sha256")
+
+
+def _norm(v):
+    """JSON-like data in one spelling (NaN and infinities as strings, tuples as lists, numpy
+    scalars as Python numbers), whichever way zarr wrote and read them."""
+    if isinstance(v, dict):
+        return {str(k): _norm(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_norm(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return "NaN" if np.isnan(v) else ("Infinity" if v > 0 else "-Infinity")
+    return v
+
+
+def attrs_sha256(attrs) -> str:
+    """sha256 over a store's attributes but its errors: the spec, the certified gamma and what it
+    covers, the controller's hash, versions (a record the report prints as true)."""
+    d = {k: v for k, v in dict(attrs).items() if k not in _MUTABLE_ATTRS}
+    return hashlib.sha256(json.dumps(_norm(d), sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def check_attrs(path: str | Path, attrs) -> None:
+    """ValueError when a store's attributes do not match the hash written with them (a store
+    written before the hash has none and passes)."""
+    stored = dict(attrs).get("attrs_sha256")
+    if stored is not None and stored != attrs_sha256(attrs):
+        raise ValueError(f"results store {str(path)!r}: its attributes (spec, gamma_certified, gamma_covers, ...) "
+                         "were edited after it was written (attrs_sha256 does not match); start afresh with another --out")
 def _damaged(path: Path, what: str) -> ValueError:
     return ValueError(f"results store {str(path)!r} is damaged: {what}; it cannot be resumed or reported "
                       "(start afresh with another --out)")
@@ -276,6 +309,7 @@ def open_results(path: str | Path):
         ds = xr.open_zarr(str(path), consolidated=False, zarr_format=2).load()
     except Exception as exc:  # noqa: BLE001 - a damaged store whatever zarr or xarray raise
         raise _damaged(path, f"{type(exc).__name__}: {str(exc)[:120]}") from None
+    check_attrs(path, ds.attrs)
     if ds.attrs.get("format") != RESULTS_FORMAT:
         raise ValueError(f"results {path}: format: expected {RESULTS_FORMAT!r}, given {ds.attrs.get('format')!r}")
     ds.attrs["errors"] = json.loads(ds.attrs.get("errors", "{}"))
