@@ -222,3 +222,18 @@ def test_edited_store_attributes_refused(finished, tmp_path, capsys):
     assert main(["campaign-report", str(out), "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "were edited after it was written" in err
+
+
+@pytest.mark.parametrize("args,named", [
+    (["--duration", "1e300"], r"--duration: expected a positive number of seconds, at most 3600"),
+    (["--budget", "10000000"], r"--budget: expected an integer in \[4, 1000000\]"),
+    (["--workers", "0"], r"--workers: expected a positive integer"),
+])
+def test_falsify_sizes_refused_before_the_search(tmp_path, capsys, args, named):
+    import re
+
+    out = tmp_path / "f.json"
+    assert main(["falsify", "vtol", "--out", str(out), "--gamma", "none", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and re.search(named, err), err
+    assert not out.exists()

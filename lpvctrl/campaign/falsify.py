@@ -46,6 +46,11 @@ __all__ = ["SignalSpace", "frozen_peak", "evaluate", "falsify", "K_ENVELOPE"]
 K_ENVELOPE = 4
 
 
+#: the most simulations and the longest horizon (s) a search may ask for, checked before it starts
+MAX_BUDGET = 10**6
+MAX_DURATION = 3600.0
+
+
 def _sig(x):
     return 1.0 / (1.0 + np.exp(-np.asarray(x, float)))
 
@@ -249,10 +254,11 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         raise ValueError(f"--out: expected a .json file name, given {str(out)!r}")
     if not out.parent.is_dir():
         raise ValueError(f"--out: the folder {str(out.parent)!r} does not exist")
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 4:
-        raise ValueError(f"--budget: expected an integer >= 4 (simulations), given {budget!r}")
-    if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"--duration: expected a positive number of seconds, given {duration!r}")
+    if isinstance(budget, bool) or not isinstance(budget, int) or not 4 <= budget <= MAX_BUDGET:
+        raise ValueError(f"--budget: expected an integer in [4, {MAX_BUDGET}] (simulations), given {budget!r}")
+    if duration is not None and not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise ValueError(f"--duration: expected a positive number of seconds, at most {MAX_DURATION:g}, "
+                         f"given {duration!r}")  # each simulation records its whole horizon
     plant = load_plant(plant_ref)
     ctrl = controller_for(controller_ref, plant)
     t_start = time.perf_counter()
