@@ -114,6 +114,8 @@ def check_output_path(path: str | Path, option: str, suffixes: tuple[str, ...] |
     text = str(path)
     if not text.strip():
         raise ValueError(f"{option}: expected a file name, got an empty string")
+    if "\0" in text:
+        raise ValueError(f"{option}: expected a file name without a NUL character, got {text[:60]!r}")
     _check_name_lengths(p, option, text, 0 if directory else _TMP_EXTRA)
     if directory:
         if p.exists() and not p.is_dir():

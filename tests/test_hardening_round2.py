@@ -266,6 +266,7 @@ def test_cache_dir_that_is_a_file_is_named(tmp_path, monkeypatch):
     (lambda d: (d / "self.json").symlink_to(d / "self.json") or d / "self.json", r"symbolic link loop"),
     (lambda d: d / ("x" * 300 + ".json"), r"is 305 bytes long; expected at most 241"),
     (lambda d: d / ("x" * 240 + ".json"), r"is 245 bytes long; expected at most 241"),  # its temp file would not fit
+    (lambda d: str(d / "a\0b.json"), r"expected a file name without a NUL character"),
 ])
 def test_out_paths_refused_before_the_work(tmp_path, capsys, make, pattern):
     out = make(tmp_path)
