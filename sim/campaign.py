@@ -116,5 +116,23 @@ def physics_task(scenario: dict[str, Any], context: dict[str, Any], save: str | 
             "envelope_inside": env}
 
 
+def _check(spec) -> None:
+    """At spec load: every agents and seconds value the sweep takes within the physics run's
+    bounds (sim._cli.check_physics_run), so that a huge scenario is refused before any runs."""
+    from lpvctrl.campaign.runner import axis_values
+
+    from ._cli import check_physics_run
+
+    num = lambda vals: [v for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool)]  # noqa: E731
+    agents = num(axis_values(spec, "agents")) or [AXES["agents"].default]
+    seconds = num(axis_values(spec, "seconds")) or [AXES["seconds"].default]
+    try:
+        for n in (min(agents), max(agents)):
+            check_physics_run(int(n), float(max(seconds)))
+    except ValueError as exc:
+        raise ValueError(f"spec {spec.source}: {str(exc).replace('--agents', 'agents').replace('--seconds', 'seconds')}") from None
+
+
 physics_task.AXES = AXES
 physics_task.METRICS = METRICS
+physics_task.check = _check
