@@ -27,7 +27,8 @@ def test_certificate_passes_and_is_independent(request, fixture):
     cert = res.certificate
     assert cert.passed, cert.summary()
     names = {c.name for c in cert.checks}
-    assert names == {"analysis_box", "analysis", "synthesis_lmi", "lkf_transfer", "frozen_spectrum", "frozen_hinf"}
+    assert names == {"analysis_box", "analysis", "cross_check", "synthesis_lmi", "lkf_transfer", "frozen_spectrum",
+                     "frozen_hinf"}  # cross_check: the grid value not above the box value (issue 22 item 16)
     assert cert.gamma_certified <= res.controller.info["gamma_claimed"]
     ana = next(c for c in cert.checks if c.name == "analysis")
     assert ana.data["points"] >= 5 ** res.controller.s  # at least 4x finer than the 2-point vertex grid
