@@ -54,7 +54,7 @@ import numpy as np  # noqa: E402
 import lpvctrl  # noqa: E402
 from lpvctrl.console import fmt  # noqa: E402
 
-from ._cli import check_output, entry_point  # noqa: E402
+from ._cli import check_finite_args, check_output, check_physics_run, entry_point  # noqa: E402
 from .metrics import consensus_error, disagreement  # noqa: E402
 from .scenes import Scene  # noqa: E402
 
@@ -354,6 +354,8 @@ class PhysicsLoop:
         self.s = 0  # the next tick to sense
         self._sensed = False
         self.wall_s = 0.0
+        #: MuJoCo's warning texts, where the caller routes them here (mujoco.set_mju_user_warning)
+        self.said: list[str] = []
 
     @property
     def done(self) -> bool:
@@ -418,6 +420,9 @@ class PhysicsLoop:
         for j in range(self.k):
             agents.physics_substep(data, t + j * h)
             mujoco.mj_step(model, data)
+        if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:  # the physics blew up: stop now
+            raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (MuJoCo: bad acceleration, "
+                                     f"{self.said[-1] if self.said else 'mjWARN_BADQACC'})")
         agents.after_control(data, t + self.control_dt, self.control_dt)
         self.s += 1
         self.wall_s += time.perf_counter() - w0
@@ -493,26 +498,33 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         from lpvctrl.console import progress_bar
         bar = progress_bar(progress, loop.steps, f"physics {agents.robot} x{agents.n}", "tick", leave=False)
     wall0 = time.perf_counter()
-    for s in range(loop.steps + 1):
-        tick = loop.sense(xk)
-        nb = tick.pattern @ tick.received
-        g = controller.at_many(tick.signals.controller)
-        u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
-             + np.einsum("nij,nj->ni", g["Da"], tick.y))
-        if s < loop.steps:
-            f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], tick.y)
-            xk_next = _rk4_linear(g["Ma"], xk, f, control_dt)
-        loop.act(u)
-        if s < loop.steps:
-            xk = xk_next
-        if bar is not None and s < loop.steps:
-            bar.update(1)
+    prev_warning = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(loop.said.append)  # warnings come here, not into a stray MUJOCO_LOG.TXT
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging loop: one line below, no numpy noise
+            for s in range(loop.steps + 1):
+                tick = loop.sense(xk)
+                nb = tick.pattern @ tick.received
+                g = controller.at_many(tick.signals.controller)
+                u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
+                     + np.einsum("nij,nj->ni", g["Da"], tick.y))
+                if s < loop.steps:
+                    f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], tick.y)
+                    xk_next = _rk4_linear(g["Ma"], xk, f, control_dt)
+                loop.act(u)
+                if s < loop.steps:
+                    xk = xk_next
+                if bar is not None and s < loop.steps:
+                    bar.update(1)
+    finally:
+        mujoco.set_mju_user_warning(prev_warning)
     if bar is not None:
         bar.close()
     loop.wall_s = time.perf_counter() - wall0
     warn = loop.warnings()
-    if warn:
-        raise RuntimeError(f"MuJoCo warnings during the closed loop: {warn}")
+    if warn:  # the physics is not to be trusted (one line and exit 2 at the entry points)
+        raise FloatingPointError(f"MuJoCo warnings during the closed loop: {warn}"
+                                 + (f" ({loop.said[-1]})" if loop.said else ""))
     return loop.trajectory()
 
 
@@ -528,6 +540,7 @@ def run_scenario(robot, controller, n_agents: int | None = None, seconds: float 
     from .robots import get
 
     r = get(robot)
+    check_physics_run(n_agents, seconds)
     plant = lpvctrl.load_plant(r.plant) if plant is None else plant
     sim_kw = {k: kw.pop(k) for k in _SIM_KEYS if k in kw}
     if "exchange" not in sim_kw and plant.name == getattr(r, "physical_plant", None):
@@ -664,9 +677,9 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     if path.is_file():
         try:
             cert = json.loads(path.read_text())
-            if cert.get("key") != key or not cert.get("passed"):
-                cert = None
-        except (ValueError, OSError):
+            if cert.get("key") != key or not cert.get("passed") or cert.get("sha256") != _cert_sha256(cert):
+                cert = None  # another key, not passed, or edited after it was written: certify again
+        except (ValueError, OSError, AttributeError):
             cert = None
     if cert is None:
         if progress:
@@ -678,10 +691,23 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
             raise lpvctrl.CertificationError(f"physical controller of {r.name!r}: no certificate with {post}:\n"
                                              + c.summary(), None)
         cert = dict(c.to_dict(), key=key, options=cert_opts)
+        cert["sha256"] = _cert_sha256(cert)
         lpvctrl.write_json_atomic(cert, path)
+        note = "certified in this run"
+    else:
+        note = f"recorded, not re-checked (certificate cache {path.name}; its hash matches)"
     info = dict(ctrl.info, certificate=cert, coverage=cert["coverage"],
                 certificate_synthesis=ctrl.info.get("certificate"))
-    return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info), plant
+    return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info)._set_record(note), plant
+
+
+def _cert_sha256(cert: dict) -> str:
+    """sha256 of a cached physical certificate (everything but its own ``sha256``)."""
+    import hashlib
+    import json
+
+    text = json.dumps({k: v for k, v in cert.items() if k != "sha256"}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def add_exchange_arguments(ap) -> None:
@@ -703,6 +729,10 @@ def add_exchange_arguments(ap) -> None:
                    help="push force on the pushed agent, N (hand-point robots)")
     s.add_argument("--gust", type=float, default=None, metavar="SPEED",
                    help="vertical gust speed on the gusted agents, m/s (VTOL)")
+
+
+#: the largest magnitudes of the stress options (a 1e308 N push is finite but breaks the physics)
+STRESS_LIMITS = {"push": 1e6, "gust": 1e3}
 
 
 def exchange_from_args(args, ap):
@@ -737,7 +767,8 @@ def controller_from_args(robot, args):
 def print_envelope(env: dict, label: str = "") -> None:
     cert = env.get("certificate", {})
     print(f"envelope{label}: inside = {env['inside']} ({env['fraction_inside']:.1%} of the periods); "
-          f"certificate of plant {cert.get('plant')!r}, gamma {fmt(cert.get('gamma'))}")
+          f"certificate of plant {cert.get('plant')!r}, gamma {fmt(cert.get('gamma'))} "
+          f"({cert.get('checked', 'not recorded')})")
     for name, q in env["quantities"].items():
         flag = "ok " if q["inside"] else "OUT"
         extra = "" if q["inside"] else f"  (worst at t = {q['t_worst_violation']:.2f} s, by {q['worst_excess']:.3g})"
@@ -767,6 +798,10 @@ def main(argv=None) -> int:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
     if args.seconds is not None and not args.seconds > 0:
         ap.error(f"--seconds: expected a positive duration, got {args.seconds}")
+    # finite values at the door (--push nan ran into a MuJoCo-warning traceback and a stray
+    # MUJOCO_LOG.TXT), and a run size the scene and the recorder can hold
+    check_finite_args(args, STRESS_LIMITS)
+    check_physics_run(args.agents, args.seconds)
     if args.controller and args.published:
         ap.error("--published: expected either --controller FILE or --published, got both")
     if args.out:

@@ -9,10 +9,12 @@ from lpvctrl.console import progress_option
 __all__ = ["add_parsers"]
 
 
-def _interrupted(what: str) -> int:
-    print(f"lpvctrl {what}: interrupted; results that finished are kept (rerun the same command to resume)",
+def _interrupted(what: str, exc: BaseException) -> int:
+    from lpvctrl.atomic import stop_exit_code, stop_words
+
+    print(f"lpvctrl {what}: {stop_words(exc)}; results that finished are kept (rerun the same command to resume)",
           file=sys.stderr)
-    return 130
+    return stop_exit_code(exc)
 
 
 def _cmd_campaign(a) -> int:
@@ -23,12 +25,17 @@ def _cmd_campaign(a) -> int:
     try:
         s = run_campaign(spec, a.out, workers=a.workers, scheduler=a.scheduler, progress=progress_option(a),
                          retry_failed=a.retry_failed, limit=a.limit, batch=a.batch)
-    except KeyboardInterrupt:
-        return _interrupted("campaign")
+    except KeyboardInterrupt as exc:  # also SIGTERM (lpvctrl.atomic.Terminated)
+        return _interrupted("campaign", exc)
     st = ", ".join(f"{v} {k}" for k, v in s.get("status", {}).items()) or "nothing to run"
     rate = f", {s['scenarios_per_s']:.3g} scenarios/s" if s.get("completed") else ""
     print(f"wrote {a.out}: {s['scenarios']} scenarios, {s['skipped']} already done, {st} "
           f"in {s['wall_s']:.1f} s{rate}; certified gamma {s['gamma_certified']:.4g}")
+    if s.get("completed") and s.get("status", {}).get("failed", 0) == s["completed"]:
+        # nothing ran to the end: not a finished campaign (a memory cap used to fail all and exit 0)
+        print(f"lpvctrl campaign: every one of the {s['completed']} scenarios run failed (see campaign-report "
+              "for their errors)", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -58,9 +65,11 @@ def _cmd_falsify(a) -> int:
         res = falsify(a.plant, a.controller, budget=a.budget, out=a.out, workers=a.workers, scheduler=a.scheduler,
                       seed=a.seed, duration=a.duration, progress=progress_option(a), seed_frozen=not a.no_seed,
                       gamma_source=a.gamma, patience=a.patience)
-    except KeyboardInterrupt:
-        print("lpvctrl falsify: interrupted; nothing written", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # also SIGTERM (lpvctrl.atomic.Terminated)
+        from lpvctrl.atomic import stop_exit_code, stop_words
+
+        print(f"lpvctrl falsify: {stop_words(exc)}; nothing written", file=sys.stderr)
+        return stop_exit_code(exc)
     print(res["summary"])
     if res["counterexample"]:
         print("!" * 78 + "\nCOUNTEREXAMPLE: gamma_found exceeds gamma_certified beyond the integration error; "

@@ -46,6 +46,11 @@ __all__ = ["SignalSpace", "frozen_peak", "evaluate", "falsify", "K_ENVELOPE"]
 K_ENVELOPE = 4
 
 
+#: the most simulations and the longest horizon (s) a search may ask for, checked before it starts
+MAX_BUDGET = 10**6
+MAX_DURATION = 3600.0
+
+
 def _sig(x):
     return 1.0 / (1.0 + np.exp(-np.asarray(x, float)))
 
@@ -230,6 +235,59 @@ def evaluate(space: SignalSpace, theta, step: float | None = None, save: str | N
     return res.gain
 
 
+def _cma_search(client, space, h, x0, sigma0, seed, budget, patience, rtol, bar):
+    """CMA-ES from x0, each generation's simulations a batch of Dask tasks, until the budget (one
+    simulation is left for the step-halving check), CMA-ES's own termination, a diverging run or
+    ``patience`` generations without a gain over ``rtol``. Returns (best ratio, its theta, history,
+    simulations used, why it stopped, the strategy)."""
+    import cma
+
+    used, best_f, best_x, history = 0, -math.inf, x0.copy(), []
+
+    def run_batch(X):
+        nonlocal used
+        futs = client.map(evaluate, [space] * len(X), [np.asarray(x) for x in X], [h] * len(X), pure=False)
+        vals = client.gather(futs)
+        used += len(X)
+        if bar is not None:
+            bar.update(len(X))
+        return [float(v) for v in vals]
+
+    f0 = run_batch([x0])[0]
+    if math.isfinite(f0):
+        best_f, best_x = f0, x0.copy()
+    history.append({"sims": used, "best": best_f})
+    es = cma.CMAEvolutionStrategy(x0, sigma0, {"seed": int(seed) + 1, "verbose": -9, "maxfevals": budget,
+                                               "popsize": max(8, 2 * (len(client.nthreads()) or 1) * 4)})
+    stopped, flat = "budget", 0
+    while used + es.popsize <= budget - 1:
+        cma_stop = {k: v for k, v in es.stop().items() if k != "maxfevals"}
+        if es.stop().get("maxfevals"):
+            break
+        if cma_stop:
+            stopped = "CMA-ES terminated: " + ", ".join(sorted(cma_stop))
+            break
+        before = best_f
+        X = es.ask()
+        F = run_batch(X)
+        for x, fv in zip(X, F):
+            if math.isfinite(fv) and fv > best_f:
+                best_f, best_x = fv, np.asarray(x).copy()
+            if math.isinf(fv) and fv > 0:  # divergence: an unstable loop is an infinite gain
+                best_f, best_x = fv, np.asarray(x).copy()
+        es.tell(X, [-fv if math.isfinite(fv) else (-1e12 if fv > 0 else 0.0) for fv in F])
+        history.append({"sims": used, "best": best_f})
+        if math.isinf(best_f):
+            stopped = "a run diverged (an infinite gain)"
+            break
+        gained = best_f > before * (1 + rtol) if math.isfinite(before) and before > 0 else best_f > before
+        flat = 0 if gained else flat + 1
+        if patience and flat >= patience:
+            stopped = f"no gain over {rtol:.1%} in {patience} generations"
+            break
+    return best_f, best_x, history, used, stopped, es
+
+
 # ============================================================================ search
 def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 500, out: str | Path,
             workers: int | None = None, scheduler: str | None = None, seed: int = 0, duration: float | None = None,
@@ -253,14 +311,15 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         raise ValueError(f"--out: expected a .json file name, given {str(out)!r}")
     if not out.parent.is_dir():
         raise ValueError(f"--out: the folder {str(out.parent)!r} does not exist")
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 4:
-        raise ValueError(f"--budget: expected an integer >= 4 (simulations), given {budget!r}")
+    if isinstance(budget, bool) or not isinstance(budget, int) or not 4 <= budget <= MAX_BUDGET:
+        raise ValueError(f"--budget: expected an integer in [4, {MAX_BUDGET}] (simulations), given {budget!r}")
     if isinstance(patience, bool) or not isinstance(patience, int) or patience < 0:
         raise ValueError(f"--patience: expected an integer >= 0 (generations; 0 = the whole budget), given {patience!r}")
     if not (math.isfinite(rtol) and rtol >= 0):
         raise ValueError(f"rtol: expected a finite number >= 0, given {rtol!r}")
-    if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"--duration: expected a positive number of seconds, given {duration!r}")
+    if duration is not None and not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise ValueError(f"--duration: expected a positive number of seconds, at most {MAX_DURATION:g}, "
+                         f"given {duration!r}")  # each simulation records its whole horizon
     plant = load_plant(plant_ref)
     ctrl = controller_for(controller_ref, plant)
     t_start = time.perf_counter()
@@ -301,49 +360,9 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         from lpvctrl.console import progress_bar
 
         bar = progress_bar(progress, budget, f"falsify {plant.name}", "sim")
-    used, best_f, best_x, history = 0, -math.inf, x0.copy(), []
     try:
-        def run_batch(X):
-            nonlocal used
-            futs = client.map(evaluate, [space] * len(X), [np.asarray(x) for x in X], [h] * len(X), pure=False)
-            vals = client.gather(futs)
-            used += len(X)
-            if bar is not None:
-                bar.update(len(X))
-            return [float(v) for v in vals]
-
-        f0 = run_batch([x0])[0]
-        if math.isfinite(f0):
-            best_f, best_x = f0, x0.copy()
-        history.append({"sims": used, "best": best_f})
-        es = cma.CMAEvolutionStrategy(x0, sigma0, {"seed": int(seed) + 1, "verbose": -9, "maxfevals": budget,
-                                                   "popsize": max(8, 2 * (len(client.nthreads()) or 1) * 4)})
-        stopped, flat = "budget", 0
-        while used + es.popsize <= budget - 1:
-            cma_stop = {k: v for k, v in es.stop().items() if k != "maxfevals"}
-            if es.stop().get("maxfevals"):
-                break
-            if cma_stop:
-                stopped = "CMA-ES terminated: " + ", ".join(sorted(cma_stop))
-                break
-            before = best_f
-            X = es.ask()
-            F = run_batch(X)
-            for x, fv in zip(X, F):
-                if math.isfinite(fv) and fv > best_f:
-                    best_f, best_x = fv, np.asarray(x).copy()
-                if math.isinf(fv) and fv > 0:  # divergence: an unstable loop is an infinite gain
-                    best_f, best_x = fv, np.asarray(x).copy()
-            es.tell(X, [-fv if math.isfinite(fv) else (-1e12 if fv > 0 else 0.0) for fv in F])
-            history.append({"sims": used, "best": best_f})
-            if math.isinf(best_f):
-                stopped = "a run diverged (an infinite gain)"
-                break
-            gained = best_f > before * (1 + rtol) if math.isfinite(before) and before > 0 else best_f > before
-            flat = 0 if gained else flat + 1
-            if patience and flat >= patience:
-                stopped = f"no gain over {rtol:.1%} in {patience} generations"
-                break
+        search = _cma_search(client, space, h, x0, sigma0, seed, budget, patience, rtol, bar)
+        best_f, best_x, history, used, stopped, es = search
         # integration error: the best point again with the step halved (counts as a simulation)
         f_half = client.gather(client.submit(evaluate, space, best_x, h / 2.0, pure=False))
         used += 1

@@ -150,10 +150,15 @@ def load_spec(path: str | Path) -> CampaignSpec:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"spec: {str(path)!r} is not a file")
+    from lpvctrl.model.plantfile import read_capped
+
+    raw = read_capped(path, "spec", 4 * 2**20)
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"spec {path}: not valid TOML ({exc})") from exc
+        data = tomllib.loads(raw.decode("utf-8-sig"))  # a leading byte-order mark is accepted
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"spec {path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except ValueError as exc:  # TOMLDecodeError, and Python's int-digits limit
+        raise ValueError(f"spec {path}: not valid TOML ({str(exc)[:200]})") from None
     return spec_from_dict(data, source=str(path))
 
 
@@ -166,7 +171,13 @@ def spec_from_dict(data: dict, source: str = "<dict>") -> CampaignSpec:
         raise ValueError(f"{where}: format: expected {FORMAT!r}, given {data.get('format')!r}")
     for k in ("name", "plant"):
         if not isinstance(data.get(k), str) or not data[k]:
-            raise ValueError(f"{where}: {k}: expected a non-empty string, given {data.get(k)!r}")
+            raise ValueError(f"{where}: {k}: expected a non-empty string, given {str(data.get(k))[:60]!r}")
+    from lpvctrl.model.plantfile import _label
+
+    try:
+        _label(data["name"], "name")  # printable and short: it names the progress bar and the report
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
     engine_name = data.get("engine", "netsim")
     if not isinstance(engine_name, str):
         raise ValueError(f"{where}: engine: expected 'netsim' or 'python:MODULE:FUNCTION', given {engine_name!r}")

@@ -118,6 +118,9 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
         try:
             os.close(r)
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides
+            for sig in (signal.SIGTERM, signal.SIGHUP):  # a signal of its own (or the parent's kill) ends it
+                if signal.getsignal(sig) is not signal.SIG_IGN:  # (SIGHUP stays ignored under nohup)
+                    signal.signal(sig, signal.SIG_DFL)
             try:
                 problem.solve(solver=solver, verbose=True, **opts)
                 payload = {"status": problem.status, "value": problem._value,
@@ -135,15 +138,22 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
             os._exit(code)
     os.close(w)
     _CHILDREN.add(pid)
+    status = None
     try:
         chunks = []
         while True:
-            chunk = os.read(r, 1 << 20)  # Python-level wait: Ctrl-C is handled here at once
+            chunk = os.read(r, 1 << 20)  # Python-level wait: Ctrl-C / SIGTERM is handled here at once
             if not chunk:
                 break
             chunks.append(chunk)
         _, status = os.waitpid(pid, 0)
     finally:
+        if status is None:  # left by an exception (an interrupt, SIGTERM): the child must not outlive us
+            try:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+            except OSError:
+                pass
         _CHILDREN.discard(pid)
         os.close(r)
     if not chunks or os.waitstatus_to_exitcode(status) != 0:
@@ -160,10 +170,11 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
     problem._compilation_time = payload["compile"]
 
 
-def _hard_exit(label: str, solver: str) -> None:
+def _hard_exit(label: str, solver: str, signum: int = signal.SIGINT) -> None:
+    code = 128 + int(signum)  # 130 for Ctrl-C, 143 for SIGTERM
     if not _EXITING.acquire(blocking=False):  # the watcher and the handler may both get here
         time.sleep(60)
-        os._exit(130)
+        os._exit(code)
     from lpvctrl.atomic import discard_pending_outputs
 
     for pid in list(_CHILDREN):
@@ -173,9 +184,11 @@ def _hard_exit(label: str, solver: str) -> None:
             pass
     discard_pending_outputs()
     try:
-        os.write(2, f"\ninterrupted (Ctrl-C) during the {solver} solve '{label}'; stopped, no output written\n".encode())
+        from lpvctrl.atomic import signal_words
+
+        os.write(2, f"\n{signal_words(signum)} during the {solver} solve '{label}'; stopped, no output written\n".encode())
     finally:
-        os._exit(130)
+        os._exit(code)
 
 
 @contextlib.contextmanager
@@ -185,12 +198,15 @@ def _interruptible(label: str, solver: str):
             or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         yield None  # not ours to manage (a worker thread, or the caller installed its own handler)
         return
+    from lpvctrl.atomic import STOP_SIGNALS, Terminated, sigterm_handled
+
+    term = [s for s in STOP_SIGNALS if sigterm_handled(s)]  # an entry point's clean stops: held out too
     hit = []
 
     def handler(signum, frame):  # runs in the main thread, possibly inside a native callback
         hit.append(signum)
         if _exit_mode():
-            _hard_exit(label, solver)
+            _hard_exit(label, solver, signum)
 
     r = w = None
     old_wakeup = None
@@ -205,20 +221,27 @@ def _interruptible(label: str, solver: str):
                 return
             if data and signal.SIGINT in data:
                 _hard_exit(label, solver)
+            for sig in term:
+                if data and sig in data:
+                    _hard_exit(label, solver, sig)
 
         old_wakeup = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
         threading.Thread(target=watch, daemon=True, name="lpvctrl-sigint-watch").start()
     signal.signal(signal.SIGINT, handler)
+    before_term = {sig: signal.signal(sig, handler) for sig in term}
     try:
         yield hit
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+        for sig, old in before_term.items():
+            signal.signal(sig, old)
         if w is not None:
             signal.set_wakeup_fd(old_wakeup if old_wakeup is not None else -1)
             os.close(w)  # the watcher's read returns b"" and it ends
             os.close(r)
     if hit:
-        raise KeyboardInterrupt
+        stop = next((sig for sig in hit if sig != signal.SIGINT), None)
+        raise Terminated(stop) if stop is not None else KeyboardInterrupt
 
 
 @dataclass
