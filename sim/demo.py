@@ -1,8 +1,12 @@
 """The main job: synthesis, fidelity, physics closed loops, videos and figures, each stage timed.
 
 ``python -m sim.demo [--quick] [--no-synthesis] [--no-videos] [--no-figures] [--out renders]
-[--robots NAME,NAME]``
+[--robots NAME,NAME] [--workers K]``
 
+0. the solver jobs (each example's synthesis and its published gains' certificate, each robot's
+   physical controller) run ahead on ``--workers`` processes (default 2), most expensive first;
+   their results land in the one cache, where the stages below find them (a job that fails there
+   is left to its stage, which raises it in full);
 1. synthesis + certificate of both examples (``lpvctrl.cached_synthesis``: cached under
    ``renders/cache/`` by a hash of the plant file, the options and the library version; a stale
    or corrupt entry is re-done) and the certificate of the published gains: a table of gamma,
@@ -63,6 +67,46 @@ class _Stages:
         return out
 
 
+def _solve_job(kind: str, name: str, cache: str) -> str:
+    """One solver job of the main job, in a worker process: its result lands in the one cache (a
+    synthesis entry, or the witnesses of a certificate's analysis LMIs), where the stages find it."""
+    from lpvctrl.lmi import witness
+
+    witness.use_folder(Path(cache) / "witness")
+    if kind == "example":
+        lpvctrl.cached_synthesis(name, cache, mode="vertex")
+    elif kind == "published":
+        from lpvctrl.app.api import certify_controller
+        from lpvctrl.paper.published import published_controller
+
+        certify_controller(published_controller(name), name)
+    elif kind == "physical":
+        from .closedloop import physical_controller
+
+        physical_controller(name, cache_dir=cache)
+    return f"{kind} {name}"
+
+
+def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int) -> None:
+    """Run the independent solver jobs (syntheses, certificates) on ``workers`` processes before the
+    stages that use them; a job that fails here is left to its stage, which raises it in full."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")  # clean interpreters: no forked MuJoCo, BLAS or solver state
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futs = {pool.submit(_solve_job, kind, name, str(cache)): (kind, name) for kind, name in jobs}
+        try:
+            for f in as_completed(futs):
+                exc = f.exception()
+                kind, name = futs[f]
+                print(f"  {kind} {name}: " + ("solved" if exc is None else f"left to its stage ({type(exc).__name__})"),
+                      flush=True)
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
 @entry_point("sim.demo")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -76,6 +120,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-synthesis", action="store_true", help="use the published gains")
     ap.add_argument("--no-videos", action="store_true")
     ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--workers", type=int, default=2,
+                    help="processes for the solver jobs (syntheses and certificates) run ahead of the stages "
+                         "(default 2; 1: every solve in its stage)")
     ap.add_argument("--robots", default=None,
                     help=f"comma-separated robots (default all registered: {','.join(names())})")
     args = ap.parse_args(argv)
@@ -90,6 +137,8 @@ def main(argv=None) -> int:
     from lpvctrl.lmi import witness
 
     witness.use_folder(out / "cache" / "witness")  # beside the synthesis cache the stages share
+    if not 1 <= args.workers <= 64:
+        ap.error(f"--workers: expected 1 to 64 processes, got {args.workers}")
     st = _Stages()
     wall0 = time.perf_counter()
 
@@ -99,6 +148,13 @@ def main(argv=None) -> int:
 
     all_paper_plants = {n for n in EXAMPLES if not n.endswith("_physical")}
     paper_plants = {lpvctrl.load_plant(get(r).plant).name for r in robots} & all_paper_plants
+
+    # the solver jobs are independent: run them ahead on --workers processes, most expensive first
+    jobs = [] if args.no_synthesis else (
+        [("physical", r) for r in sorted(robots, reverse=True) if getattr(get(r), "physical_plant", None)]
+        + [(kind, p) for p in sorted(paper_plants, reverse=True) for kind in ("published", "example")])
+    if args.workers > 1 and len(jobs) > 1:
+        st.run("solvers", lambda: _solve_ahead(jobs, out / "cache", args.workers))
     if not args.no_synthesis:
         def synth():
             table, paths = lpvctrl.examples_table(out / "controllers", cache_dir=out / "cache", progress=False,
