@@ -160,11 +160,11 @@ def test_network_equals_modal_runs_under_switching(name, T, period):
     X0 = rng.uniform(-1, 1, size=(fam.N, plant.n))
     dist = (signals.step(0.3, 0.5, channels=[0], agents=[0])
             + signals.disturbance_function(lambda t: np.sin(3 * t), channels=[1], agents=[2]))
-    res = netsim.simulate(net, signals.paper_schedule(name), sw, T, step=h, disturbance=dist, x0=X0)
+    res = netsim.simulate(net, signals.plant_schedule(plant), sw, T, step=h, disturbance=dist, x0=X0)
     n_steps = int(round(T / h))
     sig_grid = sw.sigma(h * np.arange(n_steps + 1))
     assert len(set(sig_grid.tolist())) > 1  # the run really switches
-    ref = modal_reference(plant, ctrl, fam.eigenvalues, fam.U, signals.paper_schedule(name), sig_grid,
+    ref = modal_reference(plant, ctrl, fam.eigenvalues, fam.U, signals.plant_schedule(plant), sig_grid,
                           h, n_steps, X0, dist.bind(fam.N, plant.nw))
     back_x = np.einsum("ij,tjk->tik", fam.U, ref[:, :, :plant.n])
     back_k = np.einsum("ij,tjk->tik", fam.U, ref[:, :, plant.n:])

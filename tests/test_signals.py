@@ -7,7 +7,9 @@ from lpvctrl import signals
 from lpvctrl.model.plantfile import load_plant
 
 
-@pytest.mark.parametrize("make", [signals.paper_unicycle, signals.paper_vtol])
+@pytest.mark.parametrize("make", [signals.paper_unicycle, signals.paper_vtol,
+                                  lambda: signals.plant_schedule(load_plant("unicycle")),
+                                  lambda: signals.plant_schedule(load_plant("vtol"))])
 def test_paper_schedules_match_closed_forms_and_derivatives(make):
     sch = make()
     t = np.linspace(0.013, 20, 997)

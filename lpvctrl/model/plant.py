@@ -182,7 +182,9 @@ class Plant:
     patterns: PatternFamily (the family used in demos, e.g. the paper's P-matrices);
     lam_range: (lam_min, lam_max) the design eigenvalue interval, which must contain every
     eigenvalue of ``patterns`` (the paper designs for [0, 2], valid for any N);
-    parts: mapping PART_KEYS -> coefficient stack (s + 1, p, q); missing keys are zero.
+    parts: mapping PART_KEYS -> coefficient stack (s + 1, p, q); missing keys are zero;
+    schedule: the file's ``[schedule]`` (:class:`lpvctrl.model.plantopts.ScheduleSpec`) or None;
+    design: the file's ``[design]`` (:class:`lpvctrl.model.plantopts.DesignOptions`) or None.
     """
 
     name: str
@@ -194,6 +196,8 @@ class Plant:
     lam_range: tuple[float, float] = (0.0, 2.0)
     description: str = ""
     units: Mapping[str, str] = field(default_factory=dict)
+    schedule: object = None  # lpvctrl.model.plantopts.ScheduleSpec from [schedule], or None (the default)
+    design: object = None    # lpvctrl.model.plantopts.DesignOptions from [design], or None (the defaults)
 
     def __post_init__(self) -> None:
         dims = dict(self.dims)
@@ -237,6 +241,10 @@ class Plant:
         object.__setattr__(self, "parts", MappingProxyType(parts))
         object.__setattr__(self, "lam_range", (lo, hi))
         object.__setattr__(self, "units", MappingProxyType(dict(self.units)))
+        if self.design is None:
+            from lpvctrl.model.plantopts import DesignOptions
+
+            object.__setattr__(self, "design", DesignOptions())
 
     # dimensions --------------------------------------------------------------------------
     n = property(lambda self: int(self.dims["n"]))

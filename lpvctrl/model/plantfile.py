@@ -38,7 +38,8 @@ MAX_PARAMS = 12         # s: the box has 2^s vertices and 2^s rate vertices
 MAX_AGENTS = 1000       # N of a pattern family (dense N x N matrices, eigendecomposed)
 MAX_PATTERN_ENTRIES = 2**25  # m N^2 over the family (256 MiB of float64)
 
-_TOP_KEYS = ("format", "name", "description", "units", "dimensions", "parameters", "delay", "patterns", "matrices")
+_TOP_KEYS = ("format", "name", "description", "units", "dimensions", "parameters", "delay", "patterns", "matrices",
+             "schedule", "design")
 _DIM_KEYS = ("n", "nw", "nu", "nz", "ny")
 _PAR_KEYS = ("names", "lower", "upper", "rate")
 _DELAY_KEYS = ("tau0", "grad", "tau_bar")
@@ -301,8 +302,13 @@ def _plant_from_dict(data, source: str) -> Plant:
             if nm in given:
                 stack[1 + j] = given[nm]
         parts[key] = stack
+    from lpvctrl.model.plantopts import parse_design, parse_schedule
+
+    base = None if source.startswith("<") else Path(source).parent
+    schedule = parse_schedule(data["schedule"], box, base) if "schedule" in data else None
+    design = parse_design(data["design"], box) if "design" in data else None
     return Plant(name=name, dims=dims, box=box, delay=delay, patterns=family, parts=parts,
-                 lam_range=lam_range, description=description, units=units)
+                 lam_range=lam_range, description=description, units=units, schedule=schedule, design=design)
 
 
 # -- the canonical plant data a controller file embeds ------------------------------------------
@@ -310,7 +316,9 @@ def _plant_from_dict(data, source: str) -> Plant:
 def plant_to_dict(plant: Plant) -> dict:
     """The plant as plant-file data (format ``lpvctrl-plant/1``, explicit pattern matrices, every
     non-zero part with its const and parameter terms): ``plant_from_dict(plant_to_dict(p))``
-    rebuilds the same plant, whatever file (comments, circulant shorthand, spacing) it came from."""
+    rebuilds the same plant, whatever file (comments, circulant shorthand, spacing) it came from.
+    The ``[schedule]`` and ``[design]`` tables are not dynamics and are left out (so the sha256
+    of a plant does not change with the signal it is run on or the options it is designed with)."""
     mats: dict[str, dict] = {}
     for key in PART_KEYS:
         stack = plant.parts[key]

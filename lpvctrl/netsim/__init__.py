@@ -3,12 +3,12 @@ switching, disturbances), the one delay buffer, and rerun recordings."""
 
 from lpvctrl.netsim.delaybuffer import DelayBuffer
 from lpvctrl.netsim.network import (
-    DEFAULT_SWITCH_PERIOD, RESULT_FIELDS, DivergenceError, Network, SimResult, check_step, circulant_family,
+    RESULT_FIELDS, DivergenceError, Network, SimResult, check_step, circulant_family,
     controller_for, default_step, load_run, network_patterns, run, run_to_file, simulate, sparse_circulant,
 )
 
 __all__ = [
-    "DelayBuffer", "DEFAULT_SWITCH_PERIOD", "RESULT_FIELDS", "DivergenceError", "Network", "SimResult",
+    "DelayBuffer", "RESULT_FIELDS", "DivergenceError", "Network", "SimResult",
     "check_step", "circulant_family", "controller_for", "default_step", "load_run", "network_patterns", "run",
     "run_to_file", "simulate", "sparse_circulant",
 ]

@@ -81,7 +81,7 @@ from lpvctrl.netsim.signals import (
 __all__ = [
     "Network", "SimResult", "DivergenceError", "simulate", "sparse_circulant", "circulant_family",
     "network_patterns", "load_run", "default_step", "check_step", "run", "run_to_file", "controller_for",
-    "RESULT_FIELDS", "DEFAULT_SWITCH_PERIOD",
+    "RESULT_FIELDS",
 ]
 
 #: Arrays in a run file, time axis first.
@@ -845,10 +845,6 @@ def simulate(net: Network, schedule: Schedule, switching: Switching, duration: f
 
 
 # ============================================================================ one-call runs
-#: Switching resampling periods used when none is given (the paper states none; MATH §5.5).
-DEFAULT_SWITCH_PERIOD = {"unicycle": 0.1, "vtol": 1.0}
-
-
 def run(plant, controller, *, duration: float, agents: int | None = None,
         seed: np.random.Generator | int | None = None, schedule: Schedule | None = None,
         switching: Switching | None = None, switch_period: float | None = None,
@@ -858,9 +854,11 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
         rho_mismatch=None, mismatch_period: float = 1.0, controller_rho: str = "own") -> SimResult:
     """Build the network for ``agents`` agents and simulate it, validating everything first.
 
-    schedule: default the paper's for the plant (see :func:`lpvctrl.signals.paper_schedule`);
+    schedule: a Schedule, or a :class:`lpvctrl.model.plantopts.ScheduleSpec`; default the plant
+    file's ``[schedule]`` or the default of its box (:func:`lpvctrl.netsim.signals.plant_schedule`);
     switching: explicit, else drawn from ``seed`` as the paper's (46)/(52) every ``switch_period``
-    seconds (default DEFAULT_SWITCH_PERIOD or 1 s), or with ``min_dwell`` if given;
+    seconds (default: the schedule spec's switch period: the plant file's, else 1 s), or with
+    ``min_dwell`` if given;
     initial: "random" (x uniform in [-1, 1] per agent and component from ``seed``, xk = 0, as a
     constant history), "zero", or an (N, n) array. delay, rho_offsets, controller_rho: see
     :func:`simulate`; rho_mismatch: D (s,) (or a scalar for s = 1) draws seeded random
@@ -869,7 +867,8 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
     are, in order: the switching signal, the initial state, then the mismatch offsets; the same
     seed gives the same run (a SampledExchange carries its own seed).
     """
-    from lpvctrl.netsim.signals import dwell_switching, paper_schedule, paper_switching, random_offsets
+    from lpvctrl.model.plantopts import ScheduleSpec, schedule_spec_for
+    from lpvctrl.netsim.signals import dwell_switching, paper_switching, random_offsets, schedule_from_spec
 
     if not (isinstance(duration, (int, float, np.floating)) and math.isfinite(duration) and duration >= 0):
         raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
@@ -877,13 +876,14 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
     net = Network(plant, controller, pats, eig)
     h = default_step(net) if step is None else step
     check_step(net, h)
-    sched = schedule if schedule is not None else paper_schedule(plant.name)
+    spec = schedule if isinstance(schedule, ScheduleSpec) else schedule_spec_for(plant)
+    sched = schedule if isinstance(schedule, Schedule) else schedule_from_spec(spec, plant.box)
     rng = np.random.default_rng(seed)
     if switching is None:
         if min_dwell is not None:
             switching = dwell_switching(net.m, float(min_dwell), duration, rng)
         else:
-            per = float(switch_period if switch_period is not None else DEFAULT_SWITCH_PERIOD.get(plant.name, 1.0))
+            per = float(switch_period if switch_period is not None else spec.switch_period)
             switching = paper_switching(net.m, per, duration, rng)
     if isinstance(initial, str):
         if initial == "random":

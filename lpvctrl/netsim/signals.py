@@ -2,7 +2,8 @@
 
 * :class:`Schedule` — rho(t): (s,) and its derivative, with the paper's signals
   (:func:`paper_unicycle`: rho1 = 5 sin t, rho2 = |cos 5t|; :func:`paper_vtol`: rho = sin^2(0.01 t))
-  or any user function with its derivative (:func:`schedule_from_functions`).
+  or any user function with its derivative (:func:`schedule_from_functions`); a plant file's
+  ``[schedule]`` (or ``--schedule``) as data: :func:`schedule_from_spec`, :func:`plant_schedule`.
 * :class:`Switching` — sigma(t) in {0, ..., m-1} (0-based index into the pattern family), piecewise
   constant, right-continuous: sigma(t) = modes[k] for times[k] <= t < times[k+1]. Built as the
   paper's (46) / (52) (:func:`paper_switching`: a uniform draw phi ~ U(0, 1) every ``period``
@@ -26,6 +27,7 @@ same signal.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,7 +36,7 @@ import numpy as np
 
 __all__ = [
     "Schedule", "paper_unicycle", "paper_vtol", "schedule_from_functions", "constant_schedule",
-    "paper_schedule",
+    "schedule_from_spec", "plant_schedule", "parse_schedule_option",
     "Switching", "paper_switching", "dwell_switching", "explicit_switching", "constant_switching",
     "PAPER_THRESHOLDS",
     "Disturbance", "step", "pulse", "disturbance_function", "no_disturbance", "parse_disturbance",
@@ -127,14 +129,132 @@ def paper_vtol() -> Schedule:
     return Schedule(_v_fn, _v_dfn, ("rho",), "rho = sin^2(0.01 t)")
 
 
-def paper_schedule(plant_name: str) -> Schedule:
-    """The paper's schedule for "unicycle" or "vtol"."""
-    if plant_name == "unicycle":
-        return paper_unicycle()
-    if plant_name == "vtol":
-        return paper_vtol()
-    raise ValueError(f"schedule: no paper schedule for plant {plant_name!r}; expected 'unicycle' or 'vtol' "
-                     "(give a schedule explicitly)")
+_SHAPES = {  # shape -> (f(x), f'(x))
+    "sin": (np.sin, np.cos),
+    "cos": (np.cos, lambda x: -np.sin(x)),
+    # one-sided at the zeros (sign(0) = 0), as the paper's |cos 5t|
+    "abs_sin": (lambda x: np.abs(np.sin(x)), lambda x: np.cos(x) * np.sign(np.sin(x))),
+    "abs_cos": (lambda x: np.abs(np.cos(x)), lambda x: -np.sin(x) * np.sign(np.cos(x))),
+    "sin2": (lambda x: np.sin(x) ** 2, lambda x: np.sin(2.0 * x)),
+}
+
+
+def _piecewise_linear(t_k: np.ndarray, v_k: np.ndarray):
+    """rho(t) linear between the knots (t_k (K,), v_k (K, s)), held outside; its (one-sided) slope."""
+    slopes = np.diff(v_k, axis=0) / np.diff(t_k)[:, None]
+
+    def fn(t):
+        t = np.asarray(t, dtype=float)
+        return np.stack([np.interp(t, t_k, v_k[:, j]) for j in range(v_k.shape[1])], axis=-1)
+
+    def dfn(t):
+        t = np.asarray(t, dtype=float)
+        k = np.searchsorted(t_k, t, side="right") - 1
+        inside = (k >= 0) & (k < t_k.size - 1)
+        out = slopes[np.clip(k, 0, t_k.size - 2)]
+        return np.where(inside[..., None], out, 0.0)
+
+    return fn, dfn
+
+
+def schedule_from_spec(spec, box) -> Schedule:
+    """The :class:`Schedule` a :class:`lpvctrl.model.plantopts.ScheduleSpec` describes (a plant
+    file's ``[schedule]``, a ``--schedule`` option), for the parameters of ``box``."""
+    names = tuple(box.names)
+    p = dict(spec.params)
+    if spec.kind == "constant":
+        return dataclasses.replace(constant_schedule(p["value"], names), description=spec.description)
+    if spec.kind == "sine":
+        off, amp, om, ph = (np.asarray(p[k], dtype=float) for k in ("offset", "amplitude", "omega", "phase"))
+        shp = p["shape"]
+
+        def fn(t):
+            t = np.asarray(t, dtype=float)[..., None]
+            x = om * t + ph
+            return off + amp * np.stack([_SHAPES[sh][0](x[..., j]) for j, sh in enumerate(shp)], axis=-1)
+
+        def dfn(t):
+            t = np.asarray(t, dtype=float)[..., None]
+            x = om * t + ph
+            return amp * om * np.stack([_SHAPES[sh][1](x[..., j]) for j, sh in enumerate(shp)], axis=-1)
+
+        return Schedule(fn, dfn, names, spec.description)
+    if spec.kind == "ramp":
+        a, b = np.asarray(p["start"], float), np.asarray(p["end"], float)
+        fn, dfn = _piecewise_linear(np.array([0.0, float(p["duration"])]), np.stack([a, b]))
+        return Schedule(fn, dfn, names, spec.description)
+    if spec.kind == "random":
+        per, hz = float(p["period"]), float(p["horizon"])
+        K = int(math.ceil(hz / per)) + 1
+        rng = np.random.default_rng(int(p["seed"]))
+        lo, hi = box.lower, box.upper
+        step = np.where(np.isfinite(box.rate), box.rate * float(p["rate_fraction"]) * per, np.inf)
+        v = np.empty((K, box.s))
+        v[0] = rng.uniform(lo, hi)
+        for k in range(1, K):  # each knot reachable from the last at the rate bound, inside the box
+            v[k] = rng.uniform(np.maximum(lo, v[k - 1] - step), np.minimum(hi, v[k - 1] + step))
+        fn, dfn = _piecewise_linear(per * np.arange(K), v)
+        return Schedule(fn, dfn, names, spec.description)
+    if spec.kind == "samples":
+        fn, dfn = _piecewise_linear(np.asarray(p["t"], float), np.asarray(p["values"], float))
+        return Schedule(fn, dfn, names, spec.description)
+    raise ValueError(f"schedule.kind: expected constant, sine, ramp, random or samples, got {spec.kind!r}")
+
+
+def plant_schedule(plant) -> Schedule:
+    """The plant's default scheduling signal: its file's ``[schedule]``, or the documented default
+    of its box (:func:`lpvctrl.model.plantopts.default_schedule_spec`)."""
+    from lpvctrl.model.plantopts import schedule_spec_for
+
+    return schedule_from_spec(schedule_spec_for(plant), plant.box)
+
+
+def parse_schedule_option(text: str, plant, option: str = "--schedule"):
+    """A ``--schedule`` value as a :class:`lpvctrl.model.plantopts.ScheduleSpec`: a kind name
+    (``constant``: the box centre; ``sine``: the default sweep; ``ramp``: lower to upper at the
+    rate bounds; ``random``: seed 0), ``plant`` (the plant file's own), or an inline TOML table
+    such as ``{kind = "constant", value = [0.3]}`` with the keys of a ``[schedule]`` table
+    (a samples file is taken relative to the working directory). The switch period is the
+    plant's unless the table gives one."""
+    import tomllib
+
+    from lpvctrl.model.plantopts import SCHEDULE_KINDS, default_schedule_spec, parse_schedule, schedule_spec_for
+
+    text = str(text).strip()
+    base = schedule_spec_for(plant)
+    box = plant.box
+    if text == "plant":
+        return base
+    if text in SCHEDULE_KINDS:
+        if text == "sine":
+            table = dict(default_schedule_spec(box).params)
+            table = {k: list(v) for k, v in table.items()}
+        elif text == "ramp":
+            width = box.upper - box.lower
+            dur = max([float(w / r) for w, r in zip(width, box.rate) if np.isfinite(r) and r > 0] or [1.0])
+            if np.any(box.rate == 0):
+                raise ValueError(f"{option}: a ramp needs every parameter's rate bound > 0, got "
+                                 f"{box.rate.tolist()}; give a constant for those")
+            table = {"start": box.lower.tolist(), "end": box.upper.tolist(), "duration": dur}
+        elif text == "samples":
+            raise ValueError(f"{option}: samples need data: {{kind = \"samples\", file = \"rho.csv\"}}")
+        else:
+            table = {}
+        table["kind"] = text
+    elif text.startswith("{"):
+        try:
+            table = tomllib.loads(f"schedule = {text}")["schedule"]
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{option}: not a TOML inline table ({exc}); expected e.g. "
+                             f"'{{kind = \"constant\", value = [0.3]}}'") from None
+    else:
+        raise ValueError(f"{option}: expected plant, one of {list(SCHEDULE_KINDS)} or an inline TOML table "
+                         f"'{{kind = ..., ...}}', got {text!r}")
+    table.setdefault("switch_period", base.switch_period)
+    try:
+        return parse_schedule(table, box, base_dir=None)
+    except ValueError as exc:
+        raise ValueError(f"{option}: {exc}") from None
 
 
 def schedule_from_functions(fn: Callable, dfn: Callable, names: Sequence[str], description: str = "") -> Schedule:
