@@ -32,7 +32,7 @@ for _mod, _names in {
     "lpvctrl.model.patterns": ["PatternFamily", "circulant", "normalized_laplacian", "ring_family"],
     "lpvctrl.model.plant": ["PART_KEYS", "AssumptionError", "Delay", "ParameterBox", "Plant"],
     "lpvctrl.model.plantfile": ["EXAMPLES", "example_path", "load_plant", "plant_from_dict"],
-    "lpvctrl.paper.published": ["published_controller"],
+    "lpvctrl.paper.published": ["published_controller", "published_for"],
     "lpvctrl.lmi.solvers": ["CERTIFY_SOLVER", "DEFAULT_SOLVER", "Infeasible", "SolverFailed"],
     "lpvctrl.lmi.analysis": ["analyze", "analyze_controller", "largest_mismatch", "max_delay"],
     "lpvctrl.certify.certificate": ["Certificate", "Check", "Coverage", "certify"],

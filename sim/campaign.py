@@ -58,9 +58,6 @@ METRICS = {
                        "when the closed loop monitors one); nan when it carries none",
 }
 
-_UNICYCLE_KW = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit")
-
-
 def _save_npz(traj, path: str, scenario: dict) -> None:
     arrays = {"t": traj.t, "x": traj.x, "u": traj.u, "rho": traj.rho, "sigma": traj.sigma, "tau": traj.tau,
               "qpos": traj.qpos, "positions": traj.positions, "patterns": traj.patterns,
@@ -88,10 +85,10 @@ def physics_task(scenario: dict[str, Any], context: dict[str, Any], save: str | 
     cfile = sc["controller_file"]
     ref = context.get("controller", "published") if cfile == "spec" else cfile
     ctrl, plant = load_controller_for(sc["robot"], None if ref == "published" else ref)
-    kw = {}
-    if robot.plant == "unicycle":
-        kw = {k: sc[k] for k in _UNICYCLE_KW}
+    kw = {k: sc[k] for k in robot.scenario_axes if k in sc}  # what the robot's scenario takes
+    if "push_force" in kw:
         kw["push_force"] = (0.0, float(sc["push_force"]))
+    if "omega_rate_limit" in kw:
         kw["omega_rate_limit"] = None if sc["omega_rate_limit"] == "none" else float(sc["omega_rate_limit"])
     traj = run_scenario(sc["robot"], ctrl, n_agents=int(sc["agents"]), seconds=float(sc["seconds"]),
                         rng=int(sc["seed"]), plant=plant, switch_period=float(sc["switch_period"]), **kw)
@@ -116,5 +113,23 @@ def physics_task(scenario: dict[str, Any], context: dict[str, Any], save: str | 
             "envelope_inside": env}
 
 
+def physics_check(spec) -> None:
+    """Before any store exists: every robot of the spec exists and accepts every controller it
+    is given (by content: :func:`sim.closedloop.load_controller_for`)."""
+    from lpvctrl.campaign.tasks import _axis_values
+
+    from .closedloop import load_controller_for
+
+    where = f"spec {spec.source}"
+    for robot in _axis_values(spec, "robot"):
+        for cfile in _axis_values(spec, "controller_file"):
+            ref = spec.resolve(spec.controller) if cfile == "spec" else spec.resolve(cfile)
+            try:
+                load_controller_for(robot, None if ref == "published" else ref)
+            except ValueError as exc:
+                raise ValueError(f"{where}: robot {robot!r}: {exc}") from None
+
+
+physics_task.check = physics_check
 physics_task.AXES = AXES
 physics_task.METRICS = METRICS

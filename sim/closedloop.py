@@ -274,10 +274,7 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     """
     import time
 
-    controller.check_plant(plant)
-    if controller.plant_name != plant.name:
-        raise ValueError(f"controller: designed for plant {controller.plant_name!r}, "
-                         f"expected one for {plant.name!r}")
+    controller.check_plant(plant)  # by content (dimensions, parameters): a plant's name is a label
     rng = np.random.default_rng(rng)
     model = agents.model
     N = agents.n
@@ -410,7 +407,7 @@ def run_scenario(robot, controller, n_agents: int | None = None, seconds: float 
     r = get(robot)
     plant = lpvctrl.load_plant(r.plant) if plant is None else plant
     sim_kw = {k: kw.pop(k) for k in _SIM_KEYS if k in kw}
-    if "exchange" not in sim_kw and plant.name == getattr(r, "physical_plant", None):
+    if "exchange" not in sim_kw and r.plant_role(plant) == "physical":
         # the physical plant's tau_bar is the age of this exchange: use it unless told otherwise
         from .exchange import default_exchange
 
@@ -478,33 +475,44 @@ def summarize(traj: Trajectory, fidelity_dir: str | Path = "renders") -> dict:
 
 
 def load_controller_for(robot, path: str | Path | None):
-    """The controller from ``path`` (or the published gains of the robot's plant when None),
-    checked against the robot's plant (its paper plant or its physical plant): a controller for
-    another plant is a clear error."""
+    """(controller, plant): the controller from ``path`` (or the published gains of the robot's
+    paper plant when None) and the plant it runs on, checked by content, not by name: the plant
+    the controller carries (or, for a file without plant data, the robot's plant it fits) must
+    have the robot's LPV interface (:meth:`sim.robots.Robot.plant_role`), and the controller's
+    certificate must cover what the robot's run needs (:meth:`sim.robots.Robot.check_controller`).
+    A controller that does not fit is a one-line ValueError naming the field."""
     from .robots import get
 
     r = get(robot)
-    plant = lpvctrl.load_plant(r.plant)
-    ctrl = lpvctrl.published_controller(plant.name) if path is None else lpvctrl.load_controller(path)
-    phys = getattr(r, "physical_plant", None)
-    if phys and ctrl.plant_name == lpvctrl.load_plant(phys).name:
-        plant = lpvctrl.load_plant(phys)
-    if ctrl.plant_name != plant.name:
-        raise ValueError(f"controller file {path}: designed for plant {ctrl.plant_name!r}, "
-                         f"expected a controller for {r.name!r} (plant {plant.name!r}"
-                         + (f" or {phys!r})" if phys else ")"))
-    ctrl.check_plant(plant)
+    if path is None:
+        plant = lpvctrl.load_plant(r.plant)
+        return lpvctrl.published_for(plant), plant
+    ctrl = lpvctrl.load_controller(path)
+    if ctrl.plant_data is not None:
+        plant = ctrl.embedded_plant()
+    else:  # files written before plant data was embedded: the robot's plant it fits, physical first
+        fits = []
+        for ref in reversed(list(r.plants().values())):
+            try:
+                ctrl.check_plant(ref)
+                fits.append(ref)
+            except ValueError:
+                pass
+        if not fits:
+            ctrl.check_plant(r.plants()["paper"])  # raises, naming the dimensions
+        plant = fits[0]
+    try:
+        ctrl.check_plant(plant)
+        r.check_controller(ctrl, plant)
+    except ValueError as exc:
+        raise ValueError(f"controller file {path}: {exc}") from None
     return ctrl, plant
-
-
-#: options of a physical certificate that synthesize() does not take: certified after it
-_CERT_ONLY = ("mismatch", "controller_rho")
 
 
 def physical_controller(robot, cache_dir=None, progress: bool = False):
     """(controller, plant) of the robot's physical plant (``Robot.physical_plant``), synthesised
     and certified through the one cache (``lpvctrl.cached_synthesis``, default renders/cache)
-    with the robot's ``physical_synthesis`` options.
+    with the options of that plant file's ``[design]`` table (``plant.design``).
 
     Options the synthesis does not take (``mismatch``, ``controller_rho``: MATH §9.3) are
     certified after it with ``lpvctrl.certify`` (whole box, the same delay_rate); that
@@ -521,17 +529,17 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     from .robots import get
 
     r = get(robot)
-    name = getattr(r, "physical_plant", None)
+    name = r.physical_plant
     if not name:
         raise ValueError(f"robot {r.name!r}: no physical plant (Robot.physical_plant); pass --controller")
-    opts = dict(getattr(r, "physical_synthesis", {"mode": "vertex"}))
-    post = {k: opts.pop(k) for k in _CERT_ONLY if k in opts}
-    known = inspect.signature(lpvctrl.synthesize).parameters
-    for k in sorted(k for k in opts if k not in known):  # what this library cannot do: not claimed
-        print(f"physical controller: synthesis option {k}={opts.pop(k)!r} not available here; "
-              "the envelope monitor checks what the certificate does cover", file=sys.stderr)
-    ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
     plant = lpvctrl.load_plant(name)
+    design = plant.design  # the plant file's [design] table: the one place these options live
+    opts = {"mode": "vertex", **design.synthesis_options()}
+    post = design.certificate_options()
+    known = inspect.signature(lpvctrl.synthesize).parameters
+    if design.hold_period is not None and "hold" in known:  # the zero-order hold, once the LMIs take it
+        opts["hold"] = design.hold_period
+    ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
     if not post or not any(np.atleast_1d(post.get("mismatch", [0.0]))):
         return ctrl, plant
     from lpvctrl.synth.cache import default_cache_dir

@@ -27,6 +27,12 @@ def _cmd_campaign(a) -> int:
     rate = f", {s['scenarios_per_s']:.3g} scenarios/s" if s.get("completed") else ""
     print(f"wrote {a.out}: {s['scenarios']} scenarios, {s['skipped']} already done, {st} "
           f"in {s['wall_s']:.1f} s{rate}; certified gamma {s['gamma_certified']:.4g}")
+    failed = s.get("status", {}).get("failed", 0)
+    if s.get("completed") and failed == s["completed"]:
+        err = s.get("first_error") or {}
+        print(f"lpvctrl campaign: error: all {failed} scenarios run failed; the first (index {err.get('index')}): "
+              f"{err.get('error', '?')} (see lpvctrl campaign-report {a.out} --out REPORT)", file=sys.stderr)
+        return 1
     return 0
 
 

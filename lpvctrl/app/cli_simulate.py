@@ -48,7 +48,11 @@ def _check_simulate_args(a: argparse.Namespace) -> None:
     from lpvctrl.model.plantfile import load_plant
     from lpvctrl.netsim.network import Network, controller_for, default_step, network_patterns
 
+    from lpvctrl.netsim.signals import parse_schedule_option
+
     plant = load_plant(a.plant)
+    if a.schedule is not None:
+        parse_schedule_option(a.schedule, plant)
     ctrl = controller_for(a.controller, plant)
     N = a.agents or plant.patterns.N
     h = a.step
@@ -125,7 +129,7 @@ def _simulate(a: argparse.Namespace) -> int:
             disturbance_channels=a.disturbance_channels, disturbance_agents=a.disturbance_agents,
             duration=a.duration, agents=a.agents, seed=a.seed, switch_period=a.switch_period,
             min_dwell=a.min_dwell, step=a.step, initial=a.initial, record_every=a.record_every,
-            progress=not a.quiet, **extra)
+            progress=not a.quiet, schedule_option=a.schedule, **extra)
     except (ValueError, DivergenceError) as exc:
         print(f"lpvctrl simulate: error: {exc}", file=sys.stderr)
         return 2
@@ -134,6 +138,9 @@ def _simulate(a: argparse.Namespace) -> int:
     rec = f", recording {a.rerun}" if a.rerun else ""
     print(f"wrote {a.out}: N = {m['N']}, {m['n_steps']} steps of {m['step']} s, {gain}{rec}")
     rate = "rate < 1" if m["delay_rate_bounded"] else "any rate (needs a Q = 0 certificate, MATH 9.1)"
+    sw = (f"switching redrawn every {m['switch_period']} s" if m.get("switch_period") is not None
+          else "switching with a minimum dwell")
+    print(f"schedule: {m['schedule']}; {sw}")
     print(f"delay: {m['delay']['description']}; max tau = {m['tau_max']:.4g} s <= bound {m['tau_bound']:.4g} s, {rate}")
     if m["rho_offsets"] != "none":
         print(f"per-agent rho: {m['rho_offsets']}; controllers on {m['controller_rho']} rho; "
@@ -154,8 +161,14 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=20.0, help="simulated time, s (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed for switching and random initial state (default 0)")
     p.add_argument("--out", required=True, help="run file RUN.npz")
+    p.add_argument("--schedule", default=None, metavar="SPEC",
+                   help="scheduling signal rho(t): constant | sine | ramp | random (defaults from the box and rate "
+                        "bounds), or an inline TOML table like '{kind = \"constant\", value = [0.3]}' with the "
+                        "keys of a plant file's [schedule] (default: the plant file's [schedule], else a sine "
+                        "through the box within its rate bounds; docs/plant-file.md)")
     p.add_argument("--switch-period", type=float, default=None,
-                   help="resampling period of the paper's switching (46)/(52), s (default 0.1 unicycle, 1 vtol)")
+                   help="resampling period of the paper's switching (46)/(52), s (default: the plant file's "
+                        "schedule.switch_period, else 1 s)")
     p.add_argument("--min-dwell", type=float, default=None, help="random switching with this minimum dwell time, s")
     p.add_argument("--disturbance", default="none",
                    help="none | pulse[:AMP[:T_ON[:T_OFF]]] (paper: pulse = 0.5 on [0, 5) s) | step[:AMP[:T_ON]]")

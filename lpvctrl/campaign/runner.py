@@ -210,6 +210,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
             f.release()
             store.add(res)
             counts[STATUS[res["status"]]] += 1
+            if res["status"] == 2 and "first_error" not in summary:
+                summary["first_error"] = {"index": int(res["index"]), "error": str(res["error"])}
             if bar is not None:
                 bar.update(1)
             nxt = next(it, None)

@@ -178,7 +178,9 @@ class CampaignSpec:
 
     def resolve(self, ref: str) -> str:
         """A plant/controller reference: names stay, paths are taken relative to the spec's folder."""
-        if ref in ("published", "unicycle", "vtol") or self.source.startswith("<"):
+        from lpvctrl.model.plantfile import EXAMPLES
+
+        if ref == "published" or ref in EXAMPLES or self.source.startswith("<"):
             return ref
         p = Path(ref)
         return str(p if p.is_absolute() else (Path(self.source).parent / p))

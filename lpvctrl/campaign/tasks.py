@@ -43,7 +43,11 @@ DISTURBANCES = ("none", "pulse", "step", "sine", "chirp")
 NETSIM_AXES: dict[str, Axis] = {
     "agents": Axis("int?", "none", "number of agents N ('none': the plant family's N; other N: rings sigma = 1..m)"),
     "seed": Axis("int", 0, "seed of the switching draws and the random initial state"),
-    "switch_period": Axis("float?", "none", "resampling period of the paper's switching (46)/(52), s"),
+    "schedule": Axis("str", "plant", "scheduling signal rho(t): 'plant' (the plant file's [schedule], else the "
+                     "default sweep of its box), a kind (constant, sine, ramp, random) or an inline TOML table as "
+                     "for lpvctrl simulate --schedule"),
+    "switch_period": Axis("float?", "none", "resampling period of the paper's switching (46)/(52), s ('none': "
+                          "the plant file's schedule.switch_period, else 1 s)"),
     "min_dwell": Axis("float?", "none", "if set: random switching with this minimum dwell time, s"),
     "duration": Axis("float", 20.0, "simulated time, s"),
     "disturbance": Axis("str", "pulse", "disturbance kind", DISTURBANCES),
@@ -225,7 +229,8 @@ def netsim_delay(sc: dict[str, Any]):
 
 def covered(sc: dict[str, Any]) -> bool:
     """Inside the certificate's coverage (MATH §3.4): zero initial state, the plant's delay,
-    no per-agent mismatch, the paper's schedule (in the box and rate bound by construction)."""
+    no per-agent mismatch; the schedule is inside the box and its rate bounds by construction (a
+    plant file's [schedule] and every --schedule value are checked against them when parsed)."""
     return (sc["initial"] == "zero" and sc["delay"] == "plant" and _opt(sc["rho_mismatch"]) in (None, 0.0))
 
 
@@ -244,8 +249,10 @@ def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | N
     if mis is not None and mis > 0:
         extra = {"rho_mismatch": [float(mis)] * len(plant.params), "mismatch_period": float(sc["mismatch_period"]),
                  "controller_rho": sc["controller_rho"]}
+    sched = _schedule(context["plant"], sc.get("schedule", "plant"))
     try:
         res = run(plant, ctrl, duration=float(sc["duration"]), agents=_opt(sc["agents"]), seed=int(sc["seed"]),
+                  schedule=sched,
                   switch_period=_opt(sc["switch_period"]), min_dwell=_opt(sc["min_dwell"]), disturbance=dist,
                   step=_opt(sc["step"]), initial=sc["initial"], record_every=int(sc["record_every"]),
                   delay=netsim_delay(sc), **extra)
@@ -263,6 +270,51 @@ def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | N
     return m
 
 
+@functools.lru_cache(maxsize=32)
+def _schedule(plant_ref: str, text: str):
+    """The ScheduleSpec of a scenario's ``schedule`` axis value for the plant."""
+    from lpvctrl.model.plantopts import schedule_spec_for
+    from lpvctrl.netsim.signals import parse_schedule_option
+
+    from lpvctrl.model.plantfile import load_plant
+
+    p = load_plant(plant_ref)
+    return schedule_spec_for(p) if text == "plant" else parse_schedule_option(text, p, option="schedule")
+
+
+def _axis_values(spec, name: str) -> list:
+    """Every value the spec gives axis ``name`` (grid, fixed, random choices), or its default."""
+    vals = list(spec.grid.get(name, []))
+    if name in spec.fixed:
+        vals.append(spec.fixed[name])
+    kind, args = spec.random.get(name, (None, []))
+    if kind == "choice":
+        vals += list(args)
+    return vals or [spec.axes[name].default]
+
+
+def netsim_check(spec) -> None:
+    """Before any store exists: the plant loads, the controller fits it, every schedule parses."""
+    from lpvctrl.model.plantfile import load_plant
+    from lpvctrl.netsim.network import controller_for
+
+    where = f"spec {spec.source}"
+    try:
+        plant = load_plant(spec.resolve(spec.plant))
+    except ValueError as exc:
+        raise ValueError(f"{where}: plant: {exc}") from None
+    try:
+        controller_for(spec.resolve(spec.controller), plant)
+    except ValueError as exc:
+        raise ValueError(f"{where}: controller: {exc}") from None
+    for v in _axis_values(spec, "schedule"):
+        try:
+            _schedule(spec.resolve(spec.plant), v)
+        except ValueError as exc:
+            raise ValueError(f"{where}: schedule {v!r}: {exc}") from None
+
+
+netsim_task.check = netsim_check
 netsim_task.AXES = NETSIM_AXES
 netsim_task.METRICS = NETSIM_METRICS
 register_engine("netsim", netsim_task)

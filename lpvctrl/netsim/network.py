@@ -879,6 +879,7 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
     spec = schedule if isinstance(schedule, ScheduleSpec) else schedule_spec_for(plant)
     sched = schedule if isinstance(schedule, Schedule) else schedule_from_spec(spec, plant.box)
     rng = np.random.default_rng(seed)
+    per = None
     if switching is None:
         if min_dwell is not None:
             switching = dwell_switching(net.m, float(min_dwell), duration, rng)
@@ -910,6 +911,7 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
                     controller_rho=controller_rho,
                     meta={"seed": None if seed_meta is None else (int(seed_meta) if not isinstance(seed_meta, str) else seed_meta),
                           "patterns": pdesc, "initial": initial if isinstance(initial, str) else "array",
+                          "schedule": sched.description or "user schedule", "switch_period": per,
                           "controller_source": str(dict(controller.info).get("source", "file"))})
 
 
@@ -917,13 +919,10 @@ def controller_for(spec: str | Path, plant):
     """The controller named by ``spec`` ("published" or a controller JSON path), checked against
     the plant (dimensions and parameter names); ValueError otherwise."""
     from lpvctrl.model.controller import load_controller
-    from lpvctrl.paper.published import published_controller
+    from lpvctrl.paper.published import published_for
 
     if str(spec) == "published":
-        if plant.name not in ("unicycle", "vtol"):
-            raise ValueError(f"controller: 'published' gains exist only for 'unicycle' and 'vtol', "
-                             f"not for plant {plant.name!r}; give a controller file")
-        ctrl = published_controller(plant.name)
+        ctrl = published_for(plant)
     else:
         ctrl = load_controller(spec)
     ctrl.check_plant(plant)
@@ -932,9 +931,12 @@ def controller_for(spec: str | Path, plant):
 
 def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | Path, *,
                 rerun: str | Path | None = None, disturbance: str | None = "none",
-                disturbance_channels=None, disturbance_agents=None, **kw) -> SimResult:
+                disturbance_channels=None, disturbance_agents=None, schedule_option: str | None = None,
+                **kw) -> SimResult:
     """Load plant and controller, validate, run (:func:`run`), then write ``out`` (.npz,
-    atomically) and optionally a rerun recording. A run that fails writes nothing."""
+    atomically) and optionally a rerun recording. A run that fails writes nothing.
+    schedule_option: a ``--schedule`` value (:func:`lpvctrl.netsim.signals.parse_schedule_option`)
+    overriding the plant file's ``[schedule]``."""
     from lpvctrl.model.plantfile import load_plant
     from lpvctrl.netsim.signals import parse_disturbance
 
@@ -946,6 +948,10 @@ def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | 
     plant = load_plant(plant_spec)
     ctrl = controller_for(controller_spec, plant)
     dist = parse_disturbance(disturbance, disturbance_channels, disturbance_agents)
+    if schedule_option is not None:
+        from lpvctrl.netsim.signals import parse_schedule_option
+
+        kw["schedule"] = parse_schedule_option(schedule_option, plant)
     res = run(plant, ctrl, disturbance=dist, **kw)
     res.meta["controller_spec"] = str(controller_spec) if str(controller_spec) == "published" else Path(controller_spec).name
     res.save(out)

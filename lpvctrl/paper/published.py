@@ -12,7 +12,7 @@ import numpy as np
 
 from lpvctrl.model.controller import Controller
 
-__all__ = ["published_controller"]
+__all__ = ["published_controller", "published_for"]
 
 _CITE = "Zakwan & Ahmed, Int. J. Control (2020), doi 10.1080/00207179.2019.1710257"
 
@@ -73,3 +73,18 @@ def published_controller(name: str) -> Controller:
     if name == "vtol":
         return _vtol()
     raise ValueError(f"published_controller: expected 'unicycle' or 'vtol', got {name!r}")
+
+
+def published_for(plant) -> Controller:
+    """The published controller of the paper example whose plant data ``plant`` has (compared by
+    content, the plant's sha256 over its dynamics, not by its name); ValueError otherwise."""
+    from lpvctrl.model.plantfile import load_plant, plant_sha256
+
+    sha = plant_sha256(plant)
+    for name in ("unicycle", "vtol"):
+        ref = load_plant(name)
+        if plant_sha256(ref) == sha:
+            return published_controller(name)
+    raise ValueError(f"controller: the paper published gains only for its two example plants (the data of "
+                     f"lpvctrl/examples/unicycle.toml and vtol.toml); plant {plant.name!r} has other data: "
+                     "give a controller file (lpvctrl synth PLANT --out C.json)")

@@ -11,6 +11,9 @@ A subclass of :class:`Robot` with the class attributes
 
     name          registry key and CLI argument, e.g. ``"diffdrive"``
     plant         plant name or file for ``lpvctrl.load_plant`` (``"unicycle"``, ``"vtol"``)
+    physical_plant  optional: the plant file its physical controller is designed for; its
+                  ``[design]`` table holds the design options (delay rate, mismatch, ...)
+    scenario_axes scenario keywords a campaign may sweep (default none)
     robot_file    single-robot MJCF, relative to ``models/`` (attached once per agent)
     env_file      environment MJCF, relative to ``models/``, that the agents are attached to
     model_dir     folder under ``models/`` holding ``scene.xml`` (default: ``name``)
@@ -71,6 +74,44 @@ class Robot:
                       "demo_cases": [(5, 12.0)], "video": None, "video_gain": 1.0}
     render_lift: float = 0.0
     render_edge_width: float = 0.35
+    #: the plant the robot's physical controller is designed and certified for (a plant name or
+    #: file with a ``[design]`` table), or None
+    physical_plant: str | None = None
+    #: scenario keywords a campaign may sweep (``sim.campaign.physics_task`` passes only these)
+    scenario_axes: tuple[str, ...] = ()
+
+    # ------------------------------------------------------------- plants and controllers
+    def plants(self) -> dict:
+        """{"paper": the robot's plant, "physical": its physical plant (when it has one)}."""
+        return {role: _load_plant(name) for role, name in (("paper", self.plant), ("physical", self.physical_plant))
+                if name}
+
+    def plant_role(self, plant) -> str:
+        """Which of the robot's plants (:meth:`plants`) ``plant`` has the LPV interface of, by
+        content: "physical" or "paper". The interface is what the physics realises: the
+        dimensions n, nw, nu, ny, the parameter names, the dynamics and measurement blocks (A, B,
+        C2, D2) and the delay tau(rho); the performance weights (C1, D1) are free. ValueError
+        naming the first field that does not fit otherwise. The physical plant is tried first; a
+        plant with its interface must also span its box, rates and tau_bar to run as it."""
+        why = {}
+        for role, ref in reversed(list(self.plants().items())):  # the physical plant first
+            bad = interface_mismatch(plant, ref) or range_mismatch(plant, ref)
+            if bad is None:
+                return role
+            why[role] = f"{bad} (against {ref.name!r})"
+        raise ValueError(f"plant {plant.name!r} does not have robot {self.name!r}'s LPV interface: "
+                         + "; ".join(f"{r}: {w}" for r, w in why.items()))
+
+    def check_controller(self, ctrl, plant) -> str:
+        """The role of ``plant`` (:meth:`plant_role`) once ``ctrl``'s certificate is checked to
+        cover what the robot's run of that plant needs: the box, rates and tau_bar of the robot's
+        plant, and its ``[design]`` delay rate and mismatch. ValueError naming the field otherwise."""
+        role = self.plant_role(plant)
+        ref = self.plants()[role]
+        bad = coverage_mismatch(ctrl, plant, ref)
+        if bad is not None:
+            raise ValueError(f"controller for {ctrl.plant_name!r} on robot {self.name!r}: {bad}")
+        return role
 
     # ------------------------------------------------------------- scene
     def anchors(self, n: int) -> np.ndarray:
@@ -125,6 +166,84 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"<robot {self.name!r}: plant {self.plant!r}, {self.robot_file}>"
+
+
+_INTERFACE_PARTS = ("A_a1", "A_b1", "A_a2", "A_b2", "B_a1", "B_b1", "B_a2", "B_b2",
+                    "C_a21", "C_b21", "C_a22", "C_b22", "D_a21", "D_b21")
+
+
+def _load_plant(name):
+    import lpvctrl
+
+    return lpvctrl.load_plant(name)
+
+
+def interface_mismatch(plant, ref) -> str | None:
+    """The first field in which ``plant``'s LPV interface differs from ``ref``'s (None: it fits)."""
+    for k in ("n", "nw", "nu", "ny"):
+        if plant.dims[k] != ref.dims[k]:
+            return f"dimensions.{k} = {plant.dims[k]}, expected {ref.dims[k]}"
+    if tuple(plant.params) != tuple(ref.params):
+        return f"parameters.names = {list(plant.params)}, expected {list(ref.params)}"
+    for key in _INTERFACE_PARTS:
+        a, b = np.asarray(plant.parts[key]), np.asarray(ref.parts[key])
+        if not np.allclose(a, b, rtol=1e-9, atol=1e-12):
+            return f"matrices.{key} differs (max |difference| {float(np.max(np.abs(a - b))):.3g})"
+    if not (np.isclose(plant.delay.tau0, ref.delay.tau0) and np.allclose(plant.delay.grad, ref.delay.grad)):
+        return (f"delay.tau0/grad = {plant.delay.tau0:g}/{plant.delay.grad.tolist()}, expected "
+                f"{ref.delay.tau0:g}/{ref.delay.grad.tolist()} (the exchange's transport delay)")
+    return None
+
+
+def range_mismatch(plant, ref) -> str | None:
+    """The first of box, rates, tau_bar in which ``plant`` does not span ``ref``'s (None: it does)."""
+    tol = 1e-9
+    for j, nm in enumerate(ref.params):
+        if plant.box.lower[j] > ref.box.lower[j] + tol or plant.box.upper[j] < ref.box.upper[j] - tol:
+            return (f"parameters: {nm} in [{plant.box.lower[j]:g}, {plant.box.upper[j]:g}], expected a box "
+                    f"containing [{ref.box.lower[j]:g}, {ref.box.upper[j]:g}]")
+        if plant.box.rate[j] < ref.box.rate[j] - tol:
+            return f"parameters.rate of {nm} = {plant.box.rate[j]:g}, expected >= {ref.box.rate[j]:g}"
+    if plant.delay.tau_bar < ref.delay.tau_bar - tol:
+        return f"delay.tau_bar = {plant.delay.tau_bar:g}, expected >= {ref.delay.tau_bar:g}"
+    return None
+
+
+def coverage_mismatch(ctrl, plant, ref) -> str | None:
+    """The first thing the robot's run of ``ref`` needs that ``ctrl``'s certificate does not cover."""
+    from ..envelope import coverage_of
+
+    cov = coverage_of(ctrl, plant)
+    tol = 1e-9
+    lo, hi = np.asarray(cov["box"]["lower"], float), np.asarray(cov["box"]["upper"], float)
+    for j, nm in enumerate(ref.params):
+        if lo[j] > ref.box.lower[j] + tol or hi[j] < ref.box.upper[j] - tol:
+            return (f"its certificate covers {nm} in [{lo[j]:g}, {hi[j]:g}] (coverage.box), the run needs "
+                    f"[{ref.box.lower[j]:g}, {ref.box.upper[j]:g}] (parameters.lower/upper of {ref.name!r})")
+        if float(cov["rate"][j]) < float(ref.box.rate[j]) - tol:
+            return (f"its certificate covers |d{nm}/dt| <= {cov['rate'][j]:g} (coverage.rate), the run needs "
+                    f"{ref.box.rate[j]:g} (parameters.rate of {ref.name!r})")
+    if float(cov["tau_bar"]) < ref.delay.tau_bar - tol:
+        return (f"its certificate covers tau <= {cov['tau_bar']:g} s (coverage.tau_bar), the run needs "
+                f"{ref.delay.tau_bar:g} s (delay.tau_bar of {ref.name!r})")
+    d = ref.design
+    need = (np.inf if d.delay_rate == "any" else float(np.abs(ref.delay.grad) @ ref.box.rate)
+            if d.delay_rate == "grad" else float(d.delay_rate))
+    if float(cov["delay_rate"]) < need - tol:
+        have = "inf (any)" if np.isinf(cov["delay_rate"]) else f"{cov['delay_rate']:g}"
+        return (f"its certificate covers |tau_dot| <= {have} (coverage.delay_rate), the run needs "
+                f"{'any rate' if np.isinf(need) else f'{need:g}'} (design.delay_rate = {d.delay_rate!r} of "
+                f"{ref.name!r}); synthesise it with `lpvctrl synth PLANT_FILE` and that file's [design] table")
+    if d.mismatch is not None and any(d.mismatch):
+        have = np.asarray(cov["mismatch"], float)
+        if np.any(have < np.asarray(d.mismatch) - tol):
+            return (f"its certificate covers a scheduling mismatch {have.tolist()} (coverage.mismatch), the run "
+                    f"needs {list(d.mismatch)} (design.mismatch of {ref.name!r})")
+        want_in = "plant" if d.controller_rho == "common" else "plant and controller"
+        if cov["mismatch_in"] != want_in:
+            return (f"its certificate covers the mismatch in the {cov['mismatch_in']} (coverage.controller_rho), "
+                    f"the run needs it in the {want_in} (design.controller_rho = {d.controller_rho!r} of {ref.name!r})")
+    return None
 
 
 #: name -> Robot, filled by the robot modules at import

@@ -553,6 +553,7 @@ class DiffDrive(Robot):
 
     name = NAME
     plant = "unicycle"
+    scenario_axes = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit")
     robot_file = ROBOT_FILE
     env_file = "diffdrive/floor.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,

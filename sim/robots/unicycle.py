@@ -575,11 +575,12 @@ class Unicycle(Robot):
 
     name = NAME
     plant = "unicycle"
-    #: the plant the physical controller is designed and certified for (the slot-frame model)
+    #: the plant the physical controller is designed and certified for (the slot-frame model;
+    #: its [design] table holds the design options)
     physical_plant = "unicycle_physical"
-    physical_synthesis = {"mode": "vertex", "delay_rate": "any"}
     #: the demo's stress scenario: a push that drives the servos past their ranges (10 m/s, 20 rad/s)
     stress = {"push_force": (0.0, 1500.0)}
+    scenario_axes = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit")
     robot_file = "unicycle/robot.xml"
     env_file = "arena/arena.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
@@ -591,7 +592,7 @@ class Unicycle(Robot):
         return UnicycleInterface(model, n_agents, **kw)
 
     def scenario(self, n_agents, plant, **kw):
-        if plant is not None and plant.name == self.physical_plant:
+        if plant is not None and self.plant_role(plant) == "physical":  # by content, not by name
             kw.setdefault("frame", "slot")
             # no yaw-rate box in the slot-frame model: the limit is the yaw servo's own range,
             # which the envelope monitor checks (actuator_demand)

@@ -536,9 +536,9 @@ class Vtol(Robot):
 
     name = NAME
     plant = "vtol"
-    #: the plant the physical controller is designed and certified for (cruise box, sampled exchange)
+    #: the plant the physical controller is designed and certified for (cruise box, sampled
+    #: exchange; its [design] table holds the design options)
     physical_plant = "vtol_physical"
-    physical_synthesis = {"mode": "vertex", "delay_rate": "any", "mismatch": [0.03], "controller_rho": "common"}
     #: the demo's stress scenario: a gust whose airspeed mismatch exceeds the certified delta_bar
     stress = {"gust_wind": (0.0, 8.0)}
     robot_file = "vtol/robot.xml"
@@ -556,7 +556,7 @@ class Vtol(Robot):
         return VtolInterface(model, plant if plant is not None else lpvctrl.load_plant(self.plant), n_agents, **kw)
 
     def scenario(self, n_agents, plant, **kw):
-        if plant is not None and plant.name == self.physical_plant:
+        if plant is not None and self.plant_role(plant) == "physical":  # by content, not by name
             kw.setdefault("schedule", "common")
         return VtolGust(n_agents, plant, **kw)
 
