@@ -31,6 +31,7 @@ for _mod, _names in {
     "lpvctrl.model.modal": ["ClosedLoop", "closed_loop", "open_loop_delay_system"],
     "lpvctrl.model.patterns": ["PatternFamily", "circulant", "normalized_laplacian", "ring_family"],
     "lpvctrl.model.plant": ["PART_KEYS", "AssumptionError", "Delay", "ParameterBox", "Plant"],
+    "lpvctrl.model.diagnose": ["PlantDiagnosis", "check_plant"],
     "lpvctrl.model.plantfile": ["EXAMPLES", "example_path", "load_plant", "plant_from_dict"],
     "lpvctrl.paper.published": ["published_controller", "published_for"],
     "lpvctrl.lmi.solvers": ["CERTIFY_SOLVER", "DEFAULT_SOLVER", "Infeasible", "SolverFailed"],

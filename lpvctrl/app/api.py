@@ -12,7 +12,7 @@ from lpvctrl.paper.published import published_controller
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, check_solver
 from lpvctrl.synth.pipeline import SynthesisResult, synthesize
 
-__all__ = ["synth_to_file", "certify_file", "examples_table", "certify_controller", "resolve_plant",
+__all__ = ["synth_to_file", "certify_design", "certify_file", "examples_table", "certify_controller", "resolve_plant",
            "check_synthesis_options", "parse_delay_rate", "parse_mismatch", "mismatch_report"]
 
 
@@ -68,11 +68,15 @@ def parse_mismatch(text: str | None, s: int, params=()):
 def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: int | None = None,
                   solver: str = DEFAULT_SOLVER, certify_solver: str | None = None, condition: bool = True,
                   progress: bool = True, delay_rate="grad", mismatch=None,
-                  controller_rho: str = "own", certificate: str = "full") -> SynthesisResult:
+                  controller_rho: str = "own", certificate: str = "full",
+                  certify_mismatch=None) -> SynthesisResult:
     """Synthesise for ``plant`` (name or file) and save the certified controller to ``out``.
 
     Nothing is written unless the certificate passes (CertificationError otherwise). The file
-    carries the plant's full data and its sha256, which ``certify`` checks against."""
+    carries the plant's full data and its sha256, which ``certify`` checks against.
+    mismatch: designed for in the synthesis (``--mismatch``); certify_mismatch: certified after
+    a synthesis without it (a plant file's ``[design] mismatch``, as the robots' physical
+    controllers are made: :func:`certify_design`), with ``controller_rho``."""
     from lpvctrl.atomic import check_output_path
 
     out = check_output_path(out, "--out", (".json",))
@@ -81,9 +85,35 @@ def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: in
     res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_solver=certify_solver, condition=condition,
                      progress=progress, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho,
                      certificate=certificate)
+    if certify_mismatch is not None and any(certify_mismatch):
+        res.controller, res.certificate = certify_design(p, res.controller, certify_mismatch, controller_rho,
+                                                         delay_rate, progress=progress)
     res.controller = res.controller.with_plant(p)
     res.controller.save(out)
     return res
+
+
+def certify_design(plant, ctrl: Controller, mismatch, controller_rho: str, delay_rate, progress: bool = False):
+    """(controller, certificate): ``ctrl`` certified on the whole box for the scheduling mismatch
+    ``mismatch`` (MATH §9.3) with ``controller_rho`` and ``delay_rate``; that certificate, its
+    coverage and gamma replace the synthesis certificate (kept as ``info["certificate_synthesis"]``).
+    CertificationError if it does not pass."""
+    import dataclasses
+    import sys
+
+    from lpvctrl.synth.pipeline import CertificationError
+
+    if progress:
+        print(f"certificate with mismatch {list(mismatch)} (controllers on {controller_rho} rho, whole box) ...",
+              file=sys.stderr, flush=True)
+    c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, delay_rate=delay_rate, region="box",
+                mismatch=list(mismatch), controller_rho=controller_rho)
+    if not c.passed:
+        raise CertificationError(f"no certificate with mismatch {list(mismatch)}:\n" + c.summary(), None)
+    info = dict(ctrl.info, certificate=c.to_dict(), coverage=c.coverage.to_dict(),
+                certificate_synthesis=ctrl.info.get("certificate"), mismatch=list(mismatch),
+                controller_rho=controller_rho)
+    return dataclasses.replace(ctrl, gamma=float(c.gamma_certified), info=info), c
 
 
 def resolve_plant(ctrl: Controller, plant=None):

@@ -13,15 +13,26 @@ def _cmd_synth(args) -> int:
     from lpvctrl.app.api import parse_delay_rate, parse_mismatch
     from lpvctrl.model.plantfile import load_plant
 
-    mismatch = None
-    if args.mismatch is not None:
-        p = load_plant(args.plant)
-        mismatch = parse_mismatch(args.mismatch, p.s, p.params)
+    p = load_plant(args.plant)
+    design = p.design  # the plant file's [design] table: the defaults, each flag overrides its option
+    mismatch = None if args.mismatch is None else parse_mismatch(args.mismatch, p.s, p.params)
+    delay_rate = design.delay_rate if args.delay_rate is None else parse_delay_rate(args.delay_rate)
+    controller_rho = args.controller_rho or design.controller_rho
+    post = None if args.mismatch is not None else design.mismatch  # certified after the synthesis
+    used = [f"{k} = {getattr(design, k)!r}" for k in design.declared
+            if getattr(args, k, None) is None and k != "hold_period"]
+    if used:
+        print(f"design options from {args.plant} [design]: {', '.join(used)} (flags override)", flush=True)
+    if design.hold_period is not None:
+        print(f"design.hold_period = {design.hold_period:g} s: recorded, not certified (the synthesis takes no "
+              "zero-order hold yet)", flush=True)
     res = synth_to_file(args.plant, args.out, mode=args.mode, grid=args.grid, solver=args.solver,
                         certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet,
-                        delay_rate=parse_delay_rate(args.delay_rate), mismatch=mismatch,
-                        controller_rho=args.controller_rho, certificate=args.certificate)
+                        delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho,
+                        certificate=args.certificate, certify_mismatch=post)
     print(res.summary())
+    if res.certificate is not None and post:
+        print("mismatch certificate (after the synthesis): " + res.certificate.summary().splitlines()[0])
     return 0
 
 
@@ -124,18 +135,20 @@ def _cmd_delay_margin(args) -> int:
     return 0
 
 
-def _add_delay_rate(p) -> None:
+def _add_delay_rate(p, from_design: bool = False) -> None:
     """--delay-rate, the same coverage option for the synthesis and the certificate."""
-    p.add_argument("--delay-rate", default="grad", metavar="grad|any|D",
-                   help="grad: tau_dot = grad tau . rho_dot (default); any: Q = 0, any delay rate incl. "
+    p.add_argument("--delay-rate", default=None if from_design else "grad", metavar="grad|any|D",
+                   help="grad: tau_dot = grad tau . rho_dot (default" + (": the plant file's design.delay_rate, "
+                        "else grad" if from_design else "") + "); any: Q = 0, any delay rate incl. "
                         "sample-and-hold (MATH §9.1); D: |tau_dot| <= D < 1")
 
 
-def _add_controller_rho(p) -> None:
+def _add_controller_rho(p, from_design: bool = False) -> None:
     """--controller-rho, the same mismatch option for the synthesis and the certificate."""
-    p.add_argument("--controller-rho", choices=("own", "common"), default="own",
-                   help="with --mismatch: own: each controller runs on its agent's rho_i (default); common: on "
-                        "the shared rho_bar")
+    p.add_argument("--controller-rho", choices=("own", "common"), default=None if from_design else "own",
+                   help="with --mismatch: own: each controller runs on its agent's rho_i (default" +
+                        (": the plant file's design.controller_rho, else own" if from_design else "") +
+                        "); common: on the shared rho_bar")
 
 
 def _add_functional(p, what: str) -> None:
@@ -150,7 +163,10 @@ def add_parsers(sub) -> None:
     """Register the synthesis and certificate commands on ``sub`` (argparse subparsers)."""
     from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER
 
-    s = sub.add_parser("synth", help="synthesise and certify a distributed controller, save it as JSON")
+    s = sub.add_parser("synth", help="synthesise and certify a distributed controller, save it as JSON",
+                       description="Synthesise and certify a distributed controller for a plant file. The plant "
+                                   "file's optional [design] table (delay_rate, mismatch, controller_rho, "
+                                   "hold_period; docs/plant-file.md) gives the defaults; flags override them.")
     s.add_argument("plant", help="an example name (unicycle, vtol) or a path to a plant file (.toml)")
     s.add_argument("--mode", choices=("vertex", "grid"), default="vertex",
                    help="vertex: LMIs at the box vertices, exact for the multi-affine LMI (default); grid: on a grid")
@@ -168,11 +184,13 @@ def add_parsers(sub) -> None:
                         "--delay-rate grad, no --mismatch")
     s.add_argument("--no-condition", action="store_true",
                    help="skip the conditioning pass (MATH §4.7): one solve instead of two, larger gains")
-    _add_delay_rate(s)
+    _add_delay_rate(s, from_design=True)
     s.add_argument("--mismatch", default=None, metavar="D1,D2,...",
                    help="design for per-agent scheduling mismatch |rho_ij - rho_bar_j| <= Dj (MATH §9.3; the "
-                        "S-procedure scalar is line-searched)")
-    _add_controller_rho(s)
+                        "S-procedure scalar is line-searched). Without it, a plant file's design.mismatch is "
+                        "certified on the whole box after a synthesis without mismatch (as the robots' physical "
+                        "controllers)")
+    _add_controller_rho(s, from_design=True)
     s.add_argument("--out", required=True, help="controller file to write (JSON)")
     s.add_argument("--quiet", action="store_true", help="no solver progress on stderr")
     s.set_defaults(func=_cmd_synth)

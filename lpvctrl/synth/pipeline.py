@@ -15,7 +15,7 @@ from lpvctrl.model.controller import Controller
 from lpvctrl.lmi.recover import recover_controller
 from lpvctrl.lmi.synthesis import SynthesisProblem, build_synthesis, points_per_axis
 from lpvctrl.model.plant import Plant
-from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, SolveReport, SolverFailed, solve
+from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, Infeasible, SolveReport, SolverFailed, solve
 
 __all__ = ["SynthesisResult", "CertificationError", "synthesize"]
 
@@ -128,6 +128,17 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     if certify_solver is None:
         certify_solver = CERTIFY_SOLVER if certificate == "full" else "SDPA"
     from lpvctrl.lmi.synthesis import SynthesisMismatch
+    from lpvctrl.model.diagnose import check_plant, likely_cause
+
+    plant.check_synthesis_assumptions()  # the blocks that must be zero, by name
+    check_plant(plant)  # PBH at every vertex and lambda end, tau_bar against the delay-free scale
+
+    def why(exc: SolverFailed) -> SolverFailed:
+        """The solver's infeasibility with the plant's likely cause, in one line."""
+        if not isinstance(exc, Infeasible):
+            return exc
+        cause = likely_cause(plant, {"mismatch": mismatch, "delay_rate": delay_rate})
+        return Infeasible(f"{exc}; {cause}", status=getattr(exc, "status", None))
 
     times: dict[str, float] = {}
     t = time.perf_counter()
@@ -159,9 +170,7 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
             gs = [g_of(10 ** q) for q in logs]
             k = int(np.argmin(gs))
             if not np.isfinite(gs[k]):
-                from lpvctrl.lmi.solvers import Infeasible
-
-                raise Infeasible(f"mismatch {dbar.tolist()}: no eps in 1e-3..1e3 gives a feasible synthesis")
+                raise why(Infeasible(f"mismatch {dbar.tolist()}: no eps in 1e-3..1e3 gives a feasible synthesis"))
             a, b = logs[max(k - 1, 0)], logs[min(k + 1, len(logs) - 1)]
             phi = (np.sqrt(5) - 1) / 2
             c, d = b - phi * (b - a), a + phi * (b - a)
@@ -185,7 +194,10 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     _say(progress, f"synthesis: {plant.name}, {mode} mode, {len(sp.points)} points x {len(sp.rate_vertices)} rate "
                    f"vertices x {len(sp.lams)} lam = {sp.n_lmis} LMIs of size {8 * plant.n + plant.nw + plant.nz}, "
                    f"{sp.layout.size} decision variables, solver {solver}")
-    rep = solve(sp.problem, solver, progress=progress, label="minimise gamma")
+    try:
+        rep = solve(sp.problem, solver, progress=progress, label="minimise gamma")
+    except Infeasible as exc:
+        raise why(exc) from None
     reports = {"gamma": rep}
     times["solve_gamma"] = rep.solve_time + rep.compile_time
     values = sp.values()
@@ -212,9 +224,12 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
                 cond_info.update(status=f"{rep2.status} but an LMI is violated (max eig {worst:.2e}); "
                                         "kept the gamma-optimal solution", beta=beta)
                 _say(progress, f"conditioning pass violates an LMI (max eig {worst:.2e}); keeping the gamma-optimal solution")
-        except SolverFailed as exc:
-            cond_info.update(status=f"failed ({exc}); kept the gamma-optimal solution", beta=beta)
-            _say(progress, f"conditioning pass failed: {exc}; keeping the gamma-optimal solution")
+        except SolverFailed as exc:  # costs nothing: the gamma-optimal solution stands
+            short = getattr(exc, "status", None) or type(exc).__name__
+            cond_info.update(status=f"no better-conditioned solution ({short}); the unconditioned gains are kept",
+                             beta=beta, solver_message=str(exc))
+            _say(progress, f"conditioning pass: no better-conditioned solution found ({short}); the unconditioned "
+                           "gains are kept (gamma and certificate unaffected)")
         times["solve_condition"] = time.perf_counter() - t
     X, Y = values["X"], values["Y"]
     cond_info["cond_I_minus_XY"] = float(np.linalg.cond(np.eye(plant.n) - X @ Y))
