@@ -1,0 +1,322 @@
+"""A plant of one's own, end to end from the CLI alone (issue 20): a plant file written here, naming
+no example and copying none, through synth, certify, simulate --agents 20, campaign and falsify;
+three hostile plants refused before any solver with the diagnosis named; renamed copies of the
+robots' physical plant files accepted by their robots, by content."""
+
+from __future__ import annotations
+
+import json
+import re
+import textwrap
+
+import numpy as np
+import pytest
+
+import lpvctrl
+from lpvctrl.app.cli import main
+
+#: a mass-spring-damper agent of our own: p' = v, v' = -2 p - c v + u + w, c in [0.1, 0.6]
+#: scheduling its damping; tau(c) = 0.02 + 0.1 c; each agent measures p; rings of 6
+OWN = textwrap.dedent("""\
+    format = "lpvctrl-plant/1"
+    name = "spring_cart"
+    description = "test plant: a spring cart scheduled on its damping"
+    [dimensions]
+    n = 2
+    nw = 1
+    nu = 1
+    nz = 2
+    ny = 1
+    [parameters]
+    names = ["damping"]
+    lower = [0.1]
+    upper = [0.6]
+    rate = [0.3]
+    [delay]
+    tau0 = 0.02
+    grad = [0.1]
+    tau_bar = 0.08
+    [patterns]
+    circulant = {N = 6}
+    [schedule]
+    kind = "sine"
+    offset = [0.35]
+    amplitude = [0.25]
+    omega = [0.8]
+    switch_period = 0.4
+    [matrices.A_a1]
+    const = [[0.0, 1.0], [-2.0, 0.0]]
+    damping = [[0.0, 0.0], [0.0, -1.0]]
+    [matrices.B_a1]
+    const = [[0.0], [1.0]]
+    [matrices.B_a2]
+    const = [[0.0], [1.0]]
+    [matrices.C_a11]
+    const = [[1.0, 0.0], [0.0, 0.0]]
+    [matrices.C_b12]
+    const = [[1.0, 0.0], [0.0, 0.0]]
+    [matrices.D_a12]
+    const = [[0.0], [0.2]]
+    [matrices.C_a21]
+    const = [[1.0, 0.0]]
+    """)
+
+
+def _write(path, text):
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def own(tmp_path_factory):
+    """(plant file, controller file, its JSON) of the one synthesis of this module, from the CLI."""
+    d = tmp_path_factory.mktemp("own")
+    plant = _write(d / "spring_cart.toml", OWN)
+    ctrl = d / "spring_cart.json"
+    assert main(["synth", plant, "--out", str(ctrl), "--quiet"]) == 0
+    return plant, str(ctrl), json.loads(ctrl.read_text())
+
+
+def test_synth_and_certify_from_the_cli(own, capsys):
+    plant_file, ctrl_file, data = own
+    cert = data["info"]["certificate"]
+    assert cert["passed"] and cert["coverage"]["region"] == "whole box"
+    assert cert["coverage"]["lower"] == [0.1] and cert["coverage"]["upper"] == [0.6]
+    capsys.readouterr()
+    assert main(["certify", ctrl_file]) == 0
+    out = capsys.readouterr().out
+    assert "certificate: PASSED" in out and "damping in [0.1, 0.6]" in out
+    # a second, independent number: the frozen loops' H-inf peak is a lower bound of any true gamma
+    from lpvctrl.campaign.falsify import frozen_peak
+
+    p, c = lpvctrl.load_plant(plant_file), lpvctrl.load_controller(ctrl_file)
+    assert 0 < frozen_peak(p, c)["peak"] <= c.gamma * (1 + 1e-6)
+
+
+def test_simulate_20_agents_on_the_plant_files_schedule(own, tmp_path, capsys):
+    plant_file, ctrl_file, data = own
+    run = tmp_path / "run.npz"
+    assert main(["simulate", plant_file, "--controller", ctrl_file, "--agents", "20", "--duration", "3",
+                 "--initial", "zero", "--disturbance", "pulse:0.5:0:1", "--out", str(run), "--quiet"]) == 0
+    assert "damping = 0.35 + 0.25 sin(0.8 t)" in capsys.readouterr().out
+    from lpvctrl.netsim.network import load_run
+
+    res = load_run(run)
+    assert res.x.shape[1] == 20 and res.meta["switch_period"] == 0.4
+    # the plant file's rho(t), sample by sample
+    np.testing.assert_allclose(res.rho_common[:, 0], 0.35 + 0.25 * np.sin(0.8 * res.t), atol=1e-12)
+    # inside the certificate's coverage (zero initial state, the plant's delay, rho in the box and
+    # rate bound): the run's gain is bounded by the certified gamma
+    assert 0 < res.gain <= data["gamma"]
+
+
+def test_schedule_option_overrides_and_is_checked(own, tmp_path, capsys):
+    plant_file, ctrl_file, _ = own
+    run = tmp_path / "c.npz"
+    assert main(["simulate", plant_file, "--controller", ctrl_file, "--duration", "0.5", "--schedule", "constant",
+                 "--out", str(run), "--quiet"]) == 0
+    from lpvctrl.netsim.network import load_run
+
+    np.testing.assert_allclose(load_run(run).rho_common[:, 0], 0.35)  # the box's centre
+    fast = '{kind = "ramp", start = [0.1], end = [0.6], duration = 1.0}'  # 0.5 / s > 0.3 / s
+    assert main(["simulate", plant_file, "--controller", ctrl_file, "--duration", "0.5", "--schedule", fast,
+                 "--out", str(tmp_path / "f.npz"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--schedule" in err and "rate bound 0.3" in err and not (tmp_path / "f.npz").exists()
+
+
+def _spec(d, ctrl_file, engine="netsim", extra="", grid='schedule = ["plant", "random"]', fixed=""):
+    return _write(d / "spec.toml", textwrap.dedent(f"""\
+        format = "lpvctrl-campaign/1"
+        name = "own"
+        engine = "{engine}"
+        plant = "spring_cart.toml"
+        controller = "{ctrl_file}"
+        gamma_certified = "controller"
+        {extra}
+        [grid]
+        {grid}
+        [fixed]
+        {fixed}
+        """))
+
+
+def test_campaign_spec_that_cannot_run_is_refused_before_the_store(own, tmp_path, capsys):
+    plant_file, ctrl_file, _ = own
+    _write(tmp_path / "spring_cart.toml", OWN)
+    # the paper's published gains are for the paper's plants, found by content: not for this one
+    spec = _spec(tmp_path, "published")
+    assert main(["campaign", spec, "--out", str(tmp_path / "r.zarr")]) == 2
+    assert "controller:" in capsys.readouterr().err and not (tmp_path / "r.zarr").exists()
+    spec = _spec(tmp_path, ctrl_file, grid='schedule = ["plant", "{kind = \\"constant\\", value = [0.9]}"]')
+    assert main(["campaign", spec, "--out", str(tmp_path / "r.zarr")]) == 2
+    assert "schedule" in capsys.readouterr().err and not (tmp_path / "r.zarr").exists()
+    # a physics engine whose robot cannot run this plant's controller
+    pytest.importorskip("mujoco")
+    spec = _spec(tmp_path, ctrl_file, engine="python:sim.campaign:physics_task", grid='seed = [0]',
+                 fixed='robot = "unicycle"')
+    assert main(["campaign", spec, "--out", str(tmp_path / "r.zarr")]) == 2
+    err = capsys.readouterr().err
+    assert "robot 'unicycle'" in err and "dimensions." in err and not (tmp_path / "r.zarr").exists()
+
+
+@pytest.mark.integration  # starts Dask workers
+def test_campaign_with_two_workers_and_falsify(own, tmp_path, capsys):
+    plant_file, ctrl_file, data = own
+    _write(tmp_path / "spring_cart.toml", OWN)
+    spec = _spec(tmp_path, ctrl_file, fixed='agents = 20\nduration = 2.0\ninitial = "zero"\nwidth = 1.0')
+    store = tmp_path / "r.zarr"
+    assert main(["campaign", spec, "--out", str(store), "--workers", "2", "--quiet"]) == 0
+    assert "2 ok" in capsys.readouterr().out
+    import xarray as xr
+
+    ds = xr.open_zarr(store)
+    assert (ds["status"].values == 0).all() and (ds["covered"].values == 1).all()
+    assert np.all(ds["ratio"].values <= data["gamma"])  # covered runs stay under the certified gamma
+    # every scenario failing is an error, not a success (step 1 s does not resolve tau_bar = 0.08 s)
+    bad = _spec(tmp_path, ctrl_file, fixed="duration = 1.0\nstep = 1.0")
+    assert main(["campaign", bad, "--out", str(tmp_path / "bad.zarr"), "--workers", "1", "--quiet"]) == 1
+    assert "all 2 scenarios run failed" in capsys.readouterr().err
+    f = tmp_path / "f.json"
+    assert main(["falsify", plant_file, "--controller", ctrl_file, "--budget", "6", "--workers", "1",
+                 "--duration", "4", "--gamma", "controller", "--out", str(f), "--quiet"]) == 0
+    res = json.loads(f.read_text())
+    assert 0 < res["gamma_found"] <= data["gamma"] and not res["counterexample"]
+
+
+# ------------------------------------------------------------------ hostile plants
+def _hostile(A, B, C, tau_bar=0.1):
+    return textwrap.dedent(f"""\
+        format = "lpvctrl-plant/1"
+        name = "hostile"
+        [dimensions]
+        n = 2
+        nw = 1
+        nu = 1
+        nz = 1
+        ny = 1
+        [parameters]
+        names = ["r"]
+        lower = [0.0]
+        upper = [1.0]
+        rate = [1.0]
+        [delay]
+        tau0 = 0.0
+        grad = [0.0]
+        tau_bar = {tau_bar}
+        [patterns]
+        circulant = {{N = 5}}
+        [matrices.A_a1]
+        const = {A}
+        [matrices.B_a1]
+        const = [[1.0], [1.0]]
+        [matrices.B_a2]
+        const = {B}
+        [matrices.C_a11]
+        const = [[1.0, 1.0]]
+        [matrices.C_b12]
+        const = [[1.0, 0.0]]
+        [matrices.D_a12]
+        const = [[0.1]]
+        [matrices.C_a21]
+        const = {C}
+        """)
+
+
+HOSTILE = {
+    # the unstable mode x1' = x1 gets no input
+    "not stabilisable": (_hostile("[[1.0, 0.0], [0.0, -1.0]]", "[[0.0], [1.0]]", "[[1.0, 1.0]]"),
+                         r"\(A, B2\) is not stabilisable at r = 0, lambda = 0: the mode at eigenvalue 1 "),
+    # the unstable mode x1' = x1 is not measured
+    "not detectable": (_hostile("[[1.0, 0.0], [0.0, -1.0]]", "[[1.0], [1.0]]", "[[0.0, 1.0]]"),
+                       r"\(C2, A\) is not detectable at r = 0, lambda = 0: the mode at eigenvalue 1 "),
+    # an oscillator (|eig| = 1 rad/s) with a delay bound of 10^6 s
+    "tau_bar": (_hostile("[[0.0, 1.0], [-1.0, -0.5]]", "[[0.0], [1.0]]", "[[1.0, 0.0]]", tau_bar=1e6),
+                r"delay.tau_bar = 1e\+06 s is 1e\+06 times the delay-free plant's fastest time constant"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_hostile_plants_refused_before_the_solver(case, tmp_path, capsys, monkeypatch):
+    import lpvctrl.synth.pipeline as pipeline
+
+    def no_solver(*a, **k):
+        raise AssertionError("a solver was called")
+
+    monkeypatch.setattr(pipeline, "solve", no_solver)
+    monkeypatch.setattr(pipeline, "build_synthesis", no_solver)
+    text, pattern = HOSTILE[case]
+    plant = _write(tmp_path / "hostile.toml", text)
+    out = tmp_path / "h.json"
+    assert main(["synth", plant, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and re.search(pattern, err), err
+    assert "docs/plant-file.md" in err and not out.exists()
+
+
+def test_likely_cause_names_the_near_failure():
+    from lpvctrl.model.diagnose import check_plant, likely_cause
+    from lpvctrl.model.plantfile import plant_from_dict
+    import tomllib
+
+    # 5000 x the time constant: under the refusal ceiling (1e4), past a tenth of it
+    p = plant_from_dict(tomllib.loads(_hostile("[[0.0, 1.0], [-1.0, -0.5]]", "[[0.0], [1.0]]", "[[1.0, 0.0]]",
+                                               tau_bar=5e3)))
+    check_plant(p)
+    assert likely_cause(p).startswith("likely the delay bound: delay.tau_bar = 5000 s")
+    # nearly unreachable: B2 a hair away from the uncontrollable direction
+    q = plant_from_dict(tomllib.loads(_hostile("[[1.0, 0.0], [0.0, -1.0]]", "[[1e-7], [1.0]]", "[[1.0, 1.0]]")))
+    check_plant(q)
+    assert "closest to failing: (A, B2) is not stabilisable" in likely_cause(q, {"delay_rate": "any"})
+
+
+# ------------------------------------------------------------------ robots, by content
+def _renamed(robot: str, weight: float) -> str:
+    from lpvctrl.model.plantfile import example_path
+
+    text = example_path(robot + "_physical").read_text()
+    text = re.sub(r'^name = ".*"$', f'name = "my_{robot}"', text, count=1, flags=re.M)
+    # a different performance weight on the control effort: D_a12 scaled
+    head, tail = text.split("[matrices.D_a12]", 1)
+    body, rest = tail.split("\n\n", 1) if "\n\n" in tail else (tail, "")
+    body = re.sub(r"(0\.1|0\.01)\b", lambda m: repr(float(m.group(1)) * weight), body)
+    return head + "[matrices.D_a12]" + body + ("\n\n" + rest if rest else "")
+
+
+@pytest.mark.parametrize("robot", ["unicycle", "vtol"])
+def test_renamed_physical_plant_has_the_robots_interface(robot, tmp_path):
+    pytest.importorskip("mujoco")
+    from sim.robots import get
+
+    r = get(robot)
+    p = lpvctrl.load_plant(_write(tmp_path / "mine.toml", _renamed(robot, 2.0)))
+    ref = lpvctrl.load_plant(r.physical_plant)
+    assert p.name == f"my_{robot}" and not np.allclose(p.parts["D_a12"], ref.parts["D_a12"])
+    assert r.plant_role(p) == "physical" and p.design == ref.design
+    # the paper plant is not the physical one, whatever its name says
+    paper = lpvctrl.load_plant(r.plant)
+    assert r.plant_role(paper) == "paper"
+    # a different input matrix is another robot: refused, the field named
+    bad = re.sub(r"(\[matrices\.B_a2\]\nconst = \[\[)([-0-9.]+)", lambda m: m.group(1) + "3.0", _renamed(robot, 1.0))
+    with pytest.raises(ValueError, match=r"matrices\.B_a2 differs"):
+        r.plant_role(lpvctrl.load_plant(_write(tmp_path / "bad.toml", bad)))
+
+
+@pytest.mark.slow  # synthesises and certifies both physical controllers (about a minute each)
+@pytest.mark.parametrize("robot", ["unicycle", "vtol"])
+def test_renamed_physical_copy_synthesised_without_flags_runs_inside_its_envelope(robot, tmp_path):
+    pytest.importorskip("mujoco")
+    from sim.closedloop import load_controller_for, run_scenario
+
+    plant = _write(tmp_path / "mine.toml", _renamed(robot, 2.0))
+    out = tmp_path / "mine.json"
+    assert main(["synth", plant, "--out", str(out), "--quiet"]) == 0
+    ctrl, p = load_controller_for(robot, out)
+    assert p.name == f"my_{robot}"
+    tr = run_scenario(robot, ctrl, None, 4.0, plant=p)
+    assert tr.envelope["inside"], tr.envelope["left"]
+    # the same plant synthesised with the old default (--delay-rate grad) is refused, the field named
+    out2 = tmp_path / "grad.json"
+    assert main(["synth", plant, "--out", str(out2), "--quiet", "--delay-rate", "grad"]) == 0
+    with pytest.raises(ValueError, match=r"coverage\.delay_rate.*design\.delay_rate = 'any'"):
+        load_controller_for(robot, out2)
