@@ -170,7 +170,7 @@ def test_campaign_with_two_workers_and_falsify(own, tmp_path, capsys):
     assert "2 ok" in capsys.readouterr().out
     import xarray as xr
 
-    ds = xr.open_zarr(store)
+    ds = xr.open_zarr(store, consolidated=False)
     assert (ds["status"].values == 0).all() and (ds["covered"].values == 1).all()
     assert np.all(ds["ratio"].values <= data["gamma"])  # covered runs stay under the certified gamma
     # every scenario failing is an error, not a success (step 1 s does not resolve tau_bar = 0.08 s)
@@ -320,3 +320,138 @@ def test_renamed_physical_copy_synthesised_without_flags_runs_inside_its_envelop
     assert main(["synth", plant, "--out", str(out2), "--quiet", "--delay-rate", "grad"]) == 0
     with pytest.raises(ValueError, match=r"coverage\.delay_rate.*design\.delay_rate = 'any'"):
         load_controller_for(robot, out2)
+
+
+# ------------------------------------------------------------------ the [schedule] and [design] tables
+def _with(table: str) -> str:
+    return OWN.replace("[schedule]\nkind = \"sine\"\noffset = [0.35]\namplitude = [0.25]\nomega = [0.8]\n"
+                       "switch_period = 0.4\n", table)
+
+
+def _load(text, tmp_path):
+    return lpvctrl.load_plant(_write(tmp_path / "p.toml", text))
+
+
+@pytest.mark.parametrize("table, pattern", [
+    ('[schedule]\nkind = "sine"\noffset = [0.35]\namplitude = [0.25]\nomgea = [0.8]\n',
+     r"schedule\.omgea: unknown key; did you mean 'omega'\?"),
+    ('[schedule]\nkind = "wave"\n', r"schedule\.kind: expected one of"),
+    ('[schedule]\nkind = "constant"\nvalue = [0.9]\n', r"'damping' would range over \[0\.9, 0\.9\], outside the box"),
+    ('[schedule]\nkind = "sine"\noffset = [0.35]\namplitude = [0.25]\nomega = [2.0]\n',
+     r"change at up to 0\.5 per s, above its rate bound 0\.3"),
+    ('[schedule]\nkind = "constant"\nswitch_period = 0\n', r"schedule\.switch_period: expected a positive"),
+    ('[design]\ndelay_rate = "fast"\n', r"design\.delay_rate: expected 'grad', 'any' or a bound"),
+    ('[design]\nmismatch = [0.1, 0.2]\n', r"design\.mismatch: expected 1 numbers"),
+    ('[design]\ncontroller_rho = "common"\n', r"design\.controller_rho: only meaningful with design\.mismatch"),
+    ('[design]\nhold = 0.01\n', r"design\.hold: unknown key; did you mean 'hold_period'\?"),
+])
+def test_schedule_and_design_tables_are_checked(table, pattern, tmp_path):
+    with pytest.raises(ValueError, match=pattern):
+        _load(_with(table), tmp_path)
+
+
+def test_schedule_kinds_stay_in_the_box_and_rate_bounds(tmp_path):
+    from lpvctrl.netsim.signals import plant_schedule
+
+    t = np.linspace(0.0, 40.0, 8001)
+    (tmp_path / "rho.csv").write_text("# t, damping\n0, 0.1\n1, 0.3\n3, 0.6\n")
+    cases = {
+        "random": ('[schedule]\nkind = "random"\nseed = 3\nperiod = 0.5\nhorizon = 60\n', None),
+        "ramp": ('[schedule]\nkind = "ramp"\nstart = [0.6]\nend = [0.1]\nduration = 2.0\n',
+                 lambda t: np.clip(0.6 - 0.25 * t, 0.1, 0.6)),
+        "samples": ('[schedule]\nkind = "samples"\nfile = "rho.csv"\n', lambda t: np.interp(t, [0, 1, 3], [0.1, 0.3, 0.6])),
+        "default": ("", lambda t: 0.35 + 0.25 * np.sin(t)),  # omega = min(1, 0.3 / 0.25) = 1
+    }
+    for kind, (table, closed_form) in cases.items():
+        p = _load(_with(table), tmp_path)
+        sch = plant_schedule(p)
+        sch.check(p.box, t)  # inside the box and the rate bound (raises otherwise)
+        r, d = sch.sample(t)
+        if closed_form is not None:
+            np.testing.assert_allclose(r[:, 0], closed_form(t), atol=1e-12, err_msg=kind)
+        # the derivative is the slope of rho: difference quotients against drho at the midpoints,
+        # on the steps with no kink (drho the same at both ends)
+        fd = np.diff(r[:, 0]) / np.diff(t)
+        dm = sch.sample(0.5 * (t[1:] + t[:-1]))[1][:, 0]
+        ok = np.abs(np.diff(d[:, 0])) < 1e-2
+        assert ok.mean() > 0.9
+        np.testing.assert_allclose(fd[ok], dm[ok], atol=1e-5, err_msg=kind)
+    assert _load(_with(""), tmp_path).schedule is None  # the default is derived, not stored
+    same = plant_schedule(_load(_with('[schedule]\nkind = "random"\nseed = 3\n'), tmp_path)).sample(t)[0]
+    again = plant_schedule(_load(_with('[schedule]\nkind = "random"\nseed = 3\n'), tmp_path)).sample(t)[0]
+    assert np.array_equal(same, again)  # seeded
+
+
+def test_tables_do_not_change_the_plant_hash(tmp_path):
+    from lpvctrl.model.plantfile import plant_sha256
+
+    a = _load(OWN, tmp_path)
+    b = _load(_with('[schedule]\nkind = "constant"\n[design]\ndelay_rate = "any"\nhold_period = 0.01\n'), tmp_path)
+    assert plant_sha256(a) == plant_sha256(b)
+    assert b.design.delay_rate == "any" and b.design.hold_period == 0.01 and b.design.declared == (
+        "delay_rate", "hold_period")
+
+
+# ------------------------------------------------------------------ the tutorial, as written
+DOCS = __import__("pathlib").Path(__file__).resolve().parents[1] / "docs"
+#: smaller runs than the tutorial's (the commands are otherwise taken as written)
+SMALL = {"--duration 10": "--duration 1", "--budget 200": "--budget 6", "--workers 2 --gamma": "--workers 1 --gamma"}
+
+
+def _tutorial_commands() -> list[list[str]]:
+    import shlex
+
+    text = (DOCS / "tutorial-own-plant.md").read_text()
+    out = []
+    for line in re.findall(r"^\$ (lpvctrl .*)$", text, flags=re.M):
+        for a, b in SMALL.items():
+            line = line.replace(a, b)
+        out.append(shlex.split(line)[1:])
+    return out
+
+
+@pytest.fixture(scope="module")
+def tutorial(tmp_path_factory, request):
+    """The tutorial's work folder after its first command (the synthesis)."""
+    d = tmp_path_factory.mktemp("work")
+    (d / "damped_agent.toml").write_text((DOCS / "damped_agent.toml").read_text())
+    spec = (DOCS / "damped_agent_campaign.toml").read_text()
+    (d / "damped_agent_campaign.toml").write_text(spec.replace("duration = 10.0", "duration = 1.0")
+                                                  .replace("draws = 4", "draws = 1"))
+    cmds = _tutorial_commands()
+    assert [c[0] for c in cmds] == ["synth", "certify", "simulate", "simulate", "campaign", "campaign-report",
+                                    "falsify"]
+    mp = pytest.MonkeyPatch()
+    mp.chdir(d)
+    request.addfinalizer(mp.undo)
+    assert main(cmds[0] + ["--quiet"]) == 0
+    return d, cmds
+
+
+def test_tutorial_commands(tutorial, capsys):
+    d, cmds = tutorial
+    data = json.loads((d / "damped_agent.json").read_text())
+    # the numbers the tutorial quotes
+    assert data["gamma"] == pytest.approx(0.2026, abs=5e-4)
+    assert data["info"]["certificate"]["gamma_claimed"] == pytest.approx(0.2342, abs=5e-4)
+    for cmd in cmds[1:4]:
+        assert main(cmd + (["--quiet"] if cmd[0] == "simulate" else [])) == 0, cmd
+    out = capsys.readouterr().out
+    assert "certificate: PASSED" in out and "c = 0.6 + 0.4 sin(0.5 t)" in out
+    from lpvctrl.netsim.network import load_run
+
+    run = load_run(d / "run20.npz")
+    assert run.x.shape[1] == 20 and run.gain <= data["gamma"]
+    ramp = load_run(d / "ramp20.npz")  # c from 0.2 to 1.0 over 2 s, then held
+    np.testing.assert_allclose(ramp.rho_common[:, 0], np.clip(0.2 + 0.4 * ramp.t, 0.2, 1.0), atol=1e-12)
+
+
+@pytest.mark.integration  # starts Dask workers
+def test_tutorial_campaign_and_falsifier(tutorial, capsys):
+    d, cmds = tutorial
+    for cmd in cmds[4:]:
+        assert main(cmd + (["--quiet"] if cmd[0] in ("campaign", "falsify") else [])) == 0, cmd
+    assert "6 ok" in capsys.readouterr().out
+    assert (d / "report" / "summary.md").is_file()
+    res = json.loads((d / "falsify.json").read_text())
+    assert res["gamma_found"] <= res["gamma_certified"] and not res["counterexample"]

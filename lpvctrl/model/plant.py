@@ -293,21 +293,30 @@ class Plant:
     # assumptions -------------------------------------------------------------------------
     def check_synthesis_assumptions(self) -> None:
         """Assumption 3.1 and the structural conditions S1-S3 (MATH §1.5); raises AssumptionError."""
+        local_y = ("measure each agent's own state locally (C_a21) and let the neighbour information travel "
+                   "through the controllers' exchange (their delayed neighbour terms Mb, Cb); a relative, delayed "
+                   "measurement of the neighbours (the usual consensus set-up) is not in this class: put the "
+                   "disagreement in the performance output instead (C_b12), docs/plant-file.md")
         rules = [
-            ("B_b2", "Assumption 3.1 (B_b2 = 0)"),
-            ("C_b21", "Assumption 3.1 (C_b21 = 0)"),
-            ("C_b22", "Assumption 3.1 (C_b22 = 0)"),
-            ("D_b12", "Assumption 3.1 (D_b12 = 0)"),
-            ("D_b21", "Assumption 3.1 (D_b21 = 0)"),
-            ("A_b1", "structural condition S1 (A_b1 = 0)"),
-            ("A_a2", "structural condition S2 (A_a2 = 0)"),
-            ("C_a22", "structural condition S3 (C_a22 = 0)"),
+            ("B_b2", "Assumption 3.1 (B_b2 = 0)", "an agent's input may act only on itself: move the coupling "
+             "into the dynamics (A_b2, delayed) or leave it to the controllers' exchange"),
+            ("C_b21", "Assumption 3.1 (C_b21 = 0)", local_y),
+            ("C_b22", "Assumption 3.1 (C_b22 = 0)", local_y),
+            ("D_b12", "Assumption 3.1 (D_b12 = 0)", "weigh each agent's own input in z (D_a12)"),
+            ("D_b21", "Assumption 3.1 (D_b21 = 0)", "let each measurement see only its own agent's disturbance (D_a21)"),
+            ("A_b1", "structural condition S1 (A_b1 = 0)", "an instantaneous coupling of the agents is not "
+             "supported by the synthesis (MATH 1.5): couple them through the delayed state (A_b2)"),
+            ("A_a2", "structural condition S2 (A_a2 = 0)", "an agent's own delayed state is not supported by the "
+             "synthesis (MATH 1.5): keep its own dynamics in A_a1 and only the neighbours' in A_b2"),
+            ("C_a22", "structural condition S3 (C_a22 = 0)", "an agent's own delayed measurement is not supported "
+             "(MATH 1.5): measure without delay (C_a21)"),
         ]
-        for key, what in rules:
+        for key, what, todo in rules:
             if not self.is_zero(key):
                 biggest = float(np.max(np.abs(self.parts[key])))
                 raise AssumptionError(
-                    f"matrices.{key}: {what} is violated: expected all zero, got max |entry| = {biggest:.6g}"
+                    f"matrices.{key}: {what} is violated: expected all zero, got max |entry| = {biggest:.6g}; "
+                    f"{todo}"
                 )
 
     def __repr__(self) -> str:  # compact: the arrays are long

@@ -66,7 +66,7 @@ def _known(table: dict, known, field: str) -> None:
 
     for key in table:
         if key not in known:
-            near = difflib.get_close_matches(str(key), list(known), n=1, cutoff=0.6)
+            near = difflib.get_close_matches(str(key), list(known), n=1, cutoff=0.5)
             hint = f"; did you mean {near[0]!r}?" if near else ""
             raise ValueError(f"{field}.{key}: unknown key{hint} (expected one of {list(known)})")
 
