@@ -18,7 +18,8 @@ from lpvctrl.model.plantfile import example_path, plant_from_dict
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 #: keys whose deletion leaves a valid file (they have defaults)
-OPTIONAL = {"description", "units", "names", "lambda_range", "name", "dims", "gamma", "info", "const"}
+OPTIONAL = {"description", "units", "names", "lambda_range", "name", "dims", "gamma", "info", "const",
+            "schedule", "switch_period", "design"}
 #: subtrees with free-form content
 FREE = {"units", "info"}
 
@@ -87,7 +88,9 @@ def _named(msg: str, mutation) -> bool:
 PLANTS = {nm: tomllib.loads(example_path(nm).read_text()) for nm in ("unicycle", "vtol")}
 PLANT_MUTATIONS = [(nm, m) for nm, d in PLANTS.items() for m in mutations(d)
                    # a swapped format string is caught, but by "format:", which _named sees
-                   if not (m[0] == "swap-list" and m[1][-1] == "const")]
+                   if not (m[0] == "swap-list" and m[1][-1] == "const")
+                   # a bare string is a valid [schedule] shape (the same for every parameter)
+                   and not (m[0] == "swap-str" and m[1][-1] == "shape")]
 
 
 def test_there_are_many_plant_mutations():

@@ -32,7 +32,7 @@ def test_plant_data_round_trips_and_hash_ignores_spelling(tmp_path, unicycle):
     f = tmp_path / "u.toml"
     f.write_text("# another comment\n" + example_path("unicycle").read_text().replace("tau_bar = 0.09", "tau_bar =  0.09"))
     assert plant_sha256(load_plant(f)) == plant_sha256(unicycle)
-    f.write_text(example_path("unicycle").read_text().replace("rate = [5.0, 5.0]", "rate = [4.0, 5.0]"))
+    f.write_text(example_path("unicycle").read_text().replace("tau_bar = 0.09", "tau_bar = 0.1"))
     assert plant_sha256(load_plant(f)) != plant_sha256(unicycle)
 
 
