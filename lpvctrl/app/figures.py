@@ -32,10 +32,11 @@ INPUT_LABELS = {
     "unicycle": ["$u_1 = v$ (m/s)", r"$u_2 = \omega$ (rad/s)"],
     "vtol": ["$u_1$ collective (model units)", "$u_2$ cyclic (model units)"],
 }
-#: the runs of figs 4 and 6: duration (s), disturbance (MATH §5.5 / §6), switching period (s)
+#: the runs of figs 4 and 6: duration (s), disturbance (MATH §5.5 / §6); rho(t) and the switching
+#: period are the example plant files' [schedule] tables
 RUNS = {
-    "unicycle": {"duration": 10.0, "disturbance": "step:1.0:0", "switch_period": 0.1},
-    "vtol": {"duration": 100.0, "disturbance": "pulse:0.5:0:5", "switch_period": 1.0},
+    "unicycle": {"duration": 10.0, "disturbance": "step:1.0:0"},
+    "vtol": {"duration": 100.0, "disturbance": "pulse:0.5:0:5"},
 }
 
 
@@ -87,8 +88,7 @@ def run_for_figure(plant_name: str, controller, seed: int = 0):
     h = default_step(Network(plant, controller, pats, eig))
     rec = max(1, int(spec["duration"] / h / 2000))
     return run(plant, controller, duration=spec["duration"], seed=seed,
-               switch_period=spec["switch_period"], disturbance=parse_disturbance(spec["disturbance"]),
-               record_every=rec)
+               disturbance=parse_disturbance(spec["disturbance"]), record_every=rec)
 
 
 # ----------------------------------------------------------------------------- figures
@@ -212,7 +212,7 @@ def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
         ax.step(t, res.sigma + 1, where="post", color="k", lw=0.8)
         ax.set_ylabel(r"$\sigma(t)$ (topology)", fontsize=8)
         ax.set_yticks(range(1, int(res.sigma.max()) + 2) if res.sigma.size else [1])
-        ax.set_title(f"(b) switching signal, resampled every {spec['switch_period']} s", fontsize=9)
+        ax.set_title(f"(b) switching signal, resampled every {runs[0][1].meta['switch_period']} s", fontsize=9)
         for j in range(nu):
             ax = fig.add_subplot(gs[n + 1 + j, c])
             ax.plot(t, res.u[:, :, j], lw=0.9)
