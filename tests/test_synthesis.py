@@ -112,8 +112,10 @@ def test_vertex_mode_rejects_rho_dependent_measurement(tmp_path):
         build_synthesis(p)
 
 
-def test_infeasible_plant_raises_with_status():
-    """An unstabilisable plant: no input authority (B2 = 0) on an unstable state."""
+def test_infeasible_plant_raises_with_status(monkeypatch):
+    """An unstabilisable plant: no input authority (B2 = 0) on an unstable state. The diagnosis
+    refuses it before any solver; with the diagnosis switched off, the solver's infeasibility
+    names the same likely cause."""
     import tomllib
 
     from lpvctrl.model.plantfile import example_path, plant_from_dict
@@ -123,7 +125,12 @@ def test_infeasible_plant_raises_with_status():
     d["matrices"]["B_a2"]["const"] = [[0.0, 0.0], [0.0, 0.0]]
     d["matrices"]["A_a1"]["const"] = [[1.0, 0.0], [0.0, 1.0]]
     p = plant_from_dict(d)
-    with pytest.raises(Infeasible, match=r"(infeasible|failed)"):
+    import lpvctrl.model.diagnose as diagnose
+
+    with pytest.raises(diagnose.PlantDiagnosis, match=r"\(A, B2\) is not stabilisable at rho1 = .*no input reaches it"):
+        synthesize(p, certify_result=False, condition=False)
+    monkeypatch.setattr(diagnose, "check_plant", lambda plant: None)
+    with pytest.raises(Infeasible, match=r"(infeasible|failed).*closest to failing: \(A, B2\) is not stabilisable"):
         synthesize(p, certify_result=False, condition=False)
 
 
