@@ -15,6 +15,7 @@ from typing import Mapping
 import numpy as np
 
 from lpvctrl.model.patterns import PatternFamily
+from lpvctrl.model.plantopts import DesignOptions
 
 __all__ = ["ParameterBox", "Delay", "Plant", "PART_KEYS", "PLANT_MATRICES", "AssumptionError"]
 
@@ -242,8 +243,6 @@ class Plant:
         object.__setattr__(self, "lam_range", (lo, hi))
         object.__setattr__(self, "units", MappingProxyType(dict(self.units)))
         if self.design is None:
-            from lpvctrl.model.plantopts import DesignOptions
-
             object.__setattr__(self, "design", DesignOptions())
 
     # dimensions --------------------------------------------------------------------------

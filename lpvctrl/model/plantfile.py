@@ -14,9 +14,10 @@ import numpy as np
 
 from lpvctrl.model.patterns import PatternFamily, circulant
 from lpvctrl.model.plant import PART_KEYS, Delay, ParameterBox, Plant
+from lpvctrl.model.plantopts import parse_design, parse_schedule
 
 __all__ = ["load_plant", "plant_from_dict", "plant_to_dict", "plant_sha256", "canonical_json", "data_sha256",
-           "read_capped", "EXAMPLES", "example_path"]
+           "read_capped", "read_samples", "EXAMPLES", "example_path"]
 
 FORMAT = "lpvctrl-plant/1"
 EXAMPLES = ("unicycle", "vtol", "unicycle_physical", "vtol_physical")
@@ -71,6 +72,11 @@ def read_capped(path: Path, what: str, cap: int) -> bytes:
         raise ValueError(f"{what} {path}: larger than the limit of {cap} bytes; "
                          f"expected a small text file (raise the limit with $LPVCTRL_MAX_PLANT_BYTES)")
     return data
+
+
+def read_samples(path: Path) -> bytes:
+    """The bytes of a ``[schedule]`` samples file, capped as plant files are."""
+    return read_capped(Path(path), "schedule samples file", max_plant_bytes())
 
 
 def load_plant(name_or_path: str | Path) -> Plant:
@@ -302,10 +308,8 @@ def _plant_from_dict(data, source: str) -> Plant:
             if nm in given:
                 stack[1 + j] = given[nm]
         parts[key] = stack
-    from lpvctrl.model.plantopts import parse_design, parse_schedule
-
     base = None if source.startswith("<") else Path(source).parent
-    schedule = parse_schedule(data["schedule"], box, base) if "schedule" in data else None
+    schedule = parse_schedule(data["schedule"], box, base, read_samples) if "schedule" in data else None
     design = parse_design(data["design"], box) if "design" in data else None
     return Plant(name=name, dims=dims, box=box, delay=delay, patterns=family, parts=parts,
                  lam_range=lam_range, description=description, units=units, schedule=schedule, design=design)

@@ -204,10 +204,10 @@ def _check_rate(field: str, rate, box) -> None:
                              f"rate bound {box.rate[j]:g} (parameters.rate)")
 
 
-def _samples_from_file(path: Path, s: int) -> tuple[np.ndarray, np.ndarray]:
-    from lpvctrl.model.plantfile import max_plant_bytes, read_capped
-
-    raw = read_capped(path, "schedule samples file", max_plant_bytes())
+def _samples_from_file(path: Path, s: int, reader) -> tuple[np.ndarray, np.ndarray]:
+    if reader is None:
+        raise ValueError(f"schedule.file {path}: no file reader given")
+    raw = reader(path)
     try:
         rows = [ln for ln in raw.decode("utf-8").splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
         data = np.array([[float(x) for x in ln.replace(",", " ").split()] for ln in rows], dtype=float)
@@ -219,8 +219,11 @@ def _samples_from_file(path: Path, s: int) -> tuple[np.ndarray, np.ndarray]:
     return data[:, 0], data[:, 1:]
 
 
-def parse_schedule(table, box, base_dir: Path | None = None) -> ScheduleSpec:
-    """The ``[schedule]`` table of a plant file, validated against the box and its rate bounds."""
+def parse_schedule(table, box, base_dir: Path | None = None, reader=None) -> ScheduleSpec:
+    """The ``[schedule]`` table of a plant file, validated against the box and its rate bounds.
+
+    base_dir: the folder a samples ``file`` is relative to; reader(path) -> bytes: how it is read
+    (:func:`lpvctrl.model.plantfile.read_samples`, size-capped)."""
     if not isinstance(table, dict):
         raise ValueError(f"schedule: expected a table [schedule], got {type(table).__name__}")
     kind = table.get("kind")
@@ -299,7 +302,7 @@ def parse_schedule(table, box, base_dir: Path | None = None) -> ScheduleSpec:
                 path = base_dir / path
             if not path.is_file():
                 raise ValueError(f"{f}.file: {str(path)!r} is not a file")
-            t, v = _samples_from_file(path, s)
+            t, v = _samples_from_file(path, s, reader)
             where = f"{f}.file {path}"
         else:
             for k in ("t", "values"):

@@ -251,8 +251,10 @@ def parse_schedule_option(text: str, plant, option: str = "--schedule"):
         raise ValueError(f"{option}: expected plant, one of {list(SCHEDULE_KINDS)} or an inline TOML table "
                          f"'{{kind = ..., ...}}', got {text!r}")
     table.setdefault("switch_period", base.switch_period)
+    from lpvctrl.model.plantfile import read_samples
+
     try:
-        return parse_schedule(table, box, base_dir=None)
+        return parse_schedule(table, box, base_dir=None, reader=read_samples)
     except ValueError as exc:
         raise ValueError(f"{option}: {exc}") from None
 

@@ -44,6 +44,14 @@ class SynthesisResult:
     values: dict = field(repr=False, default_factory=dict)
     conditioning: dict = field(default_factory=dict)
 
+    def _conditioning_word(self) -> str:
+        if not self.conditioning.get("enabled", True):
+            return "claimed, not conditioned"
+        if "unconditioned gains are kept" in str(self.conditioning.get("status", "")) or \
+                "kept the gamma-optimal solution" in str(self.conditioning.get("status", "")):
+            return "unconditioned: the conditioning pass found nothing better"
+        return "conditioned"
+
     def summary(self) -> str:
         c = self.controller
         t = ", ".join(f"{k} {v:.2f}" for k, v in self.times.items())
@@ -51,7 +59,7 @@ class SynthesisResult:
             f"plant {c.plant_name}: guarantee gamma = {c.gamma:.4f} "
             f"({'certified on the ' + self.certificate.coverage.region if self.certificate and self.certificate.passed else 'synthesis claim, not certified'}); "
             f"synthesis gamma* = {self.gamma_star:.4f} (first pass), {c.info.get('gamma_claimed', c.gamma):.4f} "
-            f"({'conditioned' if self.conditioning.get('enabled', True) else 'claimed, not conditioned'})",
+            f"({self._conditioning_word()})",
             f"  solver {c.info.get('solver')}: {', '.join(f'{k} {r.status} ({len(r.history)} it)' for k, r in self.reports.items())}",
             f"  largest gain entry {self.conditioning.get('max_gain', float('nan')):.3g}, "
             f"cond(I - XY) {self.conditioning.get('cond_I_minus_XY', float('nan')):.3g}",
