@@ -400,14 +400,18 @@ def run_scenario(robot, controller, n_agents: int | None = None, seconds: float 
                  rng=0, plant=None, **kw) -> Trajectory:
     """Robot ``robot``'s scenario (``Robot.scenario``) with N agents for ``seconds`` (defaults:
     the robot's). Keywords of :func:`simulate` go there, the rest to the scenario. With the
-    robot's physical plant and no ``exchange`` given, the exchange is
-    :func:`sim.exchange.default_exchange` (the one its certificate's tau_bar is sized for)."""
+    robot's physical plant (by content: :meth:`sim.robots.Robot.plant_role`) and no ``exchange``
+    given, the exchange is :func:`sim.exchange.default_exchange` (the one its certificate's tau_bar
+    is sized for), and without ``switch_period`` the plant file's ``[schedule] switch_period``."""
     from .robots import get
 
     r = get(robot)
     plant = lpvctrl.load_plant(r.plant) if plant is None else plant
     sim_kw = {k: kw.pop(k) for k in _SIM_KEYS if k in kw}
-    if "exchange" not in sim_kw and r.plant_role(plant) == "physical":
+    physical = r.plant_role(plant) == "physical"
+    if "switch_period" not in sim_kw and physical and plant.schedule is not None:
+        sim_kw["switch_period"] = plant.schedule.switch_period  # the plant file's [schedule]
+    if "exchange" not in sim_kw and physical:
         # the physical plant's tau_bar is the age of this exchange: use it unless told otherwise
         from .exchange import default_exchange
 
