@@ -3,7 +3,8 @@
 Two optional tables of a plant file (``docs/plant-file.md``):
 
 ``[schedule]`` -- the default scheduling signal rho(t) and the switching period of the runs
-(``lpvctrl simulate``, campaign specs, the falsifier's seed), as a :class:`ScheduleSpec`::
+(``lpvctrl simulate``, netsim campaign specs; the physics takes its switch period), as a
+:class:`ScheduleSpec`::
 
     [schedule]
     kind = "sine"            # constant | sine | ramp | random | samples
