@@ -455,3 +455,21 @@ def test_tutorial_campaign_and_falsifier(tutorial, capsys):
     assert (d / "report" / "summary.md").is_file()
     res = json.loads((d / "falsify.json").read_text())
     assert res["gamma_found"] <= res["gamma_certified"] and not res["counterexample"]
+
+
+def test_names_are_labels(own, tmp_path, capsys):
+    """A plant named like an example gets its own file's schedule and not the paper's gains; an
+    example's data under another name gets them (found by content)."""
+    plant_file, ctrl_file, _ = own
+    fake = _write(tmp_path / "vtol.toml", OWN.replace('name = "spring_cart"', 'name = "vtol"'))
+    run = tmp_path / "r.npz"
+    assert main(["simulate", fake, "--controller", ctrl_file, "--duration", "0.2", "--out", str(run), "--quiet"]) == 0
+    assert "damping = 0.35 + 0.25 sin(0.8 t)" in capsys.readouterr().out
+    assert main(["simulate", fake, "--duration", "0.2", "--out", str(run), "--quiet"]) == 2  # --controller published
+    assert "published gains are for its two example plants only" in capsys.readouterr().err
+    from lpvctrl.model.plantfile import example_path
+
+    mine = _write(tmp_path / "mine.toml", example_path("unicycle").read_text().replace('name = "unicycle"',
+                                                                                        'name = "mine"'))
+    assert main(["simulate", mine, "--duration", "0.2", "--out", str(run), "--quiet"]) == 0
+    assert "rho1 = 0 + 5 sin(1 t); rho2 = 0 + 1 abs_cos(5 t); switching redrawn every 0.1 s" in capsys.readouterr().out

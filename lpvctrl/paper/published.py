@@ -77,14 +77,16 @@ def published_controller(name: str) -> Controller:
 
 def published_for(plant) -> Controller:
     """The published controller of the paper example whose plant data ``plant`` has (compared by
-    content, the plant's sha256 over its dynamics, not by its name); ValueError otherwise."""
-    from lpvctrl.model.plantfile import load_plant, plant_sha256
+    content: a sha256 over its data without name, description and units); ValueError otherwise."""
+    from lpvctrl.model.plantfile import data_sha256, load_plant, plant_to_dict
 
-    sha = plant_sha256(plant)
+    def dynamics(p) -> str:  # the plant's data without its labels (name, description, units)
+        return data_sha256({k: v for k, v in plant_to_dict(p).items() if k not in ("name", "description", "units")})
+
+    sha = dynamics(plant)
     for name in ("unicycle", "vtol"):
-        ref = load_plant(name)
-        if plant_sha256(ref) == sha:
+        if dynamics(load_plant(name)) == sha:
             return published_controller(name)
-    raise ValueError(f"controller: the paper published gains only for its two example plants (the data of "
+    raise ValueError(f"controller: the paper's published gains are for its two example plants only (the data of "
                      f"lpvctrl/examples/unicycle.toml and vtol.toml); plant {plant.name!r} has other data: "
                      "give a controller file (lpvctrl synth PLANT --out C.json)")
