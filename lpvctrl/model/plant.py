@@ -15,6 +15,7 @@ from typing import Mapping
 import numpy as np
 
 from lpvctrl.model.patterns import PatternFamily
+from lpvctrl.model.plantopts import DesignOptions
 
 __all__ = ["ParameterBox", "Delay", "Plant", "PART_KEYS", "PLANT_MATRICES", "AssumptionError"]
 
@@ -190,7 +191,9 @@ class Plant:
     patterns: PatternFamily (the family used in demos, e.g. the paper's P-matrices);
     lam_range: (lam_min, lam_max) the design eigenvalue interval, which must contain every
     eigenvalue of ``patterns`` (the paper designs for [0, 2], valid for any N);
-    parts: mapping PART_KEYS -> coefficient stack (s + 1, p, q); missing keys are zero.
+    parts: mapping PART_KEYS -> coefficient stack (s + 1, p, q); missing keys are zero;
+    schedule: the file's ``[schedule]`` (:class:`lpvctrl.model.plantopts.ScheduleSpec`) or None;
+    design: the file's ``[design]`` (:class:`lpvctrl.model.plantopts.DesignOptions`) or None.
     """
 
     name: str
@@ -202,6 +205,8 @@ class Plant:
     lam_range: tuple[float, float] = (0.0, 2.0)
     description: str = ""
     units: Mapping[str, str] = field(default_factory=dict)
+    schedule: object = None  # lpvctrl.model.plantopts.ScheduleSpec from [schedule], or None (the default)
+    design: object = None    # lpvctrl.model.plantopts.DesignOptions from [design], or None (the defaults)
 
     def __post_init__(self) -> None:
         dims = dict(self.dims)
@@ -245,6 +250,8 @@ class Plant:
         object.__setattr__(self, "parts", MappingProxyType(parts))
         object.__setattr__(self, "lam_range", (lo, hi))
         object.__setattr__(self, "units", MappingProxyType(dict(self.units)))
+        if self.design is None:
+            object.__setattr__(self, "design", DesignOptions())
 
     # dimensions --------------------------------------------------------------------------
     n = property(lambda self: int(self.dims["n"]))
@@ -293,21 +300,30 @@ class Plant:
     # assumptions -------------------------------------------------------------------------
     def check_synthesis_assumptions(self) -> None:
         """Assumption 3.1 and the structural conditions S1-S3 (MATH §1.5); raises AssumptionError."""
+        local_y = ("measure each agent's own state locally (C_a21) and let the neighbour information travel "
+                   "through the controllers' exchange (their delayed neighbour terms Mb, Cb); a relative, delayed "
+                   "measurement of the neighbours (the usual consensus set-up) is not in this class: put the "
+                   "disagreement in the performance output instead (C_b12), docs/plant-file.md")
         rules = [
-            ("B_b2", "Assumption 3.1 (B_b2 = 0)"),
-            ("C_b21", "Assumption 3.1 (C_b21 = 0)"),
-            ("C_b22", "Assumption 3.1 (C_b22 = 0)"),
-            ("D_b12", "Assumption 3.1 (D_b12 = 0)"),
-            ("D_b21", "Assumption 3.1 (D_b21 = 0)"),
-            ("A_b1", "structural condition S1 (A_b1 = 0)"),
-            ("A_a2", "structural condition S2 (A_a2 = 0)"),
-            ("C_a22", "structural condition S3 (C_a22 = 0)"),
+            ("B_b2", "Assumption 3.1 (B_b2 = 0)", "an agent's input may act only on itself: move the coupling "
+             "into the dynamics (A_b2, delayed) or leave it to the controllers' exchange"),
+            ("C_b21", "Assumption 3.1 (C_b21 = 0)", local_y),
+            ("C_b22", "Assumption 3.1 (C_b22 = 0)", local_y),
+            ("D_b12", "Assumption 3.1 (D_b12 = 0)", "weigh each agent's own input in z (D_a12)"),
+            ("D_b21", "Assumption 3.1 (D_b21 = 0)", "let each measurement see only its own agent's disturbance (D_a21)"),
+            ("A_b1", "structural condition S1 (A_b1 = 0)", "an instantaneous coupling of the agents is not "
+             "supported by the synthesis (MATH 1.5): couple them through the delayed state (A_b2)"),
+            ("A_a2", "structural condition S2 (A_a2 = 0)", "an agent's own delayed state is not supported by the "
+             "synthesis (MATH 1.5): keep its own dynamics in A_a1 and only the neighbours' in A_b2"),
+            ("C_a22", "structural condition S3 (C_a22 = 0)", "an agent's own delayed measurement is not supported "
+             "(MATH 1.5): measure without delay (C_a21)"),
         ]
-        for key, what in rules:
+        for key, what, todo in rules:
             if not self.is_zero(key):
                 biggest = float(np.max(np.abs(self.parts[key])))
                 raise AssumptionError(
-                    f"matrices.{key}: {what} is violated: expected all zero, got max |entry| = {biggest:.6g}"
+                    f"matrices.{key}: {what} is violated: expected all zero, got max |entry| = {biggest:.6g}; "
+                    f"{todo}"
                 )
 
     def __repr__(self) -> str:  # compact: the arrays are long

@@ -15,9 +15,10 @@ import numpy as np
 
 from lpvctrl.model.patterns import PatternFamily, circulant
 from lpvctrl.model.plant import PART_KEYS, Delay, ParameterBox, Plant
+from lpvctrl.model.plantopts import parse_design, parse_schedule
 
 __all__ = ["load_plant", "plant_from_dict", "plant_to_dict", "plant_sha256", "canonical_json", "data_sha256",
-           "read_capped", "EXAMPLES", "example_path"]
+           "read_capped", "read_samples", "EXAMPLES", "example_path"]
 
 FORMAT = "lpvctrl-plant/1"
 EXAMPLES = ("unicycle", "vtol", "unicycle_physical", "vtol_physical")
@@ -46,7 +47,8 @@ MAX_NAME_CHARS = 200
 #: parameter names that would collide with a matrix term's key ('const' is the constant part)
 RESERVED_NAMES = ("const",)
 
-_TOP_KEYS = ("format", "name", "description", "units", "dimensions", "parameters", "delay", "patterns", "matrices")
+_TOP_KEYS = ("format", "name", "description", "units", "dimensions", "parameters", "delay", "patterns", "matrices",
+             "schedule", "design")
 _DIM_KEYS = ("n", "nw", "nu", "nz", "ny")
 _PAR_KEYS = ("names", "lower", "upper", "rate")
 _DELAY_KEYS = ("tau0", "grad", "tau_bar")
@@ -78,6 +80,11 @@ def read_capped(path: Path, what: str, cap: int) -> bytes:
         raise ValueError(f"{what} {path}: larger than the limit of {cap} bytes; "
                          f"expected a small text file (raise the limit with $LPVCTRL_MAX_PLANT_BYTES)")
     return data
+
+
+def read_samples(path: Path) -> bytes:
+    """The bytes of a ``[schedule]`` samples file, capped as plant files are."""
+    return read_capped(Path(path), "schedule samples file", max_plant_bytes())
 
 
 def load_plant(name_or_path: str | Path) -> Plant:
@@ -338,8 +345,11 @@ def _plant_from_dict(data, source: str) -> Plant:
             if nm in given:
                 stack[1 + j] = given[nm]
         parts[key] = stack
+    base = None if source.startswith("<") else Path(source).parent
+    schedule = parse_schedule(data["schedule"], box, base, read_samples) if "schedule" in data else None
+    design = parse_design(data["design"], box) if "design" in data else None
     return Plant(name=name, dims=dims, box=box, delay=delay, patterns=family, parts=parts,
-                 lam_range=lam_range, description=description, units=units)
+                 lam_range=lam_range, description=description, units=units, schedule=schedule, design=design)
 
 
 # -- the canonical plant data a controller file embeds ------------------------------------------
@@ -347,7 +357,9 @@ def _plant_from_dict(data, source: str) -> Plant:
 def plant_to_dict(plant: Plant) -> dict:
     """The plant as plant-file data (format ``lpvctrl-plant/1``, explicit pattern matrices, every
     non-zero part with its const and parameter terms): ``plant_from_dict(plant_to_dict(p))``
-    rebuilds the same plant, whatever file (comments, circulant shorthand, spacing) it came from."""
+    rebuilds the same plant, whatever file (comments, circulant shorthand, spacing) it came from.
+    The ``[schedule]`` and ``[design]`` tables are not dynamics and are left out (so the sha256
+    of a plant does not change with the signal it is run on or the options it is designed with)."""
     mats: dict[str, dict] = {}
     for key in PART_KEYS:
         stack = plant.parts[key]

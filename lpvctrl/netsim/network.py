@@ -82,15 +82,11 @@ from lpvctrl.netsim.signals import (  # noqa: F401  (re-exported)
 __all__ = [
     "Network", "SimResult", "DivergenceError", "simulate", "sparse_circulant", "circulant_family",
     "network_patterns", "load_run", "default_step", "check_step", "run", "run_to_file", "controller_for",
-    "RESULT_FIELDS", "DEFAULT_SWITCH_PERIOD",
+    "RESULT_FIELDS",
 ]
 
 
 # ============================================================================ one-call runs
-#: Switching resampling periods used when none is given (the paper states none; MATH §5.5).
-DEFAULT_SWITCH_PERIOD = {"unicycle": 0.1, "vtol": 1.0}
-
-
 def run(plant, controller, *, duration: float, agents: int | None = None,
         seed: np.random.Generator | int | None = None, schedule: Schedule | None = None,
         switching: Switching | None = None, switch_period: float | None = None,
@@ -100,9 +96,11 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
         rho_mismatch=None, mismatch_period: float = 1.0, controller_rho: str = "own") -> SimResult:
     """Build the network for ``agents`` agents and simulate it, validating everything first.
 
-    schedule: default the paper's for the plant (see :func:`lpvctrl.signals.paper_schedule`);
+    schedule: a Schedule, or a :class:`lpvctrl.model.plantopts.ScheduleSpec`; default the plant
+    file's ``[schedule]`` or the default of its box (:func:`lpvctrl.netsim.signals.plant_schedule`);
     switching: explicit, else drawn from ``seed`` as the paper's (46)/(52) every ``switch_period``
-    seconds (default DEFAULT_SWITCH_PERIOD or 1 s), or with ``min_dwell`` if given;
+    seconds (default: the schedule spec's switch period: the plant file's, else 1 s), or with
+    ``min_dwell`` if given;
     initial: "random" (x uniform in [-1, 1] per agent and component from ``seed``, xk = 0, as a
     constant history), "zero", or an (N, n) array. delay, rho_offsets, controller_rho: see
     :func:`simulate`; rho_mismatch: D (s,) (or a scalar for s = 1) draws seeded random
@@ -111,7 +109,8 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
     are, in order: the switching signal, the initial state, then the mismatch offsets; the same
     seed gives the same run (a SampledExchange carries its own seed).
     """
-    from lpvctrl.netsim.signals import dwell_switching, paper_schedule, paper_switching, random_offsets
+    from lpvctrl.model.plantopts import ScheduleSpec, schedule_spec_for
+    from lpvctrl.netsim.signals import dwell_switching, paper_switching, random_offsets, schedule_from_spec
 
     if not (isinstance(duration, (int, float, np.floating)) and math.isfinite(duration) and duration >= 0):
         raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
@@ -119,13 +118,15 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
     net = Network(plant, controller, pats, eig)
     h = default_step(net) if step is None else step
     check_step(net, h)
-    sched = schedule if schedule is not None else paper_schedule(plant.name)
+    spec = schedule if isinstance(schedule, ScheduleSpec) else schedule_spec_for(plant)
+    sched = schedule if isinstance(schedule, Schedule) else schedule_from_spec(spec, plant.box)
     rng = np.random.default_rng(seed)
+    per = None
     if switching is None:
         if min_dwell is not None:
             switching = dwell_switching(net.m, float(min_dwell), duration, rng)
         else:
-            per = float(switch_period if switch_period is not None else DEFAULT_SWITCH_PERIOD.get(plant.name, 1.0))
+            per = float(switch_period if switch_period is not None else spec.switch_period)
             switching = paper_switching(net.m, per, duration, rng)
     if isinstance(initial, str):
         if initial == "random":
@@ -152,6 +153,7 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
                     controller_rho=controller_rho,
                     meta={"seed": None if seed_meta is None else (int(seed_meta) if not isinstance(seed_meta, str) else seed_meta),
                           "patterns": pdesc, "initial": initial if isinstance(initial, str) else "array",
+                          "schedule": sched.description or "user schedule", "switch_period": per,
                           "controller_source": str(dict(controller.info).get("source", "file"))})
 
 
@@ -159,13 +161,10 @@ def controller_for(spec: str | Path, plant):
     """The controller named by ``spec`` ("published" or a controller JSON path), checked against
     the plant (dimensions and parameter names); ValueError otherwise."""
     from lpvctrl.model.controller import load_controller
-    from lpvctrl.paper.published import published_controller
+    from lpvctrl.paper.published import published_for
 
     if str(spec) == "published":
-        if plant.name not in ("unicycle", "vtol"):
-            raise ValueError(f"controller: 'published' gains exist only for 'unicycle' and 'vtol', "
-                             f"not for plant {plant.name!r}; give a controller file")
-        ctrl = published_controller(plant.name)
+        ctrl = published_for(plant)
     else:
         ctrl = load_controller(spec)
     ctrl.check_plant(plant)
@@ -174,9 +173,12 @@ def controller_for(spec: str | Path, plant):
 
 def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | Path, *,
                 rerun: str | Path | None = None, disturbance: str | None = "none",
-                disturbance_channels=None, disturbance_agents=None, **kw) -> SimResult:
+                disturbance_channels=None, disturbance_agents=None, schedule_option: str | None = None,
+                **kw) -> SimResult:
     """Load plant and controller, validate, run (:func:`run`), then write ``out`` (.npz,
-    atomically) and optionally a rerun recording. A run that fails writes nothing."""
+    atomically) and optionally a rerun recording. A run that fails writes nothing.
+    schedule_option: a ``--schedule`` value (:func:`lpvctrl.netsim.signals.parse_schedule_option`)
+    overriding the plant file's ``[schedule]``."""
     from lpvctrl.model.plantfile import load_plant
     from lpvctrl.netsim.signals import parse_disturbance
 
@@ -188,6 +190,10 @@ def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | 
     plant = load_plant(plant_spec)
     ctrl = controller_for(controller_spec, plant)
     dist = parse_disturbance(disturbance, disturbance_channels, disturbance_agents)
+    if schedule_option is not None:
+        from lpvctrl.netsim.signals import parse_schedule_option
+
+        kw["schedule"] = parse_schedule_option(schedule_option, plant)
     res = run(plant, ctrl, disturbance=dist, **kw)
     res.meta["controller_spec"] = str(controller_spec) if str(controller_spec) == "published" else Path(controller_spec).name
     res.save(out)

@@ -12,7 +12,7 @@ import numpy as np
 
 from lpvctrl.model.controller import Controller
 
-__all__ = ["published_controller"]
+__all__ = ["published_controller", "published_for"]
 
 _CITE = "Zakwan & Ahmed, Int. J. Control (2020), doi 10.1080/00207179.2019.1710257"
 
@@ -73,3 +73,20 @@ def published_controller(name: str) -> Controller:
     if name == "vtol":
         return _vtol()
     raise ValueError(f"published_controller: expected 'unicycle' or 'vtol', got {name!r}")
+
+
+def published_for(plant) -> Controller:
+    """The published controller of the paper example whose plant data ``plant`` has (compared by
+    content: a sha256 over its data without name, description and units); ValueError otherwise."""
+    from lpvctrl.model.plantfile import data_sha256, load_plant, plant_to_dict
+
+    def dynamics(p) -> str:  # the plant's data without its labels (name, description, units)
+        return data_sha256({k: v for k, v in plant_to_dict(p).items() if k not in ("name", "description", "units")})
+
+    sha = dynamics(plant)
+    for name in ("unicycle", "vtol"):
+        if dynamics(load_plant(name)) == sha:
+            return published_controller(name)
+    raise ValueError(f"controller: the paper's published gains are for its two example plants only (the data of "
+                     f"lpvctrl/examples/unicycle.toml and vtol.toml); plant {plant.name!r} has other data: "
+                     "give a controller file (lpvctrl synth PLANT --out C.json)")
