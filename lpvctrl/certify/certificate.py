@@ -361,14 +361,21 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
         if g_box is not None and g_grid is not None and functional == "jensen" \
                 and not cross_check(g_box, g_grid).passed:
             # a grid value above the box value is a wrong solver answer (one of the two): the grid
-            # analysis once more with another algorithm before the cross-check is judged
+            # analysis once more before the cross-check is judged, first in Theta_het's own scale (the
+            # reduced form's gamma scaling can end in a loose 'optimal_inaccurate' point on large
+            # gains: 29.28 for the published VTOL gains on the grid, where Theta_het gives 10.499),
+            # then with another algorithm
             other = next((sv for sv in ("SDPA", "CLARABEL", "SCS") if sv != solver and sv in available_solvers()), None)
-            if other is not None:
-                ana2, g2 = _check_analysis(plant, ctrl, pts, gamma_claim, other, region="grid", name="analysis",
-                                           functional="jensen", **opts)
+            for sv, form in ((solver, "schur"), (other, "reduced")):
+                if sv is None:
+                    continue
+                ana2, g2 = _check_analysis(plant, ctrl, pts, gamma_claim, sv, region="grid", name="analysis",
+                                           functional="jensen", form=form, **opts)
                 if g2 is not None and cross_check(g_box, g2).passed:
-                    ana2.detail += f" (retried with {other}: {solver} gave {g_grid:.4f}, above the box value)"
+                    how = "in Theta_het's form" if form == "schur" else f"with {sv}"
+                    ana2.detail += f" (retried {how}: {solver} gave {g_grid:.4f}, above the box value)"
                     ana, g_grid = ana2, g2
+                    break
         checks.append(ana)
         if g_box is not None and g_grid is not None and functional == "jensen":
             checks.append(cross_check(g_box, g_grid))
