@@ -291,24 +291,34 @@ def test_inconsistent_cross_check_fails(monkeypatch, synth_unicycle, unicycle):
     bad = C.cross_check(10.4997, 29.2844)
     assert not bad.passed and "inconsistent" in bad.detail and bad.margin < 0
 
-    answers = {("box", "CLARABEL"): 10.4997, ("grid", "CLARABEL"): 29.2844, ("grid", "SDPA"): 29.2844}
+    answers = {("box", "CLARABEL", "reduced"): 10.4997, ("grid", "CLARABEL", "reduced"): 29.2844,
+               ("grid", "CLARABEL", "schur"): 29.2844, ("grid", "SDPA", "reduced"): 29.2844}
     tried = []
 
     def fake(plant, ctrl, pts, gamma_claim, solver, *, region="grid", name="analysis", **opts):
-        tried.append((region, solver))
-        g = answers[(region, solver)]
+        key = (region, solver, opts.get("form", "reduced"))
+        tried.append(key)
+        g = answers[key]
         return C.Check(name, True, 1.0, f"gamma {g}"), g
 
+    ok = C.Check("frozen_spectrum", True, 1.0, "stable")
     monkeypatch.setattr(C, "_check_analysis", fake)
-    monkeypatch.setattr(C, "frozen_checks", lambda *a, **k: [])
+    monkeypatch.setattr(C, "frozen_checks", lambda *a, **k: (ok, C.Check("frozen_hinf", True, 0.0, "", {"peak": 1.0, "at": None})))
     cert = C.certify(unicycle, synth_unicycle.controller, gamma_claim=None)
-    assert tried == [("box", "CLARABEL"), ("grid", "CLARABEL"), ("grid", "SDPA")]  # retried with another solver
+    # retried in Theta_het's form, then with another solver
+    assert tried == [("box", "CLARABEL", "reduced"), ("grid", "CLARABEL", "reduced"), ("grid", "CLARABEL", "schur"),
+                     ("grid", "SDPA", "reduced")]
     assert not cert.passed
     assert "[FAIL] cross_check" in cert.summary()
-    answers[("grid", "SDPA")] = 10.31  # the other solver agrees with the box: the retry's value is used
+    answers[("grid", "SDPA", "reduced")] = 10.31  # the other solver agrees with the box: the retry's value is used
     cert = C.certify(unicycle, synth_unicycle.controller, gamma_claim=None)
     assert cert.passed and cert.gamma_grid == 10.31
     assert "retried with SDPA: CLARABEL gave 29.2844" in cert.summary()
+    answers[("grid", "CLARABEL", "schur")] = 10.4991  # Theta_het's form agrees: no other solver is asked
+    tried.clear()
+    cert = C.certify(unicycle, synth_unicycle.controller, gamma_claim=None)
+    assert cert.passed and cert.gamma_grid == 10.4991 and ("grid", "SDPA", "reduced") not in tried
+    assert "retried in Theta_het's form: CLARABEL gave 29.2844" in cert.summary()
 
 
 # -- item 17: one process fills a cache entry, the others wait and read it ------------------------
