@@ -213,7 +213,10 @@ def test_closedloop_divergence_is_one_line(tmp_path, capsys, monkeypatch):
     from lpvctrl.paper.published import published_controller
     from sim import closedloop
 
-    ctrl = published_controller("vtol")
+    import lpvctrl
+
+    # with its plant embedded, as lpvctrl synth writes a file (a bare one is matched to a plant by content)
+    ctrl = published_controller("vtol").with_plant(lpvctrl.load_plant("vtol"))
     d = ctrl.to_dict()
     d["gains"] = {k: (50.0 * np.asarray(v)).tolist() for k, v in d["gains"].items()}
     d.pop("content_sha256", None)
