@@ -34,7 +34,7 @@ from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_r
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed
 
-__all__ = ["Check", "Certificate", "Coverage", "certify", "coverage_for"]
+__all__ = ["Check", "Certificate", "Coverage", "certify", "coverage_for", "hold_certificate"]
 
 
 def _num(x):
@@ -71,6 +71,9 @@ class Coverage:
     lam_range: tuple
     region: str
     family: str = "any N, any switching in the family"
+    #: the controllers' zero-order hold of u covered (s; 0: the continuous-time controller), a
+    #: second delay in [0, hold) of any rate, common to every agent (one clock; lpvctrl.lmi.hold)
+    hold: float = 0.0
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -98,8 +101,11 @@ class Coverage:
         mm = ("none (one common rho)" if not any(self.mismatch) else
               ", ".join(f"|{n}_i - {n}_bar| <= {m:g}" for n, m in zip(self.params, self.mismatch) if m)
               + f", any rate; controllers on {'their own rho_i' if self.controller_rho == 'own' else 'rho_bar'}")
+        hold = (f"u held over T_c = {self.hold:g} s (zero-order hold, all agents on one clock)" if self.hold
+                else "none (continuous-time controller)")
         return [f"box: {box}", f"rates: {rate}", f"delay: 0 <= tau <= {self.tau_bar:g}, {dr}",
-                f"mismatch: {mm}", f"eigenvalues: [{self.lam_range[0]:g}, {self.lam_range[1]:g}]; {self.family}",
+                f"hold: {hold}", f"mismatch: {mm}",
+                f"eigenvalues: [{self.lam_range[0]:g}, {self.lam_range[1]:g}]; {self.family}",
                 f"region: {self.region}"]
 
 
@@ -342,3 +348,53 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     cov = coverage_for(plant, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=reg)
     del k
     return Certificate(gamma_claim, g_head, checks, time.perf_counter() - t0, gamma_grid=g_grid, coverage=cov)
+
+
+def hold_certificate(plant, ctrl: Controller, hold: float, *, mismatch=None, gamma_claim: float | None = None,
+                     eps: float = 1e-7, n_lam: int = 9, n_tau: int = 5, analysis=None) -> Certificate:
+    """The whole-box certificate of ``ctrl`` with each controller's output held for ``hold``
+    seconds (:mod:`lpvctrl.lmi.hold`: the hold as a second delay of any rate in [0, hold), the
+    exchange's age in [0, tau_bar] of any rate, plant-side ``mismatch`` dbar (s,) with the
+    controllers on the common rho_bar). Checks: ``hold_box`` (the lifted LMI at the vertices,
+    re-checked by numpy at the vertices and on a grid between them: < 0 proves it on the box) and
+    the frozen spectra / H-inf peaks of the unheld loops (hold 0 is a case the certificate
+    covers, so their peak must not exceed its gamma). gamma_claim: what the controller claims
+    (None: the certificate's own gamma is the claim). analysis: a :class:`HoldAnalysis` already
+    computed for exactly these options (not re-solved; still re-checked by numpy).
+    """
+    from lpvctrl.lmi.hold import fine_worst, hold_analysis, hold_channels, numeric_worst
+    from lpvctrl.lmi.solvers import Infeasible
+
+    t0 = time.perf_counter()
+    ctrl.check_plant(plant)
+    checks = []
+    g = None
+    try:
+        a = analysis if analysis is not None else hold_analysis(plant, ctrl, hold, mismatch=mismatch, eps=eps)
+        if analysis is None and not a.holds and eps < 1e-5:  # solver accuracy: retry with a larger margin
+            b = hold_analysis(plant, ctrl, hold, mismatch=mismatch, eps=10 * eps)
+            a = b if b.holds else a
+        chans = hold_channels(plant, mismatch)
+        worst = numeric_worst(plant, a.values, hold, chans)
+        fine = fine_worst(plant, a.values, hold, chans)
+        ok = worst < 0 and fine < 0 and (gamma_claim is None or a.gamma <= gamma_claim * (1 + 1e-6))
+        g = a.gamma if ok else None
+        checks.append(Check("hold_box", ok, -max(worst, fine),
+                            f"held loop (T_c = {hold:g} s) on the whole box: gamma {a.gamma:.4f}"
+                            f"{'' if gamma_claim is None else f' <= claim {gamma_claim:.4f}'}, {a.n_lmis} vertex LMIs "
+                            f"of size {a.lmi_size}, {a.n_vars} variables, max eig {worst:.2e} at the vertices, "
+                            f"{fine:.2e} on a grid between them ({a.status}, {a.seconds:.1f} s)",
+                            {"gamma": a.gamma, "max_eig": worst, "fine_max_eig": fine, "hold_s": float(hold),
+                             "n_lmis": a.n_lmis, "lmi_size": a.lmi_size, "n_vars": a.n_vars}))
+    except (Infeasible, SolverFailed) as exc:
+        checks.append(Check("hold_box", False, -np.inf, f"held loop (T_c = {hold:g} s): no certificate ({exc})"))
+    claim = gamma_claim if gamma_claim is not None else g
+    pts = certificate_points(plant.box, 2)
+    with threadpool_limits(1):
+        checks.extend(frozen_checks(plant, ctrl, pts, n_lam, n_tau, claim))
+    import dataclasses
+
+    cov = dataclasses.replace(coverage_for(plant, delay_rate="any", mismatch=mismatch, controller_rho="common"),
+                              hold=float(hold))
+    return Certificate(claim, g, checks, time.perf_counter() - t0, coverage=cov)
+

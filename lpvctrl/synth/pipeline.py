@@ -87,7 +87,8 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
                eps: float = 1e-6, condition: bool = True, gamma_slack: float = 1.05, beta: float = 1.5,
                factorization: str = "svd", certify_result: bool = True, certify_solver: str | None = None,
                delay_rate="grad", certify_region: str = "box", mismatch=None, controller_rho: str = "own",
-               mismatch_eps=None, certificate: str = "full", progress: bool = False) -> SynthesisResult:
+               mismatch_eps=None, certificate: str = "full", hold: float | None = None, hold_iter: int = 6,
+               progress: bool = False) -> SynthesisResult:
     """Synthesise a distributed controller for ``plant`` and certify it independently.
 
     mode: "vertex" (exact for the multi-affine LMI) or "grid" (grid points per axis, default the
@@ -112,8 +113,30 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     LMI is multi-affine, delay_rate "grad", no mismatch and certify_region "box" (ValueError
     before any solve otherwise). certify_solver: the analysis solver (default: CERTIFY_SOLVER for
     "full", SDPA for "fast", whose other solver is its fallback).
+    hold: the controllers' zero-order hold of u, T_c seconds (None: the continuous-time
+    controller). The controller is then synthesised for the held loop: the synthesis above gives
+    the start, and up to ``hold_iter`` V-K rounds on the whole-box held-loop LMI
+    (:func:`lpvctrl.lmi.hold.hold_vk`) lower its gamma; the certificate is
+    :func:`lpvctrl.certify.hold_certificate` of the final controller (whole box, the hold and the
+    exchange's age of any rate, ``mismatch`` on the plant side), which becomes info["certificate"]
+    (the start's kept as info["certificate_start"]). Needs delay_rate "any" and, with a mismatch,
+    controller_rho "common" (ValueError before any solve otherwise).
     Raises Infeasible / SolverFailed from the solver, CertificationError if a check fails.
     """
+    if hold is not None:
+        if not (isinstance(hold, (int, float)) and not isinstance(hold, bool) and np.isfinite(hold) and hold > 0):
+            raise ValueError(f"hold: expected a control period > 0 (s), got {hold!r}")
+        if delay_rate != "any":
+            raise ValueError(f"hold: the held-loop certificate is the Q = 0 functional, so it needs delay_rate 'any', "
+                             f"got {delay_rate!r}")
+        if mismatch is not None and controller_rho != "common":
+            raise ValueError(f"hold with mismatch: the held-loop certificate covers the plant-side mismatch "
+                             f"(controller_rho 'common'), got controller_rho {controller_rho!r}")
+        if not certify_result:
+            raise ValueError("hold: the controller for the hold is certified by construction; certify_result=False "
+                             "is not available with it")
+        if not (isinstance(hold_iter, int) and hold_iter >= 0):
+            raise ValueError(f"hold_iter: expected a number of V-K rounds >= 0, got {hold_iter!r}")
     if certificate not in ("full", "fast", "claim"):
         raise ValueError(f"certificate: expected 'full', 'fast' or 'claim', got {certificate!r}")
     if certify_result and certificate != "full":
@@ -259,4 +282,33 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     result = SynthesisResult(ctrl, gamma_star, rep.history, reports, times, cert, values, cond_info)
     if cert is not None and not cert.passed:
         raise CertificationError("the synthesised controller failed its certificate:\n" + cert.summary(), result)
+    if hold is not None:
+        result = _for_hold(plant, result, float(hold), hold_iter, mismatch, progress)
     return result
+
+
+def _for_hold(plant, result: "SynthesisResult", hold: float, hold_iter: int, mismatch, progress: bool):
+    """The V-K rounds on the held loop from the synthesised controller, and its hold certificate."""
+    from lpvctrl.certify.certificate import hold_certificate
+    from lpvctrl.lmi.hold import hold_vk
+
+    t = time.perf_counter()
+    start = result.controller
+    _say(progress, f"hold: V-K on the held loop (T_c = {hold:g} s, up to {hold_iter} rounds) ...")
+    vk = hold_vk(plant, start, hold, mismatch=mismatch, max_iter=hold_iter, progress=progress)
+    ctrl = vk.controller
+    cert = hold_certificate(plant, ctrl, hold, mismatch=mismatch, gamma_claim=vk.analysis.gamma,
+                            analysis=vk.analysis)
+    times = dict(result.times, hold=time.perf_counter() - t)
+    times["total"] = times.get("total", 0.0) + times["hold"]
+    info = dict(ctrl.info, times=times, certificate=cert.to_dict(), coverage=cert.coverage.to_dict(),
+                certificate_start=start.info.get("certificate"), gamma_grid=None, hold=hold,
+                hold_vk={"gammas": [float(g) for g in vk.gammas],
+                         "history": [list(h) for h in vk.history]},
+                gamma_claimed=vk.analysis.gamma)
+    ctrl = dataclasses.replace(ctrl, info=info, gamma=cert.gamma_certified if cert.passed else vk.analysis.gamma)
+    # the synthesis variables are those of the start controller, not of this one: not passed on
+    out = dataclasses.replace(result, controller=ctrl, certificate=cert, times=times, values={})
+    if not cert.passed:
+        raise CertificationError("the controller for the hold failed its certificate:\n" + cert.summary(), out)
+    return out
