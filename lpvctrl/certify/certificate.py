@@ -371,9 +371,6 @@ def hold_certificate(plant, ctrl: Controller, hold: float, *, mismatch=None, gam
     g = None
     try:
         a = analysis if analysis is not None else hold_analysis(plant, ctrl, hold, mismatch=mismatch, eps=eps)
-        if analysis is None and not a.holds and eps < 1e-5:  # solver accuracy: retry with a larger margin
-            b = hold_analysis(plant, ctrl, hold, mismatch=mismatch, eps=10 * eps)
-            a = b if b.holds else a
         chans = hold_channels(plant, mismatch)
         worst = numeric_worst(plant, a.values, hold, chans)
         fine = fine_worst(plant, a.values, hold, chans)

@@ -379,11 +379,14 @@ def lmi_size(plant, chans) -> tuple[int, int]:
 
 
 def hold_analysis(plant, ctrl: Controller, hold: float, *, mismatch=None, tau_bar: float | None = None,
-                  eps: float = 1e-7, fine: int = 5) -> HoldAnalysis:
+                  eps: float = 1e-7, fine: int = 5, retries: int = 2) -> HoldAnalysis:
     """Minimise gamma over (P, R1, R2, G, D) for a fixed controller with its output held for
     ``hold`` seconds: the whole-box certificate of the module docstring (controllers on rho_bar;
     ``mismatch`` dbar (s,) on the plant side, or None). hold = 0 is the Q = 0 certificate of the
-    continuous controller. Raises Infeasible / SolverFailed."""
+    continuous controller. A solution that fails the numpy re-check is solved again with the
+    margin eps x 100 (up to ``retries`` times). Raises Infeasible / SolverFailed."""
+    from lpvctrl.lmi.solvers import SolverFailed
+
     if not (np.isfinite(hold) and hold >= 0):
         raise ValueError(f"hold: expected a control period >= 0 (s), got {hold!r}")
     t0 = time.perf_counter()
@@ -400,14 +403,31 @@ def hold_analysis(plant, ctrl: Controller, hold: float, *, mismatch=None, tau_ba
                 "D": list(v.get("D", [])), "gamma": v["gamma"]}
 
     lmis, n = _lmis(plant, layout, vars_of, hold, chans, tau_bar)
-    v, rep = _solve(layout, lmis, eps, label=f"hold certificate (T_c = {hold:g} s)")
-    vals = vars_of(v)
-    vals["gamma"] = float(np.asarray(vals["gamma"]).reshape(()))
-    worst = numeric_worst(plant, vals, hold, chans, tau_bar)
-    fw = fine_worst(plant, vals, hold, chans, fine, tau_bar)
     size, _ = lmi_size(plant, chans)
-    return HoldAnalysis(vals["gamma"], float(hold), float(plant.delay.tau_bar if tau_bar is None else tau_bar),
-                        vals, worst, fw, n, size, layout.size, rep.status, time.perf_counter() - t0)
+    t1 = float(plant.delay.tau_bar if tau_bar is None else tau_bar)
+    best = None
+    # an interior-point solution accurate only to the solver's tolerance can violate an LMI by
+    # about that much: solve again with a larger margin (the certificate is the numpy re-check)
+    for k in range(retries + 1):
+        e = eps * 10 ** (2 * k)
+        try:
+            v, rep = _solve(layout, lmis, e, label=f"hold certificate (T_c = {hold:g} s)")
+        except SolverFailed:
+            if k == retries and best is None:
+                raise
+            continue
+        vals = vars_of(v)
+        vals["gamma"] = float(np.asarray(vals["gamma"]).reshape(()))
+        worst = numeric_worst(plant, vals, hold, chans, tau_bar)
+        fw = fine_worst(plant, vals, hold, chans, fine, tau_bar) if worst < 0 else worst
+        res = HoldAnalysis(vals["gamma"], float(hold), t1, vals, worst, fw, n, size, layout.size, rep.status,
+                           time.perf_counter() - t0)
+        if best is None or (res.holds and (not best.holds or res.gamma < best.gamma)):
+            best = res
+        if res.holds:
+            break
+    best.seconds = time.perf_counter() - t0
+    return best
 
 
 def _controller_step(plant, G, D, hold, chans, eps, tau_bar):
