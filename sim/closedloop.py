@@ -58,7 +58,7 @@ from .scenes import Scene  # noqa: E402
 __all__ = [
     "control_substeps", "pattern_family", "default_switching", "SchedulingMonitor", "Trajectory",
     "Agents", "Signals", "simulate", "run_scenario", "consensus_summary", "load_controller_for",
-    "physical_controller", "main",
+    "physical_controller", "run_label", "uncovered_actuation", "main",
 ]
 
 
@@ -304,7 +304,10 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     c_lo, c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
     c_scale = np.maximum(np.abs(c_lo), np.abs(c_hi))
     has_demand = lim.size > 0 or hasattr(agents, "demand")
-    monitor = EnvelopeMonitor(cov, control_dt, extra={"actuator_demand": 1.0} if has_demand else None)
+    extra = {"actuator_demand": 1.0} if has_demand else {}
+    if float(cov.get("hold") or 0.0) > 0:  # a certificate for a hold covers control periods up to it
+        extra["control_period"] = float(cov["hold"])
+    monitor = EnvelopeMonitor(cov, control_dt, extra=extra or None)
     demand = 0.0
     if exchange is None:
         link = ContinuousExchange(control_dt, N, n, plant.delay.tau_bar)
@@ -342,7 +345,8 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         g = controller.at_many(sig.controller)
         u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
              + np.einsum("nij,nj->ni", g["Da"], y))
-        monitor.update(t, sig.plant, sig.controller, sig.common, age, {"actuator_demand": demand})
+        monitor.update(t, sig.plant, sig.controller, sig.common, age,
+                       {"actuator_demand": demand, "control_period": control_dt})
         if u_prev is not None:
             du_max = np.maximum(du_max, np.max(np.abs(u - u_prev), axis=0))
         u_prev = u
@@ -381,14 +385,19 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     ser = monitor.series()
     env = monitor.report()
     umax = np.max(np.abs(out_u), axis=(0, 1))
-    uncovered = {
-        "controller_hold_on_u": {
+    hold_cov = float(cov.get("hold") or 0.0)
+    hold_info = {"hold_s": float(control_dt), "certified_hold_s": hold_cov,
+                 "largest_jump_of_u_between_ticks": du_max.tolist(), "largest_abs_u": umax.tolist()}
+    uncovered = {}
+    if hold_cov < control_dt * (1 - 1e-9):
+        uncovered["controller_hold_on_u"] = {
             "what": "each controller computes u at its ticks and holds it for one control period (zero-order "
-                    "hold); the certificate is for the continuous-time controller (12)-(14)",
-            "hold_s": float(control_dt),
-            "largest_jump_of_u_between_ticks": du_max.tolist(), "largest_abs_u": umax.tolist()},
-        **agents.uncovered(),
-    }
+                    "hold); the certificate covers a hold of " + (f"{hold_cov:g} s" if hold_cov else "0 s (the "
+                                                                 "continuous-time controller (12)-(14))"),
+            **hold_info}
+    uncovered.update(agents.uncovered())
+    env["covered"] = dict(env.get("covered") or {}, **({"controller_hold_on_u": hold_info}
+                                                      if "controller_hold_on_u" not in uncovered else {}))
     return Trajectory(robot=agents.robot, t=out_t, x=out_x, u=out_u, rho=out_rho, sigma=sig_grid,
                       tau=out_tau, qpos=out_q, positions=out_p, patterns=pats, control_dt=control_dt,
                       physics_dt=h, wall_s=wall, monitor=mon, events=agents.events(), switching=applied,
@@ -537,6 +546,8 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     from lpvctrl.synth.cache import default_cache_dir
 
     cert_opts = {"delay_rate": opts.get("delay_rate", "grad"), "region": "box", **post}
+    if opts.get("hold"):
+        cert_opts["hold"] = float(opts["hold"])  # part of the key: a certificate for another hold is not this one
     key = hashlib.sha256(json.dumps([ctrl.info.get("cache_key"), cert_opts], sort_keys=True,
                                     default=str).encode()).hexdigest()[:12]
     path = Path(default_cache_dir() if cache_dir is None else cache_dir) / f"{name}-cert-{key}.json"
@@ -551,9 +562,15 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     if cert is None:
         if progress:
             print(f"certificate of {name} with {post} (whole box) ...", file=sys.stderr, flush=True)
-        from lpvctrl.certify.certificate import certify
+        from lpvctrl.certify.certificate import certify, hold_certificate
 
-        c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **cert_opts)
+        if opts.get("hold"):  # the controller is for a held u: so is its certificate
+            if post.get("controller_rho", "common") != "common":
+                raise ValueError(f"robot {r.name!r}: a hold certificate covers the plant-side mismatch only "
+                                 f"(controller_rho 'common'), got {post['controller_rho']!r}")
+            c = hold_certificate(plant, ctrl, float(opts["hold"]), mismatch=post.get("mismatch"))
+        else:
+            c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **cert_opts)
         if not c.passed:
             raise lpvctrl.CertificationError(f"physical controller of {r.name!r}: no certificate with {post}:\n"
                                              + c.summary(), None)
@@ -562,6 +579,29 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     info = dict(ctrl.info, certificate=cert, coverage=cert["coverage"],
                 certificate_synthesis=ctrl.info.get("certificate"))
     return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info), plant
+
+
+#: words in a ``not_covered`` key that name the actuation: the hold of u, a servo, a lag, an actuator
+_ACTUATION_WORDS = ("hold", "servo", "lag", "actuator")
+
+
+def uncovered_actuation(not_covered: dict) -> list[str]:
+    """The keys of a run's ``not_covered`` that are about the hold of u or an actuator (a
+    certified run must list none: the demo exits 1 otherwise)."""
+    return [k for k in (not_covered or {}) if any(w in k.lower() for w in _ACTUATION_WORDS)]
+
+
+def run_label(robot, ctrl, plant) -> str:
+    """"certified" for a controller of the robot's physical plant whose certificate passed (the
+    envelope monitor then says whether the run stayed inside it), else "first round (not
+    certified for the physics)"."""
+    from .robots import get
+
+    cert = (ctrl.info or {}).get("certificate") or {}
+    phys = getattr(get(robot), "physical_plant", None)
+    if phys and plant.name == phys and isinstance(cert, dict) and cert.get("passed") is True:
+        return "certified"
+    return "first round (not certified for the physics)"
 
 
 def add_exchange_arguments(ap) -> None:
@@ -660,10 +700,10 @@ def main(argv=None) -> int:
                             exchange=exchange, **kw)
     except TypeError as exc:  # a stress flag the robot's scenario does not take
         raise ValueError(f"{args.robot}: {exc}") from None
-    summ = summarize(traj)
+    summ = dict(summarize(traj), label=run_label(args.robot, ctrl, plant))
     keys = ("initial", "peak_after_disturbance", "t_peak", "final", "final_disagreement",
             "settling_time_5pct", "switches", "realtime_factor")
-    print(f"{args.robot} x{traj.n_agents}: " + ", ".join(f"{k} = {summ[k]:.4g}" for k in keys))
+    print(f"{args.robot} x{traj.n_agents} [{summ['label']}]: " + ", ".join(f"{k} = {summ[k]:.4g}" for k in keys))
     print_envelope(summ["envelope"])
     if args.out:
         lpvctrl.write_json_atomic(summ, args.out)

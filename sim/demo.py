@@ -20,7 +20,8 @@
 4. one video per robot (``renders/<robot's video>.mp4``, e.g. ``unicycle_orbit.mp4``);
 5. the paper's figures under ``renders/figures/`` (our controllers from the same cache).
 Prints the wall time of each stage and writes ``renders/demo_times.json``. Exits 1 if a run
-labelled certified leaves its envelope (the list is printed and in ``demo_times.json``).
+labelled certified leaves its envelope or lists the hold of u or an actuator (servo, lag) under
+``not_covered`` (the list is printed and in ``demo_times.json``).
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ class _Stages:
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from . import compare, fidelity
-    from .closedloop import load_controller_for, physical_controller, run_scenario, summarize
+    from .closedloop import load_controller_for, physical_controller, run_scenario, summarize, uncovered_actuation
     from .robots import get, names
 
     ap = argparse.ArgumentParser(prog="python -m sim.demo", description=__doc__.splitlines()[0])
@@ -130,6 +131,9 @@ def main(argv=None) -> int:
                       f"(real time x{summ['realtime_factor']:.1f})")
                 if label == "certified" and not env["inside"]:
                     failures.append(f"{robot} x{n}: left {env['left']} (first at t = {env['first_exit']:.2f} s)")
+                bare = uncovered_actuation(summ["not_covered"]) if label == "certified" else []
+                if bare:  # certified must mean covered: the hold and the actuators inside the certificate
+                    failures.append(f"{robot} x{n}: lists {bare} under not_covered")
             stress = getattr(r, "stress", None)
             if stress and label == "certified":
                 n = r.default("agents")

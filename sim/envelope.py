@@ -24,6 +24,8 @@ bound name                  measured quantity (max over agents) and its certifie
 ``actuator_demand``         max |ctrl| / ctrlrange over the range-limited MuJoCo actuators: <= 1
                             (beyond it the actuator saturates and the applied input is no longer the
                             controller's u: outside the LPV model; absent without such actuators)
+``control_period``          the run's control period T_c, the hold of u: <= the hold the certificate
+                            covers (absent when it covers none: then ``not_covered`` lists the hold)
 ==========================  =====================================================================
 
 rho_bar: each scenario defines it (its ``signals``); for the physical controllers it is the
@@ -65,7 +67,8 @@ def coverage_of(ctrl, plant) -> dict:
 
     ``box`` {names, lower, upper}; ``rate`` (s,) (inf allowed); ``tau_bar``; ``delay_rate``
     (inf for "any", else sup |tau'|); ``mismatch`` (s,) delta_bar; ``mismatch_in`` ("plant":
-    the controllers run on rho_bar, or "plant and controller"); ``lam_range``; ``network``;
+    the controllers run on rho_bar, or "plant and controller"); ``hold`` (s: the controllers'
+    zero-order hold of u the certificate covers, 0: none); ``lam_range``; ``network``;
     ``gamma`` (certified), ``source`` and ``record`` (the certificate's own record).
 
     Read from the certificate's coverage record (``lpvctrl`` Coverage: ``ctrl.info["certificate"]
@@ -95,6 +98,7 @@ def coverage_of(ctrl, plant) -> dict:
         "lam_range": [float(x) for x in plant.lam_range],
         "network": "any N, any switching in the family (pattern eigenvalues in lam_range)",
         "gamma": None if gamma is None else float(gamma),
+        "hold": 0.0,
         "source": "plant file (the certificate records no coverage)" if cov is None else "certificate coverage",
         "plant": plant.name,
     }
@@ -122,6 +126,8 @@ def coverage_of(ctrl, plant) -> dict:
         if cov.get("mismatch") is not None:
             m = cov["mismatch"]
             out["mismatch"] = [float(x) for x in (m if np.ndim(m) else [m] * s)]
+        if cov.get("hold") is not None:
+            out["hold"] = float(cov["hold"])
         if cov.get("controller_rho") is not None:
             out["mismatch_in"] = "plant" if cov["controller_rho"] == "common" else "plant and controller"
         elif cov.get("mismatch_in") is not None:
@@ -243,100 +249,3 @@ class EnvelopeMonitor:
                 "left": left, "first_exit": float(t[np.argmax(~inside_t)]) if left else None,
                 "quantities": q, "certificate": cov}
 
-
-def hold_certificate(plant, ctrl, hold: float, *, points: int = 5, eps: float = 1e-7, solver: str | None = None,
-                     tau_bar: float | None = None) -> dict:
-    """gamma of the loop with the controllers' own sample-and-hold as a second delay (issue 9 item 6).
-
-    Each controller computes u (and the inputs of its state equation, y and the received term) at
-    its ticks and holds them for ``hold`` = T_c seconds; all agents tick together, so the hold is
-    one more delay tau_2(t) = t - t_k in [0, T_c), common to every agent (the network stays
-    decomposable). Per mode, xi' = Ac xi + Ah xi(t - tau_2) + A2 xi(t - tau_1) + B w, with Ac the
-    unheld part ([[A, 0], [0, Ma]]), Ah the held local feedback ([[B2 Da Cy, B2 Ca], [Ba Cy, 0]]),
-    A2 the neighbour term (its delay tau_1 is the age of the sample in use, which already counts
-    the hold), and z likewise. The functional of MATH §9.1 with one Jensen term per delay,
-        V = xi^T P(rho) xi + sum_i tau_bar_i int_{-tau_bar_i}^0 int_{t+s}^t xi'^T R_i xi',   Q = 0,
-    gives, by the same steps as MATH §3 (one Jensen bound per delay, any rates of tau_1, tau_2),
-    the LMI in (xi, xi_1, xi_2, w, z, s_1, s_2)
-        [ He(P Ac) + P' - R1 - R2   P A2 + R1   P Ah + R2   P B    Cc^T   t1 Ac^T R1   t2 Ac^T R2 ]
-        [ *                          -R1         0           0      C2^T   t1 A2^T R1   t2 A2^T R2 ]
-        [ *                          *           -R2         0      Ch^T   t1 Ah^T R1   t2 Ah^T R2 ]
-        [ *                          *           *           -g I   D^T    t1 B^T R1    t2 B^T R2  ]  < 0
-        [ *                          *           *           *      -g I   0            0          ]
-        [ *                          *           *           *      *      -R1          0          ]
-        [ *                          *           *           *      *      *            -R2        ]
-    which with Ah merged into Ac and t2 = 0 is MATH §9.1's. The disturbance is taken unheld (the
-    sensor-noise channel of the VTOL, zero in the physics runs, would be sampled too). Imposed on a
-    grid of ``points`` per axis x rate vertices x lam at both ends (the gridding caveat), no
-    mismatch. Returns {"gamma", "gamma_no_hold" (same grid, t2 = 0 and Ah in Ac), "hold", ...}.
-    """
-    import cvxpy as cp
-
-    from lpvctrl.lmi.solvers import CERTIFY_SOLVER, solve
-    from lpvctrl.model.modal import closed_loop
-
-    t1 = float(plant.delay.tau_bar if tau_bar is None else tau_bar)
-    pts = plant.box.grid(points)
-    rates = plant.box.rate_vertices()
-    lams = tuple(dict.fromkeys(float(x) for x in plant.lam_range))
-    bounded = np.isfinite(plant.box.rate)
-
-    def loops(rho, lam):
-        g = ctrl.at(rho)
-        g0 = dict(g, Ca=0 * g["Ca"], Da=0 * g["Da"], Ba=0 * g["Ba"])
-        cl, cl0 = closed_loop(plant, g, rho, lam), closed_loop(plant, g0, rho, lam)
-        return cl0.A1, cl.A1 - cl0.A1, cl.A2, cl.B, cl0.C1, cl.C1 - cl0.C1, cl.C2, cl.D
-
-    def one(t2: float, split: bool):
-        cl = closed_loop(plant, ctrl.at(pts[0]), pts[0], lams[0])
-        d, nw, nz = cl.d, cl.B.shape[1], cl.C1.shape[0]
-        P = [cp.Variable((d, d), symmetric=True) for _ in range(1 + int(bounded.sum()))]
-        R1 = cp.Variable((d, d), symmetric=True)
-        R2 = cp.Variable((d, d), symmetric=True)
-        gam = cp.Variable()
-        cons = [R1 >> eps * np.eye(d), R2 >> eps * np.eye(d)]
-        Zd = np.zeros((d, d))
-
-        def Pof(rho):
-            it = iter(P[1:])
-            return P[0] + sum(float(r) * next(it) for r, b in zip(rho, bounded) if b)
-
-        def dPof(rd):
-            it = iter(P[1:])
-            return sum((float(v) * next(it) for v, b in zip(rd, bounded) if b), 0 * P[0])
-
-        for rho in pts:
-            Pr = Pof(rho)
-            cons.append(Pr >> eps * np.eye(d))
-            for lam in lams:
-                Ac, Ah, A2, B, Cc, Ch, C2, D = loops(rho, lam)
-                if not split:
-                    Ac, Ah, Cc, Ch = Ac + Ah, 0 * Ah, Cc + Ch, 0 * Ch
-                for rd in rates:
-                    dP = dPof(rd)
-                    r2 = R2 if split else 0 * R2
-                    rows = [
-                        [Pr @ Ac + Ac.T @ Pr + dP - R1 - r2, Pr @ A2 + R1, Pr @ Ah + r2, Pr @ B, Cc.T,
-                         t1 * Ac.T @ R1, t2 * Ac.T @ R2],
-                        [None, -R1, Zd, np.zeros((d, nw)), C2.T, t1 * A2.T @ R1, t2 * A2.T @ R2],
-                        [None, None, -R2 if split else -np.eye(d), np.zeros((d, nw)), Ch.T,
-                         t1 * Ah.T @ R1, t2 * Ah.T @ R2],
-                        [None, None, None, -gam * np.eye(nw), D.T, t1 * B.T @ R1, t2 * B.T @ R2],
-                        [None, None, None, None, -gam * np.eye(nz), np.zeros((nz, d)), np.zeros((nz, d))],
-                        [None, None, None, None, None, -R1, Zd],
-                        [None, None, None, None, None, None, -R2 if split else -np.eye(d)],
-                    ]
-                    for i in range(7):
-                        for j in range(i):
-                            rows[i][j] = rows[j][i].T
-                    M = cp.bmat(rows)
-                    cons.append(0.5 * (M + M.T) << -eps * np.eye(M.shape[0]))
-        prob = cp.Problem(cp.Minimize(gam), cons)
-        rep = solve(prob, solver or CERTIFY_SOLVER, label=f"hold certificate (t2 = {t2})")
-        return float(gam.value), rep.status
-
-    g_hold, st_hold = one(float(hold), True)
-    g_none, st_none = one(0.0, False)
-    return {"gamma": g_hold, "gamma_no_hold": g_none, "hold_s": float(hold), "tau_bar": t1,
-            "points_per_axis": points, "status": [st_hold, st_none],
-            "covers": "any delay rate of both delays (Q = 0), common rho, no mismatch, on the grid"}

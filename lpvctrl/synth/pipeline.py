@@ -88,7 +88,7 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
                factorization: str = "svd", certify_result: bool = True, certify_solver: str | None = None,
                delay_rate="grad", certify_region: str = "box", mismatch=None, controller_rho: str = "own",
                mismatch_eps=None, certificate: str = "full", hold: float | None = None, hold_iter: int = 6,
-               progress: bool = False) -> SynthesisResult:
+               hold_mismatch=None, progress: bool = False) -> SynthesisResult:
     """Synthesise a distributed controller for ``plant`` and certify it independently.
 
     mode: "vertex" (exact for the multi-affine LMI) or "grid" (grid points per axis, default the
@@ -120,7 +120,9 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     :func:`lpvctrl.certify.hold_certificate` of the final controller (whole box, the hold and the
     exchange's age of any rate, ``mismatch`` on the plant side), which becomes info["certificate"]
     (the start's kept as info["certificate_start"]). Needs delay_rate "any" and, with a mismatch,
-    controller_rho "common" (ValueError before any solve otherwise).
+    controller_rho "common" (ValueError before any solve otherwise). hold_mismatch: a plant-side
+    mismatch dbar (s,) covered by the hold stage only (its V-K rounds and certificate; the start
+    is synthesised without it), instead of ``mismatch``.
     Raises Infeasible / SolverFailed from the solver, CertificationError if a check fails.
     """
     if hold is not None:
@@ -135,8 +137,17 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
         if not certify_result:
             raise ValueError("hold: the controller for the hold is certified by construction; certify_result=False "
                              "is not available with it")
+        if hold_mismatch is not None and mismatch is not None:
+            raise ValueError("hold_mismatch: expected either mismatch (in the synthesis too) or hold_mismatch "
+                             "(in the hold stage only), got both")
+        if hold_mismatch is not None:
+            from lpvctrl.lmi.hold import hold_channels
+
+            hold_channels(plant, hold_mismatch)  # its shape and values, before any solve
         if not (isinstance(hold_iter, int) and hold_iter >= 0):
             raise ValueError(f"hold_iter: expected a number of V-K rounds >= 0, got {hold_iter!r}")
+    if hold is None and hold_mismatch is not None:
+        raise ValueError("hold_mismatch: only with hold (the held-loop certificate covers it)")
     if certificate not in ("full", "fast", "claim"):
         raise ValueError(f"certificate: expected 'full', 'fast' or 'claim', got {certificate!r}")
     if certify_result and certificate != "full":
@@ -283,7 +294,8 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     if cert is not None and not cert.passed:
         raise CertificationError("the synthesised controller failed its certificate:\n" + cert.summary(), result)
     if hold is not None:
-        result = _for_hold(plant, result, float(hold), hold_iter, mismatch, progress)
+        result = _for_hold(plant, result, float(hold), hold_iter,
+                           mismatch if hold_mismatch is None else hold_mismatch, progress)
     return result
 
 

@@ -577,7 +577,8 @@ class Unicycle(Robot):
     plant = "unicycle"
     #: the plant the physical controller is designed and certified for (the slot-frame model)
     physical_plant = "unicycle_physical"
-    physical_synthesis = {"mode": "vertex", "delay_rate": "any"}
+    #: hold: synthesised and certified for the controllers' 10 ms zero-order hold of u (lpvctrl.lmi.hold)
+    physical_synthesis = {"mode": "vertex", "delay_rate": "any", "hold": 0.01}
     #: the demo's stress scenario: a push that drives the servos past their ranges (10 m/s, 20 rad/s)
     stress = {"push_force": (0.0, 1500.0)}
     robot_file = "unicycle/robot.xml"

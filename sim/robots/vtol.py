@@ -538,7 +538,12 @@ class Vtol(Robot):
     plant = "vtol"
     #: the plant the physical controller is designed and certified for (cruise box, sampled exchange)
     physical_plant = "vtol_physical"
-    physical_synthesis = {"mode": "vertex", "delay_rate": "any", "mismatch": [0.03], "controller_rho": "common"}
+    #: hold: certified for the controllers' 10 ms zero-order hold of u together with the plant-side
+    #: airspeed mismatch (hold_mismatch; lpvctrl.lmi.hold). hold_iter 0: the held-loop LMI of this
+    #: 4-state loop is slow to solve (minutes a solve on 2 cores), so no V-K rounds: the hold costs
+    #: it little (its loop is slow against 10 ms)
+    physical_synthesis = {"mode": "vertex", "delay_rate": "any", "hold": 0.01, "hold_iter": 0,
+                          "hold_mismatch": [0.03]}
     #: the demo's stress scenario: a gust whose airspeed mismatch exceeds the certified delta_bar
     stress = {"gust_wind": (0.0, 8.0)}
     robot_file = "vtol/robot.xml"
