@@ -96,19 +96,22 @@ def main(argv=None) -> int:
                 rows.append(row)
                 gtxt = f"{g:.4f}" if g is not None else "none found"
                 print(f"{plant_name:18s} {name:48s} gamma {gtxt:>10s}  ({row['seconds']:.0f} s)", flush=True)
-    # the controllers' own 10 ms sample-and-hold, covered as a second delay (sim.envelope.hold_certificate)
-    from sim.envelope import hold_certificate
+    # the controllers' own 10 ms sample-and-hold, covered as a second delay on the whole box
+    # (lpvctrl.certify.hold_certificate) for the controllers designed without it
+    from lpvctrl.certify import hold_certificate
 
     holds = []
     for robot in robots:
         name = f"{robot}_physical"
         ctrl, _, _ = lpvctrl.cached_synthesis(name, args.cache, mode="vertex", delay_rate="any")
         t = time.perf_counter()
-        h = dict(hold_certificate(lpvctrl.load_plant(name), ctrl, 0.01, points=args.points + 2), plant=name,
-                 seconds=time.perf_counter() - t)
+        c = hold_certificate(lpvctrl.load_plant(name), ctrl, 0.01)
+        h = {"plant": name, "gamma": c.gamma_certified, "gamma_no_hold": ctrl.gamma, "hold_s": 0.01,
+             "region": "whole box", "seconds": time.perf_counter() - t}
         holds.append(h)
-        print(f"{name:18s} controller hold 10 ms as a second delay: gamma {h['gamma']:.4f} "
-              f"(without: {h['gamma_no_hold']:.4f}, same grid)", flush=True)
+        gtxt = "none" if h["gamma"] is None else f"{h['gamma']:.4f}"
+        print(f"{name:18s} controller hold 10 ms as a second delay: gamma {gtxt} "
+              f"(without: {h['gamma_no_hold']:.4f}), whole box", flush=True)
     out = Path(args.out)
     lpvctrl.write_json_atomic({"points_per_axis": args.points, "machine": platform.platform(), "rows": rows,
                                "controller_hold": holds}, out)

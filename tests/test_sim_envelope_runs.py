@@ -37,9 +37,9 @@ def test_physical_certificates_cover_what_the_runs_need(uni, vtol):
         assert ctrl.info["certificate"]["passed"] and cov["region"] == "whole box"
         assert cov["delay_rate"] == "any" and list(cov["mismatch"]) == mismatch
         assert ctrl.gamma == ctrl.info["certificate"]["gamma_certified"]
-    # the VTOL's mismatch certificate costs gamma over its synthesis certificate (delta_bar = 0)
+    # the VTOL's hold and mismatch certificate costs gamma over its start's (no hold, delta_bar = 0)
     ctrl, _ = vtol
-    assert ctrl.info["certificate_synthesis"]["gamma_certified"] < ctrl.gamma
+    assert ctrl.info["certificate_start"]["gamma_certified"] < ctrl.gamma
 
 
 def test_unicycle_certified_run_inside_and_large_push_outside(uni):
@@ -106,7 +106,7 @@ def test_closedloop_cli_default_is_the_physical_controller(cache, tmp_path, monk
     assert env["inside"] is True and env["certificate"]["plant"] == "unicycle_physical"
     assert env["certificate"]["delay_rate"] == "inf"  # any delay rate
     assert np.asarray(summ["series"]["rho"]).shape[1:] == (3, 1)
-    assert set(summ["not_covered"]) >= {"controller_hold_on_u", "yaw_servo_lag"}
+    assert "controller_hold_on_u" not in summ["not_covered"] and summ["label"] == "certified"
     out = tmp_path / "S.json"
     assert closedloop.main(["unicycle", "--agents", "3", "--seconds", "5", "--push", "1500", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["envelope"]["inside"] is False
@@ -138,16 +138,15 @@ def test_demo_exits_1_when_a_certified_run_leaves(cache, tmp_path, monkeypatch, 
     assert json.loads((tmp_path / "closedloop_unicycle_3.json").read_text())["label"] == "certified"
 
 
-def test_hold_certificate_reduces_to_the_librarys_and_costs_gamma(uni):
-    """The two-delay functional without the hold is the library's Q = 0 analysis (a second,
-    independent implementation of the same LMI: equal gamma on the same points); covering the
-    controllers' 10 ms hold costs gamma."""
-    from lpvctrl.lmi.analysis import analyze_controller
-    from sim.envelope import hold_certificate
-
-    ctrl, plant = uni
-    h = hold_certificate(plant, ctrl, 0.01, points=2)
-    ref = analyze_controller(plant, ctrl, plant.box.grid(2), delay_rate="any").gamma
-    assert h["gamma_no_hold"] == pytest.approx(ref, rel=2e-3)
-    assert h["gamma"] > 1.05 * h["gamma_no_hold"]
-    assert h["status"] == ["optimal", "optimal"]
+def test_physical_certificates_cover_the_hold(uni, vtol):
+    """Both physical controllers are certified for the controllers' 10 ms hold (whole box), so no
+    run of theirs lists it under not_covered; the unicycle's was synthesised for it (V-K rounds
+    that never raise gamma)."""
+    for ctrl, _ in (uni, vtol):
+        assert ctrl.info["certificate"]["coverage"]["hold"] == 0.01
+        assert ctrl.info["certificate"]["checks"][0]["name"] == "hold_box"
+    gammas = uni[0].info["hold_vk"]["gammas"]
+    assert len(gammas) >= 2 and all(b <= a for a, b in zip(gammas, gammas[1:]))
+    tr = run_scenario("unicycle", uni[0], 3, 2.0, plant=uni[1])
+    assert "controller_hold_on_u" not in tr.not_covered and "controller_hold_on_u" in tr.envelope["covered"]
+    assert tr.envelope["quantities"]["control_period"]["inside"]
