@@ -299,6 +299,10 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     from .exchange import ContinuousExchange, PhysicsExchange
 
     cov = coverage_of(controller, plant) if coverage is None else coverage
+    if "actuators" not in cov:  # what the plant says of the rig's actuators (the monitor checks the rig against it)
+        lag = getattr(agents, "lag", None)
+        cov = dict(cov, actuators=(f"first-order lag {lag:g} s in the plant" if lag is not None
+                                   else getattr(agents, "actuator_coverage", None) or "not modelled"))
     # range-limited actuators: MuJoCo clamps ctrl to ctrlrange; a clamped input is not the controller's u
     lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
     c_lo, c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
@@ -307,6 +311,11 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     extra = {"actuator_demand": 1.0} if has_demand else {}
     if float(cov.get("hold") or 0.0) > 0:  # a certificate for a hold covers control periods up to it
         extra["control_period"] = float(cov["hold"])
+    lag = getattr(agents, "lag", None)  # the actuator time constant the plant models: the rig's must not exceed it
+    act_tc = float(agents.actuator_time_constant()) if (lag is not None and hasattr(agents, "actuator_time_constant")) \
+        else None
+    if act_tc is not None:
+        extra["actuator_time_constant"] = float(lag)
     monitor = EnvelopeMonitor(cov, control_dt, extra=extra or None)
     demand = 0.0
     if exchange is None:
@@ -346,7 +355,8 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
              + np.einsum("nij,nj->ni", g["Da"], y))
         monitor.update(t, sig.plant, sig.controller, sig.common, age,
-                       {"actuator_demand": demand, "control_period": control_dt})
+                       {"actuator_demand": demand, "control_period": control_dt,
+                        "actuator_time_constant": act_tc or 0.0})
         if u_prev is not None:
             du_max = np.maximum(du_max, np.max(np.abs(u - u_prev), axis=0))
         u_prev = u

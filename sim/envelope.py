@@ -24,6 +24,8 @@ bound name                  measured quantity (max over agents) and its certifie
 ``actuator_demand``         max |ctrl| / ctrlrange over the range-limited MuJoCo actuators: <= 1
                             (beyond it the actuator saturates and the applied input is no longer the
                             controller's u: outside the LPV model; absent without such actuators)
+``actuator_time_constant``  the rig's slowest velocity servo (joint inertia / servo gain): <= the
+                            first-order lag the plant models (absent when it models none)
 ``control_period``          the run's control period T_c, the hold of u: <= the hold the certificate
                             covers (absent when it covers none: then ``not_covered`` lists the hold)
 ==========================  =====================================================================

@@ -64,7 +64,8 @@ def coverage_text(coverage) -> str:
 
 def envelope_coverage_text(cert: dict) -> str | None:
     """One line from an envelope's ``certificate`` record (``sim.envelope.coverage_of``: box,
-    rate, tau_bar, delay_rate, mismatch, lam_range, network, region), or None if it has no box."""
+    rate, tau_bar, delay_rate, mismatch, hold, actuators, lam_range, network, region), or None if
+    it has no box."""
     box = cert.get("box")
     if not isinstance(box, dict) or "names" not in box:
         return None
@@ -82,6 +83,10 @@ def envelope_coverage_text(cert: dict) -> str | None:
         parts.append(f"mismatch <= {_fmt(mm)} ({cert.get('mismatch_in', '')})")
     else:
         parts.append("one common rho (no mismatch)")
+    hold = cert.get("hold")
+    parts.append(f"u held {_fmt(hold)} s (controller hold)" if hold else "no hold of u (continuous controller)")
+    if cert.get("actuators"):
+        parts.append(f"actuators: {cert['actuators']}")
     if cert.get("lam_range") is not None:
         parts.append(f"lambda in {_fmt(cert['lam_range'])}")
     parts.append(str(cert.get("network", "any N, any switching in the family")))

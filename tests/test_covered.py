@@ -122,3 +122,4 @@ def test_synthesize_hold_options_are_checked_before_any_solve():
     with pytest.raises(ValueError, match="controller_rho 'common'"):
         lpvctrl.synthesize(p, delay_rate="any", hold=0.01, mismatch=[0.1])
 
+

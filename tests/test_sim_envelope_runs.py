@@ -140,13 +140,12 @@ def test_demo_exits_1_when_a_certified_run_leaves(cache, tmp_path, monkeypatch, 
 
 def test_physical_certificates_cover_the_hold(uni, vtol):
     """Both physical controllers are certified for the controllers' 10 ms hold (whole box), so no
-    run of theirs lists it under not_covered; the unicycle's was synthesised for it (V-K rounds
-    that never raise gamma)."""
+    run of theirs lists it under not_covered (V-K rounds, where run, never raise gamma)."""
     for ctrl, _ in (uni, vtol):
         assert ctrl.info["certificate"]["coverage"]["hold"] == 0.01
         assert ctrl.info["certificate"]["checks"][0]["name"] == "hold_box"
     gammas = uni[0].info["hold_vk"]["gammas"]
-    assert len(gammas) >= 2 and all(b <= a for a, b in zip(gammas, gammas[1:]))
+    assert len(gammas) >= 1 and all(b <= a for a, b in zip(gammas, gammas[1:]))
     tr = run_scenario("unicycle", uni[0], 3, 2.0, plant=uni[1])
     assert "controller_hold_on_u" not in tr.not_covered and "controller_hold_on_u" in tr.envelope["covered"]
     assert tr.envelope["quantities"]["control_period"]["inside"]

@@ -231,12 +231,22 @@ class HandPointOrbit(Agents):
                  push_start: float = 4.0, push_duration: float = 0.3,
                  push_force=(0.0, 60.0), omega_limit: float | None = 5.0,
                  omega_rate_limit: float | None = None, frame: str = "body", *, robot: str = NAME,
-                 interface=None):
+                 interface=None, lag: float | None = None):
         if frame not in ("body", "slot"):
             raise ValueError(f"frame: expected 'body' or 'slot', got {frame!r}")
         if frame == "slot" and mode != "physical":
             raise ValueError(f"frame: the slot frame needs mode 'physical', got mode {mode!r}")
+        if lag is not None and (frame != "slot" or not (np.isfinite(lag) and lag > 0)):
+            raise ValueError(f"lag: expected a time constant > 0 (s) with the slot frame, got {lag!r} ({frame} frame)")
         self.frame = frame
+        #: the actuator time constant the plant models (None: the plant takes the commanded hand
+        #: velocity as the actual one): the LPV state is then [slot error; slot-frame hand velocity]
+        self.lag = None if lag is None else float(lag)
+        if self.lag is not None:
+            self.ny = 4
+        self._nu_err = 0.0
+        self._nu_max = 0.0
+        self._pending = None
         self.robot = robot
         self.n = int(n_agents)
         self.radius = float(radius) if radius is not None else max(2.0, 0.45 * self.n / (2 * np.pi))
@@ -284,10 +294,39 @@ class HandPointOrbit(Agents):
             return np.full(self.n, self.schedule.rho(t)[0])
         return self.iface.yaw_rate(data)
 
+    def actuator_time_constant(self) -> float:
+        """The slowest of this rig's velocity servos, M_jj / kv over the actuated joints (the joint
+        inertia at the reference pose over the servo gain): what the plant's lag must cover."""
+        m = self.model
+        out = 0.0
+        for a in range(m.nu):
+            kv = -float(m.actuator_biasprm[a, 2])
+            if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT or kv <= 0:
+                continue
+            dof = int(m.jnt_dofadr[m.actuator_trnid[a, 0]])
+            out = max(out, float(m.dof_M0[dof]) / kv)
+        return out
+
+    def hand_velocity(self, data) -> np.ndarray:
+        """World velocity (N, 2) of each hand site."""
+        out = np.empty((self.n, 2))
+        res = np.zeros(6)
+        for i, sid in enumerate(self.iface.site_hand):
+            mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_SITE, int(sid), res, 0)
+            out[i] = res[3:5]
+        return out
+
+    def _slot_velocity(self, data, t) -> np.ndarray:
+        """nu_i = R(psi_i)^T (p_h,i' - r_i'(t)): the hand's velocity relative to its slot, slot frame."""
+        _, rdot = orbit_slots(t, self.n, self.radius, self.omega)
+        return _rotT(slot_frame(t, self.n, self.omega), self.hand_velocity(data) - rdot)
+
     def measure(self, data, t):
         r, _ = orbit_slots(t, self.n, self.radius, self.omega)
         if self.frame == "slot":
             x = _rotT(slot_frame(t, self.n, self.omega), self.iface.hand(data) - r)
+            if self.lag is not None:
+                x = np.concatenate([x, self._slot_velocity(data, t)], axis=1)
         else:
             x = self.iface.state(data, r)
         return x, x.copy()
@@ -310,6 +349,12 @@ class HandPointOrbit(Agents):
         return getattr(self, "_demand", 0.0)
 
     def uncovered(self) -> dict:
+        if self.lag is not None:  # the plant models the servos: what is left is the lag model's error
+            return {"hand_velocity_model_error": {
+                "what": f"the hand's slot-frame velocity one control period ahead against the plant's first-order "
+                        f"actuator model (time constant {self.lag:g} s): the yaw servo's centripetal term d omega^2 "
+                        "and the heading change within a period; model error, not covered",
+                "largest_error_m_s": self._nu_err, "largest_velocity_m_s": self._nu_max}}
         return {"yaw_servo_lag": {
             "what": "the velocity servos (time constant mass/kv = 0.01 s) lag their setpoints; the LPV model "
                     "takes the commanded velocities as the actual ones",
@@ -329,7 +374,14 @@ class HandPointOrbit(Agents):
             # hand velocity = R(psi) diag(1, d) u + r'(t); (v, omega) = diag(1, 1/d) R(phi)^T of it
             psi = slot_frame(t, self.n, self.omega)
             d = getattr(self.iface, "d", HAND_OFFSET)
-            u_tot = self.iface.feedforward(data, _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + rdot)
+            ff = rdot
+            if self.lag is not None:
+                # the servos lag their setpoints: command r' + T r'' so that the slot's own motion is
+                # followed exactly (r'' = -Omega^2 (r - c)); u is then the lag's input in the slot frame
+                r, _ = orbit_slots(t, self.n, self.radius, self.omega)
+                ff = rdot - self.lag * self.omega ** 2 * r
+                self._pending = (t, self._slot_velocity(data, t), np.asarray(u, float).copy())
+            u_tot = self.iface.feedforward(data, _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + ff)
         else:
             u_tot = u + self.iface.feedforward(data, rdot)
         if self.omega_rate_limit is not None and self.mode == "physical":
@@ -347,6 +399,22 @@ class HandPointOrbit(Agents):
         self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(om))))
 
     def after_control(self, data, t, control_dt):
+        if self._pending is not None:  # the lag model one period ahead against the body
+            _, nu0, u0 = self._pending
+            d = getattr(self.iface, "d", HAND_OFFSET)
+            target = np.stack([u0[:, 0], d * u0[:, 1]], axis=1)
+            t0 = t - control_dt
+            if self.push_body is not None and self.push[0] <= t0 < self.push[1]:
+                # the push is the disturbance w (it enters like u: a force F on a servo-held body of mass m
+                # moves the lag's target by T F / m), not model error
+                acc = self.push_force / float(self.model.body_subtreemass[self.push_body])
+                psi = slot_frame(t0, self.n, self.omega)
+                target[self.push_agent] += self.lag * _rotT(psi[[self.push_agent]], acc[None])[0]
+            pred = _lag_step(nu0, target, self.omega, self.lag, control_dt)
+            nu1 = self._slot_velocity(data, t)
+            self._nu_err = max(self._nu_err, float(np.max(np.abs(nu1 - pred))))
+            self._nu_max = max(self._nu_max, float(np.max(np.abs(nu1))))
+            self._pending = None
         wz = self.iface.yaw_rate(data)
         self._yaw_rate_max = max(self._yaw_rate_max, float(np.max(np.abs(wz))))
         if self._om_cmd is not None:
@@ -360,6 +428,17 @@ class HandPointOrbit(Agents):
 
     def positions(self, data):
         return data.site_xpos[self.iface.site_hand].copy()
+
+
+def _lag_step(nu, target, omega: float, T: float, h: float) -> np.ndarray:
+    """nu (N, 2) after h s of nu' = Omega J nu + (target - nu) / T, target held (exact)."""
+    from scipy.linalg import expm
+
+    A = omega * np.array([[0.0, 1.0], [-1.0, 0.0]]) - np.eye(2) / T
+    M = np.zeros((4, 4))
+    M[:2, :2], M[:2, 2:] = A * h, np.eye(2) * h / T
+    E = expm(M)
+    return nu @ E[:2, :2].T + target @ E[:2, 2:].T
 
 
 class UnicycleOrbit(HandPointOrbit):
@@ -568,6 +647,15 @@ def hand_point_plot(rep: dict, ax_lin, ax_traj) -> None:
     ax_traj.set_xlabel("input amplitude (x 1 m/s, x 2 rad/s)")
 
 
+def plant_lag(plant) -> float | None:
+    """The actuator time constant T of a slot-frame plant that models its servos (n = 4, state
+    [slot error; slot-frame hand velocity], A's lower-right block Omega J - I / T), else None."""
+    if plant.n != 4:
+        return None
+    A = plant.modal(plant.box.lower, 0.0)["A1"]
+    return float(-1.0 / A[2, 2]) if A[2, 2] < 0 else None
+
+
 # ===================================================================== registration
 class Unicycle(Robot):
     """Kinematic unicycles on slide-x/slide-y/hinge-z with velocity servos, in the obstacle arena
@@ -577,8 +665,10 @@ class Unicycle(Robot):
     plant = "unicycle"
     #: the plant the physical controller is designed and certified for (the slot-frame model)
     physical_plant = "unicycle_physical"
-    #: hold: synthesised and certified for the controllers' 10 ms zero-order hold of u (lpvctrl.lmi.hold)
-    physical_synthesis = {"mode": "vertex", "delay_rate": "any", "hold": 0.01}
+    #: hold: certified for the controllers' 10 ms zero-order hold of u (lpvctrl.lmi.hold) on the
+    #: plant with its servo lag; hold_iter 0: with the lag states (n = 4) one held-loop solve takes
+    #: minutes on 2 cores, so no V-K rounds (on the unlagged plant 3 rounds gave 0.4120 -> 0.3794)
+    physical_synthesis = {"mode": "vertex", "delay_rate": "any", "hold": 0.01, "hold_iter": 0}
     #: the demo's stress scenario: a push that drives the servos past their ranges (10 m/s, 20 rad/s)
     stress = {"push_force": (0.0, 1500.0)}
     robot_file = "unicycle/robot.xml"
@@ -597,6 +687,9 @@ class Unicycle(Robot):
             # no yaw-rate box in the slot-frame model: the limit is the yaw servo's own range,
             # which the envelope monitor checks (actuator_demand)
             kw.setdefault("omega_limit", None)
+            T = plant_lag(plant)
+            if T is not None:
+                kw.setdefault("lag", T)
         return UnicycleOrbit(n_agents, **kw)
 
     def disturbance_start(self, events):

@@ -316,6 +316,9 @@ class VtolGust(Agents):
         rho, rho_delay = self.scheduling(data, t)
         return Signals(plant, rho, np.array([self.rho_trim]), rho_delay)
 
+    #: what the plant says of the actuators (the video's certificate line)
+    actuator_coverage = "none: the rig applies the rotor forces of (collective, cyclic) directly, as the plant"
+
     def uncovered(self) -> dict:
         return {"actuators": {"what": "rotor forces and moments are applied directly from (collective, cyclic): "
                                       "no actuator lag or rate limit is modelled in this rig", "lag_s": 0.0}}
