@@ -123,3 +123,38 @@ def test_synthesize_hold_options_are_checked_before_any_solve():
         lpvctrl.synthesize(p, delay_rate="any", hold=0.01, mismatch=[0.1])
 
 
+
+def _zero_controller(plant):
+    s = plant.s
+    shapes = {"Ma": (plant.n, plant.n), "Mb": (plant.n, plant.n), "Ba": (plant.n, plant.ny),
+              "Ca": (plant.nu, plant.n), "Cb": (plant.nu, plant.n), "Da": (plant.nu, plant.ny)}
+    g = {k: np.zeros((s + 1, *sh)) for k, sh in shapes.items()}
+    g["Ma"][0] = -np.eye(plant.n)
+    return Controller(plant.name, tuple(plant.params), plant.box.lower, plant.box.upper, g)
+
+
+def test_a_slower_actuator_than_the_plant_file_says_leaves_the_envelope():
+    """The unicycle's physical plant models its velocity servos as a 10 ms lag (the rig's
+    mass / kv). The same rig with its servo gains halved (20 ms) leaves the envelope at once
+    (actuator_time_constant), and its hand velocity departs further from the lagged model."""
+    from sim.closedloop import simulate
+    from sim.exchange import default_exchange
+    from sim.robots import get
+
+    p = lpvctrl.load_plant("unicycle_physical")
+    c = _zero_controller(p)
+    runs = {}
+    for slow in (1.0, 2.0):
+        agents = get("unicycle").scenario(3, p, push_start=0.2)
+        assert agents.lag == pytest.approx(0.01)
+        m = agents.model
+        m.actuator_gainprm[:, 0] /= slow
+        m.actuator_biasprm[:, 2] /= slow
+        assert agents.actuator_time_constant() == pytest.approx(0.01 * slow)
+        runs[slow] = simulate(agents, c, p, 0.6, exchange=default_exchange(0))
+    q = {k: tr.envelope["quantities"]["actuator_time_constant"] for k, tr in runs.items()}
+    assert q[1.0]["inside"] and q[1.0]["max"] == pytest.approx(0.01)
+    assert not q[2.0]["inside"] and "actuator_time_constant" in runs[2.0].envelope["left"]
+    err = {k: tr.not_covered["hand_velocity_model_error"]["largest_error_m_s"] for k, tr in runs.items()}
+    assert err[2.0] > 2 * err[1.0]
+    assert "yaw_servo_lag" not in runs[1.0].not_covered  # the plant models the servos

@@ -630,7 +630,31 @@ def fidelity_report(plant, quick: bool = False) -> dict:
     summary = {"worst_rel_error_linearisation": worst,
                "exactness_residual_random_states": exact, "target": 1e-8,
                "meets_target": bool(max(worst, exact) < 1e-8)}
-    return {"linearisation": tab, "trajectory": traj, "summary": summary}
+    return {"linearisation": tab, "trajectory": traj, "summary": summary, "actuators": servo_steps()}
+
+
+def servo_steps(size: float = 0.5) -> dict:
+    """The rig's velocity servos against the lag the physical plant models: a step of ``size`` on
+    each servo setpoint from rest, its measured 63 % time, beside M_jj / kv and the plant's T."""
+    rig = _UnicycleRig()
+    m, d, i = rig.model, rig.data, rig.iface
+    h = m.opt.timestep
+    out = {}
+    for name, act, dof in (("slide_x", i.act_x[0], i.dof_x[0]), ("yaw", i.act_phi[0], i.dof_phi[0])):
+        mujoco.mj_resetData(m, d)
+        d.ctrl[:] = 0.0
+        d.ctrl[act] = size
+        t63 = None
+        for k in range(1, 200):
+            mujoco.mj_step(m, d)
+            if t63 is None and d.qvel[dof] >= 0.632 * size:
+                t63 = k * h
+        out[name] = {"t63_s": t63, "inertia_over_kv_s": float(m.dof_M0[dof] / -m.actuator_biasprm[act, 2])}
+    phys = lpvctrl.load_plant("unicycle_physical")
+    T = plant_lag(phys)
+    worst = max(v["t63_s"] or np.inf for v in out.values())
+    return {"servos": out, "plant": phys.name, "plant_lag_s": T, "timestep_s": h,
+            "covered": bool(T is not None and worst <= T + h)}
 
 
 def hand_point_plot(rep: dict, ax_lin, ax_traj) -> None:
