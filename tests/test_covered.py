@@ -41,6 +41,22 @@ def _static_gain(plant, k):
                       {"Ma": ma, "Mb": z, "Ba": z, "Ca": z, "Cb": z, "Da": da})
 
 
+def _slot_plant_without_servos():
+    """unicycle_physical as it was before it modelled its servos: x' = Omega J x + diag(1, d)(u + w)."""
+    import tomllib
+
+    from lpvctrl.model.plantfile import example_path
+
+    d = tomllib.loads(example_path("unicycle_physical").read_text())
+    d["dimensions"].update(n=2, ny=2)
+    B = [[1.0, 0.0], [0.0, 0.1]]
+    d["matrices"] = {"A_a1": {"const": [[0.0, 0.0], [0.0, 0.0]], "Omega": [[0.0, 1.0], [-1.0, 0.0]]},
+                     "B_a1": {"const": B}, "B_a2": {"const": B}, "C_a11": {"const": [[1.0, 0.0], [0.0, 1.0]]},
+                     "C_b12": {"const": [[1.0, 0.0], [0.0, 1.0]]}, "D_a12": {"const": [[0.1, 0.0], [0.0, 0.1]]},
+                     "C_a21": {"const": [[1.0, 0.0], [0.0, 1.0]]}}
+    return plant_from_dict(d)
+
+
 def _refused(plant, ctrl, hold, **kw):
     try:
         a = hold_analysis(plant, ctrl, hold, **kw)
@@ -97,12 +113,12 @@ def test_plant_side_mismatch_is_covered_and_refused_beyond():
     assert _refused(p, c, 0.01, mismatch=[2.0])
 
 
-@pytest.mark.slow
-def test_unheld_design_refused_where_the_hold_matters_and_the_held_design_certified():
-    """The unicycle's physical controller synthesised without the hold (its gains reach 700) is
-    refused by the hold certificate at T_c = 60 ms; at the simulator's 10 ms it is certified, at a
-    gamma above its unheld one, and the coverage records the hold."""
-    p = lpvctrl.load_plant("unicycle_physical")
+@pytest.mark.slow  # a synthesis and two certificates: 7-16 s here
+def test_unheld_design_refused_where_the_hold_matters():
+    """The unicycle's slot-frame controller without servo states, synthesised without the hold
+    (its gains reach 700), is refused by the hold certificate at T_c = 60 ms; at the simulator's
+    10 ms it is certified, at a gamma above its unheld one, and the coverage records the hold."""
+    p = _slot_plant_without_servos()
     nominal = lpvctrl.synthesize(p, "vertex", delay_rate="any", certify_result=False).controller
     cert = hold_certificate(p, nominal, 0.06)
     assert not cert.passed and cert.gamma_certified is None
