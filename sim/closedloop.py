@@ -505,7 +505,7 @@ def load_controller_for(robot, path: str | Path | None):
     r = get(robot)
     plant = lpvctrl.load_plant(r.plant)
     ctrl = lpvctrl.published_controller(plant.name) if path is None else lpvctrl.load_controller(path)
-    phys = getattr(r, "physical_plant", None)
+    phys = physical_plant_source(r.name)
     if phys and ctrl.plant_name == lpvctrl.load_plant(phys).name:
         plant = lpvctrl.load_plant(phys)
     if ctrl.plant_name != plant.name:
@@ -514,6 +514,16 @@ def load_controller_for(robot, path: str | Path | None):
                          + (f" or {phys!r})" if phys else ")"))
     ctrl.check_plant(plant)
     return ctrl, plant
+
+
+def physical_plant_source(robot) -> str | None:
+    """What lpvctrl.load_plant / cached_synthesis take for the robot's physical plant: its file
+    (``Robot.physical_plant_file``, for a plant that is not one of lpvctrl's named examples) or
+    its name (``Robot.physical_plant``); None without one."""
+    from .robots import get
+
+    r = get(robot)
+    return getattr(r, "physical_plant_file", None) or getattr(r, "physical_plant", None)
 
 
 #: options of a physical certificate that synthesize() does not take: certified after it
@@ -540,7 +550,7 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     from .robots import get
 
     r = get(robot)
-    name = getattr(r, "physical_plant", None)
+    name = physical_plant_source(r.name)
     if not name:
         raise ValueError(f"robot {r.name!r}: no physical plant (Robot.physical_plant); pass --controller")
     opts = dict(getattr(r, "physical_synthesis", {"mode": "vertex"}))
@@ -560,7 +570,7 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
         cert_opts["hold"] = float(opts["hold"])  # part of the key: a certificate for another hold is not this one
     key = hashlib.sha256(json.dumps([ctrl.info.get("cache_key"), cert_opts], sort_keys=True,
                                     default=str).encode()).hexdigest()[:12]
-    path = Path(default_cache_dir() if cache_dir is None else cache_dir) / f"{name}-cert-{key}.json"
+    path = Path(default_cache_dir() if cache_dir is None else cache_dir) / f"{plant.name}-cert-{key}.json"
     cert = None
     if path.is_file():
         try:

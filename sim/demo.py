@@ -145,7 +145,9 @@ def main(argv=None) -> int:
                       + (f" (left {', '.join(env['left'])}, first at t = {env['first_exit']:.2f} s)" if not env["inside"]
                          else " -- the stress did not leave the envelope"))
         for robot in robots:
-            cf = controller_file(robot)
+            # a robot whose network twin runs on its physical plant compares its physical controller
+            cf = (phys_files.get(robot) if getattr(get(robot), "compare_physical", False) else None) \
+                or controller_file(robot)
             rep, png = compare.run(robot, out / f"compare_{robot}.json", out / f"compare_{robot}.png",
                                    seconds=5.0 if args.quick else None, controller=cf)
             print(f"  {robot}: physics vs network, max |difference| {rep['max_abs_difference']:.3g} "

@@ -24,6 +24,7 @@ paper-faithful mode (b): the wheels cannot move the hand point holonomically. Th
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -248,6 +249,41 @@ class DiffDriveOrbit(HandPointOrbit):
         _, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
         self.iface.set_rolling(data, self.iface.feedforward(data, rdot))
         mujoco.mj_forward(self.model, data)
+        self._torque = 0.0
+
+    def actuator_time_constant(self) -> float:
+        """J_eff / kv of the wheel servos for straight motion (each wheel: its own and its rotor's
+        inertia and half the robot's mass at radius r), from this scene's model."""
+        m = self.model
+        p = "agent0/"
+        wheel = m.body(p + "wheel_left")
+        jnt = m.joint(p + "wheel_left")
+        M = float(m.body_subtreemass[m.body(p + "base").id])
+        J = float(wheel.inertia[1]) + float(m.dof_armature[jnt.dofadr[0]]) + M * self.iface.r ** 2 / 2
+        return J / float(m.actuator(p + "motor_left").gainprm[0])
+
+    def physics_substep(self, data, t):
+        super().physics_substep(data, t)
+        # the torque the wheel servos demand, kv (setpoint - wheel speed), over their limit: > 1 is
+        # saturation (MuJoCo clips it), where the applied input is no longer the controller's
+        m = self.model
+        kv = m.actuator_gainprm[self._motors, 0]
+        dem = np.abs(kv * (data.ctrl[self._motors] - data.qvel[self._motor_dofs])) / self.iface.torque_limit
+        self._torque = max(getattr(self, "_torque", 0.0), float(dem.max()))
+
+    def demand(self) -> float:
+        d, self._torque = max(super().demand(), getattr(self, "_torque", 0.0)), 0.0
+        return d
+
+    @property
+    def _motors(self):
+        m = self.model
+        return np.array([m.actuator(f"agent{i}/motor_{s}").id for i in range(self.n) for s in ("left", "right")])
+
+    @property
+    def _motor_dofs(self):
+        m = self.model
+        return np.array([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in self._motors])
 
 
 # ===================================================================== network twin
@@ -547,12 +583,54 @@ def fidelity_plot(rep: dict, ax_lin, ax_traj) -> None:
 
 
 # ===================================================================== registration
+def physical_network_inputs(traj, model, plant):
+    """The network twin on the physical (slot-frame) plant: rho = Omega, constant, and the push
+    as w in the slot frame. :func:`push_w` gives the quasi-static (v, omega) disturbance in the
+    body frame; it enters the lag's input like u, so its slot-frame image is
+    diag(1, 1/d) R(psi - phi) diag(1, d) w_body."""
+    omega = float(traj.events["orbit_rate"])
+    wb = push_w(traj, model, lpvctrl.load_plant("unicycle"))
+    i = traj.events["push_agent"]
+    qa = model.joint(f"agent{i}/root").qposadr[0]
+    phi_t = np.unwrap(_yaw(traj.qpos[:, qa + 3:qa + 7]))
+    d = HAND_OFFSET
+    N = traj.n_agents
+    from .unicycle import slot_frame
+
+    def w(t):
+        out = np.zeros((N, plant.nw))
+        b = wb(t)
+        if np.any(b[i]):
+            phi = np.interp(t, traj.t, phi_t)
+            a = slot_frame(t, N, omega)[i] - phi
+            c, s_ = np.cos(a), np.sin(a)
+            v = np.array([b[i, 0], d * b[i, 1]])
+            vs = np.array([c * v[0] + s_ * v[1], -s_ * v[0] + c * v[1]])  # R(psi - phi)^T ... of a body vector
+            out[i] = [vs[0], vs[1] / d]
+        return out
+
+    sched = lpvctrl.signals.schedule_from_functions(
+        lambda t: np.full(np.shape(np.asarray(t, float)) + (1,), omega),
+        lambda t: np.zeros(np.shape(np.asarray(t, float)) + (1,)), ("Omega",), f"Omega = {omega:.4g} (orbit rate)")
+    return sched, w
+
+
 class DiffDrive(Robot):
     """Differential-drive robots with real wheels on the arena's collision floor
     (``models/diffdrive/floor.xml``, the obstacle arena plus a contact plane)."""
 
     name = NAME
     plant = "unicycle"
+    #: the plant the physical controller is designed and certified for: the slot-frame hand-point
+    #: model with the wheel servos' lag (15 ms); not one of lpvctrl's named examples, so by file
+    physical_plant = "diffdrive_physical"
+    physical_plant_file = str(Path(lpvctrl.__file__).parent / "examples" / "diffdrive_physical.toml")
+    #: hold: certified for the controllers' 10 ms hold of u (lpvctrl.lmi.hold), no V-K rounds (a d = 8 problem)
+    physical_synthesis = {"mode": "vertex", "delay_rate": "any", "hold": 0.01, "hold_iter": 0}
+    #: sim.compare (and the demo) replay the physical controller's run on its physical plant
+    compare_physical = True
+    #: the demo's stress scenario: a push that skids the tyres and saturates the motors
+    stress = {"push_force": (0.0, 40.0)}
     robot_file = ROBOT_FILE
     env_file = "diffdrive/floor.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
@@ -567,12 +645,23 @@ class DiffDrive(Robot):
         return DiffDriveInterface(model, n_agents, **kw)
 
     def scenario(self, n_agents, plant, **kw):
+        if plant is not None and plant.name == self.physical_plant:
+            from .unicycle import plant_lag
+
+            kw.setdefault("frame", "slot")
+            kw.setdefault("omega_limit", None)  # the motors' own torque limit is the limit (actuator_demand)
+            kw.setdefault("lag", plant_lag(plant))
+            # a formation already under way, within 2 cm of its slots: from the hand-point robot's
+            # 15 cm the controller's start-up demands 4.9 times the motors' torque limit (outside)
+            kw.setdefault("init_error", 0.02)
         return DiffDriveOrbit(n_agents, **kw)
 
     def disturbance_start(self, events):
         return float(events["push_window"][0])
 
     def network_inputs(self, traj, model, plant):
+        if plant.name == self.physical_plant:
+            return physical_network_inputs(traj, model, plant)
         return orbit_schedule(float(traj.events["orbit_rate"])), push_w(traj, model, plant)
 
     def fidelity_report(self, plant, quick=False):
