@@ -174,3 +174,27 @@ def test_a_slower_actuator_than_the_plant_file_says_leaves_the_envelope():
     err = {k: tr.not_covered["hand_velocity_model_error"]["largest_error_m_s"] for k, tr in runs.items()}
     assert err[2.0] > 2 * err[1.0]
     assert "yaw_servo_lag" not in runs[1.0].not_covered  # the plant models the servos
+
+
+def test_diffdrive_physical_scenario_watches_its_motors():
+    """The diffdrive's physical plant models its wheel servos (15 ms, the rig's J_eff / kv =
+    14.8 ms, inside); the envelope watches the torque the servos demand against their limit:
+    the same rig with a ten times lower torque limit leaves it (actuator_demand)."""
+    from sim.closedloop import simulate
+    from sim.exchange import default_exchange
+    from sim.robots import get
+
+    r = get("diffdrive")
+    p = lpvctrl.load_plant(r.physical_plant_file)
+    assert p.name == r.physical_plant and p.n == 4
+    c = _zero_controller(p)
+    out = {}
+    for scale in (1.0, 0.1):
+        agents = r.scenario(3, p)
+        assert agents.frame == "slot" and agents.lag == pytest.approx(0.015)
+        agents.iface.torque_limit *= scale
+        out[scale] = simulate(agents, c, p, 0.5, exchange=default_exchange(0)).envelope
+    q = out[1.0]["quantities"]
+    assert q["actuator_time_constant"]["inside"] and q["actuator_time_constant"]["max"] == pytest.approx(0.0148, abs=1e-4)
+    assert q["actuator_demand"]["inside"]
+    assert "actuator_demand" in out[0.1]["left"]
