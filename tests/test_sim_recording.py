@@ -143,7 +143,7 @@ def test_closedloop_rerun_flag(tmp_path, capsys):
     from sim.closedloop import main
 
     rrd = tmp_path / "u.rrd"
-    assert main(["unicycle", "--agents", "3", "--seconds", "0.3", "--rerun", str(rrd)]) == 0
+    assert main(["unicycle", "--published", "--agents", "3", "--seconds", "0.3", "--rerun", str(rrd)]) == 0
     got = rows_by_entity(rrd)
     assert got["agents/2/x/0"] == 31 and got["agents/2/z/0"] == 31   # z does not depend on w here
     assert not any("/w/" in p for p in got)                          # no network twin: no w
