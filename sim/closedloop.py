@@ -61,7 +61,7 @@ from .scenes import Scene  # noqa: E402
 __all__ = [
     "control_substeps", "pattern_family", "default_switching", "SchedulingMonitor", "Trajectory",
     "Agents", "Signals", "Tick", "PhysicsLoop", "simulate", "run_scenario", "consensus_summary", "load_controller_for",
-    "physical_controller", "main",
+    "physical_controller", "run_label", "uncovered_actuation", "main",
 ]
 
 
@@ -325,13 +325,25 @@ class PhysicsLoop:
             if controller is None:
                 raise ValueError("coverage: expected the certificate's coverage or the controller it comes from")
             coverage = coverage_of(controller, plant)
+        if "actuators" not in coverage:  # what the plant says of the rig's actuators (the monitor checks the rig against it)
+            lag = getattr(agents, "lag", None)
+            coverage = dict(coverage, actuators=(f"first-order lag {lag:g} s in the plant" if lag is not None
+                                                 else getattr(agents, "actuator_coverage", None) or "not modelled"))
         self.coverage = coverage
         # range-limited actuators: MuJoCo clamps ctrl to ctrlrange; a clamped input is not the controller's u
         lim = self._lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
         self._c_lo, self._c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
         self._c_scale = np.maximum(np.abs(self._c_lo), np.abs(self._c_hi))
         has_demand = lim.size > 0 or hasattr(agents, "demand")
-        self.monitor = EnvelopeMonitor(coverage, control_dt, extra={"actuator_demand": 1.0} if has_demand else None)
+        extra = {"actuator_demand": 1.0} if has_demand else {}
+        if float(coverage.get("hold") or 0.0) > 0:  # a certificate for a hold covers control periods up to it
+            extra["control_period"] = float(coverage["hold"])
+        lag = getattr(agents, "lag", None)  # the actuator time constant the plant models: the rig's must not exceed it
+        self._act_tc = float(agents.actuator_time_constant()) \
+            if (lag is not None and hasattr(agents, "actuator_time_constant")) else None
+        if self._act_tc is not None:
+            extra["actuator_time_constant"] = float(lag)
+        self.monitor = EnvelopeMonitor(coverage, control_dt, extra=extra or None)
         self.demand = 0.0
         if exchange is None:
             self.link = ContinuousExchange(control_dt, N, dim, plant.delay.tau_bar)
@@ -375,7 +387,9 @@ class PhysicsLoop:
         tau = float(self.plant.delay.tau(sig.delay))
         xd, _ = self.link.step(t, messages, tau)
         age = self.link.last_age_sup  # the age of what is held until the next tick, at its oldest
-        self.monitor.update(t, sig.plant, sig.controller, sig.common, age, {"actuator_demand": self.demand})
+        self.monitor.update(t, sig.plant, sig.controller, sig.common, age,
+                            {"actuator_demand": self.demand, "control_period": self.control_dt,
+                             "actuator_time_constant": self._act_tc or 0.0})
         if self.out_x is None:
             self.out_x = np.zeros((self.steps + 1,) + np.shape(x))
         self.out_x[s], self.out_rho[s] = x, sig.plant
@@ -447,14 +461,19 @@ class PhysicsLoop:
         ser = self.monitor.series()
         env = self.monitor.report()
         umax = np.max(np.abs(self.out_u[:T]), axis=(0, 1))
-        uncovered = {
-            "controller_hold_on_u": {
+        hold_cov = float(self.coverage.get("hold") or 0.0)
+        hold_info = {"hold_s": float(control_dt), "certified_hold_s": hold_cov,
+                     "largest_jump_of_u_between_ticks": self.du_max.tolist(), "largest_abs_u": umax.tolist()}
+        uncovered = {}
+        if hold_cov < control_dt * (1 - 1e-9):
+            uncovered["controller_hold_on_u"] = {
                 "what": "each controller computes u at its ticks and holds it for one control period (zero-order "
-                        "hold); the certificate is for the continuous-time controller (12)-(14)",
-                "hold_s": float(control_dt),
-                "largest_jump_of_u_between_ticks": self.du_max.tolist(), "largest_abs_u": umax.tolist()},
-            **agents.uncovered(),
-        }
+                        "hold); the certificate covers a hold of " + (f"{hold_cov:g} s" if hold_cov else "0 s (the "
+                                                                     "continuous-time controller (12)-(14))"),
+                **hold_info}
+        uncovered.update(agents.uncovered())
+        env["covered"] = dict(env.get("covered") or {}, **({"controller_hold_on_u": hold_info}
+                                                          if "controller_hold_on_u" not in uncovered else {}))
         return Trajectory(robot=agents.robot, t=out_t, x=self.out_x[:T], u=self.out_u[:T], rho=self.out_rho[:T],
                           sigma=sig_grid, tau=self.out_tau[:T], qpos=self.out_q[:T], positions=self.out_p[:T],
                           patterns=self.patterns, control_dt=control_dt, physics_dt=self.h, wall_s=self.wall_s,
@@ -674,14 +693,14 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     opts = {"mode": "vertex", **design.synthesis_options()}
     post = design.certificate_options()
     known = inspect.signature(lpvctrl.synthesize).parameters
-    if design.hold_period is not None and "hold" in known:  # the zero-order hold, once the LMIs take it
-        opts["hold"] = design.hold_period
     ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
     if not post or not any(np.atleast_1d(post.get("mismatch", [0.0]))):
         return ctrl, plant
     from lpvctrl.synth.cache import default_cache_dir
 
     cert_opts = {"delay_rate": opts.get("delay_rate", "grad"), "region": "box", **post}
+    if opts.get("hold"):
+        cert_opts["hold"] = float(opts["hold"])  # part of the key: a certificate for another hold is not this one
     key = hashlib.sha256(json.dumps([ctrl.info.get("cache_key"), cert_opts], sort_keys=True,
                                     default=str).encode()).hexdigest()[:12]
     path = Path(default_cache_dir() if cache_dir is None else cache_dir) / f"{name}-cert-{key}.json"
@@ -696,9 +715,15 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     if cert is None:
         if progress:
             print(f"certificate of {name} with {post} (whole box) ...", file=sys.stderr, flush=True)
-        from lpvctrl.certify.certificate import certify
+        from lpvctrl.certify.certificate import certify, hold_certificate
 
-        c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **cert_opts)
+        if opts.get("hold"):  # the controller is for a held u: so is its certificate
+            if post.get("controller_rho", "common") != "common":
+                raise ValueError(f"robot {r.name!r}: a hold certificate covers the plant-side mismatch only "
+                                 f"(controller_rho 'common'), got {post['controller_rho']!r}")
+            c = hold_certificate(plant, ctrl, float(opts["hold"]), mismatch=post.get("mismatch"))
+        else:
+            c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **cert_opts)
         if not c.passed:
             raise lpvctrl.CertificationError(f"physical controller of {r.name!r}: no certificate with {post}:\n"
                                              + c.summary(), None)
@@ -711,6 +736,29 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     info = dict(ctrl.info, certificate=cert, coverage=cert["coverage"],
                 certificate_synthesis=ctrl.info.get("certificate"))
     return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info)._set_record(note), plant
+
+
+#: words in a ``not_covered`` key that name the actuation: the hold of u, a servo, a lag, an actuator
+_ACTUATION_WORDS = ("hold", "servo", "lag", "actuator")
+
+
+def uncovered_actuation(not_covered: dict) -> list[str]:
+    """The keys of a run's ``not_covered`` that are about the hold of u or an actuator (a
+    certified run must list none: the demo exits 1 otherwise)."""
+    return [k for k in (not_covered or {}) if any(w in k.lower() for w in _ACTUATION_WORDS)]
+
+
+def run_label(robot, ctrl, plant) -> str:
+    """"certified" for a controller of the robot's physical plant whose certificate passed (the
+    envelope monitor then says whether the run stayed inside it), else "first round (not
+    certified for the physics)"."""
+    from .robots import get
+
+    cert = (ctrl.info or {}).get("certificate") or {}
+    phys = getattr(get(robot), "physical_plant", None)
+    if phys and plant.name == phys and isinstance(cert, dict) and cert.get("passed") is True:
+        return "certified"
+    return "first round (not certified for the physics)"
 
 
 def _cert_sha256(cert: dict) -> str:
@@ -827,10 +875,10 @@ def main(argv=None) -> int:
                             exchange=exchange, **kw)
     except TypeError as exc:  # a stress flag the robot's scenario does not take
         raise ValueError(f"{args.robot}: {exc}") from None
-    summ = summarize(traj)
+    summ = dict(summarize(traj), label=run_label(args.robot, ctrl, plant))
     keys = ("initial", "peak_after_disturbance", "t_peak", "final", "final_disagreement",
             "settling_time_5pct", "switches", "realtime_factor")
-    print(f"{args.robot} x{traj.n_agents}: " + ", ".join(f"{k} = {summ[k]:.4g}" for k in keys))
+    print(f"{args.robot} x{traj.n_agents} [{summ['label']}]: " + ", ".join(f"{k} = {summ[k]:.4g}" for k in keys))
     print_envelope(summ["envelope"])
     if args.out:
         lpvctrl.write_json_atomic(summ, args.out)

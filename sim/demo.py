@@ -27,7 +27,8 @@
 With ``--robots``, only the paper examples those robots run are synthesised (with their published
 gains), and the figures, which show both examples, are skipped unless both are run.
 Prints the wall time of each stage and writes ``renders/demo_times.json``. Exits 1 if a run
-labelled certified leaves its envelope (the list is printed and in ``demo_times.json``).
+labelled certified leaves its envelope or lists the hold of u or an actuator (servo, lag) under
+``not_covered`` (the list is printed and in ``demo_times.json``).
 """
 
 from __future__ import annotations
@@ -111,7 +112,7 @@ def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int) -> None
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from . import compare, fidelity
-    from .closedloop import load_controller_for, physical_controller, run_scenario, summarize
+    from .closedloop import load_controller_for, physical_controller, run_scenario, summarize, uncovered_actuation
     from .robots import get, names
 
     ap = argparse.ArgumentParser(prog="python -m sim.demo", description=__doc__.splitlines()[0])
@@ -201,6 +202,9 @@ def main(argv=None) -> int:
                       f"(real time x{summ['realtime_factor']:.1f})")
                 if label == "certified" and not env["inside"]:
                     failures.append(f"{robot} x{n}: left {env['left']} (first at t = {env['first_exit']:.2f} s)")
+                bare = uncovered_actuation(summ["not_covered"]) if label == "certified" else []
+                if bare:  # certified must mean covered: the hold and the actuators inside the certificate
+                    failures.append(f"{robot} x{n}: lists {bare} under not_covered")
             stress = getattr(r, "stress", None)
             if stress and label == "certified":
                 n = r.default("agents")
@@ -212,7 +216,9 @@ def main(argv=None) -> int:
                       + (f" (left {', '.join(env['left'])}, first at t = {env['first_exit']:.2f} s)" if not env["inside"]
                          else " -- the stress did not leave the envelope"))
         for robot in robots:
-            cf = controller_file(robot)
+            # a robot whose network twin runs on its physical plant compares its physical controller
+            cf = (phys_files.get(robot) if getattr(get(robot), "compare_physical", False) else None) \
+                or controller_file(robot)
             rep, png = compare.run(robot, out / f"compare_{robot}.json", out / f"compare_{robot}.png",
                                    seconds=5.0 if args.quick else None, controller=cf)
             print(f"  {robot}: physics vs network, max |difference| {rep['max_abs_difference']:.3g} "

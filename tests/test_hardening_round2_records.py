@@ -116,8 +116,11 @@ def test_cache_hit_says_recorded(tmp_path, monkeypatch, synth_unicycle):
 
 
 def test_physical_certificate_cache_is_hashed(tmp_path, monkeypatch):
-    """sim.closedloop.physical_controller caches the certificate of options the synthesis does not
-    take (VTOL: mismatch); an edited cache file is certified again, a kept one says 'recorded'."""
+    """sim.closedloop.physical_controller caches the certificate of design options the synthesis does
+    not take (a mismatch without a hold: the VTOL's design with its hold taken out; with the hold the
+    synthesis's own held-loop certificate covers the mismatch); an edited cache file is certified
+    again, a kept one says 'recorded'."""
+    import dataclasses
     import numpy as np
 
     import lpvctrl
@@ -131,6 +134,9 @@ def test_physical_certificate_cache_is_hashed(tmp_path, monkeypatch):
                       {k: np.zeros((s + 1, *v)) for k, v in shapes.items()}, gamma=5.0,
                       info={"cache_key": "k" * 64, "certificate": {"passed": True, "gamma_certified": 5.0}})
     monkeypatch.setattr(lpvctrl, "cached_synthesis", lambda *a, **k: (ctrl, [], True))
+    unheld = dataclasses.replace(plant, design=dataclasses.replace(plant.design, hold_period=None))
+    real_load = lpvctrl.load_plant
+    monkeypatch.setattr(lpvctrl, "load_plant", lambda ref: unheld if ref == "vtol_physical" else real_load(ref))
     runs = []
 
     class FakeCert:
@@ -140,6 +146,7 @@ def test_physical_certificate_cache_is_hashed(tmp_path, monkeypatch):
             return {"passed": True, "gamma_certified": 7.5, "coverage": {"mismatch": [0.03]}}
 
     monkeypatch.setattr(C, "certify", lambda *a, **k: runs.append(1) or FakeCert())
+
     c1, _ = physical_controller("vtol", cache_dir=tmp_path)
     c2, _ = physical_controller("vtol", cache_dir=tmp_path)
     assert len(runs) == 1 and c1.gamma == c2.gamma == 7.5

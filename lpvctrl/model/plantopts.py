@@ -57,7 +57,7 @@ _KIND_KEYS = {
     "random": ("seed", "period", "horizon", "rate_fraction"),
     "samples": ("file", "t", "values"),
 }
-_DESIGN_KEYS = ("delay_rate", "mismatch", "controller_rho", "hold_period")
+_DESIGN_KEYS = ("delay_rate", "mismatch", "controller_rho", "hold_period", "hold_iter")
 MAX_SAMPLES = 10**6
 _TOL = 1e-9
 
@@ -109,30 +109,38 @@ class DesignOptions:
     """The design options a plant file declares (``[design]``).
 
     delay_rate: "grad" | "any" | d in [0, 1); mismatch: delta_bar (s,) or None; controller_rho:
-    "own" | "common"; hold_period: the controllers' zero-order hold, s, or None -- stored and
-    reported; :func:`lpvctrl.synth.synthesize` takes no hold option yet, so it is not certified
-    (the physics' envelope monitor lists the hold as not covered). declared: the keys the file
-    gave (the others are these defaults)."""
+    "own" | "common"; hold_period: the controllers' zero-order hold of u, s, or None: the
+    synthesis and its certificate cover it (:func:`lpvctrl.synth.synthesize`'s ``hold``; with a
+    mismatch, as plant-side channels of the held-loop certificate, controllers on the common rho);
+    hold_iter: V-K rounds on the held loop. declared: the keys the file gave (the others are these
+    defaults)."""
 
     delay_rate: object = "grad"
     mismatch: tuple[float, ...] | None = None
     controller_rho: str = "own"
     hold_period: float | None = None
+    hold_iter: int = 0
     declared: tuple[str, ...] = ()
 
     def synthesis_options(self) -> dict:
-        """Keywords of :func:`lpvctrl.synth.synthesize` that shape the synthesis (delay rate)."""
-        return {"delay_rate": self.delay_rate}
+        """Keywords of :func:`lpvctrl.synth.synthesize` that shape the synthesis (delay rate, hold)."""
+        opts: dict = {"delay_rate": self.delay_rate}
+        if self.hold_period is not None:
+            opts.update(hold=self.hold_period, hold_iter=self.hold_iter)
+            if self.mismatch is not None and any(self.mismatch):
+                opts["hold_mismatch"] = list(self.mismatch)
+        return opts
 
     def certificate_options(self) -> dict:
-        """What the certificate must cover besides the synthesis (mismatch, controller rho)."""
-        if self.mismatch is None or not any(self.mismatch):
+        """What the certificate must cover besides the synthesis (mismatch, controller rho; with a
+        hold the held-loop certificate covers the mismatch itself)."""
+        if self.mismatch is None or not any(self.mismatch) or self.hold_period is not None:
             return {}
         return {"mismatch": list(self.mismatch), "controller_rho": self.controller_rho}
 
     def to_dict(self) -> dict:
         return {"delay_rate": self.delay_rate, "mismatch": None if self.mismatch is None else list(self.mismatch),
-                "controller_rho": self.controller_rho, "hold_period": self.hold_period}
+                "controller_rho": self.controller_rho, "hold_period": self.hold_period, "hold_iter": self.hold_iter}
 
 
 def parse_delay_rate(v, field: str):
@@ -175,6 +183,17 @@ def parse_design(table, box) -> DesignOptions:
         if not h > 0:
             raise ValueError(f"design.hold_period: expected a positive period in seconds, got {h}")
         kw["hold_period"] = h
+        if "mismatch" in table and kw.get("controller_rho", "own") != "common":
+            raise ValueError("design.controller_rho: with design.hold_period the mismatch is certified as plant-side "
+                             "channels (controllers on the common rho): expected 'common', got "
+                             f"{kw.get('controller_rho', 'own')!r}")
+    if "hold_iter" in table:
+        it = table["hold_iter"]
+        if isinstance(it, bool) or not isinstance(it, int) or not 0 <= it <= 50:
+            raise ValueError(f"design.hold_iter: expected an integer in [0, 50] (V-K rounds), got {it!r}")
+        if "hold_period" not in table:
+            raise ValueError("design.hold_iter: only meaningful with design.hold_period")
+        kw["hold_iter"] = it
     return DesignOptions(declared=tuple(k for k in _DESIGN_KEYS if k in table), **kw)
 
 
