@@ -755,10 +755,15 @@ def run_label(robot, ctrl, plant) -> str:
     from .robots import get
 
     cert = (ctrl.info or {}).get("certificate") or {}
-    phys = getattr(get(robot), "physical_plant", None)
+    r = get(robot)
+    phys = getattr(r, "physical_plant", None)
     if phys and plant.name == phys and isinstance(cert, dict) and cert.get("passed") is True:
-        return "certified"
+        return "certified" if getattr(r, "actuators_modelled", True) else CERTIFIED_EXCEPT_ACTUATORS
     return "first round (not certified for the physics)"
+
+
+#: the label of a certified run on a robot whose actuators neither its plant nor its rig models
+CERTIFIED_EXCEPT_ACTUATORS = "certified except its actuators (not modelled)"
 
 
 def _cert_sha256(cert: dict) -> str:

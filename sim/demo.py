@@ -112,7 +112,8 @@ def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int) -> None
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from . import compare, fidelity
-    from .closedloop import load_controller_for, physical_controller, run_scenario, summarize, uncovered_actuation
+    from .closedloop import (load_controller_for, physical_controller, run_label, run_scenario, summarize,
+                             uncovered_actuation)
     from .robots import get, names
 
     ap = argparse.ArgumentParser(prog="python -m sim.demo", description=__doc__.splitlines()[0])
@@ -185,7 +186,7 @@ def main(argv=None) -> int:
             if getattr(r, "physical_plant", None) and not args.no_synthesis:
                 ctrl, plant = physical_controller(robot, cache_dir=out / "cache")
                 phys_files[robot] = ctrl.save(out / "controllers" / f"{plant.name}.json")
-                label = "certified"
+                label = run_label(robot, ctrl, plant)
             else:
                 ctrl, plant = load_controller_for(robot, controller_file(robot))
                 label = "first round (not certified for the physics)"
@@ -200,13 +201,13 @@ def main(argv=None) -> int:
                       f"consensus error {summ['initial']:.3g} -> peak {summ['peak_after_disturbance']:.3g} at "
                       f"{summ['t_peak']:.2f} s -> {summ['final']:.3g} at {summ['seconds']:.0f} s "
                       f"(real time x{summ['realtime_factor']:.1f})")
-                if label == "certified" and not env["inside"]:
+                if label.startswith("certified") and not env["inside"]:  # also "certified except its actuators"
                     failures.append(f"{robot} x{n}: left {env['left']} (first at t = {env['first_exit']:.2f} s)")
                 bare = uncovered_actuation(summ["not_covered"]) if label == "certified" else []
                 if bare:  # certified must mean covered: the hold and the actuators inside the certificate
                     failures.append(f"{robot} x{n}: lists {bare} under not_covered")
             stress = getattr(r, "stress", None)
-            if stress and label == "certified":
+            if stress and label.startswith("certified"):
                 n = r.default("agents")
                 traj = run_scenario(robot, ctrl, n, r.default("seconds") * scale, plant=plant, **stress)
                 summ = dict(summarize(traj, fidelity_dir=out), label="outside the certificate", stress=stress)

@@ -318,6 +318,9 @@ class VtolGust(Agents):
 
     #: what the plant says of the actuators (the video's certificate line)
     actuator_coverage = "none: the rig applies the rotor forces of (collective, cyclic) directly, as the plant"
+    #: no rotor lag in the plant or the rig yet: its physical runs are labelled "certified except its
+    #: actuators", not "certified" (issue 19: a rotor lag on collective and cyclic is still to be built)
+    actuators_modelled = False
 
     def uncovered(self) -> dict:
         return {"actuators": {"what": "rotor forces and moments are applied directly from (collective, cyclic): "
