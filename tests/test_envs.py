@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import lpvctrl
+
 pytest.importorskip("gymnasium")
 pytest.importorskip("pettingzoo")
 
@@ -41,16 +43,22 @@ def _no_warnings_but_advice(caught):
 
 
 @pytest.fixture(scope="session")
-def physical_cache(tmp_path_factory):
-    """A synthesis cache holding the unicycle's physical controller, solved once per session."""
-    cache = tmp_path_factory.mktemp("env_cache")
-    closedloop.physical_controller("unicycle", cache_dir=cache)
-    return cache
+def uni(tmp_path_factory):
+    """(controller, plant) certified (whole box, any delay rate) for the unicycle's physical plant,
+    here designed without the controllers' 10 ms hold: the held design's certificate takes minutes on
+    2 cores (tests/test_covered.py certifies the hold; the env does not depend on which certified
+    controller it runs). The plant file is the shipped one less its [design] hold lines."""
+    import re
 
+    from lpvctrl.model.plantfile import example_path
 
-@pytest.fixture(scope="session")
-def uni(physical_cache):
-    return closedloop.physical_controller("unicycle", cache_dir=physical_cache)
+    text = re.sub(r"^hold_(period|iter) *=.*\n", "", example_path("unicycle_physical").read_text(), flags=re.M)
+    assert "hold_period" not in text
+    f = tmp_path_factory.mktemp("env_plant") / "unicycle_physical.toml"
+    f.write_text(text)
+    plant = lpvctrl.load_plant(f)
+    ctrl = lpvctrl.synthesize(plant, mode="vertex", delay_rate="any").controller.with_plant(plant)
+    return ctrl, plant
 
 
 def _run(env, policy, seed):
@@ -83,9 +91,9 @@ def test_evaluate_help():
 
 @pytest.mark.parametrize("robot", ["unicycle", "vtol", "diffdrive"])
 def test_pettingzoo_parallel_api(robot, uni):
-    # unicycle: its physical controller; vtol: the published gains (its physical one takes minutes
-    # to certify); diffdrive: no physical controller, the published unicycle gains (the default)
-    ctrl = {"unicycle": uni[0], "vtol": "published", "diffdrive": None}[robot]
+    # unicycle: a controller certified for its physical plant (see `uni`); vtol and diffdrive: the
+    # published gains (their physical controllers' held-loop certificates take minutes)
+    ctrl = {"unicycle": uni[0], "vtol": "published", "diffdrive": "published"}[robot]
     env = consensus_v0.parallel_env(robot, 3, seconds=0.08, controller=ctrl)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # any warning of the checker is a failure
@@ -106,10 +114,10 @@ def test_pettingzoo_aec_api_and_seed_test(uni):
                            num_cycles=5)
 
 
-def test_gymnasium_make_and_check_env(uni, physical_cache, monkeypatch):
-    monkeypatch.setenv("LPVCTRL_CACHE_DIR", str(physical_cache))
+def test_gymnasium_make_and_check_env(uni, tmp_path):
     assert sim.envs.ENV_ID in gymnasium.registry  # registered when sim.envs met an imported gymnasium
-    env = gymnasium.make("lpvctrl/Consensus-v0", robot="unicycle", n_agents=3, seconds=0.1)
+    cfile = str(uni[0].save(tmp_path / "c.json"))  # make's keywords are copied: a file name, not the object
+    env = gymnasium.make("lpvctrl/Consensus-v0", robot="unicycle", n_agents=3, seconds=0.1, controller=cfile)
     p = env.unwrapped.parallel
     per_agent = sum(gymnasium.spaces.flatdim(p.observation_space(a)) for a in p.possible_agents)
     assert env.observation_space.shape == (per_agent,)
@@ -121,7 +129,7 @@ def test_gymnasium_make_and_check_env(uni, physical_cache, monkeypatch):
     env.close()
 
 
-def test_certified_policy_is_the_closedloop_run(uni, physical_cache, monkeypatch, tmp_path, capsys):
+def test_certified_policy_is_the_closedloop_run(uni, tmp_path, capsys):
     """N = 5 unicycles through the push at 4 s: consensus down > 10x, inside the envelope, and
     the same run as `python -m sim.closedloop unicycle --agents 5 --seconds 5 --seed 3`."""
     ctrl, plant = uni
@@ -135,10 +143,11 @@ def test_certified_policy_is_the_closedloop_run(uni, physical_cache, monkeypatch
     assert all(info["envelope_inside"] for _, _, _, infos in steps for info in infos.values())
     assert steps[-1][3]["agent_0"]["gamma_certified"] == pytest.approx(ctrl.gamma)
     assert steps[-1][3]["agent_0"]["coverage"]["region"] == "whole box"
-    # the command line, in process, with the same seed (its default controller from the same cache)
-    monkeypatch.setenv("LPVCTRL_CACHE_DIR", str(physical_cache))
+    # the command line, in process, with the same seed and the same controller (its file)
     out = tmp_path / "C.json"
-    assert closedloop.main(["unicycle", "--agents", "5", "--seconds", "5", "--seed", "3", "--out", str(out)]) == 0
+    cfile = ctrl.save(tmp_path / "c.json")
+    assert closedloop.main(["unicycle", "--controller", str(cfile), "--agents", "5", "--seconds", "5", "--seed", "3",
+                            "--out", str(out)]) == 0
     capsys.readouterr()
     cli = json.loads(out.read_text())
     mine = closedloop.consensus_summary(traj, after=4.0)
@@ -288,7 +297,8 @@ def test_bad_input_is_one_clear_error(uni):
     with pytest.raises(ValueError, match="expected finite commands"):
         env.step(act)
     act["agent_1"] = np.zeros(3)
-    with pytest.raises(ValueError, match=r"actions\['agent_1'\]: expected an array of shape \(4,\)"):
+    width = 2 + env.message_dim  # the command (v, omega), then the message (the controller's state)
+    with pytest.raises(ValueError, match=rf"actions\['agent_1'\]: expected an array of shape \({width},\)"):
         env.step(act)
     with pytest.raises(ValueError, match=r"action: expected a command of shape \(2,\)"):
         env.action([1.0, 2.0, 3.0])
@@ -308,10 +318,16 @@ def test_render_rgb_array(uni):
     assert frame.std() > 5  # a scene, not a blank image
 
 
-def test_evaluate_command(uni, physical_cache, monkeypatch, tmp_path, capsys):
-    monkeypatch.setenv("LPVCTRL_CACHE_DIR", str(physical_cache))
+def _physical_is(monkeypatch, uni):
+    """The robot's physical controller, where a command asks for it, is the session's (`uni`): the
+    held design's certificate would take minutes here (see `uni`)."""
+    monkeypatch.setattr(closedloop, "physical_controller", lambda robot, cache_dir=None, progress=False: uni)
+
+
+def test_evaluate_command(uni, monkeypatch, tmp_path, capsys):
+    _physical_is(monkeypatch, uni)
     out, js, fig = tmp_path / "t.csv", tmp_path / "r.json", tmp_path / "e.png"
-    rc = evaluate.main(["unicycle", "--agents", "3", "--seconds", "1", "--seeds", "0", "1",
+    rc = evaluate.main(["unicycle", "--agents", "3", "--seconds", "3", "--seeds", "0", "1",
                         "--out", str(out), "--json", str(js), "--plot", str(fig)])
     assert rc == 0
     text = capsys.readouterr().out
@@ -336,9 +352,9 @@ def test_evaluate_command(uni, physical_cache, monkeypatch, tmp_path, capsys):
     assert "--out: expected a .csv file name" in capsys.readouterr().err
 
 
-def test_docs_example_runs(physical_cache, monkeypatch, capsys):
+def test_docs_example_runs(uni, monkeypatch, capsys):
     """The ten-line example of docs/environments.md, as written there."""
-    monkeypatch.setenv("LPVCTRL_CACHE_DIR", str(physical_cache))
+    _physical_is(monkeypatch, uni)
     text = (ROOT / "docs" / "environments.md").read_text()
     m = re.search(r"<!-- example: evaluated by tests/test_envs.py -->\s*```python\n(.*?)```", text, re.S)
     assert m, "the example block is missing from docs/environments.md"
