@@ -127,6 +127,8 @@ def _controller_mutations(doc):
     for m in mutations({k: v for k, v in doc.items() if k != "plant_data"}):
         if m[0] == "delete" and m[1][0] == "gains" and len(m[1]) > 2:
             continue  # a deleted row is a shape error: fine, but not named by key
+        if m[0] == "delete" and m[1] == ("content_sha256",):
+            continue  # a file of before the record hash still loads; its record is then "not re-checked"
         out.append(m)
     # the embedded plant: any change breaks its hash
     for m in mutations(doc["plant_data"])[::7]:

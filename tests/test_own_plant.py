@@ -343,7 +343,7 @@ def _load(text, tmp_path):
     ('[design]\ndelay_rate = "fast"\n', r"design\.delay_rate: expected 'grad', 'any' or a bound"),
     ('[design]\nmismatch = [0.1, 0.2]\n', r"design\.mismatch: expected 1 numbers"),
     ('[design]\ncontroller_rho = "common"\n', r"design\.controller_rho: only meaningful with design\.mismatch"),
-    ('[design]\nhold = 0.01\n', r"design\.hold: unknown key; did you mean 'hold_period'\?"),
+    ('[design]\nhold_perod = 0.01\n', r"design\.hold_perod: unknown key; did you mean 'hold_period'\?"),
 ])
 def test_schedule_and_design_tables_are_checked(table, pattern, tmp_path):
     with pytest.raises(ValueError, match=pattern):

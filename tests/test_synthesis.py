@@ -143,6 +143,7 @@ def test_grid_mode_vtol_agrees_with_vertex(synth_vtol, vtol):
     assert res.certificate.passed
 
 
+@pytest.mark.slow
 def test_decomposition_against_the_centralised_problem(vtol, synth_vtol):
     """Theorem 2.1 checked against a second computation. For N = 2 (P = [[1, -1], [-1, 1]],
     eigenvalues exactly {0, 2}) the centralised problem on the whole network lies between the
@@ -176,6 +177,7 @@ def synth_unicycle_mismatch(unicycle):
     return synthesize(unicycle, mismatch=[1.5, 0.0], controller_rho="common", mismatch_eps=4.5)
 
 
+@pytest.mark.slow
 def test_mismatch_synthesis_certified_and_lkf_maps_back(unicycle, synth_unicycle_mismatch):
     """MATH §9.3 in the synthesis: the certificate (whole box, with the mismatch) passes, and, a
     solver-free check of the derivation, the synthesis's own LKF mapped back through Z with the

@@ -42,14 +42,10 @@ def test_delay_margins_reproduce_the_published_values():
     assert s_wir > 0.99 * np.pi / 2  # within 1 % of the closed form
 
 
-def test_wirtinger_delay_margins_are_sound_and_no_worse_than_jensen():
-    """Random stable delay systems of order 1-3: Jensen <= Wirtinger <= the true margin from the
-    characteristic roots (a delay-independent system reaches the bisection's upper end). A
-    stability test normalises P >= I; the Wirtinger functional's extra blocks must not be
-    normalised with it, or it loses to Jensen on large delays (which it did)."""
+def _random_margins_sound(n_finite: int, n_independent: int):
     rng = np.random.default_rng(11)
     finite = independent = 0
-    while finite < 3:
+    while finite < n_finite:
         n = int(rng.integers(1, 4))
         A = rng.standard_normal((n, n)) - 1.5 * np.eye(n)
         Ad = rng.standard_normal((n, n))
@@ -57,7 +53,7 @@ def test_wirtinger_delay_margins_are_sound_and_no_worse_than_jensen():
             continue
         hi = 8.0
         unstable_at_hi = spectral_abscissa(A, Ad, hi, M=40) >= 0
-        if not unstable_at_hi and independent >= 2:
+        if not unstable_at_hi and independent >= n_independent:
             continue
         finite += unstable_at_hi
         independent += not unstable_at_hi
@@ -69,6 +65,21 @@ def test_wirtinger_delay_margins_are_sound_and_no_worse_than_jensen():
             k = next(i for i, t in enumerate(scan) if spectral_abscissa(A, Ad, t, M=40) >= 0)
             assert k > 0
             assert wir < _true_margin(A, Ad, scan[k - 1], scan[k])
+
+
+def test_wirtinger_delay_margins_are_sound_and_no_worse_than_jensen():
+    """Random stable delay systems of order 1-3: Jensen <= Wirtinger <= the true margin from the
+    characteristic roots (a delay-independent system reaches the bisection's upper end). A
+    stability test normalises P >= I; the Wirtinger functional's extra blocks must not be
+    normalised with it, or it loses to Jensen on large delays (which it did). The first two of
+    the sweep's systems (one with a finite margin, one delay-independent); the whole sweep is slow."""
+    _random_margins_sound(1, 1)
+
+
+@pytest.mark.slow
+def test_wirtinger_delay_margins_sweep():
+    """The same on the whole sweep: three systems with a finite margin, two delay-independent (154 s)."""
+    _random_margins_sound(3, 2)
 
 
 def test_wirtinger_lmi_contains_the_jensen_one(unicycle, synth_unicycle):
@@ -199,6 +210,7 @@ def test_lifted_wirtinger_lmi_is_theta_wirtinger_on_the_closed_loop_subspace(uni
         np.testing.assert_allclose(T.T @ L @ T, want, rtol=1e-10, atol=1e-9 * np.abs(want).max())
 
 
+@pytest.mark.slow
 def test_lifted_wirtinger_analysis_is_tighter_than_lifted_jensen(unicycle, synth_unicycle):
     """The lifted whole-box analysis of the synthesised unicycle controller: the Wirtinger gamma is
     at most the Jensen one (it contains it) and at least the frozen H-inf peak, with every vertex
