@@ -130,10 +130,7 @@ KNOWN_CIRCLES = {
 
 #: functions known to be longer than MAX_FUNCTION_LINES, each named "path:qualified name"; the
 #: same rule as KNOWN_CIRCLES: the list can only shrink
-KNOWN_LONG_FUNCTIONS = {
-    # the mismatch line search is being moved into its own function on the pipeline branch (issue 18 point 3)
-    "lpvctrl/synth/pipeline.py:synthesize",
-}
+KNOWN_LONG_FUNCTIONS: set[str] = set()
 
 MAX_FUNCTION_LINES = 150
 

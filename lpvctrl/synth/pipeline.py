@@ -141,6 +141,81 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     is synthesised without it), instead of ``mismatch``.
     Raises Infeasible / SolverFailed from the solver, CertificationError if a check fails.
     """
+    _check_options(plant, certificate=certificate, certify_result=certify_result, delay_rate=delay_rate,
+                   mismatch=mismatch, controller_rho=controller_rho, certify_region=certify_region, hold=hold,
+                   hold_iter=hold_iter, hold_mismatch=hold_mismatch)
+    certify_solver = certificate_solver(certificate, certify_solver)
+    from lpvctrl.model.diagnose import check_plant
+
+    plant.check_synthesis_assumptions()  # the blocks that must be zero, by name
+    check_plant(plant)  # PBH at every vertex and lambda end, tau_bar against the delay-free scale
+    why = _Explain(plant, mismatch, delay_rate)
+
+    times: dict[str, float] = {}
+    t = time.perf_counter()
+    chans, mismatch_eps, search = _mismatch_channels(plant, mismatch, mismatch_eps, controller_rho, why,
+                                                     mode=mode, grid=grid, eps=eps, delay_rate=delay_rate,
+                                                     solver=solver, progress=progress)
+    times["mismatch_search"] = time.perf_counter() - t
+    t = time.perf_counter()
+    sp: SynthesisProblem = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate,
+                                           mismatch=chans)
+    times["build"] = time.perf_counter() - t
+    _say(progress, f"synthesis: {plant.name}, {mode} mode, {len(sp.points)} points x {len(sp.rate_vertices)} rate "
+                   f"vertices x {len(sp.lams)} lam = {sp.n_lmis} LMIs of size {8 * plant.n + plant.nw + plant.nz}, "
+                   f"{sp.layout.size} decision variables, solver {solver}")
+    rep, values = _gamma_pass(sp, solver, why, progress)
+    reports = {"gamma": rep}
+    times["solve_gamma"] = rep.solve_time + rep.compile_time
+    gamma_star = values["gamma"]
+    cond_info: dict = {"enabled": condition}
+    if condition:
+        t = time.perf_counter()
+        values = _conditioning_pass(sp, values, gamma_star, cond_info, reports, solver=solver, beta=beta,
+                                    gamma_slack=gamma_slack, progress=progress)
+        times["solve_condition"] = time.perf_counter() - t
+    X, Y = values["X"], values["Y"]
+    cond_info["cond_I_minus_XY"] = float(np.linalg.cond(np.eye(plant.n) - X @ Y))
+    gamma_claim = float(values["gamma"])
+    info = {
+        "source": "synthesis", "mode": mode, "grid": grid, "solver": solver, "eps": eps,
+        "gamma_star": gamma_star, "conditioning": cond_info, "factorization": factorization,
+        "solver_status": {k: r.status for k, r in reports.items()},
+        "delay_rate": delay_rate, "gamma_claimed": gamma_claim,
+        "mismatch": None if mismatch is None else list(map(float, np.asarray(mismatch, float))),
+        "controller_rho": controller_rho, "mismatch_eps": mismatch_eps, "mismatch_search": search,
+        "certificate_kind": certificate if certify_result else None,
+    }
+    t = time.perf_counter()
+    ctrl = recover_controller(plant, values, factorization=factorization, info=info, gamma=gamma_claim)
+    times["recover"] = time.perf_counter() - t
+    cond_info["max_gain"] = ctrl.max_gain()
+    cert = None
+    if certify_result:
+        t = time.perf_counter()
+        cert = _certificate(plant, ctrl, values, sp, certificate=certificate, certify_solver=certify_solver,
+                            mode=mode, grid=grid, delay_rate=delay_rate, certify_region=certify_region,
+                            mismatch=mismatch, controller_rho=controller_rho, gamma_claim=gamma_claim,
+                            progress=progress)
+        times["certify"] = time.perf_counter() - t
+    times["total"] = sum(times.values())
+    info = dict(info, times=times, certificate=cert.to_dict() if cert else None)
+    if cert is not None:
+        info.update(coverage=cert.coverage.to_dict(), gamma_grid=cert.gamma_grid)
+    gamma_out = cert.gamma_certified if (cert is not None and cert.passed) else gamma_claim
+    ctrl = dataclasses.replace(ctrl, info=info, gamma=gamma_out)
+    result = SynthesisResult(ctrl, gamma_star, rep.history, reports, times, cert, values, cond_info)
+    if cert is not None and not cert.passed:
+        raise CertificationError("the synthesised controller failed its certificate:\n" + cert.summary(), result)
+    if hold is not None:
+        result = _for_hold(plant, result, float(hold), hold_iter,
+                           mismatch if hold_mismatch is None else hold_mismatch, progress)
+    return result
+
+
+def _check_options(plant: Plant, *, certificate: str, certify_result: bool, delay_rate, mismatch,
+                   controller_rho: str, certify_region: str, hold, hold_iter, hold_mismatch) -> None:
+    """The cross-option rules of :func:`synthesize`, checked before any solve (ValueError naming the option)."""
     if hold is not None:
         if not (isinstance(hold, (int, float)) and not isinstance(hold, bool) and np.isfinite(hold) and hold > 0):
             raise ValueError(f"hold: expected a control period > 0 (s), got {hold!r}")
@@ -175,158 +250,155 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
             raise ValueError(f"certificate {certificate!r}: needs {', '.join(why)}; got delay_rate {delay_rate!r}, "
                              f"mismatch {mismatch!r}, certify_region {certify_region!r} (use certificate='full')")
         check_vertex_exactness(plant)
-    certify_solver = certificate_solver(certificate, certify_solver)
-    from lpvctrl.lmi.synthesis import SynthesisMismatch
-    from lpvctrl.model.diagnose import check_plant, likely_cause
 
-    plant.check_synthesis_assumptions()  # the blocks that must be zero, by name
-    check_plant(plant)  # PBH at every vertex and lambda end, tau_bar against the delay-free scale
 
-    def why(exc: SolverFailed) -> SolverFailed:
-        """The solver's infeasibility with the plant's likely cause, in one line."""
+@dataclass(frozen=True)
+class _Explain:
+    """Turns the solver's infeasibility into one line with the plant's likely cause (other failures pass)."""
+
+    plant: Plant
+    mismatch: object
+    delay_rate: object
+
+    def __call__(self, exc: SolverFailed) -> SolverFailed:
         if not isinstance(exc, Infeasible):
             return exc
-        cause = likely_cause(plant, {"mismatch": mismatch, "delay_rate": delay_rate})
+        from lpvctrl.model.diagnose import likely_cause
+
+        cause = likely_cause(self.plant, {"mismatch": self.mismatch, "delay_rate": self.delay_rate})
         return Infeasible(f"{exc}; {cause}", status=getattr(exc, "status", None))
 
-    times: dict[str, float] = {}
-    t = time.perf_counter()
-    chans = ()
-    search: list = []
-    if mismatch is not None:
-        dbar = np.asarray(mismatch, float).reshape(-1)
-        if dbar.shape != (plant.s,) or np.any(~np.isfinite(dbar)) or np.any(dbar < 0):
-            raise ValueError(f"mismatch: expected {plant.s} finite bounds >= 0 (one per parameter {list(plant.params)}), "
-                             f"got {np.asarray(mismatch).tolist()}")
-        idx = [int(j) for j in np.flatnonzero(dbar > 0)]
 
-        def make(e):
-            return tuple(SynthesisMismatch(j, float(dbar[j]), float(e), controller_rho) for j in idx)
+def _mismatch_channels(plant: Plant, mismatch, mismatch_eps, controller_rho: str, why: _Explain, *, mode: str,
+                       grid, eps: float, delay_rate, solver: str, progress: bool):
+    """The synthesis's mismatch channels (MATH §9.3), their S-procedure scalar and the line search's
+    (eps, gamma*) pairs: ``((), mismatch_eps, [])`` without a mismatch; ``mismatch_eps`` None with
+    a mismatch: the scalar of :func:`mismatch_line_search`."""
+    from lpvctrl.lmi.synthesis import SynthesisMismatch
 
-        def g_of(e):
-            spx = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate, mismatch=make(e))
-            try:
-                solve(spx.problem, solver, label=f"mismatch eps {e:.3g}")
-                g = spx.values()["gamma"]
-            except SolverFailed:
-                g = np.inf
-            search.append((float(e), float(g)))
-            _say(progress, f"  mismatch line search: eps {e:.4g} -> gamma* {g:.5g}")
-            return g
+    search: list[tuple[float, float]] = []
+    if mismatch is None:
+        return (), mismatch_eps, search
+    dbar = np.asarray(mismatch, float).reshape(-1)
+    if dbar.shape != (plant.s,) or np.any(~np.isfinite(dbar)) or np.any(dbar < 0):
+        raise ValueError(f"mismatch: expected {plant.s} finite bounds >= 0 (one per parameter {list(plant.params)}), "
+                         f"got {np.asarray(mismatch).tolist()}")
+    idx = [int(j) for j in np.flatnonzero(dbar > 0)]
 
-        if idx and mismatch_eps is None:
-            logs = np.arange(-3.0, 3.01, 1.0)
-            gs = [g_of(10 ** q) for q in logs]
-            k = int(np.argmin(gs))
-            if not np.isfinite(gs[k]):
-                raise why(Infeasible(f"mismatch {dbar.tolist()}: no eps in 1e-3..1e3 gives a feasible synthesis"))
-            a, b = logs[max(k - 1, 0)], logs[min(k + 1, len(logs) - 1)]
-            phi = (np.sqrt(5) - 1) / 2
-            c, d = b - phi * (b - a), a + phi * (b - a)
-            gc, gd = g_of(10 ** c), g_of(10 ** d)
-            for _ in range(4):
-                if gc <= gd:
-                    b, d, gd = d, c, gc
-                    c = b - phi * (b - a)
-                    gc = g_of(10 ** c)
-                else:
-                    a, c, gc = c, d, gd
-                    d = a + phi * (b - a)
-                    gd = g_of(10 ** d)
-            mismatch_eps = min(search, key=lambda p: p[1])[0]
-        chans = make(mismatch_eps if mismatch_eps is not None else 1.0) if idx else ()
-    times["mismatch_search"] = time.perf_counter() - t
-    t = time.perf_counter()
-    sp: SynthesisProblem = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate,
-                                           mismatch=chans)
-    times["build"] = time.perf_counter() - t
-    _say(progress, f"synthesis: {plant.name}, {mode} mode, {len(sp.points)} points x {len(sp.rate_vertices)} rate "
-                   f"vertices x {len(sp.lams)} lam = {sp.n_lmis} LMIs of size {8 * plant.n + plant.nw + plant.nz}, "
-                   f"{sp.layout.size} decision variables, solver {solver}")
+    def make(e):
+        return tuple(SynthesisMismatch(j, float(dbar[j]), float(e), controller_rho) for j in idx)
+
+    def gamma_of(e):
+        spx = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate, mismatch=make(e))
+        try:
+            solve(spx.problem, solver, label=f"mismatch eps {e:.3g}")
+            g = spx.values()["gamma"]
+        except SolverFailed:
+            g = np.inf
+        search.append((float(e), float(g)))
+        _say(progress, f"  mismatch line search: eps {e:.4g} -> gamma* {g:.5g}")
+        return g
+
+    if idx and mismatch_eps is None:
+        try:
+            mismatch_eps = mismatch_line_search(gamma_of)
+        except Infeasible as exc:
+            raise why(Infeasible(f"mismatch {dbar.tolist()}: {exc}")) from None
+    chans = make(mismatch_eps if mismatch_eps is not None else 1.0) if idx else ()
+    return chans, mismatch_eps, search
+
+
+def mismatch_line_search(gamma_of, golden_steps: int = 4) -> float:
+    """The S-procedure scalar eps minimising ``gamma_of(eps)`` (inf where infeasible): the log grid
+    1e-3..1e3 (one point a decade), then ``golden_steps`` golden-section steps in log10 eps around its
+    best point; returns the best eps evaluated. Raises Infeasible if no grid point is feasible."""
+    tried: list[tuple[float, float]] = []
+
+    def g(q: float) -> float:
+        e = 10 ** q
+        value = gamma_of(e)
+        tried.append((float(e), float(value)))
+        return value
+
+    logs = np.arange(-3.0, 3.01, 1.0)
+    gs = [g(q) for q in logs]
+    k = int(np.argmin(gs))
+    if not np.isfinite(gs[k]):
+        raise Infeasible("no eps in 1e-3..1e3 gives a feasible synthesis")
+    a, b = logs[max(k - 1, 0)], logs[min(k + 1, len(logs) - 1)]
+    phi = (np.sqrt(5) - 1) / 2
+    c, d = b - phi * (b - a), a + phi * (b - a)
+    gc, gd = g(c), g(d)
+    for _ in range(golden_steps):
+        if gc <= gd:
+            b, d, gd = d, c, gc
+            c = b - phi * (b - a)
+            gc = g(c)
+        else:
+            a, c, gc = c, d, gd
+            d = a + phi * (b - a)
+            gd = g(d)
+    return min(tried, key=lambda p: p[1])[0]
+
+
+def _gamma_pass(sp: SynthesisProblem, solver: str, why: _Explain, progress: bool) -> tuple[SolveReport, dict]:
+    """The first pass: minimise gamma; its report and the solution's values."""
     try:
         rep = solve(sp.problem, solver, progress=progress, label="minimise gamma")
     except Infeasible as exc:
         raise why(exc) from None
-    reports = {"gamma": rep}
-    times["solve_gamma"] = rep.solve_time + rep.compile_time
-    values = sp.values()
-    gamma_star = values["gamma"]
-    cond_info: dict = {"enabled": condition}
-    if condition:
-        from lpvctrl.lmi.affine import bblock
+    return rep, sp.values()
 
-        eye = beta * np.eye(plant.n)
-        extra = [sp.linear(lambda v: v["gamma"]) <= gamma_slack * gamma_star,
-                 sp.constraint(lambda v: -bblock([[v["Y"], eye + 0 * v["X"]], [eye + 0 * v["X"], v["X"]]]))]
-        trace = sp.linear(lambda v: np.trace(v["X"], axis1=-2, axis2=-1) + np.trace(v["Y"], axis1=-2, axis2=-1))
-        prob2 = cp.Problem(cp.Minimize(trace), sp.problem.constraints + extra)
-        t = time.perf_counter()
-        try:
-            rep2 = solve(prob2, solver, progress=progress, label="condition (min tr X + tr Y)")
-            reports["condition"] = rep2
-            cond_values = sp.values()
-            worst = _max_eig(sp, cond_values)
-            if worst < 0:
-                values = cond_values
-                cond_info.update(status=rep2.status, beta=beta, gamma_slack=gamma_slack, max_eig=worst)
-            else:  # an inaccurate solve that violates the LMIs: not a solution
-                cond_info.update(status=f"{rep2.status} but an LMI is violated (max eig {worst:.2e}); "
-                                        "kept the gamma-optimal solution", beta=beta)
-                _say(progress, f"conditioning pass violates an LMI (max eig {worst:.2e}); keeping the gamma-optimal solution")
-        except SolverFailed as exc:  # costs nothing: the gamma-optimal solution stands
-            short = getattr(exc, "status", None) or type(exc).__name__
-            cond_info.update(status=f"no better-conditioned solution ({short}); the unconditioned gains are kept",
-                             beta=beta, solver_message=str(exc))
-            _say(progress, f"conditioning pass: no better-conditioned solution found ({short}); the unconditioned "
-                           "gains are kept (gamma and certificate unaffected)")
-        times["solve_condition"] = time.perf_counter() - t
-    X, Y = values["X"], values["Y"]
-    cond_info["cond_I_minus_XY"] = float(np.linalg.cond(np.eye(plant.n) - X @ Y))
-    gamma_claim = float(values["gamma"])
-    info = {
-        "source": "synthesis", "mode": mode, "grid": grid, "solver": solver, "eps": eps,
-        "gamma_star": gamma_star, "conditioning": cond_info, "factorization": factorization,
-        "solver_status": {k: r.status for k, r in reports.items()},
-        "delay_rate": delay_rate, "gamma_claimed": gamma_claim,
-        "mismatch": None if mismatch is None else list(map(float, np.asarray(mismatch, float))),
-        "controller_rho": controller_rho, "mismatch_eps": mismatch_eps, "mismatch_search": search,
-        "certificate_kind": certificate if certify_result else None,
-    }
-    t = time.perf_counter()
-    ctrl = recover_controller(plant, values, factorization=factorization, info=info, gamma=gamma_claim)
-    times["recover"] = time.perf_counter() - t
-    cond_info["max_gain"] = ctrl.max_gain()
-    cert = None
-    if certify_result and certificate != "full":
+
+def _conditioning_pass(sp: SynthesisProblem, values: dict, gamma_star: float, cond_info: dict,
+                       reports: dict[str, SolveReport], *, solver: str, beta: float, gamma_slack: float,
+                       progress: bool) -> dict:
+    """The conditioning pass (MATH §4.7): its values if its solve satisfies every LMI, else ``values``
+    (the gamma-optimal solution); records what happened in ``cond_info`` and its report in ``reports``."""
+    from lpvctrl.lmi.affine import bblock
+
+    eye = beta * np.eye(sp.plant.n)
+    extra = [sp.linear(lambda v: v["gamma"]) <= gamma_slack * gamma_star,
+             sp.constraint(lambda v: -bblock([[v["Y"], eye + 0 * v["X"]], [eye + 0 * v["X"], v["X"]]]))]
+    trace = sp.linear(lambda v: np.trace(v["X"], axis1=-2, axis2=-1) + np.trace(v["Y"], axis1=-2, axis2=-1))
+    prob2 = cp.Problem(cp.Minimize(trace), sp.problem.constraints + extra)
+    try:
+        rep2 = solve(prob2, solver, progress=progress, label="condition (min tr X + tr Y)")
+        reports["condition"] = rep2
+        cond_values = sp.values()
+        worst = _max_eig(sp, cond_values)
+        if worst < 0:
+            cond_info.update(status=rep2.status, beta=beta, gamma_slack=gamma_slack, max_eig=worst)
+            return cond_values
+        # an inaccurate solve that violates the LMIs: not a solution
+        cond_info.update(status=f"{rep2.status} but an LMI is violated (max eig {worst:.2e}); "
+                                "kept the gamma-optimal solution", beta=beta)
+        _say(progress, f"conditioning pass violates an LMI (max eig {worst:.2e}); keeping the gamma-optimal solution")
+    except SolverFailed as exc:  # costs nothing: the gamma-optimal solution stands
+        short = getattr(exc, "status", None) or type(exc).__name__
+        cond_info.update(status=f"no better-conditioned solution ({short}); the unconditioned gains are kept",
+                         beta=beta, solver_message=str(exc))
+        _say(progress, f"conditioning pass: no better-conditioned solution found ({short}); the unconditioned "
+                       "gains are kept (gamma and certificate unaffected)")
+    return values
+
+
+def _certificate(plant: Plant, ctrl: Controller, values: dict, sp: SynthesisProblem, *, certificate: str,
+                 certify_solver: str, mode: str, grid, delay_rate, certify_region: str, mismatch,
+                 controller_rho: str, gamma_claim: float, progress: bool) -> Certificate:
+    """The independent certificate of the recovered controller: the fast/claim one or the full one."""
+    if certificate != "full":
         from lpvctrl.certify.fast import fast_certificate
 
-        t = time.perf_counter()
         _say(progress, f"certificate ({certificate}): synthesis LMI at the vertices, LKF transfer"
                        f"{', reduced analysis LMI on the whole box' if certificate == 'fast' else ''}, frozen spectra ...")
-        cert = fast_certificate(plant, ctrl, values, tight=certificate == "fast", solver=certify_solver)
-        times["certify"] = time.perf_counter() - t
-    elif certify_result:
-        t = time.perf_counter()
-        k = points_per_axis(plant, mode, grid)
-        _say(progress, "certificate: analysis LMI on the whole box and on a 4x finer grid, LMI eigenvalues, "
-                       "frozen spectra ...")
-        cert = certify(plant, ctrl, synthesis_points_per_axis=k, values=values, synthesis_points=sp.points,
-                       solver=certify_solver, delay_rate=delay_rate, region=certify_region, mismatch=mismatch,
-                       controller_rho=controller_rho, gamma_claim=gamma_claim)
-        times["certify"] = time.perf_counter() - t
-    times["total"] = sum(times.values())
-    info = dict(info, times=times, certificate=cert.to_dict() if cert else None)
-    if cert is not None:
-        info.update(coverage=cert.coverage.to_dict(), gamma_grid=cert.gamma_grid)
-    gamma_out = cert.gamma_certified if (cert is not None and cert.passed) else gamma_claim
-    ctrl = dataclasses.replace(ctrl, info=info, gamma=gamma_out)
-    result = SynthesisResult(ctrl, gamma_star, rep.history, reports, times, cert, values, cond_info)
-    if cert is not None and not cert.passed:
-        raise CertificationError("the synthesised controller failed its certificate:\n" + cert.summary(), result)
-    if hold is not None:
-        result = _for_hold(plant, result, float(hold), hold_iter,
-                           mismatch if hold_mismatch is None else hold_mismatch, progress)
-    return result
+        return fast_certificate(plant, ctrl, values, tight=certificate == "fast", solver=certify_solver)
+    k = points_per_axis(plant, mode, grid)
+    _say(progress, "certificate: analysis LMI on the whole box and on a 4x finer grid, LMI eigenvalues, "
+                   "frozen spectra ...")
+    return certify(plant, ctrl, synthesis_points_per_axis=k, values=values, synthesis_points=sp.points,
+                   solver=certify_solver, delay_rate=delay_rate, region=certify_region, mismatch=mismatch,
+                   controller_rho=controller_rho, gamma_claim=gamma_claim)
 
 
 def _for_hold(plant, result: "SynthesisResult", hold: float, hold_iter: int, mismatch, progress: bool):
