@@ -123,9 +123,6 @@ KNOWN_CIRCLES = {
         "sim.robots", "sim.robots.diffdrive", "sim.robots.unicycle", "sim.robots.vtol", "sim.closedloop",
         "sim.fidelity", "sim.panel", "sim.recording", "sim.render", "sim.scenes",
     },
-    # sim/envs/__init__.py imports .registration, which takes ENV_ID from the package back (issue 21's
-    # code, not edited here)
-    "sim.envs <-> sim.envs.registration": {"sim.envs", "sim.envs.registration"},
 }
 
 #: functions known to be longer than MAX_FUNCTION_LINES, each named "path:qualified name"; the

@@ -19,10 +19,9 @@ from __future__ import annotations
 
 import sys
 
-__all__ = ["ENV_ID", "register"]
+from .ids import ENV_ID
 
-#: the Gymnasium id of the single-agent (whole team) environment
-ENV_ID = "lpvctrl/Consensus-v0"
+__all__ = ["ENV_ID", "register"]
 
 
 def register() -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import gymnasium
 
-from . import ENV_ID
+from .ids import ENV_ID
 
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(id=ENV_ID, entry_point="sim.envs.consensus_v0:gym_env")
