@@ -123,17 +123,11 @@ KNOWN_CIRCLES = {
         "sim.robots", "sim.robots.diffdrive", "sim.robots.unicycle", "sim.robots.vtol", "sim.closedloop",
         "sim.fidelity", "sim.panel", "sim.recording", "sim.render", "sim.scenes",
     },
-    # sim/envs/__init__.py imports .registration, which takes ENV_ID from the package back (issue 21's
-    # code, not edited here)
-    "sim.envs <-> sim.envs.registration": {"sim.envs", "sim.envs.registration"},
 }
 
 #: functions known to be longer than MAX_FUNCTION_LINES, each named "path:qualified name"; the
 #: same rule as KNOWN_CIRCLES: the list can only shrink
-KNOWN_LONG_FUNCTIONS = {
-    # the mismatch line search is being moved into its own function on the pipeline branch (issue 18 point 3)
-    "lpvctrl/synth/pipeline.py:synthesize",
-}
+KNOWN_LONG_FUNCTIONS: set[str] = set()
 
 MAX_FUNCTION_LINES = 150
 
