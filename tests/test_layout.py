@@ -118,7 +118,7 @@ def test_no_library_module_picks_a_backend(pkg):
 #: fails, and so does an entry no circle touches any more (delete it then).
 KNOWN_CIRCLES = {
     # the registry imports the robots, the robots the engine, the engine the registry back (issue 18
-    # point 2): being untangled on the sim/robots branch, not here
+    # point 2): not untangled yet (the engine still resolves robots by name inside its functions)
     "sim registry <-> robots <-> engine": {
         "sim.robots", "sim.robots.diffdrive", "sim.robots.unicycle", "sim.robots.vtol", "sim.closedloop",
         "sim.fidelity", "sim.panel", "sim.recording", "sim.render", "sim.scenes",
