@@ -198,3 +198,19 @@ def test_diffdrive_physical_scenario_watches_its_motors():
     assert q["actuator_time_constant"]["inside"] and q["actuator_time_constant"]["max"] == pytest.approx(0.0148, abs=1e-4)
     assert q["actuator_demand"]["inside"]
     assert "actuator_demand" in out[0.1]["left"]
+
+
+def test_a_robot_whose_actuators_are_not_modelled_is_not_called_certified():
+    """The VTOL's plant and rig have no rotor dynamics: its certified physical runs are labelled
+    'certified except its actuators', so the demo's rule for certified runs (no actuator under
+    not_covered) is not claimed for them; the unicycle's servos are modelled: 'certified'."""
+    from types import SimpleNamespace
+
+    from sim.closedloop import CERTIFIED_EXCEPT_ACTUATORS, run_label
+
+    passed = SimpleNamespace(info={"certificate": {"passed": True}})
+    assert run_label("vtol", passed, SimpleNamespace(name="vtol_physical")) == CERTIFIED_EXCEPT_ACTUATORS
+    assert run_label("unicycle", passed, SimpleNamespace(name="unicycle_physical")) == "certified"
+    failed = SimpleNamespace(info={"certificate": {"passed": False}})
+    assert run_label("unicycle", failed, SimpleNamespace(name="unicycle_physical")).startswith("first round")
+    assert run_label("vtol", passed, SimpleNamespace(name="vtol")).startswith("first round")  # the paper's plant

@@ -75,6 +75,9 @@ class Robot:
     model_dir: str | None = None
     defaults: dict = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
                       "demo_cases": [(5, 12.0)], "video": None, "video_gain": 1.0}
+    #: whether the robot's physical plant (and rig) models its actuators; a robot that does not gets
+    #: its certified runs labelled "certified except its actuators (not modelled)" (sim.closedloop.run_label)
+    actuators_modelled: bool = True
     render_lift: float = 0.0
     render_edge_width: float = 0.35
     #: the plant the robot's physical controller is designed and certified for (a plant name or

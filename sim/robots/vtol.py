@@ -318,9 +318,6 @@ class VtolGust(Agents):
 
     #: what the plant says of the actuators (the video's certificate line)
     actuator_coverage = "none: the rig applies the rotor forces of (collective, cyclic) directly, as the plant"
-    #: no rotor lag in the plant or the rig yet: its physical runs are labelled "certified except its
-    #: actuators", not "certified" (issue 19: a rotor lag on collective and cyclic is still to be built)
-    actuators_modelled = False
 
     def uncovered(self) -> dict:
         return {"actuators": {"what": "rotor forces and moments are applied directly from (collective, cyclic): "
@@ -545,6 +542,9 @@ class Vtol(Robot):
     #: the plant the physical controller is designed and certified for (cruise box, sampled
     #: exchange; its [design] table holds the design options)
     physical_plant = "vtol_physical"
+    #: no rotor lag in the plant or the rig yet: its physical runs are labelled "certified except its
+    #: actuators", not "certified" (issue 19: a rotor lag on collective and cyclic is still to be built)
+    actuators_modelled = False
     #: the demo's stress scenario: a gust whose airspeed mismatch exceeds the certified delta_bar
     stress = {"gust_wind": (0.0, 8.0)}
     robot_file = "vtol/robot.xml"
