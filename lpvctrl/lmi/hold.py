@@ -63,12 +63,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, tr
+from lpvctrl.lmi.lifted import gain_spec, gains_from
 from lpvctrl.model.controller import GAIN_KEYS, Controller
 
 __all__ = ["split_loop", "hold_channels", "hold_lmi", "check_split_affine", "HoldAnalysis", "hold_analysis",
            "hold_vk", "HoldVK"]
-
-_AFFINE_GAINS = ("Ma", "Mb", "Ba")
 
 
 def _affine_eval(coefs, rho):
@@ -253,22 +252,6 @@ def _full_P(plant, Pvars):
     return out
 
 
-def _gain_spec(plant):
-    n, nu, ny, s = plant.n, plant.nu, plant.ny, plant.s
-    shapes = {"Ma": (n, n), "Mb": (n, n), "Ba": (n, ny), "Ca": (nu, n), "Cb": (nu, n), "Da": (nu, ny)}
-    return [(f"K{k}[{j}]", shapes[k], False) for k in GAIN_KEYS for j in range(s + 1 if k in _AFFINE_GAINS else 1)]
-
-
-def _gains_from(v, plant):
-    out = {}
-    for k in GAIN_KEYS:
-        lst = list(v[f"K{k}"])
-        if k not in _AFFINE_GAINS:
-            lst = lst + [0 * lst[0]] * plant.s
-        out[k] = lst
-    return out
-
-
 def _vertex_set(plant):
     return plant.box.vertices(), plant.box.rate_vertices(), tuple(dict.fromkeys(float(x) for x in plant.lam_range))
 
@@ -432,10 +415,10 @@ def hold_analysis(plant, ctrl: Controller, hold: float, *, mismatch=None, tau_ba
 
 def _controller_step(plant, G, D, hold, chans, eps, tau_bar):
     rs = [len(c.rows) for c in chans]
-    layout = VarLayout(_gain_spec(plant) + _lkf_spec(plant, rs, False, False))
+    layout = VarLayout(gain_spec(plant) + _lkf_spec(plant, rs, False, False))
 
     def vars_of(v):
-        return {"gains": _gains_from(v, plant), "P": _full_P(plant, v["P"]), "R1": v["R1"], "R2": v["R2"],
+        return {"gains": gains_from(v, plant), "P": _full_P(plant, v["P"]), "R1": v["R1"], "R2": v["R2"],
                 "G": G, "D": D, "gamma": v["gamma"]}
 
     lmis, _ = _lmis(plant, layout, vars_of, hold, chans, tau_bar)

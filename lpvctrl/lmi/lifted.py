@@ -43,7 +43,31 @@ from lpvctrl.lmi.analysis import (WIRTINGER_KEYS, _gamma_batch, check_functional
 from lpvctrl.model.controller import GAIN_KEYS, Controller
 
 __all__ = ["WholeBoxAnalysis", "lifted_lmi", "lifted_wirtinger_lmi", "analyze_whole_box", "check_multi_affine",
-           "LiftedBuilder", "numeric_worst", "lkf_spec", "affine_eval"]
+           "LiftedBuilder", "numeric_worst", "lkf_spec", "affine_eval", "AFFINE_GAINS", "gain_spec", "gains_from"]
+
+#: the controller blocks that are affine in rho; Ca, Cb, Da stay constant (MATH §4.3)
+AFFINE_GAINS = ("Ma", "Mb", "Ba")
+
+
+def gain_spec(plant) -> list:
+    """The VarLayout spec of the controller's gains as decision variables (V-K controller steps):
+    ``K<key>[j]``, s + 1 coefficients for the affine blocks, one for the constant ones."""
+    n, nu, ny, s = plant.n, plant.nu, plant.ny, plant.s
+    shapes = {"Ma": (n, n), "Mb": (n, n), "Ba": (n, ny), "Ca": (nu, n), "Cb": (nu, n), "Da": (nu, ny)}
+    return [(f"K{k}[{j}]", shapes[k], False) for k in GAIN_KEYS for j in range(s + 1 if k in AFFINE_GAINS else 1)]
+
+
+def gains_from(v, plant) -> dict:
+    """The gains of an unpacked :func:`gain_spec` layout as GAIN_KEYS -> s + 1 coefficients (the
+    constant blocks padded with zeros)."""
+    out = {}
+    for k in GAIN_KEYS:
+        lst = list(v[f"K{k}"])
+        if k not in AFFINE_GAINS:
+            lst = lst + [0 * lst[0]] * plant.s
+        out[k] = lst
+    return out
+
 
 def affine_eval(coefs, rho):
     """coefs: list of (..., p, q) arrays (s + 1 of them), rho (s,) -> coefs[0] + sum_j rho_j coefs[1 + j]."""

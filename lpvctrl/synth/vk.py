@@ -20,12 +20,11 @@ import numpy as np
 
 from lpvctrl.lmi.analysis import WIRTINGER_KEYS
 from lpvctrl.lmi.lifted import (LiftedBuilder, WholeBoxAnalysis, analyze_whole_box, check_multi_affine,  # noqa: F401
-                                lifted_lmi, lkf_spec, numeric_worst)
+                                gain_spec, gains_from, lifted_lmi, lkf_spec, numeric_worst)
 from lpvctrl.model.controller import GAIN_KEYS, Controller
 
 __all__ = ["VKStep", "VKResult", "TightenResult", "vk_iterate", "tighten", "analyze_whole_box", "lifted_lmi"]
 
-_AFFINE_GAINS = ("Ma", "Mb", "Ba")  # affine in rho; Ca, Cb, Da stay constant (MATH §4.3)
 _numeric_worst = numeric_worst
 
 
@@ -55,38 +54,18 @@ class VKResult:
     analysis: WholeBoxAnalysis | None = None
 
 
-def _gain_spec(plant):
-    n, nu, ny, s = plant.n, plant.nu, plant.ny, plant.s
-    shapes = {"Ma": (n, n), "Mb": (n, n), "Ba": (n, ny), "Ca": (nu, n), "Cb": (nu, n), "Da": (nu, ny)}
-    spec = []
-    for k in GAIN_KEYS:
-        for j in range(s + 1 if k in _AFFINE_GAINS else 1):
-            spec.append((f"K{k}[{j}]", shapes[k], False))
-    return spec
-
-
-def _gains_from(v, plant):
-    out = {}
-    for k in GAIN_KEYS:
-        lst = list(v[f"K{k}"])
-        if k not in _AFFINE_GAINS:
-            lst = lst + [0 * lst[0]] * plant.s
-        out[k] = lst
-    return out
-
-
 def _controller_step(plant, G, eps, solver, functional="jensen"):
-    b = LiftedBuilder(plant, _gain_spec(plant) + lkf_spec(plant, False, functional), {"G": G}, eps, functional)
+    b = LiftedBuilder(plant, gain_spec(plant) + lkf_spec(plant, False, functional), {"G": G}, eps, functional)
     orig = b.vars
 
     def vars_(v):
         out = orig(v)
-        out["gains"] = _gains_from(v, plant)
+        out["gains"] = gains_from(v, plant)
         return out
 
     b.vars = vars_
     v, status, _ = b.solve(solver)
-    return _gains_from(v, plant), v, status
+    return gains_from(v, plant), v, status
 
 
 def _checked_analysis(plant, ctrl, eps, functional="jensen"):
