@@ -132,23 +132,26 @@ class SignalSpace:
 def frozen_peak(plant, ctrl, lams=None, n_rho: int = 9) -> dict[str, Any]:
     """Peak of the frozen modal loops' H-inf norm over rho (grid) x lams (default: the
     eigenvalues of the plant's patterns), refined in frequency around the grid's best."""
-    from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa
+    from lpvctrl.certify.dde import hinf_sweep, hinf_sweep_many, spectral_abscissa
     from lpvctrl.model.modal import closed_loop
 
     if lams is None:
         lams = np.unique(np.round(np.asarray(plant.patterns.eigenvalues, float).ravel(), 10))
     box = plant.box
     axes = [np.linspace(lo, hi, n_rho) for lo, hi in zip(box.lower, box.upper)]
-    best = {"peak": -1.0}
+    loops, at = [], []
     for rho in itertools.product(*axes):
         rho = np.array(rho)
         g = ctrl.at(rho)
         tau = float(plant.delay.tau(rho))
         for lam in lams:
-            cl = closed_loop(plant, g, rho, float(lam))
-            h, w = hinf_sweep(cl, tau)
-            if h > best["peak"]:
-                best = {"peak": h, "omega": w, "rho": rho.tolist(), "lam": float(lam), "tau": tau, "cl": cl}
+            loops.append(closed_loop(plant, g, rho, float(lam)))
+            at.append((rho.tolist(), float(lam), tau))
+    hs, ws = hinf_sweep_many(loops, [a[2] for a in at])  # the refinements of every loop batched together
+    best = {"peak": -1.0}
+    for cl, h, w, (rho, lam, tau) in zip(loops, hs, ws, at):
+        if h > best["peak"]:
+            best = {"peak": float(h), "omega": float(w), "rho": rho, "lam": lam, "tau": tau, "cl": cl}
     cl, tau, w = best["cl"], best["tau"], best["omega"]
     fine = np.unique(np.clip(np.concatenate([[0.0], w * np.linspace(0.8, 1.25, 401)]), 0, None))
     h2, w2 = hinf_sweep(cl, tau, fine)

@@ -29,7 +29,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from lpvctrl.model.controller import Controller
-from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa_many
+from lpvctrl.certify.dde import hinf_sweep_many, spectral_abscissa_many
 from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_rate_spec, theta_blocks
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed, available_solvers
@@ -284,17 +284,20 @@ def frozen_checks(plant, ctrl: Controller, rho_pts, n_lam: int = 9, n_tau: int =
     lams = np.linspace(*plant.lam_range, n_lam)
     taus = np.linspace(0.0, plant.delay.tau_bar, n_tau)
     A1s, A2s, tt, where = [], [], [], []
-    peak, peak_at = 0.0, None
+    loops, loop_tau, loop_at = [], [], []
     for rho in rho_pts:
         g = ctrl.at(rho)
+        tau = float(plant.delay.tau(rho))
         for lam in lams:
             cl = closed_loop(plant, g, rho, lam)
-            for tau in taus:
-                A1s.append(cl.A1), A2s.append(cl.A2), tt.append(tau), where.append((rho.tolist(), float(lam), float(tau)))
-            tau = float(plant.delay.tau(rho))
-            h, w = hinf_sweep(cl, tau)
-            if h > peak:
-                peak, peak_at = h, (rho.tolist(), float(lam), tau, w)
+            for t in taus:
+                A1s.append(cl.A1), A2s.append(cl.A2), tt.append(t), where.append((rho.tolist(), float(lam), float(t)))
+            loops.append(cl), loop_tau.append(tau), loop_at.append((rho.tolist(), float(lam), tau))
+    hs, ws = hinf_sweep_many(loops, loop_tau)  # every loop's sweep, the refinements batched together
+    peak, peak_at = 0.0, None
+    for h, w, at in zip(hs, ws, loop_at):
+        if h > peak:
+            peak, peak_at = float(h), (*at, float(w))
     ab = spectral_abscissa_many(np.array(A1s), np.array(A2s), np.array(tt))
     k = int(np.argmax(ab))
     worst_re, worst_at = float(ab[k]), where[k]

@@ -12,7 +12,7 @@ import numpy as np
 
 from lpvctrl.model.modal import ClosedLoop
 
-__all__ = ["cheb", "characteristic_roots", "spectral_abscissa", "spectral_abscissa_many", "hinf_sweep"]
+__all__ = ["cheb", "characteristic_roots", "spectral_abscissa", "spectral_abscissa_many", "hinf_sweep", "hinf_sweep_many"]
 
 
 def cheb(M: int) -> tuple[np.ndarray, np.ndarray]:
@@ -122,26 +122,106 @@ def _sigma_max(cl: ClosedLoop, tau: float, w: np.ndarray) -> np.ndarray:
     return np.linalg.svd(H, compute_uv=False)[:, 0]
 
 
+def _sigma_max_rows(mats: tuple[np.ndarray, ...], tau: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """sigma_max(G_k(j w_k)) for rows k: mats = (A1, A2, B, C1, C2, D) each stacked (M, ., .),
+    tau and w (M,): one frequency per row, each row its own loop (the batched refinement)."""
+    A1, A2, B, C1, C2, D = mats
+    e = np.exp(-1j * w * tau)[:, None, None]
+    K = 1j * w[:, None, None] * np.eye(A1.shape[1]) - A1 - A2 * e
+    H = (C1 + C2 * e) @ np.linalg.solve(K, B.astype(complex)) + D
+    return np.linalg.svd(H, compute_uv=False)[:, 0]
+
+
+#: the golden ratio's conjugate, (sqrt 5 - 1) / 2: the interval shrink of one golden-section step
+_GOLD = (np.sqrt(5.0) - 1.0) / 2.0
+
+
+def _golden_max_rows(mats, tau, lo, hi, xatol) -> tuple[np.ndarray, np.ndarray]:
+    """(max f, argmax) of f_k(x) = sigma_max(G_k(j x)) on [lo_k, hi_k] for every row k at once by
+    golden-section search, each row to its own absolute tolerance xatol_k (a local maximum of a
+    unimodal bracket, as scipy's bounded Brent finds it, one batched evaluation per step)."""
+    a, b = lo.astype(float).copy(), hi.astype(float).copy()
+    x1, x2 = b - _GOLD * (b - a), a + _GOLD * (b - a)
+    f1, f2 = _sigma_max_rows(mats, tau, x1), _sigma_max_rows(mats, tau, x2)
+    width = np.max((b - a) / xatol)
+    steps = int(np.ceil(np.log(max(width, 1.0)) / -np.log(_GOLD))) + 1
+    for _ in range(steps):
+        left = f1 > f2  # the maximum lies in [a, x2]: drop (x2, b]
+        b = np.where(left, x2, b)
+        a = np.where(left, a, x1)
+        keep_x, keep_f = np.where(left, x1, x2), np.where(left, f1, f2)
+        new_x = np.where(left, b - _GOLD * (b - a), a + _GOLD * (b - a))
+        new_f = _sigma_max_rows(mats, tau, new_x)
+        x1, f1 = np.where(left, new_x, keep_x), np.where(left, new_f, keep_f)
+        x2, f2 = np.where(left, keep_x, new_x), np.where(left, keep_f, new_f)
+    top = f1 >= f2
+    return np.where(top, f1, f2), np.where(top, x1, x2)
+
+
 def hinf_sweep(cl: ClosedLoop, tau: float, omegas: np.ndarray | None = None, *, refine: bool = True,
                n_peaks: int = 3, xtol: float = 1e-10) -> tuple[float, float]:
     """Peak of sigma_max(G(jw)) over frequency, and the frequency where it occurs.
 
     omegas: (F,) rad/s; default 600 log-spaced points in [1e-3, 1e3] plus 0. With ``refine``,
-    the ``n_peaks`` highest local maxima of the sweep are each refined by a bounded scalar
-    search (Brent) between their neighbouring grid frequencies, so a resonance narrower than
-    the grid spacing is not under-read; the result is never below the sweep's own maximum.
-    Only meaningful for a stable loop (check the spectral abscissa first).
+    the ``n_peaks`` highest local maxima of the sweep are each refined by a golden-section search
+    between their neighbouring grid frequencies (to ``xtol`` relative), so a resonance narrower
+    than the grid spacing is not under-read; the result is never below the sweep's own maximum.
+    Only meaningful for a stable loop (check the spectral abscissa first). One loop of
+    :func:`hinf_sweep_many`.
     """
+    peaks, ws = hinf_sweep_many([cl], [tau], omegas, refine=refine, n_peaks=n_peaks, xtol=xtol)
+    return float(peaks[0]), float(ws[0])
+
+
+def hinf_sweep_many(cls, taus, omegas: np.ndarray | None = None, *, refine: bool = True, n_peaks: int = 3,
+                    xtol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`hinf_sweep` for a batch of loops: (peaks (B,), frequencies (B,)).
+
+    Each loop's sweep is one batched call over the frequencies; the refinements of every loop's
+    candidate peaks run together, one batched evaluation per golden-section step (the frozen
+    checks refine ~3000 brackets: one scalar search each cost 0.6 ms per evaluation)."""
     if omegas is None:
         omegas = np.concatenate([[0.0], np.logspace(-3, 3, 600)])
-    if cl.B.shape[1] == 0 or cl.C1.shape[0] == 0:
-        return 0.0, 0.0
     w = np.asarray(omegas, float)
-    sv = _sigma_max(cl, tau, w)
-    k = int(np.argmax(sv))
-    best, best_w = float(sv[k]), float(w[k])
-    if not refine or len(w) < 3:
-        return best, best_w
+    order = np.argsort(w)
+    ws = w[order]
+    cls = list(cls)
+    taus = np.asarray(taus, float).reshape(-1)
+    if len(taus) != len(cls):
+        raise ValueError(f"hinf_sweep_many: expected one tau per loop, got {len(taus)} for {len(cls)} loops")
+    peaks, wpk = np.zeros(len(cls)), np.zeros(len(cls))
+    rows: list[tuple[int, float, float, float]] = []  # (loop, lo, hi, xatol) brackets to refine
+    for j, (cl, tau) in enumerate(zip(cls, taus)):
+        if cl.B.shape[1] == 0 or cl.C1.shape[0] == 0:
+            continue
+        sv = _sigma_max(cl, tau, w)
+        k = int(np.argmax(sv))
+        peaks[j], wpk[j] = sv[k], w[k]
+        if not refine or len(w) < 3:
+            continue
+        ss = sv[order]
+        interior = np.flatnonzero((ss[1:-1] >= ss[:-2]) & (ss[1:-1] >= ss[2:])) + 1
+        cand = list(interior[np.argsort(ss[interior])[::-1][:n_peaks]])
+        if ss[-1] > ss[-2]:
+            cand.append(len(ss) - 1)  # rising at the top end: search the last interval
+        for i in cand:
+            lo, hi = ws[max(i - 1, 0)], ws[min(i + 1, len(ws) - 1)]
+            if hi > lo:
+                rows.append((j, lo, hi, xtol * max(1.0, abs(ws[i]))))
+    if rows:
+        idx = np.array([r[0] for r in rows])
+        lo, hi, tol = (np.array([r[c] for r in rows]) for c in (1, 2, 3))
+        # rows grouped by the loops' shapes (one stack per shape; the frozen checks have one)
+        shape_of = [tuple(m.shape for m in (cls[j].A1, cls[j].B, cls[j].C1)) for j in idx]
+        for shp in dict.fromkeys(shape_of):
+            sel = np.array([s == shp for s in shape_of])
+            sub = idx[sel]
+            mats = tuple(np.stack([getattr(cls[j], a) for j in sub]) for a in ("A1", "A2", "B", "C1", "C2", "D"))
+            f, x = _golden_max_rows(mats, taus[sub], lo[sel], hi[sel], tol[sel])
+            for j, fj, xj in zip(sub, f, x):
+                if fj > peaks[j]:
+                    peaks[j], wpk[j] = fj, xj
+    return peaks, wpk
     from scipy.optimize import minimize_scalar
 
     order = np.argsort(w)
