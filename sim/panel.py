@@ -371,7 +371,7 @@ class Panel:
         white = np.full_like(bright, 255)
         faded = (0.35 * bright + 0.65 * white).astype(np.uint8)
         self.bright, self.faded = bright, faded
-        from .render import TextOverlay
+        from .view import TextOverlay
 
         self._text = TextOverlay(size_px=max(10, min(14, self.height // 36)))
 

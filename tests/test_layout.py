@@ -121,7 +121,7 @@ KNOWN_CIRCLES = {
     # point 2): not untangled yet (the engine still resolves robots by name inside its functions)
     "sim registry <-> robots <-> engine": {
         "sim.robots", "sim.robots.diffdrive", "sim.robots.unicycle", "sim.robots.vtol", "sim.closedloop",
-        "sim.fidelity", "sim.panel", "sim.recording", "sim.render", "sim.scenes",
+        "sim.fidelity", "sim.panel", "sim.recording", "sim.render", "sim.scenes", "sim.loop", "sim.lpvfit", "sim.view",
     },
 }
 

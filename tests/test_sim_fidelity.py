@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim import fidelity
+from sim import fidelity, lpvfit
 from sim.robots import unicycle as U
 from sim.robots import vtol as V
 from sim.robots.unicycle import UnicycleInterface, orbit_slots
@@ -35,8 +35,8 @@ def test_vtol_linearisation_equals_lpv(vtol, rho):
 def test_vtol_transition_linearisation(vtol):
     """One RK4 step with forces in mjcb_control, logm / h: A, B to O(h^4) (well under 1e-3)."""
     A, B = V.linearise_transition(vtol, 0.4)
-    assert fidelity._rel(A, vtol.part("A_a1", [0.4])) < 1e-5
-    assert fidelity._rel(B, vtol.part("B_a2", [0.4])) < 1e-5
+    assert lpvfit.rel(A, vtol.part("A_a1", [0.4])) < 1e-5
+    assert lpvfit.rel(B, vtol.part("B_a2", [0.4])) < 1e-5
     assert mujoco.get_mjcb_control() is None  # the callback is removed afterwards
 
 

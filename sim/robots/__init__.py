@@ -44,7 +44,7 @@ and the methods (the ones marked * have no default)
   * fidelity_plot(rep, ax_lin, ax_traj)  draw the two fidelity panels
   * camera(traj) -> mujoco.MjvCamera     the video camera
     follow(cam, positions)               per-frame camera update (default: fixed camera)
-    render_view(model, traj, gain)       the video's view (sim.render.RobotView: camera, displayed
+    render_view(model, traj, gain)       the video's view (sim.view.RobotView: camera, displayed
                                          pose, extra geometry such as gust arrows, on-screen notes;
                                          default: camera/follow and the recorded pose)
 
@@ -168,10 +168,10 @@ class Robot:
         """Per-frame camera update from the agents' positions (N, 3); default: none."""
 
     def render_view(self, model, traj, gain: float = 1.0):
-        """The video's view of ``traj`` on ``model``: a :class:`sim.render.RobotView` (camera,
+        """The video's view of ``traj`` on ``model``: a :class:`sim.view.RobotView` (camera,
         displayed pose, extra geometry and notes per frame). Default: :meth:`camera` and
         :meth:`follow`, the recorded pose, no visual gain (``gain`` other than 1 is an error)."""
-        from ..render import RobotView
+        from ..view import RobotView
 
         return RobotView(self, model, traj, gain)
 

@@ -31,7 +31,7 @@ import numpy as np
 
 import lpvctrl
 
-from ..fidelity import _input_sequence, _lpv_zoh_sim
+from ..lpvfit import input_sequence, lpv_zoh_sim
 from ..scenes import MODELS_DIR, build_scene
 from . import Robot, register
 from .unicycle import (
@@ -437,7 +437,7 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
     h = rig.h
     steps = int(round(seconds / h))
     t = np.arange(steps) * h
-    shape = _input_sequence(t, 2) * np.array([1.0, 2.0])
+    shape = input_sequence(t, 2) * np.array([1.0, 2.0])
     Bm = plant.part("B_a2", [0.0, 0.5])
     A0 = plant.part("A_a1", [0.0, 0.5])
     out = []
@@ -467,7 +467,7 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
             sat = max(sat, float(np.max(np.abs(dat.actuator_force[[iface.act_left[0], iface.act_right[0]]])))
                       / iface.torque_limit)
             rho_max = max(rho_max, float(abs(iface.yaw_rate(dat)[0])))
-        x_f = _lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
+        x_f = lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
         dm, dq, df, do = x_mj - x_mj[0], x_q - x_mj[0], x_f - x_mj[0], x_o - x_mj[0]
         scale = max(np.max(np.abs(dq)), 1e-300)
         out.append({"amplitude": float(amp),

@@ -31,8 +31,8 @@ import numpy as np
 
 import lpvctrl
 
-from ..closedloop import Agents, SchedulingMonitor, Signals
-from ..fidelity import _input_sequence, _lpv_zoh_sim, _rel, central_jacobian
+from ..loop import Agents, SchedulingMonitor, Signals
+from ..lpvfit import input_sequence, lpv_zoh_sim, rel, central_jacobian
 from ..scenes import build_scene
 from . import Robot, register
 
@@ -564,7 +564,7 @@ def table(plant, rhos) -> list[dict]:
         scale = max(np.linalg.norm(A_ref), np.linalg.norm(B_ref))
         rows.append({"rho1": float(r),
                      "A_rel": float(np.linalg.norm(A - A_ref) / scale),
-                     "B_rel": _rel(B, B_ref)})
+                     "B_rel": rel(B, B_ref)})
     return rows
 
 
@@ -591,7 +591,7 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
     h = m.opt.timestep
     steps = int(round(seconds / h))
     t = np.arange(steps) * h
-    shape = _input_sequence(t, 2) * np.array([1.0, 2.0])  # (v peak 1 m/s, omega peak 2 rad/s) per unit amp
+    shape = input_sequence(t, 2) * np.array([1.0, 2.0])  # (v peak 1 m/s, omega peak 2 rad/s) per unit amp
     Bm = plant.part("B_a2", [0.0, 0.5])
     A0 = plant.part("A_a1", [0.0, 0.5])
     out = []
@@ -609,7 +609,7 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
             mujoco.mj_step(m, d)
             x_mj[k + 1] = iface.state(d)[0]
             x_q[k + 1] = rotation_zoh_step(plant.part("A_a1", [u[k, 1], 0.5]), Bm, x_q[k], u[k], h)
-        x_f = _lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
+        x_f = lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
         # compare the motion (x - x0): the start offset is common and exact
         dm, dq, df = x_mj - x_mj[0], x_q - x_mj[0], x_f - x_mj[0]
         scale = max(np.max(np.abs(dq)), 1e-300)

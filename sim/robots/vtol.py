@@ -28,9 +28,9 @@ import scipy.linalg
 
 import lpvctrl
 
-from ..closedloop import Agents, SchedulingMonitor, Signals
-from ..fidelity import _input_sequence, _lpv_zoh_sim, _max_entry_rel, _rel, _zoh_integral, central_jacobian
-from ..render import RobotView, _add_line
+from ..loop import Agents, SchedulingMonitor, Signals
+from ..lpvfit import input_sequence, lpv_zoh_sim, max_entry_rel, rel, zoh_integral, central_jacobian
+from ..view import RobotView, add_line
 from ..scenes import build_scene
 from . import Robot, register
 
@@ -462,7 +462,7 @@ def linearise_transition(plant, rho: float, eps: float = 1e-6,
             du[k] = eps
             Bd[:, k] = (step(z0, du) - step(z0, -du)) / (2 * eps)
     Az = np.real(scipy.linalg.logm(Ad)) / h
-    Bz = np.linalg.solve(_zoh_integral(Az, h), Bd)
+    Bz = np.linalg.solve(zoh_integral(Az, h), Bd)
     return _to_lpv(Az, Bz)
 
 
@@ -476,12 +476,12 @@ def table(plant, rhos, mode: str = "physics") -> list[dict]:
         A_t, B_t = linearise_transition(plant, rho, rig=rig)
         rows.append({
             "rho": float(rho), "V_knots": float(60 + rho / 0.0091),
-            "central": {"A_rel": _rel(A_c, A_ref), "B_rel": _rel(B_c, B_ref),
-                        "A_max_entry_rel": _max_entry_rel(A_c, A_ref),
-                        "B_max_entry_rel": _max_entry_rel(B_c, B_ref)},
-            "transition": {"A_rel": _rel(A_t, A_ref), "B_rel": _rel(B_t, B_ref),
-                           "A_max_entry_rel": _max_entry_rel(A_t, A_ref),
-                           "B_max_entry_rel": _max_entry_rel(B_t, B_ref)},
+            "central": {"A_rel": rel(A_c, A_ref), "B_rel": rel(B_c, B_ref),
+                        "A_max_entry_rel": max_entry_rel(A_c, A_ref),
+                        "B_max_entry_rel": max_entry_rel(B_c, B_ref)},
+            "transition": {"A_rel": rel(A_t, A_ref), "B_rel": rel(B_t, B_ref),
+                           "A_max_entry_rel": max_entry_rel(A_t, A_ref),
+                           "B_max_entry_rel": max_entry_rel(B_t, B_ref)},
         })
     return rows
 
@@ -493,7 +493,7 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
     h = rig.model.opt.timestep
     steps = int(round(seconds / h))
     t = np.arange(steps) * h
-    shape = _input_sequence(t, 2)
+    shape = input_sequence(t, 2)
     A = plant.part("A_a1", [rho])
     B = plant.part("B_a2", [rho])
     U0 = float(rho_to_airspeed(rho))
@@ -501,7 +501,7 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
     cb = _ForceCallback(rig.iface, rho, U0)
     for amp in amplitudes:
         u = amp * shape
-        x_lpv = _lpv_zoh_sim(A, B, u, h)
+        x_lpv = lpv_zoh_sim(A, B, u, h)
         mujoco.mj_resetData(rig.model, rig.data)
         rig.iface.set_trim(rig.data, U0)
         x_mj = np.zeros_like(x_lpv)
@@ -624,7 +624,7 @@ def _pitch_matrix(theta):
 
 
 class VtolView(RobotView):
-    """The VTOL video's view (a :class:`sim.render.RobotView`): everything is drawn in a frame
+    """The VTOL video's view (a :class:`sim.view.RobotView`): everything is drawn in a frame
     moving with the trim flight, so the picture shows the deviations from the trim slots.
 
     * camera: looks at the formation's trim slots, moving with them at U0;
@@ -714,8 +714,8 @@ class VtolView(RobotView):
                 scene.ngeom += 1
             dT = -float(self.B_si[1] @ u) / self.g
             length = max(0.5, 5.0 * (1.0 + K * dT))
-            _add_line(scene, centre, centre + Rd[:, 2] * length, THRUST_RGBA, 0.25,
-                      kind=mujoco.mjtGeom.mjGEOM_ARROW)
+            add_line(scene, centre, centre + Rd[:, 2] * length, THRUST_RGBA, 0.25,
+                     kind=mujoco.mjtGeom.mjGEOM_ARROW)
         ev = traj.events
         t = float(traj.t[k])
         t0, t1 = ev.get("gust_window", (np.inf, np.inf))
@@ -728,7 +728,7 @@ class VtolView(RobotView):
                     if i >= traj.n_agents:
                         continue
                     end = data.xpos[self.body[i]] - d * 3.0
-                    _add_line(scene, end - d * 3.0 * speed, end, GUST_RGBA, 0.5, kind=mujoco.mjtGeom.mjGEOM_ARROW)
+                    add_line(scene, end - d * 3.0 * speed, end, GUST_RGBA, 0.5, kind=mujoco.mjtGeom.mjGEOM_ARROW)
                 agents = ", ".join(str(i) for i in ev["gust_agents"] if i < traj.n_agents)
                 lines.append(f"GUST on agent {agents}: wind ({wind[0]:+.1f}, {wind[2]:+.1f}) m/s")
         return lines
