@@ -61,7 +61,7 @@ METRICS = {
 def _save_npz(traj, path: str, scenario: dict) -> None:
     arrays = {"t": traj.t, "x": traj.x, "u": traj.u, "rho": traj.rho, "sigma": traj.sigma, "tau": traj.tau,
               "qpos": traj.qpos, "positions": traj.positions, "patterns": traj.patterns,
-              "meta": np.array(json.dumps({"robot": traj.robot, "scenario": scenario, "control_dt": traj.control_dt,
+              "meta": np.array(json.dumps({"robot": traj.robot.name, "scenario": scenario, "control_dt": traj.control_dt,
                                            "physics_dt": traj.physics_dt, "events": traj.events}, default=str))}
     from lpvctrl.atomic import atomic_output
 
@@ -84,26 +84,24 @@ def physics_task(scenario: dict[str, Any], context: dict[str, Any], save: str | 
     robot = get(sc["robot"])
     cfile = sc["controller_file"]
     ref = context.get("controller", "published") if cfile == "spec" else cfile
-    ctrl, plant = load_controller_for(sc["robot"], None if ref == "published" else ref)
+    ctrl, plant = load_controller_for(robot, None if ref == "published" else ref)
     kw = {k: sc[k] for k in robot.scenario_axes if k in sc}  # what the robot's scenario takes
     if "push_force" in kw:
         kw["push_force"] = (0.0, float(sc["push_force"]))
     if "omega_rate_limit" in kw:
         kw["omega_rate_limit"] = None if sc["omega_rate_limit"] == "none" else float(sc["omega_rate_limit"])
-    traj = run_scenario(sc["robot"], ctrl, n_agents=int(sc["agents"]), seconds=float(sc["seconds"]),
+    traj = run_scenario(robot, ctrl, n_agents=int(sc["agents"]), seconds=float(sc["seconds"]),
                         rng=int(sc["seed"]), plant=plant, switch_period=float(sc["switch_period"]), **kw)
     s = summarize(traj)
     mon = s.get("scheduling_monitor") or {}
-    series = getattr(traj, "envelope_series", None) or {}
+    series = traj.envelope_series or {}
     inside = series.get("inside") if isinstance(series, dict) else None
     env = float(bool(np.all(np.asarray(inside, bool)))) if inside is not None else math.nan
     if save is not None:
         _save_npz(traj, str(save) + ".npz", {k: sc[k] for k in sorted(sc)})
         from .render import render_trajectory
-        from .scenes import build_scene
 
-        render_trajectory(traj, build_scene(sc["robot"], int(sc["agents"])).model, str(save) + ".mp4",
-                          progress=False)
+        render_trajectory(traj, traj.scene.model, str(save) + ".mp4", progress=False)
     return {"consensus_initial": s["initial"], "consensus_peak": s["peak_after_disturbance"],
             "consensus_final": s["final"], "disagreement_final": s["final_disagreement"],
             "settling_time": s["settling_time_5pct"], "switches": float(s["switches"]),

@@ -60,7 +60,7 @@ def run_scenario(robot, controller, n_agents: int | None = None, seconds: float 
 
     r = get(robot)
     check_physics_run(n_agents, seconds)
-    plant = lpvctrl.load_plant(r.plant) if plant is None else plant
+    plant = r.plants()["paper"] if plant is None else plant
     sim_kw = {k: kw.pop(k) for k in _SIM_KEYS if k in kw}
     physical = r.plant_role(plant) == "physical"
     if "switch_period" not in sim_kw and physical and plant.schedule is not None:
@@ -80,10 +80,8 @@ def summarize(traj: Trajectory, fidelity_dir: str | Path = "renders") -> dict:
     ``not_covered["state_outside_the_lpv_model"]``."""
     import json
 
-    from .robots import get
-
-    summ = consensus_summary(traj, after=get(traj.robot).disturbance_start(traj.events))
-    path = Path(fidelity_dir) / f"fidelity_{traj.robot}.json"
+    summ = consensus_summary(traj, after=traj.robot.disturbance_start(traj.events))
+    path = Path(fidelity_dir) / f"fidelity_{traj.robot.name}.json"
     rep = None
     if path.is_file():
         try:
@@ -94,7 +92,7 @@ def summarize(traj: Trajectory, fidelity_dir: str | Path = "renders") -> dict:
     summ["not_covered"] = dict(summ.get("not_covered") or {}, state_outside_the_lpv_model={
         "what": "the rigid body's departure from the LPV model it is certified on (linearisation and trajectory "
                 "errors against MuJoCo, by input amplitude): measured by the fidelity report, not covered",
-        "fidelity_report": str(path), "command": f"python -m sim.fidelity {traj.robot}", "report": rep})
+        "fidelity_report": str(path), "command": f"python -m sim.fidelity {traj.robot.name}", "report": rep})
     return summ
 
 
@@ -109,7 +107,7 @@ def load_controller_for(robot, path: str | Path | None):
 
     r = get(robot)
     if path is None:
-        plant = lpvctrl.load_plant(r.plant)
+        plant = r.plants()["paper"]
         return lpvctrl.published_for(plant), plant
     ctrl = lpvctrl.load_controller(path)
     if ctrl.plant_data is not None:
@@ -142,13 +140,11 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     certified after it with ``lpvctrl.certify`` (whole box, the same delay_rate); that
     certificate, its coverage and its gamma (the guarantee for the physical run) replace the
     synthesis certificate in the controller's info (the latter kept as
-    ``info["certificate_synthesis"]``); it is cached beside the controller, keyed by the
-    controller's cache key and those options, and re-done when either changes.
+    ``info["certificate_synthesis"]``); it is cached in the same cache beside the controller
+    (``lpvctrl.synth.cache.cached_certificate``), keyed by the controller's cache key and those
+    options, and re-done when either changes.
     """
     import dataclasses
-    import hashlib
-    import inspect
-    import json
 
     from .robots import get
 
@@ -156,51 +152,25 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     name = r.physical_plant
     if not name:
         raise ValueError(f"robot {r.name!r}: no physical plant (Robot.physical_plant); pass --controller")
-    plant = lpvctrl.load_plant(name)
+    plant = r.load_plant(name)
     design = plant.design  # the plant file's [design] table: the one place these options live
     opts = {"mode": "vertex", **design.synthesis_options()}
     post = design.certificate_options()
-    known = inspect.signature(lpvctrl.synthesize).parameters
     ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
     if not post or not any(np.atleast_1d(post.get("mismatch", [0.0]))):
         return ctrl, plant
-    from lpvctrl.synth.cache import default_cache_dir
-
     cert_opts = {"delay_rate": opts.get("delay_rate", "grad"), "region": "box", **post}
-    if opts.get("hold"):
+    if opts.get("hold"):  # the controller is for a held u: so is its certificate
+        if post.get("controller_rho", "common") != "common":
+            raise ValueError(f"robot {r.name!r}: a hold certificate covers the plant-side mismatch only "
+                             f"(controller_rho 'common'), got {post['controller_rho']!r}")
         cert_opts["hold"] = float(opts["hold"])  # part of the key: a certificate for another hold is not this one
-    key = hashlib.sha256(json.dumps([ctrl.info.get("cache_key"), cert_opts], sort_keys=True,
-                                    default=str).encode()).hexdigest()[:12]
-    path = Path(default_cache_dir() if cache_dir is None else cache_dir) / f"{name}-cert-{key}.json"
-    cert = None
-    if path.is_file():
-        try:
-            cert = json.loads(path.read_text())
-            if cert.get("key") != key or not cert.get("passed") or cert.get("sha256") != _cert_sha256(cert):
-                cert = None  # another key, not passed, or edited after it was written: certify again
-        except (ValueError, OSError, AttributeError):
-            cert = None
-    if cert is None:
-        if progress:
-            print(f"certificate of {name} with {post} (whole box) ...", file=sys.stderr, flush=True)
-        from lpvctrl.certify.certificate import certify, hold_certificate
+    from lpvctrl.synth.cache import cached_certificate
 
-        if opts.get("hold"):  # the controller is for a held u: so is its certificate
-            if post.get("controller_rho", "common") != "common":
-                raise ValueError(f"robot {r.name!r}: a hold certificate covers the plant-side mismatch only "
-                                 f"(controller_rho 'common'), got {post['controller_rho']!r}")
-            c = hold_certificate(plant, ctrl, float(opts["hold"]), mismatch=post.get("mismatch"))
-        else:
-            c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **cert_opts)
-        if not c.passed:
-            raise lpvctrl.CertificationError(f"physical controller of {r.name!r}: no certificate with {post}:\n"
-                                             + c.summary(), None)
-        cert = dict(c.to_dict(), key=key, options=cert_opts)
-        cert["sha256"] = _cert_sha256(cert)
-        lpvctrl.write_json_atomic(cert, path)
-        note = "certified in this run"
-    else:
-        note = f"recorded, not re-checked (certificate cache {path.name}; its hash matches)"
+    try:
+        cert, note = cached_certificate(name, plant, ctrl, cert_opts, cache_dir, progress=progress)
+    except lpvctrl.CertificationError as exc:
+        raise lpvctrl.CertificationError(f"physical controller of {r.name!r}: {exc}", None) from None
     info = dict(ctrl.info, certificate=cert, coverage=cert["coverage"],
                 certificate_synthesis=ctrl.info.get("certificate"))
     return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info)._set_record(note), plant
@@ -224,23 +194,14 @@ def run_label(robot, ctrl, plant) -> str:
 
     cert = (ctrl.info or {}).get("certificate") or {}
     r = get(robot)
-    phys = getattr(r, "physical_plant", None)
+    phys = r.physical_plant
     if phys and plant.name == phys and isinstance(cert, dict) and cert.get("passed") is True:
-        return "certified" if getattr(r, "actuators_modelled", True) else CERTIFIED_EXCEPT_ACTUATORS
+        return "certified" if r.actuators_modelled else CERTIFIED_EXCEPT_ACTUATORS
     return "first round (not certified for the physics)"
 
 
 #: the label of a certified run on a robot whose actuators neither its plant nor its rig models
 CERTIFIED_EXCEPT_ACTUATORS = "certified except its actuators (not modelled)"
-
-
-def _cert_sha256(cert: dict) -> str:
-    """sha256 of a cached physical certificate (everything but its own ``sha256``)."""
-    import hashlib
-    import json
-
-    text = json.dumps({k: v for k, v in cert.items() if k != "sha256"}, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def add_exchange_arguments(ap) -> None:
@@ -292,7 +253,7 @@ def controller_from_args(robot, args):
     """--controller FILE, --published (the paper's gains), or the robot's physical controller."""
     from .robots import get
 
-    if args.controller is not None or args.published or not getattr(get(robot), "physical_plant", None):
+    if args.controller is not None or args.published or not get(robot).physical_plant:
         return load_controller_for(robot, args.controller)
     return physical_controller(robot, progress=True)
 
@@ -342,13 +303,16 @@ def main(argv=None) -> int:
     if args.rerun:
         check_output(args.rerun, ".rrd", "--rerun")
     exchange, kw = exchange_from_args(args, ap)
-    ctrl, plant = controller_from_args(args.robot, args)
+    from .robots import get
+
+    robot = get(args.robot)  # the one place the name is resolved: everything below gets the Robot
+    ctrl, plant = controller_from_args(robot, args)
     try:
-        traj = run_scenario(args.robot, ctrl, args.agents, args.seconds, rng=args.seed, plant=plant, progress=True,
+        traj = run_scenario(robot, ctrl, args.agents, args.seconds, rng=args.seed, plant=plant, progress=True,
                             exchange=exchange, **kw)
     except TypeError as exc:  # a stress flag the robot's scenario does not take
         raise ValueError(f"{args.robot}: {exc}") from None
-    summ = dict(summarize(traj), label=run_label(args.robot, ctrl, plant))
+    summ = dict(summarize(traj), label=run_label(robot, ctrl, plant))
     keys = ("initial", "peak_after_disturbance", "t_peak", "final", "final_disagreement",
             "settling_time_5pct", "switches", "realtime_factor")
     print(f"{args.robot} x{traj.n_agents} [{summ['label']}]: " + ", ".join(f"{k} = {summ[k]:.4g}" for k in keys))
@@ -358,9 +322,8 @@ def main(argv=None) -> int:
         print(f"wrote {args.out}")
     if args.rerun:
         from .recording import write_physics_recording
-        from .scenes import build_scene
 
-        write_physics_recording(traj, build_scene(args.robot, traj.n_agents).model, args.rerun, plant=plant)
+        write_physics_recording(traj, traj.scene.model, args.rerun, plant=plant)
         print(f"wrote {args.rerun}")
     return 0
 

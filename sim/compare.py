@@ -39,12 +39,7 @@ __all__ = ["network_twin", "compare", "run_comparison", "plot", "main"]
 def network_twin(traj, plant, controller):
     """The network simulation of ``traj``'s scenario: same x0, switching, schedule, and the
     robot's equivalent disturbance. Returns an ``lpvctrl.SimResult`` (arrays time first)."""
-    from .robots import get
-    from .scenes import build_scene
-
-    robot = get(traj.robot)
-    model = build_scene(robot, traj.n_agents).model
-    schedule, w = robot.network_inputs(traj, model, plant)
+    schedule, w = traj.robot.network_inputs(traj, traj.scene.model, plant)
     net = lpvctrl.Network(plant, controller, list(traj.patterns))
     dist = None if w is None else lpvctrl.signals.disturbance_function(w, full=True)
     return lpvctrl.simulate(net, schedule, traj.switching, float(traj.t[-1]), step=traj.control_dt / 2,

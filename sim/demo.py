@@ -149,11 +149,11 @@ def main(argv=None) -> int:
     from lpvctrl.model.plantfile import EXAMPLES
 
     all_paper_plants = {n for n in EXAMPLES if not n.endswith("_physical")}
-    paper_plants = {lpvctrl.load_plant(get(r).plant).name for r in robots} & all_paper_plants
+    paper_plants = {get(r).plants()["paper"].name for r in robots} & all_paper_plants
 
     # the solver jobs are independent: run them ahead on --workers processes, most expensive first
     jobs = [] if args.no_synthesis else (
-        [("physical", r) for r in sorted(robots, reverse=True) if getattr(get(r), "physical_plant", None)]
+        [("physical", r) for r in sorted(robots, reverse=True) if get(r).physical_plant]
         + [(kind, p) for p in sorted(paper_plants, reverse=True) for kind in ("published", "example")])
     if args.workers > 1 and len(jobs) > 1:
         st.run("solvers", lambda: _solve_ahead(jobs, out / "cache", args.workers))
@@ -166,7 +166,7 @@ def main(argv=None) -> int:
         st.run("synthesis", synth)
 
     def controller_file(robot):
-        return ctrl_files.get(lpvctrl.load_plant(get(robot).plant).name)
+        return ctrl_files.get(get(robot).plants()["paper"].name)
 
     def fid():
         for robot in robots:
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
         scale = 0.5 if args.quick else 1.0
         for robot in robots:
             r = get(robot)
-            if getattr(r, "physical_plant", None) and not args.no_synthesis:
+            if r.physical_plant and not args.no_synthesis:
                 ctrl, plant = physical_controller(robot, cache_dir=out / "cache")
                 phys_files[robot] = ctrl.save(out / "controllers" / f"{plant.name}.json")
                 label = run_label(robot, ctrl, plant)
@@ -206,7 +206,7 @@ def main(argv=None) -> int:
                 bare = uncovered_actuation(summ["not_covered"]) if label == "certified" else []
                 if bare:  # certified must mean covered: the hold and the actuators inside the certificate
                     failures.append(f"{robot} x{n}: lists {bare} under not_covered")
-            stress = getattr(r, "stress", None)
+            stress = r.stress
             if stress and label.startswith("certified"):
                 n = r.default("agents")
                 traj = run_scenario(robot, ctrl, n, r.default("seconds") * scale, plant=plant, **stress)
@@ -218,7 +218,7 @@ def main(argv=None) -> int:
                          else " -- the stress did not leave the envelope"))
         for robot in robots:
             # a robot whose network twin runs on its physical plant compares its physical controller
-            cf = (phys_files.get(robot) if getattr(get(robot), "compare_physical", False) else None) \
+            cf = (phys_files.get(robot) if get(robot).compare_physical else None) \
                 or controller_file(robot)
             rep, png = compare.run(robot, out / f"compare_{robot}.json", out / f"compare_{robot}.png",
                                    seconds=5.0 if args.quick else None, controller=cf)

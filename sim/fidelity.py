@@ -43,7 +43,7 @@ def report(robot, quick: bool = False) -> dict:
     from .robots import get
 
     r = get(robot)
-    rep = r.fidelity_report(lpvctrl.load_plant(r.plant), quick=quick)
+    rep = r.fidelity_report(r.plants()["paper"], quick=quick)
     return {"robot": r.name, "linearisation": rep["linearisation"], "trajectory": rep["trajectory"],
             "summary": rep["summary"], **{k: v for k, v in rep.items()
                                           if k not in ("linearisation", "trajectory", "summary")},

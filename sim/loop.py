@@ -133,7 +133,7 @@ class Trajectory:
     measured scheduling parameter against its box and rate bound.
     """
 
-    robot: str
+    robot: object  # the sim.robots.Robot that ran (its scene's); the floor does not import the registry
     t: np.ndarray
     x: np.ndarray
     u: np.ndarray
@@ -159,6 +159,8 @@ class Trajectory:
     exchange: dict = field(default_factory=dict)
     #: parts of the run the certificate does not cover, each with its measured size
     not_covered: dict = field(default_factory=dict)
+    #: the compiled scene the run is on (``scene.model``: what a video or a recording draws)
+    scene: Scene | None = None
 
     @property
     def n_agents(self) -> int:
@@ -189,18 +191,23 @@ class Signals:
 class Agents:
     """What the loop needs from a robot population (a robot's scenario implements it).
 
-    robot: registry name; n: N; scene, model: the assembled scene; nu, ny: sizes;
-    monitor: a :class:`SchedulingMonitor` or None (kept for old scenarios; the loop's own
-    envelope monitor needs :meth:`signals`).
+    n: N; scene, model: the assembled scene (``scene.robot`` is the robot: the run's
+    :class:`Trajectory` carries it); nu, ny: sizes; monitor: a :class:`SchedulingMonitor` or
+    None (kept for old scenarios; the loop's own envelope monitor needs :meth:`signals`);
+    lag: the first-order actuator lag (s) the plant models, or None (then the envelope also
+    watches the rig's :meth:`actuator_time_constant` against it, where the scenario has one);
+    actuator_coverage: what the certificate's coverage says of the actuators when the plant
+    models no lag (None: "not modelled").
     """
 
-    robot: str
     n: int
     scene: Scene
     model: mujoco.MjModel
     nu: int
     ny: int
     monitor = None
+    lag: float | None = None
+    actuator_coverage: str | None = None
 
     def reset(self, data: mujoco.MjData, rng: np.random.Generator) -> None: ...
     def measure(self, data, t) -> tuple[np.ndarray, np.ndarray]: ...  # x (N, n), y (N, ny)
@@ -305,9 +312,9 @@ class PhysicsLoop:
                 raise ValueError("coverage: expected the certificate's coverage or the controller it comes from")
             coverage = coverage_of(controller, plant)
         if "actuators" not in coverage:  # what the plant says of the rig's actuators (the monitor checks the rig against it)
-            lag = getattr(agents, "lag", None)
+            lag = agents.lag
             coverage = dict(coverage, actuators=(f"first-order lag {lag:g} s in the plant" if lag is not None
-                                                 else getattr(agents, "actuator_coverage", None) or "not modelled"))
+                                                 else agents.actuator_coverage or "not modelled"))
         self.coverage = coverage
         # range-limited actuators: MuJoCo clamps ctrl to ctrlrange; a clamped input is not the controller's u
         lim = self._lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
@@ -317,7 +324,7 @@ class PhysicsLoop:
         extra = {"actuator_demand": 1.0} if has_demand else {}
         if float(coverage.get("hold") or 0.0) > 0:  # a certificate for a hold covers control periods up to it
             extra["control_period"] = float(coverage["hold"])
-        lag = getattr(agents, "lag", None)  # the actuator time constant the plant models: the rig's must not exceed it
+        lag = agents.lag  # the actuator time constant the plant models: the rig's must not exceed it
         self._act_tc = float(agents.actuator_time_constant()) \
             if (lag is not None and hasattr(agents, "actuator_time_constant")) else None
         if self._act_tc is not None:
@@ -453,7 +460,7 @@ class PhysicsLoop:
         uncovered.update(agents.uncovered())
         env["covered"] = dict(env.get("covered") or {}, **({"controller_hold_on_u": hold_info}
                                                           if "controller_hold_on_u" not in uncovered else {}))
-        return Trajectory(robot=agents.robot, t=out_t, x=self.out_x[:T], u=self.out_u[:T], rho=self.out_rho[:T],
+        return Trajectory(robot=agents.scene.robot, scene=agents.scene, t=out_t, x=self.out_x[:T], u=self.out_u[:T], rho=self.out_rho[:T],
                           sigma=sig_grid, tau=self.out_tau[:T], qpos=self.out_q[:T], positions=self.out_p[:T],
                           patterns=self.patterns, control_dt=control_dt, physics_dt=self.h, wall_s=self.wall_s,
                           monitor=mon, events=agents.events(), switching=applied, envelope=env,
@@ -491,7 +498,7 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     bar = None
     if progress:
         from lpvctrl.console import progress_bar
-        bar = progress_bar(progress, loop.steps, f"physics {agents.robot} x{agents.n}", "tick", leave=False)
+        bar = progress_bar(progress, loop.steps, f"physics {agents.scene.robot.name} x{agents.n}", "tick", leave=False)
     wall0 = time.perf_counter()
     prev_warning = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(loop.said.append)  # warnings come here, not into a stray MUJOCO_LOG.TXT
@@ -541,7 +548,7 @@ def consensus_summary(traj: Trajectory, after: float) -> dict:
                       "left": [[ser["names"][k] for k in np.flatnonzero(row)]
                                for row in np.asarray(ser["violations"])[::stride]]}
     return {
-        "robot": traj.robot, "n_agents": traj.n_agents, "seconds": float(traj.t[-1]),
+        "robot": traj.robot.name, "n_agents": traj.n_agents, "seconds": float(traj.t[-1]),
         "initial": float(e[0]), "peak_after_disturbance": peak, "t_peak": float(traj.t[i_peak]),
         "final": float(e[-1]), "final_disagreement": float(dis[-1]),
         "settling_time_5pct": settle, "switches": int(np.count_nonzero(np.diff(traj.sigma))),

@@ -38,11 +38,9 @@ def disturbance(traj, model, plant) -> tuple[np.ndarray | None, str]:
     """(w (T, N, nw), "") of the run from the robot's network twin (``Robot.network_inputs``;
     w = 0 where the twin has no disturbance), or (None, reason) when the robot gives no twin
     for this run (e.g. the unicycle's physical-rho mode)."""
-    from .robots import get
-
     T, N = traj.t.size, traj.n_agents
     try:
-        _, w_fn = get(traj.robot).network_inputs(traj, model, plant)
+        _, w_fn = traj.robot.network_inputs(traj, model, plant)
     except (NotImplementedError, ValueError) as exc:
         return None, f"w not recorded: {exc}"
     w = np.zeros((T, N, plant.nw))
@@ -144,13 +142,10 @@ def write_physics_recording(traj, model, path: str | Path, plant=None, *, max_se
     import lpvctrl
     from lpvctrl.atomic import atomic_output
 
-    from .robots import get
-
     path = Path(path)
     if path.suffix != ".rrd":
         raise ValueError(f"--rerun: expected a .rrd file name, got {str(path)!r}")
-    r = get(traj.robot)
-    plant = lpvctrl.load_plant(r.plant) if plant is None else plant
+    plant = traj.robot.plants()["paper"] if plant is None else plant
     t = np.asarray(traj.t, float)
     T, N, n = traj.x.shape
     names = list(plant.params)
@@ -165,7 +160,7 @@ def write_physics_recording(traj, model, path: str | Path, plant=None, *, max_se
         z_note = "z not recorded: it depends on w (D11 != 0), which is not known for this run"
     bnames, bpos, bquat = body_poses(traj, model)
     series = getattr(traj, "envelope_series", None) or None
-    rec = rr.RecordingStream("lpvctrl_physics", recording_id=f"lpvctrl-physics-{traj.robot}")
+    rec = rr.RecordingStream("lpvctrl_physics", recording_id=f"lpvctrl-physics-{traj.robot.name}")
     with atomic_output(path) as tmp:
         rec.save(str(tmp))
         times = [rr.TimeColumn("time", duration=t)]
@@ -189,7 +184,7 @@ def write_physics_recording(traj, model, path: str | Path, plant=None, *, max_se
                 scalars(f"agents/{i}/z/{j}", z[:, i, j])
             for j in range(w.shape[2] if w is not None else 0):
                 scalars(f"agents/{i}/w/{j}", w[:, i, j])
-        notes = [f"physics run of {traj.robot}, {N} agents, {t[-1]:g} s; entity paths as lpvctrl.netsim.recording"]
+        notes = [f"physics run of {traj.robot.name}, {N} agents, {t[-1]:g} s; entity paths as lpvctrl.netsim.recording"]
         notes += [n for n in (w_note, z_note) if n]
         rec.log("notes", rr.TextDocument("\n\n".join(notes)), static=True)
         if series is not None and series.get("inside") is not None:

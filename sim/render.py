@@ -129,7 +129,6 @@ class FrameMaker:
     def __init__(self, traj, model, size=(640, 480), panel: bool = True, controller=None, box=None,
                  params=None, visual_gain: float = 1.0, hq: bool = False, plant=None, renderer=None):
         from .panel import Panel, certificate_view
-        from .robots import get
 
         self.traj, self.model = traj, model
         self.width, self.height = size
@@ -140,11 +139,11 @@ class FrameMaker:
         if not hq:
             model.vis.quality.shadowsize = 0
             model.vis.quality.offsamples = 0
-        self.robot = get(traj.robot)
+        self.robot = traj.robot
         self.view = self.robot.render_view(model, traj, visual_gain)
         self.view.setup()
         if plant is None:
-            plant = lpvctrl.load_plant(self.robot.plant)
+            plant = self.robot.plants()["paper"]
         self.cert = certificate_view(traj, controller, plant)
         if box is None and controller is not None:
             box = (controller.lower, controller.upper)
@@ -386,9 +385,10 @@ def render(robot, controller_path, out=None, seconds: float | None = None, size=
         traj = run_scenario(r, ctrl, n_agents, T, rng=seed, plant=plant, progress=progress)
     else:
         traj = trajectory
-        if traj.robot != r.name:
-            raise ValueError(f"trajectory: a run of robot {traj.robot!r}, expected one of {r.name!r}")
-    model = build_scene(r, traj.n_agents).model
+        if traj.robot.name != r.name:
+            raise ValueError(f"trajectory: a run of robot {traj.robot.name!r}, expected one of {r.name!r}")
+    # the scene the run was compiled on (the scenario built it): drawn as it is, not compiled again
+    model = traj.scene.model if traj.scene is not None else build_scene(r, traj.n_agents).model
     if rerun is not None:
         from .recording import write_physics_recording
 

@@ -1,6 +1,7 @@
 """N-agent scenes assembled with ``mujoco.MjSpec`` attach (prefix ``agent{i}/``).
 
-Each registered robot (:mod:`sim.robots`) names its single-robot file and the environment its
+A robot (a ``sim.robots.Robot``, resolved from its name by the caller: this floor module names
+no robot and does not import the registry) names its single-robot file and the environment its
 agents are attached to, and where each agent's frame sits (``Robot.anchors``). Each agent is
 attached at a frame of its own; its joints, actuators, sites and sensors keep their names behind
 the prefix, e.g. ``agent3/yaw``.
@@ -21,9 +22,11 @@ MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 
 
 def _robot(robot):
-    from .robots import get
-
-    return get(robot)
+    """``robot`` itself when it is a robot (it has the files a scene is built from); a name is refused."""
+    if isinstance(robot, str) or not all(hasattr(robot, k) for k in ("name", "robot_file", "env_file", "anchors")):
+        raise TypeError(f"robot: expected a sim.robots.Robot (resolve a name with sim.robots.get), "
+                        f"got {robot!r}")
+    return robot
 
 
 def robot_path(robot) -> Path:
@@ -46,11 +49,12 @@ def prefix(i: int) -> str:
 class Scene:
     """An assembled N-agent scene.
 
-    robot: robot name; n_agents: N; model, spec: the compiled model and the spec it came from;
+    robot: the ``sim.robots.Robot``; n_agents: N; model, spec: the compiled model and the spec it
+    came from;
     anchors: (N, 3) world position of each agent's attachment frame (joint zero).
     """
 
-    robot: str
+    robot: object  # a sim.robots.Robot (not imported here: the floor does not import the registry)
     n_agents: int
     model: mujoco.MjModel
     spec: mujoco.MjSpec
@@ -72,7 +76,7 @@ class Scene:
 
 
 def build_scene(robot, n_agents: int) -> Scene:
-    """Assemble ``n_agents`` copies of ``robot`` (a registered name) into its environment, agent i
+    """Assemble ``n_agents`` copies of ``robot`` (a ``sim.robots.Robot``) into its environment, agent i
     attached at ``Robot.anchors(n)[i]``. The robot file's physics options (timestep, integrator,
     gravity) are carried over to the scene. Keyframes of the single robot are not carried over
     (their size would not match).
@@ -95,4 +99,4 @@ def build_scene(robot, n_agents: int) -> Scene:
         parent.attach(template.copy(), prefix=prefix(i), frame=frame)
     model = parent.compile()
     anchors.setflags(write=False)
-    return Scene(robot=r.name, n_agents=n_agents, model=model, spec=parent, anchors=anchors)
+    return Scene(robot=r, n_agents=n_agents, model=model, spec=parent, anchors=anchors)

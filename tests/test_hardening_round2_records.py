@@ -137,6 +137,10 @@ def test_physical_certificate_cache_is_hashed(tmp_path, monkeypatch):
     unheld = dataclasses.replace(plant, design=dataclasses.replace(plant.design, hold_period=None))
     real_load = lpvctrl.load_plant
     monkeypatch.setattr(lpvctrl, "load_plant", lambda ref: unheld if ref == "vtol_physical" else real_load(ref))
+    from sim.robots import get
+
+    # the robot reads its plant files once per process: its own loader sees the unheld plant too
+    monkeypatch.setattr(get("vtol"), "load_plant", lambda ref: unheld if ref == "vtol_physical" else real_load(ref))
     runs = []
 
     class FakeCert:

@@ -113,17 +113,11 @@ def test_no_library_module_picks_a_backend(pkg):
 
 # ---------------------------------------------------------------------------------------------
 # no import circle, no long function (issue 18)
-#: import circles known to exist, each named, as the set of modules it may involve. Every entry
-#: is being removed on another branch; the list can only shrink: a circle outside every entry
-#: fails, and so does an entry no circle touches any more (delete it then).
-KNOWN_CIRCLES = {
-    # the registry imports the robots, the robots the engine, the engine the registry back (issue 18
-    # point 2): not untangled yet (the engine still resolves robots by name inside its functions)
-    "sim registry <-> robots <-> engine": {
-        "sim.robots", "sim.robots.diffdrive", "sim.robots.unicycle", "sim.robots.vtol", "sim.closedloop",
-        "sim.fidelity", "sim.panel", "sim.recording", "sim.render", "sim.scenes", "sim.loop", "sim.lpvfit", "sim.view",
-    },
-}
+#: import circles known to exist, each named, as the set of modules it may involve: none left
+#: (the last, "sim registry <-> robots <-> engine", went with the engine floor of issue 18). The
+#: list can only shrink: a circle outside every entry fails, and so does an entry no circle
+#: touches any more (delete it then).
+KNOWN_CIRCLES: dict[str, set[str]] = {}
 
 #: functions known to be longer than MAX_FUNCTION_LINES, each named "path:qualified name"; the
 #: same rule as KNOWN_CIRCLES: the list can only shrink
@@ -254,6 +248,11 @@ def test_no_import_circle():
     assert not stale, f"KNOWN_CIRCLES entries that no circle touches any more (remove them): {stale}"
 
 
+def test_no_circle_is_allowed():
+    # the allow-list ended empty: a circle anywhere, also inside sim/, fails test_no_import_circle
+    assert KNOWN_CIRCLES == {}
+
+
 def test_the_circle_checker_finds_a_planted_circle(tmp_path):
     # a throw-away package a <- b <- c <- a (module-level, function-level and relative imports), and d
     # importing a without a way back: the one circle is a, b, c, printed from a back to a
@@ -308,3 +307,105 @@ def test_the_length_checker_counts_a_long_function(tmp_path, monkeypatch):
     (pkg / "m.py").write_text(f"class C:\n    def short(self):\n        pass\n\n\ndef long():\n{body}\n")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     assert dict(_functions("planted")) == {"planted/m.py:C.short": 2, "planted/m.py:long": MAX_FUNCTION_LINES + 1}
+
+
+# ---------------------------------------------------------------------------------------------
+# sim/ as dm_control shapes it (issue 18): an engine floor that names no robot, the registry above
+# it, the robots on the floor and the registry's base, the entry points on top
+#: the engine floor: the loop, the LPV fitting helpers, the view, scenes, exchange, envelope,
+#: metrics, the video's plot panel, the rerun recording and the entry points' small helpers
+SIM_FLOOR = {"sim._cli", "sim.envelope", "sim.exchange", "sim.loop", "sim.lpvfit", "sim.metrics", "sim.panel",
+             "sim.recording", "sim.scenes", "sim.view"}
+#: the registry: the package (it imports every robot module) and its base (the Robot contract and
+#: the registry's dict, which the robot modules import)
+SIM_REGISTRY = {"sim.robots", "sim.robots.base"}
+#: the entry points on top (python -m sim.<module>, the demo, the campaign engine, the environments)
+SIM_ENTRY_POINTS = {"sim", "sim.campaign", "sim.closedloop", "sim.compare", "sim.demo", "sim.fidelity", "sim.render",
+                    "sim.envs", "sim.envs._consensus", "sim.envs.consensus_v0", "sim.envs.evaluate", "sim.envs.ids",
+                    "sim.envs.registration"}
+
+
+def sim_groups(modules) -> dict[str, str]:
+    """{module: "floor" | "registry" | "robot" | "entry"} of sim's modules; a module in no group is
+    "unknown" (a new module must be given its place here)."""
+    out = {}
+    for m in modules:
+        if m in SIM_FLOOR:
+            out[m] = "floor"
+        elif m in SIM_REGISTRY:
+            out[m] = "registry"
+        elif m.startswith("sim.robots."):
+            out[m] = "robot"
+        elif m in SIM_ENTRY_POINTS:
+            out[m] = "entry"
+        else:
+            out[m] = "unknown"
+    return out
+
+
+#: which groups a module of each group may import
+SIM_MAY_IMPORT = {"floor": {"floor"}, "robot": {"floor", "robot", "base"}, "registry": {"floor", "robot", "base"},
+                  "entry": {"floor", "robot", "base", "registry", "entry"}}
+
+
+def sim_layer_violations(graph: dict[str, set[str]], groups: dict[str, str]) -> list[str]:
+    """Imports that break the floor / registry / robots / entry points order (the registry's base
+    counts as "base" for the robots: they may import it, not the package that imports them)."""
+    bad = []
+    for mod, targets in sorted(graph.items()):
+        g = groups[mod]
+        for t in sorted(targets):
+            tg = "base" if t == "sim.robots.base" else groups[t]
+            if tg not in SIM_MAY_IMPORT[g]:
+                bad.append(f"{mod} ({g}) imports {t} ({tg})")
+    return bad
+
+
+def private_imports(path: Path) -> list[str]:
+    """Names starting with an underscore (or modules with such a part) that a file imports from
+    the sim package: ``from sim.x import _y``, ``from .._cli import f``."""
+    bad = []
+    for node in ast.walk(_tree(path)):
+        if isinstance(node, ast.ImportFrom) and node.module != "__future__":
+            mod = node.module or ""
+            if not node.level and not mod.startswith("sim"):
+                continue  # another package's private names are its business
+            parts = [p for p in mod.split(".") if p]
+            bad += [f"{path.name}:{node.lineno} from {'.' * node.level}{mod} import {a.name}" for a in node.names
+                    if a.name.startswith("_") or any(p.startswith("_") for p in parts)]
+        elif isinstance(node, ast.Import):
+            bad += [f"{path.name}:{node.lineno} import {a.name}" for a in node.names
+                    if a.name.startswith("sim") and any(p.startswith("_") for p in a.name.split("."))]
+    return bad
+
+
+def test_sim_floor_registry_robots_entry_points():
+    mods = _package_modules("sim")
+    groups = sim_groups(mods)
+    unknown = sorted(m for m, g in groups.items() if g == "unknown")
+    assert not unknown, f"sim modules without a place in the layout (SIM_FLOOR / SIM_ENTRY_POINTS): {unknown}"
+    bad = sim_layer_violations(import_graph(mods), groups)
+    assert not bad, "imports against sim's layout (floor <- robots <- registry <- entry points):\n" + "\n".join(bad)
+
+
+def test_robots_import_no_private_name():
+    bad = [b for m, p in _package_modules("sim").items() if m.startswith("sim.robots.") for b in private_imports(p)]
+    assert not bad, "robot modules importing private names:\n" + "\n".join(bad)
+
+
+def test_the_sim_layout_checker_sees_wrong_imports(tmp_path):
+    # a floor module that asks the registry, a robot that imports an entry point and the registry
+    # package, a robot that imports a private helper: each found; the allowed imports are not
+    graph = {"sim.loop": {"sim.robots", "sim.scenes"}, "sim.scenes": set(), "sim.robots": {"sim.robots.a"},
+             "sim.robots.base": {"sim.scenes"}, "sim.robots.a": {"sim.robots.base", "sim.render", "sim.robots"},
+             "sim.render": {"sim.loop", "sim.robots"}}
+    groups = sim_groups(graph)
+    assert groups["sim.robots.a"] == "robot" and groups["sim.render"] == "entry"
+    assert sim_layer_violations(graph, groups) == [
+        "sim.loop (floor) imports sim.robots (registry)", "sim.robots.a (robot) imports sim.render (entry)",
+        "sim.robots.a (robot) imports sim.robots (registry)"]
+    f = tmp_path / "r.py"
+    f.write_text("from __future__ import annotations\nfrom ..lpvfit import rel, _zoh\nfrom .._cli import x\n"
+                 "from numpy import _core\nimport sim._cli\n")
+    assert [b.split(" ", 1)[1] for b in private_imports(f)] == [
+        "from ..lpvfit import _zoh", "from .._cli import x", "import sim._cli"]

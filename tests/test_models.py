@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from sim.robots import get
 from sim.scenes import MODELS_DIR, build_scene
 
 SCENE_FILES = sorted(MODELS_DIR.glob("*/scene.xml"))
@@ -80,7 +81,7 @@ def test_every_element_named(path):
 
 @pytest.mark.parametrize("robot,n", [("unicycle", 2), ("unicycle", 7), ("vtol", 2), ("vtol", 4)])
 def test_assembled_scene_steps(robot, n):
-    scene = build_scene(robot, n)
+    scene = build_scene(get(robot), n)
     model = scene.model
     data = mujoco.MjData(model)
     assert model.njnt == 3 * n
@@ -101,9 +102,11 @@ def test_assembled_scene_steps(robot, n):
 
 def test_bad_scene_arguments():
     with pytest.raises(ValueError, match="robot"):
-        build_scene("quadrotor", 3)
+        get("quadrotor")
+    with pytest.raises(TypeError, match="expected a sim.robots.Robot"):  # the floor resolves no name
+        build_scene("unicycle", 3)
     with pytest.raises(ValueError, match="n_agents"):
-        build_scene("unicycle", 0)
+        build_scene(get("unicycle"), 0)
 
 
 def test_vtol_mass_matrix_is_diagonal():
@@ -137,7 +140,7 @@ def test_unicycle_servo_time_constant():
 def test_dm_control_named_views_match_the_assembled_model(robot):
     """dm_control's named views of the same scene agree with MuJoCo's own named accessors:
     the agent prefixes survive the MjSpec attach and the MJCF round trip."""
-    sc = build_scene(robot, 4)
+    sc = build_scene(get(robot), 4)
     physics = sc.named_physics()
     data = mujoco.MjData(sc.model)
     rng = np.random.default_rng(3)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import lpvctrl
+from sim.robots import get
 from sim.scenes import MODELS_DIR, build_scene
 
 FOLDER = MODELS_DIR / "diffdrive"
@@ -161,7 +162,7 @@ def test_assembled_scene(n):
     """N agents attached under agent{i}/ to the arena with its collision floor: parked apart from
     each other, they step under random setpoints without warnings, and once stopped stand on the
     floor on both tyres and the caster."""
-    scene = build_scene("diffdrive", n)
+    scene = build_scene(get("diffdrive"), n)
     model = scene.model
     assert model.nu == 2 * n and model.njnt == 3 * n
     for i in range(n):

@@ -138,7 +138,7 @@ def test_interface_hook_on_an_assembled_scene():
     from sim.robots.unicycle import orbit_slots
     from sim.scenes import build_scene
 
-    scene = build_scene("diffdrive", 3)
+    scene = build_scene(get("diffdrive"), 3)
     data = mujoco.MjData(scene.model)
     iface = get("diffdrive").interface(scene.model, 3)
     ref, rdot = orbit_slots(0.0, 3, 2.0, 0.5)

@@ -13,6 +13,7 @@ from sim.robots import unicycle as U
 from sim.robots import vtol as V
 from sim.robots.unicycle import UnicycleInterface, orbit_slots
 from sim.robots.vtol import S_DIAG, VtolInterface, airspeed_to_rho, rho_to_airspeed
+from sim.robots import get
 from sim.scenes import build_scene
 
 
@@ -64,7 +65,7 @@ def test_vtol_linearisation_detects_missing_thrust_tilt(vtol, monkeypatch):
 
 
 def test_vtol_trim_is_equilibrium_and_state_map(vtol):
-    scene = build_scene("vtol", 3)
+    scene = build_scene(get("vtol"), 3)
     data = mujoco.MjData(scene.model)
     iface = VtolInterface(scene.model, vtol, 3)
     U0 = rho_to_airspeed(0.5)
@@ -84,7 +85,7 @@ def test_vtol_trim_is_equilibrium_and_state_map(vtol):
 
 
 def test_vtol_w4_rejected(vtol):
-    scene = build_scene("vtol", 2)
+    scene = build_scene(get("vtol"), 2)
     data = mujoco.MjData(scene.model)
     iface = VtolInterface(scene.model, vtol, 2)
     w = np.zeros((2, 5))
@@ -112,7 +113,7 @@ def test_unicycle_model_exact_away_from_operating_point(unicycle):
 
 
 def test_unicycle_state_map_and_feedforward():
-    scene = build_scene("unicycle", 4)
+    scene = build_scene(get("unicycle"), 4)
     m = scene.model
     d = mujoco.MjData(m)
     iface = UnicycleInterface(m, 4)
@@ -129,7 +130,7 @@ def test_unicycle_state_map_and_feedforward():
 
 def test_unicycle_exogenous_mode_follows_lpv(unicycle):
     """Mode (b): with phi' = rho1(t) exogenous, x obeys the LPV model up to the servo lag."""
-    scene = build_scene("unicycle", 1)
+    scene = build_scene(get("unicycle"), 1)
     m = scene.model
     d = mujoco.MjData(m)
     iface = UnicycleInterface(m, 1, mode="exogenous")

@@ -36,10 +36,9 @@ def chunks(path, entity):
 @pytest.fixture(scope="module")
 def vtol_run():
     from sim.closedloop import run_scenario
-    from sim.scenes import build_scene
 
     traj = run_scenario("vtol", lpvctrl.published_controller("vtol"), 3, 1.5)
-    return traj, build_scene("vtol", 3).model
+    return traj, traj.scene.model
 
 
 def test_physics_recording_paths_and_counts(tmp_path, vtol_run):

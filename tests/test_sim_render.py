@@ -55,10 +55,11 @@ def test_no_opengl_is_a_clear_error(monkeypatch):
             raise RuntimeError("gladLoadGL error")
 
     monkeypatch.setattr(R.mujoco, "Renderer", Broken)
+    from sim.robots import get
     from sim.scenes import build_scene
 
     with pytest.raises(R.RenderError, match="MUJOCO_GL=egl"):
-        R._make_renderer(build_scene("unicycle", 2).model, 64, 48, 100)
+        R._make_renderer(build_scene(get("unicycle"), 2).model, 64, 48, 100)
 
 
 def test_text_overlay_draws():
@@ -73,12 +74,11 @@ def test_small_render_decodes(tmp_path, robot):
     import mediapy
 
     from sim.closedloop import run_scenario
-    from sim.scenes import build_scene
 
     ctrl = lpvctrl.published_controller(robot)
     traj = run_scenario(robot, ctrl, 3 if robot == "unicycle" else 2, 0.3)
     out = tmp_path / f"{robot}.mp4"
-    R.render_trajectory(traj, build_scene(robot, traj.n_agents).model, out, size=(96, 64),
+    R.render_trajectory(traj, traj.scene.model, out, size=(96, 64),
                         fps=20, progress=False, panel=False)
     R.ensure_ffmpeg()
     video = mediapy.read_video(out)
@@ -87,7 +87,7 @@ def test_small_render_decodes(tmp_path, robot):
     assert not list(tmp_path.glob(".*mp4"))     # temp file moved away
     # with the panel: the frame is the 3D view plus a panel max(240, W/2) wide
     out2 = tmp_path / f"{robot}_panel.mp4"
-    R.render_trajectory(traj, build_scene(robot, traj.n_agents).model, out2, size=(320, 240),
+    R.render_trajectory(traj, traj.scene.model, out2, size=(320, 240),
                         fps=20, progress=False)
     video = mediapy.read_video(out2)
     assert video.shape == (7, 240, 320 + 240, 3)
@@ -99,10 +99,9 @@ def test_sheet_is_a_2x3_grid_and_shows_the_gust(tmp_path):
     from PIL import Image
 
     from sim.closedloop import run_scenario
-    from sim.scenes import build_scene
 
     traj = run_scenario("vtol", lpvctrl.published_controller("vtol"), 2, 1.6)
-    model = build_scene("vtol", 2).model
+    model = traj.scene.model
     out = tmp_path / "sheet.png"
     R.render_sheet(traj, model, out, times=[0, 0.3, 0.6, 1.2, 1.4, 1.6], size=(320, 240), tile_width=280)
     with Image.open(out) as img:
@@ -151,13 +150,12 @@ def test_sheet_times_and_outputs_are_checked(tmp_path, capsys):
 @pytest.mark.gl
 def test_envelope_is_shown_live_and_in_the_certificate_line():
     from sim.closedloop import run_scenario
-    from sim.scenes import build_scene
 
     traj = run_scenario("unicycle", lpvctrl.published_controller("unicycle"), 3, 1.0)
     inside = traj.t < 0.5
     traj.envelope_series = {"inside": inside, "violations": {"rate rho1": ~inside}}
     traj.envelope = {"inside": False, "certificate": {"gamma": 0.5, "coverage": "box and rate only"}}
-    model = build_scene("unicycle", 3).model
+    model = traj.scene.model
     with R.FrameMaker(traj, model, size=(320, 240), panel=True) as fm:
         assert fm.cert_lines[0] == "certified gamma = 0.5, covers: box and rate only"
         assert fm.cert_lines[1].startswith("run LEFT the envelope at t = 0.50 s (rate rho1)")

@@ -127,10 +127,9 @@ def test_vtol_view_scales_deviations_from_the_trim_slots():
     import lpvctrl
     from sim.closedloop import run_scenario
     from sim.robots import get
-    from sim.scenes import build_scene
 
     traj = run_scenario("vtol", lpvctrl.published_controller("vtol"), 2, 2.0)
-    model = build_scene("vtol", 2).model
+    model = traj.scene.model
     K = 7.0
     v1, vK = get("vtol").render_view(model, traj, 1.0), get("vtol").render_view(model, traj, K)
     v1.setup()

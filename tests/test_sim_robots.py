@@ -28,7 +28,7 @@ def test_get_lists_registered_names():
 
 
 def test_register_checks_its_input(monkeypatch):
-    monkeypatch.setattr(robots, "ROBOTS", dict(robots.ROBOTS))
+    monkeypatch.setattr(robots.base, "ROBOTS", dict(robots.ROBOTS))
     with pytest.raises(TypeError, match="Robot instance"):
         robots.register(object())
 
@@ -51,12 +51,12 @@ class _Twin(Unicycle):
     name = "twin"
 
     def scenario(self, n_agents, plant, **kw):
-        return HandPointOrbit(n_agents, robot=self.name, **kw)
+        return HandPointOrbit(n_agents, robot=self, **kw)
 
 
 @pytest.fixture
 def twin(monkeypatch):
-    monkeypatch.setattr(robots, "ROBOTS", dict(robots.ROBOTS))
+    monkeypatch.setattr(robots.base, "ROBOTS", dict(robots.ROBOTS))
     return robots.register(_Twin())
 
 
@@ -68,7 +68,7 @@ def test_outside_robot_runs_through_the_generic_modules(twin, tmp_path):
     ctrl = lpvctrl.published_controller("unicycle")
     a = run_scenario("twin", ctrl, 3, 1.0, rng=5, mode="exogenous", push_start=0.2)
     b = run_scenario("unicycle", ctrl, 3, 1.0, rng=5, mode="exogenous", push_start=0.2)
-    assert a.robot == "twin" and b.robot == "unicycle"
+    assert a.robot is twin and b.robot is robots.get("unicycle") and a.scene.robot is twin
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.sigma, b.sigma)
     assert summarize(a)["peak_after_disturbance"] == summarize(b)["peak_after_disturbance"]
@@ -117,7 +117,7 @@ def test_interface_hook_maps_the_assembled_scene(name):
     from sim.scenes import build_scene
 
     r = robots.get(name)
-    scene = build_scene(name, 3)
+    scene = build_scene(r, 3)
     data = mujoco.MjData(scene.model)
     iface = r.interface(scene.model, 3)
     if name == "unicycle":

@@ -8,6 +8,8 @@ Example 2 (VTOL), (48)-(51): Ma, Mb in column halves, Ca, Cb row-major, affine i
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from lpvctrl.model.controller import Controller
@@ -75,17 +77,27 @@ def published_controller(name: str) -> Controller:
     raise ValueError(f"published_controller: expected 'unicycle' or 'vtol', got {name!r}")
 
 
+def _dynamics_sha256(plant) -> str:
+    """sha256 of a plant's data without its labels (name, description, units)."""
+    from lpvctrl.model.plantfile import data_sha256, plant_to_dict
+
+    return data_sha256({k: v for k, v in plant_to_dict(plant).items() if k not in ("name", "description", "units")})
+
+
+@functools.lru_cache(maxsize=None)
+def _example_dynamics_sha256(name: str) -> str:
+    """:func:`_dynamics_sha256` of a shipped example plant (its file read once per process)."""
+    from lpvctrl.model.plantfile import load_plant
+
+    return _dynamics_sha256(load_plant(name))
+
+
 def published_for(plant) -> Controller:
     """The published controller of the paper example whose plant data ``plant`` has (compared by
     content: a sha256 over its data without name, description and units); ValueError otherwise."""
-    from lpvctrl.model.plantfile import data_sha256, load_plant, plant_to_dict
-
-    def dynamics(p) -> str:  # the plant's data without its labels (name, description, units)
-        return data_sha256({k: v for k, v in plant_to_dict(p).items() if k not in ("name", "description", "units")})
-
-    sha = dynamics(plant)
+    sha = _dynamics_sha256(plant)
     for name in ("unicycle", "vtol"):
-        if dynamics(load_plant(name)) == sha:
+        if _example_dynamics_sha256(name) == sha:
             return published_controller(name)
     raise ValueError(f"controller: the paper's published gains are for its two example plants only (the data of "
                      f"lpvctrl/examples/unicycle.toml and vtol.toml); plant {plant.name!r} has other data: "

@@ -9,7 +9,10 @@ is what the synthesis wrote, and the solver-free re-checks of :func:`recheck_ent
 finite and shaped, the embedded plant the one asked for, the stored certificate's numbers
 consistent, every frozen loop at the box vertices stable and no worse than the certificate
 says). Anything else is a miss that is synthesised again, with a one-line reason on stderr; only
-certified controllers are ever stored. The default location is :func:`default_cache_dir` (``renders/cache`` under the
+certified controllers are ever stored. Beside the entries, :func:`cached_certificate` keeps the
+certificates of a cached controller under options its synthesis does not take (a scheduling
+mismatch, a hold; ``<plant stem>-cert-<key[:12]>.json``, keyed by the controller's cache key and
+those options, with a content hash). The default location is :func:`default_cache_dir` (``renders/cache`` under the
 working directory, or ``$LPVCTRL_CACHE_DIR``); the demo, the examples table and the figures share it.
 """
 
@@ -31,8 +34,8 @@ from lpvctrl.lmi.witness import cache_root
 from lpvctrl.model.controller import MAX_CONTROLLER_BYTES, Controller
 from lpvctrl.model.plantfile import EXAMPLES, example_path, load_plant, max_plant_bytes, plant_sha256, read_capped
 
-__all__ = ["cache_key", "cached_synthesis", "code_fingerprint", "default_cache_dir", "SOURCE_PACKAGES",
-           "entry_sha256", "recheck_entry"]
+__all__ = ["cache_key", "cached_synthesis", "cached_certificate", "code_fingerprint", "default_cache_dir",
+           "SOURCE_PACKAGES", "entry_sha256", "recheck_entry", "certificate_sha256"]
 
 #: lpvctrl subpackages whose code decides what a synthesis returns (plant reading, LMIs, solver
 #: calls, recovery, certificate, pipeline); the simulators and the applications do not.
@@ -247,3 +250,56 @@ def _fill(path: Path, plant: str, p, key: str, progress: bool, options: dict):
     data["info"]["entry_sha256"] = entry_sha256(data)
     write_json_atomic(data, path)
     return ctrl, [tuple(h) for h in res.history], False
+
+
+def certificate_sha256(cert: dict) -> str:
+    """sha256 of a cached certificate (everything but its own ``sha256``)."""
+    text = json.dumps({k: v for k, v in cert.items() if k != "sha256"}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def cached_certificate(name: str, plant, ctrl: Controller, options: dict, cache_dir: str | Path | None = None,
+                       *, progress: bool = False) -> tuple[dict, str]:
+    """(certificate as a dict, note) of the cached controller ``ctrl`` (from :func:`cached_synthesis`
+    of the plant file ``name``) on ``plant`` under certificate ``options`` its synthesis does not
+    take: ``delay_rate``, ``region``, ``mismatch``, ``controller_rho`` for
+    :func:`lpvctrl.certify.certify` (whole box), or with ``hold`` (s) the held-loop certificate
+    :func:`lpvctrl.certify.hold_certificate` of the plant-side ``mismatch``.
+
+    The file is ``<cache_dir>/<name stem>-cert-<key[:12]>.json``, key = sha256 over the
+    controller's cache key and ``options``; it is used only when its key matches, it passed and
+    its content hash (:func:`certificate_sha256`) is what was written (anything else: certified
+    again). Raises CertificationError (nothing cached) when the certificate fails. The note says
+    which: "certified in this run" or "recorded, not re-checked (...)".
+    """
+    from lpvctrl.synth.pipeline import CertificationError
+
+    key = hashlib.sha256(json.dumps([ctrl.info.get("cache_key"), options], sort_keys=True,
+                                    default=str).encode()).hexdigest()[:12]
+    path = Path(default_cache_dir() if cache_dir is None else cache_dir) / f"{Path(name).stem}-cert-{key}.json"
+    cert = None
+    if path.is_file():
+        try:
+            cert = json.loads(read_capped(path, "certificate cache entry", MAX_CONTROLLER_BYTES).decode("utf-8"))
+            if cert.get("key") != key or not cert.get("passed") or cert.get("sha256") != certificate_sha256(cert):
+                cert = None  # another key, not passed, or edited after it was written: certify again
+        except (ValueError, OSError, AttributeError):
+            cert = None
+    if cert is not None:
+        return cert, f"recorded, not re-checked (certificate cache {path.name}; its hash matches)"
+    opts = dict(options)
+    if progress:
+        print(f"certificate of {name} with {opts} (whole box) ...", file=sys.stderr, flush=True)
+    from lpvctrl.certify.certificate import certify, hold_certificate
+
+    hold = opts.pop("hold", None)
+    if hold:  # the controller is for a held u: so is its certificate
+        c = hold_certificate(plant, ctrl, float(hold), mismatch=opts.get("mismatch"))
+    else:
+        c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **opts)
+    if not c.passed:
+        raise CertificationError(f"no certificate of {name} with {options}:\n" + c.summary(), None)
+    cert = dict(c.to_dict(), key=key, options=options)
+    cert["sha256"] = certificate_sha256(cert)
+    write_json_atomic(cert, path)
+    return cert, "certified in this run"

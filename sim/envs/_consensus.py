@@ -32,19 +32,19 @@ def resolve_controller(robot, controller=None, cache_dir=None):
     controller JSON path; an ``lpvctrl.Controller`` (checked against the robot's plants)."""
     r = get(robot)
     if controller is None:
-        if getattr(r, "physical_plant", None):
-            return closedloop.physical_controller(r.name, cache_dir=cache_dir)
-        return closedloop.load_controller_for(r.name, None)
+        if r.physical_plant:
+            return closedloop.physical_controller(r, cache_dir=cache_dir)
+        return closedloop.load_controller_for(r, None)
     if isinstance(controller, str) and controller == "published":
-        return closedloop.load_controller_for(r.name, None)
+        return closedloop.load_controller_for(r, None)
     if isinstance(controller, (str, Path)):
-        return closedloop.load_controller_for(r.name, controller)
+        return closedloop.load_controller_for(r, controller)
     if not isinstance(controller, lpvctrl.Controller):
         raise ValueError(f"controller: expected None, 'published', a controller JSON path or an lpvctrl.Controller, "
                          f"got {type(controller).__name__}")
-    names = [r.plant] + ([r.physical_plant] if getattr(r, "physical_plant", None) else [])
+    names = [r.plant] + ([r.physical_plant] if r.physical_plant else [])
     for name in names:
-        plant = lpvctrl.load_plant(name)
+        plant = r.load_plant(name)
         if controller.plant_name == plant.name:
             controller.check_plant(plant)
             return controller, plant

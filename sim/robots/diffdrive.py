@@ -33,7 +33,7 @@ import lpvctrl
 
 from ..lpvfit import input_sequence, lpv_zoh_sim
 from ..scenes import MODELS_DIR, build_scene
-from . import Robot, register
+from .base import Robot, register
 from .unicycle import (
     HAND_OFFSET, HandPointOrbit, hand_feedforward, hand_state, orbit_camera, orbit_slots,
     rotation_zoh_step,
@@ -41,7 +41,7 @@ from .unicycle import (
 
 __all__ = [
     "NAME", "DiffDriveInterface", "DiffDriveOrbit", "push_w", "orbit_schedule", "anchors", "input_map_table",
-    "trajectory_errors", "step_response", "fidelity_report", "fidelity_plot", "DiffDrive",
+    "trajectory_errors", "step_response", "fidelity_report", "fidelity_plot", "DiffDrive", "ROBOT",
 ]
 
 NAME = "diffdrive"
@@ -233,7 +233,7 @@ class DiffDriveOrbit(HandPointOrbit):
     def __init__(self, n_agents: int, push_force=PUSH_FORCE, **kw):
         if kw.get("mode", "physical") != "physical":
             raise ValueError(f"mode: the differential drive runs only the physical mode, got {kw['mode']!r}")
-        super().__init__(n_agents, push_force=push_force, robot=NAME, interface=lambda model, n, mode,
+        super().__init__(n_agents, push_force=push_force, robot=ROBOT, interface=lambda model, n, mode,
                          omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit), **kw)
 
     def events(self) -> dict:
@@ -357,7 +357,7 @@ class _Rig:
     """One robot on the floor, no yaw-rate saturation (the rig probes the body, not the limiter)."""
 
     def __init__(self):
-        self.scene = build_scene(NAME, 1)
+        self.scene = build_scene(ROBOT, 1)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.iface = DiffDriveInterface(self.model, 1, omega_limit=None)
@@ -682,4 +682,5 @@ class DiffDrive(Robot):
         return orbit_camera(traj)
 
 
-register(DiffDrive())
+#: the registered diffdrive (what its scenarios and rigs build their scenes of)
+ROBOT = register(DiffDrive())

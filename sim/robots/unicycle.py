@@ -34,13 +34,13 @@ import lpvctrl
 from ..loop import Agents, SchedulingMonitor, Signals
 from ..lpvfit import input_sequence, lpv_zoh_sim, rel, central_jacobian
 from ..scenes import build_scene
-from . import Robot, register
+from .base import Robot, register
 
 __all__ = [
     "NAME", "HAND_OFFSET", "orbit_slots", "slot_frame", "hand_state", "hand_feedforward", "SchedulingMonitor",
     "UnicycleInterface", "HandPointOrbit", "UnicycleOrbit", "push_w", "orbit_camera",
     "linearise", "exactness", "table", "rotation_zoh_step", "trajectory_errors", "hand_point_plot",
-    "Unicycle",
+    "Unicycle", "ROBOT",
 ]
 
 NAME = "unicycle"
@@ -218,7 +218,7 @@ class HandPointOrbit(Agents):
     the hand point's velocity in the slot frame; plants and controllers all run on rho = Omega,
     the formation's common scheduling signal; the yaw rate is then not a scheduling parameter).
 
-    A robot reuses this by passing ``robot`` (its registry name) and ``interface(model, n, mode,
+    A robot reuses this by passing ``robot`` (its ``Robot``; default the unicycle) and ``interface(model, n, mode,
     omega_limit)`` returning an object with ``state(data, ref)``, ``feedforward(data, ref_dot)``,
     ``yaw_rate(data)``, ``place(data, hand_xy, phi)``, ``apply(data, u, rho1_exo=None)``,
     ``body`` (N,) body ids for the push, ``site_hand`` (N,) site ids and ``omega_limit``.
@@ -230,7 +230,7 @@ class HandPointOrbit(Agents):
                  mode: str = "physical", init_error: float = 0.15, push_agent: int = 0,
                  push_start: float = 4.0, push_duration: float = 0.3,
                  push_force=(0.0, 60.0), omega_limit: float | None = 5.0,
-                 omega_rate_limit: float | None = None, frame: str = "body", *, robot: str = NAME,
+                 omega_rate_limit: float | None = None, frame: str = "body", *, robot=None,
                  interface=None, lag: float | None = None):
         if frame not in ("body", "slot"):
             raise ValueError(f"frame: expected 'body' or 'slot', got {frame!r}")
@@ -247,11 +247,11 @@ class HandPointOrbit(Agents):
         self._nu_err = 0.0
         self._nu_max = 0.0
         self._pending = None
-        self.robot = robot
+        self.robot = ROBOT if robot is None else robot
         self.n = int(n_agents)
         self.radius = float(radius) if radius is not None else max(2.0, 0.45 * self.n / (2 * np.pi))
         self.omega = speed / self.radius
-        self.scene = build_scene(robot, self.n)
+        self.scene = build_scene(self.robot, self.n)
         self.model = self.scene.model
         make = interface or (lambda model, n, mode, omega_limit: UnicycleInterface(
             model, n, mode=mode, omega_limit=omega_limit))
@@ -488,7 +488,7 @@ def orbit_camera(traj) -> mujoco.MjvCamera:
 # ===================================================================== fidelity
 class _UnicycleRig:
     def __init__(self):
-        self.scene = build_scene(NAME, 1)
+        self.scene = build_scene(ROBOT, 1)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.iface = UnicycleInterface(self.model, 1, mode="physical", omega_limit=None)
@@ -749,4 +749,5 @@ class Unicycle(Robot):
         return orbit_camera(traj)
 
 
-register(Unicycle())
+#: the registered unicycle (what its scenarios and rigs build their scenes of)
+ROBOT = register(Unicycle())

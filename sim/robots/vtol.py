@@ -32,12 +32,12 @@ from ..loop import Agents, SchedulingMonitor, Signals
 from ..lpvfit import input_sequence, lpv_zoh_sim, max_entry_rel, rel, zoh_integral, central_jacobian
 from ..view import RobotView, add_line
 from ..scenes import build_scene
-from . import Robot, register
+from .base import Robot, register
 
 __all__ = [
     "NAME", "FT_PER_M", "DEG_PER_RAD", "MPS_PER_KNOT", "S_DIAG", "airspeed_to_rho", "rho_to_airspeed",
     "VtolDerivatives", "VtolInterface", "VtolGust", "gust_w", "anchors", "linearise",
-    "linearise_transition", "table", "trajectory_errors", "Vtol",
+    "linearise_transition", "table", "trajectory_errors", "Vtol", "ROBOT",
 ]
 
 NAME = "vtol"
@@ -258,7 +258,6 @@ class VtolGust(Agents):
     ``"common"`` (the physical controller: every controller and the delay run on the formation's
     commanded trim rho_bar = rho_trim, so only the plants see their own rho_i, MATH §9.3)."""
 
-    robot = NAME
     nu, ny = 2, 1
 
     def __init__(self, n_agents: int, plant, rho_trim: float = 0.6825, gust_agents=(0, 1),
@@ -268,7 +267,7 @@ class VtolGust(Agents):
             raise ValueError(f"schedule: expected 'own' or 'common', got {schedule!r}")
         self.schedule = schedule
         self.n = int(n_agents)
-        self.scene = build_scene(NAME, self.n)
+        self.scene = build_scene(ROBOT, self.n)
         self.model = self.scene.model
         self.iface = VtolInterface(self.model, plant, self.n, mode=mode)
         self.rho_trim = float(rho_trim)
@@ -368,7 +367,7 @@ class _VtolRig:
     """One VTOL in its own scene, with helpers to set the reduced state z = (xdot, zdot, thdot, th)."""
 
     def __init__(self, plant, mode: str = "physics"):
-        self.scene = build_scene(NAME, 1)
+        self.scene = build_scene(ROBOT, 1)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.iface = VtolInterface(self.model, plant, 1, mode=mode)
@@ -653,7 +652,7 @@ class VtolView(RobotView):
         self.U0 = float(traj.events.get("U0_mps", 0.0))
         self.p0 = traj.positions[0].copy()
         self.centre0 = self.p0.mean(axis=0)
-        plant = lpvctrl.load_plant("vtol")
+        plant = self.robot.plants()["paper"]
         d = VtolDerivatives.from_plant(plant, float(traj.events.get("rho_trim", 0.6825)), 9.80665)
         self.B_si = d.B_si
         self.g = 9.80665
@@ -740,4 +739,5 @@ class VtolView(RobotView):
         return out
 
 
-register(Vtol())
+#: the registered VTOL (what its scenarios and rigs build their scenes of)
+ROBOT = register(Vtol())
