@@ -20,7 +20,7 @@ rho2 = |cos 5t| is artificial (it only schedules the delay) and always exogenous
 Reusable by other hand-point robots (e.g. a wheeled differential drive on the same plant):
 :func:`orbit_slots`, :func:`hand_state`, :func:`hand_feedforward`, :class:`HandPointOrbit`
 (the orbit scenario, given an interface factory), :func:`push_w`, :func:`orbit_camera`,
-:func:`hand_point_plot` and ``SchedulingMonitor`` (from :mod:`sim.closedloop`).
+:func:`hand_point_plot` and ``SchedulingMonitor`` (from :mod:`sim.loop`).
 """
 
 from __future__ import annotations
