@@ -1,7 +1,7 @@
 """Physics run against the network simulation (lpvctrl's DDE integrator) of the same scenario.
 
 Two results in one layout (:mod:`sim.metrics`: time first, per agent): a physics
-:class:`sim.closedloop.Trajectory` and a network ``lpvctrl.SimResult``. :func:`network_twin`
+:class:`sim.loop.Trajectory` and a network ``lpvctrl.SimResult``. :func:`network_twin`
 replays a physics run in the network simulator with the same initial plant states, the same
 ``Switching`` (as applied), the same schedule and the disturbance that the physical event is
 equivalent to in the LPV model (``Robot.network_inputs``: e.g. a push force on a servo-driven

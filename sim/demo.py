@@ -132,6 +132,7 @@ def main(argv=None) -> int:
     for r in robots:
         if r not in names():
             ap.error(f"--robots: unknown robot {r!r}; expected names from {names()}")
+    robot_of = {name: get(name) for name in robots}  # each name resolved once: the stages get the Robot
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         ap.error(f"--out: expected a folder, got the file {str(out)!r}")
@@ -149,11 +150,11 @@ def main(argv=None) -> int:
     from lpvctrl.model.plantfile import EXAMPLES
 
     all_paper_plants = {n for n in EXAMPLES if not n.endswith("_physical")}
-    paper_plants = {get(r).plants()["paper"].name for r in robots} & all_paper_plants
+    paper_plants = {robot_of[r].plants()["paper"].name for r in robots} & all_paper_plants
 
     # the solver jobs are independent: run them ahead on --workers processes, most expensive first
     jobs = [] if args.no_synthesis else (
-        [("physical", r) for r in sorted(robots, reverse=True) if get(r).physical_plant]
+        [("physical", r) for r in sorted(robots, reverse=True) if robot_of[r].physical_plant]
         + [(kind, p) for p in sorted(paper_plants, reverse=True) for kind in ("published", "example")])
     if args.workers > 1 and len(jobs) > 1:
         st.run("solvers", lambda: _solve_ahead(jobs, out / "cache", args.workers))
@@ -166,11 +167,11 @@ def main(argv=None) -> int:
         st.run("synthesis", synth)
 
     def controller_file(robot):
-        return ctrl_files.get(get(robot).plants()["paper"].name)
+        return ctrl_files.get(robot_of[robot].plants()["paper"].name)
 
     def fid():
         for robot in robots:
-            rep, js, png = fidelity.run(robot, out / f"fidelity_{robot}.json", out / f"fidelity_{robot}.png",
+            rep, js, png = fidelity.run(robot_of[robot], out / f"fidelity_{robot}.json", out / f"fidelity_{robot}.png",
                                         quick=args.quick)
             print(f"  {robot}: meets target {rep['summary']['meets_target']}; wrote {js.name}, {png.name}")
     st.run("fidelity", fid)
@@ -182,16 +183,16 @@ def main(argv=None) -> int:
     def physics():
         scale = 0.5 if args.quick else 1.0
         for robot in robots:
-            r = get(robot)
+            r = robot_of[robot]
             if r.physical_plant and not args.no_synthesis:
-                ctrl, plant = physical_controller(robot, cache_dir=out / "cache")
+                ctrl, plant = physical_controller(r, cache_dir=out / "cache")
                 phys_files[robot] = ctrl.save(out / "controllers" / f"{plant.name}.json")
-                label = run_label(robot, ctrl, plant)
+                label = run_label(r, ctrl, plant)
             else:
-                ctrl, plant = load_controller_for(robot, controller_file(robot))
+                ctrl, plant = load_controller_for(r, controller_file(robot))
                 label = "first round (not certified for the physics)"
             for n, secs in r.default("demo_cases"):
-                traj = run_scenario(robot, ctrl, n, secs * scale, plant=plant)
+                traj = run_scenario(r, ctrl, n, secs * scale, plant=plant)
                 video_runs.setdefault(robot, traj)
                 summ = dict(summarize(traj, fidelity_dir=out), label=label)
                 lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
@@ -209,7 +210,7 @@ def main(argv=None) -> int:
             stress = r.stress
             if stress and label.startswith("certified"):
                 n = r.default("agents")
-                traj = run_scenario(robot, ctrl, n, r.default("seconds") * scale, plant=plant, **stress)
+                traj = run_scenario(r, ctrl, n, r.default("seconds") * scale, plant=plant, **stress)
                 summ = dict(summarize(traj, fidelity_dir=out), label="outside the certificate", stress=stress)
                 lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_stress.json")
                 env = summ["envelope"]
@@ -218,9 +219,9 @@ def main(argv=None) -> int:
                          else " -- the stress did not leave the envelope"))
         for robot in robots:
             # a robot whose network twin runs on its physical plant compares its physical controller
-            cf = (phys_files.get(robot) if get(robot).compare_physical else None) \
+            cf = (phys_files.get(robot) if robot_of[robot].compare_physical else None) \
                 or controller_file(robot)
-            rep, png = compare.run(robot, out / f"compare_{robot}.json", out / f"compare_{robot}.png",
+            rep, png = compare.run(robot_of[robot], out / f"compare_{robot}.json", out / f"compare_{robot}.png",
                                    seconds=5.0 if args.quick else None, controller=cf)
             print(f"  {robot}: physics vs network, max |difference| {rep['max_abs_difference']:.3g} "
                   f"({rep['max_difference_relative_to_peak']:.2%} of the peak); wrote {png.name}")
@@ -231,10 +232,10 @@ def main(argv=None) -> int:
             from .render import render
 
             for robot in robots:
-                name = get(robot).default("video") or f"{robot}_demo"
-                p = render(robot, phys_files.get(robot) or controller_file(robot), out / f"{name}.mp4",
+                name = robot_of[robot].default("video") or f"{robot}_demo"
+                p = render(robot_of[robot], phys_files.get(robot) or controller_file(robot), out / f"{name}.mp4",
                            seconds=4.0 if args.quick else None, progress=True,
-                           visual_gain=get(robot).default("video_gain"), trajectory=video_runs.get(robot))
+                           visual_gain=robot_of[robot].default("video_gain"), trajectory=video_runs.get(robot))
                 print(f"  wrote {p}")
         st.run("videos", videos)
 

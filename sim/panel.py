@@ -1,6 +1,6 @@
 """The live plot panel drawn beside the 3D view of every video (``sim.render``; ``--no-panel``).
 
-It shows, for a finished :class:`sim.closedloop.Trajectory`:
+It shows, for a finished :class:`sim.loop.Trajectory`:
 
 * the consensus error of each agent, |x_i(t)| (every agent goes to x = 0, so this is agent i's
   distance from consensus), and the formation's rms;

@@ -255,7 +255,7 @@ class FrameMaker:
 def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 480), fps: int = 30,
                       progress: bool = True, hq: bool = False, panel: bool = True, controller=None,
                       visual_gain: float = 1.0, box=None, plant=None) -> Path:
-    """Render ``traj`` (a :class:`sim.closedloop.Trajectory` on ``model``) to ``out`` (mp4).
+    """Render ``traj`` (a :class:`sim.loop.Trajectory` on ``model``) to ``out`` (mp4).
 
     Frames at ``fps`` from t = 0 to the end of the run; qpos is taken from the nearest control
     sample. panel: the plot panel beside the 3D view (:mod:`sim.panel`); controller: the

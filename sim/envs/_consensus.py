@@ -281,7 +281,7 @@ class ConsensusParallelEnv(ParallelEnv):
                 for a in self.agents}
 
     def trajectory(self):
-        """The episode so far as a :class:`sim.closedloop.Trajectory` (envelope included)."""
+        """The episode so far as a :class:`sim.loop.Trajectory` (envelope included)."""
         if self.loop is None:
             raise RuntimeError("trajectory: expected reset() first")
         return self.loop.trajectory()

@@ -6,7 +6,7 @@ The task is the one ``python -m sim.closedloop`` runs: the robot's scenario
 (``Robot.scenario``) in MuJoCo, the sampled neighbour exchange of :mod:`sim.exchange`, the
 switching graphs of :func:`sim.closedloop.default_switching`, the scenario's disturbance (a
 push, a gust) and the envelope monitor of :mod:`sim.envelope`, driven one control period per
-step through :class:`sim.closedloop.PhysicsLoop`. Agents are ``agent_0 ... agent_{N-1}``.
+step through :class:`sim.loop.PhysicsLoop`. Agents are ``agent_0 ... agent_{N-1}``.
 
 Observation of agent i (a ``Dict``), only what its distributed controller may use:
 
