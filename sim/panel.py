@@ -1,6 +1,6 @@
 """The live plot panel drawn beside the 3D view of every video (``sim.render``; ``--no-panel``).
 
-It shows, for a finished :class:`sim.closedloop.Trajectory`:
+It shows, for a finished :class:`sim.loop.Trajectory`:
 
 * the consensus error of each agent, |x_i(t)| (every agent goes to x = 0, so this is agent i's
   distance from consensus), and the formation's rms;
@@ -371,7 +371,7 @@ class Panel:
         white = np.full_like(bright, 255)
         faded = (0.35 * bright + 0.65 * white).astype(np.uint8)
         self.bright, self.faded = bright, faded
-        from .render import TextOverlay
+        from .view import TextOverlay
 
         self._text = TextOverlay(size_px=max(10, min(14, self.height // 36)))
 

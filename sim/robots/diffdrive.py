@@ -31,9 +31,9 @@ import numpy as np
 
 import lpvctrl
 
-from ..fidelity import _input_sequence, _lpv_zoh_sim
+from ..lpvfit import input_sequence, lpv_zoh_sim
 from ..scenes import MODELS_DIR, build_scene
-from . import Robot, register
+from .base import Robot, register
 from .unicycle import (
     HAND_OFFSET, HandPointOrbit, hand_feedforward, hand_state, orbit_camera, orbit_slots,
     rotation_zoh_step,
@@ -41,7 +41,7 @@ from .unicycle import (
 
 __all__ = [
     "NAME", "DiffDriveInterface", "DiffDriveOrbit", "push_w", "orbit_schedule", "anchors", "input_map_table",
-    "trajectory_errors", "step_response", "fidelity_report", "fidelity_plot", "DiffDrive",
+    "trajectory_errors", "step_response", "fidelity_report", "fidelity_plot", "DiffDrive", "ROBOT",
 ]
 
 NAME = "diffdrive"
@@ -233,7 +233,7 @@ class DiffDriveOrbit(HandPointOrbit):
     def __init__(self, n_agents: int, push_force=PUSH_FORCE, **kw):
         if kw.get("mode", "physical") != "physical":
             raise ValueError(f"mode: the differential drive runs only the physical mode, got {kw['mode']!r}")
-        super().__init__(n_agents, push_force=push_force, robot=NAME, interface=lambda model, n, mode,
+        super().__init__(n_agents, push_force=push_force, robot=ROBOT, interface=lambda model, n, mode,
                          omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit), **kw)
 
     def events(self) -> dict:
@@ -357,7 +357,7 @@ class _Rig:
     """One robot on the floor, no yaw-rate saturation (the rig probes the body, not the limiter)."""
 
     def __init__(self):
-        self.scene = build_scene(NAME, 1)
+        self.scene = build_scene(ROBOT, 1)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.iface = DiffDriveInterface(self.model, 1, omega_limit=None)
@@ -437,7 +437,7 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
     h = rig.h
     steps = int(round(seconds / h))
     t = np.arange(steps) * h
-    shape = _input_sequence(t, 2) * np.array([1.0, 2.0])
+    shape = input_sequence(t, 2) * np.array([1.0, 2.0])
     Bm = plant.part("B_a2", [0.0, 0.5])
     A0 = plant.part("A_a1", [0.0, 0.5])
     out = []
@@ -467,7 +467,7 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
             sat = max(sat, float(np.max(np.abs(dat.actuator_force[[iface.act_left[0], iface.act_right[0]]])))
                       / iface.torque_limit)
             rho_max = max(rho_max, float(abs(iface.yaw_rate(dat)[0])))
-        x_f = _lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
+        x_f = lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
         dm, dq, df, do = x_mj - x_mj[0], x_q - x_mj[0], x_f - x_mj[0], x_o - x_mj[0]
         scale = max(np.max(np.abs(dq)), 1e-300)
         out.append({"amplitude": float(amp),
@@ -682,4 +682,5 @@ class DiffDrive(Robot):
         return orbit_camera(traj)
 
 
-register(DiffDrive())
+#: the registered diffdrive (what its scenarios and rigs build their scenes of)
+ROBOT = register(DiffDrive())

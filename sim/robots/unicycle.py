@@ -20,7 +20,7 @@ rho2 = |cos 5t| is artificial (it only schedules the delay) and always exogenous
 Reusable by other hand-point robots (e.g. a wheeled differential drive on the same plant):
 :func:`orbit_slots`, :func:`hand_state`, :func:`hand_feedforward`, :class:`HandPointOrbit`
 (the orbit scenario, given an interface factory), :func:`push_w`, :func:`orbit_camera`,
-:func:`hand_point_plot` and ``SchedulingMonitor`` (from :mod:`sim.closedloop`).
+:func:`hand_point_plot` and ``SchedulingMonitor`` (from :mod:`sim.loop`).
 """
 
 from __future__ import annotations
@@ -31,16 +31,16 @@ import numpy as np
 
 import lpvctrl
 
-from ..closedloop import Agents, SchedulingMonitor, Signals
-from ..fidelity import _input_sequence, _lpv_zoh_sim, _rel, central_jacobian
+from ..loop import Agents, SchedulingMonitor, Signals
+from ..lpvfit import input_sequence, lpv_zoh_sim, rel, central_jacobian
 from ..scenes import build_scene
-from . import Robot, register
+from .base import Robot, register
 
 __all__ = [
     "NAME", "HAND_OFFSET", "orbit_slots", "slot_frame", "hand_state", "hand_feedforward", "SchedulingMonitor",
     "UnicycleInterface", "HandPointOrbit", "UnicycleOrbit", "push_w", "orbit_camera",
     "linearise", "exactness", "table", "rotation_zoh_step", "trajectory_errors", "hand_point_plot",
-    "Unicycle",
+    "Unicycle", "ROBOT",
 ]
 
 NAME = "unicycle"
@@ -218,7 +218,7 @@ class HandPointOrbit(Agents):
     the hand point's velocity in the slot frame; plants and controllers all run on rho = Omega,
     the formation's common scheduling signal; the yaw rate is then not a scheduling parameter).
 
-    A robot reuses this by passing ``robot`` (its registry name) and ``interface(model, n, mode,
+    A robot reuses this by passing ``robot`` (its ``Robot``; default the unicycle) and ``interface(model, n, mode,
     omega_limit)`` returning an object with ``state(data, ref)``, ``feedforward(data, ref_dot)``,
     ``yaw_rate(data)``, ``place(data, hand_xy, phi)``, ``apply(data, u, rho1_exo=None)``,
     ``body`` (N,) body ids for the push, ``site_hand`` (N,) site ids and ``omega_limit``.
@@ -230,7 +230,7 @@ class HandPointOrbit(Agents):
                  mode: str = "physical", init_error: float = 0.15, push_agent: int = 0,
                  push_start: float = 4.0, push_duration: float = 0.3,
                  push_force=(0.0, 60.0), omega_limit: float | None = 5.0,
-                 omega_rate_limit: float | None = None, frame: str = "body", *, robot: str = NAME,
+                 omega_rate_limit: float | None = None, frame: str = "body", *, robot=None,
                  interface=None, lag: float | None = None):
         if frame not in ("body", "slot"):
             raise ValueError(f"frame: expected 'body' or 'slot', got {frame!r}")
@@ -247,11 +247,11 @@ class HandPointOrbit(Agents):
         self._nu_err = 0.0
         self._nu_max = 0.0
         self._pending = None
-        self.robot = robot
+        self.robot = ROBOT if robot is None else robot
         self.n = int(n_agents)
         self.radius = float(radius) if radius is not None else max(2.0, 0.45 * self.n / (2 * np.pi))
         self.omega = speed / self.radius
-        self.scene = build_scene(robot, self.n)
+        self.scene = build_scene(self.robot, self.n)
         self.model = self.scene.model
         make = interface or (lambda model, n, mode, omega_limit: UnicycleInterface(
             model, n, mode=mode, omega_limit=omega_limit))
@@ -488,7 +488,7 @@ def orbit_camera(traj) -> mujoco.MjvCamera:
 # ===================================================================== fidelity
 class _UnicycleRig:
     def __init__(self):
-        self.scene = build_scene(NAME, 1)
+        self.scene = build_scene(ROBOT, 1)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.iface = UnicycleInterface(self.model, 1, mode="physical", omega_limit=None)
@@ -564,7 +564,7 @@ def table(plant, rhos) -> list[dict]:
         scale = max(np.linalg.norm(A_ref), np.linalg.norm(B_ref))
         rows.append({"rho1": float(r),
                      "A_rel": float(np.linalg.norm(A - A_ref) / scale),
-                     "B_rel": _rel(B, B_ref)})
+                     "B_rel": rel(B, B_ref)})
     return rows
 
 
@@ -591,7 +591,7 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
     h = m.opt.timestep
     steps = int(round(seconds / h))
     t = np.arange(steps) * h
-    shape = _input_sequence(t, 2) * np.array([1.0, 2.0])  # (v peak 1 m/s, omega peak 2 rad/s) per unit amp
+    shape = input_sequence(t, 2) * np.array([1.0, 2.0])  # (v peak 1 m/s, omega peak 2 rad/s) per unit amp
     Bm = plant.part("B_a2", [0.0, 0.5])
     A0 = plant.part("A_a1", [0.0, 0.5])
     out = []
@@ -609,7 +609,7 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
             mujoco.mj_step(m, d)
             x_mj[k + 1] = iface.state(d)[0]
             x_q[k + 1] = rotation_zoh_step(plant.part("A_a1", [u[k, 1], 0.5]), Bm, x_q[k], u[k], h)
-        x_f = _lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
+        x_f = lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
         # compare the motion (x - x0): the start offset is common and exact
         dm, dq, df = x_mj - x_mj[0], x_q - x_mj[0], x_f - x_mj[0]
         scale = max(np.max(np.abs(dq)), 1e-300)
@@ -749,4 +749,5 @@ class Unicycle(Robot):
         return orbit_camera(traj)
 
 
-register(Unicycle())
+#: the registered unicycle (what its scenarios and rigs build their scenes of)
+ROBOT = register(Unicycle())

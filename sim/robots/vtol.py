@@ -28,16 +28,16 @@ import scipy.linalg
 
 import lpvctrl
 
-from ..closedloop import Agents, SchedulingMonitor, Signals
-from ..fidelity import _input_sequence, _lpv_zoh_sim, _max_entry_rel, _rel, _zoh_integral, central_jacobian
-from ..render import RobotView, _add_line
+from ..loop import Agents, SchedulingMonitor, Signals
+from ..lpvfit import input_sequence, lpv_zoh_sim, max_entry_rel, rel, zoh_integral, central_jacobian
+from ..view import RobotView, add_line
 from ..scenes import build_scene
-from . import Robot, register
+from .base import Robot, register
 
 __all__ = [
     "NAME", "FT_PER_M", "DEG_PER_RAD", "MPS_PER_KNOT", "S_DIAG", "airspeed_to_rho", "rho_to_airspeed",
     "VtolDerivatives", "VtolInterface", "VtolGust", "gust_w", "anchors", "linearise",
-    "linearise_transition", "table", "trajectory_errors", "Vtol",
+    "linearise_transition", "table", "trajectory_errors", "Vtol", "ROBOT",
 ]
 
 NAME = "vtol"
@@ -258,7 +258,6 @@ class VtolGust(Agents):
     ``"common"`` (the physical controller: every controller and the delay run on the formation's
     commanded trim rho_bar = rho_trim, so only the plants see their own rho_i, MATH §9.3)."""
 
-    robot = NAME
     nu, ny = 2, 1
 
     def __init__(self, n_agents: int, plant, rho_trim: float = 0.6825, gust_agents=(0, 1),
@@ -268,7 +267,7 @@ class VtolGust(Agents):
             raise ValueError(f"schedule: expected 'own' or 'common', got {schedule!r}")
         self.schedule = schedule
         self.n = int(n_agents)
-        self.scene = build_scene(NAME, self.n)
+        self.scene = build_scene(ROBOT, self.n)
         self.model = self.scene.model
         self.iface = VtolInterface(self.model, plant, self.n, mode=mode)
         self.rho_trim = float(rho_trim)
@@ -368,7 +367,7 @@ class _VtolRig:
     """One VTOL in its own scene, with helpers to set the reduced state z = (xdot, zdot, thdot, th)."""
 
     def __init__(self, plant, mode: str = "physics"):
-        self.scene = build_scene(NAME, 1)
+        self.scene = build_scene(ROBOT, 1)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
         self.iface = VtolInterface(self.model, plant, 1, mode=mode)
@@ -462,7 +461,7 @@ def linearise_transition(plant, rho: float, eps: float = 1e-6,
             du[k] = eps
             Bd[:, k] = (step(z0, du) - step(z0, -du)) / (2 * eps)
     Az = np.real(scipy.linalg.logm(Ad)) / h
-    Bz = np.linalg.solve(_zoh_integral(Az, h), Bd)
+    Bz = np.linalg.solve(zoh_integral(Az, h), Bd)
     return _to_lpv(Az, Bz)
 
 
@@ -476,12 +475,12 @@ def table(plant, rhos, mode: str = "physics") -> list[dict]:
         A_t, B_t = linearise_transition(plant, rho, rig=rig)
         rows.append({
             "rho": float(rho), "V_knots": float(60 + rho / 0.0091),
-            "central": {"A_rel": _rel(A_c, A_ref), "B_rel": _rel(B_c, B_ref),
-                        "A_max_entry_rel": _max_entry_rel(A_c, A_ref),
-                        "B_max_entry_rel": _max_entry_rel(B_c, B_ref)},
-            "transition": {"A_rel": _rel(A_t, A_ref), "B_rel": _rel(B_t, B_ref),
-                           "A_max_entry_rel": _max_entry_rel(A_t, A_ref),
-                           "B_max_entry_rel": _max_entry_rel(B_t, B_ref)},
+            "central": {"A_rel": rel(A_c, A_ref), "B_rel": rel(B_c, B_ref),
+                        "A_max_entry_rel": max_entry_rel(A_c, A_ref),
+                        "B_max_entry_rel": max_entry_rel(B_c, B_ref)},
+            "transition": {"A_rel": rel(A_t, A_ref), "B_rel": rel(B_t, B_ref),
+                           "A_max_entry_rel": max_entry_rel(A_t, A_ref),
+                           "B_max_entry_rel": max_entry_rel(B_t, B_ref)},
         })
     return rows
 
@@ -493,7 +492,7 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
     h = rig.model.opt.timestep
     steps = int(round(seconds / h))
     t = np.arange(steps) * h
-    shape = _input_sequence(t, 2)
+    shape = input_sequence(t, 2)
     A = plant.part("A_a1", [rho])
     B = plant.part("B_a2", [rho])
     U0 = float(rho_to_airspeed(rho))
@@ -501,7 +500,7 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
     cb = _ForceCallback(rig.iface, rho, U0)
     for amp in amplitudes:
         u = amp * shape
-        x_lpv = _lpv_zoh_sim(A, B, u, h)
+        x_lpv = lpv_zoh_sim(A, B, u, h)
         mujoco.mj_resetData(rig.model, rig.data)
         rig.iface.set_trim(rig.data, U0)
         x_mj = np.zeros_like(x_lpv)
@@ -624,7 +623,7 @@ def _pitch_matrix(theta):
 
 
 class VtolView(RobotView):
-    """The VTOL video's view (a :class:`sim.render.RobotView`): everything is drawn in a frame
+    """The VTOL video's view (a :class:`sim.view.RobotView`): everything is drawn in a frame
     moving with the trim flight, so the picture shows the deviations from the trim slots.
 
     * camera: looks at the formation's trim slots, moving with them at U0;
@@ -653,7 +652,7 @@ class VtolView(RobotView):
         self.U0 = float(traj.events.get("U0_mps", 0.0))
         self.p0 = traj.positions[0].copy()
         self.centre0 = self.p0.mean(axis=0)
-        plant = lpvctrl.load_plant("vtol")
+        plant = self.robot.plants()["paper"]
         d = VtolDerivatives.from_plant(plant, float(traj.events.get("rho_trim", 0.6825)), 9.80665)
         self.B_si = d.B_si
         self.g = 9.80665
@@ -714,8 +713,8 @@ class VtolView(RobotView):
                 scene.ngeom += 1
             dT = -float(self.B_si[1] @ u) / self.g
             length = max(0.5, 5.0 * (1.0 + K * dT))
-            _add_line(scene, centre, centre + Rd[:, 2] * length, THRUST_RGBA, 0.25,
-                      kind=mujoco.mjtGeom.mjGEOM_ARROW)
+            add_line(scene, centre, centre + Rd[:, 2] * length, THRUST_RGBA, 0.25,
+                     kind=mujoco.mjtGeom.mjGEOM_ARROW)
         ev = traj.events
         t = float(traj.t[k])
         t0, t1 = ev.get("gust_window", (np.inf, np.inf))
@@ -728,7 +727,7 @@ class VtolView(RobotView):
                     if i >= traj.n_agents:
                         continue
                     end = data.xpos[self.body[i]] - d * 3.0
-                    _add_line(scene, end - d * 3.0 * speed, end, GUST_RGBA, 0.5, kind=mujoco.mjtGeom.mjGEOM_ARROW)
+                    add_line(scene, end - d * 3.0 * speed, end, GUST_RGBA, 0.5, kind=mujoco.mjtGeom.mjGEOM_ARROW)
                 agents = ", ".join(str(i) for i in ev["gust_agents"] if i < traj.n_agents)
                 lines.append(f"GUST on agent {agents}: wind ({wind[0]:+.1f}, {wind[2]:+.1f}) m/s")
         return lines
@@ -740,4 +739,5 @@ class VtolView(RobotView):
         return out
 
 
-register(Vtol())
+#: the registered VTOL (what its scenarios and rigs build their scenes of)
+ROBOT = register(Vtol())
