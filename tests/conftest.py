@@ -18,6 +18,15 @@ if "LPVCTRL_CACHE_DIR" not in os.environ:
     os.environ["LPVCTRL_CACHE_DIR"] = _session_cache
     atexit.register(shutil.rmtree, _session_cache, True)
 
+# One folder per session (made by the first process, pytest-xdist's workers inherit it) where a
+# session fixture's result is kept once computed, so that the two workers of the README's
+# `-n 2` run share each distinct synthesis instead of solving it twice (see `session_memo`). It is
+# this session's own folder, never a user's cache, and is removed at the end.
+if "LPVCTRL_TEST_SESSION_DIR" not in os.environ:
+    _session_memo_dir = tempfile.mkdtemp(prefix="lpvctrl-test-session-")
+    os.environ["LPVCTRL_TEST_SESSION_DIR"] = _session_memo_dir
+    atexit.register(shutil.rmtree, _session_memo_dir, True)
+
 # A suite started as a background job of a non-interactive shell (`bash -c '... &'`, nohup) inherits
 # SIGINT ignored, and so would every command a test starts: the Ctrl-C tests would then signal a
 # process that cannot hear it. Ctrl-C reaches a user's command at its default disposition; give
@@ -25,10 +34,31 @@ if "LPVCTRL_CACHE_DIR" not in os.environ:
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
+import pickle  # noqa: E402
+from pathlib import Path  # noqa: E402
+
 import pytest  # noqa: E402
 
 import lpvctrl  # noqa: E402
 from lpvctrl.synth import synthesize  # noqa: E402
+
+
+def session_memo(key: str, compute):
+    """compute() once per test session, across pytest-xdist's worker processes: the first worker to
+    ask computes it under a file lock and pickles it into the session folder; the others wait and
+    read it. Only for values this session computed itself (the folder is made by this session)."""
+    from filelock import FileLock
+
+    folder = Path(os.environ["LPVCTRL_TEST_SESSION_DIR"])
+    path = folder / f"{key}.pkl"
+    with FileLock(str(path) + ".lock"):
+        if path.exists():
+            return pickle.loads(path.read_bytes())
+        value = compute()
+        tmp = path.with_suffix(".tmp")
+        tmp.write_bytes(pickle.dumps(value))
+        tmp.replace(path)
+        return value
 
 
 #: a one-state plant of the examples' structure for property and plumbing tests (tests/data/)
@@ -42,7 +72,7 @@ def toy():
 
 @pytest.fixture(scope="session")
 def synth_toy(toy):
-    return synthesize(toy, mode="vertex")
+    return session_memo("synth_toy", lambda: synthesize(toy, mode="vertex"))
 
 
 @pytest.fixture(scope="session")
@@ -57,12 +87,12 @@ def vtol():
 
 @pytest.fixture(scope="session")
 def synth_unicycle(unicycle):
-    return synthesize(unicycle, mode="vertex")
+    return session_memo("synth_unicycle", lambda: synthesize(unicycle, mode="vertex"))
 
 
 @pytest.fixture(scope="session")
 def synth_vtol(vtol):
-    return synthesize(vtol, mode="vertex")
+    return session_memo("synth_vtol", lambda: synthesize(vtol, mode="vertex"))
 
 
 @pytest.fixture(scope="session")

@@ -41,5 +41,7 @@ def test_published_gains_certified_gamma(name, published_gamma):
     pts = p.box.grid(5) if name == "unicycle" else p.box.grid(11)
     if name == "unicycle":  # MATH's grid: rho1 in 5 points x rho2 in {0, 1}
         pts = p.box.grid((5, 2))
-    res = analyze_controller(p, c, pts)
+    # the VTOL's large gains defeat the reduced form (test_analysis_options.py tests that fallback on
+    # them): Theta_het directly, the same condition, without the ~25 s of CPU of the failed attempt
+    res = analyze_controller(p, c, pts, form="schur" if name == "vtol" else "reduced")
     assert res.gamma == pytest.approx(published_gamma, rel=0.01)

@@ -71,3 +71,19 @@ def test_controller_for_other_plant_rejected(unicycle):
         c.check_plant(unicycle)
     with pytest.raises(ValueError, match=r"rho: expected shape \(1,\)"):
         c.at([0.1, 0.2])
+
+
+def test_a_controller_pickles_through_its_constructor(synth_toy):
+    """Pickling (the test session's shared fixtures, Dask) goes through the constructor: the copy
+    equals the original, keeps its read-only gains and is checked again (a damaged pickle is refused)."""
+    import pickle
+    from types import MappingProxyType
+
+    c = synth_toy.controller
+    c2 = pickle.loads(pickle.dumps(c))
+    assert c2.gamma == c.gamma and dict(c2.info) == dict(c.info) and c2.plant_data == c.plant_data
+    assert all(np.array_equal(c2.gains[k], c.gains[k]) for k in c.gains)
+    assert isinstance(c2.gains, MappingProxyType) and not c2.gains["Ma"].flags.writeable
+    fn, args = c.__reduce__()
+    with pytest.raises(ValueError, match="controller.gamma"):
+        fn(*args[:5], -1.0, *args[6:])

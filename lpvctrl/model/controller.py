@@ -117,6 +117,11 @@ class Controller:
         object.__setattr__(self, "gamma", None if self.gamma is None else float(self.gamma))
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
 
+    def __reduce__(self):
+        # pickled through the constructor (its read-only mappings do not pickle; the checks run again)
+        return (_controller_from_fields, (self.plant_name, self.params, self.lower, self.upper, dict(self.gains),
+                                          self.gamma, dict(self.info), self.plant_data))
+
     n = property(lambda self: self.gains["Ma"].shape[1])
     nu = property(lambda self: self.gains["Ca"].shape[1])
     ny = property(lambda self: self.gains["Ba"].shape[2])
@@ -361,3 +366,8 @@ def _jsonable(obj):
     if isinstance(obj, (np.floating, np.integer, np.bool_)):
         return obj.item()
     return obj
+
+
+def _controller_from_fields(plant_name, params, lower, upper, gains, gamma, info, plant_data) -> Controller:
+    """Controller.__reduce__'s constructor (module level, so that pickle finds it by name)."""
+    return Controller(plant_name, params, lower, upper, gains, gamma, info, plant_data)
