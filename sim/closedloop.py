@@ -776,19 +776,11 @@ def _cert_sha256(cert: dict) -> str:
 
 
 def add_exchange_arguments(ap) -> None:
-    """The exchange and stress flags shared by sim.closedloop and sim.render."""
-    g = ap.add_argument_group("neighbour exchange (sim.exchange)")
-    g.add_argument("--exchange-period", type=float, default=0.05, metavar="H",
-                   help="send a round every H s (a multiple of the 10 ms control period; default 0.05); "
-                        "0: the idealised continuous exchange of the first round")
-    g.add_argument("--transport", type=float, default=None, metavar="S",
-                   help="transport delay of a round, s (default: the plant's tau(rho_bar) at the send time)")
-    g.add_argument("--packet-loss", type=float, default=0.0, metavar="P",
-                   help="probability that a round is lost (for the whole network)")
-    g.add_argument("--max-losses", type=int, default=None, metavar="K",
-                   help="at most K rounds lost in a row (needed with --packet-loss)")
-    g.add_argument("--jitter", type=float, default=0.0, metavar="J", help="extra delay U[0, J] s per round")
-    g.add_argument("--exchange-seed", type=int, default=None, help="seed of the losses and jitter (default --seed)")
+    """The exchange flags (one declaration, ``lpvctrl.app.flags.add_exchange_arguments``, the
+    same as ``lpvctrl simulate``'s) and the stress flags, shared by sim.closedloop and sim.render."""
+    from lpvctrl.app.flags import add_exchange_arguments as exchange_flags
+
+    exchange_flags(ap)
     s = ap.add_argument_group("stress (outside the certificate when large enough)")
     s.add_argument("--push", type=float, default=None, metavar="FORCE_N",
                    help="push force on the pushed agent, N (hand-point robots)")
@@ -800,24 +792,20 @@ def add_exchange_arguments(ap) -> None:
 STRESS_LIMITS = {"push": 1e6, "gust": 1e3}
 
 
-def exchange_from_args(args, ap):
-    """The exchange profile of the parsed flags (None: continuous) and the scenario keywords."""
-    from .exchange import exchange_profile
+def exchange_from_args(args, ap=None):
+    """The exchange profile of the parsed flags (None: continuous; the physics runs' default a
+    round every ``sim.exchange.DEFAULT_PERIOD`` s: ``lpvctrl.app.flags.exchange_from_args``) and
+    the scenario keywords of the stress flags. ValueError naming the flag."""
+    from lpvctrl.app.flags import exchange_from_args as exchange
+
+    from .exchange import DEFAULT_PERIOD
 
     kw = {}
     if args.push is not None:
         kw["push_force"] = (0.0, float(args.push))
     if args.gust is not None:
         kw["gust_wind"] = (0.0, float(args.gust))
-    if args.exchange_period == 0:
-        if args.packet_loss or args.jitter or args.max_losses:
-            ap.error("--packet-loss/--max-losses/--jitter: need a sampled exchange (--exchange-period > 0)")
-        return None, kw
-    if args.packet_loss and args.max_losses is None:
-        ap.error(f"--max-losses: expected a bound on the losses in a row with --packet-loss {args.packet_loss}")
-    prof = exchange_profile(args.exchange_period, args.transport, args.packet_loss, args.max_losses or 0,
-                            args.jitter, args.seed if args.exchange_seed is None else args.exchange_seed)
-    return prof, kw
+    return exchange(args, DEFAULT_PERIOD), kw
 
 
 def controller_from_args(robot, args):
@@ -844,6 +832,8 @@ def print_envelope(env: dict, label: str = "") -> None:
 @entry_point("sim.closedloop")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from lpvctrl.app.flags import add_rerun_arguments, add_seed_arguments, check_outputs
+
     from .robots import names
 
     ap = argparse.ArgumentParser(prog="python -m sim.closedloop",
@@ -854,9 +844,9 @@ def main(argv=None) -> int:
     ap.add_argument("--published", action="store_true", help="the paper's published gains (the figures' controller)")
     ap.add_argument("--agents", type=int, default=None, help="number of agents (default: the robot's)")
     ap.add_argument("--seconds", type=float, default=None, help="duration (default: the robot's)")
-    ap.add_argument("--seed", type=int, default=0)
+    add_seed_arguments(ap)
     ap.add_argument("--out", default=None, help="write the consensus summary JSON here")
-    ap.add_argument("--rerun", default=None, metavar="FILE.rrd", help="write a rerun recording of the run")
+    add_rerun_arguments(ap)
     add_exchange_arguments(ap)
     args = ap.parse_args(argv)
     if args.agents is not None and args.agents < 2:
@@ -869,11 +859,8 @@ def main(argv=None) -> int:
     check_physics_run(args.agents, args.seconds)
     if args.controller and args.published:
         ap.error("--published: expected either --controller FILE or --published, got both")
-    if args.out:
-        check_output(args.out, ".json")
-    if args.rerun:
-        check_output(args.rerun, ".rrd", "--rerun")
-    exchange, kw = exchange_from_args(args, ap)
+    check_outputs(args, {"out": ".json", "rerun": ".rrd"})
+    exchange, kw = exchange_from_args(args)
     ctrl, plant = controller_from_args(args.robot, args)
     try:
         traj = run_scenario(args.robot, ctrl, args.agents, args.seconds, rng=args.seed, plant=plant, progress=True,

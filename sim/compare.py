@@ -127,6 +127,8 @@ def run(robot, out=None, plot_path=None, n_agents=None, seconds=None, controller
 @entry_point("sim.compare")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from lpvctrl.app.flags import add_seed_arguments, check_outputs
+
     from .robots import names
 
     ap = argparse.ArgumentParser(prog="python -m sim.compare", description=__doc__.splitlines()[0])
@@ -134,17 +136,14 @@ def main(argv=None) -> int:
     ap.add_argument("--controller", default=None, help="controller JSON (default: published gains)")
     ap.add_argument("--agents", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=None)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=None)
-    ap.add_argument("--plot", default=None)
+    add_seed_arguments(ap)
+    ap.add_argument("--out", default=None, help="write the comparison report JSON here")
+    ap.add_argument("--plot", default=None, help="write the comparison plot PNG here")
     args = ap.parse_args(argv)
     check_finite_args(args)
     if args.agents is not None and args.agents < 2:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
-    if args.out:
-        check_output(args.out, ".json")
-    if args.plot:
-        check_output(args.plot, ".png", "--plot")
+    check_outputs(args, {"out": ".json", "plot": ".png"})
     rep, png = run(args.robot, args.out, args.plot, args.agents, args.seconds, args.controller, args.seed)
     print(f"{args.robot}: physics peak {rep['physics']['peak_after_disturbance']:.4g}, final "
           f"{rep['physics']['final']:.4g}; network peak {rep['network_peak_after_disturbance']:.4g}, final "

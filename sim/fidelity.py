@@ -141,9 +141,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="coarse grid, short horizon")
     args = ap.parse_args(argv)
     check_finite_args(args)
-    check_output(args.out, ".json")
-    if args.plot:
-        check_output(args.plot, ".png", "--plot")
+    from lpvctrl.app.flags import check_outputs
+
+    check_outputs(args, {"out": ".json", "plot": ".png"})
     rep, out, png = run(args.robot, args.out, args.plot, quick=args.quick)
     s = rep["summary"]
     print(f"{args.robot}: " + ", ".join(f"{k} = {v:.3g}" if isinstance(v, float) else f"{k} = {v}"

@@ -522,6 +522,8 @@ def render(robot, controller_path, out=None, seconds: float | None = None, size=
 
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from lpvctrl.app.flags import add_rerun_arguments, add_seed_arguments
+
     from .robots import names
 
     ap = argparse.ArgumentParser(prog="python -m sim.render", description=__doc__.splitlines()[0])
@@ -532,7 +534,7 @@ def main(argv=None) -> int:
     ap.add_argument("--size", default="640x480", help="WIDTHxHEIGHT of the 3D view (default 640x480)")
     ap.add_argument("--agents", type=int, default=None, help="number of agents (>= 2)")
     ap.add_argument("--fps", type=int, default=30)
-    ap.add_argument("--seed", type=int, default=0)
+    add_seed_arguments(ap)
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--progress", action="store_true",
                     help="a progress bar even where stderr is not a terminal (default: only on a terminal)")
@@ -540,7 +542,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-panel", action="store_true", help="no plot panel beside the 3D view")
     ap.add_argument("--visual-gain", type=float, default=1.0, metavar="K",
                     help="exaggerate the displayed deviations K times (robots with a trim frame, e.g. vtol)")
-    ap.add_argument("--rerun", default=None, metavar="FILE.rrd", help="also write a rerun recording of the run")
+    add_rerun_arguments(ap)
     ap.add_argument("--sheet", default=None, metavar="SHEET.png", help="write a 2x3 contact sheet of frames")
     ap.add_argument("--sheet-times", default=None, metavar="T1,...,T6",
                     help="the six times of the sheet (default: spread over the run)")
@@ -565,10 +567,9 @@ def _main(args) -> int:
             raise ValueError(f"robot: unknown robot {args.robot!r}; expected one of {names()}")
         if args.out is None and args.sheet is None and args.rerun is None:
             raise ValueError("--out: expected an output (--out VIDEO.mp4, --sheet SHEET.png or --rerun FILE.rrd), got none")
-        for path, suffix, flag in ((args.out, ".mp4", "--out"), (args.sheet, ".png", "--sheet"),
-                                   (args.rerun, ".rrd", "--rerun")):
-            if path is not None:
-                check_output(path, suffix, flag)
+        from lpvctrl.app.flags import check_outputs
+
+        check_outputs(args, {"out": ".mp4", "sheet": ".png", "rerun": ".rrd"})
         size = parse_size(args.size)
         ctrl_path = None if args.controller == "published" else args.controller
         path = render(args.robot, ctrl_path, args.out, seconds=args.seconds, size=size,

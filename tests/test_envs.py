@@ -196,7 +196,7 @@ def test_lossy_jittery_exchange_is_the_closedloop_one(uni):
 def closedloop_args(seed, exchange_period, packet_loss, max_losses, jitter):
     import argparse
 
-    return argparse.Namespace(push=None, gust=None, exchange_period=exchange_period, transport=None,
+    return argparse.Namespace(push=None, gust=None, exchange_period=exchange_period, transport_delay=None,
                               packet_loss=packet_loss, max_losses=max_losses, jitter=jitter, seed=seed,
                               exchange_seed=None)
 

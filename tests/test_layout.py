@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 #: the pipeline, bottom first: a module may import its own layer and the layers before it
-LAYERS = ["atomic", "console", "model", "paper", "lmi", "certify", "synth", "netsim", "campaign", "app"]
+LAYERS = ["atomic", "console", "options", "model", "paper", "lmi", "certify", "synth", "netsim", "campaign", "app"]
 
 
 def _layer(module: str) -> int:
@@ -46,7 +46,7 @@ def _library_modules():
 
 def test_every_layer_is_known():
     pkgs = {p.name for p in (ROOT / "lpvctrl").iterdir() if p.is_dir() and (p / "__init__.py").exists()}
-    assert pkgs | {"atomic", "console"} == set(LAYERS), "a new lpvctrl subpackage needs a place in LAYERS (and the README)"
+    assert pkgs | {"atomic", "console", "options"} == set(LAYERS), "a new lpvctrl subpackage needs a place in LAYERS (and the README)"
 
 
 def test_imports_point_down_the_pipeline():

@@ -11,83 +11,81 @@ from lpvctrl.model.plantfile import EXAMPLES, load_plant
 from lpvctrl.paper.published import published_controller
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, check_solver
 from lpvctrl.synth.pipeline import SynthesisResult, synthesize
+from lpvctrl.options import AnalysisOptions, DelayRate, OptionError, SynthesisOptions
+from lpvctrl.options import parse_mismatch as _parse_mismatch
 
 __all__ = ["synth_to_file", "certify_design", "certify_file", "examples_table", "certify_controller", "resolve_plant",
            "check_synthesis_options", "parse_delay_rate", "parse_mismatch", "mismatch_report"]
 
 
-def check_synthesis_options(mode: str, grid, solver: str, certify_solver: str | None) -> None:
-    """Refuse, before any work, option combinations the synthesis would only find out later."""
-    if mode not in ("vertex", "grid"):
-        raise ValueError(f"--mode: expected 'vertex' or 'grid', got {mode!r}")
-    if grid is not None:
-        if mode != "grid":
-            raise ValueError(f"--grid: only used with --mode grid, got --grid {grid} with --mode {mode}")
-        if isinstance(grid, bool) or not isinstance(grid, int) or grid < 2:
-            raise ValueError(f"--grid: expected an integer >= 2 points per axis, got {grid!r}")
-    try:
-        check_solver(solver)
-    except ValueError as exc:
-        raise ValueError(f"--solver: {exc}") from None
-    if certify_solver is not None:
+def _solver_flags(solver: str, certify_solver: str | None) -> None:
+    for flag, name in (("--solver", solver), ("--certify-solver", certify_solver)):
+        if name is None:
+            continue
         try:
-            check_solver(certify_solver)
+            check_solver(name)
         except ValueError as exc:
-            raise ValueError(f"--certify-solver: {exc}") from None
+            raise ValueError(f"{flag}: {exc}") from None
 
 
-
-
-def parse_delay_rate(text):
-    """--delay-rate: "grad" (tau_dot = grad tau . rho_dot), "any" (MATH §9.1) or a bound in [0, 1)."""
-    if text in (None, "grad", "any"):
-        return text or "grad"
+def check_synthesis_options(mode: str, grid, solver: str, certify_solver: str | None) -> None:
+    """Refuse, before any work, option combinations the synthesis would only find out later
+    (mode and grid through :class:`lpvctrl.options.SynthesisOptions`; messages name the flags)."""
     try:
-        d = float(text)
-    except ValueError:
-        d = None
-    if d is None or not 0.0 <= d < 1.0:
-        raise ValueError(f"--delay-rate: expected 'grad', 'any' or a bound on |tau_dot| in [0, 1), got {text!r}")
-    return d
+        SynthesisOptions(mode=mode, grid=grid)
+    except OptionError as exc:
+        raise ValueError(exc.for_flags()) from None
+    _solver_flags(solver, certify_solver)
+
+
+def parse_delay_rate(text) -> DelayRate:
+    """--delay-rate: "grad" (tau_dot = grad tau . rho_dot), "any" (MATH §9.1) or a bound in [0, 1)
+    (None: grad), as a :class:`lpvctrl.options.DelayRate`."""
+    try:
+        return DelayRate.parse("grad" if text is None else text)
+    except OptionError as exc:
+        raise ValueError(exc.for_flags()) from None
 
 
 def parse_mismatch(text: str | None, s: int, params=()):
-    """--mismatch D1,D2,...: one bound >= 0 per scheduling parameter (s of them)."""
-    if text is None:
-        return None
+    """--mismatch D1,D2,...: one bound >= 0 per scheduling parameter (s of them), as a list."""
     try:
-        vals = [float(t) for t in str(text).split(",")]
-    except ValueError:
-        vals = None
-    if vals is None or len(vals) != s or any(not (v >= 0 and v < float("inf")) for v in vals):
-        raise ValueError(f"--mismatch: expected {s} comma-separated bounds >= 0 (one per parameter {list(params)}), "
-                         f"got {text!r}")
-    return vals
+        m = _parse_mismatch(text, "mismatch", s, params)
+    except OptionError as exc:
+        raise ValueError(exc.for_flags()) from None
+    return None if m is None else list(m)
 
 
-def synth_to_file(plant: str, out: str | Path, *, mode: str = "vertex", grid: int | None = None,
-                  solver: str = DEFAULT_SOLVER, certify_solver: str | None = None, condition: bool = True,
-                  progress: bool = True, delay_rate="grad", mismatch=None,
+def synth_to_file(plant: str, out: str | Path, *, options: SynthesisOptions | None = None, mode: str = "vertex",
+                  grid: int | None = None, solver: str = DEFAULT_SOLVER, certify_solver: str | None = None,
+                  condition: bool = True, progress: bool = True, delay_rate="grad", mismatch=None,
                   controller_rho: str = "own", certificate: str = "full",
                   certify_mismatch=None) -> SynthesisResult:
     """Synthesise for ``plant`` (name or file) and save the certified controller to ``out``.
 
     Nothing is written unless the certificate passes (CertificationError otherwise). The file
     carries the plant's full data and its sha256, which ``certify`` checks against.
+    options: the typed :class:`lpvctrl.options.SynthesisOptions` (the command line's); without
+    it they are parsed here from mode, grid, delay_rate, mismatch, controller_rho, certificate.
     mismatch: designed for in the synthesis (``--mismatch``); certify_mismatch: certified after
     a synthesis without it (a plant file's ``[design] mismatch``, as the robots' physical
     controllers are made: :func:`certify_design`), with ``controller_rho``."""
     from lpvctrl.atomic import check_output_path
 
     out = check_output_path(out, "--out", (".json",))
-    check_synthesis_options(mode, grid, solver, certify_solver)
+    if options is None:
+        try:
+            options = SynthesisOptions(mode=mode, grid=grid, delay_rate=delay_rate, mismatch=mismatch,
+                                       controller_rho=controller_rho, certificate=certificate)
+        except OptionError as exc:
+            raise ValueError(exc.for_flags()) from None
+    _solver_flags(solver, certify_solver)
     p = load_plant(plant)
-    res = synthesize(p, mode=mode, grid=grid, solver=solver, certify_solver=certify_solver, condition=condition,
-                     progress=progress, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho,
-                     certificate=certificate)
+    res = synthesize(p, solver=solver, certify_solver=certify_solver, condition=condition, progress=progress,
+                     **options.keywords())
     if certify_mismatch is not None and any(certify_mismatch):
-        res.controller, res.certificate = certify_design(p, res.controller, certify_mismatch, controller_rho,
-                                                         delay_rate, progress=progress)
+        res.controller, res.certificate = certify_design(p, res.controller, certify_mismatch, options.controller_rho,
+                                                         options.delay_rate, progress=progress)
     res.controller = res.controller.with_plant(p)
     res.controller.save(out)
     return res
@@ -111,8 +109,8 @@ def certify_design(plant, ctrl: Controller, mismatch, controller_rho: str, delay
     if not c.passed:
         raise CertificationError(f"no certificate with mismatch {list(mismatch)}:\n" + c.summary(), None)
     info = dict(ctrl.info, certificate=c.to_dict(), coverage=c.coverage.to_dict(),
-                certificate_synthesis=ctrl.info.get("certificate"), mismatch=list(mismatch),
-                controller_rho=controller_rho)
+                certificate_synthesis=ctrl.info.get("certificate"), mismatch=list(map(float, mismatch)),
+                controller_rho=str(controller_rho))
     return dataclasses.replace(ctrl, gamma=float(c.gamma_certified), info=info), c
 
 
@@ -156,36 +154,52 @@ def _plant_of(ctrl: Controller, plant):
 
 def certify_controller(ctrl: Controller, plant=None, *, solver: str = CERTIFY_SOLVER, delay_rate="grad",
                        mismatch=None, controller_rho: str = "own", region: str = "box",
-                       multiplier: str = "full", on_plant=None, functional: str = "jensen") -> Certificate:
+                       multiplier: str = "full", on_plant=None, functional: str = "jensen",
+                       options: AnalysisOptions | None = None) -> Certificate:
     """Certify ``ctrl`` on ``plant`` (default: the plant data the controller carries, see
     :func:`resolve_plant`) with the analysis options of :func:`lpvctrl.certify.certify` (whole box
-    by default). ``on_plant``: called with the line naming the plant and its sha256."""
+    by default): the typed ``options`` (the command line's), or else parsed here from
+    delay_rate, mismatch, controller_rho, region, multiplier, functional. ``on_plant``: called
+    with the line naming the plant and its sha256."""
+    if options is None:
+        options = AnalysisOptions(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho,
+                                  region=region, multiplier=multiplier, functional=functional)
     check_solver(solver)
     p, line = resolve_plant(ctrl, plant)
     if on_plant is not None:
         on_plant(line)
     from lpvctrl.lmi.synthesis import points_per_axis
 
-    k = points_per_axis(p, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
-    return certify(p, ctrl, synthesis_points_per_axis=k, solver=solver, delay_rate=delay_rate, mismatch=mismatch,
-                   controller_rho=controller_rho, region=region, multiplier=multiplier, functional=functional)
+    prov = ctrl.provenance
+    k = points_per_axis(p, prov.mode, prov.grid)
+    a = options
+    return certify(p, ctrl, synthesis_points_per_axis=k, solver=solver, delay_rate=a.delay_rate, mismatch=a.mismatch,
+                   controller_rho=a.controller_rho, region=a.region, multiplier=a.multiplier, functional=a.functional)
 
 
 def mismatch_report(ctrl: Controller, plant=None, direction=None, *, at_gamma: float | None = None,
                     solver: str = CERTIFY_SOLVER, delay_rate="grad", controller_rho: str = "own",
-                    region: str = "box", multiplier: str = "full", rtol: float = 0.01) -> dict:
+                    region: str = "box", multiplier: str = "full", rtol: float = 0.01,
+                    options: AnalysisOptions | None = None) -> dict:
     """gamma(dbar) at dbar = direction and the largest dbar = t * direction certified at
     ``at_gamma`` (default twice the nominal certified gamma with the same delay_rate and region):
-    bisection on the common scale t (MATH §9.3; gamma(t dbar) is non-decreasing in t)."""
+    bisection on the common scale t (MATH §9.3; gamma(t dbar) is non-decreasing in t).
+    options: the typed analysis options without the mismatch (else parsed from the keywords)."""
     from lpvctrl.lmi.analysis import analyze_controller, certificate_points, largest_mismatch
     from lpvctrl.lmi.solvers import Infeasible
     from lpvctrl.lmi.synthesis import points_per_axis
 
+    if options is None:
+        options = AnalysisOptions(delay_rate=delay_rate, controller_rho=controller_rho, region=region,
+                                  multiplier=multiplier)
+    a = options
     p = _plant_of(ctrl, plant)
     pts = None
-    if region == "grid":
-        pts = certificate_points(p.box, points_per_axis(p, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid")))
-    kw = dict(region=region, delay_rate=delay_rate, controller_rho=controller_rho, multiplier=multiplier, solver=solver)
+    if a.region == "grid":
+        prov = ctrl.provenance
+        pts = certificate_points(p.box, points_per_axis(p, prov.mode, prov.grid))
+    kw = dict(region=a.region, delay_rate=a.delay_rate, controller_rho=a.controller_rho, multiplier=a.multiplier,
+              solver=solver)
     g0 = analyze_controller(p, ctrl, pts, **kw).gamma
     try:
         r = analyze_controller(p, ctrl, pts, mismatch=direction, **kw)
@@ -195,8 +209,8 @@ def mismatch_report(ctrl: Controller, plant=None, direction=None, *, at_gamma: f
     G = 2.0 * g0 if at_gamma is None else float(at_gamma)
     t, trail = largest_mismatch(p, ctrl, direction, G, rtol=rtol, points=pts, **kw)
     return {"gamma_nominal": g0, "dbar": list(map(float, direction)), "gamma_at_dbar": g_d, "at_gamma": G,
-            "scale": t, "dbar_max": [t * float(d) for d in direction], "trail": trail,
-            "params": list(p.params), "controller_rho": controller_rho, "delay_rate": delay_rate, "region": region}
+            "scale": t, "dbar_max": [t * float(d) for d in direction], "trail": trail, "params": list(p.params),
+            "controller_rho": str(a.controller_rho), "delay_rate": a.delay_rate.to_json(), "region": str(a.region)}
 
 
 def certify_file(path: str | None, *, plant: str | None = None, solver: str = CERTIFY_SOLVER,

@@ -9,16 +9,14 @@ __all__ = ["add_parsers"]
 
 def _cmd_synth(args) -> int:
     from lpvctrl.app.api import synth_to_file
-
-    from lpvctrl.app.api import parse_delay_rate, parse_mismatch
+    from lpvctrl.app.flags import check_outputs, synthesis_options_from_args
     from lpvctrl.model.plantfile import load_plant
 
+    check_outputs(args, {"out": ".json"})
     p = load_plant(args.plant)
-    design = p.design  # the plant file's [design] table: the defaults, each flag overrides its option
-    mismatch = None if args.mismatch is None else parse_mismatch(args.mismatch, p.s, p.params)
-    delay_rate = design.delay_rate if args.delay_rate is None else parse_delay_rate(args.delay_rate)
-    controller_rho = args.controller_rho or design.controller_rho
-    post = None if args.mismatch is not None else design.mismatch  # certified after the synthesis
+    # the plant file's [design] table gives the defaults, each flag overrides its option
+    opts, post = synthesis_options_from_args(args, p)
+    design = p.design
     used = [f"{k} = {getattr(design, k)!r}" for k in design.declared
             if getattr(args, k, None) is None and k != "hold_period"]
     if used:
@@ -26,10 +24,8 @@ def _cmd_synth(args) -> int:
     if design.hold_period is not None:
         print(f"design.hold_period = {design.hold_period:g} s: recorded, not certified (the synthesis takes no "
               "zero-order hold yet)", flush=True)
-    res = synth_to_file(args.plant, args.out, mode=args.mode, grid=args.grid, solver=args.solver,
-                        certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet,
-                        delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho,
-                        certificate=args.certificate, certify_mismatch=post)
+    res = synth_to_file(args.plant, args.out, options=opts, solver=args.solver, certify_solver=args.certify_solver,
+                        condition=not args.no_condition, progress=not args.quiet, certify_mismatch=post)
     print(res.summary())
     if res.certificate is not None and post:
         print("mismatch certificate (after the synthesis): " + res.certificate.summary().splitlines()[0])
@@ -37,7 +33,11 @@ def _cmd_synth(args) -> int:
 
 
 def _cmd_certify(args) -> int:
-    from lpvctrl.app.api import certify_controller, mismatch_report, parse_delay_rate, parse_mismatch, resolve_plant
+    import dataclasses
+
+    from lpvctrl.app.api import certify_controller, mismatch_report, resolve_plant
+    from lpvctrl.app.flags import analysis_options_from_args
+    from lpvctrl.options import ControllerRho
     from lpvctrl.lmi.solvers import check_solver
     from lpvctrl.model.controller import load_controller
     from lpvctrl.paper.published import published_controller
@@ -52,25 +52,21 @@ def _cmd_certify(args) -> int:
         raise ValueError(f"--at-gamma: expected a positive gamma, got {args.at_gamma}")
     if args.at_gamma is not None and args.mismatch is None:
         raise ValueError("--at-gamma: needs --mismatch D1,D2,... (the direction of the largest mismatch)")
-    if args.functional == "wirtinger" and (args.mismatch is not None or args.delay_rate not in (None, "grad")):
-        raise ValueError(f"--functional wirtinger: needs --delay-rate grad and no --mismatch, got --delay-rate "
-                         f"{args.delay_rate} and --mismatch {args.mismatch}")
     ctrl = published_controller(args.published) if args.published else load_controller(args.controller)
     plant, line = resolve_plant(ctrl, args.plant if args.plant is not None else (args.published or None))
+    a = analysis_options_from_args(args, plant)  # every rule (e.g. the Wirtinger functional's) before any solve
     print(line, flush=True)
-    delay_rate = parse_delay_rate(args.delay_rate)
-    mismatch = parse_mismatch(args.mismatch, plant.s, plant.params)
-    opts = dict(solver=args.solver, delay_rate=delay_rate, controller_rho=args.controller_rho, region=args.region)
-    cert = certify_controller(ctrl, plant, mismatch=mismatch, functional=args.functional, **opts)
+    cert = certify_controller(ctrl, plant, solver=args.solver, options=a)
     print(cert.summary())
-    if mismatch is not None:
-        rep = mismatch_report(ctrl, plant, mismatch, at_gamma=args.at_gamma, **opts)
+    if a.mismatch is not None:
+        rep = mismatch_report(ctrl, plant, a.mismatch, at_gamma=args.at_gamma, solver=args.solver,
+                              options=dataclasses.replace(a, mismatch=None))
         names = rep["params"]
         d = ", ".join(f"{n} {v:g}" for n, v in zip(names, rep["dbar"]))
         g = rep["gamma_at_dbar"]
-        print(f"mismatch ({d}; controllers on {'their own rho_i' if args.controller_rho == 'own' else 'rho_bar'}, "
-              f"delay rate {delay_rate}, {args.region}): gamma(dbar) = {'none found' if g is None else f'{g:.4f}'} "
-              f"(nominal {rep['gamma_nominal']:.4f})")
+        rho = "their own rho_i" if a.controller_rho == ControllerRho.OWN else "rho_bar"
+        print(f"mismatch ({d}; controllers on {rho}, delay rate {a.delay_rate}, {a.region}): gamma(dbar) = "
+              f"{'none found' if g is None else f'{g:.4f}'} (nominal {rep['gamma_nominal']:.4f})")
         dm = ", ".join(f"{n} {v:.4g}" for n, v in zip(names, rep["dbar_max"]))
         print(f"largest mismatch certified at gamma {rep['at_gamma']:.4f}: dbar = {dm} "
               f"(scale {rep['scale']:.4g} of the given direction, bisection to 1 %)")
@@ -79,9 +75,9 @@ def _cmd_certify(args) -> int:
 
 def _cmd_examples(args) -> int:
     from lpvctrl.app.api import check_synthesis_options, examples_table
-    from lpvctrl.atomic import check_output_path
+    from lpvctrl.app.flags import check_outputs
 
-    check_output_path(args.out, "--out", directory=True)
+    check_outputs(args, {}, directories=("out",))
     check_synthesis_options("vertex", None, args.solver, args.certify_solver)
 
     table, _ = examples_table(out_dir=args.out, solver=args.solver, certify_solver=args.certify_solver,
@@ -135,32 +131,9 @@ def _cmd_delay_margin(args) -> int:
     return 0
 
 
-def _add_delay_rate(p, from_design: bool = False) -> None:
-    """--delay-rate, the same coverage option for the synthesis and the certificate."""
-    p.add_argument("--delay-rate", default=None if from_design else "grad", metavar="grad|any|D",
-                   help="grad: tau_dot = grad tau . rho_dot (default" + (": the plant file's design.delay_rate, "
-                        "else grad" if from_design else "") + "); any: Q = 0, any delay rate incl. "
-                        "sample-and-hold (MATH §9.1); D: |tau_dot| <= D < 1")
-
-
-def _add_controller_rho(p, from_design: bool = False) -> None:
-    """--controller-rho, the same mismatch option for the synthesis and the certificate."""
-    p.add_argument("--controller-rho", choices=("own", "common"), default=None if from_design else "own",
-                   help="with --mismatch: own: each controller runs on its agent's rho_i (default" +
-                        (": the plant file's design.controller_rho, else own" if from_design else "") +
-                        "); common: on the shared rho_bar")
-
-
-def _add_functional(p, what: str) -> None:
-    """--functional, the Lyapunov-Krasovskii functional of an analysis LMI."""
-    p.add_argument("--functional", choices=("jensen", "wirtinger"), default="jensen",
-                   help=f"the functional of {what}: jensen (Theta_het, default) or wirtinger (augmented with the "
-                        "integrals of the state, Wirtinger's inequality and the reciprocally convex lemma: tighter, "
-                        "about 10-25x slower; --delay-rate grad only, no --mismatch)")
-
-
 def add_parsers(sub) -> None:
     """Register the synthesis and certificate commands on ``sub`` (argparse subparsers)."""
+    from lpvctrl.app import flags
     from lpvctrl.lmi.defaults import CERTIFY_SOLVER, DEFAULT_SOLVER
 
     s = sub.add_parser("synth", help="synthesise and certify a distributed controller, save it as JSON",
@@ -168,29 +141,13 @@ def add_parsers(sub) -> None:
                                    "file's optional [design] table (delay_rate, mismatch, controller_rho, "
                                    "hold_period; docs/plant-file.md) gives the defaults; flags override them.")
     s.add_argument("plant", help="an example name (unicycle, vtol) or a path to a plant file (.toml)")
-    s.add_argument("--mode", choices=("vertex", "grid"), default="vertex",
-                   help="vertex: LMIs at the box vertices, exact for the multi-affine LMI (default); grid: on a grid")
-    s.add_argument("--grid", type=int, default=None, metavar="K",
-                   help="grid points per parameter axis in grid mode (default: 50 points in all, as the paper)")
     s.add_argument("--solver", default=DEFAULT_SOLVER, help=f"SDP solver for the synthesis (default {DEFAULT_SOLVER})")
     s.add_argument("--certify-solver", default=None,
                    help=f"SDP solver for the certificate's analysis LMI (default {CERTIFY_SOLVER} for the full "
                         f"certificate, SDPA for the fast one)")
-    s.add_argument("--certificate", choices=("full", "fast", "claim"), default="full",
-                   help="full: whole-box analysis, grid cross-check, LMI re-checks, frozen spectra (default); "
-                        "fast: the synthesis LMI re-checked at the vertices and one small whole-box analysis "
-                        "solve for the tight gamma, no grid cross-check; claim: the synthesis's own gamma proved "
-                        "on the whole box without a solver. fast and claim: vertex-exact plants, "
-                        "--delay-rate grad, no --mismatch")
     s.add_argument("--no-condition", action="store_true",
                    help="skip the conditioning pass (MATH §4.7): one solve instead of two, larger gains")
-    _add_delay_rate(s, from_design=True)
-    s.add_argument("--mismatch", default=None, metavar="D1,D2,...",
-                   help="design for per-agent scheduling mismatch |rho_ij - rho_bar_j| <= Dj (MATH §9.3; the "
-                        "S-procedure scalar is line-searched). Without it, a plant file's design.mismatch is "
-                        "certified on the whole box after a synthesis without mismatch (as the robots' physical "
-                        "controllers)")
-    _add_controller_rho(s, from_design=True)
+    flags.add_synthesis_arguments(s)  # --mode --grid --certificate --delay-rate --mismatch --controller-rho
     s.add_argument("--out", required=True, help="controller file to write (JSON)")
     s.add_argument("--quiet", action="store_true", help="no solver progress on stderr")
     s.set_defaults(func=_cmd_synth)
@@ -200,16 +157,9 @@ def add_parsers(sub) -> None:
     c.add_argument("--published", choices=("unicycle", "vtol"), help="certify the paper's published gains instead")
     c.add_argument("--plant", default=None, help="plant name or file (default: the one recorded in the controller)")
     c.add_argument("--solver", default=CERTIFY_SOLVER, help=f"SDP solver for the analysis LMI (default {CERTIFY_SOLVER})")
-    _add_delay_rate(c)
-    c.add_argument("--mismatch", default=None, metavar="D1,D2,...",
-                   help="per-agent scheduling mismatch |rho_ij - rho_bar_j| <= Dj (MATH §9.3): prints gamma(dbar) "
-                        "and the largest dbar in this direction certified at --at-gamma")
     c.add_argument("--at-gamma", type=float, default=None, metavar="G",
                    help="gamma for the largest mismatch (default: twice the nominal certified gamma)")
-    _add_controller_rho(c)
-    c.add_argument("--region", choices=("box", "grid"), default="box",
-                   help="box: certificate on the whole box (default); grid: on a grid 4x finer than the synthesis")
-    _add_functional(c, "the whole-box analysis")
+    flags.add_analysis_arguments(c)  # --delay-rate --mismatch --controller-rho --region --functional
     c.set_defaults(func=_cmd_certify)
 
     e = sub.add_parser("examples", help="synthesise and certify both paper examples; print the table")
@@ -225,5 +175,5 @@ def add_parsers(sub) -> None:
     d.add_argument("--Ad", required=True, help="JSON matrix, e.g. '[[-1, 0], [-1, -1]]'")
     d.add_argument("--hi", type=float, default=10.0, help="upper end of the bisection (default 10)")
     d.add_argument("--tol", type=float, default=1e-3, help="bisection tolerance (default 1e-3)")
-    _add_functional(d, "the delay-dependent LMI")
+    flags.add_functional_arguments(d)
     d.set_defaults(func=_cmd_delay_margin)

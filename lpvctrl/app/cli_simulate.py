@@ -29,14 +29,10 @@ def _check_simulate_args(a: argparse.Namespace) -> None:
     """Everything that can be refused before the run: output locations, numbers, memory."""
     import math
 
-    from lpvctrl.atomic import check_output_path
+    from lpvctrl.app.flags import check_outputs
     from lpvctrl.lmi.size import memory_limit_bytes
 
-    check_output_path(a.out, "--out", (".npz",))
-    if a.rerun is not None:
-        check_output_path(a.rerun, "--rerun", (".rrd",))
-        if a.rerun == a.out:
-            raise ValueError("--rerun: expected a file other than --out")
+    check_outputs(a, {"out": ".npz", "rerun": ".rrd"})
     if not (math.isfinite(a.duration) and a.duration > 0):
         raise ValueError(f"--duration: expected a positive finite number of seconds, got {a.duration}")
     if a.agents is not None and not 3 <= a.agents <= MAX_AGENTS:
@@ -82,50 +78,27 @@ def _check_simulate_args(a: argparse.Namespace) -> None:
 
 def _exchange_and_mismatch(a: argparse.Namespace) -> dict:
     """The delay profile and mismatch options from the parsed flags (ValueError on bad input)."""
-    from lpvctrl.netsim.signals import SampledExchange
+    from lpvctrl.app.flags import controller_rho_from_args, exchange_from_args
 
     kw: dict = {}
-    if a.exchange_period is None:
-        given = [f for f, v in (("--packet-loss", a.packet_loss), ("--max-losses", a.max_losses),
-                                ("--jitter", a.jitter), ("--transport-delay", a.transport_delay)) if v is not None]
-        if given:
-            raise ValueError(f"{', '.join(given)}: need --exchange-period H (the sampled exchange they describe)")
-    else:
-        import math
-
-        for flag, v, lo, hi, open_lo in (("--exchange-period", a.exchange_period, 0.0, math.inf, True),
-                                         ("--transport-delay", a.transport_delay, 0.0, math.inf, False),
-                                         ("--packet-loss", a.packet_loss, 0.0, 1.0, False),
-                                         ("--jitter", a.jitter, 0.0, math.inf, False)):
-            if v is not None and not (math.isfinite(v) and (v > lo if open_lo else v >= lo) and v <= hi):
-                want = f"{'a positive' if open_lo else 'a non-negative'} number" if hi == math.inf else f"a number in [{lo}, {hi}]"
-                raise ValueError(f"{flag}: expected {want}, given {v}")
-        if a.max_losses is not None and a.max_losses < 0:
-            raise ValueError(f"--max-losses: expected a non-negative integer, given {a.max_losses}")
-        P = 0.0 if a.packet_loss is None else a.packet_loss
-        K = a.max_losses
-        if K is None:
-            if P > 0:
-                raise ValueError(f"--max-losses: --packet-loss {P} needs --max-losses K (at most K rounds lost "
-                                 "in a row; the certified bound tau_bar_eff = max tau_c + J + (K + 1) h_s needs it)")
-            K = 0
-        kw["delay"] = SampledExchange(a.exchange_period, transport=a.transport_delay, packet_loss=P,
-                                      max_losses=K, jitter=0.0 if a.jitter is None else a.jitter, seed=a.seed)
+    exchange = exchange_from_args(a, None)  # the network simulator's default: the continuous link
+    if exchange is not None:
+        kw["delay"] = exchange
     if a.rho_mismatch is None:
         for f, v in (("--mismatch-period", a.mismatch_period), ("--controller-rho", a.controller_rho)):
             if v is not None:
                 raise ValueError(f"{f}: has no effect without --rho-mismatch D1,D2,...")
     else:
+        from lpvctrl.options import OptionError, parse_mismatch
+
         try:
-            D = [float(p) for p in a.rho_mismatch.split(",")]
-        except ValueError:
-            raise ValueError(f"--rho-mismatch: expected comma-separated bounds like '0.5,0', given {a.rho_mismatch!r}") from None
-        if any(not (d >= 0 and d < float("inf")) for d in D):
-            raise ValueError(f"--rho-mismatch: expected finite bounds >= 0, given {a.rho_mismatch!r}")
+            D = list(parse_mismatch(a.rho_mismatch, "rho_mismatch"))  # the count is the plant's: checked by the run
+        except OptionError as exc:
+            raise ValueError(exc.for_flags()) from None
         per = 1.0 if a.mismatch_period is None else a.mismatch_period
         if not (per > 0 and per < float("inf")):
             raise ValueError(f"--mismatch-period: expected a positive period (s), given {a.mismatch_period!r}")
-        kw.update(rho_mismatch=D, mismatch_period=per, controller_rho=a.controller_rho or "own")
+        kw.update(rho_mismatch=D, mismatch_period=per, controller_rho=str(controller_rho_from_args(a)))
     return kw
 
 
@@ -161,6 +134,8 @@ def _simulate(a: argparse.Namespace) -> int:
 
 def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``simulate {unicycle|vtol|PLANT_FILE} --controller FILE.json|published ...``."""
+    from lpvctrl.app import flags
+
     p = subparsers.add_parser(
         "simulate", help="simulate the N-agent networked closed loop (delay, switching, disturbance)",
         description="Simulate the networked closed loop as a delay differential equation (RK4 with "
@@ -170,7 +145,7 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--agents", type=int, default=None,
                    help="number of agents N (default: the plant family's N; other N use rings sigma = 1..m)")
     p.add_argument("--duration", type=float, default=20.0, help="simulated time, s (default 20)")
-    p.add_argument("--seed", type=int, default=0, help="seed for switching and random initial state (default 0)")
+    flags.add_seed_arguments(p)
     p.add_argument("--out", required=True, help="run file RUN.npz")
     p.add_argument("--schedule", default=None, metavar="SPEC",
                    help="scheduling signal rho(t): constant | sine | ramp | random (defaults from the box and rate "
@@ -189,22 +164,13 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--initial", choices=("random", "zero"), default="random",
                    help="initial state: uniform in [-1, 1] from the seed (default) or zero")
     p.add_argument("--record-every", type=int, default=1, help="keep every k-th step in the file (default 1)")
-    p.add_argument("--rerun", default=None, help="also write a rerun recording FILE.rrd")
-    g = p.add_argument_group("sampled exchange (MATH 9.1: certified by tau_bar_eff = max tau_c + J + (K+1) H)")
-    g.add_argument("--exchange-period", type=float, default=None, metavar="H",
-                   help="agents broadcast every H s; a receiver uses the newest delivered sample (default: continuous link)")
-    g.add_argument("--transport-delay", type=float, default=None, metavar="TAU_C",
-                   help="constant transport delay, s (default: the plant's tau(rho) at the send time)")
-    g.add_argument("--packet-loss", type=float, default=None, metavar="P",
-                   help="probability a round is lost (for the whole network), seeded by --seed")
-    g.add_argument("--max-losses", type=int, default=None, metavar="K", help="at most K rounds lost in a row")
-    g.add_argument("--jitter", type=float, default=None, metavar="J", help="extra transport delay uniform in [0, J], s")
+    flags.add_rerun_arguments(p)
+    flags.add_exchange_arguments(p)
     g = p.add_argument_group("per-agent scheduling (MATH 9.3)")
     g.add_argument("--rho-mismatch", default=None, metavar="D1,D2,...",
                    help="agent i's plant runs on rho_bar + delta_i, delta_ij uniform in [-Dj, Dj], seeded, piecewise constant")
     g.add_argument("--mismatch-period", type=float, default=None, help="redraw the offsets every this many s (default 1)")
-    g.add_argument("--controller-rho", choices=("own", "common"), default=None,
-                   help="controllers on their agent's rho_i (own, default: the physical case) or on rho_bar (common)")
+    flags.add_controller_rho_arguments(g)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--progress", action="store_true",
                    help="a progress bar even where stderr is not a terminal (default: only on a terminal)")
@@ -214,10 +180,10 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
 
 def _figures(a: argparse.Namespace) -> int:
     from lpvctrl.app.figures import make_figures
-    from lpvctrl.atomic import check_output_path
+    from lpvctrl.app.flags import check_outputs
 
     try:
-        check_output_path(a.out, "--out", directory=True)
+        check_outputs(a, {}, directories=("out",))
         paths = make_figures(a.out, only=a.only, synthesis=not a.no_synthesis)
     except ValueError as exc:
         print(f"lpvctrl figures: error: {exc}", file=sys.stderr)

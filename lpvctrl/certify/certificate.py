@@ -33,6 +33,7 @@ from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa_many
 from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_rate_spec, theta_blocks
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed, available_solvers
+from lpvctrl.options import ANY, AnalysisOptions, ControllerRho
 
 __all__ = ["Check", "Certificate", "Coverage", "certify", "coverage_for", "hold_certificate"]
 
@@ -109,21 +110,19 @@ class Coverage:
                 f"region: {self.region}"]
 
 
-def coverage_for(plant, *, delay_rate="grad", mismatch=None, controller_rho="own", region="whole box") -> Coverage:
-    """The Coverage of a certificate of ``plant`` with these options."""
-    grad = np.asarray(plant.delay.grad, float)
-    if delay_rate == "grad":
-        dep = grad != 0
-        tdm = float(np.abs(grad[dep]) @ plant.box.rate[dep])
-        dr = "grad"
-    elif delay_rate == "any":
-        tdm, dr = None, "any"
-    else:
-        tdm, dr = float(delay_rate), f"{float(delay_rate):g}"
-    mm = tuple(float(m) for m in (np.zeros(plant.s) if mismatch is None else np.asarray(mismatch, float)))
+def coverage_for(plant, *, delay_rate="grad", mismatch=None, controller_rho="own", region="whole box",
+                 options: AnalysisOptions | None = None) -> Coverage:
+    """The Coverage of a certificate of ``plant`` with these options (or the typed ``options``,
+    whose delay rate, mismatch and controller rho then replace the keywords); region: its words
+    ("whole box", "grid 9x9")."""
+    if options is None:
+        options = AnalysisOptions(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho)
+    dr = options.delay_rate
+    mm = tuple(float(m) for m in (np.zeros(plant.s) if options.mismatch is None else np.asarray(options.mismatch, float)))
     return Coverage(tuple(plant.params), tuple(map(float, plant.box.lower)), tuple(map(float, plant.box.upper)),
-                    tuple(map(float, plant.box.rate)), float(plant.delay.tau_bar), dr, tdm, mm,
-                    controller_rho, tuple(map(float, plant.lam_range)), region)
+                    tuple(map(float, plant.box.rate)), float(plant.delay.tau_bar), str(dr),
+                    dr.tau_dot_max(plant.delay, plant.box), mm, str(options.controller_rho),
+                    tuple(map(float, plant.lam_range)), region)
 
 
 @dataclass
@@ -327,7 +326,7 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     controller_rho, multiplier: the analysis options of :func:`lpvctrl.lmi.analysis.analyze`.
     synthesis_points_per_axis: the synthesis grid (2 for vertex mode); the cross-check grid is
     ``factor`` times finer. values: the synthesis variables, when known, for the LMI re-checks
-    (made with the delay_rate the synthesis used, ``ctrl.info["delay_rate"]``).
+    (made with the delay_rate the synthesis used, ``ctrl.provenance.delay_rate``).
     gamma_claim: "auto" = ctrl.gamma when the options are those the controller records (no
     mismatch, the same delay_rate), else none; the analysis must certify at most the claim.
     functional: the headline analysis's Lyapunov-Krasovskii functional, "jensen" (default) or
@@ -336,12 +335,15 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     """
     t0 = time.perf_counter()
     ctrl.check_plant(plant)
-    syn_dr = ctrl.info.get("delay_rate", "grad")
+    a = AnalysisOptions(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=region,
+                        multiplier=multiplier, functional=functional).check_plant(plant)  # parsed once, here
+    syn_dr = ctrl.provenance.delay_rate
     if gamma_claim == "auto":
-        same = mismatch is None or not np.any(np.asarray(mismatch, float))
-        gamma_claim = ctrl.gamma if (same and delay_rate == syn_dr) else None
+        gamma_claim = ctrl.gamma if (not a.has_mismatch and a.delay_rate == syn_dr) else None
     pts = certificate_points(plant.box, synthesis_points_per_axis, factor)
-    opts = dict(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, multiplier=multiplier)
+    opts = dict(delay_rate=a.delay_rate, mismatch=a.mismatch, controller_rho=a.controller_rho,
+                multiplier=a.multiplier)
+    functional, region = a.functional, a.region
     checks = []
     g_box = g_grid = None
     # the frozen loops first (numpy, under a second): where one is unstable no Lyapunov-Krasovskii
@@ -388,15 +390,15 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     if values is not None:
         sp = pts if synthesis_points is None else np.vstack([synthesis_points, pts])
         checks.append(_check_synthesis_lmi(plant, values, sp, syn_dr))
-        g_syn = float(ctrl.info.get("gamma_claimed", ctrl.gamma))
-        checks.append(_check_lkf_transfer(plant, ctrl, values, pts, ctrl.info.get("factorization", "svd"), g_syn,
-                                          syn_dr))
+        prov = ctrl.provenance
+        g_syn = float(prov.gamma_claimed if prov.gamma_claimed is not None else ctrl.gamma)
+        checks.append(_check_lkf_transfer(plant, ctrl, values, pts, prov.factorization, g_syn, syn_dr))
     g_head = g_box if region == "box" else g_grid
     gamma_ref = gamma_claim if gamma_claim is not None else g_head
     checks.extend([spec, frozen_hinf_check(spec, hinf.data, gamma_ref)])
     k = pts.shape[0]
     reg = "whole box" if region == "box" else "grid " + "x".join(str(len(np.unique(pts[:, j]))) for j in range(plant.s))
-    cov = coverage_for(plant, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=reg)
+    cov = coverage_for(plant, options=a, region=reg)
     del k
     return Certificate(gamma_claim, g_head, checks, time.perf_counter() - t0, gamma_grid=g_grid, coverage=cov)
 
@@ -442,7 +444,7 @@ def hold_certificate(plant, ctrl: Controller, hold: float, *, mismatch=None, gam
         checks.extend(frozen_checks(plant, ctrl, pts, n_lam, n_tau, claim))
     import dataclasses
 
-    cov = dataclasses.replace(coverage_for(plant, delay_rate="any", mismatch=mismatch, controller_rho="common"),
+    cov = dataclasses.replace(coverage_for(plant, delay_rate=ANY, mismatch=mismatch, controller_rho=ControllerRho.COMMON),
                               hold=float(hold))
     return Certificate(claim, g, checks, time.perf_counter() - t0, coverage=cov)
 

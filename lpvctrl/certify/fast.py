@@ -49,14 +49,15 @@ def fast_certificate(plant, ctrl: Controller, values: dict, *, tight: bool | str
     t0 = time.perf_counter()
     ctrl.check_plant(plant)
     check_vertex_exactness(plant)  # the vertex re-check proves the whole box only for a multi-affine L
-    if ctrl.info.get("delay_rate", "grad") != "grad":
+    prov = ctrl.provenance
+    if not prov.delay_rate.is_grad:
         raise ValueError(f"fast_certificate: expected a controller synthesised with delay_rate 'grad', "
-                         f"got {ctrl.info.get('delay_rate')!r}")
+                         f"got {prov.delay_rate!r}")
     verts = plant.box.vertices()
     pts = certificate_points(plant.box, 2, factor)
     checks = [_check_synthesis_lmi(plant, values, verts)]
-    g_syn = float(ctrl.info.get("gamma_claimed", ctrl.gamma))
-    checks.append(_check_lkf_transfer(plant, ctrl, values, pts, ctrl.info.get("factorization", "svd"), g_syn))
+    g_syn = float(prov.gamma_claimed if prov.gamma_claimed is not None else ctrl.gamma)
+    checks.append(_check_lkf_transfer(plant, ctrl, values, pts, prov.factorization, g_syn))
     g_cert = float(ctrl.gamma)
     mode = {True: "box", False: None}.get(tight, tight)
     if mode not in ("box", "lifted", None):

@@ -78,6 +78,7 @@ from lpvctrl.lmi import witness
 from lpvctrl.lmi.size import check_analysis_size
 
 from lpvctrl.model.modal import ClosedLoop
+from lpvctrl.options import AnalysisOptions, ControllerRho, DelayRate, Functional, Region
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, SolverFailed, solve
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
@@ -89,36 +90,10 @@ __all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "theta_reduce
 # ---------------------------------------------------------------------------------------------
 # options
 def delay_rate_spec(delay, box, delay_rate="grad") -> tuple[bool, Callable[[np.ndarray], float]]:
-    """(use_Q, tau_dot(rho_dot)) for a delay_rate option; raises ValueError naming the field.
-
-    "grad": tau_dot = grad . rho_dot (needs grad_j = 0 wherever rate_j = inf); a float d in
-    [0, 1): tau_dot = d (worst case of |tau_dot| <= d); "any": Q = 0 (tau_dot never enters).
-    """
-    if isinstance(delay_rate, str) and delay_rate == "any":
-        return False, lambda rd: 0.0
-    if isinstance(delay_rate, str) and delay_rate == "grad":
-        grad = np.asarray(delay.grad, float)
-        bad = [box.names[j] for j in range(box.s) if grad[j] != 0 and not np.isfinite(box.rate[j])]
-        if bad:
-            raise ValueError(
-                f"delay.grad: tau depends on {bad}, whose rate bound is inf, so tau_dot is unbounded; "
-                f"certify with delay_rate='any' (Q = 0, MATH §9.1) or give those parameters a finite rate")
-        return True, lambda rd: float(np.asarray(rd, float) @ grad)
-    try:
-        d = float(delay_rate)
-    except (TypeError, ValueError):
-        d = None
-    if d is None or not (0.0 <= d < 1.0):
-        raise ValueError(f"delay_rate: expected 'grad', 'any' or a bound d in [0, 1) on |tau_dot|, got {delay_rate!r}")
-    return True, lambda rd: d
-
-
-def _describe_delay_rate(delay_rate) -> str:
-    if delay_rate == "any":
-        return "any (Q = 0)"
-    if delay_rate == "grad":
-        return "grad tau . rho_dot"
-    return f"|tau_dot| <= {float(delay_rate):g}"
+    """(use_Q, tau_dot(rho_dot)) of a delay rate (a :class:`lpvctrl.options.DelayRate`, or its
+    text or number, parsed here); ValueError naming the field (:meth:`DelayRate.tau_dot`)."""
+    dr = DelayRate.parse(delay_rate)
+    return dr.uses_Q, dr.tau_dot(delay, box)
 
 
 @dataclass(frozen=True)
@@ -149,8 +124,7 @@ def mismatch_channels(plant, ctrl, dbar, controller_rho: str = "own") -> list[Ch
     if dbar.shape != (plant.s,) or np.any(~np.isfinite(dbar)) or np.any(dbar < 0):
         raise ValueError(f"mismatch: expected {plant.s} finite bounds >= 0 (one per parameter {list(plant.params)}), "
                          f"got {np.asarray(dbar).tolist()}")
-    if controller_rho not in ("own", "common"):
-        raise ValueError(f"controller_rho: expected 'own' or 'common', got {controller_rho!r}")
+    controller_rho = ControllerRho.parse(controller_rho)
     lams = tuple(dict.fromkeys(plant.lam_range))
     c0 = 0.5 * (plant.box.lower + plant.box.upper)
     c1 = plant.box.lower + 0.31 * (plant.box.upper - plant.box.lower)
@@ -162,7 +136,7 @@ def mismatch_channels(plant, ctrl, dbar, controller_rho: str = "own") -> list[Ch
         for lam in lams:
             coeffs = []
             for c in (c0, c1):
-                rc = c + e if controller_rho == "own" else c
+                rc = c + e if controller_rho == ControllerRho.OWN else c
                 hi = _loop_matrix(closed_loop(plant, ctrl.at(rc), c + e, lam))
                 coeffs.append(hi - _loop_matrix(closed_loop(plant, ctrl.at(c), c, lam)))
             scale = max(1.0, np.abs(coeffs[0]).max())
@@ -358,10 +332,10 @@ def theta_wirtinger(cl: ClosedLoop, P, dP, Q1, Q2, R, Pa: dict, S, gamma, tau: f
 WIRTINGER_KEYS = ("Q2", "P12", "P13", "P23", "P22", "P33", "S")
 
 
-def check_functional(functional: str) -> None:
-    """ValueError unless ``functional`` is "jensen" or "wirtinger"."""
-    if functional not in ("jensen", "wirtinger"):
-        raise ValueError(f"functional: expected 'jensen' or 'wirtinger', got {functional!r}")
+def check_functional(functional) -> Functional:
+    """The :class:`lpvctrl.options.Functional` of ``functional``; ValueError unless it is
+    "jensen" or "wirtinger"."""
+    return Functional.parse(functional)
 
 
 def wirtinger_spec(d: int) -> list:
@@ -469,42 +443,32 @@ class _Options:
     label: str
 
     def checked(self) -> "_Options":
-        """ValueError naming the option for a bad value or combination; the Wirtinger functional has no
-        reduced form (form becomes "schur")."""
-        check_functional(self.functional)
-        o = self
-        if self.functional == "wirtinger":
-            if self.channels:
-                raise ValueError("functional='wirtinger': mismatch channels are not supported (use functional='jensen')")
-            # a bound d on |tau_dot| is not enough: unlike Theta_het this LMI is not monotone in tau_dot
-            if self.delay_rate != "grad":
-                raise ValueError(f"functional='wirtinger': needs delay_rate 'grad' (tau_dot enters the augmented LKF's "
-                                 f"derivative, so it must be bounded and known at each rate vertex), got {self.delay_rate!r}")
-            o = replace(self, form="schur")
-        if o.region not in ("grid", "box"):
-            raise ValueError(f"region: expected 'grid' or 'box', got {o.region!r}")
-        if o.multiplier not in ("full", "scalar"):
-            raise ValueError(f"multiplier: expected 'full' or 'scalar', got {o.multiplier!r}")
-        if o.form not in ("reduced", "reduced-only", "schur"):
-            raise ValueError(f"form: expected 'reduced', 'reduced-only' or 'schur', got {o.form!r}")
+        """ValueError naming the option for a bad value or combination: the option types and the
+        cross-option rules are :class:`lpvctrl.options.AnalysisOptions`' (the Wirtinger functional
+        needs delay_rate grad and no mismatch channel, and has no reduced form: form becomes "schur")."""
+        a = AnalysisOptions(delay_rate=self.delay_rate, region=self.region, multiplier=self.multiplier,
+                            functional=self.functional, form=self.form,
+                            mismatch=tuple(float(c.dbar) for c in self.channels) or None)
+        o = replace(self, delay_rate=a.delay_rate, region=a.region, multiplier=a.multiplier, form=a.form,
+                    functional=a.functional)
         if o.gamma_fixed is not None and not (np.isfinite(o.gamma_fixed) and o.gamma_fixed > 0):
             raise ValueError(f"gamma_fixed: expected a finite gamma > 0, got {o.gamma_fixed!r}")
-        if o.region == "box" and o.box is None:
+        if o.region == Region.BOX and o.box is None:
             raise ValueError("region='box' needs box=(lower, upper)")
         return o
 
 
 def _tau_dot_fn(o: _Options, s: int, tau_grad: np.ndarray) -> tuple[bool, Callable[[np.ndarray], float]]:
-    """(use_Q, tau_dot(rho_dot)) of the options: tau_dot given, or delay_rate "any", "grad" or a bound d."""
+    """(use_Q, tau_dot(rho_dot)) of the checked options: tau_dot given, or the DelayRate's (grad:
+    tau_grad . rho_dot, a bound d, or any: Q = 0)."""
+    dr: DelayRate = o.delay_rate
     if o.tau_dot is not None:
         return True, o.tau_dot
-    if o.delay_rate == "any":
+    if dr.is_any:
         return False, (lambda rd: 0.0)
-    if o.delay_rate == "grad":
+    if dr.is_grad:
         return True, (lambda rd: float(rd @ tau_grad) if s else 0.0)
-    d_ = float(o.delay_rate)
-    if not 0.0 <= d_ < 1.0:
-        raise ValueError(f"delay_rate: expected 'grad', 'any' or a bound in [0, 1), got {o.delay_rate!r}")
+    d_ = dr.bound
     return True, (lambda rd: d_)
 
 
@@ -1023,19 +987,21 @@ def analyze_controller(plant, ctrl, points: np.ndarray | None = None, *, region:
     from lpvctrl.model.modal import closed_loop
 
     ctrl.check_plant(plant)
-    _, tdot = delay_rate_spec(plant.delay, plant.box, delay_rate)
-    chans = mismatch_channels(plant, ctrl, mismatch, controller_rho) if mismatch is not None else []
-    if region == "grid" and points is None:
+    a = AnalysisOptions(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=region,
+                        multiplier=multiplier, functional=functional, form=form).check_plant(plant)
+    tdot = a.delay_rate.tau_dot(plant.delay, plant.box)
+    chans = mismatch_channels(plant, ctrl, a.mismatch, a.controller_rho) if a.mismatch is not None else []
+    if a.region == Region.GRID and points is None:
         raise ValueError("analyze_controller: region='grid' needs points")
-    what = f"{len(points)} points" if region == "grid" else "the whole box"
+    what = f"{len(points)} points" if a.region == Region.GRID else "the whole box"
     return analyze(
         lambda rho, lam: closed_loop(plant, ctrl.at(rho), rho, lam),
         points, plant.box.rate_vertices(), tuple(dict.fromkeys(plant.lam_range)),
-        plant.delay.tau_bar, plant.delay.grad, p_params=plant.box.bounded, delay_rate=delay_rate,
-        tau_dot=None if delay_rate == "any" else tdot, channels=chans, multiplier=multiplier, region=region,
+        plant.delay.tau_bar, plant.delay.grad, p_params=plant.box.bounded, delay_rate=a.delay_rate,
+        tau_dot=None if a.delay_rate.is_any else tdot, channels=chans, multiplier=a.multiplier, region=a.region,
         box=(plant.box.lower, plant.box.upper), gamma_fixed=gamma_fixed, eps=eps, solver=solver,
-        fallback=fallback, progress=progress, label=f"analysis on {what}", form=form,
-        functional=functional, tau_of=plant.delay.tau,
+        fallback=fallback, progress=progress, label=f"analysis on {what}", form=a.form,
+        functional=a.functional, tau_of=plant.delay.tau,
     )
 
 

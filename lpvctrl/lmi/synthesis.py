@@ -27,6 +27,7 @@ import numpy as np
 from lpvctrl.lmi.size import check_synthesis_size
 
 from lpvctrl.model.plant import AssumptionError, Plant
+from lpvctrl.options import GRAD, DelayRate, Mode
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
 __all__ = ["SynthesisProblem", "SynthesisMismatch", "build_synthesis", "points_per_axis", "synthesis_points", "synthesis_layout", "lmi_matrix", "lmi_blocks_numeric"]
@@ -35,11 +36,10 @@ __all__ = ["SynthesisProblem", "SynthesisMismatch", "build_synthesis", "points_p
 def points_per_axis(plant: Plant, mode: str, grid: int | None) -> int:
     """Scheduling points per parameter axis: 2 in vertex mode; in grid mode ``grid``, by default
     the paper's 50 points overall (ceil(50^(1/s)) per axis)."""
-    if mode == "vertex":
+    mode = Mode.parse(mode)
+    if mode == Mode.VERTEX:
         return 2
-    if mode == "grid":
-        return grid if grid is not None else int(np.ceil(50 ** (1.0 / plant.s)))
-    raise ValueError(f"mode: expected 'vertex' or 'grid', got {mode!r}")
+    return grid if grid is not None else int(np.ceil(50 ** (1.0 / plant.s)))  # Mode.GRID
 
 
 def synthesis_points(plant: Plant, mode: str, grid: int | None) -> np.ndarray:
@@ -74,7 +74,7 @@ class SynthesisProblem:
     eps: float
     plant: Plant
     n_lmis: int
-    delay_rate: object = "grad"
+    delay_rate: DelayRate = GRAD
     mismatch: tuple = ()
 
     def linear(self, fun) -> cp.Expression:
@@ -101,7 +101,7 @@ def synthesis_layout(plant: Plant, delay_rate="grad") -> VarLayout:
     n, nu, ny, s = plant.n, plant.nu, plant.ny, plant.s
     spec = [("X", (n, n), True), ("Y", (n, n), True)]
     spec += [(f"Pt[{j}]", (2 * n, 2 * n), True) for j in range(1 + int(np.sum(plant.box.bounded)))]
-    spec += ([("Qt", (2 * n, 2 * n), True)] if delay_rate != "any" else []) + [("Rt", (2 * n, 2 * n), True)]
+    spec += ([("Qt", (2 * n, 2 * n), True)] if DelayRate.parse(delay_rate).uses_Q else []) + [("Rt", (2 * n, 2 * n), True)]
     spec += [(f"Aa[{j}]", (n, n), False) for j in range(s + 1)]
     spec += [(f"Ab[{j}]", (n, n), False) for j in range(s + 1)]
     spec += [(f"Bh[{j}]", (n, ny), False) for j in range(s + 1)]
@@ -267,13 +267,13 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     [0, 1) on |tau_dot|. Parameters with rate = inf get no P~_j (MATH §9.2).
     Every LMI is turned into ``F0 + sum_k x_k F_k`` by one batched numpy evaluation.
     """
-    from lpvctrl.lmi.analysis import delay_rate_spec
-
-    delay_rate_spec(plant.delay, plant.box, delay_rate)  # clear error for a bad option first
+    delay_rate = DelayRate.parse(delay_rate)  # parsed once; a clear error for a bad option first
+    delay_rate.tau_dot(plant.delay, plant.box)
+    mode = Mode.parse(mode)
     mismatch = tuple(mismatch)
     check_mismatch_synthesis(plant, mismatch)
     plant.check_synthesis_assumptions()
-    if mode == "vertex":
+    if mode == Mode.VERTEX:
         check_vertex_exactness(plant)
     pts = synthesis_points(plant, mode, grid) if points is None else np.atleast_2d(points)
     layout = synthesis_layout(plant, delay_rate)
@@ -292,7 +292,7 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     for rho in plant.box.vertices():  # P~(rho) > 0 on the box: affine, so the vertices suffice
         f0, F = lmi_coefficients(lambda v: -_affine(full_values(plant, v)["Pt"], rho), layout, basis)
         cons.append(lmi_constraint(x, f0, F, eps))
-    for name in (("Qt", "Rt") if delay_rate != "any" else ("Rt",)):
+    for name in (("Qt", "Rt") if delay_rate.uses_Q else ("Rt",)):
         f0, F = lmi_coefficients(lambda v: -v[name], layout, basis)
         cons.append(lmi_constraint(x, f0, F, eps))
     sp = SynthesisProblem(None, x, layout, pts, rv, lams, eps, plant, n_lmis, delay_rate, mismatch)

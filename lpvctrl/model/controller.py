@@ -19,10 +19,11 @@ from typing import Any, Mapping
 import numpy as np
 
 from lpvctrl.atomic import write_json_atomic
+from lpvctrl.options import GRAD, CertificateKind, ControllerRho, DelayRate, Mode, OptionError, parse_mismatch
 from lpvctrl.model.plantfile import (_integer, _kind, _known_keys, _label, _nested, _numbers, _strings, data_sha256,
                                      plant_from_dict, plant_to_dict, read_capped)
 
-__all__ = ["Controller", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT", "content_sha256", "record_note"]
+__all__ = ["Controller", "Provenance", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT", "content_sha256", "record_note"]
 
 GAIN_KEYS = ("Ma", "Mb", "Ba", "Ca", "Cb", "Da")
 CONTROLLER_FORMAT = "lpvctrl-controller/1"
@@ -50,6 +51,77 @@ MAX_CONTROLLER_BYTES = 64 * 2**20
 
 def _gain_shapes(n: int, nu: int, ny: int) -> dict[str, tuple[int, int]]:
     return {"Ma": (n, n), "Mb": (n, n), "Ba": (n, ny), "Ca": (nu, n), "Cb": (nu, n), "Da": (nu, ny)}
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a controller comes from, typed: what its file's ``info`` records, parsed once.
+
+    source: "synthesis", "published", ... (None: not recorded); mode / grid: where its synthesis
+    LMIs were imposed; delay_rate, mismatch, controller_rho: the options it was designed (or,
+    after :func:`lpvctrl.app.api.certify_design`, certified) for; certificate_kind: the
+    certificate the synthesis ended with; gamma_star: the synthesis optimum; gamma_claimed: the
+    synthesis's own gamma (after conditioning); factorization: of I - XY in the recovery;
+    conditioning, certificate, coverage: the recorded reports (JSON tables, as written).
+    A file's ``info`` is untrusted: a value of the wrong type is a ValueError naming ``info.<key>``.
+    The controller file format is unchanged (these are its ``info`` keys); files without them
+    (the published gains, older files) read as the defaults.
+    """
+
+    source: str | None = None
+    mode: Mode = Mode.VERTEX
+    grid: int | None = None
+    delay_rate: DelayRate = GRAD
+    mismatch: tuple[float, ...] | None = None
+    controller_rho: ControllerRho = ControllerRho.OWN
+    certificate_kind: CertificateKind | None = None
+    gamma_star: float | None = None
+    gamma_claimed: float | None = None
+    factorization: str = "svd"
+    conditioning: Mapping[str, Any] | None = None
+    certificate: Mapping[str, Any] | None = None
+    coverage: Mapping[str, Any] | None = None
+
+    @classmethod
+    def from_info(cls, info: Mapping[str, Any]) -> "Provenance":
+        """Parse a controller's ``info`` (OptionError / ValueError naming ``info.<key>``)."""
+        def get(key, parse, default=None):
+            v = info.get(key)
+            if v is None:
+                return default
+            try:
+                return parse(v)
+            except (OptionError, ValueError, TypeError) as exc:
+                raise ValueError(f"info.{key}: {exc}") from None
+
+        def number(v):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ValueError(f"expected a finite number, got {v!r}")
+            return float(v)
+
+        def table(v):
+            if not isinstance(v, Mapping):
+                raise ValueError(f"expected a table, got {_kind(v)}")
+            return v
+
+        def text(v):
+            if not isinstance(v, str):
+                raise ValueError(f"expected a string, got {_kind(v)}")
+            return v
+
+        def grid(v):
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ValueError(f"expected an integer, got {v!r}")
+            return v
+
+        return cls(source=get("source", text), mode=get("mode", Mode.parse, Mode.VERTEX), grid=get("grid", grid),
+                   delay_rate=get("delay_rate", DelayRate.from_json, GRAD),
+                   mismatch=get("mismatch", parse_mismatch),
+                   controller_rho=get("controller_rho", ControllerRho.parse, ControllerRho.OWN),
+                   certificate_kind=get("certificate_kind", CertificateKind.parse),
+                   gamma_star=get("gamma_star", number), gamma_claimed=get("gamma_claimed", number),
+                   factorization=get("factorization", text, "svd"), conditioning=get("conditioning", table),
+                   certificate=get("certificate", table), coverage=get("coverage", table))
 
 
 @dataclass(frozen=True)
@@ -121,6 +193,11 @@ class Controller:
     nu = property(lambda self: self.gains["Ca"].shape[1])
     ny = property(lambda self: self.gains["Ba"].shape[2])
     s = property(lambda self: len(self.params))
+
+    @property
+    def provenance(self) -> Provenance:
+        """What :attr:`info` records about this controller's making, typed (:class:`Provenance`)."""
+        return Provenance.from_info(self.info)
 
     def at(self, rho) -> dict[str, np.ndarray]:
         """The six gains at rho (s,): {"Ma": (n, n), "Mb": (n, n), "Ba": (n, ny), "Ca": (nu, n), "Cb": (nu, n), "Da": (nu, ny)}."""
@@ -352,6 +429,10 @@ def _import_control():
 
 
 def _jsonable(obj):
+    if hasattr(obj, "to_json") and not isinstance(obj, type):  # an option type (lpvctrl.options)
+        return _jsonable(obj.to_json())
+    if isinstance(obj, str):  # the option enums are str: written as their plain string
+        return str(obj)
     if isinstance(obj, Mapping):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lpvctrl.options import GRAD, ControllerRho, DelayRate
+
 __all__ = ["ScheduleSpec", "DesignOptions", "SCHEDULE_KINDS", "SINE_SHAPES", "DEFAULT_SWITCH_PERIOD_S",
            "parse_schedule", "parse_design", "default_schedule_spec", "schedule_spec_for"]
 
@@ -108,19 +110,24 @@ class ScheduleSpec:
 class DesignOptions:
     """The design options a plant file declares (``[design]``).
 
-    delay_rate: "grad" | "any" | d in [0, 1); mismatch: delta_bar (s,) or None; controller_rho:
-    "own" | "common"; hold_period: the controllers' zero-order hold of u, s, or None: the
+    delay_rate: a :class:`lpvctrl.options.DelayRate` (grad | any | d in [0, 1)); mismatch:
+    delta_bar (s,) or None; controller_rho: a :class:`lpvctrl.options.ControllerRho` (strings
+    are parsed); hold_period: the controllers' zero-order hold of u, s, or None: the
     synthesis and its certificate cover it (:func:`lpvctrl.synth.synthesize`'s ``hold``; with a
     mismatch, as plant-side channels of the held-loop certificate, controllers on the common rho);
     hold_iter: V-K rounds on the held loop. declared: the keys the file gave (the others are these
     defaults)."""
 
-    delay_rate: object = "grad"
+    delay_rate: DelayRate = GRAD
     mismatch: tuple[float, ...] | None = None
-    controller_rho: str = "own"
+    controller_rho: ControllerRho = ControllerRho.OWN
     hold_period: float | None = None
     hold_iter: int = 0
     declared: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "delay_rate", DelayRate.parse(self.delay_rate, "design.delay_rate"))
+        object.__setattr__(self, "controller_rho", ControllerRho.parse(self.controller_rho, "design.controller_rho"))
 
     def synthesis_options(self) -> dict:
         """Keywords of :func:`lpvctrl.synth.synthesize` that shape the synthesis (delay rate, hold)."""
@@ -139,22 +146,8 @@ class DesignOptions:
         return {"mismatch": list(self.mismatch), "controller_rho": self.controller_rho}
 
     def to_dict(self) -> dict:
-        return {"delay_rate": self.delay_rate, "mismatch": None if self.mismatch is None else list(self.mismatch),
+        return {"delay_rate": self.delay_rate.to_json(), "mismatch": None if self.mismatch is None else list(self.mismatch),
                 "controller_rho": self.controller_rho, "hold_period": self.hold_period, "hold_iter": self.hold_iter}
-
-
-def parse_delay_rate(v, field: str):
-    """"grad", "any" or a bound d in [0, 1) on |tau_dot| (strings of numbers accepted)."""
-    if v in ("grad", "any"):
-        return v
-    if isinstance(v, str):
-        try:
-            v = float(v)
-        except ValueError:
-            v = None
-    if v is None or isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v < 1.0:
-        raise ValueError(f"{field}: expected 'grad', 'any' or a bound on |tau_dot| in [0, 1), got {v!r}")
-    return float(v)
 
 
 def parse_design(table, box) -> DesignOptions:
@@ -164,16 +157,14 @@ def parse_design(table, box) -> DesignOptions:
     _known(table, _DESIGN_KEYS, "design")
     kw: dict = {}
     if "delay_rate" in table:
-        kw["delay_rate"] = parse_delay_rate(table["delay_rate"], "design.delay_rate")
+        kw["delay_rate"] = DelayRate.parse(table["delay_rate"], "design.delay_rate")
     if "mismatch" in table:
         m = _vec(table["mismatch"], "design.mismatch", box.s)
         if np.any(m < 0):
             raise ValueError(f"design.mismatch: expected bounds >= 0, got {m.tolist()}")
         kw["mismatch"] = tuple(float(x) for x in m)
     if "controller_rho" in table:
-        c = table["controller_rho"]
-        if c not in ("own", "common"):
-            raise ValueError(f"design.controller_rho: expected 'own' or 'common', got {c!r}")
+        c = ControllerRho.parse(table["controller_rho"], "design.controller_rho")
         if "mismatch" not in table:
             raise ValueError("design.controller_rho: only meaningful with design.mismatch (which rho the "
                              "controllers run on when each agent has its own)")
@@ -183,7 +174,7 @@ def parse_design(table, box) -> DesignOptions:
         if not h > 0:
             raise ValueError(f"design.hold_period: expected a positive period in seconds, got {h}")
         kw["hold_period"] = h
-        if "mismatch" in table and kw.get("controller_rho", "own") != "common":
+        if "mismatch" in table and kw.get("controller_rho", ControllerRho.OWN) != ControllerRho.COMMON:
             raise ValueError("design.controller_rho: with design.hold_period the mismatch is certified as plant-side "
                              "channels (controllers on the common rho): expected 'common', got "
                              f"{kw.get('controller_rho', 'own')!r}")

@@ -89,7 +89,9 @@ def _full_options(options: dict) -> dict:
     full.pop("progress", None)
     # the solver synthesize() picks by default, spelled out: leaving it implicit or naming it is one key
     full["certify_solver"] = certificate_solver(full.get("certificate", "full"), full.get("certify_solver"))
-    return full
+    from lpvctrl.options import json_value
+
+    return {k: json_value(v) for k, v in full.items()}  # a typed option keys as its JSON form
 
 
 def cache_key(plant: str, options: dict) -> str:

@@ -16,6 +16,7 @@ from lpvctrl.lmi.recover import recover_controller
 from lpvctrl.lmi.synthesis import SynthesisProblem, build_synthesis, points_per_axis
 from lpvctrl.model.plant import Plant
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, Infeasible, SolveReport, SolverFailed, solve
+from lpvctrl.options import CertificateKind, SynthesisOptions
 
 __all__ = ["SynthesisResult", "CertificationError", "synthesize"]
 
@@ -33,7 +34,7 @@ def certificate_solver(certificate: str, certify_solver: str | None) -> str:
     for the full certificate and SDPA for the fast one."""
     if certify_solver is not None:
         return certify_solver
-    return CERTIFY_SOLVER if certificate == "full" else "SDPA"
+    return CERTIFY_SOLVER if CertificateKind.parse(certificate) == CertificateKind.FULL else "SDPA"
 
 
 @dataclass
@@ -141,9 +142,12 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     is synthesised without it), instead of ``mismatch``.
     Raises Infeasible / SolverFailed from the solver, CertificationError if a check fails.
     """
-    _check_options(plant, certificate=certificate, certify_result=certify_result, delay_rate=delay_rate,
-                   mismatch=mismatch, controller_rho=controller_rho, certify_region=certify_region, hold=hold,
-                   hold_iter=hold_iter, hold_mismatch=hold_mismatch)
+    o = _check_options(plant, mode=mode, grid=grid, certificate=certificate, certify_result=certify_result,
+                       delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho,
+                       certify_region=certify_region, hold=hold, hold_iter=hold_iter, hold_mismatch=hold_mismatch)
+    # the typed options from here on (every string form was parsed once, above)
+    mode, delay_rate, mismatch, controller_rho = o.mode, o.delay_rate, o.mismatch, o.controller_rho
+    certificate, certify_region, hold_mismatch = o.certificate, o.certify_region, o.hold_mismatch
     certify_solver = certificate_solver(certificate, certify_solver)
     from lpvctrl.model.diagnose import check_plant
 
@@ -178,13 +182,14 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     cond_info["cond_I_minus_XY"] = float(np.linalg.cond(np.eye(plant.n) - X @ Y))
     gamma_claim = float(values["gamma"])
     info = {
-        "source": "synthesis", "mode": mode, "grid": grid, "solver": solver, "eps": eps,
+        # the file's record of the options (JSON forms: read back typed by Controller.provenance)
+        "source": "synthesis", "mode": str(mode), "grid": grid, "solver": solver, "eps": eps,
         "gamma_star": gamma_star, "conditioning": cond_info, "factorization": factorization,
         "solver_status": {k: r.status for k, r in reports.items()},
-        "delay_rate": delay_rate, "gamma_claimed": gamma_claim,
-        "mismatch": None if mismatch is None else list(map(float, np.asarray(mismatch, float))),
-        "controller_rho": controller_rho, "mismatch_eps": mismatch_eps, "mismatch_search": search,
-        "certificate_kind": certificate if certify_result else None,
+        "delay_rate": delay_rate.to_json(), "gamma_claimed": gamma_claim,
+        "mismatch": None if mismatch is None else list(map(float, mismatch)),
+        "controller_rho": str(controller_rho), "mismatch_eps": mismatch_eps, "mismatch_search": search,
+        "certificate_kind": str(certificate) if certify_result else None,
     }
     t = time.perf_counter()
     ctrl = recover_controller(plant, values, factorization=factorization, info=info, gamma=gamma_claim)
@@ -213,43 +218,20 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     return result
 
 
-def _check_options(plant: Plant, *, certificate: str, certify_result: bool, delay_rate, mismatch,
-                   controller_rho: str, certify_region: str, hold, hold_iter, hold_mismatch) -> None:
-    """The cross-option rules of :func:`synthesize`, checked before any solve (ValueError naming the option)."""
-    if hold is not None:
-        if not (isinstance(hold, (int, float)) and not isinstance(hold, bool) and np.isfinite(hold) and hold > 0):
-            raise ValueError(f"hold: expected a control period > 0 (s), got {hold!r}")
-        if delay_rate != "any":
-            raise ValueError(f"hold: the held-loop certificate is the Q = 0 functional, so it needs delay_rate 'any', "
-                             f"got {delay_rate!r}")
-        if mismatch is not None and controller_rho != "common":
-            raise ValueError(f"hold with mismatch: the held-loop certificate covers the plant-side mismatch "
-                             f"(controller_rho 'common'), got controller_rho {controller_rho!r}")
-        if not certify_result:
-            raise ValueError("hold: the controller for the hold is certified by construction; certify_result=False "
-                             "is not available with it")
-        if hold_mismatch is not None and mismatch is not None:
-            raise ValueError("hold_mismatch: expected either mismatch (in the synthesis too) or hold_mismatch "
-                             "(in the hold stage only), got both")
-        if hold_mismatch is not None:
-            from lpvctrl.lmi.hold import hold_channels
+def _check_options(plant: Plant, **options) -> SynthesisOptions:
+    """The options of :func:`synthesize`, parsed once into a :class:`lpvctrl.options.SynthesisOptions`
+    (whose construction holds the cross-option rules) and checked against the plant, before any
+    solve (ValueError naming the option)."""
+    o = SynthesisOptions(**options).check_plant(plant)
+    if o.hold_mismatch is not None:
+        from lpvctrl.lmi.hold import hold_channels
 
-            hold_channels(plant, hold_mismatch)  # its shape and values, before any solve
-        if not (isinstance(hold_iter, int) and hold_iter >= 0):
-            raise ValueError(f"hold_iter: expected a number of V-K rounds >= 0, got {hold_iter!r}")
-    if hold is None and hold_mismatch is not None:
-        raise ValueError("hold_mismatch: only with hold (the held-loop certificate covers it)")
-    if certificate not in ("full", "fast", "claim"):
-        raise ValueError(f"certificate: expected 'full', 'fast' or 'claim', got {certificate!r}")
-    if certify_result and certificate != "full":
+        hold_channels(plant, o.hold_mismatch)  # its shape and values, before any solve
+    if o.needs_vertex_exact_plant:
         from lpvctrl.lmi.synthesis import check_vertex_exactness
 
-        why = [w for w, bad in (("delay_rate 'grad'", delay_rate != "grad"), ("no mismatch", mismatch is not None),
-                                ("certify_region 'box'", certify_region != "box")) if bad]
-        if why:
-            raise ValueError(f"certificate {certificate!r}: needs {', '.join(why)}; got delay_rate {delay_rate!r}, "
-                             f"mismatch {mismatch!r}, certify_region {certify_region!r} (use certificate='full')")
         check_vertex_exactness(plant)
+    return o
 
 
 @dataclass(frozen=True)
@@ -279,10 +261,7 @@ def _mismatch_channels(plant: Plant, mismatch, mismatch_eps, controller_rho: str
     search: list[tuple[float, float]] = []
     if mismatch is None:
         return (), mismatch_eps, search
-    dbar = np.asarray(mismatch, float).reshape(-1)
-    if dbar.shape != (plant.s,) or np.any(~np.isfinite(dbar)) or np.any(dbar < 0):
-        raise ValueError(f"mismatch: expected {plant.s} finite bounds >= 0 (one per parameter {list(plant.params)}), "
-                         f"got {np.asarray(mismatch).tolist()}")
+    dbar = np.asarray(mismatch, float)  # parsed and checked against the plant by SynthesisOptions
     idx = [int(j) for j in np.flatnonzero(dbar > 0)]
 
     def make(e):
@@ -387,12 +366,12 @@ def _certificate(plant: Plant, ctrl: Controller, values: dict, sp: SynthesisProb
                  certify_solver: str, mode: str, grid, delay_rate, certify_region: str, mismatch,
                  controller_rho: str, gamma_claim: float, progress: bool) -> Certificate:
     """The independent certificate of the recovered controller: the fast/claim one or the full one."""
-    if certificate != "full":
+    if certificate != CertificateKind.FULL:
         from lpvctrl.certify.fast import fast_certificate
 
         _say(progress, f"certificate ({certificate}): synthesis LMI at the vertices, LKF transfer"
-                       f"{', reduced analysis LMI on the whole box' if certificate == 'fast' else ''}, frozen spectra ...")
-        return fast_certificate(plant, ctrl, values, tight=certificate == "fast", solver=certify_solver)
+                       f"{', reduced analysis LMI on the whole box' if certificate == CertificateKind.FAST else ''}, frozen spectra ...")
+        return fast_certificate(plant, ctrl, values, tight=certificate == CertificateKind.FAST, solver=certify_solver)
     k = points_per_axis(plant, mode, grid)
     _say(progress, "certificate: analysis LMI on the whole box and on a 4x finer grid, LMI eigenvalues, "
                    "frozen spectra ...")

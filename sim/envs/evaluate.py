@@ -183,6 +183,8 @@ def plot(rows, path, title: str = "") -> None:
 @entry_point("sim.envs.evaluate")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from lpvctrl.app.flags import add_exchange_arguments, check_outputs, exchange_from_args
+
     from ..robots import names
 
     ap = argparse.ArgumentParser(prog="python -m sim.envs.evaluate",
@@ -198,13 +200,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="write the table here (CSV, one line per run)")
     ap.add_argument("--json", default=None, help="write the runs here (JSON, with the consensus error series)")
     ap.add_argument("--plot", default=None, help="write the consensus error plot here (PNG)")
-    ap.add_argument("--exchange-period", type=float, default=0.05, metavar="H",
-                    help="a round every H s (default 0.05; 0: the idealised continuous exchange)")
-    ap.add_argument("--transport", type=float, default=None, metavar="S",
-                    help="transport delay of a round, s (default: the plant's tau(rho_bar))")
-    ap.add_argument("--packet-loss", type=float, default=0.0, metavar="P", help="probability that a round is lost")
-    ap.add_argument("--max-losses", type=int, default=None, metavar="K", help="at most K rounds lost in a row")
-    ap.add_argument("--jitter", type=float, default=0.0, metavar="J", help="extra delay U[0, J] s per round")
+    add_exchange_arguments(ap)  # the one declaration of the exchange flags (lpvctrl.app.flags)
     ap.add_argument("--push", type=float, default=None, metavar="FORCE_N", help="push force (hand-point robots)")
     ap.add_argument("--gust", type=float, default=None, metavar="SPEED", help="gust speed, m/s (VTOL)")
     args = ap.parse_args(argv)
@@ -212,15 +208,18 @@ def main(argv=None) -> int:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
     if args.seconds is not None and not args.seconds > 0:
         ap.error(f"--seconds: expected a positive duration, got {args.seconds}")
-    for flag, path, suffix in (("--out", args.out, ".csv"), ("--json", args.json, ".json"),
-                               ("--plot", args.plot, ".png")):
-        if path:
-            check_output(path, suffix, flag)
+    if args.exchange_seed is not None:
+        ap.error("--exchange-seed: not used here (each episode's exchange is seeded by its --seeds entry)")
+    check_outputs(args, {"out": ".csv", "json": ".json", "plot": ".png"})
+    from ..exchange import DEFAULT_PERIOD
+
+    prof = exchange_from_args(args, DEFAULT_PERIOD)
+    ex = (dict(exchange_period=0.0) if prof is None else
+          dict(exchange_period=prof.period, transport=prof.transport, packet_loss=prof.packet_loss,
+               max_losses=prof.max_losses, jitter=prof.jitter))
     factories = {p: _factory(p) for p in args.policy}
     rows = evaluate(factories, args.robot, args.agents, seeds=args.seeds, seconds=args.seconds,
-                    controller=args.controller, exchange_period=args.exchange_period, transport=args.transport,
-                    packet_loss=args.packet_loss, max_losses=args.max_losses, jitter=args.jitter,
-                    push=args.push, gust=args.gust)
+                    controller=args.controller, push=args.push, gust=args.gust, **ex)
     print(format_table(rows))
     first = rows[0]
     print(f"{args.robot} x{first['n_agents']}, {first['seconds']:g} s, seeds {args.seeds}; envelope: what the "
