@@ -829,10 +829,9 @@ def print_envelope(env: dict, label: str = "") -> None:
         print(f"  [{flag}] {name:28s} {rng_txt:24s} bound {q['bound']}{extra}")
 
 
-@entry_point("sim.closedloop")
-def main(argv=None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from lpvctrl.app.flags import add_rerun_arguments, add_seed_arguments, check_outputs
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m sim.closedloop`` (its shared flags from ``lpvctrl.app.flags``)."""
+    from lpvctrl.app.flags import add_rerun_arguments, add_seed_arguments
 
     from .robots import names
 
@@ -848,6 +847,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="write the consensus summary JSON here")
     add_rerun_arguments(ap)
     add_exchange_arguments(ap)
+    return ap
+
+
+@entry_point("sim.closedloop")
+def main(argv=None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from lpvctrl.app.flags import check_outputs
+
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.agents is not None and args.agents < 2:
         ap.error(f"--agents: expected at least 2 agents, got {args.agents}")
