@@ -173,6 +173,11 @@ class DelayRate:
     def __str__(self) -> str:
         return self.kind if self.kind != "bounded" else f"{self.bound:g}"
 
+    def __float__(self) -> float:
+        if self.kind != "bounded":
+            raise TypeError(f"delay_rate {self.kind!r} is not a number (only a bound d is)")
+        return self.bound
+
     def __repr__(self) -> str:
         # the JSON form's repr: messages that quote an option ({x!r}) and the witness store's
         # problem keys read the same for the type as for the string it replaced

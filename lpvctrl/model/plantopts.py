@@ -130,8 +130,9 @@ class DesignOptions:
         object.__setattr__(self, "controller_rho", ControllerRho.parse(self.controller_rho, "design.controller_rho"))
 
     def synthesis_options(self) -> dict:
-        """Keywords of :func:`lpvctrl.synth.synthesize` that shape the synthesis (delay rate, hold)."""
-        opts: dict = {"delay_rate": self.delay_rate}
+        """Keywords of :func:`lpvctrl.synth.synthesize` that shape the synthesis (delay rate, hold),
+        in their JSON forms (they key the synthesis cache and the physical certificate's file)."""
+        opts: dict = {"delay_rate": self.delay_rate.to_json()}
         if self.hold_period is not None:
             opts.update(hold=self.hold_period, hold_iter=self.hold_iter)
             if self.mismatch is not None and any(self.mismatch):
@@ -143,7 +144,7 @@ class DesignOptions:
         hold the held-loop certificate covers the mismatch itself)."""
         if self.mismatch is None or not any(self.mismatch) or self.hold_period is not None:
             return {}
-        return {"mismatch": list(self.mismatch), "controller_rho": self.controller_rho}
+        return {"mismatch": list(self.mismatch), "controller_rho": str(self.controller_rho)}
 
     def to_dict(self) -> dict:
         return {"delay_rate": self.delay_rate.to_json(), "mismatch": None if self.mismatch is None else list(self.mismatch),
