@@ -4,6 +4,7 @@ Implements (and corrects, see the spec's §4.5) Zakwan & Ahmed, Int. J. Control 
 
 The library is laid out as its pipeline, each layer importing only the layers before it::
 
+    options  the option types (DelayRate, AnalysisOptions, SynthesisOptions, the choices)
     model    plants, plant files, pattern families, modal loops, controllers
     paper    the published gains (data)
     lmi      LMI building, synthesis and analysis LMIs, recovery, solvers
@@ -27,7 +28,8 @@ __version__ = "0.2.0"
 _NAMES: dict[str, str] = {}
 for _mod, _names in {
     "lpvctrl.atomic": ["atomic_output", "save_figure", "write_json_atomic"],
-    "lpvctrl.model.controller": ["CONTROLLER_FORMAT", "GAIN_KEYS", "Controller", "load_controller"],
+    "lpvctrl.options": ["AnalysisOptions", "DelayRate", "OptionError", "SynthesisOptions"],
+    "lpvctrl.model.controller": ["CONTROLLER_FORMAT", "GAIN_KEYS", "Controller", "Provenance", "load_controller"],
     "lpvctrl.model.modal": ["ClosedLoop", "closed_loop", "open_loop_delay_system"],
     "lpvctrl.model.patterns": ["PatternFamily", "circulant", "normalized_laplacian", "ring_family"],
     "lpvctrl.model.plant": ["PART_KEYS", "AssumptionError", "Delay", "ParameterBox", "Plant"],
@@ -53,7 +55,7 @@ for _mod, _names in {
 
 #: namespaces kept from the flat layout: lpvctrl.patterns, lpvctrl.signals
 _ALIASES = {"patterns": "lpvctrl.model.patterns", "signals": "lpvctrl.netsim.signals"}
-_SUBPACKAGES = ("model", "paper", "lmi", "certify", "synth", "netsim", "campaign", "app", "atomic")
+_SUBPACKAGES = ("model", "paper", "lmi", "certify", "synth", "netsim", "campaign", "app", "atomic", "options")
 
 __all__ = sorted([*_NAMES, *_ALIASES, *_SUBPACKAGES])
 

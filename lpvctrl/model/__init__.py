@@ -1,5 +1,6 @@
 """Layer 1, the data every later layer shares: plants and plant files, pattern families, modal
-closed loops and controllers. Imports nothing else from lpvctrl but :mod:`lpvctrl.atomic`."""
+closed loops and controllers. Imports nothing else from lpvctrl but :mod:`lpvctrl.atomic` and
+:mod:`lpvctrl.options`."""
 
 from lpvctrl.model.controller import CONTROLLER_FORMAT, GAIN_KEYS, Controller, load_controller
 from lpvctrl.model.modal import ClosedLoop, closed_loop, open_loop_delay_system
