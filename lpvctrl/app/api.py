@@ -11,7 +11,7 @@ from lpvctrl.model.plantfile import EXAMPLES, load_plant
 from lpvctrl.paper.published import published_controller
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, DEFAULT_SOLVER, check_solver
 from lpvctrl.synth.pipeline import SynthesisResult, synthesize
-from lpvctrl.options import AnalysisOptions, DelayRate, OptionError, SynthesisOptions
+from lpvctrl.options import AnalysisOptions, DelayRate, OptionError, Region, SynthesisOptions
 from lpvctrl.options import parse_mismatch as _parse_mismatch
 
 __all__ = ["synth_to_file", "certify_design", "certify_file", "examples_table", "certify_controller", "resolve_plant",
@@ -195,7 +195,7 @@ def mismatch_report(ctrl: Controller, plant=None, direction=None, *, at_gamma: f
     a = options
     p = _plant_of(ctrl, plant)
     pts = None
-    if a.region == "grid":
+    if a.region == Region.GRID:
         prov = ctrl.provenance
         pts = certificate_points(p.box, points_per_axis(p, prov.mode, prov.grid))
     kw = dict(region=a.region, delay_rate=a.delay_rate, controller_rho=a.controller_rho, multiplier=a.multiplier,
@@ -253,15 +253,15 @@ def examples_table(out_dir: str | Path = "renders/controllers", *, solver: str =
             ctrl, _, hit = cached_synthesis(name, cache_dir, mode="vertex", solver=solver,
                                             certify_solver=certify_solver, progress=progress)
             ctrl.save(path)
-            cert = ctrl.info["certificate"]
-            cond = ctrl.info["conditioning"]
-            rows.append((name, "synthesis (cached)" if hit else "synthesis (vertex)", ctrl.info["gamma_star"],
-                         ctrl.info.get("gamma_claimed"), cert["gamma_certified"], time.perf_counter() - t, cert["passed"],
+            prov = ctrl.provenance
+            cert, cond = prov.certificate, prov.conditioning
+            rows.append((name, "synthesis (cached)" if hit else "synthesis (vertex)", prov.gamma_star,
+                         prov.gamma_claimed, cert["gamma_certified"], time.perf_counter() - t, cert["passed"],
                          cond.get("max_gain"), cond.get("cond_I_minus_XY")))
         else:
             res = synth_to_file(name, path, solver=solver, certify_solver=certify_solver, progress=progress)
             c = res.certificate
-            rows.append((name, "synthesis (vertex)", res.gamma_star, res.controller.info.get("gamma_claimed"),
+            rows.append((name, "synthesis (vertex)", res.gamma_star, res.controller.provenance.gamma_claimed,
                          c.gamma_certified,
                          time.perf_counter() - t, c.passed, res.conditioning.get("max_gain"),
                          res.conditioning.get("cond_I_minus_XY")))

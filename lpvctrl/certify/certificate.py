@@ -33,7 +33,7 @@ from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa_many
 from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_rate_spec, theta_blocks
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed, available_solvers
-from lpvctrl.options import ANY, AnalysisOptions, ControllerRho
+from lpvctrl.options import ANY, AnalysisOptions, ControllerRho, Form, Functional, Region
 
 __all__ = ["Check", "Certificate", "Coverage", "certify", "coverage_for", "hold_certificate"]
 
@@ -200,7 +200,7 @@ def cross_check(g_box: float, g_grid: float, rtol: float = CROSS_CHECK_RTOL) -> 
 
 def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", name="analysis", **opts):
     """The analysis LMI (grid or whole box) with ``opts`` (delay_rate, mismatch, ...), re-checked by numpy."""
-    where = f"{len(pts)} points" if region == "grid" else "the whole box"
+    where = f"{len(pts)} points" if region == Region.GRID else "the whole box"
     try:
         res = analyze_controller(plant, ctrl, pts, region=region, solver=solver, **opts)
     except (SolverFailed, ValueError) as exc:
@@ -211,7 +211,7 @@ def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", nam
     extra = ""
     data = {"gamma": g, "max_eig": worst, "points": len(res.points), "solver_status": res.report.status,
             "lmis": res.n_lmis, "seconds": res.seconds, "functional": res.functional}
-    if region == "box":
+    if region == Region.BOX:
         extra = (f"; box bound {res.box_bound:.2e}, min curvature eig "
                  f"{min(res.curvature_min_eig.values(), default=0.0):.1e}, "
                  f"fine grid ({res.fine_points} LMIs) max eig {res.fine_max_eig:.2e}")
@@ -219,7 +219,7 @@ def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", nam
     ok_gamma = gamma_claim is None or g <= gamma_claim * (1 + 1e-6)
     margin = min(-worst, (gamma_claim - g) / gamma_claim if gamma_claim else np.inf)
     nr = len(plant.box.rate_vertices())
-    fun = "" if res.functional == "jensen" else f", {res.functional} functional"
+    fun = "" if res.functional == Functional.JENSEN else f", {res.functional} functional"
     detail = (f"gamma {g:.4f} on {where}{fun} ({len(res.points)} points x {nr} rate vertices x lam in "
               f"{list(dict.fromkeys(plant.lam_range))}, {res.n_lmis} LMIs, {res.report.solver} {res.report.status}, "
               f"{res.seconds:.1f} s); max eig {worst:.2e}{extra}")
@@ -358,15 +358,15 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
                                                "Lyapunov-Krasovskii functional exists"), None
         return _check_analysis(plant, ctrl, pts, gamma_claim, solver, name=name, **kw, **opts)
 
-    if region == "box":
+    if region == Region.BOX:
         ana, g_box = analysis("analysis_box", region="box", functional=functional)
         checks.append(ana)
-    if region == "grid" or grid_check:
+    if region == Region.GRID or grid_check:
         # the grid covers less than the box, so its optimum is at most the box value; the solvers'
         # optima are accurate to a few per cent here (Clarabel's "optimal" 0.1348 on the unicycle
         # grid, where SDPA finds a numpy-verified 0.1279), so only the claim is enforced
-        ana, g_grid = analysis("analysis", region="grid", functional=functional if region == "grid" else "jensen")
-        if g_box is not None and g_grid is not None and functional == "jensen" \
+        ana, g_grid = analysis("analysis", region="grid", functional=functional if region == Region.GRID else Functional.JENSEN)
+        if g_box is not None and g_grid is not None and functional == Functional.JENSEN \
                 and not cross_check(g_box, g_grid).passed:
             # a grid value above the box value is a wrong solver answer (one of the two): the grid
             # analysis once more before the cross-check is judged, first in Theta_het's own scale (the
@@ -374,18 +374,18 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
             # gains: 29.28 for the published VTOL gains on the grid, where Theta_het gives 10.499),
             # then with another algorithm
             other = next((sv for sv in ("SDPA", "CLARABEL", "SCS") if sv != solver and sv in available_solvers()), None)
-            for sv, form in ((solver, "schur"), (other, "reduced")):
+            for sv, form in ((solver, Form.SCHUR), (other, Form.REDUCED)):
                 if sv is None:
                     continue
                 ana2, g2 = _check_analysis(plant, ctrl, pts, gamma_claim, sv, region="grid", name="analysis",
-                                           functional="jensen", form=form, **opts)
+                                           functional=Functional.JENSEN, form=form, **opts)
                 if g2 is not None and cross_check(g_box, g2).passed:
-                    how = "in Theta_het's form" if form == "schur" else f"with {sv}"
+                    how = "in Theta_het's form" if form == Form.SCHUR else f"with {sv}"
                     ana2.detail += f" (retried {how}: {solver} gave {g_grid:.4f}, above the box value)"
                     ana, g_grid = ana2, g2
                     break
         checks.append(ana)
-        if g_box is not None and g_grid is not None and functional == "jensen":
+        if g_box is not None and g_grid is not None and functional == Functional.JENSEN:
             checks.append(cross_check(g_box, g_grid))
     if values is not None:
         sp = pts if synthesis_points is None else np.vstack([synthesis_points, pts])
@@ -393,11 +393,11 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
         prov = ctrl.provenance
         g_syn = float(prov.gamma_claimed if prov.gamma_claimed is not None else ctrl.gamma)
         checks.append(_check_lkf_transfer(plant, ctrl, values, pts, prov.factorization, g_syn, syn_dr))
-    g_head = g_box if region == "box" else g_grid
+    g_head = g_box if region == Region.BOX else g_grid
     gamma_ref = gamma_claim if gamma_claim is not None else g_head
     checks.extend([spec, frozen_hinf_check(spec, hinf.data, gamma_ref)])
     k = pts.shape[0]
-    reg = "whole box" if region == "box" else "grid " + "x".join(str(len(np.unique(pts[:, j]))) for j in range(plant.s))
+    reg = "whole box" if region == Region.BOX else "grid " + "x".join(str(len(np.unique(pts[:, j]))) for j in range(plant.s))
     cov = coverage_for(plant, options=a, region=reg)
     del k
     return Certificate(gamma_claim, g_head, checks, time.perf_counter() - t0, gamma_grid=g_grid, coverage=cov)

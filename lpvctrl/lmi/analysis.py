@@ -78,7 +78,7 @@ from lpvctrl.lmi import witness
 from lpvctrl.lmi.size import check_analysis_size
 
 from lpvctrl.model.modal import ClosedLoop
-from lpvctrl.options import AnalysisOptions, ControllerRho, DelayRate, Functional, Region
+from lpvctrl.options import AnalysisOptions, ControllerRho, DelayRate, Form, Functional, Multiplier, Region
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, SolverFailed, solve
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
@@ -196,7 +196,7 @@ class AnalysisResult:
         """The numpy re-checks all pass: every imposed LMI and Theta_het at the solution, and with
         region="box" the solver-free box bound and the fine grid between the vertices."""
         return bool(self.max_eig < 0 and self.schur_max_eig < 0
-                    and (self.region != "box" or (self.box_bound < 0 and self.fine_max_eig < 0)))
+                    and (self.region != Region.BOX or (self.box_bound < 0 and self.fine_max_eig < 0)))
 
 
 def _assemble(U: dict, sizes: list) -> np.ndarray:
@@ -481,10 +481,10 @@ class _AnalysisProblem:
     numpy and :meth:`finish` adds the fine-grid check and keeps the witness."""
 
     def __init__(self, o: _Options, t_start: float):
-        assert o.form in ("reduced", "schur"), o.form
+        assert o.form in (Form.REDUCED, Form.SCHUR), o.form
         self.o, self.t_start = o, t_start
-        self.wirt = o.functional == "wirtinger"
-        self.reduced = o.form == "reduced"
+        self.wirt = o.functional == Functional.WIRTINGER
+        self.reduced = o.form == Form.REDUCED
         self.region, self.eps = o.region, o.eps
         self._build_grid()
         self._build_variables()
@@ -492,7 +492,7 @@ class _AnalysisProblem:
         self.lmis: list = []  # (kind, fun, margin): "neg": fun <= -margin I
         self._build_lmis()
         self.curv_funs: list = []
-        if self.region == "box":
+        if self.region == Region.BOX:
             self._build_curvatures()
         self._build_objective()
         self.key = self.pkey.hexdigest()
@@ -503,7 +503,7 @@ class _AnalysisProblem:
         closed loops there and tau_dot."""
         o = self.o
         points = o.points
-        if o.region == "box":
+        if o.region == Region.BOX:
             self.lower, self.upper = (np.asarray(b, float).reshape(-1) for b in o.box)
             points = np.array(list(itertools.product(*zip(self.lower, self.upper))),
                               dtype=float).reshape(-1, len(self.lower))
@@ -517,7 +517,7 @@ class _AnalysisProblem:
             pmask = np.zeros(s, bool)
         self.pidx = [int(j) for j in np.flatnonzero(pmask)]
         self.lams = tuple(float(l) for l in o.lams)
-        if o.region == "box":
+        if o.region == Region.BOX:
             _affine_check(o.system, self.lower, self.upper, self.lams)
         self.systems = {(i, lam): o.system(rho, lam) for i, rho in enumerate(points) for lam in self.lams}
         cl0 = next(iter(self.systems.values()))
@@ -536,7 +536,7 @@ class _AnalysisProblem:
         if self.wirt:
             spec += wirtinger_spec(d)
         for k, (_, _, _, r) in enumerate(self.facs):
-            spec.append((f"D[{k}]", (r, r), True) if o.multiplier == "full" else (f"D[{k}]", (), False))
+            spec.append((f"D[{k}]", (r, r), True) if o.multiplier == Multiplier.FULL else (f"D[{k}]", (), False))
         if o.gamma_fixed is None:
             spec.append(("gamma", (), False))
         self.layout = layout = VarLayout(spec)
@@ -560,7 +560,7 @@ class _AnalysisProblem:
 
     def Dof(self, v, k):
         Dk = v["D"][k]
-        return Dk if self.o.multiplier == "full" else Dk * np.eye(self.facs[k][3])
+        return Dk if self.o.multiplier == Multiplier.FULL else Dk * np.eye(self.facs[k][3])
 
     def Pof(self, v, rho):
         out = v["P"][0]
@@ -734,7 +734,7 @@ class _AnalysisProblem:
             extra={k: v[k] for k in WIRTINGER_KEYS} if self.wirt else {},
             functional=self.o.functional,
         )
-        if self.region == "box":
+        if self.region == Region.BOX:
             self._box_bound(res, vb, worst)
         return res
 
@@ -752,7 +752,7 @@ class _AnalysisProblem:
         res.box_bound = worst + sum(max(0.0, -e) * h[j] ** 2 for j, e in eta.items())
 
     def valid(self, r: AnalysisResult) -> bool:
-        return r.max_eig < 0 and r.schur_max_eig < 0 and (self.region != "box" or r.box_bound < 0)
+        return r.max_eig < 0 and r.schur_max_eig < 0 and (self.region != Region.BOX or r.box_bound < 0)
 
     def _fine_grid(self, res: AnalysisResult) -> None:
         """region="box": the sanity check between the vertices, Theta (and P > 0) on a fine grid."""
@@ -777,7 +777,7 @@ class _AnalysisProblem:
     def finish(self, res: AnalysisResult, store: bool = False) -> AnalysisResult:
         """The fine-grid sanity check between the vertices (region="box"), the time, and the
         witness kept for this problem (a solved one that passed every check)."""
-        if self.region == "box":
+        if self.region == Region.BOX:
             self._fine_grid(res)
         res.seconds = time.perf_counter() - self.t_start
         if store and res.holds:  # numerically verified; what the solver said travels with it
@@ -845,7 +845,7 @@ class _AnalysisProblem:
     def wants_larger_margin(self, tried: list[AnalysisResult]) -> bool:
         """region="box" with a solution whose curvature holds only to solver accuracy, which the
         vertex margin does not absorb: solve again with a ten times larger margin."""
-        return self.region == "box" and any(not self.valid(r) for r in tried) and self.eps < 1e-5
+        return self.region == Region.BOX and any(not self.valid(r) for r in tried) and self.eps < 1e-5
 
 
 def _solve_margins(o: _Options) -> AnalysisResult:
@@ -892,15 +892,15 @@ def _solve_forms(o: _Options) -> AnalysisResult:
     The reduced form is the same condition, but its scaling (LKF x gamma, mu = gamma^2) can
     defeat the solvers where gamma or the gains are large (the published VTOL gains, gamma 10.5:
     SDPA reports it infeasible, Clarabel breaks down)."""
-    if o.form != "reduced":
-        return _solve_margins(replace(o, form="reduced" if o.form == "reduced-only" else o.form))
+    if o.form != Form.REDUCED:
+        return _solve_margins(replace(o, form=Form.REDUCED if o.form == Form.REDUCED_ONLY else o.form))
     t_start = time.perf_counter()
     r = None
-    for form in ("reduced", "schur"):
+    for form in (Form.REDUCED, Form.SCHUR):
         try:
             r = _solve_margins(replace(o, form=form))
         except SolverFailed:
-            if form == "schur":
+            if form == Form.SCHUR:
                 raise
             r = None
         if r is not None and r.holds:

@@ -41,6 +41,7 @@ import numpy as np
 from lpvctrl.lmi.analysis import (WIRTINGER_KEYS, _gamma_batch, check_functional, wirtinger_form, wirtinger_pa,
                                   wirtinger_rc, wirtinger_spec)
 from lpvctrl.model.controller import GAIN_KEYS, Controller
+from lpvctrl.options import Functional
 
 __all__ = ["WholeBoxAnalysis", "lifted_lmi", "lifted_wirtinger_lmi", "analyze_whole_box", "check_multi_affine",
            "LiftedBuilder", "numeric_worst", "lkf_spec", "affine_eval", "AFFINE_GAINS", "gain_spec", "gains_from"]
@@ -197,7 +198,7 @@ def _neg_lkf(v, rho, W):
 
 
 def _vertex_lmi(plant, rho, rd, lam, v, functional):
-    if functional == "wirtinger":
+    if functional == Functional.WIRTINGER:
         return lifted_wirtinger_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["Q"], v["R"], v["W"], v["G"], v["gamma"])
     return lifted_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["Q"], v["R"], v["G"], v["gamma"])
 
@@ -256,14 +257,14 @@ class LiftedBuilder:
     def __init__(self, plant, spec, fixed, eps, functional: str = "jensen"):
         from lpvctrl.lmi.affine import VarLayout
 
-        check_functional(functional)
+        functional = check_functional(functional)
         self.plant, self.fixed, self.eps, self.functional = plant, fixed, eps, functional
         self.layout = VarLayout(spec)
 
     def vars(self, v):
         out = dict(self.fixed)
         out.update({k: v[k] for k in v})
-        if self.functional == "wirtinger":
+        if self.functional == Functional.WIRTINGER:
             out["W"] = {k: out[k] for k in WIRTINGER_KEYS}
         return out
 
@@ -271,7 +272,7 @@ class LiftedBuilder:
         """[(f0, F)] of every imposed LMI (margin eps added by the solve) and the gamma index."""
         from lpvctrl.lmi.affine import lmi_coefficients
 
-        plant, lay, wirt = self.plant, self.layout, self.functional == "wirtinger"
+        plant, lay, wirt = self.plant, self.layout, self.functional == Functional.WIRTINGER
         basis = lay.basis_chunks()
         out = []
 
@@ -320,13 +321,13 @@ class LiftedBuilder:
 
 
 def lkf_spec(plant, include_G: bool, functional: str = "jensen"):
-    check_functional(functional)
+    functional = check_functional(functional)
     d, s, nw = 2 * plant.n, plant.s, plant.nw
     spec = [(f"P[{j}]", (d, d), True) for j in range(s + 1)] + [("Q", (d, d), True), ("R", (d, d), True)]
-    if functional == "wirtinger":
+    if functional == Functional.WIRTINGER:
         spec += wirtinger_spec(d)
     if include_G:
-        spec.append(("G", ((6 if functional == "wirtinger" else 3) * d + nw, d), False))
+        spec.append(("G", ((6 if functional == Functional.WIRTINGER else 3) * d + nw, d), False))
     return spec + [("gamma", (), False)]
 
 
@@ -336,14 +337,14 @@ def analyze_whole_box(plant, ctrl: Controller, *, solver: str = "SDPA", eps: flo
     lifted LMI at the vertices, valid on the whole box (see the module docstring and
     :func:`lifted_wirtinger_lmi`). Raises Infeasible / SolverFailed."""
     t0 = time.perf_counter()
-    check_functional(functional)
+    functional = check_functional(functional)
     ctrl.check_plant(plant)
     check_multi_affine(plant, ctrl)
     gains = _gains_lists(ctrl)
     b = LiftedBuilder(plant, lkf_spec(plant, True, functional), {"gains": gains}, eps, functional)
     v, status, n = b.solve(solver)
     g = float(np.asarray(v["gamma"]).reshape(()))
-    W = {k: v[k] for k in WIRTINGER_KEYS} if functional == "wirtinger" else None
+    W = {k: v[k] for k in WIRTINGER_KEYS} if functional == Functional.WIRTINGER else None
     worst = numeric_worst(plant, gains, v["P"], v["Q"], v["R"], v["G"], g, W)
     return WholeBoxAnalysis(g, list(v["P"]), v["Q"], v["R"], v["G"], worst, n, status, time.perf_counter() - t0,
                             W=W, functional=functional)

@@ -27,7 +27,7 @@ import numpy as np
 from lpvctrl.lmi.size import check_synthesis_size
 
 from lpvctrl.model.plant import AssumptionError, Plant
-from lpvctrl.options import GRAD, DelayRate, Mode
+from lpvctrl.options import GRAD, ControllerRho, DelayRate, Mode
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
 
 __all__ = ["SynthesisProblem", "SynthesisMismatch", "build_synthesis", "points_per_axis", "synthesis_points", "synthesis_layout", "lmi_matrix", "lmi_blocks_numeric"]
@@ -46,8 +46,9 @@ def synthesis_points(plant: Plant, mode: str, grid: int | None) -> np.ndarray:
     """Scheduling points the LMIs are imposed on: (K, s). vertex mode: the 2^s corners."""
     k = points_per_axis(plant, mode, grid)
     # the size check before the grid is built: --grid 100000000 reached 10.5 GB building it
-    check_synthesis_size(plant, 2 ** plant.s if mode == "vertex" else k ** plant.s)
-    return plant.box.vertices() if mode == "vertex" else plant.box.grid(k)
+    vertex = Mode.parse(mode) == Mode.VERTEX
+    check_synthesis_size(plant, 2 ** plant.s if vertex else k ** plant.s)
+    return plant.box.vertices() if vertex else plant.box.grid(k)
 
 
 def check_vertex_exactness(plant: Plant) -> None:
@@ -213,8 +214,8 @@ def lmi_matrix(plant: Plant, v: dict, rho: np.ndarray, rdot: np.ndarray, lam: fl
         e[ch.param] = 1.0
         hi = _blocks(plant, v, rho + e, lam)
         coef = [h - b for h, b in zip(hi, (A1, A2, Bc, C1c, C2c, Dc))]
-        r = n2 if ch.controller_rho == "own" else n
-        inj = (np.eye(n2) + zX[..., :1, :1] if ch.controller_rho == "own"
+        r = n2 if ch.controller_rho == ControllerRho.OWN else n
+        inj = (np.eye(n2) + zX[..., :1, :1] if ch.controller_rho == ControllerRho.OWN
                else bblock([[I + zX], [X]]))
         qx, qt, qw = (c[..., :r, :] for c in coef[:3])
         k = len(sizes)
@@ -249,8 +250,7 @@ def check_mismatch_synthesis(plant: Plant, mismatch) -> None:
     """The performance output must not depend on a mismatched parameter (its coefficient would
     enter z, which the synthesis channel does not carry)."""
     for ch in mismatch:
-        if ch.controller_rho not in ("own", "common"):
-            raise ValueError(f"controller_rho: expected 'own' or 'common', got {ch.controller_rho!r}")
+        ControllerRho.parse(ch.controller_rho)  # OptionError naming controller_rho
         if not (ch.dbar >= 0 and ch.eps > 0):
             raise ValueError(f"mismatch: expected dbar >= 0 and eps > 0, got dbar {ch.dbar}, eps {ch.eps}")
         for key in ("C_a11", "C_b11", "C_a12", "C_b12", "D_a11", "D_b11"):

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lpvctrl.options import DelayRate
+
 __all__ = ["PlantDiagnosis", "Finding", "check_plant", "findings", "likely_cause", "MAX_DELAY_SCALE",
            "PBH_TOL"]
 
@@ -145,7 +147,7 @@ def likely_cause(plant, options: dict | None = None) -> str:
     opts = dict(options or {})
     if opts.get("mismatch") is not None and np.any(np.asarray(opts["mismatch"], float) > 0):
         hints.append(f"the mismatch {list(np.asarray(opts['mismatch'], float))} (try a smaller one)")
-    if opts.get("delay_rate") == "any":
+    if DelayRate.parse(opts.get("delay_rate") or "grad").is_any:
         hints.append("delay_rate 'any' (Q = 0: the most demanding delay coverage)")
     rates = plant.box.rate
     if np.any(~np.isfinite(rates)):

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from lpvctrl.netsim.compiled import Network
+from lpvctrl.options import ControllerRho
 from lpvctrl.netsim.delaybuffer import DelayBuffer
 from lpvctrl.netsim.result import SimResult
 from lpvctrl.netsim.signals import (
@@ -118,9 +119,7 @@ def _check_run(duration, record_every, controller_rho, delay) -> DelayProfile:
         raise ValueError(f"duration: expected a non-negative number of seconds, given {duration!r}")
     if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) or record_every < 1:
         raise ValueError(f"record_every: expected a positive integer, given {record_every!r}")
-    if controller_rho not in ("own", "common"):
-        raise ValueError(f"controller_rho: expected 'own' (each controller on its agent's rho_i) or 'common' "
-                         f"(controllers on rho_bar), given {controller_rho!r}")
+    ControllerRho.parse(controller_rho)  # OptionError naming controller_rho
     profile = PlantDelay() if delay is None else delay
     if not isinstance(profile, DelayProfile):
         raise ValueError(f"delay: expected a delay profile (PlantDelay, ConstantDelay, FunctionDelay, "
@@ -171,7 +170,7 @@ class _Stages:
         self.net, self.buf, self.h = net, buf, h
         self.stage_t, self.rho_all, self.mono_all, self.wfun = stage_t, rho_all, mono_all, wfun
         self.off_kind, self.offsets = off_kind, offsets
-        self.common_ctrl = controller_rho == "common"
+        self.common_ctrl = ControllerRho.parse(controller_rho) == ControllerRho.COMMON
         if off_kind == "held":
             self.piece_grid = offsets.piece(t_grid)
             self.mis_max = np.abs(offsets.values[np.unique(self.piece_grid)]).max(axis=(0, 1))

@@ -67,7 +67,7 @@ class SynthesisResult:
         lines = [
             f"plant {c.plant_name}: guarantee gamma = {c.gamma:.4f} "
             f"({'certified on the ' + self.certificate.coverage.region if self.certificate and self.certificate.passed else 'synthesis claim, not certified'}); "
-            f"synthesis gamma* = {self.gamma_star:.4f} (first pass), {c.info.get('gamma_claimed', c.gamma):.4f} "
+            f"synthesis gamma* = {self.gamma_star:.4f} (first pass), {c.provenance.gamma_claimed or c.gamma:.4f} "
             f"({self._conditioning_word()})",
             f"  solver {c.info.get('solver')}: {', '.join(f'{k} {r.status} ({len(r.history)} it)' for k, r in self.reports.items())}",
             f"  largest gain entry {self.conditioning.get('max_gain', float('nan')):.3g}, "

@@ -22,6 +22,7 @@ from lpvctrl.lmi.analysis import WIRTINGER_KEYS
 from lpvctrl.lmi.lifted import (LiftedBuilder, WholeBoxAnalysis, analyze_whole_box, check_multi_affine,  # noqa: F401
                                 gain_spec, gains_from, lifted_lmi, lkf_spec, numeric_worst)
 from lpvctrl.model.controller import GAIN_KEYS, Controller
+from lpvctrl.options import Functional
 
 __all__ = ["VKStep", "VKResult", "TightenResult", "vk_iterate", "tighten", "analyze_whole_box", "lifted_lmi"]
 
@@ -132,7 +133,7 @@ def vk_iterate(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 3
         def attempt(sv):
             ng, vv, st = _controller_step(plant, best_ana.G, eps, sv, functional)
             gg = float(np.asarray(vv["gamma"]).reshape(()))
-            W = {k: vv[k] for k in WIRTINGER_KEYS} if functional == "wirtinger" else None
+            W = {k: vv[k] for k in WIRTINGER_KEYS} if functional == Functional.WIRTINGER else None
             ww = numeric_worst(plant, ng, vv["P"], vv["Q"], vv["R"], best_ana.G, gg, W)
             return ng, vv, st, gg, ww
 
@@ -251,7 +252,8 @@ def tighten(plant, ctrl: Controller, *, rtol: float = 1e-3, max_iter: int = 30, 
 
             print("certificate of the final controller (whole box, grid cross-check, frozen spectra) ...",
                   file=sys.stderr, flush=True)
-        k = points_per_axis(plant, ctrl.info.get("mode", "vertex"), ctrl.info.get("grid"))
+        prov = ctrl.provenance
+        k = points_per_axis(plant, prov.mode, prov.grid)
         cert = certify(plant, dataclasses.replace(vk.controller, gamma=None), synthesis_points_per_axis=k,
                        region="box", gamma_claim=None, functional=functional)
         if cert.gamma_certified is not None:
