@@ -132,9 +132,13 @@ def main(argv=None) -> int:
     for r in robots:
         if r not in names():
             ap.error(f"--robots: unknown robot {r!r}; expected names from {names()}")
+    from lpvctrl.app.flags import check_outputs
+
+    try:
+        check_outputs(args, {}, directories=("out",))  # a folder, writable, checked before any work
+    except ValueError as exc:
+        ap.error(str(exc))
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        ap.error(f"--out: expected a folder, got the file {str(out)!r}")
     out.mkdir(parents=True, exist_ok=True)
     from lpvctrl.lmi import witness
 

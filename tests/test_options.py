@@ -389,3 +389,21 @@ def test_check_outputs(tmp_path):
         check_outputs(SimpleNamespace(out=str(tmp_path / "f" / "x.npz")), {"out": ".npz"})
     check_outputs(SimpleNamespace(out=str(tmp_path / "new" / "x.npz"), sheet=None), {"out": ".npz", "sheet": ".png"})
     assert not (tmp_path / "new").exists()  # checked, nothing created
+
+
+def test_provenance_round_trips_through_a_controller_file(tmp_path):
+    """What a synthesis records (Provenance.to_info) is what a file gives back (from_info), typed."""
+    import dataclasses
+
+    import lpvctrl
+    from lpvctrl.model.controller import Provenance
+
+    prov = Provenance(source="synthesis", mode="grid", grid=4, delay_rate=0.2, mismatch=[0.1, 0.0],
+                      controller_rho="common", certificate_kind="full", gamma_star=0.25, gamma_claimed=0.26,
+                      conditioning={"enabled": True})
+    assert prov.mode is Mode.GRID and prov.delay_rate == DelayRate.parse(0.2)
+    pub = lpvctrl.published_controller("unicycle")
+    f = dataclasses.replace(pub, info=prov.to_info()).save(tmp_path / "c.json")
+    back = lpvctrl.load_controller(f).provenance
+    assert back == dataclasses.replace(prov, conditioning={"enabled": True})
+    assert json.loads(f.read_text())["info"]["delay_rate"] == 0.2  # the on-disk form: the plain number

@@ -82,6 +82,29 @@ class Provenance:
     certificate: Mapping[str, Any] | None = None
     coverage: Mapping[str, Any] | None = None
 
+    def __post_init__(self) -> None:
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731
+        set_("mode", Mode.parse(self.mode))
+        set_("delay_rate", DelayRate.parse(self.delay_rate))
+        set_("mismatch", parse_mismatch(self.mismatch))
+        set_("controller_rho", ControllerRho.parse(self.controller_rho))
+        if self.certificate_kind is not None:
+            set_("certificate_kind", CertificateKind.parse(self.certificate_kind, "certificate_kind"))
+
+    def to_info(self) -> dict:
+        """The ``info`` entries of a controller file (JSON forms; the reports as given, not
+        copied: a synthesis fills its conditioning report after recording it; ``coverage``
+        only where there is one). :meth:`from_info` reads them back."""
+        d = {"source": self.source, "mode": str(self.mode), "grid": self.grid, "delay_rate": self.delay_rate.to_json(),
+             "mismatch": None if self.mismatch is None else list(self.mismatch),
+             "controller_rho": str(self.controller_rho),
+             "certificate_kind": None if self.certificate_kind is None else str(self.certificate_kind),
+             "gamma_star": self.gamma_star, "gamma_claimed": self.gamma_claimed, "factorization": self.factorization,
+             "conditioning": self.conditioning, "certificate": self.certificate}
+        if self.coverage is not None:
+            d["coverage"] = self.coverage
+        return d
+
     @classmethod
     def from_info(cls, info: Mapping[str, Any]) -> "Provenance":
         """Parse a controller's ``info`` (OptionError / ValueError naming ``info.<key>``)."""

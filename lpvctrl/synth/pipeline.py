@@ -11,7 +11,7 @@ import cvxpy as cp
 import numpy as np
 
 from lpvctrl.certify.certificate import Certificate, certify
-from lpvctrl.model.controller import Controller
+from lpvctrl.model.controller import Controller, Provenance
 from lpvctrl.lmi.recover import recover_controller
 from lpvctrl.lmi.synthesis import SynthesisProblem, build_synthesis, points_per_axis
 from lpvctrl.model.plant import Plant
@@ -181,16 +181,13 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
     X, Y = values["X"], values["Y"]
     cond_info["cond_I_minus_XY"] = float(np.linalg.cond(np.eye(plant.n) - X @ Y))
     gamma_claim = float(values["gamma"])
-    info = {
-        # the file's record of the options (JSON forms: read back typed by Controller.provenance)
-        "source": "synthesis", "mode": str(mode), "grid": grid, "solver": solver, "eps": eps,
-        "gamma_star": gamma_star, "conditioning": cond_info, "factorization": factorization,
-        "solver_status": {k: r.status for k, r in reports.items()},
-        "delay_rate": delay_rate.to_json(), "gamma_claimed": gamma_claim,
-        "mismatch": None if mismatch is None else list(map(float, mismatch)),
-        "controller_rho": str(controller_rho), "mismatch_eps": mismatch_eps, "mismatch_search": search,
-        "certificate_kind": str(certificate) if certify_result else None,
-    }
+    # the typed record of how it was made (Controller.provenance reads it back), in the file's info
+    prov = Provenance(source="synthesis", mode=mode, grid=grid, delay_rate=delay_rate, mismatch=mismatch,
+                      controller_rho=controller_rho, certificate_kind=certificate if certify_result else None,
+                      gamma_star=gamma_star, gamma_claimed=gamma_claim, factorization=factorization,
+                      conditioning=cond_info)
+    info = dict(prov.to_info(), solver=solver, eps=eps, solver_status={k: r.status for k, r in reports.items()},
+                mismatch_eps=mismatch_eps, mismatch_search=search)
     t = time.perf_counter()
     ctrl = recover_controller(plant, values, factorization=factorization, info=info, gamma=gamma_claim)
     times["recover"] = time.perf_counter() - t
