@@ -108,6 +108,16 @@ def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int) -> None
             raise
 
 
+def _check_out_folder(ap, args) -> None:
+    """--out: a writable folder (or one that can be made), checked before any work."""
+    from lpvctrl.app.flags import check_outputs
+
+    try:
+        check_outputs(args, {}, directories=("out",))
+    except ValueError as exc:
+        ap.error(str(exc))
+
+
 @entry_point("sim.demo")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -132,12 +142,7 @@ def main(argv=None) -> int:
     for r in robots:
         if r not in names():
             ap.error(f"--robots: unknown robot {r!r}; expected names from {names()}")
-    from lpvctrl.app.flags import check_outputs
-
-    try:
-        check_outputs(args, {}, directories=("out",))  # a folder, writable, checked before any work
-    except ValueError as exc:
-        ap.error(str(exc))
+    _check_out_folder(ap, args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from lpvctrl.lmi import witness
