@@ -24,22 +24,12 @@ def require_gl(prog: str) -> None:
 
 
 def check_output(path, suffix: str, flag: str = "--out") -> Path:
-    """Check an output location before any work: the suffix, not a folder, and no ancestor that
-    is a file (the folder itself is created when the file is written). ValueError otherwise."""
-    p = Path(path)
-    if p.suffix.lower() != suffix:
-        raise ValueError(f"{flag}: expected a {suffix} file name, got {str(path)!r}")
-    if p.is_dir():
-        raise ValueError(f"{flag}: expected a file name, got the folder {str(path)!r}")
-    for parent in p.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ValueError(f"{flag}: {str(parent)!r} is a file, expected a folder to write {p.name} into")
-            break
+    """One output location checked before any work (a ``suffix`` file, writable): the entry
+    points check all of theirs at once with ``lpvctrl.app.flags.check_outputs``; this is the same
+    check (``lpvctrl.atomic.check_output_path``) for one path. ValueError naming ``flag``."""
     from lpvctrl.atomic import check_output_path
 
-    check_output_path(p, flag, (suffix,))  # and writable (a probe file, so it holds for root and /proc too)
-    return p
+    return check_output_path(path, flag, (suffix,))
 
 
 #: exceptions (by class name, so that nothing heavy is imported here) that are one line and exit 2

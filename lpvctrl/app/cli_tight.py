@@ -7,24 +7,14 @@ from pathlib import Path
 __all__ = ["add_parsers", "vk_figure"]
 
 
-def _check_out(path: str, suffix: str, flag: str) -> Path:
-    p = Path(path)
-    if p.suffix != suffix:
-        raise ValueError(f"{flag}: expected a {suffix} file name, got {str(p)!r}")
-    if p.exists() and p.is_dir():
-        raise ValueError(f"{flag}: {str(p)!r} is a directory, expected a file name")
-    parent = p.parent if str(p.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise ValueError(f"{flag}: the parent {str(parent)!r} is not a directory")
-    return p
-
-
 def _cmd_tighten(args) -> int:
     from lpvctrl.model.controller import load_controller
     from lpvctrl.synth.vk import tighten
 
-    out = _check_out(args.out, ".json", "--out")
-    fig = _check_out(args.figure, ".png", "--figure") if args.figure else None
+    from lpvctrl.app.flags import check_outputs
+
+    check_outputs(args, {"out": ".json", "figure": ".png"})
+    out, fig = Path(args.out), (Path(args.figure) if args.figure else None)
     if not 0 < args.rtol < 1:
         raise ValueError(f"--rtol: expected a number in (0, 1), got {args.rtol}")
     if args.max_iter < 1:
@@ -51,7 +41,10 @@ def _cmd_tighten(args) -> int:
 def _cmd_vk_figure(args) -> int:
     from lpvctrl.atomic import save_figure
 
-    out = _check_out(args.out, ".png", "--out")
+    from lpvctrl.app.flags import check_outputs
+
+    check_outputs(args, {"out": ".png"})
+    out = Path(args.out)
     curves, covers = {}, {}
     for path in args.controllers:
         from lpvctrl.model.controller import load_controller, record_note
@@ -111,6 +104,8 @@ def vk_figure(curves: dict, coverage: dict | None = None):
 
 
 def add_parsers(sub) -> None:
+    from lpvctrl.app import flags
+
     t = sub.add_parser("tighten", help="lower a controller's certified gamma by V-K iteration (whole-box LMI)")
     t.add_argument("controller", help="controller file (JSON), e.g. from lpvctrl synth")
     t.add_argument("--out", required=True, help="tightened controller file to write (JSON)")
@@ -122,10 +117,7 @@ def add_parsers(sub) -> None:
                         "an inaccurate multiplier that stalled the iteration); or a cvxpy solver name (SDPA, CLARABEL)")
     t.add_argument("--no-certificate", action="store_true",
                    help="skip the project's certificate of the final controller (whole box, grid, spectra, frozen peak)")
-    t.add_argument("--functional", choices=("jensen", "wirtinger"), default="jensen",
-                   help="the functional of both steps' lifted LMI and of the final certificate: jensen (default) "
-                        "or wirtinger (augmented, Wirtinger's inequality, reciprocally convex lemma: tighter, "
-                        "about 5x slower a step)")
+    flags.add_functional_arguments(t)  # of both steps' lifted LMI and of the final certificate
     t.add_argument("--figure", default=None, help="also write the gamma-per-round curve (PNG)")
     t.add_argument("--quiet", action="store_true", help="no per-round progress on stderr")
     t.set_defaults(func=_cmd_tighten)

@@ -11,6 +11,8 @@ the ``--help`` of the commands):
 group                  flags                                                       used by
 =====================  ==========================================================  =========================
 delay rate             ``--delay-rate``                                            synth, certify
+functional             ``--functional``                                            certify, delay-margin,
+                                                                                   tighten
 controller rho         ``--controller-rho``                                        synth, certify, simulate
 mismatch               ``--mismatch``                                              synth, certify
 analysis               ``--region``, ``--functional`` (+ the three above)          certify
@@ -105,10 +107,11 @@ def mismatch_from_args(args, plant) -> tuple[float, ...] | None:
 def add_functional_arguments(ap) -> None:
     """``--functional jensen|wirtinger``."""
     ap.add_argument("--functional", choices=_choices(Functional), default=str(Functional.JENSEN),
-                    help="the Lyapunov-Krasovskii functional of the analysis LMI: jensen (Theta_het, default) or "
-                         "wirtinger (augmented with the integrals of the state, Wirtinger's inequality and the "
-                         "reciprocally convex lemma: tighter, about 10-25x slower; --delay-rate grad only, no "
-                         "--mismatch)")
+                    help="the Lyapunov-Krasovskii functional of the LMI (certify: the whole-box analysis; "
+                         "delay-margin: the delay-dependent LMI; tighten: both V-K steps and the final "
+                         "certificate): jensen (Theta_het, default) or wirtinger (augmented with the integrals of "
+                         "the state, Wirtinger's inequality and the reciprocally convex lemma: tighter, 5-25x "
+                         "slower; delay rate grad only, no mismatch)")
 
 
 def add_analysis_arguments(ap) -> None:
