@@ -293,10 +293,10 @@ def parse_mismatch(value, field: str = "mismatch", s: int | None = None, params=
         except ValueError:
             vals = None
     else:
+        items = value.tolist() if hasattr(value, "tolist") else value  # a numpy array (0-d: one bound)
+        items = items if isinstance(items, (list, tuple)) else [items]
         try:
-            vals = [float(v) for v in (value.tolist() if hasattr(value, "tolist") else value)]
-            if any(isinstance(v, bool) for v in value):
-                vals = None
+            vals = None if any(isinstance(v, bool) for v in items) else [float(v) for v in items]
         except (TypeError, ValueError):
             vals = None
     if vals is None or (s is not None and len(vals) != s) or not vals \
