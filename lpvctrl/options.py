@@ -345,13 +345,13 @@ class AnalysisOptions:
             if self.has_mismatch:
                 raise OptionError("functional='wirtinger': mismatch channels are not supported (use functional='jensen')",
                                   flags=f"--functional wirtinger: needs --delay-rate grad and no --mismatch, got "
-                                        f"--delay-rate {self.delay_rate} and --mismatch {','.join(map(str, self.mismatch))}")
+                                        f"--mismatch {','.join(map(str, self.mismatch))}")
             if not self.delay_rate.is_grad:
                 raise OptionError(
                     "functional='wirtinger': needs delay_rate 'grad' (tau_dot enters the augmented LKF's derivative, "
                     f"so it must be bounded and known at each rate vertex), got {self.delay_rate.to_json()!r}",
                     flags=f"--functional wirtinger: needs --delay-rate grad and no --mismatch, got --delay-rate "
-                          f"{self.delay_rate} and --mismatch None")
+                          f"{self.delay_rate}")
             set_("form", Form.SCHUR)
 
     @property
@@ -434,7 +434,8 @@ class SynthesisOptions:
                     f"{self.delay_rate.to_json()!r}, mismatch {m!r}, certify_region {str(self.certify_region)!r} "
                     "(use certificate='full')",
                     flags=f"--certificate {self.certificate}: needs --delay-rate grad and no --mismatch; got "
-                          f"--delay-rate {self.delay_rate} and --mismatch {m} (use --certificate full)")
+                          f"--delay-rate {self.delay_rate}"
+                          + ("" if m is None else f" and --mismatch {','.join(map(str, m))}") + " (use --certificate full)")
 
     def _check_hold(self) -> None:
         h = self.hold

@@ -211,7 +211,7 @@ def test_analysis_options_parse_and_round_trip():
     (dict(functional="wirtinger", delay_rate=0.3), r"functional='wirtinger': needs delay_rate 'grad'.*got 0.3",
      "--functional wirtinger: needs --delay-rate grad"),
     (dict(functional="wirtinger", mismatch=[0.1, 0]), "functional='wirtinger': mismatch channels are not supported",
-     "--functional wirtinger: needs --delay-rate grad and no --mismatch, got --delay-rate grad and --mismatch 0.1,0.0"),
+     "--functional wirtinger: needs --delay-rate grad and no --mismatch, got --mismatch 0.1,0.0"),
     (dict(region="everywhere"), "region: expected 'grid' or 'box', got 'everywhere'", "--region: expected"),
     (dict(delay_rate=2), "delay_rate: expected 'grad', 'any' or a bound", "--delay-rate: expected"),
 ])
