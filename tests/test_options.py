@@ -111,10 +111,13 @@ def test_the_help_of_the_commands_shows_the_shared_text():
     """The rendered --help (the text a person reads) of lpvctrl simulate and sim.closedloop."""
     import subprocess
     import sys
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[1])  # this checkout's packages, not an installed copy
 
     def block(argv, flag):
-        out = subprocess.run([sys.executable, *argv, "--help"], capture_output=True, text=True, check=True,
-                             env={"COLUMNS": "100", "PATH": "", "MUJOCO_GL": "egl"}).stdout
+        out = subprocess.run([sys.executable, *argv, "--help"], capture_output=True, text=True, check=True, cwd=root,
+                             env={"COLUMNS": "100", "PATH": "", "MUJOCO_GL": "egl", "PYTHONPATH": root}).stdout
         return _help_blocks(SimpleNamespace(format_help=lambda: out))[flag]
 
     for flag in ("--exchange-period", "--packet-loss", "--seed"):
