@@ -33,7 +33,7 @@ from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa_many
 from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_rate_spec, theta_blocks
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed, available_solvers
-from lpvctrl.options import ANY, AnalysisOptions, ControllerRho, Form, Functional, Region
+from lpvctrl.options import ANY, AnalysisOptions, ControllerRho, DelayRate, Form, Functional, Region
 
 __all__ = ["Check", "Certificate", "Coverage", "certify", "coverage_for", "hold_certificate"]
 
@@ -84,6 +84,9 @@ class Coverage:
     @classmethod
     def from_dict(cls, d: dict) -> "Coverage":
         d = dict(d)
+        # a file's record: its delay rate and controller rho must be ones a certificate can state
+        d["delay_rate"] = str(DelayRate.parse(d["delay_rate"], "coverage.delay_rate"))
+        d["controller_rho"] = str(ControllerRho.parse(d["controller_rho"], "coverage.controller_rho"))
         d["rate"] = tuple(_unnum(r) for r in d["rate"])
         for k in ("params", "lower", "upper", "mismatch", "lam_range"):
             d[k] = tuple(d[k])
@@ -93,15 +96,17 @@ class Coverage:
         box = ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, lo, hi in zip(self.params, self.lower, self.upper))
         rate = ", ".join(f"|d{n}/dt| <= {'inf (no bound)' if math.isinf(r) else f'{r:g}'}"
                          for n, r in zip(self.params, self.rate))
-        if self.delay_rate == "any":
+        rate_kind = DelayRate.parse(self.delay_rate, "coverage.delay_rate")
+        if rate_kind.is_any:
             dr = "any rate (sample-and-hold, lost packets; one delay common to all links)"
-        elif self.delay_rate == "grad":
+        elif rate_kind.is_grad:
             dr = f"tau_dot = grad tau . rho_dot (|tau_dot| <= {self.tau_dot_max:g})"
         else:
-            dr = f"|tau_dot| <= {self.delay_rate}"
+            dr = f"|tau_dot| <= {rate_kind}"
+        own = ControllerRho.parse(self.controller_rho, "coverage.controller_rho") == ControllerRho.OWN
         mm = ("none (one common rho)" if not any(self.mismatch) else
               ", ".join(f"|{n}_i - {n}_bar| <= {m:g}" for n, m in zip(self.params, self.mismatch) if m)
-              + f", any rate; controllers on {'their own rho_i' if self.controller_rho == 'own' else 'rho_bar'}")
+              + f", any rate; controllers on {'their own rho_i' if own else 'rho_bar'}")
         hold = (f"u held over T_c = {self.hold:g} s (zero-order hold, all agents on one clock)" if self.hold
                 else "none (continuous-time controller)")
         return [f"box: {box}", f"rates: {rate}", f"delay: 0 <= tau <= {self.tau_bar:g}, {dr}",

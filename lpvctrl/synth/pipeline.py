@@ -108,6 +108,9 @@ def synthesize(plant: Plant, mode: str = "vertex", grid: int | None = None, *, s
                hold_mismatch=None, progress: bool = False) -> SynthesisResult:
     """Synthesise a distributed controller for ``plant`` and certify it independently.
 
+    The options are parsed once, here, into a :class:`lpvctrl.options.SynthesisOptions` (each
+    takes its string form or its type; every cross-option rule is refused before any solve).
+
     mode: "vertex" (exact for the multi-affine LMI) or "grid" (grid points per axis, default the
     paper's 50 points overall). Conditioning pass (MATH §4.7): gamma <= gamma_slack * gamma*,
     [[Y, beta I], [beta I, X]] >= 0, minimise tr X + tr Y; if that pass fails, the gamma-optimal
