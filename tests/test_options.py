@@ -410,3 +410,14 @@ def test_provenance_round_trips_through_a_controller_file(tmp_path):
     back = lpvctrl.load_controller(f).provenance
     assert back == dataclasses.replace(prov, conditioning={"enabled": True})
     assert json.loads(f.read_text())["info"]["delay_rate"] == 0.2  # the on-disk form: the plain number
+
+
+def test_a_typed_option_keys_the_cache_as_its_string():
+    """The synthesis cache keys an option by its JSON form: the string and the type are one problem
+    (solved once), another value is another key."""
+    from lpvctrl.synth.cache import cache_key
+
+    k = cache_key("unicycle", {"delay_rate": "any", "mode": "vertex", "controller_rho": "own"})
+    assert k == cache_key("unicycle", {"delay_rate": ANY, "mode": Mode.VERTEX, "controller_rho": ControllerRho.OWN})
+    assert k != cache_key("unicycle", {"delay_rate": GRAD})
+    assert cache_key("unicycle", {"delay_rate": 0.3}) == cache_key("unicycle", {"delay_rate": DelayRate.parse("0.3")})
