@@ -108,6 +108,16 @@ def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int) -> None
             raise
 
 
+def _check_out_folder(ap, args) -> None:
+    """--out: a writable folder (or one that can be made), checked before any work."""
+    from lpvctrl.app.flags import check_outputs
+
+    try:
+        check_outputs(args, {}, directories=("out",))
+    except ValueError as exc:
+        ap.error(str(exc))
+
+
 @entry_point("sim.demo")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -132,10 +142,9 @@ def main(argv=None) -> int:
     for r in robots:
         if r not in names():
             ap.error(f"--robots: unknown robot {r!r}; expected names from {names()}")
+    _check_out_folder(ap, args)
     robot_of = {name: get(name) for name in robots}  # each name resolved once: the stages get the Robot
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        ap.error(f"--out: expected a folder, got the file {str(out)!r}")
     out.mkdir(parents=True, exist_ok=True)
     from lpvctrl.lmi import witness
 

@@ -33,6 +33,7 @@ from lpvctrl.certify.dde import hinf_sweep_many, spectral_abscissa_many
 from lpvctrl.lmi.analysis import analyze_controller, certificate_points, delay_rate_spec, theta_blocks
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, SolverFailed, available_solvers
+from lpvctrl.options import ANY, AnalysisOptions, ControllerRho, DelayRate, Form, Functional, Region
 
 __all__ = ["Check", "Certificate", "Coverage", "certify", "coverage_for", "hold_certificate"]
 
@@ -83,6 +84,9 @@ class Coverage:
     @classmethod
     def from_dict(cls, d: dict) -> "Coverage":
         d = dict(d)
+        # a file's record: its delay rate and controller rho must be ones a certificate can state
+        d["delay_rate"] = str(DelayRate.parse(d["delay_rate"], "coverage.delay_rate"))
+        d["controller_rho"] = str(ControllerRho.parse(d["controller_rho"], "coverage.controller_rho"))
         d["rate"] = tuple(_unnum(r) for r in d["rate"])
         for k in ("params", "lower", "upper", "mismatch", "lam_range"):
             d[k] = tuple(d[k])
@@ -92,15 +96,17 @@ class Coverage:
         box = ", ".join(f"{n} in [{lo:g}, {hi:g}]" for n, lo, hi in zip(self.params, self.lower, self.upper))
         rate = ", ".join(f"|d{n}/dt| <= {'inf (no bound)' if math.isinf(r) else f'{r:g}'}"
                          for n, r in zip(self.params, self.rate))
-        if self.delay_rate == "any":
+        rate_kind = DelayRate.parse(self.delay_rate, "coverage.delay_rate")
+        if rate_kind.is_any:
             dr = "any rate (sample-and-hold, lost packets; one delay common to all links)"
-        elif self.delay_rate == "grad":
+        elif rate_kind.is_grad:
             dr = f"tau_dot = grad tau . rho_dot (|tau_dot| <= {self.tau_dot_max:g})"
         else:
-            dr = f"|tau_dot| <= {self.delay_rate}"
+            dr = f"|tau_dot| <= {rate_kind}"
+        own = ControllerRho.parse(self.controller_rho, "coverage.controller_rho") == ControllerRho.OWN
         mm = ("none (one common rho)" if not any(self.mismatch) else
               ", ".join(f"|{n}_i - {n}_bar| <= {m:g}" for n, m in zip(self.params, self.mismatch) if m)
-              + f", any rate; controllers on {'their own rho_i' if self.controller_rho == 'own' else 'rho_bar'}")
+              + f", any rate; controllers on {'their own rho_i' if own else 'rho_bar'}")
         hold = (f"u held over T_c = {self.hold:g} s (zero-order hold, all agents on one clock)" if self.hold
                 else "none (continuous-time controller)")
         return [f"box: {box}", f"rates: {rate}", f"delay: 0 <= tau <= {self.tau_bar:g}, {dr}",
@@ -109,21 +115,19 @@ class Coverage:
                 f"region: {self.region}"]
 
 
-def coverage_for(plant, *, delay_rate="grad", mismatch=None, controller_rho="own", region="whole box") -> Coverage:
-    """The Coverage of a certificate of ``plant`` with these options."""
-    grad = np.asarray(plant.delay.grad, float)
-    if delay_rate == "grad":
-        dep = grad != 0
-        tdm = float(np.abs(grad[dep]) @ plant.box.rate[dep])
-        dr = "grad"
-    elif delay_rate == "any":
-        tdm, dr = None, "any"
-    else:
-        tdm, dr = float(delay_rate), f"{float(delay_rate):g}"
-    mm = tuple(float(m) for m in (np.zeros(plant.s) if mismatch is None else np.asarray(mismatch, float)))
+def coverage_for(plant, *, delay_rate="grad", mismatch=None, controller_rho="own", region="whole box",
+                 options: AnalysisOptions | None = None) -> Coverage:
+    """The Coverage of a certificate of ``plant`` with these options (or the typed ``options``,
+    whose delay rate, mismatch and controller rho then replace the keywords); region: its words
+    ("whole box", "grid 9x9")."""
+    if options is None:
+        options = AnalysisOptions(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho)
+    dr = options.delay_rate
+    mm = tuple(float(m) for m in (np.zeros(plant.s) if options.mismatch is None else np.asarray(options.mismatch, float)))
     return Coverage(tuple(plant.params), tuple(map(float, plant.box.lower)), tuple(map(float, plant.box.upper)),
-                    tuple(map(float, plant.box.rate)), float(plant.delay.tau_bar), dr, tdm, mm,
-                    controller_rho, tuple(map(float, plant.lam_range)), region)
+                    tuple(map(float, plant.box.rate)), float(plant.delay.tau_bar), str(dr),
+                    dr.tau_dot_max(plant.delay, plant.box), mm, str(options.controller_rho),
+                    tuple(map(float, plant.lam_range)), region)
 
 
 @dataclass
@@ -201,7 +205,7 @@ def cross_check(g_box: float, g_grid: float, rtol: float = CROSS_CHECK_RTOL) -> 
 
 def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", name="analysis", **opts):
     """The analysis LMI (grid or whole box) with ``opts`` (delay_rate, mismatch, ...), re-checked by numpy."""
-    where = f"{len(pts)} points" if region == "grid" else "the whole box"
+    where = f"{len(pts)} points" if region == Region.GRID else "the whole box"
     try:
         res = analyze_controller(plant, ctrl, pts, region=region, solver=solver, **opts)
     except (SolverFailed, ValueError) as exc:
@@ -212,7 +216,7 @@ def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", nam
     extra = ""
     data = {"gamma": g, "max_eig": worst, "points": len(res.points), "solver_status": res.report.status,
             "lmis": res.n_lmis, "seconds": res.seconds, "functional": res.functional}
-    if region == "box":
+    if region == Region.BOX:
         extra = (f"; box bound {res.box_bound:.2e}, min curvature eig "
                  f"{min(res.curvature_min_eig.values(), default=0.0):.1e}, "
                  f"fine grid ({res.fine_points} LMIs) max eig {res.fine_max_eig:.2e}")
@@ -220,7 +224,7 @@ def _check_analysis(plant, ctrl, pts, gamma_claim, solver, *, region="grid", nam
     ok_gamma = gamma_claim is None or g <= gamma_claim * (1 + 1e-6)
     margin = min(-worst, (gamma_claim - g) / gamma_claim if gamma_claim else np.inf)
     nr = len(plant.box.rate_vertices())
-    fun = "" if res.functional == "jensen" else f", {res.functional} functional"
+    fun = "" if res.functional == Functional.JENSEN else f", {res.functional} functional"
     detail = (f"gamma {g:.4f} on {where}{fun} ({len(res.points)} points x {nr} rate vertices x lam in "
               f"{list(dict.fromkeys(plant.lam_range))}, {res.n_lmis} LMIs, {res.report.solver} {res.report.status}, "
               f"{res.seconds:.1f} s); max eig {worst:.2e}{extra}")
@@ -330,7 +334,7 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     controller_rho, multiplier: the analysis options of :func:`lpvctrl.lmi.analysis.analyze`.
     synthesis_points_per_axis: the synthesis grid (2 for vertex mode); the cross-check grid is
     ``factor`` times finer. values: the synthesis variables, when known, for the LMI re-checks
-    (made with the delay_rate the synthesis used, ``ctrl.info["delay_rate"]``).
+    (made with the delay_rate the synthesis used, ``ctrl.provenance.delay_rate``).
     gamma_claim: "auto" = ctrl.gamma when the options are those the controller records (no
     mismatch, the same delay_rate), else none; the analysis must certify at most the claim.
     functional: the headline analysis's Lyapunov-Krasovskii functional, "jensen" (default) or
@@ -339,12 +343,15 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
     """
     t0 = time.perf_counter()
     ctrl.check_plant(plant)
-    syn_dr = ctrl.info.get("delay_rate", "grad")
+    a = AnalysisOptions(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=region,
+                        multiplier=multiplier, functional=functional).check_plant(plant)  # parsed once, here
+    syn_dr = ctrl.provenance.delay_rate
     if gamma_claim == "auto":
-        same = mismatch is None or not np.any(np.asarray(mismatch, float))
-        gamma_claim = ctrl.gamma if (same and delay_rate == syn_dr) else None
+        gamma_claim = ctrl.gamma if (not a.has_mismatch and a.delay_rate == syn_dr) else None
     pts = certificate_points(plant.box, synthesis_points_per_axis, factor)
-    opts = dict(delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, multiplier=multiplier)
+    opts = dict(delay_rate=a.delay_rate, mismatch=a.mismatch, controller_rho=a.controller_rho,
+                multiplier=a.multiplier)
+    functional, region = a.functional, a.region
     checks = []
     g_box = g_grid = None
     # the frozen loops first (numpy, under a second): where one is unstable no Lyapunov-Krasovskii
@@ -359,15 +366,15 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
                                                "Lyapunov-Krasovskii functional exists"), None
         return _check_analysis(plant, ctrl, pts, gamma_claim, solver, name=name, **kw, **opts)
 
-    if region == "box":
+    if region == Region.BOX:
         ana, g_box = analysis("analysis_box", region="box", functional=functional)
         checks.append(ana)
-    if region == "grid" or grid_check:
+    if region == Region.GRID or grid_check:
         # the grid covers less than the box, so its optimum is at most the box value; the solvers'
         # optima are accurate to a few per cent here (Clarabel's "optimal" 0.1348 on the unicycle
         # grid, where SDPA finds a numpy-verified 0.1279), so only the claim is enforced
-        ana, g_grid = analysis("analysis", region="grid", functional=functional if region == "grid" else "jensen")
-        if g_box is not None and g_grid is not None and functional == "jensen" \
+        ana, g_grid = analysis("analysis", region="grid", functional=functional if region == Region.GRID else Functional.JENSEN)
+        if g_box is not None and g_grid is not None and functional == Functional.JENSEN \
                 and not cross_check(g_box, g_grid).passed:
             # a grid value above the box value is a wrong solver answer (one of the two): the grid
             # analysis once more before the cross-check is judged, first in Theta_het's own scale (the
@@ -375,31 +382,31 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
             # gains: 29.28 for the published VTOL gains on the grid, where Theta_het gives 10.499),
             # then with another algorithm
             other = next((sv for sv in ("SDPA", "CLARABEL", "SCS") if sv != solver and sv in available_solvers()), None)
-            for sv, form in ((solver, "schur"), (other, "reduced")):
+            for sv, form in ((solver, Form.SCHUR), (other, Form.REDUCED)):
                 if sv is None:
                     continue
                 ana2, g2 = _check_analysis(plant, ctrl, pts, gamma_claim, sv, region="grid", name="analysis",
-                                           functional="jensen", form=form, **opts)
+                                           functional=Functional.JENSEN, form=form, **opts)
                 if g2 is not None and cross_check(g_box, g2).passed:
-                    how = "in Theta_het's form" if form == "schur" else f"with {sv}"
+                    how = "in Theta_het's form" if form == Form.SCHUR else f"with {sv}"
                     ana2.detail += f" (retried {how}: {solver} gave {g_grid:.4f}, above the box value)"
                     ana, g_grid = ana2, g2
                     break
         checks.append(ana)
-        if g_box is not None and g_grid is not None and functional == "jensen":
+        if g_box is not None and g_grid is not None and functional == Functional.JENSEN:
             checks.append(cross_check(g_box, g_grid))
     if values is not None:
         sp = pts if synthesis_points is None else np.vstack([synthesis_points, pts])
         checks.append(_check_synthesis_lmi(plant, values, sp, syn_dr))
-        g_syn = float(ctrl.info.get("gamma_claimed", ctrl.gamma))
-        checks.append(_check_lkf_transfer(plant, ctrl, values, pts, ctrl.info.get("factorization", "svd"), g_syn,
-                                          syn_dr))
-    g_head = g_box if region == "box" else g_grid
+        prov = ctrl.provenance
+        g_syn = float(prov.gamma_claimed if prov.gamma_claimed is not None else ctrl.gamma)
+        checks.append(_check_lkf_transfer(plant, ctrl, values, pts, prov.factorization, g_syn, syn_dr))
+    g_head = g_box if region == Region.BOX else g_grid
     gamma_ref = gamma_claim if gamma_claim is not None else g_head
     checks.extend([spec, frozen_hinf_check(spec, hinf.data, gamma_ref)])
     k = pts.shape[0]
-    reg = "whole box" if region == "box" else "grid " + "x".join(str(len(np.unique(pts[:, j]))) for j in range(plant.s))
-    cov = coverage_for(plant, delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho, region=reg)
+    reg = "whole box" if region == Region.BOX else "grid " + "x".join(str(len(np.unique(pts[:, j]))) for j in range(plant.s))
+    cov = coverage_for(plant, options=a, region=reg)
     del k
     return Certificate(gamma_claim, g_head, checks, time.perf_counter() - t0, gamma_grid=g_grid, coverage=cov)
 
@@ -445,7 +452,7 @@ def hold_certificate(plant, ctrl: Controller, hold: float, *, mismatch=None, gam
         checks.extend(frozen_checks(plant, ctrl, pts, n_lam, n_tau, claim))
     import dataclasses
 
-    cov = dataclasses.replace(coverage_for(plant, delay_rate="any", mismatch=mismatch, controller_rho="common"),
+    cov = dataclasses.replace(coverage_for(plant, delay_rate=ANY, mismatch=mismatch, controller_rho=ControllerRho.COMMON),
                               hold=float(hold))
     return Certificate(claim, g, checks, time.perf_counter() - t0, coverage=cov)
 
