@@ -13,8 +13,10 @@ import threading
 import time
 import warnings
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import cvxpy as cp
+if TYPE_CHECKING:  # cvxpy is imported where a problem is solved: the CLI's commands that solve none
+    import cvxpy as cp  # (simulate, falsify, campaign) and its Ctrl-C set-up do not pay its import
 
 __all__ = ["SolveReport", "SolverFailed", "Infeasible", "Inaccurate", "solve", "available_solvers", "check_solver", "DEFAULT_SOLVER",
            "CERTIFY_SOLVER", "SOLVER_LIMITS", "exit_on_interrupt"]
@@ -22,8 +24,10 @@ __all__ = ["SolveReport", "SolverFailed", "Infeasible", "Inaccurate", "solve", "
 #: the default solvers (chosen by bench/bench_synthesis.py) live in a light module for the CLI parsers
 from lpvctrl.lmi.defaults import CERTIFY_SOLVER, DEFAULT_SOLVER  # noqa: E402  (re-exported)
 
-_ACCEPTED = {cp.OPTIMAL: False, cp.OPTIMAL_INACCURATE: True}  # status -> inaccurate flag
-_INFEASIBLE = {cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE, cp.UNBOUNDED, cp.UNBOUNDED_INACCURATE}
+# cvxpy's status strings (cvxpy.settings; tests/test_solvers.py checks them against cvxpy's constants)
+_ACCEPTED = {"optimal": False, "optimal_inaccurate": True}  # status -> inaccurate flag
+_INFEASIBLE = {"infeasible", "infeasible_inaccurate", "unbounded", "unbounded_inaccurate"}
+_USER_LIMIT = "user_limit"
 
 # one iteration line of each solver's log: iteration number, then the primal objective
 _ITER_PATTERNS = {
@@ -108,6 +112,8 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
     back through a pipe (pickled) and are set on ``problem`` as cvxpy's own unpacking does. A
     cvxpy SolverError in the child is raised here."""
     import pickle
+
+    import cvxpy as cp
 
     r, w = os.pipe()
     sys.stdout.flush()
@@ -266,6 +272,8 @@ def available_solvers() -> list[str]:
 
 @functools.lru_cache(maxsize=1)
 def _installed_sdp_solvers() -> tuple[str, ...]:
+    import cvxpy as cp
+
     return tuple(s for s in cp.installed_solvers() if s in ("CLARABEL", "SCS", "SDPA", "CVXOPT", "MOSEK"))
 
 
@@ -356,6 +364,8 @@ def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool =
     LMIs numerically in either case. A SolverError (Clarabel raises one near the feasibility
     boundary) counts as infeasible.
     """
+    import cvxpy as cp
+
     solver = check_solver(solver)
     limits = dict(SOLVER_LIMITS.get(solver, {}))
     if solver in _TIME_LIMIT_OPTION:
@@ -392,7 +402,7 @@ def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool =
     if status in _INFEASIBLE:
         raise Infeasible(f"{label}: solver {solver} reports the LMIs {status}{said}", status=status)
     if status not in _ACCEPTED:
-        if status in (cp.USER_LIMIT, "user_limit") or "inaccurate" in str(status):
+        if status == _USER_LIMIT or "inaccurate" in str(status):
             raise Inaccurate(f"{label}: solver {solver} stopped without a solution: status {status!r}{said} "
                              f"after {wall:.1f} s (limits {opts})", status=status)
         raise SolverFailed(f"{label}: solver {solver} failed with status {status!r}{said}", status=status)
