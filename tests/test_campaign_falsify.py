@@ -3,10 +3,6 @@ the finite-horizon ratio bracketed by the frozen peak, a real search, and a coun
 
 import json
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,8 +15,6 @@ pytest.importorskip("cma")
 from lpvctrl.campaign.falsify import SignalSpace, evaluate, falsify, frozen_peak, signals  # noqa: E402
 from lpvctrl.model.modal import closed_loop  # noqa: E402
 from lpvctrl.netsim.network import controller_for  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -112,19 +106,23 @@ def test_the_search_stops_when_it_stops_gaining(tmp_path, client):
         falsify("unicycle", "published", budget=10, out=tmp_path / "g.json", patience=-1, client=client)
 
 
-def test_a_false_certificate_is_caught(tmp_path, uni_pub):
+def test_a_false_certificate_is_caught(tmp_path, uni_pub, client, capsys):
+    """`lpvctrl falsify` (in process, on the session's Dask cluster through --scheduler) on a
+    controller file that claims 0.3 for the published unicycle gains (certified 0.731, frozen peak
+    0.657): a counterexample, exit status 1, the replay kept."""
     import dataclasses
+
+    from lpvctrl.app.cli import main
 
     _, c = uni_pub
     fake = dataclasses.replace(c, gamma=0.3, info={"certificate": {"passed": True, "gamma_certified": 0.3}})
     fake.save(tmp_path / "fake.json")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-    out = subprocess.run([sys.executable, "-m", "lpvctrl", "falsify", "unicycle", "--controller",
-                          str(tmp_path / "fake.json"), "--gamma", "controller", "--budget", "6", "--duration", "4",
-                          "--workers", "1", "--out", str(tmp_path / "f.json"), "--quiet"],
-                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 1, out.stderr[-2000:]
-    assert "COUNTEREXAMPLE" in out.stderr and (tmp_path / "f.worst.npz").is_file()
+    code = main(["falsify", "unicycle", "--controller", str(tmp_path / "fake.json"), "--gamma", "controller",
+                 "--budget", "6", "--duration", "4", "--scheduler", client.scheduler.address,
+                 "--out", str(tmp_path / "f.json"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1, err[-2000:]
+    assert "COUNTEREXAMPLE" in err and (tmp_path / "f.worst.npz").is_file()
     res = json.loads((tmp_path / "f.json").read_text())
     assert res["counterexample"] and res["gamma_found"] > 0.3 + res["integration_error"]
     assert not math.isnan(res["gamma_found"])
