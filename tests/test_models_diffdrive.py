@@ -214,7 +214,8 @@ def test_equal_wheel_speeds_drive_straight_at_omega_r(omega):
 @pytest.mark.parametrize("omega", [2.0, 4.0, -6.0])
 def test_opposite_wheel_speeds_turn_at_2_omega_r_over_b(omega):
     """Wheel speeds (-omega, +omega): yaw rate 2 omega r / b. Two departures, both bounded in
-    closed form. (1) Scrub: each tyre touches the floor at its two rim edges, b/2 -+ hw from the
+    closed form. (1) Scrub (hw = 0 for the spherical collision tyres, which touch at one point;
+    a cylinder's size[1] otherwise): a tyre touching at its two rim edges, b/2 -+ hw from the
     turning centre; when both slide the floor resists the turn with a moment mu N hw (N: the load
     on the two wheels), which the motors balance by torques mu N hw r / b each, i.e. a servo droop
     of at most dw = mu N hw r / (b kv): the yaw rate lies in [2 (omega - dw) r / b, 2 omega r / b].

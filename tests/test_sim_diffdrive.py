@@ -47,13 +47,19 @@ def test_state_heading_and_yaw_rate_match_mujoco(rig):
 
 
 def test_wheel_setpoints(rig):
+    """(v -+ omega b / 2) / r_roll where no load acts (straight); turning
+    while rolling, the yaw setpoint carries the creep and droop compensation (its steady answer
+    against the physics: tests/test_diffdrive_twin.py)."""
     iface, d = rig.iface, rig.data
-    r, b = iface.r, iface.b
-    assert (r, b) == (0.05, pytest.approx(0.17))
-    sp = iface.wheel_setpoints(d, [[0.8, 2.0]])
-    np.testing.assert_allclose(sp, [[(0.8 - 2.0 * b / 2) / r, (0.8 + 2.0 * b / 2) / r]])
+    r, b = iface.r_roll, iface.b
+    assert (iface.r, b) == (0.05, pytest.approx(0.17))
+    sp = iface.wheel_setpoints(d, [[0.8, 0.0]])
+    np.testing.assert_allclose(sp, [[0.8 / r, 0.8 / r]])
+    v, om = iface.load_compensation(0.8, iface.creep_compensation(0.8, 2.0))
+    np.testing.assert_allclose(iface.wheel_setpoints(d, [[0.8, 2.0]]), [[(v - om * b / 2) / r, (v + om * b / 2) / r]])
     limited = dd.DiffDriveInterface(rig.model, 1, omega_limit=1.0)
-    np.testing.assert_allclose(limited.wheel_setpoints(d, [[0.0, 3.0]]), [[-b / 2 / r, b / 2 / r]])
+    v, om = limited.load_compensation(0.0, 1.0)  # the yaw rate clipped to 1 first
+    np.testing.assert_allclose(limited.wheel_setpoints(d, [[0.0, 3.0]]), [[(v - b / 2) / r, (v + b / 2) / r]])
     with pytest.raises(ValueError, match="mode"):
         dd.DiffDriveInterface(rig.model, 1, mode="exogenous")
 

@@ -10,7 +10,7 @@
     Modelled on MuJoCo's model/car/car.xml (two hinge wheels on a free chassis plus a
     frictionless sphere); written anew, with different geometry, inertias and actuators.
     Units: SI (m, s, rad, kg). Frame: body x forward, y left (towards the left wheel), z up;
-    the body origin is the axle midpoint; it starts at its rest height, 0.04983 m (the wheel
+    the body origin is the axle midpoint; it starts at its rest height, 0.04968 m (the wheel
     radius r = 0.05 m less the tyres' static contact penetration).
   -->
   <compiler angle="radian" autolimits="true"/>
@@ -35,11 +35,13 @@
       <default class="collision">
         <geom group="3" density="0" rgba="0.8 0.3 0.3 0.5"/>
         <!-- rubber on the floor: mu = 1.0, condim 3 (sliding friction, no spin/roll friction).
-             The collision tyre is 8 mm wide, narrower than the 24 mm visual one: cylinder-plane
-             contacts sit at the two rim edges, so a full-width collision cylinder would scrub
-             like two point contacts 24 mm apart, not like a crowned tyre's narrow patch. -->
+             The collision tyre is a sphere of the wheel's radius: one contact point under the
+             wheel centre, the limit of a crowned tyre's narrow patch. A collision cylinder (even
+             8 mm wide) touches at its two rim edges, which scrub against each other when turning:
+             the proportional servos then droop by a speed-dependent amount (measured 5 % of the
+             yaw rate turning on the spot, 1 % at 1 m/s), which no hand-point model has. -->
         <default class="tyre">
-          <geom type="cylinder" size="0.05 0.004" quat="0.70710678 0.70710678 0 0"
+          <geom type="sphere" size="0.05"
             condim="3" friction="1.0 0.005 0.0001" priority="1"/>
         </default>
         <!-- ball caster: condim 1 = frictionless contact, it only carries its share of the weight -->
@@ -62,7 +64,7 @@
   </default>
 
   <worldbody>
-    <body name="base" pos="0 0 0.04983" childclass="diffdrive">
+    <body name="base" pos="0 0 0.04968" childclass="diffdrive">
       <freejoint name="root"/>
       <!-- chassis 2.4 kg: a 0.22 x 0.16 x 0.08 m box, centre of mass 3 cm behind the axle so
            that the wheels carry ~70 % of the weight and the caster the rest -->
@@ -121,9 +123,9 @@
   <keyframe>
     <!-- orbit operating point: hand on a 2 m circle, heading tangent (counter-clockwise),
          v = 1 m/s, yaw rate 0.5 rad/s, wheel speeds (v -+ omega b / 2) / r; axle height
-         0.04983 m = r less the tyres' static contact penetration -->
+         0.04968 m = r less the tyres' static contact penetration -->
     <key name="orbit"
-      qpos="2 -0.1 0.04983 0.70710678 0 0 0.70710678 0 0"
+      qpos="2 -0.1 0.04968 0.70710678 0 0 0.70710678 0 0"
       qvel="0 1 0 0 0 0.5 19.15 20.85"
       ctrl="19.15 20.85"/>
   </keyframe>

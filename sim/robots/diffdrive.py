@@ -60,6 +60,43 @@ def rest_height() -> float:
     return float(m.key("orbit").qpos[2])
 
 
+@functools.lru_cache(maxsize=1)
+def side_creep() -> float:
+    """k_s (s): the axle's side slip per unit v omega in a steady turn, v_lat = -k_s v omega,
+    measured on one robot of the assembled scene (``build_scene``, the runs' floor): started
+    rolling at v = 1 m/s, omega = 0.5 rad/s with its wheel setpoints held there, averaged over
+    1.2-1.5 s (steady to 1e-10). The tyres hold the centripetal force M v omega through soft
+    contacts, which creep in proportion to the force they carry; the interface makes up for it
+    (:meth:`DiffDriveInterface.creep_compensation`)."""
+    m = build_scene(NAME, 1).model
+    d = mujoco.MjData(m)
+    p = "agent0/"
+    r = float(m.geom(p + "tyre_left").size[0])
+    b = float(m.body(p + "wheel_left").pos[1] - m.body(p + "wheel_right").pos[1])
+    q, dof = m.joint(p + "root").qposadr[0], m.joint(p + "root").dofadr[0]
+    v, om = 1.0, 0.5
+    d.qpos[q:q + 7] = [0.0, 0.0, rest_height(), 1.0, 0.0, 0.0, 0.0]
+    d.qvel[dof:dof + 6] = [v, 0.0, 0.0, 0.0, 0.0, om]
+    wl, wr = (v - om * b / 2) / r, (v + om * b / 2) / r
+    d.qvel[m.joint(p + "wheel_left").dofadr[0]], d.qvel[m.joint(p + "wheel_right").dofadr[0]] = wl, wr
+    d.ctrl[m.actuator(p + "motor_left").id], d.ctrl[m.actuator(p + "motor_right").id] = wl, wr
+    h = m.opt.timestep
+    steps, n_avg = int(round(1.5 / h)), int(round(0.3 / h))
+    quat = slice(q + 3, q + 7)
+    acc = np.zeros(3)
+    for k in range(steps):
+        mujoco.mj_step(m, d)
+        if k >= steps - n_avg:
+            phi = float(_yaw(d.qpos[quat][None])[0])
+            c, s = np.cos(phi), np.sin(phi)
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, d.qpos[quat])
+            acc += [c * d.qvel[dof] + s * d.qvel[dof + 1], -s * d.qvel[dof] + c * d.qvel[dof + 1],
+                    (R.reshape(3, 3) @ d.qvel[dof + 3:dof + 6])[2]]
+    fwd, lat, yaw = acc / n_avg
+    return float(-lat / (fwd * yaw))
+
+
 def _yaw(quat: np.ndarray) -> np.ndarray:
     """Heading (N,) of unit quaternions (N, 4) (w, x, y, z): the yaw of the body x axis."""
     w, x, y, z = quat.T
@@ -88,7 +125,7 @@ class DiffDriveInterface:
 
     def __init__(self, model: mujoco.MjModel, n_agents: int, mode: str = "physical",
                  d: float = HAND_OFFSET, omega_limit: float | None = 5.0,
-                 prefixes: list[str] | None = None):
+                 prefixes: list[str] | None = None, compensate_creep: bool = False):
         if mode != "physical":
             raise ValueError(f"mode: expected 'physical' (the wheels cannot realise the exogenous "
                              f"mode), got {mode!r}")
@@ -114,6 +151,22 @@ class DiffDriveInterface:
         self.b = float(model.body(p0 + "wheel_left").pos[1] - model.body(p0 + "wheel_right").pos[1])
         self.kv = float(model.actuator(p0 + "motor_left").gainprm[0])
         self.torque_limit = float(model.actuator(p0 + "motor_left").forcerange[1])
+        # the soft contact's point sits midway through its static penetration: the wheels roll on
+        # r_roll = r - (r - z_rest) / 2, not on r (straight at wheel speed w: v = w r_roll)
+        self.r_roll = self.r - (self.r - rest_height()) / 2
+        # the robot's mass M and its centre of mass x_c along the heading from the axle (< 0: behind)
+        parts = [model.body(p0 + n) for n in ("base", "wheel_left", "wheel_right")]
+        self.mass = float(sum(b.mass[0] for b in parts))
+        self.x_com = float(sum(b.mass[0] * (b.ipos[0] + (b.pos[0] if b.name != p0 + "base" else 0.0))
+                               for b in parts) / self.mass)
+        #: the tyres' side creep, v_lat = -creep v omega (:func:`side_creep`), s
+        self.creep = side_creep()
+        #: make up for the creep in the yaw setpoint (:meth:`creep_compensation`): the hand's velocity
+        #: is then the commanded one and the yaw rate is not (the slot-frame plant, in which the yaw
+        #: rate is no parameter); off, the yaw rate is the commanded one (the body-frame plant's rho1)
+        self.compensate_creep = bool(compensate_creep)
+        #: the wheels' top ground speed (ctrlrange), m/s
+        self.v_max = float(np.max(np.abs(model.actuator(p0 + "motor_left").ctrlrange))) * self.r_roll
         offs = np.array([model.site_pos[s] for s in self.site_hand])
         if not np.allclose(offs, [self.d, 0.0, 0.0]):
             raise ValueError(f"model: the hand site must be d = {self.d} m ahead of the axle, got {offs}")
@@ -187,19 +240,24 @@ class DiffDriveInterface:
         data.qvel[self.dof_right] = 0.0
 
     def set_rolling(self, data: mujoco.MjData, u) -> None:
-        """Set the velocities of rolling without slip at u = (v, omega) (N, 2)."""
+        """Set the velocities of steady rolling under the input u = (v, omega) (N, 2): the hand's
+        body-frame velocity (v, d omega), the yaw rate omega_a that gives it with the tyres' side
+        creep (:meth:`creep_compensation`), the axle's side slip -creep v omega_a, the wheels at
+        (v -+ omega_a b / 2) / r_roll."""
         u = np.asarray(u, dtype=float).reshape(self.n_agents, 2)
         phi = self.heading(data)
+        v = u[:, 0]
+        om = self.creep_compensation(v, u[:, 1])
+        lat = -self.creep * np.clip(v, -self.v_max, self.v_max) * om
         d = self.dof_root
-        data.qvel[d] = u[:, 0] * np.cos(phi)
-        data.qvel[d + 1] = u[:, 0] * np.sin(phi)
+        data.qvel[d] = v * np.cos(phi) - lat * np.sin(phi)
+        data.qvel[d + 1] = v * np.sin(phi) + lat * np.cos(phi)
         data.qvel[d + 2] = 0.0
         data.qvel[d + 3] = 0.0  # angular velocity in the body frame: upright, so omega about z
         data.qvel[d + 4] = 0.0
-        data.qvel[d + 5] = u[:, 1]
-        sp = self.wheel_setpoints(data, u)
-        data.qvel[self.dof_left] = sp[:, 0]
-        data.qvel[self.dof_right] = sp[:, 1]
+        data.qvel[d + 5] = om
+        data.qvel[self.dof_left] = (v - om * self.b / 2) / self.r_roll
+        data.qvel[self.dof_right] = (v + om * self.b / 2) / self.r_roll
 
     # ---------------------------------------------------------------- inputs
     def wheel_setpoints(self, data: mujoco.MjData, u, w=None) -> np.ndarray:
@@ -212,7 +270,30 @@ class DiffDriveInterface:
         v, om = u[:, 0], u[:, 1]
         if self.omega_limit is not None:
             om = np.clip(om, -self.omega_limit, self.omega_limit)
-        return np.stack([(v - om * self.b / 2) / self.r, (v + om * self.b / 2) / self.r], axis=1)
+        v, om = self.load_compensation(v, self.creep_compensation(v, om))
+        return np.stack([(v - om * self.b / 2) / self.r_roll, (v + om * self.b / 2) / self.r_roll], axis=1)
+
+    def creep_compensation(self, v, om):
+        """The yaw rate that gives the hand the lateral velocity d omega the input asks for: the axle
+        creeps sideways at -creep v omega_a, so the hand moves sideways at (d - creep v) omega_a and
+        omega_a = d omega / (d - creep v) (v clipped to the wheels' top speed); omega itself unless
+        ``compensate_creep``."""
+        if not self.compensate_creep:
+            return np.asarray(om, dtype=float)
+        vc = np.clip(v, -self.v_max, self.v_max)
+        return om * self.d / (self.d - self.creep * vc)
+
+    def load_compensation(self, v, om):
+        """(v, omega) setpoints that the proportional wheel servos reach in steady motion at (v, omega).
+        Turning at omega with speed v the tyres hold the centripetal force M v omega at the axle, which
+        is -x_c ahead of the centre of mass: a yaw moment -x_c M v omega that the wheels balance by
+        opposite torques r (-x_c M v omega) / b each, and the servos droop by torque / kv: the yaw rate
+        exceeds its setpoint by k_w v omega, k_w = 2 r^2 (-x_c) M / (b^2 kv). Along the heading the
+        wheels push -M x_c omega^2 (the centre of mass's own centripetal term): v falls short by
+        r^2 (-M x_c omega^2) / (2 kv)."""
+        r, b, kv, M, xc = self.r_roll, self.b, self.kv, self.mass, self.x_com
+        k_w = 2 * r * r * (-xc) * M / (b * b * kv)
+        return v + r * r * (-M * xc * om * om) / (2 * kv), om * (1 - k_w * v)
 
     def apply(self, data: mujoco.MjData, u, w=None, rho1_exo=None) -> np.ndarray:
         """Write the wheel setpoints of :meth:`wheel_setpoints` into data.ctrl; returns them (N, 2)."""
@@ -233,8 +314,10 @@ class DiffDriveOrbit(HandPointOrbit):
     def __init__(self, n_agents: int, push_force=PUSH_FORCE, **kw):
         if kw.get("mode", "physical") != "physical":
             raise ValueError(f"mode: the differential drive runs only the physical mode, got {kw['mode']!r}")
+        slot = kw.get("frame", "body") == "slot"
         super().__init__(n_agents, push_force=push_force, robot=NAME, interface=lambda model, n, mode,
-                         omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit), **kw)
+                         omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit,
+                                                         compensate_creep=slot), **kw)
 
     def events(self) -> dict:
         ev = super().events()
@@ -250,6 +333,21 @@ class DiffDriveOrbit(HandPointOrbit):
         self.iface.set_rolling(data, self.iface.feedforward(data, rdot))
         mujoco.mj_forward(self.model, data)
         self._torque = 0.0
+
+    def lag_frame_correction(self, data) -> np.ndarray:
+        """The wheel servos lag (v, omega), the body-frame hand velocity b = (v, d omega), not the
+        world-frame one the plant's lag models: d/dt R(phi) b = R(phi) b' + omega R(phi) J b. The
+        rotation term omega R J b is cancelled through the command, h_c = h - T omega R(phi) J b,
+        so the world hand velocity obeys p_h'' = (h - p_h') / T as in the plant."""
+        if self.lag is None:
+            return np.zeros((self.n, 2))
+        bv = self.iface.body_velocity(data)
+        v, om = bv[:, 0], bv[:, 2]
+        phi = self.iface.heading(data)
+        c, s = np.cos(phi), np.sin(phi)
+        jb = np.stack([-self.iface.d * om, v], axis=1)  # J b, body frame
+        world = np.stack([c * jb[:, 0] - s * jb[:, 1], s * jb[:, 0] + c * jb[:, 1]], axis=1)
+        return -self.lag * om[:, None] * world
 
     def actuator_time_constant(self) -> float:
         """J_eff / kv of the wheel servos for straight motion (each wheel: its own and its rotor's
@@ -640,6 +738,8 @@ class DiffDrive(Robot):
         return anchors(n)
 
     def interface(self, model, n_agents, plant=None, **kw):
+        if plant is not None and plant.name == self.physical_plant:
+            kw.setdefault("compensate_creep", True)  # the slot-frame plant: the hand's velocity exact
         return DiffDriveInterface(model, n_agents, **kw)
 
     def scenario(self, n_agents, plant, **kw):

@@ -307,6 +307,12 @@ class HandPointOrbit(Agents):
             out = max(out, float(m.dof_M0[dof]) / kv)
         return out
 
+    def lag_frame_correction(self, data) -> np.ndarray:
+        """World vector (N, 2) added to the commanded hand velocity so that the rig's servos realise
+        the plant's lag of the world-frame hand velocity (zero here: the robot's servos lag in the
+        world frame, or the remainder is left as model error)."""
+        return np.zeros((self.n, 2))
+
     def hand_velocity(self, data) -> np.ndarray:
         """World velocity (N, 2) of each hand site."""
         out = np.empty((self.n, 2))
@@ -379,7 +385,7 @@ class HandPointOrbit(Agents):
                 # the servos lag their setpoints: command r' + T r'' so that the slot's own motion is
                 # followed exactly (r'' = -Omega^2 (r - c)); u is then the lag's input in the slot frame
                 r, _ = orbit_slots(t, self.n, self.radius, self.omega)
-                ff = rdot - self.lag * self.omega ** 2 * r
+                ff = rdot - self.lag * self.omega ** 2 * r + self.lag_frame_correction(data)
                 self._pending = (t, self._slot_velocity(data, t), np.asarray(u, float).copy())
             u_tot = self.iface.feedforward(data, _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + ff)
         else:
