@@ -130,3 +130,25 @@ def test_physical_controller_twin_within_15_percent():
     traj = run_scenario(r, ctrl, 5, r.default("compare_seconds"), rng=0, plant=plant)
     rep = compare(traj, network_twin(traj, plant, ctrl), r.disturbance_start(traj.events))
     assert rep["max_difference_relative_to_peak"] <= 0.15
+
+
+def test_the_push_counts_as_the_twins_w_in_the_lag_check(monkeypatch):
+    """The one-period lag check (not_covered.hand_velocity_model_error) takes an 8 N side push as the
+    network twin does (push_w: held by the servos and tyres), not as the unicycle's free push
+    T F / m: over a run with the push (u = 0, 3 robots) the error stays below 5 mm/s; counted as
+    T F / m it reads over 15 mm/s, an accounting error, not the rig's."""
+    from sim.closedloop import simulate
+    from sim.exchange import default_exchange
+    from sim.robots.unicycle import HandPointOrbit
+
+    plant = lpvctrl.load_plant(get("diffdrive").physical_plant)
+    ctrl = _zero_controller(plant)
+
+    def err():
+        agents = get("diffdrive").scenario(3, plant, push_start=0.3, push_force=(8.0, 0.0))
+        tr = simulate(agents, ctrl, plant, 0.8, exchange=default_exchange(0))
+        return tr.not_covered["hand_velocity_model_error"]["largest_error_m_s"]
+
+    assert err() < 5e-3
+    monkeypatch.setattr(dd.DiffDriveOrbit, "push_lag_target", HandPointOrbit.push_lag_target)
+    assert err() > 15e-3

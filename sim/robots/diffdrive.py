@@ -334,6 +334,34 @@ class DiffDriveOrbit(HandPointOrbit):
         mujoco.mj_forward(self.model, data)
         self._torque = 0.0
 
+    def uncovered(self) -> dict:
+        out = super().uncovered()
+        if "hand_velocity_model_error" in out:
+            out["hand_velocity_model_error"]["what"] = (
+                f"the hand's slot-frame velocity one control period ahead against the plant's first-order lag "
+                f"({self.lag:g} s), the push counted as push_w's w: what the interface's compensations leave "
+                "(the transients of the tyres' side creep and of the servos' droop, the push's onset while the "
+                "servos build their holding torque, side slip); model error, not covered")
+        return out
+
+    def push_lag_target(self, data, t0: float) -> np.ndarray:
+        """The push as the network twin takes it (:func:`push_w`, quasi-static: the wheel servos
+        hold it with speed errors), the body-frame (w1, d w2) turned into the slot frame."""
+        from .unicycle import slot_frame
+
+        i, m = self.push_agent, self.model
+        p = f"agent{i}/"
+        phi = float(self.iface.heading(data)[i])
+        c, s = np.cos(phi), np.sin(phi)
+        F = self.push_force
+        f_long, f_lat = c * F[0] + s * F[1], -s * F[0] + c * F[1]
+        r, b, kv = self.iface.r, self.iface.b, self.iface.kv
+        x_c = float(m.body(p + "base").ipos[0])
+        wb = np.array([f_long * r * r / (2 * kv), self.iface.d * 2 * r * r * x_c * f_lat / (b * b * kv)])
+        a = phi - float(slot_frame(t0, self.n, self.omega)[i])
+        ca, sa = np.cos(a), np.sin(a)
+        return np.array([ca * wb[0] - sa * wb[1], sa * wb[0] + ca * wb[1]])
+
     def lag_frame_correction(self, data) -> np.ndarray:
         """The wheel servos lag (v, omega), the body-frame hand velocity b = (v, d omega), not the
         world-frame one the plant's lag models: d/dt R(phi) b = R(phi) b' + omega R(phi) J b. The

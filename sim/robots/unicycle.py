@@ -307,6 +307,13 @@ class HandPointOrbit(Agents):
             out = max(out, float(m.dof_M0[dof]) / kv)
         return out
 
+    def push_lag_target(self, data, t0: float) -> np.ndarray:
+        """(2,) the push as the disturbance w, not model error: it enters like u, a force F on a
+        servo-held body of mass m moving the lag's target by T F / m (slot frame, at t0)."""
+        acc = self.push_force / float(self.model.body_subtreemass[self.push_body])
+        psi = slot_frame(t0, self.n, self.omega)
+        return self.lag * _rotT(psi[[self.push_agent]], acc[None])[0]
+
     def lag_frame_correction(self, data) -> np.ndarray:
         """World vector (N, 2) added to the commanded hand velocity so that the rig's servos realise
         the plant's lag of the world-frame hand velocity (zero here: the robot's servos lag in the
@@ -411,11 +418,7 @@ class HandPointOrbit(Agents):
             target = np.stack([u0[:, 0], d * u0[:, 1]], axis=1)
             t0 = t - control_dt
             if self.push_body is not None and self.push[0] <= t0 < self.push[1]:
-                # the push is the disturbance w (it enters like u: a force F on a servo-held body of mass m
-                # moves the lag's target by T F / m), not model error
-                acc = self.push_force / float(self.model.body_subtreemass[self.push_body])
-                psi = slot_frame(t0, self.n, self.omega)
-                target[self.push_agent] += self.lag * _rotT(psi[[self.push_agent]], acc[None])[0]
+                target[self.push_agent] += self.push_lag_target(data, t0)
             pred = _lag_step(nu0, target, self.omega, self.lag, control_dt)
             nu1 = self._slot_velocity(data, t)
             self._nu_err = max(self._nu_err, float(np.max(np.abs(nu1 - pred))))
