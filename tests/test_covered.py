@@ -179,7 +179,9 @@ def test_a_slower_actuator_than_the_plant_file_says_leaves_the_envelope():
 def test_diffdrive_physical_scenario_watches_its_motors():
     """The diffdrive's physical plant models its wheel servos (15 ms, the rig's J_eff / kv =
     14.8 ms, inside); the envelope watches the torque the servos demand against their limit:
-    the same rig with a ten times lower torque limit leaves it (actuator_demand)."""
+    the same rig with a 50 times lower torque limit (0.008 N m, below the 0.011 N m the servos
+    hold in the orbit's steady turn against the centripetal force's moment about the centre of
+    mass) leaves it (actuator_demand)."""
     from sim.closedloop import simulate
     from sim.exchange import default_exchange
     from sim.robots import get
@@ -189,7 +191,7 @@ def test_diffdrive_physical_scenario_watches_its_motors():
     assert p.name == r.physical_plant and p.n == 4
     c = _zero_controller(p)
     out = {}
-    for scale in (1.0, 0.1):
+    for scale in (1.0, 0.02):
         agents = r.scenario(3, p)
         assert agents.frame == "slot" and agents.lag == pytest.approx(0.015)
         agents.iface.torque_limit *= scale
@@ -197,7 +199,7 @@ def test_diffdrive_physical_scenario_watches_its_motors():
     q = out[1.0]["quantities"]
     assert q["actuator_time_constant"]["inside"] and q["actuator_time_constant"]["max"] == pytest.approx(0.0148, abs=1e-4)
     assert q["actuator_demand"]["inside"]
-    assert "actuator_demand" in out[0.1]["left"]
+    assert "actuator_demand" in out[0.02]["left"]
 
 
 def test_a_robot_whose_actuators_are_not_modelled_is_not_called_certified():

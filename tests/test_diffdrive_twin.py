@@ -152,3 +152,39 @@ def test_the_push_counts_as_the_twins_w_in_the_lag_check(monkeypatch):
     assert err() < 5e-3
     monkeypatch.setattr(dd.DiffDriveOrbit, "push_lag_target", HandPointOrbit.push_lag_target)
     assert err() > 15e-3
+
+
+def test_tyre_friction_axis_sets_the_tyres_only():
+    """The scenario's tyre_friction sets the sliding friction of every robot's two tyres (which
+    win the contact by priority) and nothing else; a bad value is a one-line error naming it."""
+    plant = lpvctrl.load_plant(get("diffdrive").physical_plant)
+    slippery = get("diffdrive").scenario(2, plant, tyre_friction=0.05).model
+    default = get("diffdrive").scenario(2, plant).model
+    tyre = np.array([slippery.geom(g).name.endswith(("/tyre_left", "/tyre_right")) for g in range(slippery.ngeom)])
+    assert tyre.sum() == 4
+    np.testing.assert_array_equal(slippery.geom_friction[tyre, 0], 0.05)
+    np.testing.assert_array_equal(default.geom_friction[tyre, 0], 1.0)
+    np.testing.assert_array_equal(slippery.geom_friction[~tyre], default.geom_friction[~tyre])
+    np.testing.assert_array_equal(slippery.geom_friction[tyre, 1:], default.geom_friction[tyre, 1:])
+    with pytest.raises(ValueError, match="tyre_friction"):
+        get("diffdrive").scenario(2, plant, tyre_friction=-1.0)
+
+
+@pytest.mark.slow
+def test_slippery_floor_leaves_the_envelope():
+    """DiffDrive.stress_slip (tyre friction 0.05, no push): the tyres cannot hold the orbit's
+    centripetal force, the robots skid and the run (5 robots, 12 s) leaves its envelope, late
+    (the envelope sees the skid only through the torque the servos then demand), while the same
+    controller on the default floor stays inside. Slow: the held-loop controller, 24 s of physics."""
+    from sim.closedloop import physical_controller, run_scenario
+
+    ctrl, plant = physical_controller("diffdrive")
+    r = get("diffdrive")
+    n, secs = r.default("agents"), r.default("seconds")
+    slip = run_scenario(r, ctrl, n, secs, rng=0, plant=plant, **r.stress_slip)
+    assert not slip.envelope["inside"] and "actuator_demand" in slip.envelope["left"]
+    # the lag model's one-period error shows the skid from its onset (nominal: 3 mm/s)
+    assert slip.not_covered["hand_velocity_model_error"]["largest_error_m_s"] > 0.1
+    dry = run_scenario(r, ctrl, n, secs, rng=0, plant=plant, push_force=(0.0, 0.0))
+    assert dry.envelope["inside"]
+    assert dry.not_covered["hand_velocity_model_error"]["largest_error_m_s"] < 0.01

@@ -219,8 +219,13 @@ class DiffDriveInterface:
         return {"longitudinal": self.r * self.wheel_speeds(data) - ground, "lateral": v[:, 1]}
 
     def feedforward(self, data: mujoco.MjData, ref_dot) -> np.ndarray:
-        """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels the moving slot exactly."""
-        return hand_feedforward(self.heading(data), ref_dot, self.d)
+        """u_ff (N, 2) with diag(1, d) u_ff = R(phi + omega h / 2)^T r'(t): cancels the moving slot.
+        The heading is taken half a physics step h ahead: MuJoCo's integrator moves the robot by h
+        times each step's end velocity, so the world velocity it realises from body-frame (v, omega)
+        is that of the heading h / 2 ahead of the current one (measured: at the orbit's 1 m/s and
+        0.5 rad/s, the current heading leaves a 0.5 mm/s sideways bias, a 2 mm offset in the loop)."""
+        h = float(self.model.opt.timestep)
+        return hand_feedforward(self.heading(data) + self.yaw_rate(data) * h / 2, ref_dot, self.d)
 
     def place(self, data: mujoco.MjData, hand_xy, phi) -> None:
         """Stand the robots on the floor (rest height, upright) with their hand points at hand_xy
@@ -311,16 +316,27 @@ class DiffDriveOrbit(HandPointOrbit):
     their slot's feedforward (v, omega), as a formation already under way would, so the run
     shows the controller, not the motors spinning up; the push defaults to ``PUSH_FORCE``."""
 
-    def __init__(self, n_agents: int, push_force=PUSH_FORCE, **kw):
+    def __init__(self, n_agents: int, push_force=PUSH_FORCE, tyre_friction: float | None = None, **kw):
+        if tyre_friction is not None and not (np.isfinite(tyre_friction) and tyre_friction > 0):
+            raise ValueError(f"tyre_friction: expected a sliding friction coefficient > 0, got {tyre_friction!r}")
         if kw.get("mode", "physical") != "physical":
             raise ValueError(f"mode: the differential drive runs only the physical mode, got {kw['mode']!r}")
         slot = kw.get("frame", "body") == "slot"
         super().__init__(n_agents, push_force=push_force, robot=NAME, interface=lambda model, n, mode,
                          omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit,
                                                          compensate_creep=slot), **kw)
+        #: the tyres' sliding friction on the floor (None: the robot file's mu = 1): a low value is
+        #: a slippery floor, on which the tyres cannot hold the orbit's centripetal force (wheel slip)
+        self.tyre_friction = tyre_friction
+        if tyre_friction is not None:
+            m = self.model
+            tyres = [m.geom(f"agent{i}/tyre_{s}").id for i in range(self.n) for s in ("left", "right")]
+            m.geom_friction[tyres, 0] = float(tyre_friction)
 
     def events(self) -> dict:
         ev = super().events()
+        if self.tyre_friction is not None:
+            ev["tyre_friction"] = self.tyre_friction
         ev["certificate_covers"] = (
             "the kinematic hand-point LPV model (MATH 7.1) with |rho1| <= 5, |rho1'| <= 5 (see the "
             "scheduling monitor); not the wheeled body's departures from it (servo lag and droop, "
@@ -330,9 +346,41 @@ class DiffDriveOrbit(HandPointOrbit):
     def reset(self, data, rng):
         super().reset(data, rng)
         _, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
+        if self.frame == "slot":
+            # the heading spread is about the steady heading, which trails the slot's tangent by
+            # asin(Omega d / |r'|) (the axle rolls on a circle inside the hand's, d behind it), not
+            # the tangent: there the hand-point feedforward would turn the robot at -Omega
+            lag = np.arcsin(self.omega * self.iface.d / np.linalg.norm(rdot, axis=1))
+            self.iface.place(data, self.iface.hand(data), self.iface.heading(data) - lag)
         self.iface.set_rolling(data, self.iface.feedforward(data, rdot))
         mujoco.mj_forward(self.model, data)
         self._torque = 0.0
+        self._hv_prev = None
+
+    def hand_velocity(self, data) -> np.ndarray:
+        """World velocity (N, 2) of each hand point at data.time, consistent with the positions.
+        MuJoCo's site velocity (``mj_objectVelocity``) after ``mj_step`` is that of the step's start,
+        one physics step h stale; and its integrator moves the positions by h times each step's end
+        velocity (p_k = p_(k-1) + h v_k), so v_k is the velocity of [t - h, t], h / 2 behind t. At
+        the orbit's 1 m/s turning at 0.5 rad/s each costs Omega v h (1, 0.5 mm/s) sideways, a bias
+        the controller answers with an offset of 2 mm per mm/s. Here: v_k from qvel
+        (:meth:`_hand_velocity_now`), extrapolated by h / 2 with the last step's change,
+        1.5 v_k - 0.5 v_(k-1) (v_(k-1) kept by :meth:`physics_substep`)."""
+        v = self._hand_velocity_now(data)
+        prev = getattr(self, "_hv_prev", None)
+        if prev is not None and abs(prev[0] + self.model.opt.timestep - data.time) < 1e-9:
+            v = 1.5 * v - 0.5 * prev[1]
+        return v
+
+    def _hand_velocity_now(self, data) -> np.ndarray:
+        """World velocity (N, 2) of each hand point from qvel: the axle's velocity plus R (omega x s),
+        s = (d, 0, 0), omega the body-frame angular velocity."""
+        iface = self.iface
+        R = _rotmats(iface._quat(data))
+        lin = data.qvel[iface.dof_root[:, None] + np.arange(3)]
+        w_body = data.qvel[iface.dof_root[:, None] + np.arange(3, 6)]
+        s = np.array([iface.d, 0.0, 0.0])
+        return (lin + np.einsum("nij,nj->ni", R, np.cross(w_body, s)))[:, :2]
 
     def uncovered(self) -> dict:
         out = super().uncovered()
@@ -390,6 +438,7 @@ class DiffDriveOrbit(HandPointOrbit):
 
     def physics_substep(self, data, t):
         super().physics_substep(data, t)
+        self._hv_prev = (float(data.time), self._hand_velocity_now(data))
         # the torque the wheel servos demand, kv (setpoint - wheel speed), over their limit: > 1 is
         # saturation (MuJoCo clips it), where the applied input is no longer the controller's
         m = self.model
@@ -747,7 +796,8 @@ class DiffDrive(Robot):
 
     name = NAME
     plant = "unicycle"
-    scenario_axes = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit")
+    scenario_axes = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit",
+                     "tyre_friction")
     #: the plant the physical controller is designed and certified for (its [design] table: the hold):
     #: the slot-frame hand-point model with the wheel servos' lag (15 ms)
     physical_plant = "diffdrive_physical"
@@ -755,6 +805,12 @@ class DiffDrive(Robot):
     compare_physical = True
     #: the demo's stress scenario: a push that skids the tyres and saturates the motors
     stress = {"push_force": (0.0, 40.0)}
+    #: a second stress scenario of its own: a slippery floor (tyre friction 0.05, no push), on which
+    #: the tyres cannot hold the orbit's centripetal force (mu N = 1.07 N < M v omega = 1.45 N) and
+    #: the robots skid outward; it leaves the envelope through the torque the servos then demand
+    #: (``run_scenario("diffdrive", ctrl, plant=plant, **DiffDrive.stress_slip)``; the demo runs only
+    #: ``stress``)
+    stress_slip = {"tyre_friction": 0.05, "push_force": (0.0, 0.0)}
     robot_file = ROBOT_FILE
     env_file = "diffdrive/floor.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
@@ -780,6 +836,10 @@ class DiffDrive(Robot):
             # a formation already under way, within 2 cm of its slots: from the hand-point robot's
             # 15 cm the controller's start-up demands 4.9 times the motors' torque limit (outside)
             kw.setdefault("init_error", 0.02)
+            # under way, each heading is the steady one (the heading follows the hand within ~d / v =
+            # 0.1 s): a heading off by 0.2 rad rolls at a yaw rate 2 rad/s off the orbit's, and the
+            # start then demands up to 1.3 times the torque limit (measured)
+            kw.setdefault("heading_error", 0.0)
         return DiffDriveOrbit(n_agents, **kw)
 
     def disturbance_start(self, events):

@@ -231,7 +231,7 @@ class HandPointOrbit(Agents):
                  push_start: float = 4.0, push_duration: float = 0.3,
                  push_force=(0.0, 60.0), omega_limit: float | None = 5.0,
                  omega_rate_limit: float | None = None, frame: str = "body", *, robot: str = NAME,
-                 interface=None, lag: float | None = None):
+                 interface=None, lag: float | None = None, heading_error: float = 0.2):
         if frame not in ("body", "slot"):
             raise ValueError(f"frame: expected 'body' or 'slot', got {frame!r}")
         if frame == "slot" and mode != "physical":
@@ -259,6 +259,8 @@ class HandPointOrbit(Agents):
         self.mode = mode
         self.schedule = lpvctrl.signals.paper_unicycle()
         self.init_error = init_error
+        #: the start's heading spread about the slot's tangent, rad (uniform in +-heading_error)
+        self.heading_error = float(heading_error)
         self.push_agent = push_agent
         self.push = (push_start, push_start + push_duration)
         self.push_force = np.asarray(push_force, dtype=float)
@@ -281,7 +283,7 @@ class HandPointOrbit(Agents):
 
     def reset(self, data, rng):
         r, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
-        phi = np.arctan2(rdot[:, 1], rdot[:, 0]) + rng.uniform(-0.2, 0.2, self.n)
+        phi = np.arctan2(rdot[:, 1], rdot[:, 0]) + rng.uniform(-self.heading_error, self.heading_error, self.n)
         err = rng.uniform(-self.init_error, self.init_error, (self.n, 2))
         self.iface.place(data, r + err, phi)
         mujoco.mj_forward(self.model, data)
