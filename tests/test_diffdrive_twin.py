@@ -108,10 +108,11 @@ def _open_loop_difference(seconds=3.0, **kw):
 def test_open_loop_rig_follows_the_plant(monkeypatch):
     """With u = 0 (no feedback to hide a bias) 3 robots follow their slots on the feedforward
     alone: physics and network twin (the plant's own x' = Omega J x + nu, nu lagging) stay
-    within 10 % of the peak over 3 s. Without the lag's rotation term in the command (the
-    servos lag in the body frame) the robots drift off at the 7.5 mm/s it is worth: > 50 %."""
+    within 5 % of the peak over 3 s (measured 0.6 %). Without the lag's rotation term in the
+    command (the servos lag in the body frame) the robots drift off at the 7.5 mm/s it is worth:
+    > 50 % (measured 75 %)."""
     rep = _open_loop_difference()
-    assert rep["max_difference_relative_to_peak"] < 0.10, rep["max_difference_relative_to_peak"]
+    assert rep["max_difference_relative_to_peak"] < 0.05, rep["max_difference_relative_to_peak"]
     monkeypatch.setattr(dd.DiffDriveOrbit, "lag_frame_correction", lambda self, data: np.zeros((self.n, 2)))
     assert _open_loop_difference()["max_difference_relative_to_peak"] > 0.5
 

@@ -337,10 +337,18 @@ class DiffDriveOrbit(HandPointOrbit):
         ev = super().events()
         if self.tyre_friction is not None:
             ev["tyre_friction"] = self.tyre_friction
-        ev["certificate_covers"] = (
-            "the kinematic hand-point LPV model (MATH 7.1) with |rho1| <= 5, |rho1'| <= 5 (see the "
-            "scheduling monitor); not the wheeled body's departures from it (servo lag and droop, "
-            "tyre creep and side slip, torque limits), which `python -m sim.fidelity diffdrive` measures")
+        if self.frame == "slot":
+            ev["certificate_covers"] = (
+                f"the slot-frame hand-point model with the wheel servos' {self.lag:g} s lag, as certified "
+                "(diffdrive_physical); the interface makes up for the servos' body-frame lag and load droop, "
+                "the rolling radius and the tyres' side creep (measured); not the rest of the wheeled body's "
+                "departures (their transients, side slip, skids), which `python -m sim.fidelity diffdrive` "
+                "and not_covered.hand_velocity_model_error measure")
+        else:
+            ev["certificate_covers"] = (
+                "the kinematic hand-point LPV model (MATH 7.1) with |rho1| <= 5, |rho1'| <= 5 (see the "
+                "scheduling monitor); not the wheeled body's departures from it (servo lag and droop, "
+                "tyre creep and side slip, torque limits), which `python -m sim.fidelity diffdrive` measures")
         return ev
 
     def reset(self, data, rng):
