@@ -19,6 +19,14 @@ the ground speed of the wheel centre) and the wheel servos' step response (lag).
 paper-faithful mode (b): the wheels cannot move the hand point holonomically. The network twin
 (``sim.compare``) therefore runs at the orbit's operating point, rho1 = the orbit rate
 (:func:`orbit_schedule`), with the push as w (:func:`push_w`).
+
+On the physical (slot-frame) plant ``diffdrive_physical`` the rig is made to realise that
+plant's world-frame servo lag (issue 19): the command carries the body-frame lag's rotation term
+(:meth:`DiffDriveOrbit.lag_frame_correction`), the setpoints roll on the contact's rolling radius
+and make up for the servos' droop under the centripetal moment and the tyres' side creep
+(:meth:`DiffDriveInterface.wheel_setpoints`), the hand velocity and the feedforward are taken
+where MuJoCo's integrator puts them (h / 2 ahead), and the robots start at their steady heading.
+Each is measured in ``tests/test_diffdrive_twin.py``; docs/hold-and-actuators.md has the sizes.
 """
 
 from __future__ import annotations
