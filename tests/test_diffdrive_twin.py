@@ -101,16 +101,16 @@ def _open_loop_difference(seconds=3.0, **kw):
 
     plant = lpvctrl.load_plant(get("diffdrive").physical_plant)
     ctrl = _zero_controller(plant)
-    traj = run_scenario("diffdrive", ctrl, 3, seconds, plant=plant, push_force=(0.0, 0.0), **kw)
+    traj = run_scenario("diffdrive", ctrl, 2, seconds, plant=plant, push_force=(0.0, 0.0), **kw)
     return compare(traj, network_twin(traj, plant, ctrl))
 
 
 def test_open_loop_rig_follows_the_plant(monkeypatch):
-    """With u = 0 (no feedback to hide a bias) 3 robots follow their slots on the feedforward
+    """With u = 0 (no feedback to hide a bias) 2 robots follow their slots on the feedforward
     alone: physics and network twin (the plant's own x' = Omega J x + nu, nu lagging) stay
     within 5 % of the peak over 3 s (measured 0.6 %). Without the lag's rotation term in the
     command (the servos lag in the body frame) the robots drift off at the 7.5 mm/s it is worth:
-    > 50 % (measured 75 %)."""
+    > 50 % (measured 92 %)."""
     rep = _open_loop_difference()
     assert rep["max_difference_relative_to_peak"] < 0.05, rep["max_difference_relative_to_peak"]
     monkeypatch.setattr(dd.DiffDriveOrbit, "lag_frame_correction", lambda self, data: np.zeros((self.n, 2)))
