@@ -19,6 +19,14 @@ the ground speed of the wheel centre) and the wheel servos' step response (lag).
 paper-faithful mode (b): the wheels cannot move the hand point holonomically. The network twin
 (``sim.compare``) therefore runs at the orbit's operating point, rho1 = the orbit rate
 (:func:`orbit_schedule`), with the push as w (:func:`push_w`).
+
+On the physical (slot-frame) plant ``diffdrive_physical`` the rig is made to realise that
+plant's world-frame servo lag (issue 19): the command carries the body-frame lag's rotation term
+(:meth:`DiffDriveOrbit.lag_frame_correction`), the setpoints roll on the contact's rolling radius
+and make up for the servos' droop under the centripetal moment and the tyres' side creep
+(:meth:`DiffDriveInterface.wheel_setpoints`), the hand velocity and the feedforward are taken
+where MuJoCo's integrator puts them (h / 2 ahead), and the robots start at their steady heading.
+Each is measured in ``tests/test_diffdrive_twin.py``; docs/hold-and-actuators.md has the sizes.
 """
 
 from __future__ import annotations
@@ -60,6 +68,43 @@ def rest_height() -> float:
     return float(m.key("orbit").qpos[2])
 
 
+@functools.lru_cache(maxsize=1)
+def side_creep() -> float:
+    """k_s (s): the axle's side slip per unit v omega in a steady turn, v_lat = -k_s v omega,
+    measured on one robot of the assembled scene (``build_scene``, the runs' floor): started
+    rolling at v = 1 m/s, omega = 0.5 rad/s with its wheel setpoints held there, averaged over
+    1.2-1.5 s (steady to 1e-10). The tyres hold the centripetal force M v omega through soft
+    contacts, which creep in proportion to the force they carry; the interface makes up for it
+    (:meth:`DiffDriveInterface.creep_compensation`)."""
+    m = build_scene(ROBOT, 1).model
+    d = mujoco.MjData(m)
+    p = "agent0/"
+    r = float(m.geom(p + "tyre_left").size[0])
+    b = float(m.body(p + "wheel_left").pos[1] - m.body(p + "wheel_right").pos[1])
+    q, dof = m.joint(p + "root").qposadr[0], m.joint(p + "root").dofadr[0]
+    v, om = 1.0, 0.5
+    d.qpos[q:q + 7] = [0.0, 0.0, rest_height(), 1.0, 0.0, 0.0, 0.0]
+    d.qvel[dof:dof + 6] = [v, 0.0, 0.0, 0.0, 0.0, om]
+    wl, wr = (v - om * b / 2) / r, (v + om * b / 2) / r
+    d.qvel[m.joint(p + "wheel_left").dofadr[0]], d.qvel[m.joint(p + "wheel_right").dofadr[0]] = wl, wr
+    d.ctrl[m.actuator(p + "motor_left").id], d.ctrl[m.actuator(p + "motor_right").id] = wl, wr
+    h = m.opt.timestep
+    steps, n_avg = int(round(1.5 / h)), int(round(0.3 / h))
+    quat = slice(q + 3, q + 7)
+    acc = np.zeros(3)
+    for k in range(steps):
+        mujoco.mj_step(m, d)
+        if k >= steps - n_avg:
+            phi = float(_yaw(d.qpos[quat][None])[0])
+            c, s = np.cos(phi), np.sin(phi)
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, d.qpos[quat])
+            acc += [c * d.qvel[dof] + s * d.qvel[dof + 1], -s * d.qvel[dof] + c * d.qvel[dof + 1],
+                    (R.reshape(3, 3) @ d.qvel[dof + 3:dof + 6])[2]]
+    fwd, lat, yaw = acc / n_avg
+    return float(-lat / (fwd * yaw))
+
+
 def _yaw(quat: np.ndarray) -> np.ndarray:
     """Heading (N,) of unit quaternions (N, 4) (w, x, y, z): the yaw of the body x axis."""
     w, x, y, z = quat.T
@@ -88,7 +133,7 @@ class DiffDriveInterface:
 
     def __init__(self, model: mujoco.MjModel, n_agents: int, mode: str = "physical",
                  d: float = HAND_OFFSET, omega_limit: float | None = 5.0,
-                 prefixes: list[str] | None = None):
+                 prefixes: list[str] | None = None, compensate_creep: bool = False):
         if mode != "physical":
             raise ValueError(f"mode: expected 'physical' (the wheels cannot realise the exogenous "
                              f"mode), got {mode!r}")
@@ -114,6 +159,22 @@ class DiffDriveInterface:
         self.b = float(model.body(p0 + "wheel_left").pos[1] - model.body(p0 + "wheel_right").pos[1])
         self.kv = float(model.actuator(p0 + "motor_left").gainprm[0])
         self.torque_limit = float(model.actuator(p0 + "motor_left").forcerange[1])
+        # the soft contact's point sits midway through its static penetration: the wheels roll on
+        # r_roll = r - (r - z_rest) / 2, not on r (straight at wheel speed w: v = w r_roll)
+        self.r_roll = self.r - (self.r - rest_height()) / 2
+        # the robot's mass M and its centre of mass x_c along the heading from the axle (< 0: behind)
+        parts = [model.body(p0 + n) for n in ("base", "wheel_left", "wheel_right")]
+        self.mass = float(sum(b.mass[0] for b in parts))
+        self.x_com = float(sum(b.mass[0] * (b.ipos[0] + (b.pos[0] if b.name != p0 + "base" else 0.0))
+                               for b in parts) / self.mass)
+        #: the tyres' side creep, v_lat = -creep v omega (:func:`side_creep`), s
+        self.creep = side_creep()
+        #: make up for the creep in the yaw setpoint (:meth:`creep_compensation`): the hand's velocity
+        #: is then the commanded one and the yaw rate is not (the slot-frame plant, in which the yaw
+        #: rate is no parameter); off, the yaw rate is the commanded one (the body-frame plant's rho1)
+        self.compensate_creep = bool(compensate_creep)
+        #: the wheels' top ground speed (ctrlrange), m/s
+        self.v_max = float(np.max(np.abs(model.actuator(p0 + "motor_left").ctrlrange))) * self.r_roll
         offs = np.array([model.site_pos[s] for s in self.site_hand])
         if not np.allclose(offs, [self.d, 0.0, 0.0]):
             raise ValueError(f"model: the hand site must be d = {self.d} m ahead of the axle, got {offs}")
@@ -166,8 +227,13 @@ class DiffDriveInterface:
         return {"longitudinal": self.r * self.wheel_speeds(data) - ground, "lateral": v[:, 1]}
 
     def feedforward(self, data: mujoco.MjData, ref_dot) -> np.ndarray:
-        """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels the moving slot exactly."""
-        return hand_feedforward(self.heading(data), ref_dot, self.d)
+        """u_ff (N, 2) with diag(1, d) u_ff = R(phi + omega h / 2)^T r'(t): cancels the moving slot.
+        The heading is taken half a physics step h ahead: MuJoCo's integrator moves the robot by h
+        times each step's end velocity, so the world velocity it realises from body-frame (v, omega)
+        is that of the heading h / 2 ahead of the current one (measured: at the orbit's 1 m/s and
+        0.5 rad/s, the current heading leaves a 0.5 mm/s sideways bias, a 2 mm offset in the loop)."""
+        h = float(self.model.opt.timestep)
+        return hand_feedforward(self.heading(data) + self.yaw_rate(data) * h / 2, ref_dot, self.d)
 
     def place(self, data: mujoco.MjData, hand_xy, phi) -> None:
         """Stand the robots on the floor (rest height, upright) with their hand points at hand_xy
@@ -187,19 +253,24 @@ class DiffDriveInterface:
         data.qvel[self.dof_right] = 0.0
 
     def set_rolling(self, data: mujoco.MjData, u) -> None:
-        """Set the velocities of rolling without slip at u = (v, omega) (N, 2)."""
+        """Set the velocities of steady rolling under the input u = (v, omega) (N, 2): the hand's
+        body-frame velocity (v, d omega), the yaw rate omega_a that gives it with the tyres' side
+        creep (:meth:`creep_compensation`), the axle's side slip -creep v omega_a, the wheels at
+        (v -+ omega_a b / 2) / r_roll."""
         u = np.asarray(u, dtype=float).reshape(self.n_agents, 2)
         phi = self.heading(data)
+        v = u[:, 0]
+        om = self.creep_compensation(v, u[:, 1])
+        lat = -self.creep * np.clip(v, -self.v_max, self.v_max) * om
         d = self.dof_root
-        data.qvel[d] = u[:, 0] * np.cos(phi)
-        data.qvel[d + 1] = u[:, 0] * np.sin(phi)
+        data.qvel[d] = v * np.cos(phi) - lat * np.sin(phi)
+        data.qvel[d + 1] = v * np.sin(phi) + lat * np.cos(phi)
         data.qvel[d + 2] = 0.0
         data.qvel[d + 3] = 0.0  # angular velocity in the body frame: upright, so omega about z
         data.qvel[d + 4] = 0.0
-        data.qvel[d + 5] = u[:, 1]
-        sp = self.wheel_setpoints(data, u)
-        data.qvel[self.dof_left] = sp[:, 0]
-        data.qvel[self.dof_right] = sp[:, 1]
+        data.qvel[d + 5] = om
+        data.qvel[self.dof_left] = (v - om * self.b / 2) / self.r_roll
+        data.qvel[self.dof_right] = (v + om * self.b / 2) / self.r_roll
 
     # ---------------------------------------------------------------- inputs
     def wheel_setpoints(self, data: mujoco.MjData, u, w=None) -> np.ndarray:
@@ -212,7 +283,30 @@ class DiffDriveInterface:
         v, om = u[:, 0], u[:, 1]
         if self.omega_limit is not None:
             om = np.clip(om, -self.omega_limit, self.omega_limit)
-        return np.stack([(v - om * self.b / 2) / self.r, (v + om * self.b / 2) / self.r], axis=1)
+        v, om = self.load_compensation(v, self.creep_compensation(v, om))
+        return np.stack([(v - om * self.b / 2) / self.r_roll, (v + om * self.b / 2) / self.r_roll], axis=1)
+
+    def creep_compensation(self, v, om):
+        """The yaw rate that gives the hand the lateral velocity d omega the input asks for: the axle
+        creeps sideways at -creep v omega_a, so the hand moves sideways at (d - creep v) omega_a and
+        omega_a = d omega / (d - creep v) (v clipped to the wheels' top speed); omega itself unless
+        ``compensate_creep``."""
+        if not self.compensate_creep:
+            return np.asarray(om, dtype=float)
+        vc = np.clip(v, -self.v_max, self.v_max)
+        return om * self.d / (self.d - self.creep * vc)
+
+    def load_compensation(self, v, om):
+        """(v, omega) setpoints that the proportional wheel servos reach in steady motion at (v, omega).
+        Turning at omega with speed v the tyres hold the centripetal force M v omega at the axle, which
+        is -x_c ahead of the centre of mass: a yaw moment -x_c M v omega that the wheels balance by
+        opposite torques r (-x_c M v omega) / b each, and the servos droop by torque / kv: the yaw rate
+        exceeds its setpoint by k_w v omega, k_w = 2 r^2 (-x_c) M / (b^2 kv). Along the heading the
+        wheels push -M x_c omega^2 (the centre of mass's own centripetal term): v falls short by
+        r^2 (-M x_c omega^2) / (2 kv)."""
+        r, b, kv, M, xc = self.r_roll, self.b, self.kv, self.mass, self.x_com
+        k_w = 2 * r * r * (-xc) * M / (b * b * kv)
+        return v + r * r * (-M * xc * om * om) / (2 * kv), om * (1 - k_w * v)
 
     def apply(self, data: mujoco.MjData, u, w=None, rho1_exo=None) -> np.ndarray:
         """Write the wheel setpoints of :meth:`wheel_setpoints` into data.ctrl; returns them (N, 2)."""
@@ -230,26 +324,122 @@ class DiffDriveOrbit(HandPointOrbit):
     their slot's feedforward (v, omega), as a formation already under way would, so the run
     shows the controller, not the motors spinning up; the push defaults to ``PUSH_FORCE``."""
 
-    def __init__(self, n_agents: int, push_force=PUSH_FORCE, **kw):
+    def __init__(self, n_agents: int, push_force=PUSH_FORCE, tyre_friction: float | None = None, **kw):
+        if tyre_friction is not None and not (np.isfinite(tyre_friction) and tyre_friction > 0):
+            raise ValueError(f"tyre_friction: expected a sliding friction coefficient > 0, got {tyre_friction!r}")
         if kw.get("mode", "physical") != "physical":
             raise ValueError(f"mode: the differential drive runs only the physical mode, got {kw['mode']!r}")
+        slot = kw.get("frame", "body") == "slot"
         super().__init__(n_agents, push_force=push_force, robot=ROBOT, interface=lambda model, n, mode,
-                         omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit), **kw)
+                         omega_limit: DiffDriveInterface(model, n, mode=mode, omega_limit=omega_limit,
+                                                         compensate_creep=slot), **kw)
+        #: the tyres' sliding friction on the floor (None: the robot file's mu = 1): a low value is
+        #: a slippery floor, on which the tyres cannot hold the orbit's centripetal force (wheel slip)
+        self.tyre_friction = tyre_friction
+        if tyre_friction is not None:
+            m = self.model
+            tyres = [m.geom(f"agent{i}/tyre_{s}").id for i in range(self.n) for s in ("left", "right")]
+            m.geom_friction[tyres, 0] = float(tyre_friction)
 
     def events(self) -> dict:
         ev = super().events()
-        ev["certificate_covers"] = (
-            "the kinematic hand-point LPV model (MATH 7.1) with |rho1| <= 5, |rho1'| <= 5 (see the "
-            "scheduling monitor); not the wheeled body's departures from it (servo lag and droop, "
-            "tyre creep and side slip, torque limits), which `python -m sim.fidelity diffdrive` measures")
+        if self.tyre_friction is not None:
+            ev["tyre_friction"] = self.tyre_friction
+        if self.frame == "slot":
+            ev["certificate_covers"] = (
+                f"the slot-frame hand-point model with the wheel servos' {self.lag:g} s lag, as certified "
+                "(diffdrive_physical); the interface makes up for the servos' body-frame lag and load droop, "
+                "the rolling radius and the tyres' side creep (measured); not the rest of the wheeled body's "
+                "departures (their transients, side slip, skids), which `python -m sim.fidelity diffdrive` "
+                "and not_covered.hand_velocity_model_error measure")
+        else:
+            ev["certificate_covers"] = (
+                "the kinematic hand-point LPV model (MATH 7.1) with |rho1| <= 5, |rho1'| <= 5 (see the "
+                "scheduling monitor); not the wheeled body's departures from it (servo lag and droop, "
+                "tyre creep and side slip, torque limits), which `python -m sim.fidelity diffdrive` measures")
         return ev
 
     def reset(self, data, rng):
         super().reset(data, rng)
         _, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
+        if self.frame == "slot":
+            # the heading spread is about the steady heading, which trails the slot's tangent by
+            # asin(Omega d / |r'|) (the axle rolls on a circle inside the hand's, d behind it), not
+            # the tangent: there the hand-point feedforward would turn the robot at -Omega
+            lag = np.arcsin(self.omega * self.iface.d / np.linalg.norm(rdot, axis=1))
+            self.iface.place(data, self.iface.hand(data), self.iface.heading(data) - lag)
         self.iface.set_rolling(data, self.iface.feedforward(data, rdot))
         mujoco.mj_forward(self.model, data)
         self._torque = 0.0
+        self._hv_prev = None
+
+    def hand_velocity(self, data) -> np.ndarray:
+        """World velocity (N, 2) of each hand point at data.time, consistent with the positions.
+        MuJoCo's site velocity (``mj_objectVelocity``) after ``mj_step`` is that of the step's start,
+        one physics step h stale; and its integrator moves the positions by h times each step's end
+        velocity (p_k = p_(k-1) + h v_k), so v_k is the velocity of [t - h, t], h / 2 behind t. At
+        the orbit's 1 m/s turning at 0.5 rad/s each costs Omega v h (1, 0.5 mm/s) sideways, a bias
+        the controller answers with an offset of 2 mm per mm/s. Here: v_k from qvel
+        (:meth:`_hand_velocity_now`), extrapolated by h / 2 with the last step's change,
+        1.5 v_k - 0.5 v_(k-1) (v_(k-1) kept by :meth:`physics_substep`)."""
+        v = self._hand_velocity_now(data)
+        prev = getattr(self, "_hv_prev", None)
+        if prev is not None and abs(prev[0] + self.model.opt.timestep - data.time) < 1e-9:
+            v = 1.5 * v - 0.5 * prev[1]
+        return v
+
+    def _hand_velocity_now(self, data) -> np.ndarray:
+        """World velocity (N, 2) of each hand point from qvel: the axle's velocity plus R (omega x s),
+        s = (d, 0, 0), omega the body-frame angular velocity."""
+        iface = self.iface
+        R = _rotmats(iface._quat(data))
+        lin = data.qvel[iface.dof_root[:, None] + np.arange(3)]
+        w_body = data.qvel[iface.dof_root[:, None] + np.arange(3, 6)]
+        s = np.array([iface.d, 0.0, 0.0])
+        return (lin + np.einsum("nij,nj->ni", R, np.cross(w_body, s)))[:, :2]
+
+    def uncovered(self) -> dict:
+        out = super().uncovered()
+        if "hand_velocity_model_error" in out:
+            out["hand_velocity_model_error"]["what"] = (
+                f"the hand's slot-frame velocity one control period ahead against the plant's first-order lag "
+                f"({self.lag:g} s), the push counted as push_w's w: what the interface's compensations leave "
+                "(the transients of the tyres' side creep and of the servos' droop, the push's onset while the "
+                "servos build their holding torque, side slip); model error, not covered")
+        return out
+
+    def push_lag_target(self, data, t0: float) -> np.ndarray:
+        """The push as the network twin takes it (:func:`push_w`, quasi-static: the wheel servos
+        hold it with speed errors), the body-frame (w1, d w2) turned into the slot frame."""
+        from .unicycle import slot_frame
+
+        i, m = self.push_agent, self.model
+        p = f"agent{i}/"
+        phi = float(self.iface.heading(data)[i])
+        c, s = np.cos(phi), np.sin(phi)
+        F = self.push_force
+        f_long, f_lat = c * F[0] + s * F[1], -s * F[0] + c * F[1]
+        r, b, kv = self.iface.r, self.iface.b, self.iface.kv
+        x_c = float(m.body(p + "base").ipos[0])
+        wb = np.array([f_long * r * r / (2 * kv), self.iface.d * 2 * r * r * x_c * f_lat / (b * b * kv)])
+        a = phi - float(slot_frame(t0, self.n, self.omega)[i])
+        ca, sa = np.cos(a), np.sin(a)
+        return np.array([ca * wb[0] - sa * wb[1], sa * wb[0] + ca * wb[1]])
+
+    def lag_frame_correction(self, data) -> np.ndarray:
+        """The wheel servos lag (v, omega), the body-frame hand velocity b = (v, d omega), not the
+        world-frame one the plant's lag models: d/dt R(phi) b = R(phi) b' + omega R(phi) J b. The
+        rotation term omega R J b is cancelled through the command, h_c = h - T omega R(phi) J b,
+        so the world hand velocity obeys p_h'' = (h - p_h') / T as in the plant."""
+        if self.lag is None:
+            return np.zeros((self.n, 2))
+        bv = self.iface.body_velocity(data)
+        v, om = bv[:, 0], bv[:, 2]
+        phi = self.iface.heading(data)
+        c, s = np.cos(phi), np.sin(phi)
+        jb = np.stack([-self.iface.d * om, v], axis=1)  # J b, body frame
+        world = np.stack([c * jb[:, 0] - s * jb[:, 1], s * jb[:, 0] + c * jb[:, 1]], axis=1)
+        return -self.lag * om[:, None] * world
 
     def actuator_time_constant(self) -> float:
         """J_eff / kv of the wheel servos for straight motion (each wheel: its own and its rotor's
@@ -264,6 +454,7 @@ class DiffDriveOrbit(HandPointOrbit):
 
     def physics_substep(self, data, t):
         super().physics_substep(data, t)
+        self._hv_prev = (float(data.time), self._hand_velocity_now(data))
         # the torque the wheel servos demand, kv (setpoint - wheel speed), over their limit: > 1 is
         # saturation (MuJoCo clips it), where the applied input is no longer the controller's
         m = self.model
@@ -621,7 +812,8 @@ class DiffDrive(Robot):
 
     name = NAME
     plant = "unicycle"
-    scenario_axes = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit")
+    scenario_axes = ("push_force", "push_start", "push_duration", "push_agent", "mode", "omega_rate_limit",
+                     "tyre_friction")
     #: the plant the physical controller is designed and certified for (its [design] table: the hold):
     #: the slot-frame hand-point model with the wheel servos' lag (15 ms)
     physical_plant = "diffdrive_physical"
@@ -629,6 +821,12 @@ class DiffDrive(Robot):
     compare_physical = True
     #: the demo's stress scenario: a push that skids the tyres and saturates the motors
     stress = {"push_force": (0.0, 40.0)}
+    #: a second stress scenario of its own: a slippery floor (tyre friction 0.05, no push), on which
+    #: the tyres cannot hold the orbit's centripetal force (mu N = 1.07 N < M v omega = 1.45 N) and
+    #: the robots skid outward; it leaves the envelope through the torque the servos then demand
+    #: (``run_scenario("diffdrive", ctrl, plant=plant, **DiffDrive.stress_slip)``; the demo runs only
+    #: ``stress``)
+    stress_slip = {"tyre_friction": 0.05, "push_force": (0.0, 0.0)}
     robot_file = ROBOT_FILE
     env_file = "diffdrive/floor.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
@@ -640,6 +838,8 @@ class DiffDrive(Robot):
         return anchors(n)
 
     def interface(self, model, n_agents, plant=None, **kw):
+        if plant is not None and plant.name == self.physical_plant:
+            kw.setdefault("compensate_creep", True)  # the slot-frame plant: the hand's velocity exact
         return DiffDriveInterface(model, n_agents, **kw)
 
     def scenario(self, n_agents, plant, **kw):
@@ -652,6 +852,10 @@ class DiffDrive(Robot):
             # a formation already under way, within 2 cm of its slots: from the hand-point robot's
             # 15 cm the controller's start-up demands 4.9 times the motors' torque limit (outside)
             kw.setdefault("init_error", 0.02)
+            # under way, each heading is the steady one (the heading follows the hand within ~d / v =
+            # 0.1 s): a heading off by 0.2 rad rolls at a yaw rate 2 rad/s off the orbit's, and the
+            # start then demands up to 1.3 times the torque limit (measured)
+            kw.setdefault("heading_error", 0.0)
         return DiffDriveOrbit(n_agents, **kw)
 
     def disturbance_start(self, events):

@@ -231,7 +231,7 @@ class HandPointOrbit(Agents):
                  push_start: float = 4.0, push_duration: float = 0.3,
                  push_force=(0.0, 60.0), omega_limit: float | None = 5.0,
                  omega_rate_limit: float | None = None, frame: str = "body", *, robot=None,
-                 interface=None, lag: float | None = None):
+                 interface=None, lag: float | None = None, heading_error: float = 0.2):
         if frame not in ("body", "slot"):
             raise ValueError(f"frame: expected 'body' or 'slot', got {frame!r}")
         if frame == "slot" and mode != "physical":
@@ -259,6 +259,8 @@ class HandPointOrbit(Agents):
         self.mode = mode
         self.schedule = lpvctrl.signals.paper_unicycle()
         self.init_error = init_error
+        #: the start's heading spread about the slot's tangent, rad (uniform in +-heading_error)
+        self.heading_error = float(heading_error)
         self.push_agent = push_agent
         self.push = (push_start, push_start + push_duration)
         self.push_force = np.asarray(push_force, dtype=float)
@@ -281,7 +283,7 @@ class HandPointOrbit(Agents):
 
     def reset(self, data, rng):
         r, rdot = orbit_slots(0.0, self.n, self.radius, self.omega)
-        phi = np.arctan2(rdot[:, 1], rdot[:, 0]) + rng.uniform(-0.2, 0.2, self.n)
+        phi = np.arctan2(rdot[:, 1], rdot[:, 0]) + rng.uniform(-self.heading_error, self.heading_error, self.n)
         err = rng.uniform(-self.init_error, self.init_error, (self.n, 2))
         self.iface.place(data, r + err, phi)
         mujoco.mj_forward(self.model, data)
@@ -306,6 +308,19 @@ class HandPointOrbit(Agents):
             dof = int(m.jnt_dofadr[m.actuator_trnid[a, 0]])
             out = max(out, float(m.dof_M0[dof]) / kv)
         return out
+
+    def push_lag_target(self, data, t0: float) -> np.ndarray:
+        """(2,) the push as the disturbance w, not model error: it enters like u, a force F on a
+        servo-held body of mass m moving the lag's target by T F / m (slot frame, at t0)."""
+        acc = self.push_force / float(self.model.body_subtreemass[self.push_body])
+        psi = slot_frame(t0, self.n, self.omega)
+        return self.lag * _rotT(psi[[self.push_agent]], acc[None])[0]
+
+    def lag_frame_correction(self, data) -> np.ndarray:
+        """World vector (N, 2) added to the commanded hand velocity so that the rig's servos realise
+        the plant's lag of the world-frame hand velocity (zero here: the robot's servos lag in the
+        world frame, or the remainder is left as model error)."""
+        return np.zeros((self.n, 2))
 
     def hand_velocity(self, data) -> np.ndarray:
         """World velocity (N, 2) of each hand site."""
@@ -379,7 +394,7 @@ class HandPointOrbit(Agents):
                 # the servos lag their setpoints: command r' + T r'' so that the slot's own motion is
                 # followed exactly (r'' = -Omega^2 (r - c)); u is then the lag's input in the slot frame
                 r, _ = orbit_slots(t, self.n, self.radius, self.omega)
-                ff = rdot - self.lag * self.omega ** 2 * r
+                ff = rdot - self.lag * self.omega ** 2 * r + self.lag_frame_correction(data)
                 self._pending = (t, self._slot_velocity(data, t), np.asarray(u, float).copy())
             u_tot = self.iface.feedforward(data, _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + ff)
         else:
@@ -405,11 +420,7 @@ class HandPointOrbit(Agents):
             target = np.stack([u0[:, 0], d * u0[:, 1]], axis=1)
             t0 = t - control_dt
             if self.push_body is not None and self.push[0] <= t0 < self.push[1]:
-                # the push is the disturbance w (it enters like u: a force F on a servo-held body of mass m
-                # moves the lag's target by T F / m), not model error
-                acc = self.push_force / float(self.model.body_subtreemass[self.push_body])
-                psi = slot_frame(t0, self.n, self.omega)
-                target[self.push_agent] += self.lag * _rotT(psi[[self.push_agent]], acc[None])[0]
+                target[self.push_agent] += self.push_lag_target(data, t0)
             pred = _lag_step(nu0, target, self.omega, self.lag, control_dt)
             nu1 = self._slot_velocity(data, t)
             self._nu_err = max(self._nu_err, float(np.max(np.abs(nu1 - pred))))
