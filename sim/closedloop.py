@@ -670,7 +670,8 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     and certified through the one cache (``lpvctrl.cached_synthesis``, default renders/cache)
     with the options of that plant file's ``[design]`` table (``plant.design``).
 
-    Options the synthesis does not take (``mismatch``, ``controller_rho``: MATH §9.3) are
+    Options the synthesis does not take (``mismatch``, ``controller_rho``: MATH §9.3; a
+    ``model_error``, with the hold: :func:`lpvctrl.certify.hold_certificate`) are
     certified after it with ``lpvctrl.certify`` (whole box, the same delay_rate); that
     certificate, its coverage and its gamma (the guarantee for the physical run) replace the
     synthesis certificate in the controller's info (the latter kept as
@@ -694,7 +695,7 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     post = design.certificate_options()
     known = inspect.signature(lpvctrl.synthesize).parameters
     ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
-    if not post or not any(np.atleast_1d(post.get("mismatch", [0.0]))):
+    if not post or not (any(np.atleast_1d(post.get("mismatch", [0.0]))) or post.get("model_error")):
         return ctrl, plant
     from lpvctrl.synth.cache import default_cache_dir
 
@@ -721,7 +722,8 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
             if post.get("controller_rho", "common") != "common":
                 raise ValueError(f"robot {r.name!r}: a hold certificate covers the plant-side mismatch only "
                                  f"(controller_rho 'common'), got {post['controller_rho']!r}")
-            c = hold_certificate(plant, ctrl, float(opts["hold"]), mismatch=post.get("mismatch"))
+            c = hold_certificate(plant, ctrl, float(opts["hold"]), mismatch=post.get("mismatch"),
+                                 model_error=post.get("model_error"))
         else:
             c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **cert_opts)
         if not c.passed:

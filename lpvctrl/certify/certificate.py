@@ -74,6 +74,9 @@ class Coverage:
     #: the controllers' zero-order hold of u covered (s; 0: the continuous-time controller), a
     #: second delay in [0, hold) of any rate, common to every agent (one clock; lpvctrl.lmi.hold)
     hold: float = 0.0
+    #: a norm-bounded model error per agent the certificate covers (lpvctrl.lmi.hold.ModelError as
+    #: a dict: size, on, rows, how), or None: the plants are taken to be their LPV model exactly
+    model_error: dict | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -103,8 +106,16 @@ class Coverage:
               + f", any rate; controllers on {'their own rho_i' if self.controller_rho == 'own' else 'rho_bar'}")
         hold = (f"u held over T_c = {self.hold:g} s (zero-order hold, all agents on one clock)" if self.hold
                 else "none (continuous-time controller)")
+        me = self.model_error
+        if me:
+            where = ("added to u_i (through B2), |p_i| <= {s:g} |u_i|" if me.get("on") == "input" else
+                     "on the state rows " + ("all" if me.get("rows") is None else str(list(me["rows"])))
+                     + ", |p_i| <= {s:g} |(x_i, u_i)|").format(s=float(me["size"]))
+            model = f"{where} per agent, any time variation; size {me.get('how') or 'given'}"
+        else:
+            model = "none (the plants are their LPV model)"
         return [f"box: {box}", f"rates: {rate}", f"delay: 0 <= tau <= {self.tau_bar:g}, {dr}",
-                f"hold: {hold}", f"mismatch: {mm}",
+                f"hold: {hold}", f"mismatch: {mm}", f"model error: {model}",
                 f"eigenvalues: [{self.lam_range[0]:g}, {self.lam_range[1]:g}]; {self.family}",
                 f"region: {self.region}"]
 
@@ -402,7 +413,8 @@ def certify(plant, ctrl: Controller, *, synthesis_points_per_axis: int = 2, valu
 
 
 def hold_certificate(plant, ctrl: Controller, hold: float, *, mismatch=None, gamma_claim: float | None = None,
-                     eps: float = 1e-7, n_lam: int = 9, n_tau: int = 5, analysis=None) -> Certificate:
+                     eps: float = 1e-7, n_lam: int = 9, n_tau: int = 5, analysis=None,
+                     model_error=None) -> Certificate:
     """The whole-box certificate of ``ctrl`` with each controller's output held for ``hold``
     seconds (:mod:`lpvctrl.lmi.hold`: the hold as a second delay of any rate in [0, hold), the
     exchange's age in [0, tau_bar] of any rate, plant-side ``mismatch`` dbar (s,) with the
@@ -412,8 +424,12 @@ def hold_certificate(plant, ctrl: Controller, hold: float, *, mismatch=None, gam
     covers, so their peak must not exceed its gamma). gamma_claim: what the controller claims
     (None: the certificate's own gamma is the claim). analysis: a :class:`HoldAnalysis` already
     computed for exactly these options (not re-solved; still re-checked by numpy).
+    model_error: a :class:`lpvctrl.lmi.hold.ModelError` (or its dict: size, on, rows, how): each
+    agent's plant may depart from its LPV model by |p_i| <= size |q_i| (S-procedure channel); the
+    coverage records it with its provenance ``how`` (a measured size is not a proof).
     """
-    from lpvctrl.lmi.hold import fine_worst, hold_analysis, hold_channels, numeric_worst
+    from lpvctrl.lmi.hold import (ModelError, fine_worst, hold_analysis, hold_channels, model_error_channel,
+                                  numeric_worst)
     from lpvctrl.lmi.solvers import Infeasible
 
     t0 = time.perf_counter()
@@ -421,17 +437,21 @@ def hold_certificate(plant, ctrl: Controller, hold: float, *, mismatch=None, gam
     checks = []
     g = None
     try:
-        a = analysis if analysis is not None else hold_analysis(plant, ctrl, hold, mismatch=mismatch, eps=eps)
+        a = analysis if analysis is not None else hold_analysis(plant, ctrl, hold, mismatch=mismatch, eps=eps,
+                                                                model_error=model_error)
         chans = hold_channels(plant, mismatch)
-        worst = numeric_worst(plant, a.values, hold, chans)
-        fine = fine_worst(plant, a.values, hold, chans)
+        me = model_error_channel(plant, model_error)
+        worst = numeric_worst(plant, a.values, hold, chans, me=me)
+        fine = fine_worst(plant, a.values, hold, chans, me=me)
         ok = worst < 0 and fine < 0 and (gamma_claim is None or a.gamma <= gamma_claim * (1 + 1e-6))
         g = a.gamma if ok else None
         checks.append(Check("hold_box", ok, -max(worst, fine),
                             f"held loop (T_c = {hold:g} s) on the whole box: gamma {a.gamma:.4f}"
                             f"{'' if gamma_claim is None else f' <= claim {gamma_claim:.4f}'}, {a.n_lmis} vertex LMIs "
                             f"of size {a.lmi_size}, {a.n_vars} variables, max eig {worst:.2e} at the vertices, "
-                            f"{fine:.2e} on a grid between them ({a.status}, {a.seconds:.1f} s)",
+                            f"{fine:.2e} on a grid between them ({a.status}, {a.seconds:.1f} s)"
+                            + (f"; model error {me.eps:g} on the {me.on} (scalar multiplier "
+                               f"{float(np.asarray(a.values['dm']).reshape(-1)[0]):.3g})" if me is not None else ""),
                             {"gamma": a.gamma, "max_eig": worst, "fine_max_eig": fine, "hold_s": float(hold),
                              "n_lmis": a.n_lmis, "lmi_size": a.lmi_size, "n_vars": a.n_vars}))
     except (Infeasible, SolverFailed) as exc:
@@ -442,7 +462,8 @@ def hold_certificate(plant, ctrl: Controller, hold: float, *, mismatch=None, gam
         checks.extend(frozen_checks(plant, ctrl, pts, n_lam, n_tau, claim))
     import dataclasses
 
+    me_rec = ModelError.from_any(model_error)
     cov = dataclasses.replace(coverage_for(plant, delay_rate="any", mismatch=mismatch, controller_rho="common"),
-                              hold=float(hold))
+                              hold=float(hold), model_error=None if me_rec is None else me_rec.to_dict())
     return Certificate(claim, g, checks, time.perf_counter() - t0, coverage=cov)
 

@@ -39,6 +39,19 @@ the selected plant rows of xi' and z (selector S_j = [Lx_j; Lz_j]) and q_j = S_j
 full D_j > 0 the S-procedure term dbar_j^2 q_j^T D_j q_j - p_j^T D_j p_j is non-negative summed
 over the modes (the argument of :mod:`lpvctrl.lmi.analysis`).
 
+Model error (MATH §9.3's S-procedure, per agent): agent i's plant departs from its LPV model by
+p_i = Delta_i q_i with ||Delta_i|| <= eps (any time variation, any structure: a nonlinear error
+with |p_i(t)| <= eps |q_i(t)| is one), q_i = (x_i, u_i) and p_i entering the selected plant state
+rows (``on = "state"``), or q_i = u_i and p_i added to u_i (``on = "input"``: through B2). The
+network error is block diagonal, so |p|^2 <= eps^2 |q|^2 summed over the agents and hence over
+the modes (U orthogonal): the S-procedure term d (eps^2 |q|^2 - |p|^2) >= 0 is added with one
+scalar d > 0. Only the scalar is valid: a full D would need Delta_i^T D Delta_i <= eps^2 D for
+every unstructured Delta_i, which forces D = d I (the full-block multiplier of the mismatch
+channels is valid because there Delta_j (x) I is a scalar per agent times I). It is a row of
+W like a mismatch channel: columns p (-d I on the diagonal, E in H) and the Schur row
+[eps d Qm, ..., -d I] with Qm the map nu -> q (q's u part is the held controller output
+[Da C21, Ca] xi_2 + [Da C22, lam Cb] xi_1 + Da D21 w, linear in the gains for fixed d).
+
 Finsler's lemma with a constant multiplier G ((4d + nw + sum r_j) x d) and Schur complements
 give the sufficient LMI
 
@@ -65,9 +78,10 @@ import numpy as np
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, tr
 from lpvctrl.lmi.lifted import gain_spec, gains_from
 from lpvctrl.model.controller import GAIN_KEYS, Controller
+from lpvctrl.model.plantopts import ModelError
 
 __all__ = ["split_loop", "hold_channels", "hold_lmi", "check_split_affine", "HoldAnalysis", "hold_analysis",
-           "hold_vk", "HoldVK"]
+           "hold_vk", "HoldVK", "ModelError", "model_error_channel"]
 
 
 def _affine_eval(coefs, rho):
@@ -135,6 +149,30 @@ def hold_channels(plant, mismatch) -> list[HoldChannel]:
     return out
 
 
+@dataclass(frozen=True)
+class _MEChannel:
+    eps: float
+    on: str
+    rows: np.ndarray  # plant state rows p enters (on = "state")
+    rp: int
+    rq: int
+
+
+def model_error_channel(plant, model_error) -> "_MEChannel | None":
+    """The channel of a :class:`ModelError` (or its dict) on ``plant``; None without one or with size 0
+    (the certificate is then the one without the channel)."""
+    me = ModelError.from_any(model_error)
+    if me is None or me.size == 0:
+        return None
+    n = plant.n
+    if me.on == "state":
+        rows = np.arange(n) if me.rows is None else np.asarray(me.rows, int)
+        if np.any(rows >= n):
+            raise ValueError(f"model_error.rows: expected state indices < n = {n}, got {list(me.rows)}")
+        return _MEChannel(float(me.size), "state", rows, int(rows.size), n + plant.nu)
+    return _MEChannel(float(me.size), "input", np.arange(0), plant.nu, plant.nu)
+
+
 def _check_common_plant(plant) -> None:
     md = plant.modal(plant.box.lower, plant.lam_range[0])
     if np.any(md["C22"] != 0):
@@ -143,10 +181,11 @@ def _check_common_plant(plant) -> None:
 
 
 def hold_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, R1, R2, G, gamma, hold: float, chans=(), D=(),
-             tau_bar: float | None = None):
+             tau_bar: float | None = None, me: "_MEChannel | None" = None, dm=None):
     """W(rho, rho_dot, lam) of the module docstring. gains: GAIN_KEYS -> s + 1 coefficient
-    arrays; P: s + 1 (d, d); G (4d + nw + sum r, d); D: one (r_j, r_j) per channel; any of them
-    may carry a leading batch axis."""
+    arrays; P: s + 1 (d, d); G (4d + nw + sum r (+ rp), d); D: one (r_j, r_j) per channel; me,
+    dm: the model-error channel and its scalar multiplier (1, 1); any of them may carry a
+    leading batch axis."""
     md = plant.modal(rho, lam)
     g = {k: _affine_eval(gains[k], rho) for k in GAIN_KEYS}
     Ac, A2, Ah, B, Cc, C2, Ch, Dd = split_loop(md, g, lam)
@@ -159,7 +198,8 @@ def hold_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, R1, R2, G, gamma, h
     if gam.ndim:
         gam = gam.reshape(-1, 1, 1)
     rs = [len(ch.rows) for ch in chans]
-    N = 4 * d + nw + sum(rs)
+    rp = me.rp if me is not None else 0
+    N = 4 * d + nw + sum(rs) + rp
     eye = np.eye(N)
     E = [eye[k * d:(k + 1) * d] for k in range(4)]  # eta, xi, xi_1, xi_2
     Ew = eye[4 * d:4 * d + nw]
@@ -192,16 +232,33 @@ def hold_lmi(plant, rho, rho_dot, lam, gains: dict, P: list, R1, R2, G, gamma, h
             Cz = Cz + S[d:] @ Ej
             Om = Om - tr(Ej) @ Dj @ Ej
             qs.append(ch.dbar * (Dj @ Qj))
+    if me is not None:  # the model error: p enters, q = (x, u) or u leaves (module docstring)
+        Em = eye[off:off + rp]
+        n = plant.n
+        Da, Ca, Cb = g["Da"], g["Ca"], g["Cb"]
+        # the held u in nu: [Da C21, Ca] xi_2 + [Da C22, lam Cb] xi_1 + Da D21 w  (nu, N)
+        u_map = (bblock([[Da @ md["C21"], Ca]]) @ E2 + bblock([[Da @ md["C22"], lam * Cb]]) @ E1
+                 + (Da @ md["D21"]) @ Ew)
+        if me.on == "state":
+            H = H + np.eye(d)[:, me.rows] @ Em
+            q = bblock([[np.eye(n, d) @ Ex], [u_map]])
+        else:
+            H = H + bblock([[md["B2"]], [np.zeros((n, plant.nu))]]) @ Em
+            q = u_map
+        Om = Om - dm * (tr(Em) @ Em)
+        qs.append(me.eps * dm * q)
+        rs = rs + [me.rq]
     GH = G @ H
     top = Om + GH + tr(GH)
     rows = [[top, tr(Cz)] + [tr(q) for q in qs]]
     bsz = np.shape(top)[:-2]
     rows.append([Cz, -gam * np.eye(nz) + np.zeros(bsz + (nz, nz))]
                 + [np.zeros(bsz + (nz, r)) for r in rs])
+    mult = list(D) + ([dm * np.eye(me.rq)] if me is not None else [])
     for k, (q, r) in enumerate(zip(qs, rs)):
         row = [q, np.zeros(bsz + (r, nz))]
         for i in range(len(rs)):
-            row.append(-D[k] + np.zeros(bsz + (r, r)) if i == k else np.zeros(bsz + (r, rs[i])))
+            row.append(-mult[k] + np.zeros(bsz + (r, r)) if i == k else np.zeros(bsz + (r, rs[i])))
         rows.append(row)
     return bblock(rows)
 
@@ -230,15 +287,17 @@ def check_split_affine(plant, ctrl: Controller, tol: float = 1e-9) -> float:
 
 
 # --------------------------------------------------------------------------------------------
-def _lkf_spec(plant, n_ch_rows, include_G: bool, include_D: bool):
+def _lkf_spec(plant, n_ch_rows, include_G: bool, include_D: bool, me=None):
     d, s, nw = 2 * plant.n, plant.s, plant.nw
     bounded = np.isfinite(plant.box.rate)
     spec = [("P[0]", (d, d), True)] + [(f"P[{1 + q}]", (d, d), True) for q in range(int(bounded.sum()))]
     spec += [("R1", (d, d), True), ("R2", (d, d), True)]
     if include_D:
         spec += [(f"D[{k}]", (r, r), True) for k, r in enumerate(n_ch_rows)]
+        if me is not None:
+            spec.append(("dm", (1, 1), True))
     if include_G:
-        spec.append(("G", (4 * d + nw + sum(n_ch_rows), d), False))
+        spec.append(("G", (4 * d + nw + sum(n_ch_rows) + (me.rp if me is not None else 0), d), False))
     return spec + [("gamma", (), False)]
 
 
@@ -256,7 +315,7 @@ def _vertex_set(plant):
     return plant.box.vertices(), plant.box.rate_vertices(), tuple(dict.fromkeys(float(x) for x in plant.lam_range))
 
 
-def _lmis(plant, layout, vars_of, hold, chans, tau_bar):
+def _lmis(plant, layout, vars_of, hold, chans, tau_bar, me=None):
     """(f0, F) of every imposed LMI: W at every vertex, P > 0 at the box vertices, R1, R2, D > 0."""
     basis = layout.basis_chunks()
     out = []
@@ -269,13 +328,15 @@ def _lmis(plant, layout, vars_of, hold, chans, tau_bar):
     add(lambda v: -v["R2"])
     for k in range(len(chans)):
         add(lambda v, k=k: -v["D"][k])
+    if me is not None:
+        add(lambda v: -v["dm"])
     for rho in verts:
         add(lambda v, rho=rho: -_affine_eval(v["P"], rho))
         for rd in rates:
             for lam in lams:
                 add(lambda v, rho=rho, rd=rd, lam=lam: hold_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["R1"],
                                                                 v["R2"], v["G"], v["gamma"], hold, chans, v["D"],
-                                                                tau_bar))
+                                                                tau_bar, me, v.get("dm")))
     return out, len(verts) * len(rates) * len(lams)
 
 
@@ -293,22 +354,22 @@ def _solve(layout, lmis, eps, label):
     return layout.unpack(x), rep
 
 
-def numeric_worst(plant, v: dict, hold, chans, tau_bar=None) -> float:
+def numeric_worst(plant, v: dict, hold, chans, tau_bar=None, me=None) -> float:
     """Largest eigenvalue of every imposed LMI at the values v (numpy; < 0: the certificate holds)."""
     verts, rates, lams = _vertex_set(plant)
-    neg = [-v["R1"], -v["R2"]] + [-Dk for Dk in v["D"]]
+    neg = [-v["R1"], -v["R2"]] + [-Dk for Dk in v["D"]] + ([-np.atleast_2d(v["dm"])] if me is not None else [])
     worst = max(float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]) for M in neg)
     for rho in verts:
         worst = max(worst, float(np.linalg.eigvalsh(-_affine_eval(v["P"], rho))[-1]))
         for rd in rates:
             for lam in lams:
                 M = hold_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["R1"], v["R2"], v["G"], v["gamma"], hold,
-                             chans, v["D"], tau_bar)
+                             chans, v["D"], tau_bar, me, v.get("dm"))
                 worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
     return worst
 
 
-def fine_worst(plant, v: dict, hold, chans, k: int = 5, tau_bar=None) -> float:
+def fine_worst(plant, v: dict, hold, chans, k: int = 5, tau_bar=None, me=None) -> float:
     """W and -P on a k^s grid of the box (all rate vertices, lam at both ends and mid): a sanity
     check between the vertices (the multi-affine argument says it cannot fail)."""
     import itertools
@@ -323,7 +384,7 @@ def fine_worst(plant, v: dict, hold, chans, k: int = 5, tau_bar=None) -> float:
         for rd in rates:
             for lam in lams:
                 M = hold_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["R1"], v["R2"], v["G"], v["gamma"], hold,
-                             chans, v["D"], tau_bar)
+                             chans, v["D"], tau_bar, me, v.get("dm"))
                 worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
     return worst
 
@@ -354,18 +415,21 @@ def _gains_lists(ctrl):
     return {k: [np.asarray(c) for c in ctrl.gains[k]] for k in GAIN_KEYS}
 
 
-def lmi_size(plant, chans) -> tuple[int, int]:
+def lmi_size(plant, chans, me=None) -> tuple[int, int]:
     """(rows of one W, number of W's): measure before solving."""
     d = 2 * plant.n
     verts, rates, lams = _vertex_set(plant)
-    return 4 * d + plant.nw + plant.nz + 2 * sum(len(c.rows) for c in chans), len(verts) * len(rates) * len(lams)
+    extra = me.rp + me.rq if me is not None else 0
+    return (4 * d + plant.nw + plant.nz + 2 * sum(len(c.rows) for c in chans) + extra,
+            len(verts) * len(rates) * len(lams))
 
 
 def hold_analysis(plant, ctrl: Controller, hold: float, *, mismatch=None, tau_bar: float | None = None,
-                  eps: float = 1e-7, fine: int = 5, retries: int = 2) -> HoldAnalysis:
+                  eps: float = 1e-7, fine: int = 5, retries: int = 2, model_error=None) -> HoldAnalysis:
     """Minimise gamma over (P, R1, R2, G, D) for a fixed controller with its output held for
     ``hold`` seconds: the whole-box certificate of the module docstring (controllers on rho_bar;
-    ``mismatch`` dbar (s,) on the plant side, or None). hold = 0 is the Q = 0 certificate of the
+    ``mismatch`` dbar (s,) on the plant side, or None; ``model_error`` a :class:`ModelError` (or
+    its dict), or None; size 0 is the certificate without it). hold = 0 is the Q = 0 certificate of the
     continuous controller. A solution that fails the numpy re-check is solved again with the
     margin eps x 100 (up to ``retries`` times). Raises Infeasible / SolverFailed."""
     from lpvctrl.lmi.solvers import SolverFailed
@@ -377,16 +441,17 @@ def hold_analysis(plant, ctrl: Controller, hold: float, *, mismatch=None, tau_ba
     _check_common_plant(plant)
     check_split_affine(plant, ctrl)
     chans = hold_channels(plant, mismatch)
+    me = model_error_channel(plant, model_error)
     gains = _gains_lists(ctrl)
     rs = [len(c.rows) for c in chans]
-    layout = VarLayout(_lkf_spec(plant, rs, True, True))
+    layout = VarLayout(_lkf_spec(plant, rs, True, True, me))
 
     def vars_of(v):
         return {"gains": gains, "P": _full_P(plant, v["P"]), "R1": v["R1"], "R2": v["R2"], "G": v["G"],
-                "D": list(v.get("D", [])), "gamma": v["gamma"]}
+                "D": list(v.get("D", [])), "gamma": v["gamma"], "dm": v.get("dm")}
 
-    lmis, n = _lmis(plant, layout, vars_of, hold, chans, tau_bar)
-    size, _ = lmi_size(plant, chans)
+    lmis, n = _lmis(plant, layout, vars_of, hold, chans, tau_bar, me)
+    size, _ = lmi_size(plant, chans, me)
     t1 = float(plant.delay.tau_bar if tau_bar is None else tau_bar)
     best = None
     # an interior-point solution accurate only to the solver's tolerance can violate an LMI by
@@ -401,8 +466,8 @@ def hold_analysis(plant, ctrl: Controller, hold: float, *, mismatch=None, tau_ba
             continue
         vals = vars_of(v)
         vals["gamma"] = float(np.asarray(vals["gamma"]).reshape(()))
-        worst = numeric_worst(plant, vals, hold, chans, tau_bar)
-        fw = fine_worst(plant, vals, hold, chans, fine, tau_bar) if worst < 0 else worst
+        worst = numeric_worst(plant, vals, hold, chans, tau_bar, me)
+        fw = fine_worst(plant, vals, hold, chans, fine, tau_bar, me) if worst < 0 else worst
         res = HoldAnalysis(vals["gamma"], float(hold), t1, vals, worst, fw, n, size, layout.size, rep.status,
                            time.perf_counter() - t0)
         if best is None or (res.holds and (not best.holds or res.gamma < best.gamma)):
@@ -413,15 +478,15 @@ def hold_analysis(plant, ctrl: Controller, hold: float, *, mismatch=None, tau_ba
     return best
 
 
-def _controller_step(plant, G, D, hold, chans, eps, tau_bar):
+def _controller_step(plant, G, D, hold, chans, eps, tau_bar, me=None, dm=None):
     rs = [len(c.rows) for c in chans]
     layout = VarLayout(gain_spec(plant) + _lkf_spec(plant, rs, False, False))
 
     def vars_of(v):
         return {"gains": gains_from(v, plant), "P": _full_P(plant, v["P"]), "R1": v["R1"], "R2": v["R2"],
-                "G": G, "D": D, "gamma": v["gamma"]}
+                "G": G, "D": D, "gamma": v["gamma"], "dm": dm}
 
-    lmis, _ = _lmis(plant, layout, vars_of, hold, chans, tau_bar)
+    lmis, _ = _lmis(plant, layout, vars_of, hold, chans, tau_bar, me)
     v, rep = _solve(layout, lmis, eps, label="hold V-K controller step")
     return vars_of(v)["gains"], rep
 
@@ -438,7 +503,7 @@ class HoldVK:
 
 
 def hold_vk(plant, ctrl: Controller, hold: float, *, mismatch=None, rtol: float = 0.01, max_iter: int = 6,
-            eps: float = 1e-7, tau_bar: float | None = None, progress: bool = False) -> HoldVK:
+            eps: float = 1e-7, tau_bar: float | None = None, progress: bool = False, model_error=None) -> HoldVK:
     """Synthesis for the hold: V-K iteration (MATH §9.4) on W from ``ctrl``. Analysis step: the
     controller fixed, (P, R1, R2, G, D, gamma) free; controller step: G and D fixed, (controller,
     P, R1, R2, gamma) free (Ma, Mb, Ba affine in rho, Ca, Cb, Da constant: the loop stays
@@ -452,11 +517,12 @@ def hold_vk(plant, ctrl: Controller, hold: float, *, mismatch=None, rtol: float 
         if progress:
             print(msg, file=sys.stderr, flush=True)
 
-    a = hold_analysis(plant, ctrl, hold, mismatch=mismatch, tau_bar=tau_bar, eps=eps)
+    a = hold_analysis(plant, ctrl, hold, mismatch=mismatch, tau_bar=tau_bar, eps=eps, model_error=model_error)
     if not a.holds:
         raise SolverFailed(f"hold certificate of the start controller does not hold numerically "
                            f"(max eig {a.max_eig:.2e}, fine {a.fine_max_eig:.2e})")
     chans = hold_channels(plant, mismatch)
+    me = model_error_channel(plant, model_error)
     gammas = [a.gamma]
     hist = [("analysis", a.gamma, a.seconds, True)]
     say(f"hold V-K: start gamma {a.gamma:.5g} (T_c = {hold:g} s)")
@@ -464,14 +530,15 @@ def hold_vk(plant, ctrl: Controller, hold: float, *, mismatch=None, rtol: float 
     for it in range(max_iter):
         t = time.perf_counter()
         try:
-            gains, _ = _controller_step(plant, best_a.values["G"], best_a.values["D"], hold, chans, eps, tau_bar)
+            gains, _ = _controller_step(plant, best_a.values["G"], best_a.values["D"], hold, chans, eps, tau_bar, me,
+                                        best_a.values.get("dm"))
         except (Infeasible, SolverFailed) as exc:
             hist.append(("controller", float("nan"), time.perf_counter() - t, False))
             say(f"hold V-K round {it + 1}: controller step failed ({exc}); stop")
             break
         cand = dataclasses.replace(best_c, gains={k: np.array(gains[k]) for k in GAIN_KEYS})
         try:
-            a2 = hold_analysis(plant, cand, hold, mismatch=mismatch, tau_bar=tau_bar, eps=eps)
+            a2 = hold_analysis(plant, cand, hold, mismatch=mismatch, tau_bar=tau_bar, eps=eps, model_error=model_error)
         except (Infeasible, SolverFailed, ValueError) as exc:
             hist.append(("analysis", float("nan"), time.perf_counter() - t, False))
             say(f"hold V-K round {it + 1}: analysis of the proposal failed ({exc}); stop")

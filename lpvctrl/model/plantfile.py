@@ -347,7 +347,7 @@ def _plant_from_dict(data, source: str) -> Plant:
         parts[key] = stack
     base = None if source.startswith("<") else Path(source).parent
     schedule = parse_schedule(data["schedule"], box, base, read_samples) if "schedule" in data else None
-    design = parse_design(data["design"], box) if "design" in data else None
+    design = parse_design(data["design"], box, dims["n"]) if "design" in data else None
     return Plant(name=name, dims=dims, box=box, delay=delay, patterns=family, parts=parts,
                  lam_range=lam_range, description=description, units=units, schedule=schedule, design=design)
 

@@ -27,6 +27,7 @@ controller; command-line flags override them)::
     mismatch = [0.03]        # delta_bar per parameter (MATH 9.3), certified on the whole box
     controller_rho = "common"  # "own" | "common"
     hold_period = 0.01       # s: the controllers' zero-order hold (stored; see DesignOptions)
+    model_error = {size = 0.05, on = "state", rows = [2, 3], how = "measured by sim.fidelity over the envelope"}
 
 Both are parsed strictly (unknown keys refused with the nearest name, every number checked
 against the box and its rate bounds) and are not part of the plant's dynamics: neither enters
@@ -41,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ScheduleSpec", "DesignOptions", "SCHEDULE_KINDS", "SINE_SHAPES", "DEFAULT_SWITCH_PERIOD_S",
+__all__ = ["ScheduleSpec", "DesignOptions", "ModelError", "SCHEDULE_KINDS", "SINE_SHAPES",
+           "DEFAULT_SWITCH_PERIOD_S",
            "parse_schedule", "parse_design", "default_schedule_spec", "schedule_spec_for"]
 
 SCHEDULE_KINDS = ("constant", "sine", "ramp", "random", "samples")
@@ -57,7 +59,7 @@ _KIND_KEYS = {
     "random": ("seed", "period", "horizon", "rate_fraction"),
     "samples": ("file", "t", "values"),
 }
-_DESIGN_KEYS = ("delay_rate", "mismatch", "controller_rho", "hold_period", "hold_iter")
+_DESIGN_KEYS = ("delay_rate", "mismatch", "controller_rho", "hold_period", "hold_iter", "model_error")
 MAX_SAMPLES = 10**6
 _TOL = 1e-9
 
@@ -105,6 +107,56 @@ class ScheduleSpec:
 
 
 @dataclass(frozen=True)
+class ModelError:
+    """A norm-bounded model error per agent (:mod:`lpvctrl.lmi.hold`, MATH §9.3's S-procedure): |p_i| <= size |q_i|.
+
+    on: "state" (q_i = (x_i, u_i), p_i enters the plant state rows ``rows``; None: every row) or
+    "input" (q_i = u_i, p_i is added to u_i: it enters through B2); how: how the size was
+    obtained (recorded in the coverage: a measured size is a measurement, not a proof)."""
+
+    size: float
+    on: str = "state"
+    rows: tuple | None = None
+    how: str = ""
+
+    def to_dict(self) -> dict:
+        return {"size": float(self.size), "on": self.on, "rows": None if self.rows is None else list(self.rows),
+                "how": self.how}
+
+    @classmethod
+    def from_any(cls, v, field: str = "model_error") -> "ModelError | None":
+        """None, a ModelError or its dict (keys size, on, rows, how), checked (ValueError naming the field)."""
+        if v is None or isinstance(v, cls):
+            return v
+        if not isinstance(v, dict):
+            raise ValueError(f"{field}: expected a table {{size = eps, on = 'state'|'input', how = '...'}}, got {v!r}")
+        extra = set(v) - {"size", "on", "rows", "how"}
+        if extra:
+            raise ValueError(f"{field}.{sorted(extra)[0]}: unknown key (expected size, on, rows, how)")
+        if "size" not in v:
+            raise ValueError(f"{field}.size: missing (the bound eps on |p_i| / |q_i|)")
+        size = v["size"]
+        if isinstance(size, bool) or not isinstance(size, (int, float)) or not np.isfinite(size) or size < 0:
+            raise ValueError(f"{field}.size: expected a finite number >= 0, got {size!r}")
+        on = v.get("on", "state")
+        if on not in ("state", "input"):
+            raise ValueError(f"{field}.on: expected 'state' or 'input', got {on!r}")
+        rows = v.get("rows")
+        if rows is not None:
+            if (not isinstance(rows, (list, tuple)) or not rows
+                    or any(isinstance(r, bool) or not isinstance(r, int) or r < 0 for r in rows)
+                    or len(set(rows)) != len(rows)):
+                raise ValueError(f"{field}.rows: expected distinct state indices >= 0, got {rows!r}")
+            if on != "state":
+                raise ValueError(f"{field}.rows: only with on = 'state' (an input error enters through B2)")
+            rows = tuple(int(r) for r in rows)
+        how = v.get("how", "")
+        if not isinstance(how, str):
+            raise ValueError(f"{field}.how: expected a string (how the size was obtained), got {how!r}")
+        return cls(float(size), on, rows, how)
+
+
+@dataclass(frozen=True)
 class DesignOptions:
     """The design options a plant file declares (``[design]``).
 
@@ -112,14 +164,17 @@ class DesignOptions:
     "own" | "common"; hold_period: the controllers' zero-order hold of u, s, or None: the
     synthesis and its certificate cover it (:func:`lpvctrl.synth.synthesize`'s ``hold``; with a
     mismatch, as plant-side channels of the held-loop certificate, controllers on the common rho);
-    hold_iter: V-K rounds on the held loop. declared: the keys the file gave (the others are these
-    defaults)."""
+    hold_iter: V-K rounds on the held loop. model_error: a norm-bounded model error per agent
+    (:class:`lpvctrl.lmi.hold.ModelError`: size, on "state" | "input", rows, how) that the held-loop
+    certificate covers (needs hold_period), or None. declared: the keys the file gave (the others
+    are these defaults)."""
 
     delay_rate: object = "grad"
     mismatch: tuple[float, ...] | None = None
     controller_rho: str = "own"
     hold_period: float | None = None
     hold_iter: int = 0
+    model_error: object = None
     declared: tuple[str, ...] = ()
 
     def synthesis_options(self) -> dict:
@@ -134,13 +189,19 @@ class DesignOptions:
     def certificate_options(self) -> dict:
         """What the certificate must cover besides the synthesis (mismatch, controller rho; with a
         hold the held-loop certificate covers the mismatch itself)."""
+        out: dict = {}
+        if self.model_error is not None:  # certified after the synthesis, with the hold and any mismatch
+            out["model_error"] = self.model_error.to_dict()
+            if self.mismatch is not None and any(self.mismatch):
+                out.update(mismatch=list(self.mismatch), controller_rho=self.controller_rho)
         if self.mismatch is None or not any(self.mismatch) or self.hold_period is not None:
-            return {}
+            return out
         return {"mismatch": list(self.mismatch), "controller_rho": self.controller_rho}
 
     def to_dict(self) -> dict:
         return {"delay_rate": self.delay_rate, "mismatch": None if self.mismatch is None else list(self.mismatch),
-                "controller_rho": self.controller_rho, "hold_period": self.hold_period, "hold_iter": self.hold_iter}
+                "controller_rho": self.controller_rho, "hold_period": self.hold_period, "hold_iter": self.hold_iter,
+                "model_error": None if self.model_error is None else self.model_error.to_dict()}
 
 
 def parse_delay_rate(v, field: str):
@@ -157,7 +218,7 @@ def parse_delay_rate(v, field: str):
     return float(v)
 
 
-def parse_design(table, box) -> DesignOptions:
+def parse_design(table, box, n: int | None = None) -> DesignOptions:
     """The ``[design]`` table of a plant file (ValueError naming the field otherwise)."""
     if not isinstance(table, dict):
         raise ValueError(f"design: expected a table [design], got {type(table).__name__}")
@@ -194,6 +255,13 @@ def parse_design(table, box) -> DesignOptions:
         if "hold_period" not in table:
             raise ValueError("design.hold_iter: only meaningful with design.hold_period")
         kw["hold_iter"] = it
+    if "model_error" in table:
+        me = ModelError.from_any(table["model_error"], "design.model_error")
+        if "hold_period" not in table:
+            raise ValueError("design.model_error: only with design.hold_period (the held-loop certificate covers it)")
+        if n is not None and me.rows is not None and max(me.rows) >= n:
+            raise ValueError(f"design.model_error.rows: expected state indices < n = {n}, got {list(me.rows)}")
+        kw["model_error"] = me
     return DesignOptions(declared=tuple(k for k in _DESIGN_KEYS if k in table), **kw)
 
 
