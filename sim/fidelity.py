@@ -7,7 +7,11 @@ Each registered robot (:mod:`sim.robots`) provides its rig and report (``Robot.f
     converted to continuous time, against the LPV A(rho), B(rho) as relative errors;
 (b) trajectories: one input sequence of growing amplitude through MuJoCo and through the LPV
     model; the relative error against amplitude shows where the linear model stops being
-    faithful.
+    faithful;
+(c) the model-error gain (``model_error``, where the robot measures it: :func:`model_error_gain`):
+    the largest one-period departure of the rigid body from the physical plant's LPV model over
+    samples of a declared state region, as a gain, the size of the certificate's model-error
+    channel (``[design].model_error`` of the plant file, MATH §9.3).
 This module holds the generic pieces (finite differences, zero-order-hold integrals, the input
 sequence, error norms), the report wrapper, the plot and the CLI.
 """
@@ -33,7 +37,7 @@ import lpvctrl  # noqa: E402
 
 from ._cli import check_finite_args, check_output, entry_point  # noqa: E402
 
-__all__ = ["central_jacobian", "report", "plot", "main"]
+__all__ = ["central_jacobian", "model_error_gain", "lpv_period_step", "report", "plot", "main"]
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -83,6 +87,57 @@ def _lpv_zoh_sim(A: np.ndarray, B: np.ndarray, u: np.ndarray, h: float, x0=None)
     for k in range(u.shape[0]):
         x[k + 1] = Ad @ x[k] + Bd @ u[k]
     return x
+
+
+def lpv_period_step(plant, rho, x, u, h: float, lam: float = 0.0) -> np.ndarray:
+    """The LPV plant's state after h s from x (n,) with u (nu,) held, w = 0, frozen rho, no
+    neighbour term (lam = 0; exact: one matrix exponential)."""
+    md = plant.modal(np.asarray(rho, float), lam)
+    A, B = md["A1"], md["B2"]
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A * h, B * h
+    E = scipy.linalg.expm(M)
+    return E[:n, :n] @ np.asarray(x, float) + E[:n, n:] @ np.asarray(u, float)
+
+
+def model_error_gain(samples, h: float) -> dict:
+    """The model-error gain of a rig from one-period samples.
+
+    samples: iterable of (x, u, x_rig, x_lpv, hidden): the LPV state x (n,) and input u (nu,) at
+    the start of a control period of h s, the rig's state after it (the rigid body started in a
+    state that reads x, u held by the robot's actuation) and the LPV plant's (u held, w = 0,
+    :func:`lpv_period_step`); ``hidden`` (dict) the rigid-body state the LPV state does not fix.
+    Samples with x = 0 and u = 0 (only the hidden state varied) give the residual
+
+        beta = max |x_rig - x_lpv| / h                        (state units per second)
+
+    and the others the gain
+
+        eps = max (|x_rig - x_lpv| - beta h)+ / (h |(x, u)|)   (1/s),
+
+    so that |x_rig - x_lpv| <= h (eps |(x, u)| + beta) on every sample: per unit time the rig
+    departs from the model by at most eps |(x, u)| + beta, the size of a channel
+    |p_i| <= eps |(x_i, u_i)| (``[design].model_error``, on the state) and an additive residual.
+    It is a measurement over the samples, not a bound proven over the region."""
+    rest, moved = [], []
+    for x, u, xr, xl, hid in samples:
+        q = np.concatenate([np.ravel(x), np.ravel(u)])
+        err = float(np.linalg.norm(np.ravel(xr) - np.ravel(xl)))
+        (moved if np.linalg.norm(q) > 0 else rest).append((q, err, np.ravel(xr) - np.ravel(xl), hid))
+    if not moved:
+        raise ValueError("samples: expected at least one sample with (x, u) != 0")
+    beta = max((e for _, e, _, _ in rest), default=0.0) / h
+    ratios = [max(e - beta * h, 0.0) / (h * float(np.linalg.norm(q))) for q, e, _, _ in moved]
+    k = int(np.argmax(ratios))
+    q, e, d, hid = moved[k]
+    per_row = np.max(np.abs(np.array([dd for _, _, dd, _ in moved + rest])), axis=0) / h
+    rest_row = (np.max(np.abs(np.array([dd for _, _, dd, _ in rest])), axis=0) / h if rest
+                else np.zeros_like(per_row))
+    return {"gain": float(ratios[k]), "residual": float(beta), "samples": len(moved), "rest_samples": len(rest),
+            "period_s": float(h), "largest_rate_error_per_row": per_row.tolist(),
+            "residual_per_row": rest_row.tolist(),
+            "worst": {"x_u": q.tolist(), "error": d.tolist(), "hidden": hid}}
 
 
 def report(robot, quick: bool = False) -> dict:

@@ -7,7 +7,10 @@
   -->
   <compiler angle="radian" autolimits="true"/>
 
-  <option timestep="0.002" integrator="implicitfast"/>
+  <!-- RK4: the velocity servos are then integrated as the first-order lags the physical plant
+       models (implicitfast makes a 10 ms servo an 11 ms one at this step: the fidelity rig's
+       model-error gain was 4.6 1/s with it, 0.8 with RK4; issue 19) -->
+  <option timestep="0.002" integrator="RK4"/>
 
   <default>
     <default class="unicycle">

@@ -442,7 +442,118 @@ def _lag_step(nu, target, omega: float, T: float, h: float) -> np.ndarray:
 
 
 class UnicycleOrbit(HandPointOrbit):
-    """:class:`HandPointOrbit` with servo-driven unicycles (:class:`UnicycleInterface`)."""
+    """:class:`HandPointOrbit` with servo-driven unicycles (:class:`UnicycleInterface`).
+
+    measure() brings MuJoCo's derived quantities up to date first (``mj_forward``): after
+    ``mj_step`` the site positions and velocities are those of the state *before* the step's
+    integration (one physics step, 2 ms, old) while qpos is new, so the hand read without it lags
+    by one physics step (2 mm of slot error at 1 m/s) and is rotated by a heading 2 ms newer: a
+    sensing error of the rig, not of the model (it was most of the measured one-period error)."""
+
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        if self.frame == "slot" and self.lag is not None and self.omega_rate_limit is not None:
+            raise ValueError("omega_rate_limit: not available with the servos in the plant (the per-step actuation "
+                             f"realises the plant's lag exactly), got {self.omega_rate_limit!r}")
+
+    def measure(self, data, t):
+        mujoco.mj_forward(self.model, data)
+        return super().measure(data, t)
+
+    # With the servos in the plant (slot frame, ``lag``) the robot realises the plant's actuator
+    # exactly: at every physics step (not only at the control tick) it turns the held u into the
+    # servo setpoints (v, omega) so that the hand's world velocity p_h' is a first-order lag of
+    #     S(t) = R(psi(t)) diag(1, d) u + r'(t) + T r''(t) + T d omega^2 e(phi),
+    # which is the plant's nu' = Omega J nu + (diag(1, d) u - nu) / T. The last term cancels the yaw
+    # servo's centripetal part of the hand's acceleration (p_h = p_a + d e(phi), so p_h'' = servo
+    # lag - d omega^2 e(phi)); it lies along the heading, so the setpoints stay a unicycle's
+    # (v e(phi), omega). Computed once a tick, the slot's feedforward r' + T r'' would be held
+    # while the slot turns (2 mm/s of drift a period on the orbit) and the centripetal term left
+    # out (d omega^2: 10 m/s^2 at 10 rad/s): that was the lag model's measured one-period error.
+    def actuate(self, data, t, u):
+        if self.frame != "slot" or self.lag is None:
+            return super().actuate(data, t, u)
+        self._u_held = np.asarray(u, float).reshape(self.n, 2).copy()
+        self._pending = (t, self._slot_velocity(data, t), self._u_held.copy())
+        self._last_sub_demand, self._sub_demand = getattr(self, "_sub_demand", 0.0), 0.0
+        self._set_servos(data, t)
+
+    def physics_substep(self, data, t):
+        super().physics_substep(data, t)
+        if getattr(self, "_u_held", None) is not None and self.frame == "slot" and self.lag is not None:
+            self._set_servos(data, t)
+
+    def _set_servos(self, data, t):
+        """The servo setpoints of the held u for the physics step [t, t + h) (comment above): the
+        setpoints are held over the step, so the slot's motion is taken at the lag-weighted mean
+        time of the step and the yaw servo's centripetal term d omega^2 at its lag-weighted mean
+        over the step (omega relaxes to its setpoint with the same time constant T)."""
+        h = float(self.model.opt.timestep)
+        d = getattr(self.iface, "d", HAND_OFFSET)
+        T = self.lag
+        a = np.exp(-h / T)
+        # weights e^{-(h - s)/T} on [0, h): their mean time, and the weighted means of e^{-s/T}
+        # (h a / (T (1 - a))) and of e^{-2 s/T} (a)
+        tw = h / (1 - a) - T
+        m1 = h * a / (T * (1 - a))
+        m2 = a
+        r, rdot = orbit_slots(t + tw, self.n, self.radius, self.omega)
+        psi = slot_frame(t + tw, self.n, self.omega)
+        u = self._u_held
+        om0 = self.iface.yaw_rate(data)
+        S = _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + rdot - T * self.omega ** 2 * r
+        phi = self.iface.heading(data) + tw * om0
+        for _ in range(2):  # the heading at the mean time, with omega relaxing to its setpoint
+            n = np.stack([-np.sin(phi), np.cos(phi)], axis=1)
+            w = np.sum(n * S, axis=1) / d
+            phi = self.iface.heading(data) + w * tw + (om0 - w) * T * (1 - np.exp(-tw / T))
+        e = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        n = np.stack([-np.sin(phi), np.cos(phi)], axis=1)
+        w = np.sum(n * S, axis=1) / d
+        # omega(s) = w + (om0 - w) e^{-s/T}: the weighted mean of omega^2 over the step
+        om2 = w * w + 2 * w * (om0 - w) * m1 + (om0 - w) ** 2 * m2
+        v = np.sum(e * S, axis=1) + T * d * om2
+        lim = getattr(self.iface, "omega_limit", None)
+        if lim is not None:
+            w = np.clip(w, -lim, lim)
+        sp = np.stack([v * e[:, 0], v * e[:, 1], w], axis=1)
+        ia = self.iface
+        data.ctrl[ia.act_x], data.ctrl[ia.act_y], data.ctrl[ia.act_phi] = sp[:, 0], sp[:, 1], sp[:, 2]
+        rng = self.model.actuator_ctrlrange
+        ratio = max(float(np.max(np.abs(sp[:, k]) / np.max(np.abs(rng[acts]), axis=1)))
+                    for k, acts in enumerate((ia.act_x, ia.act_y, ia.act_phi)))
+        self._sub_demand = max(getattr(self, "_sub_demand", 0.0), ratio)
+        self._om_cmd = w
+        self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(w))))
+
+    #: the not_covered entries a model-error channel covers (the run inside its region)
+    model_error_keys = ("hand_velocity_model_error", "state_outside_the_lpv_model")
+
+    def region_values(self, data, x) -> dict:
+        """The quantities of the model-error region (:data:`MODEL_ERROR_REGION`) at this tick, max
+        over the agents: |slot error|, |hand velocity| (inf-norms, from x), |u| of the period that
+        just ended (the held u), |yaw rate| (measured)."""
+        x = np.asarray(x, float)
+        u = getattr(self, "_u_held", None)
+        u = np.zeros((self.n, 2)) if u is None else u
+        return {"slot_error_m": float(np.max(np.abs(x[:, :2]))),
+                "hand_velocity_m_s": float(np.max(np.abs(x[:, 2:4]))) if x.shape[1] >= 4 else 0.0,
+                "u_speed": float(np.max(np.abs(u[:, 0]))), "u_lateral": float(np.max(np.abs(u[:, 1]))),
+                "yaw_rate_rad_s": float(np.max(np.abs(self.iface.yaw_rate(data)))),
+                "axle_lateral_speed_m_s": float(np.max(np.abs(self._axle_lateral_speed(data))))}
+
+    def _axle_lateral_speed(self, data) -> np.ndarray:
+        """(N,) the axle's world velocity across the heading, n(phi) . p_a' (m/s)."""
+        i = self.iface
+        phi = i.heading(data)
+        return -np.sin(phi) * data.qvel[i.dof_x] + np.cos(phi) * data.qvel[i.dof_y]
+
+    def demand(self) -> float:
+        """With the per-step setpoints: the largest |setpoint| / range of the servos over the last
+        control period's physics steps and this tick's (the loop reads data.ctrl at the tick only)."""
+        if self.frame == "slot" and self.lag is not None:
+            return max(getattr(self, "_last_sub_demand", 0.0), getattr(self, "_sub_demand", 0.0))
+        return super().demand()
 
 
 # ===================================================================== network twin
@@ -630,7 +741,10 @@ def fidelity_report(plant, quick: bool = False) -> dict:
     summary = {"worst_rel_error_linearisation": worst,
                "exactness_residual_random_states": exact, "target": 1e-8,
                "meets_target": bool(max(worst, exact) < 1e-8)}
-    return {"linearisation": tab, "trajectory": traj, "summary": summary, "actuators": servo_steps()}
+    me = model_error_report(quick=quick)
+    summary["model_error_gain"] = me["gain"]
+    summary["model_error_residual"] = me["residual"]
+    return {"linearisation": tab, "trajectory": traj, "summary": summary, "actuators": servo_steps(), "model_error": me}
 
 
 def servo_steps(size: float = 0.5) -> dict:
@@ -655,6 +769,93 @@ def servo_steps(size: float = 0.5) -> dict:
     worst = max(v["t63_s"] or np.inf for v in out.values())
     return {"servos": out, "plant": phys.name, "plant_lag_s": T, "timestep_s": h,
             "covered": bool(T is not None and worst <= T + h)}
+
+
+#: the state region over which the model-error gain of the physical plant is measured (and which
+#: the envelope watches in each run: ``model_error_region[...]``): bounds on |slot error| (m),
+#: |slot-frame hand velocity| (m/s), |u1| (m/s), |u2| (0.1 m/s per unit), |yaw rate| (rad/s, the
+#: yaw servo's range), |the axle's sideways speed| (m/s: the slides lag a heading that turns),
+#: any heading, the servos inside their ranges (actuator_demand <= 1)
+MODEL_ERROR_REGION = {"slot_error_m": 0.3, "hand_velocity_m_s": 3.0, "u_speed": 3.0, "u_lateral": 30.0,
+                      "yaw_rate_rad_s": 20.0, "axle_lateral_speed_m_s": 0.3}
+
+
+def model_error_samples(plant, n_samples: int = 2000, rng=0, region=None):
+    """One-period samples (x, u, x_rig, x_lpv, hidden) of the physical rig (:class:`UnicycleOrbit`
+    with the plant's lag, its per-step actuation, MuJoCo's integrator) against the slot-frame
+    plant, for :func:`sim.fidelity.model_error_gain`: Omega at the box's ends and middle; x, u
+    uniform in ``region`` (default :data:`MODEL_ERROR_REGION`); hidden state: the heading off the
+    slot frame (any) and the axle's sideways speed (uniform within its bound; the yaw rate then
+    follows from the hand's velocity, and samples beyond the yaw-rate bound are dropped); a tenth
+    of the samples at x = 0, u = 0 (the residual). Samples whose servo
+    setpoints leave their ranges are dropped: the envelope's actuator_demand refuses them."""
+    from ..fidelity import lpv_period_step
+
+    reg = dict(MODEL_ERROR_REGION if region is None else region)
+    rng = np.random.default_rng(rng)
+    T = plant_lag(plant)
+    if T is None:
+        raise ValueError(f"plant {plant.name!r}: expected the slot-frame plant with its servos (n = 4)")
+    h = 0.01
+    d = HAND_OFFSET
+    oms = sorted({float(plant.box.lower[0]), float(plant.box.upper[0]), float(np.mean(plant.box.lower + plant.box.upper) / 2)})
+    out = []
+    for Om in oms:
+        ag = UnicycleOrbit(1, radius=2.0, speed=2.0 * Om, frame="slot", lag=T, omega_limit=None, push_agent=None)
+        m = ag.model
+        data = mujoco.MjData(m)
+        k = int(round(h / m.opt.timestep))
+        for j in range(n_samples // len(oms)):
+            rest = j % 10 == 0
+            e = np.zeros(2) if rest else rng.uniform(-1, 1, 2) * reg["slot_error_m"]
+            nu = np.zeros(2) if rest else rng.uniform(-1, 1, 2) * reg["hand_velocity_m_s"]
+            u = np.zeros(2) if rest else rng.uniform(-1, 1, 2) * np.array([reg["u_speed"], reg["u_lateral"]])
+            phi_rel = float(rng.uniform(-np.pi, np.pi))
+            side = float(rng.uniform(-1, 1) * reg["axle_lateral_speed_m_s"])
+            t0 = float(rng.uniform(0.0, 10.0))
+            mujoco.mj_resetData(m, data)
+            r, rdot = orbit_slots(t0, 1, ag.radius, ag.omega)
+            psi = slot_frame(t0, 1, ag.omega)
+            phi = psi + phi_rel
+            nvec = np.array([-np.sin(phi[0]), np.cos(phi[0])])
+            vh = rdot[0] + _rot(psi, nu[None])[0]
+            om = float((nvec @ vh - side) / d)  # hand velocity = axle velocity + d omega n(phi)
+            if abs(om) > reg["yaw_rate_rad_s"]:
+                continue
+            ag.iface.place(data, r + _rot(psi, e[None]), phi)
+            va = vh - d * om * nvec
+            i = ag.iface
+            data.qvel[i.dof_x[0]], data.qvel[i.dof_y[0]], data.qvel[i.dof_phi[0]] = va[0], va[1], om
+            x = np.concatenate([e, nu])
+            ag._sub_demand = 0.0
+            ag.actuate(data, t0, u[None])
+            for s in range(k):
+                ag.physics_substep(data, t0 + s * m.opt.timestep)
+                mujoco.mj_step(m, data)
+            if max(ag._sub_demand, ag._last_sub_demand) > 1.0:
+                continue
+            xr = ag.measure(data, t0 + h)[0][0]
+            xl = lpv_period_step(plant, [Om], x, u, h)
+            out.append((x, u, xr, xl, {"Omega": Om, "heading_off_slot_rad": phi_rel, "yaw_rate_rad_s": om,
+                                       "axle_lateral_speed_m_s": side}))
+    return out
+
+
+def model_error_report(plant=None, quick: bool = False) -> dict:
+    """The model-error gain of the physical unicycle (:func:`sim.fidelity.model_error_gain` over
+    :func:`model_error_samples`), with its region and what it was measured against."""
+    from ..fidelity import model_error_gain
+
+    plant = plant or lpvctrl.load_plant("unicycle_physical")
+    samples = model_error_samples(plant, 300 if quick else 3000)
+    rig = build_scene(NAME, 1).model
+    rep = model_error_gain(samples, 0.01)
+    rep.update(plant=plant.name, region=dict(MODEL_ERROR_REGION), integrator=mujoco.mjtIntegrator(rig.opt.integrator).name,
+               physics_step_s=float(rig.opt.timestep), on="state",
+               what="one control period (10 ms, u held, w = 0) of the rigid body from a state that reads (x, u), "
+                    "against the slot-frame plant's exact step; region: " + ", ".join(
+                        f"|{k}| <= {v:g}" for k, v in MODEL_ERROR_REGION.items()) + ", any heading, servos in range")
+    return rep
 
 
 def hand_point_plot(rep: dict, ax_lin, ax_traj) -> None:
