@@ -343,6 +343,12 @@ class PhysicsLoop:
             if (lag is not None and hasattr(agents, "actuator_time_constant")) else None
         if self._act_tc is not None:
             extra["actuator_time_constant"] = float(lag)
+        # a certificate covering a measured model error: the run must stay in the region it was measured over
+        self._region = dict((coverage.get("model_error") or {}).get("region") or {})
+        if self._region and not hasattr(agents, "region_values"):
+            raise ValueError(f"coverage.model_error.region: the scenario {type(agents).__name__} cannot measure "
+                             f"{sorted(self._region)} (no region_values)")
+        extra.update({f"model_error_region[{k}]": float(b) for k, b in self._region.items()})
         self.monitor = EnvelopeMonitor(coverage, control_dt, extra=extra or None)
         self.demand = 0.0
         if exchange is None:
@@ -387,9 +393,16 @@ class PhysicsLoop:
         tau = float(self.plant.delay.tau(sig.delay))
         xd, _ = self.link.step(t, messages, tau)
         age = self.link.last_age_sup  # the age of what is held until the next tick, at its oldest
+        region = {}
+        if self._region:
+            got = agents.region_values(self.data, x)
+            missing = sorted(set(self._region) - set(got))
+            if missing:
+                raise ValueError(f"coverage.model_error.region: the scenario does not measure {missing}")
+            region = {f"model_error_region[{k}]": float(got[k]) for k in self._region}
         self.monitor.update(t, sig.plant, sig.controller, sig.common, age,
                             {"actuator_demand": self.demand, "control_period": self.control_dt,
-                             "actuator_time_constant": self._act_tc or 0.0})
+                             "actuator_time_constant": self._act_tc or 0.0, **region})
         if self.out_x is None:
             self.out_x = np.zeros((self.steps + 1,) + np.shape(x))
         self.out_x[s], self.out_rho[s] = x, sig.plant
@@ -474,6 +487,7 @@ class PhysicsLoop:
         uncovered.update(agents.uncovered())
         env["covered"] = dict(env.get("covered") or {}, **({"controller_hold_on_u": hold_info}
                                                           if "controller_hold_on_u" not in uncovered else {}))
+        _cover_model_error(self.coverage, env, uncovered, getattr(agents, "model_error_keys", ()))
         return Trajectory(robot=agents.robot, t=out_t, x=self.out_x[:T], u=self.out_u[:T], rho=self.out_rho[:T],
                           sigma=sig_grid, tau=self.out_tau[:T], qpos=self.out_q[:T], positions=self.out_p[:T],
                           patterns=self.patterns, control_dt=control_dt, physics_dt=self.h, wall_s=self.wall_s,
@@ -481,6 +495,33 @@ class PhysicsLoop:
                           envelope_series={k: ser[k] for k in ("inside", "violations", "names")},
                           rho_bar=self.out_rbar[:T], age=self.out_age[:T], exchange=self.link.as_dict(),
                           not_covered=uncovered)
+
+
+def _cover_model_error(coverage: dict, env: dict, uncovered: dict, keys) -> None:
+    """With a certificate that covers a measured model error (``coverage["model_error"]``) and a run
+    that stayed inside the region it was measured over, the run's model-error entries (``keys``)
+    move from ``uncovered`` to ``env["covered"]["model_error"]``; the measured residual (the part
+    the channel does not cover) is listed as ``model_error_residual`` when it is not 0. Outside
+    the region (or without one) nothing moves: the measured size says nothing there."""
+    me = coverage.get("model_error")
+    if not me:
+        return
+    names = [f"model_error_region[{k}]" for k in (me.get("region") or {})]
+    q = env.get("quantities") or {}
+    inside = bool(names) and all(q.get(n, {}).get("inside", False) for n in names)
+    rec = {"size": me.get("size"), "on": me.get("on"), "rows": me.get("rows"), "how": me.get("how"),
+           "region": me.get("region"), "run_inside_region": inside}
+    if inside:
+        rec["measured_in_run"] = {k: uncovered.pop(k) for k in list(keys) if k in uncovered}
+        env["covered"] = dict(env.get("covered") or {}, model_error=rec)
+    else:
+        env["model_error"] = rec
+    if float(me.get("residual") or 0.0) > 0:
+        uncovered["model_error_residual"] = {
+            "what": "the part of the rigid body's measured one-period departure from the LPV model that is not "
+                    "proportional to the state and input (measured at x = 0, u = 0 over the hidden states of the "
+                    "region): an additive residual, not covered by the model-error channel",
+            "largest_rate_error": float(me["residual"]), "how": me.get("how")}
 
 
 def simulate(agents: Agents, controller, plant, seconds: float, control_dt: float = 0.01,
@@ -623,10 +664,18 @@ def summarize(traj: Trajectory, fidelity_dir: str | Path = "renders") -> dict:
             rep = {"summary": d.get("summary"), "trajectory": d.get("trajectory")}
         except (ValueError, OSError):
             rep = None
-    summ["not_covered"] = dict(summ.get("not_covered") or {}, state_outside_the_lpv_model={
-        "what": "the rigid body's departure from the LPV model it is certified on (linearisation and trajectory "
-                "errors against MuJoCo, by input amplitude): measured by the fidelity report, not covered",
-        "fidelity_report": str(path), "command": f"python -m sim.fidelity {traj.robot}", "report": rep})
+    entry = {"what": "the rigid body's departure from the LPV model it is certified on (linearisation and "
+                     "trajectory errors against MuJoCo, by input amplitude): measured by the fidelity report, not covered",
+             "fidelity_report": str(path), "command": f"python -m sim.fidelity {traj.robot}", "report": rep}
+    covered_me = ((summ.get("envelope") or {}).get("covered") or {}).get("model_error")
+    if covered_me and covered_me.get("run_inside_region"):
+        # the certificate's model-error channel covers it, with the size sim.fidelity measured over the region
+        covered_me.setdefault("measured_in_run", {})["state_outside_the_lpv_model"] = dict(
+            entry, what="the rigid body's departure from the LPV model: covered by the certificate's model-error "
+                        f"channel (size {covered_me.get('size')}, {covered_me.get('how')}); the run stayed inside the "
+                        "region it was measured over")
+        return summ
+    summ["not_covered"] = dict(summ.get("not_covered") or {}, state_outside_the_lpv_model=entry)
     return summ
 
 

@@ -28,6 +28,10 @@ bound name                  measured quantity (max over agents) and its certifie
                             first-order lag the plant models (absent when it models none)
 ``control_period``          the run's control period T_c, the hold of u: <= the hold the certificate
                             covers (absent when it covers none: then ``not_covered`` lists the hold)
+``model_error_region[k]``   with a certificate that covers a model error (``model_error`` of the
+                            coverage, its size measured by ``sim.fidelity`` over a state region):
+                            each quantity k of that region (the scenario's ``region_values``), <= its
+                            bound: outside it the measured size says nothing
 ==========================  =====================================================================
 
 rho_bar: each scenario defines it (its ``signals``); for the physical controllers it is the
@@ -72,7 +76,8 @@ def coverage_of(ctrl, plant) -> dict:
     ``box`` {names, lower, upper}; ``rate`` (s,) (inf allowed); ``tau_bar``; ``delay_rate``
     (inf for "any", else sup |tau'|); ``mismatch`` (s,) delta_bar; ``mismatch_in`` ("plant":
     the controllers run on rho_bar, or "plant and controller"); ``hold`` (s: the controllers'
-    zero-order hold of u the certificate covers, 0: none); ``lam_range``; ``network``;
+    zero-order hold of u the certificate covers, 0: none); ``model_error`` (size, on, rows, how,
+    region: the model error the certificate covers, or None); ``lam_range``; ``network``;
     ``gamma`` (certified), ``source`` and ``record`` (the certificate's own record), ``checked``
     (:func:`lpvctrl.model.controller.record_note`: "certified in this run" or "recorded ..., not
     re-checked").
@@ -105,6 +110,7 @@ def coverage_of(ctrl, plant) -> dict:
         "network": "any N, any switching in the family (pattern eigenvalues in lam_range)",
         "gamma": None if gamma is None else float(gamma),
         "hold": 0.0,
+        "model_error": None,
         "source": "plant file (the certificate records no coverage)" if cov is None else "certificate coverage",
         "plant": plant.name,
         # whether what is printed as certified was checked here or is only read from a record
@@ -136,6 +142,8 @@ def coverage_of(ctrl, plant) -> dict:
             out["mismatch"] = [float(x) for x in (m if np.ndim(m) else [m] * s)]
         if cov.get("hold") is not None:
             out["hold"] = float(cov["hold"])
+        if cov.get("model_error"):
+            out["model_error"] = dict(cov["model_error"])
         if cov.get("controller_rho") is not None:
             out["mismatch_in"] = "plant" if cov["controller_rho"] == "common" else "plant and controller"
         elif cov.get("mismatch_in") is not None:

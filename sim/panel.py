@@ -64,7 +64,7 @@ def coverage_text(coverage) -> str:
 
 def envelope_coverage_text(cert: dict) -> str | None:
     """One line from an envelope's ``certificate`` record (``sim.envelope.coverage_of``: box,
-    rate, tau_bar, delay_rate, mismatch, hold, actuators, lam_range, network, region), or None if
+    rate, tau_bar, delay_rate, mismatch, hold, actuators, model_error, lam_range, network, region), or None if
     it has no box."""
     box = cert.get("box")
     if not isinstance(box, dict) or "names" not in box:
@@ -88,6 +88,11 @@ def envelope_coverage_text(cert: dict) -> str | None:
     parts.append(f"u held {_fmt(hold)} s (controller hold)" if hold else "no hold of u (continuous controller)")
     if cert.get("actuators"):
         parts.append(f"actuators: {cert['actuators']}")
+    me = cert.get("model_error")
+    if isinstance(me, dict) and me.get("size") is not None:
+        q = "|u|" if me.get("on") == "input" else "|(x, u)|"
+        parts.append(f"model error <= {_fmt(me['size'])} {q} per agent"
+                     + (f" ({me['how']})" if me.get("how") else ""))
     if cert.get("lam_range") is not None:
         parts.append(f"lambda in {_fmt(cert['lam_range'])}")
     parts.append(str(cert.get("network", "any N, any switching in the family")))

@@ -74,7 +74,8 @@ def test_hold_certificate_records_the_size_and_how_it_was_obtained():
     how = "measured by sim.fidelity over the envelope"
     cert = hold_certificate(p, c, 0.01, model_error={"size": 0.3, "how": how})
     assert cert.passed
-    assert cert.coverage.model_error == {"size": 0.3, "on": "state", "rows": None, "how": how}
+    assert cert.coverage.model_error == {"size": 0.3, "on": "state", "rows": None, "how": how, "region": None,
+                                         "residual": 0.0}
     line = next(ln for ln in cert.coverage.lines() if ln.startswith("model error:"))
     assert "0.3" in line and how in line
     plain = hold_certificate(p, c, 0.01)
@@ -101,7 +102,11 @@ def test_plant_file_declares_the_model_error():
     how = "measured by sim.fidelity over the envelope"
     p = _design_plant({"delay_rate": "any", "hold_period": 0.01, "model_error": {"size": 0.2, "how": how}})
     assert p.design.model_error == ModelError(0.2, "state", None, how)
-    assert p.design.certificate_options() == {"model_error": {"size": 0.2, "on": "state", "rows": None, "how": how}}
+    q = _design_plant({"delay_rate": "any", "hold_period": 0.01,
+                       "model_error": {"size": 0.2, "region": {"speed": 3, "yaw_rate": 20.0}}})
+    assert q.design.model_error.to_dict()["region"] == {"speed": 3.0, "yaw_rate": 20.0}
+    assert p.design.certificate_options() == {"model_error": {"size": 0.2, "on": "state", "rows": None, "how": how,
+                                                              "region": None, "residual": 0.0}}
     assert "model_error" not in p.design.synthesis_options()  # certified after the synthesis
 
 
@@ -113,6 +118,8 @@ def test_plant_file_declares_the_model_error():
     ({"size": 0.1, "rows": [0], "on": "input"}, r"design\.model_error\.rows: only with on = 'state'"),
     ({"size": 0.1, "sise": 1}, r"design\.model_error\.sise: unknown key"),
     ({"size": 0.1, "how": 3}, r"design\.model_error\.how: expected a string"),
+    ({"size": 0.1, "region": {"speed": -1.0}}, r"design\.model_error\.region\.speed: expected a finite bound > 0"),
+    ({"size": 0.1, "region": [1.0]}, r"design\.model_error\.region: expected a table of bounds"),
     (0.1, r"design\.model_error: expected a table"),
 ])
 def test_bad_model_error_is_refused_naming_the_field(me, pattern):

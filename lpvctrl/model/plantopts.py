@@ -112,16 +112,23 @@ class ModelError:
 
     on: "state" (q_i = (x_i, u_i), p_i enters the plant state rows ``rows``; None: every row) or
     "input" (q_i = u_i, p_i is added to u_i: it enters through B2); how: how the size was
-    obtained (recorded in the coverage: a measured size is a measurement, not a proof)."""
+    obtained (recorded in the coverage: a measured size is a measurement, not a proof); region:
+    the state region the size was measured over, as (name, bound) pairs on |quantity| (names the
+    robot's monitor knows; lpvctrl only carries them), or None; residual: the part of the measured
+    departure that is not proportional to q (state units per second, at q = 0): not covered by
+    the channel, recorded so that a run can list it with its size."""
 
     size: float
     on: str = "state"
     rows: tuple | None = None
     how: str = ""
+    region: tuple | None = None
+    residual: float = 0.0
 
     def to_dict(self) -> dict:
         return {"size": float(self.size), "on": self.on, "rows": None if self.rows is None else list(self.rows),
-                "how": self.how}
+                "how": self.how, "region": None if self.region is None else dict(self.region),
+                "residual": float(self.residual)}
 
     @classmethod
     def from_any(cls, v, field: str = "model_error") -> "ModelError | None":
@@ -130,9 +137,9 @@ class ModelError:
             return v
         if not isinstance(v, dict):
             raise ValueError(f"{field}: expected a table {{size = eps, on = 'state'|'input', how = '...'}}, got {v!r}")
-        extra = set(v) - {"size", "on", "rows", "how"}
+        extra = set(v) - {"size", "on", "rows", "how", "region", "residual"}
         if extra:
-            raise ValueError(f"{field}.{sorted(extra)[0]}: unknown key (expected size, on, rows, how)")
+            raise ValueError(f"{field}.{sorted(extra)[0]}: unknown key (expected size, on, rows, how, region, residual)")
         if "size" not in v:
             raise ValueError(f"{field}.size: missing (the bound eps on |p_i| / |q_i|)")
         size = v["size"]
@@ -153,7 +160,18 @@ class ModelError:
         how = v.get("how", "")
         if not isinstance(how, str):
             raise ValueError(f"{field}.how: expected a string (how the size was obtained), got {how!r}")
-        return cls(float(size), on, rows, how)
+        region = v.get("region")
+        if region is not None:
+            if not isinstance(region, dict) or not region:
+                raise ValueError(f"{field}.region: expected a table of bounds {{name = bound}}, got {region!r}")
+            for k, b in region.items():
+                if (isinstance(b, bool) or not isinstance(b, (int, float)) or not math.isfinite(b) or b <= 0):
+                    raise ValueError(f"{field}.region.{k}: expected a finite bound > 0, got {b!r}")
+            region = tuple((str(k), float(b)) for k, b in region.items())
+        res = v.get("residual", 0.0)
+        if isinstance(res, bool) or not isinstance(res, (int, float)) or not math.isfinite(res) or res < 0:
+            raise ValueError(f"{field}.residual: expected a finite number >= 0, got {res!r}")
+        return cls(float(size), on, rows, how, region, float(res))
 
 
 @dataclass(frozen=True)
