@@ -148,6 +148,13 @@ def report(robot, quick: bool = False) -> dict:
 
     r = get(robot)
     rep = r.fidelity_report(lpvctrl.load_plant(r.plant), quick=quick)
+    if "model_error" not in rep:
+        from .model_error import REPORTS
+
+        if r.name in REPORTS:
+            rep = dict(rep, model_error=REPORTS[r.name](quick=quick))
+            rep["summary"] = dict(rep["summary"], model_error_gain=rep["model_error"]["gain"],
+                                  model_error_residual=rep["model_error"]["residual"])
     return {"robot": r.name, "linearisation": rep["linearisation"], "trajectory": rep["trajectory"],
             "summary": rep["summary"], **{k: v for k, v in rep.items()
                                           if k not in ("linearisation", "trajectory", "summary")},

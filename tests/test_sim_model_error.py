@@ -121,3 +121,19 @@ def test_cover_model_error_without_a_region_moves_nothing():
     _cover_model_error({"model_error": {"size": 0.1, "region": None, "residual": 0.0}}, env, unc,
                        ("hand_velocity_model_error",))
     assert "hand_velocity_model_error" in unc and env["model_error"]["run_inside_region"] is False
+
+
+def test_vtol_model_error_is_measured_and_zero_at_trim():
+    """The VTOL's measurement (measured only, its certificate is not solved with it): trim is exact
+    (residual 0: every rest sample is a trimmed flight), and the gain is positive (the body-axis
+    rotation by the pitch angle is not in the LPV model) and finite."""
+    from sim.model_error import vtol_model_error_samples
+
+    p = lpvctrl.load_plant("vtol_physical")
+    rep = model_error_gain(vtol_model_error_samples(p, 150, rng=2), 0.01)
+    assert rep["residual"] < 1e-9 and rep["rest_samples"] > 0
+    assert 0.01 < rep["gain"] < 100
+    # a sample at small pitch and small inputs departs less, per unit (x, u), than the worst one
+    small = model_error_gain(vtol_model_error_samples(p, 150, rng=2, region={
+        "x1_ft_s": 1.0, "x2_ft_s": 1.0, "x3_deg_s": 1.0, "x4_deg": 1.0, "u1": 0.2, "u2": 0.2}), 0.01)
+    assert small["gain"] < rep["gain"]
