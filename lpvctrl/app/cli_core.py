@@ -20,12 +20,16 @@ def _cmd_synth(args) -> int:
     controller_rho = args.controller_rho or design.controller_rho
     post = None if args.mismatch is not None else design.mismatch  # certified after the synthesis
     used = [f"{k} = {getattr(design, k)!r}" for k in design.declared
-            if getattr(args, k, None) is None and k != "hold_period"]
+            if getattr(args, k, None) is None and k not in ("hold_period", "model_error")]
     if used:
         print(f"design options from {args.plant} [design]: {', '.join(used)} (flags override)", flush=True)
     if design.hold_period is not None:
         print(f"design.hold_period = {design.hold_period:g} s: recorded, not certified (the synthesis takes no "
               "zero-order hold yet)", flush=True)
+    if design.model_error is not None:
+        print(f"design.model_error = {design.model_error.size:g} ({design.model_error.on}): recorded, not certified "
+              "here (the held-loop certificate covers it: lpvctrl.certify.hold_certificate(..., model_error=...), as "
+              "sim.closedloop.physical_controller does)", flush=True)
     res = synth_to_file(args.plant, args.out, mode=args.mode, grid=args.grid, solver=args.solver,
                         certify_solver=args.certify_solver, condition=not args.no_condition, progress=not args.quiet,
                         delay_rate=delay_rate, mismatch=mismatch, controller_rho=controller_rho,
