@@ -776,8 +776,8 @@ def servo_steps(size: float = 0.5) -> dict:
 #: |slot-frame hand velocity| (m/s), |u1| (m/s), |u2| (0.1 m/s per unit), |yaw rate| (rad/s, the
 #: yaw servo's range), |the axle's sideways speed| (m/s: the slides lag a heading that turns),
 #: any heading, the servos inside their ranges (actuator_demand <= 1)
-MODEL_ERROR_REGION = {"slot_error_m": 0.3, "hand_velocity_m_s": 3.0, "u_speed": 3.0, "u_lateral": 30.0,
-                      "yaw_rate_rad_s": 20.0, "axle_lateral_speed_m_s": 0.3}
+MODEL_ERROR_REGION = {"slot_error_m": 0.3, "hand_velocity_m_s": 3.0, "u_speed": 6.0, "u_lateral": 30.0,
+                      "yaw_rate_rad_s": 20.0, "axle_lateral_speed_m_s": 1.0}
 
 
 def model_error_samples(plant, n_samples: int = 2000, rng=0, region=None):
@@ -847,7 +847,7 @@ def model_error_report(plant=None, quick: bool = False) -> dict:
     from ..fidelity import model_error_gain
 
     plant = plant or lpvctrl.load_plant("unicycle_physical")
-    samples = model_error_samples(plant, 300 if quick else 3000)
+    samples = model_error_samples(plant, 300 if quick else 6000)
     rig = build_scene(NAME, 1).model
     rep = model_error_gain(samples, 0.01)
     rep.update(plant=plant.name, region=dict(MODEL_ERROR_REGION), integrator=mujoco.mjtIntegrator(rig.opt.integrator).name,
