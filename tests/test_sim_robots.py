@@ -15,7 +15,7 @@ import pytest
 import lpvctrl
 from sim import robots
 from sim.closedloop import run_scenario, summarize
-from sim.robots.unicycle import HandPointOrbit, Unicycle
+from sim.robots.unicycle import Unicycle, UnicycleOrbit
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,7 +51,7 @@ class _Twin(Unicycle):
     name = "twin"
 
     def scenario(self, n_agents, plant, **kw):
-        return HandPointOrbit(n_agents, robot=self.name, **kw)
+        return UnicycleOrbit(n_agents, robot=self.name, **kw)  # the unicycle's own scenario class
 
 
 @pytest.fixture
