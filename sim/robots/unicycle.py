@@ -352,8 +352,8 @@ class HandPointOrbit(Agents):
         if self.lag is not None:  # the plant models the servos: what is left is the lag model's error
             return {"hand_velocity_model_error": {
                 "what": f"the hand's slot-frame velocity one control period ahead against the plant's first-order "
-                        f"actuator model (time constant {self.lag:g} s): the yaw servo's centripetal term d omega^2 "
-                        "and the heading change within a period; model error, not covered",
+                        f"actuator model (time constant {self.lag:g} s), the push counted as w: model error (covered "
+                        "only by a certificate with a model-error channel, in a run inside its region)",
                 "largest_error_m_s": self._nu_err, "largest_velocity_m_s": self._nu_max}}
         return {"yaw_servo_lag": {
             "what": "the velocity servos (time constant mass/kv = 0.01 s) lag their setpoints; the LPV model "
