@@ -130,3 +130,19 @@ def test_bad_model_error_is_refused_naming_the_field(me, pattern):
 def test_model_error_needs_the_hold():
     with pytest.raises(ValueError, match=r"design\.model_error: only with design\.hold_period"):
         _design_plant({"delay_rate": "any", "model_error": {"size": 0.1}})
+
+
+def test_a_certificate_with_the_channel_is_one_without_it():
+    """Dropping the channel's rows and columns from W (a principal submatrix) leaves the LMI
+    without it at the same values: so gamma without the channel is never above gamma with it (a
+    second computation, by numpy, of what the solve says)."""
+    from lpvctrl.lmi.hold import numeric_worst
+
+    p = _scalar_plant(lower=0.0, upper=0.5, a_rho=1.0)
+    c = _static_gain(p, K)
+    a = hold_analysis(p, c, 0.01, model_error={"size": 0.2})
+    assert a.holds
+    n0 = 4 * 2 * p.n + p.nw
+    v0 = dict(a.values, G=a.values["G"][:n0], dm=None)
+    assert numeric_worst(p, v0, 0.01, []) < 0
+    assert hold_analysis(p, c, 0.01).gamma <= a.gamma * (1 + 1e-6)
