@@ -50,7 +50,7 @@ def test_unicycle_rig_within_the_declared_model_error():
     assert "measured by sim.fidelity" in me.how
     rep = model_error_gain(model_error_samples(p, 300, rng=7), 0.01)
     assert rep["samples"] > 50
-    assert rep["gain"] <= me.size and rep["residual"] <= 1.5 * me.residual
+    assert rep["gain"] <= me.size and rep["residual"] <= me.residual
 
 
 def test_the_old_rig_departs_far_beyond_the_declared_size():
