@@ -89,10 +89,18 @@ def summarize(traj: Trajectory, fidelity_dir: str | Path = "renders") -> dict:
             rep = {"summary": d.get("summary"), "trajectory": d.get("trajectory")}
         except (ValueError, OSError):
             rep = None
-    summ["not_covered"] = dict(summ.get("not_covered") or {}, state_outside_the_lpv_model={
-        "what": "the rigid body's departure from the LPV model it is certified on (linearisation and trajectory "
-                "errors against MuJoCo, by input amplitude): measured by the fidelity report, not covered",
-        "fidelity_report": str(path), "command": f"python -m sim.fidelity {traj.robot.name}", "report": rep})
+    entry = {"what": "the rigid body's departure from the LPV model it is certified on (linearisation and "
+                     "trajectory errors against MuJoCo, by input amplitude): measured by the fidelity report, not covered",
+             "fidelity_report": str(path), "command": f"python -m sim.fidelity {traj.robot.name}", "report": rep}
+    covered_me = ((summ.get("envelope") or {}).get("covered") or {}).get("model_error")
+    if covered_me and covered_me.get("run_inside_region"):
+        # the certificate's model-error channel covers it, with the size sim.fidelity measured over the region
+        covered_me.setdefault("measured_in_run", {})["state_outside_the_lpv_model"] = dict(
+            entry, what="the rigid body's departure from the LPV model: covered by the certificate's model-error "
+                        f"channel (size {covered_me.get('size')}, {covered_me.get('how')}); the run stayed inside the "
+                        "region it was measured over")
+        return summ
+    summ["not_covered"] = dict(summ.get("not_covered") or {}, state_outside_the_lpv_model=entry)
     return summ
 
 
@@ -136,7 +144,8 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     and certified through the one cache (``lpvctrl.cached_synthesis``, default renders/cache)
     with the options of that plant file's ``[design]`` table (``plant.design``).
 
-    Options the synthesis does not take (``mismatch``, ``controller_rho``: MATH §9.3) are
+    Options the synthesis does not take (``mismatch``, ``controller_rho``: MATH §9.3; a
+    ``model_error``, with the hold: :func:`lpvctrl.certify.hold_certificate`) are
     certified after it with ``lpvctrl.certify`` (whole box, the same delay_rate); that
     certificate, its coverage and its gamma (the guarantee for the physical run) replace the
     synthesis certificate in the controller's info (the latter kept as
@@ -157,7 +166,7 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     opts = {"mode": "vertex", **design.synthesis_options()}
     post = design.certificate_options()
     ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
-    if not post or not any(np.atleast_1d(post.get("mismatch", [0.0]))):
+    if not post or not (any(np.atleast_1d(post.get("mismatch", [0.0]))) or post.get("model_error")):
         return ctrl, plant
     cert_opts = {"delay_rate": opts.get("delay_rate", "grad"), "region": "box", **post}
     if opts.get("hold"):  # the controller is for a held u: so is its certificate

@@ -7,10 +7,14 @@ Each registered robot (:mod:`sim.robots`) provides its rig and report (``Robot.f
     converted to continuous time, against the LPV A(rho), B(rho) as relative errors;
 (b) trajectories: one input sequence of growing amplitude through MuJoCo and through the LPV
     model; the relative error against amplitude shows where the linear model stops being
-    faithful.
+    faithful;
+(c) the model-error gain (``model_error``, where the robot measures it:
+    :func:`sim.lpvfit.model_error_gain`): the largest one-period departure of the rigid body from
+    the physical plant's LPV model over samples of a declared state region, as a gain, the size of
+    the certificate's model-error channel (``[design].model_error`` of the plant file, MATH §9.3).
 The generic pieces (finite differences, zero-order-hold integrals, the input sequence, error
-norms) are the engine floor's :mod:`sim.lpvfit`; this module is the entry point: the report
-wrapper, the plot and the CLI.
+norms, the model-error gain) are the engine floor's :mod:`sim.lpvfit`; this module is the entry
+point: the report wrapper, the plot and the CLI.
 """
 
 from __future__ import annotations
@@ -31,9 +35,9 @@ from pathlib import Path  # noqa: E402
 import lpvctrl  # noqa: E402
 
 from ._cli import check_finite_args, check_output, entry_point  # noqa: E402
-from .lpvfit import central_jacobian  # noqa: E402,F401 - kept importable from here
+from .lpvfit import central_jacobian, lpv_period_step, model_error_gain  # noqa: E402,F401 - kept importable from here
 
-__all__ = ["central_jacobian", "report", "plot", "main"]
+__all__ = ["central_jacobian", "model_error_gain", "lpv_period_step", "report", "plot", "main"]
 
 
 def report(robot, quick: bool = False) -> dict:
@@ -44,6 +48,13 @@ def report(robot, quick: bool = False) -> dict:
 
     r = get(robot)
     rep = r.fidelity_report(r.plants()["paper"], quick=quick)
+    if "model_error" not in rep:
+        from .model_error import REPORTS
+
+        if r.name in REPORTS:
+            rep = dict(rep, model_error=REPORTS[r.name](quick=quick))
+            rep["summary"] = dict(rep["summary"], model_error_gain=rep["model_error"]["gain"],
+                                  model_error_residual=rep["model_error"]["residual"])
     return {"robot": r.name, "linearisation": rep["linearisation"], "trajectory": rep["trajectory"],
             "summary": rep["summary"], **{k: v for k, v in rep.items()
                                           if k not in ("linearisation", "trajectory", "summary")},

@@ -296,7 +296,7 @@ def cached_certificate(name: str, plant, ctrl: Controller, options: dict, cache_
 
     hold = opts.pop("hold", None)
     if hold:  # the controller is for a held u: so is its certificate
-        c = hold_certificate(plant, ctrl, float(hold), mismatch=opts.get("mismatch"))
+        c = hold_certificate(plant, ctrl, float(hold), mismatch=opts.get("mismatch"), model_error=opts.get("model_error"))
     else:
         c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **opts)
     if not c.passed:
