@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import lpvctrl
-from sim.closedloop import _cover_model_error
-from sim.fidelity import lpv_period_step, model_error_gain
+from sim.loop import _cover_model_error
+from sim.lpvfit import lpv_period_step, model_error_gain
 from sim.robots.unicycle import MODEL_ERROR_REGION, model_error_samples
 
 
