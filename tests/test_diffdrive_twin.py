@@ -173,7 +173,7 @@ def test_tyre_friction_axis_sets_the_tyres_only():
 
 @pytest.mark.slow
 def test_slippery_floor_leaves_the_envelope():
-    """DiffDrive.stress_slip (tyre friction 0.05, no push): the tyres cannot hold the orbit's
+    """DiffDrive.more_stress["slip"] (tyre friction 0.05, no push): the tyres cannot hold the orbit's
     centripetal force, the robots skid and the run (5 robots, 12 s) leaves its envelope, late
     (the envelope sees the skid only through the torque the servos then demand), while the same
     controller on the default floor stays inside. Slow: the held-loop controller, 24 s of physics."""
@@ -182,7 +182,7 @@ def test_slippery_floor_leaves_the_envelope():
     ctrl, plant = physical_controller("diffdrive")
     r = get("diffdrive")
     n, secs = r.default("agents"), r.default("seconds")
-    slip = run_scenario(r, ctrl, n, secs, rng=0, plant=plant, **r.stress_slip)
+    slip = run_scenario(r, ctrl, n, secs, rng=0, plant=plant, **r.more_stress["slip"])
     assert not slip.envelope["inside"] and "actuator_demand" in slip.envelope["left"]
     # the lag model's one-period error shows the skid from its onset (nominal: 3 mm/s)
     assert slip.not_covered["hand_velocity_model_error"]["largest_error_m_s"] > 0.1

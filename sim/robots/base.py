@@ -37,6 +37,9 @@ class Robot:
     #: the demo's stress scenario (scenario keywords that take a certified run outside its
     #: envelope, e.g. ``{"push_force": (0.0, 1500.0)}``), or None: no stress run
     stress: dict | None = None
+    #: further stress scenarios of the robot's own, by name (scenario keywords as ``stress``), e.g.
+    #: the diffdrive's ``{"slip": {"tyre_friction": 0.05, ...}}``; the demo runs only ``stress``
+    more_stress: dict = {}
     #: whether the physics-vs-network comparison (``sim.compare``) runs the physical controller
     #: (its network twin runs on the physical plant) rather than the paper plant's
     compare_physical: bool = False

@@ -824,9 +824,9 @@ class DiffDrive(Robot):
     #: a second stress scenario of its own: a slippery floor (tyre friction 0.05, no push), on which
     #: the tyres cannot hold the orbit's centripetal force (mu N = 1.07 N < M v omega = 1.45 N) and
     #: the robots skid outward; it leaves the envelope through the torque the servos then demand
-    #: (``run_scenario("diffdrive", ctrl, plant=plant, **DiffDrive.stress_slip)``; the demo runs only
+    #: (``run_scenario(robot, ctrl, plant=plant, **robot.more_stress["slip"])``; the demo runs only
     #: ``stress``)
-    stress_slip = {"tyre_friction": 0.05, "push_force": (0.0, 0.0)}
+    more_stress = {"slip": {"tyre_friction": 0.05, "push_force": (0.0, 0.0)}}
     robot_file = ROBOT_FILE
     env_file = "diffdrive/floor.xml"
     defaults = {"agents": 5, "seconds": 12.0, "render_seconds": 12.0, "compare_seconds": 10.0,
