@@ -228,9 +228,12 @@ class EnvelopeMonitor:
         """(q,) bool: which bounds the latest period leaves (the last row of ``series()["violations"]``,
         without recomputing the whole history: for callers that need it every period)."""
         v = self._val[-1]
-        lo, hi = self._bounds()
-        scale = 1e-9 * np.maximum(1.0, np.where(np.isfinite(hi), np.abs(hi), 1.0))
-        return (v > hi + scale) | (v < lo - scale)
+        c = getattr(self, "_last_bounds", None)
+        if c is None or c[0] != len(v):  # the bounds are fixed for the run: computed once
+            lo, hi = self._bounds()
+            scale = 1e-9 * np.maximum(1.0, np.where(np.isfinite(hi), np.abs(hi), 1.0))
+            c = self._last_bounds = (len(v), hi + scale, lo - scale)
+        return (v > c[1]) | (v < c[2])
 
     def series(self) -> dict:
         """{"t": (T,), "inside": (T,) bool, "violations": (T, q) bool, "names": (q,)}"""

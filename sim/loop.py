@@ -214,6 +214,8 @@ class Agents:
     def scheduling(self, data, t) -> tuple[np.ndarray, np.ndarray]: ...  # rho_i (N, s), rho_delay (s,)
     def actuate(self, data, t, u) -> None: ...
     def physics_substep(self, data, t) -> None: ...
+    # optional: substep_runs(t, h, k) -> run lengths (summing to k) over which physics_substep
+    # changes nothing, so that the loop steps MuJoCo once per run (mj_step with nstep); or None
     def after_control(self, data, t, control_dt) -> None: ...
     def positions(self, data) -> np.ndarray: ...  # (N, 3)
 
@@ -417,9 +419,22 @@ class PhysicsLoop:
         if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
             self.demand = max(self.demand, float(agents.demand()))
         h = self.h
-        for j in range(self.k):
-            agents.physics_substep(data, t + j * h)
-            mujoco.mj_step(model, data)
+        # a scenario whose physics_substep is the same over runs of substeps says so (substep_runs:
+        # the lengths of those runs, summing to k); each run is then one mj_step(nstep=n) call, the
+        # same steps as one call per substep
+        runs = agents.substep_runs(t, h, self.k) if hasattr(agents, "substep_runs") else None
+        if runs is None:
+            for j in range(self.k):
+                agents.physics_substep(data, t + j * h)
+                mujoco.mj_step(model, data)
+        else:
+            j = 0
+            for n in runs:
+                agents.physics_substep(data, t + j * h)
+                mujoco.mj_step(model, data, nstep=n)
+                j += n
+            if j != self.k:
+                raise RuntimeError(f"substep_runs: expected runs summing to {self.k} substeps, got {list(runs)}")
         if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:  # the physics blew up: stop now
             raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (MuJoCo: bad acceleration, "
                                      f"{self.said[-1] if self.said else 'mjWARN_BADQACC'})")
@@ -469,6 +484,10 @@ class PhysicsLoop:
                           not_covered=uncovered)
 
 
+#: from this many agents on, :func:`simulate` forms the neighbour sums with sparse patterns
+SPARSE_PATTERNS_FROM = 64
+
+
 def simulate(agents: Agents, controller, plant, seconds: float, control_dt: float = 0.01,
              switch_period: float = 1.0, rng: np.random.Generator | int | None = 0,
              patterns: np.ndarray | None = None, switching=None, progress: bool = False,
@@ -495,6 +514,14 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
                        switch_period=switch_period, rng=rng, patterns=patterns, switching=switching,
                        exchange=exchange, coverage=coverage, controller=controller)
     xk = np.zeros((agents.n, controller.n))
+    # large rings: the neighbour sum through the sparse pattern (2 sigma + 1 entries a row), not a
+    # dense (N, N) product
+    sparse = None
+    if agents.n >= SPARSE_PATTERNS_FROM:
+        import scipy.sparse
+
+        sparse = [scipy.sparse.csr_array(P) for P in loop.patterns]
+    g, rho_g = None, None  # the gains, re-evaluated only when a controller's schedule moves
     bar = None
     if progress:
         from lpvctrl.console import progress_bar
@@ -506,8 +533,10 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging loop: one line below, no numpy noise
             for s in range(loop.steps + 1):
                 tick = loop.sense(xk)
-                nb = tick.pattern @ tick.received
-                g = controller.at_many(tick.signals.controller)
+                nb = tick.pattern @ tick.received if sparse is None else sparse[tick.sigma] @ tick.received
+                rho_c = tick.signals.controller
+                if g is None or not np.array_equal(rho_c, rho_g):
+                    g, rho_g = controller.at_many(rho_c), np.array(rho_c, dtype=float, copy=True)
                 u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
                      + np.einsum("nij,nj->ni", g["Da"], tick.y))
                 if s < loop.steps:

@@ -25,6 +25,7 @@ Reusable by other hand-point robots (e.g. a wheeled differential drive on the sa
 
 from __future__ import annotations
 
+import functools
 
 import mujoco
 import numpy as np
@@ -271,6 +272,7 @@ class HandPointOrbit(Agents):
         self._lag = 0.0
         self._om_cmd_max = 0.0
         self._yaw_rate_max = 0.0
+        self._slot_cache = self._nu_cache = None
 
     def events(self) -> dict:
         return {"push_agent": self.push_agent, "push_window": list(self.push),
@@ -288,6 +290,7 @@ class HandPointOrbit(Agents):
         self._last_omega = None
         self._om_cmd = None
         self._lag = self._om_cmd_max = self._yaw_rate_max = 0.0
+        self._slot_cache = self._nu_cache = None
 
     def _rho1(self, data, t):
         if self.mode == "exogenous":
@@ -308,23 +311,43 @@ class HandPointOrbit(Agents):
         return out
 
     def hand_velocity(self, data) -> np.ndarray:
-        """World velocity (N, 2) of each hand site."""
+        """World velocity (N, 2) of each hand site: MuJoCo's ``mj_objectVelocity`` (world frame)
+        for all sites in one array operation, the same arithmetic: the body's com-based spatial
+        velocity cvel = [omega; v] moved to the site, v - (p_site - c_root) x omega."""
+        sid = self.iface.site_hand
+        body = self.model.site_bodyid[sid]
+        cvel = data.cvel[body]
+        dif = data.site_xpos[sid] - data.subtree_com[self.model.body_rootid[body]]
         out = np.empty((self.n, 2))
-        res = np.zeros(6)
-        for i, sid in enumerate(self.iface.site_hand):
-            mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_SITE, int(sid), res, 0)
-            out[i] = res[3:5]
+        out[:, 0] = cvel[:, 3] - (dif[:, 1] * cvel[:, 2] - dif[:, 2] * cvel[:, 1])
+        out[:, 1] = cvel[:, 4] - (dif[:, 2] * cvel[:, 0] - dif[:, 0] * cvel[:, 2])
         return out
 
+    def _slots(self, t):
+        """(r, r', psi) of the slots at t: :func:`orbit_slots` and :func:`slot_frame`, computed
+        once per control tick (measure, actuate and after_control ask at the same instants);
+        the arrays are shared: read only."""
+        c = self._slot_cache
+        if c is None or c[0] != t:
+            r, rdot = orbit_slots(t, self.n, self.radius, self.omega)
+            c = self._slot_cache = (t, r, rdot, slot_frame(t, self.n, self.omega))
+        return c[1], c[2], c[3]
+
     def _slot_velocity(self, data, t) -> np.ndarray:
-        """nu_i = R(psi_i)^T (p_h,i' - r_i'(t)): the hand's velocity relative to its slot, slot frame."""
-        _, rdot = orbit_slots(t, self.n, self.radius, self.omega)
-        return _rotT(slot_frame(t, self.n, self.omega), self.hand_velocity(data) - rdot)
+        """nu_i = R(psi_i)^T (p_h,i' - r_i'(t)): the hand's velocity relative to its slot, slot frame
+        (kept while neither t nor the physics moves: after_control at t and the next tick's
+        measure and actuate at t read the same state; read only)."""
+        key = (t, float(data.time), id(data))
+        c = self._nu_cache
+        if c is None or c[0] != key:
+            _, rdot, psi = self._slots(t)
+            c = self._nu_cache = (key, _rotT(psi, self.hand_velocity(data) - rdot))
+        return c[1]
 
     def measure(self, data, t):
-        r, _ = orbit_slots(t, self.n, self.radius, self.omega)
+        r, _, psi = self._slots(t)
         if self.frame == "slot":
-            x = _rotT(slot_frame(t, self.n, self.omega), self.iface.hand(data) - r)
+            x = _rotT(psi, self.iface.hand(data) - r)
             if self.lag is not None:
                 x = np.concatenate([x, self._slot_velocity(data, t)], axis=1)
         else:
@@ -369,16 +392,14 @@ class HandPointOrbit(Agents):
         return rho, np.array([0.0, rho2])
 
     def actuate(self, data, t, u):
-        _, rdot = orbit_slots(t, self.n, self.radius, self.omega)
+        r, rdot, psi = self._slots(t)
         if self.frame == "slot":
             # hand velocity = R(psi) diag(1, d) u + r'(t); (v, omega) = diag(1, 1/d) R(phi)^T of it
-            psi = slot_frame(t, self.n, self.omega)
             d = getattr(self.iface, "d", HAND_OFFSET)
             ff = rdot
             if self.lag is not None:
                 # the servos lag their setpoints: command r' + T r'' so that the slot's own motion is
                 # followed exactly (r'' = -Omega^2 (r - c)); u is then the lag's input in the slot frame
-                r, _ = orbit_slots(t, self.n, self.radius, self.omega)
                 ff = rdot - self.lag * self.omega ** 2 * r
                 self._pending = (t, self._slot_velocity(data, t), np.asarray(u, float).copy())
             u_tot = self.iface.feedforward(data, _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + ff)
@@ -408,8 +429,8 @@ class HandPointOrbit(Agents):
                 # the push is the disturbance w (it enters like u: a force F on a servo-held body of mass m
                 # moves the lag's target by T F / m), not model error
                 acc = self.push_force / float(self.model.body_subtreemass[self.push_body])
-                psi = slot_frame(t0, self.n, self.omega)
-                target[self.push_agent] += self.lag * _rotT(psi[[self.push_agent]], acc[None])[0]
+                psi = slot_frame(t0, self.n, self.omega)[[self.push_agent]]
+                target[self.push_agent] += self.lag * _rotT(psi, acc[None])[0]
             pred = _lag_step(nu0, target, self.omega, self.lag, control_dt)
             nu1 = self._slot_velocity(data, t)
             self._nu_err = max(self._nu_err, float(np.max(np.abs(nu1 - pred))))
@@ -419,6 +440,22 @@ class HandPointOrbit(Agents):
         self._yaw_rate_max = max(self._yaw_rate_max, float(np.max(np.abs(wz))))
         if self._om_cmd is not None:
             self._lag = max(self._lag, float(np.max(np.abs(wz - self._om_cmd))))
+
+    def substep_runs(self, t, h, k):
+        """Runs of substeps over which the push is constant (on or off), for :class:`sim.loop.PhysicsLoop`;
+        None where a subclass's physics_substep does more than the push."""
+        if type(self).physics_substep is not HandPointOrbit.physics_substep:
+            return None
+        if self.push_body is None:
+            return [k]
+        on = [self.push[0] <= t + j * h < self.push[1] for j in range(k)]
+        runs = [1]
+        for j in range(1, k):
+            if on[j] == on[j - 1]:
+                runs[-1] += 1
+            else:
+                runs.append(1)
+        return runs
 
     def physics_substep(self, data, t):
         if self.push_body is None:
@@ -430,15 +467,25 @@ class HandPointOrbit(Agents):
         return data.site_xpos[self.iface.site_hand].copy()
 
 
-def _lag_step(nu, target, omega: float, T: float, h: float) -> np.ndarray:
-    """nu (N, 2) after h s of nu' = Omega J nu + (target - nu) / T, target held (exact)."""
+@functools.lru_cache(maxsize=64)
+def _lag_transition(omega: float, T: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(E_nu^T, E_target^T) of :func:`_lag_step`, one expm per (Omega, T, h) (read only)."""
     from scipy.linalg import expm
 
     A = omega * np.array([[0.0, 1.0], [-1.0, 0.0]]) - np.eye(2) / T
     M = np.zeros((4, 4))
     M[:2, :2], M[:2, 2:] = A * h, np.eye(2) * h / T
     E = expm(M)
-    return nu @ E[:2, :2].T + target @ E[:2, 2:].T
+    a, b = E[:2, :2].T, E[:2, 2:].T
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
+
+
+def _lag_step(nu, target, omega: float, T: float, h: float) -> np.ndarray:
+    """nu (N, 2) after h s of nu' = Omega J nu + (target - nu) / T, target held (exact)."""
+    a, b = _lag_transition(float(omega), float(T), float(h))
+    return nu @ a + target @ b
 
 
 class UnicycleOrbit(HandPointOrbit):
