@@ -200,7 +200,7 @@ class EnvelopeMonitor:
             t0, rp0, rb0, a0 = self._last
             h = t - t0
             rb_rate = np.abs(rb - rb0) / h
-            rp_rate = np.max(np.abs(rp - rp0), axis=0) / h
+            rp_rate = np.abs(rp - rp0).max(axis=0) / h
             age_rate = (age - a0) / h
         self._last = (t, rp.copy(), rb.copy(), float(age))
         # for the two-sided quantities keep the extreme that is further outside
@@ -209,8 +209,8 @@ class EnvelopeMonitor:
         rp_lo, rp_hi = rp.min(axis=0), rp.max(axis=0)
         lo_p, hi_p = lo - self.dbar, hi + self.dbar
         rp_v = np.where((lo_p - rp_lo) > (rp_hi - hi_p), rp_lo, rp_hi)
-        val = np.concatenate([rb_v, rb_rate, rp_v, rp_rate, np.max(np.abs(rp - rb), axis=0),
-                              np.max(np.abs(rc - rb), axis=0), [age, age_rate],
+        val = np.concatenate([rb_v, rb_rate, rp_v, rp_rate, np.abs(rp - rb).max(axis=0),
+                              np.abs(rc - rb).max(axis=0), [age, age_rate],
                               [float((extra or {}).get(k, 0.0)) for k in self.extra]])
         self._t.append(float(t))
         self._val.append(val)

@@ -146,6 +146,8 @@ class Trajectory:
     control_dt: float
     physics_dt: float
     wall_s: float = 0.0
+    #: CPU seconds of this process in the loop (what a loaded machine does not inflate; 0: not measured)
+    cpu_s: float = 0.0
     monitor: dict = field(default_factory=dict)
     events: dict = field(default_factory=dict)
     switching: object = None
@@ -322,6 +324,9 @@ class PhysicsLoop:
         lim = self._lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
         self._c_lo, self._c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
         self._c_scale = np.maximum(np.abs(self._c_lo), np.abs(self._c_hi))
+        # the divisors of the demand (fixed for the run): a side without a range uses the other's scale
+        self._c_den_hi = np.where(self._c_hi > 0, self._c_hi, self._c_scale)
+        self._c_den_lo = np.where(self._c_lo < 0, self._c_lo, -self._c_scale)
         has_demand = lim.size > 0 or hasattr(agents, "demand")
         extra = {"actuator_demand": 1.0} if has_demand else {}
         if float(coverage.get("hold") or 0.0) > 0:  # a certificate for a hold covers control periods up to it
@@ -354,6 +359,7 @@ class PhysicsLoop:
         self.s = 0  # the next tick to sense
         self._sensed = False
         self.wall_s = 0.0
+        self.cpu_s = 0.0  # this process's CPU time in the loop (simulate sets both)
         #: MuJoCo's warning texts, where the caller routes them here (mujoco.set_mju_user_warning)
         self.said: list[str] = []
 
@@ -400,10 +406,10 @@ class PhysicsLoop:
         t = self.out_t[s]
         u = np.asarray(u, dtype=float)
         if self._u_prev is not None:
-            self.du_max = np.maximum(self.du_max, np.max(np.abs(u - self._u_prev), axis=0))
+            self.du_max = np.maximum(self.du_max, np.abs(u - self._u_prev).max(axis=0))
         self._u_prev = u
         self.out_u[s] = u
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite input)")
         self._sensed = False
         if s == self.steps:
@@ -413,9 +419,7 @@ class PhysicsLoop:
         lim = self._lim
         if lim.size:  # how far past its range each limited actuator is driven (1 = at the limit)
             c = data.ctrl[lim]
-            c_lo, c_hi, c_scale = self._c_lo, self._c_hi, self._c_scale
-            self.demand = float(np.max(np.where(c >= 0, c / np.where(c_hi > 0, c_hi, c_scale),
-                                                c / np.where(c_lo < 0, c_lo, -c_scale))))
+            self.demand = float(np.where(c >= 0, c / self._c_den_hi, c / self._c_den_lo).max())
         if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
             self.demand = max(self.demand, float(agents.demand()))
         h = self.h
@@ -477,7 +481,7 @@ class PhysicsLoop:
                                                           if "controller_hold_on_u" not in uncovered else {}))
         return Trajectory(robot=agents.scene.robot, scene=agents.scene, t=out_t, x=self.out_x[:T], u=self.out_u[:T], rho=self.out_rho[:T],
                           sigma=sig_grid, tau=self.out_tau[:T], qpos=self.out_q[:T], positions=self.out_p[:T],
-                          patterns=self.patterns, control_dt=control_dt, physics_dt=self.h, wall_s=self.wall_s,
+                          patterns=self.patterns, control_dt=control_dt, physics_dt=self.h, wall_s=self.wall_s, cpu_s=self.cpu_s,
                           monitor=mon, events=agents.events(), switching=applied, envelope=env,
                           envelope_series={k: ser[k] for k in ("inside", "violations", "names")},
                           rho_bar=self.out_rbar[:T], age=self.out_age[:T], exchange=self.link.as_dict(),
@@ -526,7 +530,7 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     if progress:
         from lpvctrl.console import progress_bar
         bar = progress_bar(progress, loop.steps, f"physics {agents.scene.robot.name} x{agents.n}", "tick", leave=False)
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     prev_warning = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(loop.said.append)  # warnings come here, not into a stray MUJOCO_LOG.TXT
     try:
@@ -552,6 +556,7 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     if bar is not None:
         bar.close()
     loop.wall_s = time.perf_counter() - wall0
+    loop.cpu_s = time.process_time() - cpu0
     warn = loop.warnings()
     if warn:  # the physics is not to be trusted (one line and exit 2 at the entry points)
         raise FloatingPointError(f"MuJoCo warnings during the closed loop: {warn}"

@@ -68,15 +68,26 @@ def slot_frame(t: float, n_agents: int, omega: float) -> np.ndarray:
     return omega * t + 2 * np.pi * np.arange(n_agents) / n_agents + np.pi / 2
 
 
+def _cols(*cols) -> np.ndarray:
+    """(N, k) from k columns (N,): ``np.stack(cols, axis=1)`` without its per-call overhead (the
+    physics loop calls this every tick)."""
+    out = np.empty((len(cols[0]), len(cols)))
+    for j, c in enumerate(cols):
+        out[:, j] = c
+    return out
+
+
 def _rotT(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
     """R(phi)^T vec for phi (N,), vec (N, 2)."""
     c, s = np.cos(phi), np.sin(phi)
-    return np.stack([c * vec[:, 0] + s * vec[:, 1], -s * vec[:, 0] + c * vec[:, 1]], axis=1)
+    v0, v1 = vec[:, 0], vec[:, 1]
+    return _cols(c * v0 + s * v1, -s * v0 + c * v1)
 
 
 def _rot(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
     c, s = np.cos(phi), np.sin(phi)
-    return np.stack([c * vec[:, 0] - s * vec[:, 1], s * vec[:, 0] + c * vec[:, 1]], axis=1)
+    v0, v1 = vec[:, 0], vec[:, 1]
+    return _cols(c * v0 - s * v1, s * v0 + c * v1)
 
 
 def hand_state(phi, hand_xy, ref=None) -> np.ndarray:
@@ -90,7 +101,8 @@ def hand_state(phi, hand_xy, ref=None) -> np.ndarray:
 def hand_feedforward(phi, ref_dot, d: float = HAND_OFFSET) -> np.ndarray:
     """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels a moving reference exactly."""
     b = _rotT(np.asarray(phi, dtype=float), np.asarray(ref_dot, dtype=float))
-    return np.stack([b[:, 0], b[:, 1] / d], axis=1)
+    b[:, 1] /= d
+    return b
 
 
 class UnicycleInterface:
@@ -176,7 +188,7 @@ class UnicycleInterface:
             v, om = u[:, 0], u[:, 1]
             if self.omega_limit is not None:
                 om = np.clip(om, -self.omega_limit, self.omega_limit)
-            return np.stack([v * np.cos(phi), v * np.sin(phi), om], axis=1)
+            return _cols(v * np.cos(phi), v * np.sin(phi), om)
         if rho1_exo is None:
             raise ValueError("rho1_exo: the exogenous mode needs the prescribed yaw rate rho1(t)")
         om = np.broadcast_to(np.asarray(rho1_exo, dtype=float), (self.n_agents,))
@@ -388,7 +400,7 @@ class HandPointOrbit(Agents):
     def scheduling(self, data, t):
         rho1 = self._rho1(data, t)
         rho2 = float(self.schedule.rho(t)[1])
-        rho = np.stack([np.clip(rho1, -5.0, 5.0), np.full(self.n, rho2)], axis=1)
+        rho = _cols(np.clip(rho1, -5.0, 5.0), np.full(self.n, rho2))
         return rho, np.array([0.0, rho2])
 
     def actuate(self, data, t, u):
@@ -402,7 +414,7 @@ class HandPointOrbit(Agents):
                 # followed exactly (r'' = -Omega^2 (r - c)); u is then the lag's input in the slot frame
                 ff = rdot - self.lag * self.omega ** 2 * r
                 self._pending = (t, self._slot_velocity(data, t), np.asarray(u, float).copy())
-            u_tot = self.iface.feedforward(data, _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + ff)
+            u_tot = self.iface.feedforward(data, _rot(psi, _cols(u[:, 0], d * u[:, 1])) + ff)
         else:
             u_tot = u + self.iface.feedforward(data, rdot)
         if self.omega_rate_limit is not None and self.mode == "physical":
@@ -415,15 +427,15 @@ class HandPointOrbit(Agents):
         self.iface.apply(data, u_tot, rho1_exo=self._rho1(data, t) if self.mode == "exogenous" else None)
         om = u_tot[:, 1] if self.mode == "physical" else self._rho1(data, t)
         lim = getattr(self.iface, "omega_limit", None)
-        self._demand = float(np.max(np.abs(om)) / lim) if (lim and self.mode == "physical") else 0.0
+        self._demand = float(np.abs(om).max() / lim) if (lim and self.mode == "physical") else 0.0
         self._om_cmd = np.clip(om, -lim, lim) if (lim is not None and self.mode == "physical") else np.asarray(om)
-        self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(om))))
+        self._om_cmd_max = max(self._om_cmd_max, float(np.abs(om).max()))
 
     def after_control(self, data, t, control_dt):
         if self._pending is not None:  # the lag model one period ahead against the body
             _, nu0, u0 = self._pending
             d = getattr(self.iface, "d", HAND_OFFSET)
-            target = np.stack([u0[:, 0], d * u0[:, 1]], axis=1)
+            target = _cols(u0[:, 0], d * u0[:, 1])
             t0 = t - control_dt
             if self.push_body is not None and self.push[0] <= t0 < self.push[1]:
                 # the push is the disturbance w (it enters like u: a force F on a servo-held body of mass m
@@ -433,21 +445,21 @@ class HandPointOrbit(Agents):
                 target[self.push_agent] += self.lag * _rotT(psi, acc[None])[0]
             pred = _lag_step(nu0, target, self.omega, self.lag, control_dt)
             nu1 = self._slot_velocity(data, t)
-            self._nu_err = max(self._nu_err, float(np.max(np.abs(nu1 - pred))))
-            self._nu_max = max(self._nu_max, float(np.max(np.abs(nu1))))
+            self._nu_err = max(self._nu_err, float(np.abs(nu1 - pred).max()))
+            self._nu_max = max(self._nu_max, float(np.abs(nu1).max()))
             self._pending = None
         wz = self.iface.yaw_rate(data)
-        self._yaw_rate_max = max(self._yaw_rate_max, float(np.max(np.abs(wz))))
+        self._yaw_rate_max = max(self._yaw_rate_max, float(np.abs(wz).max()))
         if self._om_cmd is not None:
-            self._lag = max(self._lag, float(np.max(np.abs(wz - self._om_cmd))))
+            self._lag = max(self._lag, float(np.abs(wz - self._om_cmd).max()))
 
     def substep_runs(self, t, h, k):
         """Runs of substeps over which the push is constant (on or off), for :class:`sim.loop.PhysicsLoop`;
         None where a subclass's physics_substep does more than the push."""
         if type(self).physics_substep is not HandPointOrbit.physics_substep:
             return None
-        if self.push_body is None:
-            return [k]
+        if self.push_body is None or t + (k - 1) * h < self.push[0] or t >= self.push[1]:
+            return [k]  # the push neither starts nor ends in this period (t + j h is monotone in j)
         on = [self.push[0] <= t + j * h < self.push[1] for j in range(k)]
         runs = [1]
         for j in range(1, k):
