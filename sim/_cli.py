@@ -48,7 +48,7 @@ _EXIT_2 = {"ValueError", "OSError", "SolverFailed", "DivergenceError", "MemoryEr
 
 #: the most agents and simulated seconds a physics run may ask for (one MuJoCo scene with a body
 #: per agent, compiled and stepped in one process: 10000 agents ran 180 s without output)
-MAX_PHYSICS_AGENTS = 256
+MAX_PHYSICS_AGENTS = 1024
 MAX_PHYSICS_SECONDS = 3600.0
 
 

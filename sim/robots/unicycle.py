@@ -68,6 +68,17 @@ def slot_frame(t: float, n_agents: int, omega: float) -> np.ndarray:
     return omega * t + 2 * np.pi * np.arange(n_agents) / n_agents + np.pi / 2
 
 
+def _as_slice(idx: np.ndarray):
+    """``idx`` (K,) as an equivalent slice when it is an increasing arithmetic progression, else itself."""
+    idx = np.asarray(idx)
+    if idx.ndim != 1 or idx.size < 2:
+        return idx
+    step = int(idx[1] - idx[0])
+    if step < 1 or not np.array_equal(np.diff(idx), np.full(idx.size - 1, step)):
+        return idx
+    return slice(int(idx[0]), int(idx[-1]) + 1, step)
+
+
 def _cols(*cols) -> np.ndarray:
     """(N, k) from k columns (N,): ``np.stack(cols, axis=1)`` without its per-call overhead (the
     physics loop calls this every tick)."""
@@ -140,6 +151,10 @@ class UnicycleInterface:
         self.act_phi = np.array([model.actuator(p + "servo_yaw").id for p in prefixes])
         self.site_hand = np.array([model.site(p + "hand").id for p in prefixes])
         self.body = np.array([model.body(p + "base").id for p in prefixes])
+        # the same indices as slices where they are evenly spaced (agents compiled in order): a
+        # slice is a view, read and written without numpy's fancy-indexing cost, every tick
+        self._sl = {k: _as_slice(getattr(self, k)) for k in ("qpos_x", "qpos_y", "qpos_phi", "dof_phi",
+                                                               "act_x", "act_y", "act_phi")}
         offs = np.array([model.site_pos[s][0] for s in self.site_hand])
         if not np.allclose(offs, self.d):
             raise ValueError(f"model: the hand site must be d = {self.d} m ahead of the axle, got {offs}")
@@ -147,7 +162,7 @@ class UnicycleInterface:
     # ---------------------------------------------------------------- state
     def heading(self, data: mujoco.MjData) -> np.ndarray:
         """phi (N,), rad."""
-        return data.qpos[self.qpos_phi].copy()
+        return data.qpos[self._sl["qpos_phi"]].copy()
 
     def hand(self, data: mujoco.MjData) -> np.ndarray:
         """Hand-point positions p_h (N, 2), world frame (needs mj_kinematics/mj_forward/mj_step)."""
@@ -159,7 +174,7 @@ class UnicycleInterface:
 
     def yaw_rate(self, data: mujoco.MjData) -> np.ndarray:
         """Measured yaw rate (N,), rad/s: the scheduling parameter rho1 in the physical mode."""
-        return data.qvel[self.dof_phi].copy()
+        return data.qvel[self._sl["dof_phi"]].copy()
 
     def feedforward(self, data: mujoco.MjData, ref_dot) -> np.ndarray:
         """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels the moving slot exactly."""
@@ -201,9 +216,10 @@ class UnicycleInterface:
     def apply(self, data: mujoco.MjData, u, w=None, rho1_exo=None) -> np.ndarray:
         """Write the servo setpoints of :meth:`servo_setpoints` into data.ctrl; returns them (N, 3)."""
         sp = self.servo_setpoints(data, u, w=w, rho1_exo=rho1_exo)
-        data.ctrl[self.act_x] = sp[:, 0]
-        data.ctrl[self.act_y] = sp[:, 1]
-        data.ctrl[self.act_phi] = sp[:, 2]
+        sl = self._sl
+        data.ctrl[sl["act_x"]] = sp[:, 0]
+        data.ctrl[sl["act_y"]] = sp[:, 1]
+        data.ctrl[sl["act_phi"]] = sp[:, 2]
         return sp
 
     def set_velocity(self, data: mujoco.MjData, setpoints) -> None:
@@ -284,7 +300,7 @@ class HandPointOrbit(Agents):
         self._lag = 0.0
         self._om_cmd_max = 0.0
         self._yaw_rate_max = 0.0
-        self._slot_cache = self._nu_cache = None
+        self._slot_cache = self._nu_cache = self._slot_base = self._hv_idx = None
 
     def events(self) -> dict:
         return {"push_agent": self.push_agent, "push_window": list(self.push),
@@ -326,10 +342,13 @@ class HandPointOrbit(Agents):
         """World velocity (N, 2) of each hand site: MuJoCo's ``mj_objectVelocity`` (world frame)
         for all sites in one array operation, the same arithmetic: the body's com-based spatial
         velocity cvel = [omega; v] moved to the site, v - (p_site - c_root) x omega."""
-        sid = self.iface.site_hand
-        body = self.model.site_bodyid[sid]
+        if self._hv_idx is None:  # the sites' bodies and their roots (fixed for the model)
+            sid = self.iface.site_hand
+            body = self.model.site_bodyid[sid]
+            self._hv_idx = (sid, body, self.model.body_rootid[body])
+        sid, body, root = self._hv_idx
         cvel = data.cvel[body]
-        dif = data.site_xpos[sid] - data.subtree_com[self.model.body_rootid[body]]
+        dif = data.site_xpos[sid] - data.subtree_com[root]
         out = np.empty((self.n, 2))
         out[:, 0] = cvel[:, 3] - (dif[:, 1] * cvel[:, 2] - dif[:, 2] * cvel[:, 1])
         out[:, 1] = cvel[:, 4] - (dif[:, 2] * cvel[:, 0] - dif[:, 0] * cvel[:, 2])
@@ -341,8 +360,14 @@ class HandPointOrbit(Agents):
         the arrays are shared: read only."""
         c = self._slot_cache
         if c is None or c[0] != t:
-            r, rdot = orbit_slots(t, self.n, self.radius, self.omega)
-            c = self._slot_cache = (t, r, rdot, slot_frame(t, self.n, self.omega))
+            # orbit_slots and slot_frame's arithmetic, their t-independent parts kept
+            if self._slot_base is None:
+                self._slot_base = 2 * np.pi * np.arange(self.n) / self.n
+            ang = self.omega * t + self._slot_base
+            cs, sn = np.cos(ang), np.sin(ang)
+            r = _cols(0.0 + self.radius * cs, 0.0 + self.radius * sn)
+            ro = self.radius * self.omega
+            c = self._slot_cache = (t, r, _cols(ro * -sn, ro * cs), ang + np.pi / 2)
         return c[1], c[2], c[3]
 
     def _slot_velocity(self, data, t) -> np.ndarray:
