@@ -48,6 +48,8 @@ __all__ = ["RenderError", "parse_size", "ensure_ffmpeg", "TextOverlay", "render_
 EDGE_RGBA = np.array([0.1, 0.8, 0.3, 0.9], dtype=np.float32)
 TRAIL_SECONDS = 3.0
 TRAIL_STRIDE_S = 0.1
+#: the largest formation drawn with trails (beyond it: the graph's edges only)
+TRAIL_MAX_AGENTS = 64
 
 
 class RenderError(RuntimeError):
@@ -135,7 +137,11 @@ class FrameMaker:
         N = traj.n_agents
         self.trail_len = int(round(TRAIL_SECONDS / TRAIL_STRIDE_S))
         self.stride = max(1, int(round(TRAIL_STRIDE_S / traj.control_dt)))
-        self.max_geom = model.ngeom + 4 * N * N + N * (self.trail_len + 2) + 20 * N + 100
+        # a large formation (more than TRAIL_MAX_AGENTS) is drawn with its graph's edges only (its
+        # trails would be N x trail segments a frame); the scene holds what is drawn
+        self.trails = N <= TRAIL_MAX_AGENTS
+        pairs = N * N if N <= TRAIL_MAX_AGENTS else int(max(np.count_nonzero(np.triu(P, 1)) for P in traj.patterns))
+        self.max_geom = model.ngeom + 4 * pairs + (N * (self.trail_len + 2) if self.trails else 0) + 20 * N + 100
         if not hq:
             model.vis.quality.shadowsize = 0
             model.vis.quality.offsamples = 0
@@ -202,13 +208,14 @@ class FrameMaker:
         N = traj.n_agents
         pos = view.positions([s], s)[0]
         P = traj.patterns[traj.sigma[s]]
-        for i in range(N):
-            for j in range(i + 1, N):
-                if P[i, j] != 0:
-                    add_line(sc, pos[i] + self.lift, pos[j] + self.lift, EDGE_RGBA, self.edge_w)
+        for i, j in zip(*np.nonzero(np.triu(P, 1))):  # the edges i < j, row by row
+            if self.trails:
+                add_line(sc, pos[i] + self.lift, pos[j] + self.lift, EDGE_RGBA, self.edge_w)
+            else:  # a large formation seen from far: edges as 2-pixel lines (a 12 mm tube is sub-pixel)
+                add_line(sc, pos[i] + self.lift, pos[j] + self.lift, EDGE_RGBA, 2.0, kind=mujoco.mjtGeom.mjGEOM_LINE)
         k0 = max(0, s - self.trail_len * self.stride)
         idx = np.arange(k0, s + 1, self.stride)
-        if idx.size >= 2:
+        if idx.size >= 2 and self.trails:
             trail = view.positions(idx, s)
             for i in range(N):
                 hue = i / max(N, 1)

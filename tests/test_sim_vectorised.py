@@ -1,0 +1,137 @@
+"""The physics loop's per-tick update is one array operation over the agents: it must equal the
+per-agent reference it replaced (a loop over agents for the controllers, one mj_objectVelocity
+per hand site, one mj_step per physics substep), on a small case: 3 physical unicycles (slot
+frame, servo lag), the sampled exchange, a push that starts and ends inside control periods."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+import lpvctrl
+from lpvctrl.model.controller import Controller
+from sim.envelope import coverage_of
+from sim.exchange import default_exchange
+from sim.loop import PhysicsLoop, simulate
+from sim.robots.unicycle import UnicycleOrbit, plant_lag
+
+N, SECONDS = 3, 0.2
+PUSH = {"push_start": 0.053, "push_duration": 0.1, "push_force": (20.0, 40.0)}  # inside periods 5 and 15
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return lpvctrl.load_plant("unicycle_physical")
+
+
+@pytest.fixture(scope="module")
+def ctrl(plant):
+    """A hand-made controller of the physical plant (no synthesis): gains that move with Omega, so
+    the gains are evaluated per agent; a stable Ma."""
+    rng = np.random.default_rng(3)
+    n, nu, ny = plant.n, plant.nu, plant.ny
+    g = {"Ma": -2.0 * np.eye(n)[None].repeat(2, 0) + 0.1 * rng.standard_normal((2, n, n)),
+         "Mb": 0.2 * rng.standard_normal((2, n, n)), "Ba": 0.3 * rng.standard_normal((2, n, ny)),
+         "Ca": 0.5 * rng.standard_normal((2, nu, n)), "Cb": 0.2 * rng.standard_normal((2, nu, n)),
+         "Da": -0.5 * rng.standard_normal((2, nu, ny))}
+    return Controller(plant.name, tuple(plant.params), plant.box.lower, plant.box.upper, g)
+
+
+def _orbit(plant, cls=UnicycleOrbit):
+    return cls(N, frame="slot", omega_limit=None, lag=plant_lag(plant), **PUSH)
+
+
+class PerAgent(UnicycleOrbit):
+    """The reference: one mj_objectVelocity per hand site, one mj_step per substep."""
+
+    def hand_velocity(self, data):
+        out = np.empty((self.n, 2))
+        res = np.zeros(6)
+        for i, sid in enumerate(self.iface.site_hand):
+            mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_SITE, int(sid), res, 0)
+            out[i] = res[3:5]
+        return out
+
+    def substep_runs(self, t, h, k):
+        return None
+
+
+def _rk4(Ma, x, f, h):
+    def rhs(z):
+        return Ma @ z + f
+    k1 = rhs(x)
+    k2 = rhs(x + 0.5 * h * k1)
+    k3 = rhs(x + 0.5 * h * k2)
+    k4 = rhs(x + h * k3)
+    return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _reference(plant, ctrl, cov):
+    """The closed loop with a Python loop over agents: each agent's gains at its own rho, its
+    neighbour sum term by term, its own RK4."""
+    loop = PhysicsLoop(_orbit(plant, PerAgent), plant, SECONDS, ctrl.n, ctrl.nu, rng=0,
+                       exchange=default_exchange(0), coverage=cov)
+    xk = np.zeros((N, ctrl.n))
+    for s in range(loop.steps + 1):
+        tick = loop.sense(xk)
+        u, xn = np.zeros((N, ctrl.nu)), np.zeros_like(xk)
+        for i in range(N):
+            g = ctrl.at(tick.signals.controller[i])
+            nb = sum(tick.pattern[i, j] * tick.received[j] for j in range(N))
+            u[i] = g["Ca"] @ xk[i] + g["Cb"] @ nb + g["Da"] @ tick.y[i]
+            xn[i] = _rk4(g["Ma"], xk[i], g["Mb"] @ nb + g["Ba"] @ tick.y[i], loop.control_dt)
+        loop.act(u)
+        xk = xn
+    return loop.trajectory()
+
+
+def test_vectorised_tick_equals_the_per_agent_reference(plant, ctrl):
+    cov = coverage_of(ctrl, plant)
+    fast = simulate(_orbit(plant), ctrl, plant, SECONDS, rng=0, exchange=default_exchange(0), coverage=cov)
+    ref = _reference(plant, ctrl, cov)
+    assert fast.t.size == ref.t.size == 21
+    assert np.max(np.abs(ref.u)) > 0.05 and np.max(np.abs(ref.x)) > 0.01  # a loop that does something
+    # the per-agent products sum in another order than einsum's: equal to round-off
+    for name in ("x", "u", "qpos", "positions", "rho", "age", "tau"):
+        a, b = getattr(fast, name), getattr(ref, name)
+        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-13, err_msg=name)
+    assert np.array_equal(fast.sigma, ref.sigma)
+    assert np.array_equal(fast.envelope_series["violations"], ref.envelope_series["violations"])
+    # the lag model's check (the vectorised hand velocities feed it)
+    e_f = fast.not_covered["hand_velocity_model_error"]["largest_error_m_s"]
+    e_r = ref.not_covered["hand_velocity_model_error"]["largest_error_m_s"]
+    assert e_r > 0 and abs(e_f - e_r) <= 1e-12 * max(1.0, e_r)
+
+
+def test_hand_velocity_equals_mj_object_velocity(plant):
+    """All sites in one array operation equal MuJoCo's per-site mj_objectVelocity (a moving,
+    turning formation; agreement to the last bits or round-off)."""
+    fast, ref = _orbit(plant), _orbit(plant, PerAgent)
+    data = mujoco.MjData(fast.model)
+    fast.reset(data, np.random.default_rng(1))
+    data.ctrl[:] = np.random.default_rng(2).uniform(-2, 2, data.ctrl.size)
+    mujoco.mj_step(fast.model, data, nstep=7)
+    v_ref = PerAgent.hand_velocity(ref, data)
+    assert np.max(np.abs(v_ref)) > 0.1
+    np.testing.assert_allclose(fast.hand_velocity(data), v_ref, rtol=1e-14, atol=1e-15)
+
+
+def test_substep_runs_step_the_same_physics(plant):
+    """mj_step(nstep) over the runs in which the push is constant = one mj_step per substep,
+    bit for bit, across the push's start and end inside control periods."""
+    a, b = _orbit(plant), _orbit(plant, PerAgent)
+    qs = []
+    for ag in (a, b):
+        cov = {"box": {"names": ["Omega"], "lower": [0.0], "upper": [1.0]}, "rate": [0.2], "tau_bar": 0.15,
+               "delay_rate": "inf", "lam_range": [0.0, 2.0]}
+        loop = PhysicsLoop(ag, plant, SECONDS, 4, 2, rng=0, exchange=default_exchange(0), coverage=cov)
+        rows = []
+        for s in range(loop.steps + 1):
+            loop.sense(np.zeros((N, 4)))
+            loop.act(np.full((N, 2), 0.3))
+            rows.append(loop.data.qpos.copy())
+        qs.append(np.array(rows))
+    assert a.substep_runs(0.05, 0.002, 5) == [2, 3]  # the push starts at 0.053 s: after two substeps
+    assert np.max(np.abs(qs[0][-1] - qs[0][0])) > 0.01
+    assert np.array_equal(qs[0], qs[1])
