@@ -88,15 +88,15 @@ def _cols(*cols) -> np.ndarray:
     return out
 
 
-def _rotT(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    """R(phi)^T vec for phi (N,), vec (N, 2)."""
-    c, s = np.cos(phi), np.sin(phi)
+def _rotT(phi: np.ndarray, vec: np.ndarray, cs=None) -> np.ndarray:
+    """R(phi)^T vec for phi (N,), vec (N, 2); cs: (cos phi, sin phi) when already known."""
+    c, s = (np.cos(phi), np.sin(phi)) if cs is None else cs
     v0, v1 = vec[:, 0], vec[:, 1]
     return _cols(c * v0 + s * v1, -s * v0 + c * v1)
 
 
-def _rot(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    c, s = np.cos(phi), np.sin(phi)
+def _rot(phi: np.ndarray, vec: np.ndarray, cs=None) -> np.ndarray:
+    c, s = (np.cos(phi), np.sin(phi)) if cs is None else cs
     v0, v1 = vec[:, 0], vec[:, 1]
     return _cols(c * v0 - s * v1, s * v0 + c * v1)
 
@@ -355,7 +355,7 @@ class HandPointOrbit(Agents):
         return out
 
     def _slots(self, t):
-        """(r, r', psi) of the slots at t: :func:`orbit_slots` and :func:`slot_frame`, computed
+        """(r, r', psi, (cos psi, sin psi)) of the slots at t: :func:`orbit_slots` and :func:`slot_frame`, computed
         once per control tick (measure, actuate and after_control ask at the same instants);
         the arrays are shared: read only."""
         c = self._slot_cache
@@ -367,8 +367,9 @@ class HandPointOrbit(Agents):
             cs, sn = np.cos(ang), np.sin(ang)
             r = _cols(0.0 + self.radius * cs, 0.0 + self.radius * sn)
             ro = self.radius * self.omega
-            c = self._slot_cache = (t, r, _cols(ro * -sn, ro * cs), ang + np.pi / 2)
-        return c[1], c[2], c[3]
+            psi = ang + np.pi / 2
+            c = self._slot_cache = (t, r, _cols(ro * -sn, ro * cs), psi, (np.cos(psi), np.sin(psi)))
+        return c[1], c[2], c[3], c[4]
 
     def _slot_velocity(self, data, t) -> np.ndarray:
         """nu_i = R(psi_i)^T (p_h,i' - r_i'(t)): the hand's velocity relative to its slot, slot frame
@@ -377,14 +378,14 @@ class HandPointOrbit(Agents):
         key = (t, float(data.time), id(data))
         c = self._nu_cache
         if c is None or c[0] != key:
-            _, rdot, psi = self._slots(t)
-            c = self._nu_cache = (key, _rotT(psi, self.hand_velocity(data) - rdot))
+            _, rdot, psi, cs = self._slots(t)
+            c = self._nu_cache = (key, _rotT(psi, self.hand_velocity(data) - rdot, cs))
         return c[1]
 
     def measure(self, data, t):
-        r, _, psi = self._slots(t)
+        r, _, psi, cs = self._slots(t)
         if self.frame == "slot":
-            x = _rotT(psi, self.iface.hand(data) - r)
+            x = _rotT(psi, self.iface.hand(data) - r, cs)
             if self.lag is not None:
                 x = np.concatenate([x, self._slot_velocity(data, t)], axis=1)
         else:
@@ -429,7 +430,7 @@ class HandPointOrbit(Agents):
         return rho, np.array([0.0, rho2])
 
     def actuate(self, data, t, u):
-        r, rdot, psi = self._slots(t)
+        r, rdot, psi, cs = self._slots(t)
         if self.frame == "slot":
             # hand velocity = R(psi) diag(1, d) u + r'(t); (v, omega) = diag(1, 1/d) R(phi)^T of it
             d = getattr(self.iface, "d", HAND_OFFSET)
@@ -439,7 +440,7 @@ class HandPointOrbit(Agents):
                 # followed exactly (r'' = -Omega^2 (r - c)); u is then the lag's input in the slot frame
                 ff = rdot - self.lag * self.omega ** 2 * r
                 self._pending = (t, self._slot_velocity(data, t), np.asarray(u, float).copy())
-            u_tot = self.iface.feedforward(data, _rot(psi, _cols(u[:, 0], d * u[:, 1])) + ff)
+            u_tot = self.iface.feedforward(data, _rot(psi, _cols(u[:, 0], d * u[:, 1]), cs) + ff)
         else:
             u_tot = u + self.iface.feedforward(data, rdot)
         if self.omega_rate_limit is not None and self.mode == "physical":
