@@ -14,7 +14,7 @@ certified lambda range, and whether the run stayed inside the envelope. VTOLs: t
 gains (4 and 100). Best of 3 (1 for 1000 agents; the machine is shared). Render fps: frames
 of a finished trajectory per wall second at 640x480 (CPU EGL here), including scene update,
 edges, trails, overlay and h264 encoding. Unless ``--no-video``, the 1000-unicycle run's first
-10 s (3 s with ``--quick``) is rendered to ``renders/unicycle_1000.mp4`` (640x360 and the panel,
+10 s (3 s with ``--quick``) is rendered to ``renders/unicycle_1000.mp4`` (640x360 at 15 frames/s and the panel,
 the certificate line as in the other videos). Prints a table and writes the JSON atomically.
 """
 
@@ -44,6 +44,8 @@ from sim.scenes import build_scene  # noqa: E402
 CASES = [("unicycle", 5, 10.0, "physical"), ("unicycle", 30, 5.0, "physical"),
          ("unicycle", 1000, 10.0, "physical"), ("vtol", 4, 6.0, "published"), ("vtol", 100, 2.0, "published")]
 VIDEO = Path(__file__).resolve().parents[1] / "renders" / "unicycle_1000.mp4"
+#: frames per second of that video (a CPU rasteriser draws the 7000 geoms of 1000 robots at about a frame a second)
+VIDEO_FPS = 15
 
 
 def _controller(robot: str, which: str):
@@ -148,9 +150,10 @@ def main(argv=None) -> int:
         if isinstance(out, tuple) and not args.no_video:
             _, traj, ctrl, plant = out
             t0 = time.perf_counter()
-            render_trajectory(traj, traj.scene.model, VIDEO, size=(640, 360), fps=30, progress=False,
+            render_trajectory(traj, traj.scene.model, VIDEO, size=(640, 360), fps=VIDEO_FPS, progress=False,
                               controller=ctrl, plant=plant)
-            r["video"] = {"path": "renders/unicycle_1000.mp4", "size": "640x360", "seconds": traj.t[-1],
+            r["video"] = {"path": "renders/unicycle_1000.mp4", "size": "640x360", "fps": VIDEO_FPS,
+                          "seconds": float(traj.t[-1]),
                           "render_wall_s": time.perf_counter() - t0, "bytes": VIDEO.stat().st_size}
             print(f"wrote {VIDEO} ({VIDEO.stat().st_size / 1e6:.1f} MB, {r['video']['render_wall_s']:.0f} s)", flush=True)
     renders = []
@@ -162,7 +165,7 @@ def main(argv=None) -> int:
     result = {"physics": rows, "render": renders, "mujoco": mujoco.__version__,
               "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                           "processor": platform.processor(), "MUJOCO_GL": os.environ.get("MUJOCO_GL")},
-              "quick": args.quick}
+              "quick": args.quick, "load_average": list(os.getloadavg())}
     lpvctrl.write_json_atomic(result, args.out)
     print(f"wrote {args.out}")
     return 0

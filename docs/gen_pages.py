@@ -343,9 +343,21 @@ def gen_netsim(root: Path) -> str:
 
 def gen_physics_speed(root: Path) -> str:
     d = _load(root, "bench/results/physics.json")
-    rows = [[r["robot"], g(r["agents"]), g(r["sim_seconds"], 3), f(r["loop_wall_s"], 2), f(r["realtime_factor"], 1)]
+    rows = [[r["robot"], g(r["agents"]), r.get("controller", "published"), g(r["sim_seconds"], 3),
+             f(r["loop_wall_s"], 2), f(r["realtime_factor"], 1),
+             f(r["realtime_factor_cpu"], 1) if r.get("realtime_factor_cpu") else "—",
+             {True: "inside", False: "left", None: "—"}[r.get("envelope_inside")]]
             for r in d["physics"]]
-    out = table(["robot", "agents", "simulated s", "wall s (best of 3)", "real-time factor"], rows)
+    out = table(["robot", "agents", "controller", "simulated s", "wall s (best)", "real-time factor (wall)",
+                 "real-time factor (CPU)", "envelope"], rows)
+    fam = [r for r in d["physics"] if r.get("family")]
+    for r in fam:
+        c = r["family"]
+        out += (f"\n{r['agents']} {r['robot']}s: the {c['patterns']} patterns of their graph family have eigenvalues in "
+                f"[{c['eigenvalues'][0]:.3g}, {c['eigenvalues'][1]:.4g}], inside the certified range "
+                f"{c['certified_lam_range']}: {'yes' if c['inside'] else 'NO'}; certified γ {g(r.get('certified_gamma'), 4)}.\n")
+    if d.get("load_average"):
+        out += f"\nLoad average during the run: {', '.join(f'{x:.1f}' for x in d['load_average'])} (2 cores).\n"
     rows = [[r["robot"], g(r["agents"]), r["size"], g(r["frames"]), f(r["fps"], 1)] for r in d["render"]]
     out += "\nRendering with encoding:\n\n" + table(["robot", "agents", "size", "frames", "frames/s"], rows)
     return out + f"\nMuJoCo {d['mujoco']}, MUJOCO_GL={d['machine'].get('MUJOCO_GL')}. " + source(

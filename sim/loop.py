@@ -322,6 +322,8 @@ class PhysicsLoop:
         self.coverage = coverage
         # range-limited actuators: MuJoCo clamps ctrl to ctrlrange; a clamped input is not the controller's u
         lim = self._lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
+        # all actuators limited (the usual case): read ctrl as one view, not a fancy index, every tick
+        self._lim_read = slice(0, lim.size) if np.array_equal(lim, np.arange(lim.size)) else lim
         self._c_lo, self._c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
         self._c_scale = np.maximum(np.abs(self._c_lo), np.abs(self._c_hi))
         # the divisors of the demand (fixed for the run): a side without a range uses the other's scale
@@ -418,7 +420,7 @@ class PhysicsLoop:
         agents.actuate(data, t, u)
         lim = self._lim
         if lim.size:  # how far past its range each limited actuator is driven (1 = at the limit)
-            c = data.ctrl[lim]
+            c = data.ctrl[self._lim_read]
             self.demand = float(np.where(c >= 0, c / self._c_den_hi, c / self._c_den_lo).max())
         if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
             self.demand = max(self.demand, float(agents.demand()))
