@@ -38,7 +38,6 @@ import mujoco  # noqa: E402
 import lpvctrl  # noqa: E402
 from sim.closedloop import load_controller_for, run_scenario  # noqa: E402
 from sim.render import render_trajectory  # noqa: E402
-from sim.scenes import build_scene  # noqa: E402
 
 #: (robot, agents, simulated seconds, controller: "physical" (certified) or "published")
 CASES = [("unicycle", 5, 10.0, "physical"), ("unicycle", 30, 5.0, "physical"),
@@ -105,7 +104,7 @@ def physics_rtf(robot: str, n: int, seconds: float, which: str = "published", re
 def render_fps(robot: str, n: int, seconds: float, size=(640, 480), repeat: int = 2) -> dict:
     ctrl, plant = load_controller_for(robot, None)
     traj = run_scenario(robot, ctrl, n, seconds, plant=plant)
-    model = build_scene(robot, n).model
+    model = traj.scene.model  # the scene the run was compiled on
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench.mp4"
