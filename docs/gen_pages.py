@@ -353,8 +353,10 @@ def gen_physics_speed(root: Path) -> str:
     fam = [r for r in d["physics"] if r.get("family")]
     for r in fam:
         c = r["family"]
+        ev = c.get("eigenvalues_closed_form") or c["eigenvalues"]
         out += (f"\n{r['agents']} {r['robot']}s: the {c['patterns']} patterns of their graph family have eigenvalues in "
-                f"[{c['eigenvalues'][0]:.3g}, {c['eigenvalues'][1]:.4g}], inside the certified range "
+                f"[{ev[0]:.4g}, {ev[1]:.4g}] (numerically [{c['eigenvalues'][0]:.3g}, {c['eigenvalues'][1]:.4g}]), "
+                f"inside the certified range "
                 f"{c['certified_lam_range']}: {'yes' if c['inside'] else 'NO'}; certified γ {g(r.get('certified_gamma'), 4)}.\n")
     if d.get("load_average"):
         out += f"\nLoad average during the run: {', '.join(f'{x:.1f}' for x in d['load_average'])} (2 cores).\n"

@@ -135,3 +135,27 @@ def test_substep_runs_step_the_same_physics(plant):
     assert a.substep_runs(0.05, 0.002, 5) == [2, 3]  # the push starts at 0.053 s: after two substeps
     assert np.max(np.abs(qs[0][-1] - qs[0][0])) > 0.01
     assert np.array_equal(qs[0], qs[1])
+
+
+def test_the_1000_agent_family_is_inside_the_certified_lambda_range(plant):
+    """What makes the certificate hold for 1000 unicycles: the runs' pattern family for N = 1000
+    (sim.loop.pattern_family: the circulants with sigma = 1, 2) has its eigenvalues, closed form
+    and numerically, in the physical plant's certified lambda range; and the loop's sparse
+    neighbour sums (from 64 agents on) equal the dense product to round-off."""
+    import scipy.sparse
+
+    from lpvctrl.model.patterns import circulant_eigenvalues
+    from sim.loop import SPARSE_PATTERNS_FROM, pattern_family
+
+    fam = pattern_family(plant, 1000)
+    assert fam.shape == (2, 1000, 1000)
+    lo, hi = plant.lam_range
+    for sigma, P in enumerate(fam, start=1):
+        eig = np.linalg.eigvalsh(P)
+        closed = np.sort(circulant_eigenvalues(1000, sigma))
+        np.testing.assert_allclose(eig, closed, atol=1e-12)
+        assert lo - 1e-12 <= eig.min() and eig.max() <= hi + 1e-12
+        assert np.count_nonzero(P[0]) == 2 * sigma + 1
+    assert SPARSE_PATTERNS_FROM <= 1000
+    x = np.random.default_rng(0).standard_normal((1000, 4))
+    np.testing.assert_allclose(scipy.sparse.csr_array(fam[1]) @ x, fam[1] @ x, rtol=0, atol=1e-14)

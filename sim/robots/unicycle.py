@@ -580,8 +580,8 @@ def orbit_camera(traj) -> mujoco.MjvCamera:
     cam.distance = 2.5 * r + 1.0
     cam.azimuth = 90.0
     cam.elevation = -58.0
-    if r > 10.0:  # a large formation (hundreds of agents): straight down, the whole ring in view
-        cam.distance, cam.elevation = 2.8 * r, -90.0
+    if r > 10.0:  # a large formation (hundreds of agents): (nearly) straight down, the whole ring in view
+        cam.elevation = -89.0  # at the same distance: the far clipping plane is 50 model extents
     return cam
 
 
