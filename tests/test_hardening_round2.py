@@ -169,7 +169,7 @@ def test_simulate_and_options_refuse_nonfinite(tmp_path, capsys, argv, pattern):
     (["unicycle", "--published", "--push", "1e308"], r"--push: expected a magnitude of at most"),
     (["vtol", "--published", "--gust", "nan"], r"--gust: expected a finite number"),
     (["unicycle", "--published", "--seconds", "1e9"], r"--seconds: expected a duration in"),
-    (["unicycle", "--published", "--agents", "10000"], r"--agents: expected 2 to 256 agents"),
+    (["unicycle", "--published", "--agents", "10000"], r"--agents: expected 2 to 1024 agents"),
     (["unicycle", "--published", "--jitter", "inf"], r"--jitter: expected a finite number"),
 ])
 def test_closedloop_refuses_at_the_door(tmp_path, capsys, monkeypatch, argv, pattern):

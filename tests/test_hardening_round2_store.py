@@ -244,7 +244,7 @@ def test_physics_campaign_sizes_refused_at_spec_load():
     base = {"format": "lpvctrl-campaign/1", "name": "p", "engine": "python:sim.campaign:physics_task",
             "plant": "unicycle", "gamma_certified": "none"}
     spec_from_dict(dict(base, fixed={"agents": 5, "seconds": 2.0}))
-    with pytest.raises(ValueError, match=r"agents: expected 2 to 256 agents"):
+    with pytest.raises(ValueError, match=r"agents: expected 2 to 1024 agents"):
         spec_from_dict(dict(base, fixed={"agents": 1000000}))
     with pytest.raises(ValueError, match=r"seconds: expected a duration in \(0, 3600\]"):
         spec_from_dict(dict(base, grid={"seconds": [1.0, 1e9]}))
