@@ -208,7 +208,7 @@ class EnvelopeMonitor:
             t0, rp0, rb0, a0 = self._last
             h = t - t0
             rb_rate = np.abs(rb - rb0) / h
-            rp_rate = np.max(np.abs(rp - rp0), axis=0) / h
+            rp_rate = np.abs(rp - rp0).max(axis=0) / h
             age_rate = (age - a0) / h
         self._last = (t, rp.copy(), rb.copy(), float(age))
         # for the two-sided quantities keep the extreme that is further outside
@@ -217,8 +217,8 @@ class EnvelopeMonitor:
         rp_lo, rp_hi = rp.min(axis=0), rp.max(axis=0)
         lo_p, hi_p = lo - self.dbar, hi + self.dbar
         rp_v = np.where((lo_p - rp_lo) > (rp_hi - hi_p), rp_lo, rp_hi)
-        val = np.concatenate([rb_v, rb_rate, rp_v, rp_rate, np.max(np.abs(rp - rb), axis=0),
-                              np.max(np.abs(rc - rb), axis=0), [age, age_rate],
+        val = np.concatenate([rb_v, rb_rate, rp_v, rp_rate, np.abs(rp - rb).max(axis=0),
+                              np.abs(rc - rb).max(axis=0), [age, age_rate],
                               [float((extra or {}).get(k, 0.0)) for k in self.extra]])
         self._t.append(float(t))
         self._val.append(val)
@@ -236,9 +236,12 @@ class EnvelopeMonitor:
         """(q,) bool: which bounds the latest period leaves (the last row of ``series()["violations"]``,
         without recomputing the whole history: for callers that need it every period)."""
         v = self._val[-1]
-        lo, hi = self._bounds()
-        scale = 1e-9 * np.maximum(1.0, np.where(np.isfinite(hi), np.abs(hi), 1.0))
-        return (v > hi + scale) | (v < lo - scale)
+        c = getattr(self, "_last_bounds", None)
+        if c is None or c[0] != len(v):  # the bounds are fixed for the run: computed once
+            lo, hi = self._bounds()
+            scale = 1e-9 * np.maximum(1.0, np.where(np.isfinite(hi), np.abs(hi), 1.0))
+            c = self._last_bounds = (len(v), hi + scale, lo - scale)
+        return (v > c[1]) | (v < c[2])
 
     def series(self) -> dict:
         """{"t": (T,), "inside": (T,) bool, "violations": (T, q) bool, "names": (q,)}"""

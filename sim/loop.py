@@ -146,6 +146,8 @@ class Trajectory:
     control_dt: float
     physics_dt: float
     wall_s: float = 0.0
+    #: CPU seconds of this process in the loop (what a loaded machine does not inflate; 0: not measured)
+    cpu_s: float = 0.0
     monitor: dict = field(default_factory=dict)
     events: dict = field(default_factory=dict)
     switching: object = None
@@ -214,6 +216,8 @@ class Agents:
     def scheduling(self, data, t) -> tuple[np.ndarray, np.ndarray]: ...  # rho_i (N, s), rho_delay (s,)
     def actuate(self, data, t, u) -> None: ...
     def physics_substep(self, data, t) -> None: ...
+    # optional: substep_runs(t, h, k) -> run lengths (summing to k) over which physics_substep
+    # changes nothing, so that the loop steps MuJoCo once per run (mj_step with nstep); or None
     def after_control(self, data, t, control_dt) -> None: ...
     def positions(self, data) -> np.ndarray: ...  # (N, 3)
 
@@ -318,8 +322,13 @@ class PhysicsLoop:
         self.coverage = coverage
         # range-limited actuators: MuJoCo clamps ctrl to ctrlrange; a clamped input is not the controller's u
         lim = self._lim = np.flatnonzero(model.actuator_ctrllimited.astype(bool))
+        # all actuators limited (the usual case): read ctrl as one view, not a fancy index, every tick
+        self._lim_read = slice(0, lim.size) if np.array_equal(lim, np.arange(lim.size)) else lim
         self._c_lo, self._c_hi = model.actuator_ctrlrange[lim, 0], model.actuator_ctrlrange[lim, 1]
         self._c_scale = np.maximum(np.abs(self._c_lo), np.abs(self._c_hi))
+        # the divisors of the demand (fixed for the run): a side without a range uses the other's scale
+        self._c_den_hi = np.where(self._c_hi > 0, self._c_hi, self._c_scale)
+        self._c_den_lo = np.where(self._c_lo < 0, self._c_lo, -self._c_scale)
         has_demand = lim.size > 0 or hasattr(agents, "demand")
         extra = {"actuator_demand": 1.0} if has_demand else {}
         if float(coverage.get("hold") or 0.0) > 0:  # a certificate for a hold covers control periods up to it
@@ -358,6 +367,7 @@ class PhysicsLoop:
         self.s = 0  # the next tick to sense
         self._sensed = False
         self.wall_s = 0.0
+        self.cpu_s = 0.0  # this process's CPU time in the loop (simulate sets both)
         #: MuJoCo's warning texts, where the caller routes them here (mujoco.set_mju_user_warning)
         self.said: list[str] = []
 
@@ -411,10 +421,10 @@ class PhysicsLoop:
         t = self.out_t[s]
         u = np.asarray(u, dtype=float)
         if self._u_prev is not None:
-            self.du_max = np.maximum(self.du_max, np.max(np.abs(u - self._u_prev), axis=0))
+            self.du_max = np.maximum(self.du_max, np.abs(u - self._u_prev).max(axis=0))
         self._u_prev = u
         self.out_u[s] = u
-        if not np.all(np.isfinite(u)):
+        if not np.isfinite(u).all():
             raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (non-finite input)")
         self._sensed = False
         if s == self.steps:
@@ -423,16 +433,27 @@ class PhysicsLoop:
         agents.actuate(data, t, u)
         lim = self._lim
         if lim.size:  # how far past its range each limited actuator is driven (1 = at the limit)
-            c = data.ctrl[lim]
-            c_lo, c_hi, c_scale = self._c_lo, self._c_hi, self._c_scale
-            self.demand = float(np.max(np.where(c >= 0, c / np.where(c_hi > 0, c_hi, c_scale),
-                                                c / np.where(c_lo < 0, c_lo, -c_scale))))
+            c = data.ctrl[self._lim_read]
+            self.demand = float(np.where(c >= 0, c / self._c_den_hi, c / self._c_den_lo).max())
         if hasattr(agents, "demand"):  # the scenario's own input limits (e.g. a yaw-rate limit)
             self.demand = max(self.demand, float(agents.demand()))
         h = self.h
-        for j in range(self.k):
-            agents.physics_substep(data, t + j * h)
-            mujoco.mj_step(model, data)
+        # a scenario whose physics_substep is the same over runs of substeps says so (substep_runs:
+        # the lengths of those runs, summing to k); each run is then one mj_step(nstep=n) call, the
+        # same steps as one call per substep
+        runs = agents.substep_runs(t, h, self.k) if hasattr(agents, "substep_runs") else None
+        if runs is None:
+            for j in range(self.k):
+                agents.physics_substep(data, t + j * h)
+                mujoco.mj_step(model, data)
+        else:
+            j = 0
+            for n in runs:
+                agents.physics_substep(data, t + j * h)
+                mujoco.mj_step(model, data, nstep=n)
+                j += n
+            if j != self.k:
+                raise RuntimeError(f"substep_runs: expected runs summing to {self.k} substeps, got {list(runs)}")
         if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:  # the physics blew up: stop now
             raise FloatingPointError(f"closed loop diverged at t = {t:.3f} s (MuJoCo: bad acceleration, "
                                      f"{self.said[-1] if self.said else 'mjWARN_BADQACC'})")
@@ -476,7 +497,7 @@ class PhysicsLoop:
         _cover_model_error(self.coverage, env, uncovered, getattr(agents, "model_error_keys", ()))
         return Trajectory(robot=agents.scene.robot, scene=agents.scene, t=out_t, x=self.out_x[:T], u=self.out_u[:T], rho=self.out_rho[:T],
                           sigma=sig_grid, tau=self.out_tau[:T], qpos=self.out_q[:T], positions=self.out_p[:T],
-                          patterns=self.patterns, control_dt=control_dt, physics_dt=self.h, wall_s=self.wall_s,
+                          patterns=self.patterns, control_dt=control_dt, physics_dt=self.h, wall_s=self.wall_s, cpu_s=self.cpu_s,
                           monitor=mon, events=agents.events(), switching=applied, envelope=env,
                           envelope_series={k: ser[k] for k in ("inside", "violations", "names")},
                           rho_bar=self.out_rbar[:T], age=self.out_age[:T], exchange=self.link.as_dict(),
@@ -510,6 +531,10 @@ def _cover_model_error(coverage: dict, env: dict, uncovered: dict, keys) -> None
             "largest_rate_error": float(me["residual"]), "how": me.get("how")}
 
 
+#: from this many agents on, :func:`simulate` forms the neighbour sums with sparse patterns
+SPARSE_PATTERNS_FROM = 64
+
+
 def simulate(agents: Agents, controller, plant, seconds: float, control_dt: float = 0.01,
              switch_period: float = 1.0, rng: np.random.Generator | int | None = 0,
              patterns: np.ndarray | None = None, switching=None, progress: bool = False,
@@ -536,19 +561,29 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
                        switch_period=switch_period, rng=rng, patterns=patterns, switching=switching,
                        exchange=exchange, coverage=coverage, controller=controller)
     xk = np.zeros((agents.n, controller.n))
+    # large rings: the neighbour sum through the sparse pattern (2 sigma + 1 entries a row), not a
+    # dense (N, N) product
+    sparse = None
+    if agents.n >= SPARSE_PATTERNS_FROM:
+        import scipy.sparse
+
+        sparse = [scipy.sparse.csr_array(P) for P in loop.patterns]
+    g, rho_g = None, None  # the gains, re-evaluated only when a controller's schedule moves
     bar = None
     if progress:
         from lpvctrl.console import progress_bar
         bar = progress_bar(progress, loop.steps, f"physics {agents.scene.robot.name} x{agents.n}", "tick", leave=False)
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     prev_warning = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(loop.said.append)  # warnings come here, not into a stray MUJOCO_LOG.TXT
     try:
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging loop: one line below, no numpy noise
             for s in range(loop.steps + 1):
                 tick = loop.sense(xk)
-                nb = tick.pattern @ tick.received
-                g = controller.at_many(tick.signals.controller)
+                nb = tick.pattern @ tick.received if sparse is None else sparse[tick.sigma] @ tick.received
+                rho_c = tick.signals.controller
+                if g is None or not np.array_equal(rho_c, rho_g):
+                    g, rho_g = controller.at_many(rho_c), np.array(rho_c, dtype=float, copy=True)
                 u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
                      + np.einsum("nij,nj->ni", g["Da"], tick.y))
                 if s < loop.steps:
@@ -564,6 +599,7 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
     if bar is not None:
         bar.close()
     loop.wall_s = time.perf_counter() - wall0
+    loop.cpu_s = time.process_time() - cpu0
     warn = loop.warnings()
     if warn:  # the physics is not to be trusted (one line and exit 2 at the entry points)
         raise FloatingPointError(f"MuJoCo warnings during the closed loop: {warn}"

@@ -25,6 +25,7 @@ Reusable by other hand-point robots (e.g. a wheeled differential drive on the sa
 
 from __future__ import annotations
 
+import functools
 
 import mujoco
 import numpy as np
@@ -67,15 +68,37 @@ def slot_frame(t: float, n_agents: int, omega: float) -> np.ndarray:
     return omega * t + 2 * np.pi * np.arange(n_agents) / n_agents + np.pi / 2
 
 
-def _rotT(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    """R(phi)^T vec for phi (N,), vec (N, 2)."""
-    c, s = np.cos(phi), np.sin(phi)
-    return np.stack([c * vec[:, 0] + s * vec[:, 1], -s * vec[:, 0] + c * vec[:, 1]], axis=1)
+def _as_slice(idx: np.ndarray):
+    """``idx`` (K,) as an equivalent slice when it is an increasing arithmetic progression, else itself."""
+    idx = np.asarray(idx)
+    if idx.ndim != 1 or idx.size < 2:
+        return idx
+    step = int(idx[1] - idx[0])
+    if step < 1 or not np.array_equal(np.diff(idx), np.full(idx.size - 1, step)):
+        return idx
+    return slice(int(idx[0]), int(idx[-1]) + 1, step)
 
 
-def _rot(phi: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    c, s = np.cos(phi), np.sin(phi)
-    return np.stack([c * vec[:, 0] - s * vec[:, 1], s * vec[:, 0] + c * vec[:, 1]], axis=1)
+def _cols(*cols) -> np.ndarray:
+    """(N, k) from k columns (N,): ``np.stack(cols, axis=1)`` without its per-call overhead (the
+    physics loop calls this every tick)."""
+    out = np.empty((len(cols[0]), len(cols)))
+    for j, c in enumerate(cols):
+        out[:, j] = c
+    return out
+
+
+def _rotT(phi: np.ndarray, vec: np.ndarray, cs=None) -> np.ndarray:
+    """R(phi)^T vec for phi (N,), vec (N, 2); cs: (cos phi, sin phi) when already known."""
+    c, s = (np.cos(phi), np.sin(phi)) if cs is None else cs
+    v0, v1 = vec[:, 0], vec[:, 1]
+    return _cols(c * v0 + s * v1, -s * v0 + c * v1)
+
+
+def _rot(phi: np.ndarray, vec: np.ndarray, cs=None) -> np.ndarray:
+    c, s = (np.cos(phi), np.sin(phi)) if cs is None else cs
+    v0, v1 = vec[:, 0], vec[:, 1]
+    return _cols(c * v0 - s * v1, s * v0 + c * v1)
 
 
 def hand_state(phi, hand_xy, ref=None) -> np.ndarray:
@@ -89,7 +112,8 @@ def hand_state(phi, hand_xy, ref=None) -> np.ndarray:
 def hand_feedforward(phi, ref_dot, d: float = HAND_OFFSET) -> np.ndarray:
     """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels a moving reference exactly."""
     b = _rotT(np.asarray(phi, dtype=float), np.asarray(ref_dot, dtype=float))
-    return np.stack([b[:, 0], b[:, 1] / d], axis=1)
+    b[:, 1] /= d
+    return b
 
 
 class UnicycleInterface:
@@ -127,6 +151,10 @@ class UnicycleInterface:
         self.act_phi = np.array([model.actuator(p + "servo_yaw").id for p in prefixes])
         self.site_hand = np.array([model.site(p + "hand").id for p in prefixes])
         self.body = np.array([model.body(p + "base").id for p in prefixes])
+        # the same indices as slices where they are evenly spaced (agents compiled in order): a
+        # slice is a view, read and written without numpy's fancy-indexing cost, every tick
+        self._sl = {k: _as_slice(getattr(self, k)) for k in ("qpos_x", "qpos_y", "qpos_phi", "dof_phi",
+                                                               "act_x", "act_y", "act_phi")}
         offs = np.array([model.site_pos[s][0] for s in self.site_hand])
         if not np.allclose(offs, self.d):
             raise ValueError(f"model: the hand site must be d = {self.d} m ahead of the axle, got {offs}")
@@ -134,7 +162,7 @@ class UnicycleInterface:
     # ---------------------------------------------------------------- state
     def heading(self, data: mujoco.MjData) -> np.ndarray:
         """phi (N,), rad."""
-        return data.qpos[self.qpos_phi].copy()
+        return data.qpos[self._sl["qpos_phi"]].copy()
 
     def hand(self, data: mujoco.MjData) -> np.ndarray:
         """Hand-point positions p_h (N, 2), world frame (needs mj_kinematics/mj_forward/mj_step)."""
@@ -146,7 +174,7 @@ class UnicycleInterface:
 
     def yaw_rate(self, data: mujoco.MjData) -> np.ndarray:
         """Measured yaw rate (N,), rad/s: the scheduling parameter rho1 in the physical mode."""
-        return data.qvel[self.dof_phi].copy()
+        return data.qvel[self._sl["dof_phi"]].copy()
 
     def feedforward(self, data: mujoco.MjData, ref_dot) -> np.ndarray:
         """u_ff (N, 2) with diag(1, d) u_ff = R(phi)^T r'(t): cancels the moving slot exactly."""
@@ -175,7 +203,7 @@ class UnicycleInterface:
             v, om = u[:, 0], u[:, 1]
             if self.omega_limit is not None:
                 om = np.clip(om, -self.omega_limit, self.omega_limit)
-            return np.stack([v * np.cos(phi), v * np.sin(phi), om], axis=1)
+            return _cols(v * np.cos(phi), v * np.sin(phi), om)
         if rho1_exo is None:
             raise ValueError("rho1_exo: the exogenous mode needs the prescribed yaw rate rho1(t)")
         om = np.broadcast_to(np.asarray(rho1_exo, dtype=float), (self.n_agents,))
@@ -188,9 +216,10 @@ class UnicycleInterface:
     def apply(self, data: mujoco.MjData, u, w=None, rho1_exo=None) -> np.ndarray:
         """Write the servo setpoints of :meth:`servo_setpoints` into data.ctrl; returns them (N, 3)."""
         sp = self.servo_setpoints(data, u, w=w, rho1_exo=rho1_exo)
-        data.ctrl[self.act_x] = sp[:, 0]
-        data.ctrl[self.act_y] = sp[:, 1]
-        data.ctrl[self.act_phi] = sp[:, 2]
+        sl = self._sl
+        data.ctrl[sl["act_x"]] = sp[:, 0]
+        data.ctrl[sl["act_y"]] = sp[:, 1]
+        data.ctrl[sl["act_phi"]] = sp[:, 2]
         return sp
 
     def set_velocity(self, data: mujoco.MjData, setpoints) -> None:
@@ -273,6 +302,7 @@ class HandPointOrbit(Agents):
         self._lag = 0.0
         self._om_cmd_max = 0.0
         self._yaw_rate_max = 0.0
+        self._slot_cache = self._nu_cache = self._slot_base = self._hv_idx = None
 
     def events(self) -> dict:
         return {"push_agent": self.push_agent, "push_window": list(self.push),
@@ -290,6 +320,7 @@ class HandPointOrbit(Agents):
         self._last_omega = None
         self._om_cmd = None
         self._lag = self._om_cmd_max = self._yaw_rate_max = 0.0
+        self._slot_cache = self._nu_cache = None
 
     def _rho1(self, data, t):
         if self.mode == "exogenous":
@@ -323,23 +354,53 @@ class HandPointOrbit(Agents):
         return np.zeros((self.n, 2))
 
     def hand_velocity(self, data) -> np.ndarray:
-        """World velocity (N, 2) of each hand site."""
+        """World velocity (N, 2) of each hand site: MuJoCo's ``mj_objectVelocity`` (world frame)
+        for all sites in one array operation, the same arithmetic: the body's com-based spatial
+        velocity cvel = [omega; v] moved to the site, v - (p_site - c_root) x omega."""
+        if self._hv_idx is None:  # the sites' bodies and their roots (fixed for the model)
+            sid = self.iface.site_hand
+            body = self.model.site_bodyid[sid]
+            self._hv_idx = (sid, body, self.model.body_rootid[body])
+        sid, body, root = self._hv_idx
+        cvel = data.cvel[body]
+        dif = data.site_xpos[sid] - data.subtree_com[root]
         out = np.empty((self.n, 2))
-        res = np.zeros(6)
-        for i, sid in enumerate(self.iface.site_hand):
-            mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_SITE, int(sid), res, 0)
-            out[i] = res[3:5]
+        out[:, 0] = cvel[:, 3] - (dif[:, 1] * cvel[:, 2] - dif[:, 2] * cvel[:, 1])
+        out[:, 1] = cvel[:, 4] - (dif[:, 2] * cvel[:, 0] - dif[:, 0] * cvel[:, 2])
         return out
 
+    def _slots(self, t):
+        """(r, r', psi, (cos psi, sin psi)) of the slots at t: :func:`orbit_slots` and :func:`slot_frame`, computed
+        once per control tick (measure, actuate and after_control ask at the same instants);
+        the arrays are shared: read only."""
+        c = self._slot_cache
+        if c is None or c[0] != t:
+            # orbit_slots and slot_frame's arithmetic, their t-independent parts kept
+            if self._slot_base is None:
+                self._slot_base = 2 * np.pi * np.arange(self.n) / self.n
+            ang = self.omega * t + self._slot_base
+            cs, sn = np.cos(ang), np.sin(ang)
+            r = _cols(0.0 + self.radius * cs, 0.0 + self.radius * sn)
+            ro = self.radius * self.omega
+            psi = ang + np.pi / 2
+            c = self._slot_cache = (t, r, _cols(ro * -sn, ro * cs), psi, (np.cos(psi), np.sin(psi)))
+        return c[1], c[2], c[3], c[4]
+
     def _slot_velocity(self, data, t) -> np.ndarray:
-        """nu_i = R(psi_i)^T (p_h,i' - r_i'(t)): the hand's velocity relative to its slot, slot frame."""
-        _, rdot = orbit_slots(t, self.n, self.radius, self.omega)
-        return _rotT(slot_frame(t, self.n, self.omega), self.hand_velocity(data) - rdot)
+        """nu_i = R(psi_i)^T (p_h,i' - r_i'(t)): the hand's velocity relative to its slot, slot frame
+        (kept while neither t nor the physics moves: after_control at t and the next tick's
+        measure and actuate at t read the same state; read only)."""
+        key = (t, float(data.time), id(data))
+        c = self._nu_cache
+        if c is None or c[0] != key:
+            _, rdot, psi, cs = self._slots(t)
+            c = self._nu_cache = (key, _rotT(psi, self.hand_velocity(data) - rdot, cs))
+        return c[1]
 
     def measure(self, data, t):
-        r, _ = orbit_slots(t, self.n, self.radius, self.omega)
+        r, _, psi, cs = self._slots(t)
         if self.frame == "slot":
-            x = _rotT(slot_frame(t, self.n, self.omega), self.iface.hand(data) - r)
+            x = _rotT(psi, self.iface.hand(data) - r, cs)
             if self.lag is not None:
                 x = np.concatenate([x, self._slot_velocity(data, t)], axis=1)
         else:
@@ -380,23 +441,21 @@ class HandPointOrbit(Agents):
     def scheduling(self, data, t):
         rho1 = self._rho1(data, t)
         rho2 = float(self.schedule.rho(t)[1])
-        rho = np.stack([np.clip(rho1, -5.0, 5.0), np.full(self.n, rho2)], axis=1)
+        rho = _cols(np.clip(rho1, -5.0, 5.0), np.full(self.n, rho2))
         return rho, np.array([0.0, rho2])
 
     def actuate(self, data, t, u):
-        _, rdot = orbit_slots(t, self.n, self.radius, self.omega)
+        r, rdot, psi, cs = self._slots(t)
         if self.frame == "slot":
             # hand velocity = R(psi) diag(1, d) u + r'(t); (v, omega) = diag(1, 1/d) R(phi)^T of it
-            psi = slot_frame(t, self.n, self.omega)
             d = getattr(self.iface, "d", HAND_OFFSET)
             ff = rdot
             if self.lag is not None:
                 # the servos lag their setpoints: command r' + T r'' so that the slot's own motion is
                 # followed exactly (r'' = -Omega^2 (r - c)); u is then the lag's input in the slot frame
-                r, _ = orbit_slots(t, self.n, self.radius, self.omega)
                 ff = rdot - self.lag * self.omega ** 2 * r + self.lag_frame_correction(data)
                 self._pending = (t, self._slot_velocity(data, t), np.asarray(u, float).copy())
-            u_tot = self.iface.feedforward(data, _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + ff)
+            u_tot = self.iface.feedforward(data, _rot(psi, _cols(u[:, 0], d * u[:, 1]), cs) + ff)
         else:
             u_tot = u + self.iface.feedforward(data, rdot)
         if self.omega_rate_limit is not None and self.mode == "physical":
@@ -409,27 +468,43 @@ class HandPointOrbit(Agents):
         self.iface.apply(data, u_tot, rho1_exo=self._rho1(data, t) if self.mode == "exogenous" else None)
         om = u_tot[:, 1] if self.mode == "physical" else self._rho1(data, t)
         lim = getattr(self.iface, "omega_limit", None)
-        self._demand = float(np.max(np.abs(om)) / lim) if (lim and self.mode == "physical") else 0.0
+        self._demand = float(np.abs(om).max() / lim) if (lim and self.mode == "physical") else 0.0
         self._om_cmd = np.clip(om, -lim, lim) if (lim is not None and self.mode == "physical") else np.asarray(om)
-        self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(om))))
+        self._om_cmd_max = max(self._om_cmd_max, float(np.abs(om).max()))
 
     def after_control(self, data, t, control_dt):
         if self._pending is not None:  # the lag model one period ahead against the body
             _, nu0, u0 = self._pending
             d = getattr(self.iface, "d", HAND_OFFSET)
-            target = np.stack([u0[:, 0], d * u0[:, 1]], axis=1)
+            target = _cols(u0[:, 0], d * u0[:, 1])
             t0 = t - control_dt
             if self.push_body is not None and self.push[0] <= t0 < self.push[1]:
                 target[self.push_agent] += self.push_lag_target(data, t0)
             pred = _lag_step(nu0, target, self.omega, self.lag, control_dt)
             nu1 = self._slot_velocity(data, t)
-            self._nu_err = max(self._nu_err, float(np.max(np.abs(nu1 - pred))))
-            self._nu_max = max(self._nu_max, float(np.max(np.abs(nu1))))
+            self._nu_err = max(self._nu_err, float(np.abs(nu1 - pred).max()))
+            self._nu_max = max(self._nu_max, float(np.abs(nu1).max()))
             self._pending = None
         wz = self.iface.yaw_rate(data)
-        self._yaw_rate_max = max(self._yaw_rate_max, float(np.max(np.abs(wz))))
+        self._yaw_rate_max = max(self._yaw_rate_max, float(np.abs(wz).max()))
         if self._om_cmd is not None:
-            self._lag = max(self._lag, float(np.max(np.abs(wz - self._om_cmd))))
+            self._lag = max(self._lag, float(np.abs(wz - self._om_cmd).max()))
+
+    def substep_runs(self, t, h, k):
+        """Runs of substeps over which the push is constant (on or off), for :class:`sim.loop.PhysicsLoop`;
+        None where a subclass's physics_substep does more than the push."""
+        if type(self).physics_substep is not HandPointOrbit.physics_substep:
+            return None
+        if self.push_body is None or t + (k - 1) * h < self.push[0] or t >= self.push[1]:
+            return [k]  # the push neither starts nor ends in this period (t + j h is monotone in j)
+        on = [self.push[0] <= t + j * h < self.push[1] for j in range(k)]
+        runs = [1]
+        for j in range(1, k):
+            if on[j] == on[j - 1]:
+                runs[-1] += 1
+            else:
+                runs.append(1)
+        return runs
 
     def physics_substep(self, data, t):
         if self.push_body is None:
@@ -441,15 +516,25 @@ class HandPointOrbit(Agents):
         return data.site_xpos[self.iface.site_hand].copy()
 
 
-def _lag_step(nu, target, omega: float, T: float, h: float) -> np.ndarray:
-    """nu (N, 2) after h s of nu' = Omega J nu + (target - nu) / T, target held (exact)."""
+@functools.lru_cache(maxsize=64)
+def _lag_transition(omega: float, T: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(E_nu^T, E_target^T) of :func:`_lag_step`, one expm per (Omega, T, h) (read only)."""
     from scipy.linalg import expm
 
     A = omega * np.array([[0.0, 1.0], [-1.0, 0.0]]) - np.eye(2) / T
     M = np.zeros((4, 4))
     M[:2, :2], M[:2, 2:] = A * h, np.eye(2) * h / T
     E = expm(M)
-    return nu @ E[:2, :2].T + target @ E[:2, 2:].T
+    a, b = E[:2, :2].T, E[:2, 2:].T
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
+
+
+def _lag_step(nu, target, omega: float, T: float, h: float) -> np.ndarray:
+    """nu (N, 2) after h s of nu' = Omega J nu + (target - nu) / T, target held (exact)."""
+    a, b = _lag_transition(float(omega), float(T), float(h))
+    return nu @ a + target @ b
 
 
 class UnicycleOrbit(HandPointOrbit):
@@ -459,13 +544,23 @@ class UnicycleOrbit(HandPointOrbit):
     ``mj_step`` the site positions and velocities are those of the state *before* the step's
     integration (one physics step, 2 ms, old) while qpos is new, so the hand read without it lags
     by one physics step (2 mm of slot error at 1 m/s) and is rotated by a heading 2 ms newer: a
-    sensing error of the rig, not of the model (it was most of the measured one-period error)."""
+    sensing error of the rig, not of the model (it was most of the measured one-period error).
+
+    The scenario reads joints and sites, never ``sensordata``, and no two geoms of its scene can
+    touch (every contype and conaffinity is 0): its scene's model skips the sensor, contact and
+    constraint stages (MuJoCo's disable flags; the same qpos and qvel, bit for bit, about 10 %
+    less physics time at 1000 agents). A scene with a colliding geom keeps them."""
 
     def __init__(self, *args, **kw):
         super().__init__(*args, **kw)
         if self.frame == "slot" and self.lag is not None and self.omega_rate_limit is not None:
             raise ValueError("omega_rate_limit: not available with the servos in the plant (the per-step actuation "
                              f"realises the plant's lag exactly), got {self.omega_rate_limit!r}")
+        m = self.model
+        if (not (np.any(m.geom_contype) or np.any(m.geom_conaffinity)) and m.neq == 0 and not np.any(m.jnt_limited)
+                and not np.any(m.dof_frictionloss) and m.ntendon == 0):
+            D = mujoco.mjtDisableBit
+            m.opt.disableflags |= int(D.mjDSBL_SENSOR) | int(D.mjDSBL_CONTACT) | int(D.mjDSBL_CONSTRAINT)
 
     def measure(self, data, t):
         mujoco.mj_forward(self.model, data)
@@ -604,6 +699,8 @@ def orbit_camera(traj) -> mujoco.MjvCamera:
     cam.distance = 2.5 * r + 1.0
     cam.azimuth = 90.0
     cam.elevation = -58.0
+    if r > 10.0:  # a large formation (hundreds of agents): (nearly) straight down, the whole ring in view
+        cam.elevation = -89.0  # at the same distance: the far clipping plane is 50 model extents
     return cam
 
 
