@@ -119,16 +119,20 @@ def test_hand_velocity_equals_mj_object_velocity(plant):
 
 def test_substep_runs_step_the_same_physics(plant):
     """mj_step(nstep) over the runs in which the push is constant = one mj_step per substep,
-    bit for bit, across the push's start and end inside control periods."""
-    a, b = _orbit(plant), _orbit(plant, PerAgent)
+    bit for bit, across the push's start and end inside control periods (body frame: the servo
+    setpoints held over the control period); with the servos in the plant (slot frame, lag) the
+    setpoints change at every physics step, so nothing is grouped."""
+    assert _orbit(plant).substep_runs(0.05, 0.002, 5) is None
+    paper = lpvctrl.load_plant("unicycle")  # the body-frame model (rho1, rho2; n = 2)
+    a, b = (cls(N, frame="body", omega_limit=None, **PUSH) for cls in (UnicycleOrbit, PerAgent))
     qs = []
     for ag in (a, b):
-        cov = {"box": {"names": ["Omega"], "lower": [0.0], "upper": [1.0]}, "rate": [0.2], "tau_bar": 0.15,
-               "delay_rate": "inf", "lam_range": [0.0, 2.0]}
-        loop = PhysicsLoop(ag, plant, SECONDS, 4, 2, rng=0, exchange=default_exchange(0), coverage=cov)
+        cov = {"box": {"names": ["rho1", "rho2"], "lower": [-5.0, 0.0], "upper": [5.0, 1.0]}, "rate": [5.0, 5.0],
+               "tau_bar": 0.09, "delay_rate": "inf", "lam_range": [0.0, 2.0]}
+        loop = PhysicsLoop(ag, paper, SECONDS, 2, 2, rng=0, exchange=default_exchange(0), coverage=cov)
         rows = []
         for s in range(loop.steps + 1):
-            loop.sense(np.zeros((N, 4)))
+            loop.sense(np.zeros((N, 2)))
             loop.act(np.full((N, 2), 0.3))
             rows.append(loop.data.qpos.copy())
         qs.append(np.array(rows))

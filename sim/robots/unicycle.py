@@ -495,6 +495,10 @@ class HandPointOrbit(Agents):
         None where a subclass's physics_substep does more than the push."""
         if type(self).physics_substep is not HandPointOrbit.physics_substep:
             return None
+        return self._push_runs(t, h, k)
+
+    def _push_runs(self, t, h, k):
+        """The runs of substeps in [t, t + k h) over which the push is on or off throughout."""
         if self.push_body is None or t + (k - 1) * h < self.push[0] or t >= self.push[1]:
             return [k]  # the push neither starts nor ends in this period (t + j h is monotone in j)
         on = [self.push[0] <= t + j * h < self.push[1] for j in range(k)]
@@ -561,6 +565,13 @@ class UnicycleOrbit(HandPointOrbit):
                 and not np.any(m.dof_frictionloss) and m.ntendon == 0):
             D = mujoco.mjtDisableBit
             m.opt.disableflags |= int(D.mjDSBL_SENSOR) | int(D.mjDSBL_CONTACT) | int(D.mjDSBL_CONSTRAINT)
+
+    def substep_runs(self, t, h, k):
+        """With the servos in the plant (slot frame, ``lag``) the setpoints are set at every physics
+        step (:meth:`_set_servos`): one step a run; otherwise the push's runs."""
+        if self.frame == "slot" and self.lag is not None:
+            return None
+        return self._push_runs(t, h, k)
 
     def measure(self, data, t):
         mujoco.mj_forward(self.model, data)
