@@ -597,48 +597,61 @@ class UnicycleOrbit(HandPointOrbit):
 
     def physics_substep(self, data, t):
         super().physics_substep(data, t)
-        if getattr(self, "_u_held", None) is not None and self.frame == "slot" and self.lag is not None:
+        if getattr(self, "_u_held", None) is not None and self.frame == "slot" and self.lag is not None \
+                and t != self._servo_t:  # (the first substep's setpoints are actuate's, the state unchanged)
             self._set_servos(data, t)
+
+    _servo_t = None
+
+    def _servo_constants(self) -> dict:
+        """What :meth:`_set_servos` computes from the step and the lag alone (once a run)."""
+        k = getattr(self, "_servo_k", None)
+        if k is None:
+            h = float(self.model.opt.timestep)
+            T = self.lag
+            a = np.exp(-h / T)
+            # weights e^{-(h - s)/T} on [0, h): their mean time, and the weighted means of e^{-s/T}
+            # (h a / (T (1 - a))) and of e^{-2 s/T} (a)
+            tw = h / (1 - a) - T
+            ia = self.iface
+            rng = self.model.actuator_ctrlrange
+            k = self._servo_k = {
+                "d": getattr(ia, "d", HAND_OFFSET), "T": T, "tw": tw, "m1": h * a / (T * (1 - a)), "m2": a,
+                "relax": T * (1 - np.exp(-tw / T)), "lim": getattr(ia, "omega_limit", None),
+                "range": [np.max(np.abs(rng[acts]), axis=1) for acts in (ia.act_x, ia.act_y, ia.act_phi)]}
+        return k
 
     def _set_servos(self, data, t):
         """The servo setpoints of the held u for the physics step [t, t + h) (comment above): the
         setpoints are held over the step, so the slot's motion is taken at the lag-weighted mean
         time of the step and the yaw servo's centripetal term d omega^2 at its lag-weighted mean
         over the step (omega relaxes to its setpoint with the same time constant T)."""
-        h = float(self.model.opt.timestep)
-        d = getattr(self.iface, "d", HAND_OFFSET)
-        T = self.lag
-        a = np.exp(-h / T)
-        # weights e^{-(h - s)/T} on [0, h): their mean time, and the weighted means of e^{-s/T}
-        # (h a / (T (1 - a))) and of e^{-2 s/T} (a)
-        tw = h / (1 - a) - T
-        m1 = h * a / (T * (1 - a))
-        m2 = a
+        k = self._servo_constants()
+        d, T, tw, m1, m2 = k["d"], k["T"], k["tw"], k["m1"], k["m2"]
+        self._servo_t = t
         r, rdot = orbit_slots(t + tw, self.n, self.radius, self.omega)
         psi = slot_frame(t + tw, self.n, self.omega)
         u = self._u_held
-        om0 = self.iface.yaw_rate(data)
-        S = _rot(psi, np.stack([u[:, 0], d * u[:, 1]], axis=1)) + rdot - T * self.omega ** 2 * r
-        phi = self.iface.heading(data) + tw * om0
+        ia = self.iface
+        om0 = ia.yaw_rate(data)
+        heading = ia.heading(data)
+        S = _rot(psi, _cols(u[:, 0], d * u[:, 1])) + rdot - T * self.omega ** 2 * r
+        S0, S1 = S[:, 0], S[:, 1]
+        phi = heading + tw * om0
         for _ in range(2):  # the heading at the mean time, with omega relaxing to its setpoint
-            n = np.stack([-np.sin(phi), np.cos(phi)], axis=1)
-            w = np.sum(n * S, axis=1) / d
-            phi = self.iface.heading(data) + w * tw + (om0 - w) * T * (1 - np.exp(-tw / T))
-        e = np.stack([np.cos(phi), np.sin(phi)], axis=1)
-        n = np.stack([-np.sin(phi), np.cos(phi)], axis=1)
-        w = np.sum(n * S, axis=1) / d
+            w = (-np.sin(phi) * S0 + np.cos(phi) * S1) / d
+            phi = heading + w * tw + (om0 - w) * k["relax"]
+        c, sn = np.cos(phi), np.sin(phi)
+        w = (-sn * S0 + c * S1) / d
         # omega(s) = w + (om0 - w) e^{-s/T}: the weighted mean of omega^2 over the step
         om2 = w * w + 2 * w * (om0 - w) * m1 + (om0 - w) ** 2 * m2
-        v = np.sum(e * S, axis=1) + T * d * om2
-        lim = getattr(self.iface, "omega_limit", None)
+        v = (c * S0 + sn * S1) + T * d * om2
+        lim = k["lim"]
         if lim is not None:
             w = np.clip(w, -lim, lim)
-        sp = np.stack([v * e[:, 0], v * e[:, 1], w], axis=1)
-        ia = self.iface
-        data.ctrl[ia.act_x], data.ctrl[ia.act_y], data.ctrl[ia.act_phi] = sp[:, 0], sp[:, 1], sp[:, 2]
-        rng = self.model.actuator_ctrlrange
-        ratio = max(float(np.max(np.abs(sp[:, k]) / np.max(np.abs(rng[acts]), axis=1)))
-                    for k, acts in enumerate((ia.act_x, ia.act_y, ia.act_phi)))
+        sx, sy = v * c, v * sn
+        data.ctrl[ia.act_x], data.ctrl[ia.act_y], data.ctrl[ia.act_phi] = sx, sy, w
+        ratio = max(float(np.max(np.abs(col) / den)) for col, den in zip((sx, sy, w), k["range"]))
         self._sub_demand = max(getattr(self, "_sub_demand", 0.0), ratio)
         self._om_cmd = w
         self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(w))))
