@@ -200,16 +200,21 @@ def test_diffdrive_physical_scenario_watches_its_motors():
     assert "actuator_demand" in out[0.1]["left"]
 
 
-def test_a_robot_whose_actuators_are_not_modelled_is_not_called_certified():
-    """The VTOL's plant and rig have no rotor dynamics: its certified physical runs are labelled
-    'certified except its actuators', so the demo's rule for certified runs (no actuator under
-    not_covered) is not claimed for them; the unicycle's servos are modelled: 'certified'."""
+def test_a_robot_whose_actuators_are_not_modelled_is_not_called_certified(monkeypatch):
+    """A robot whose plant and rig have no actuator dynamics (the VTOL before its rotor lag,
+    ``actuators_modelled = False``): its certified physical runs are labelled 'certified except
+    its actuators', so the demo's rule for certified runs (no actuator under not_covered) is not
+    claimed for them; the unicycle's servos and the VTOL's rotors are modelled: 'certified'."""
     from types import SimpleNamespace
 
     from sim.closedloop import CERTIFIED_EXCEPT_ACTUATORS, run_label
+    from sim.robots import get
 
     passed = SimpleNamespace(info={"certificate": {"passed": True}})
+    assert run_label("vtol", passed, SimpleNamespace(name="vtol_physical")) == "certified"
+    monkeypatch.setattr(type(get("vtol")), "actuators_modelled", False)
     assert run_label("vtol", passed, SimpleNamespace(name="vtol_physical")) == CERTIFIED_EXCEPT_ACTUATORS
+    monkeypatch.undo()
     assert run_label("unicycle", passed, SimpleNamespace(name="unicycle_physical")) == "certified"
     failed = SimpleNamespace(info={"certificate": {"passed": False}})
     assert run_label("unicycle", failed, SimpleNamespace(name="unicycle_physical")).startswith("first round")

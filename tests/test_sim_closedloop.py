@@ -124,10 +124,12 @@ def test_closedloop_cli(tmp_path, capsys):
         closedloop.main(["unicycle", "--agents", "1"])
 
 
-@pytest.mark.parametrize("robot,seconds,tol", [("unicycle", 6.0, 0.15), ("vtol", 6.0, 0.05)])
+@pytest.mark.parametrize("robot,seconds,tol", [("unicycle", 6.0, 0.15), ("vtol", 6.0, 0.15)])
 def test_physics_matches_network_simulation(robot, seconds, tol):
     """The same scenario through MuJoCo and through lpvctrl's network DDE simulation: the
-    consensus errors agree to within the servo lag (unicycle) / airspeed scheduling (VTOL)."""
+    consensus errors agree to within the servo lag (unicycle) / the rotor lag and the airspeed
+    scheduling (VTOL: its rig's rotors lag 0.08 s, which the paper's plant lacks; 0.097 measured,
+    0.014 with the ideal rotor, tests/test_vtol_rotor.py)."""
     from sim.compare import run_comparison
 
     rep = run_comparison(robot, seconds=seconds)

@@ -4,6 +4,12 @@
     (0,-1,0), so qpos(pitch) > 0 is nose-up. The centre of mass is at the joint anchor, so the
     mass matrix is diag(m, m, Iyy). Aerodynamic forces, the rotor thrust and the control
     derivatives are applied by sim/vtol.py through qfrc_applied; gravity comes from MuJoCo.
+    The rotor: collective and cyclic reach the airframe through a first-order lag, the actuators
+    rotor_collective and rotor_cyclic below (dyntype "filter": act' = (ctrl - act) / dynprm[0]).
+    ctrl is the commanded input, act the rotor's (LPV units: deviation from trim); they apply
+    no force themselves (gain 0): sim/robots/vtol.py computes the aerodynamic forces from act.
+    Their time constant (0.08 s) is the one lpvctrl/examples/vtol_physical.toml models (why 0.08 s:
+    see that file); the envelope checks this file's value against the plant's.
     Units: SI (m, s, rad, kg). Frame: world X forward (flight direction), Z up.
     All geoms are visual only (no contacts: the aircraft flies far above the ground).
   -->
@@ -61,6 +67,14 @@
       <site name="rotor_centre" pos="0 0 2.05" size="0.1"/>
     </body>
   </worldbody>
+
+  <actuator>
+    <!-- the rotor lag (T = 0.08 s); force = gain * act = 0: the forces come from sim/robots/vtol.py -->
+    <general name="rotor_collective" joint="slide_z" dyntype="filter" dynprm="0.08" gaintype="fixed"
+      gainprm="0" biastype="none" ctrllimited="false"/>
+    <general name="rotor_cyclic" joint="pitch" dyntype="filter" dynprm="0.08" gaintype="fixed"
+      gainprm="0" biastype="none" ctrllimited="false"/>
+  </actuator>
 
   <sensor>
     <framelinvel name="velocity" objtype="site" objname="cg"/>

@@ -8,6 +8,12 @@ with S = 3.28084 ft/m for velocities and 57.2958 deg/rad for angles. The schedul
 comes from the physics: rho = 0.0091 (V - 60) with V the measured airspeed in knots, clipped to
 the plant's box. Inputs u = (collective, cyclic) stay in LPV units.
 
+Rotors: the rig's actuators ``rotor_collective`` and ``rotor_cyclic`` (models/vtol/robot.xml,
+first-order ``filter`` dynamics, T = 0.08 s) lag the commanded u; the forces act on their
+activations a (the rotor's collective and cyclic), so the airframe sees a, not u. The physical
+plant (``vtol_physical``, n = 6) models the lag (its states 5-6 are a); the paper's plant
+(``vtol``, n = 4) does not, and its runs list the rotor under ``not_covered``.
+
 Forces (mode ``"physics"``, MATH §7.2 step 4): rotor thrust T = m g along body-up, aerodynamic
 body forces from the stability and control derivatives of A(rho), B(rho) converted to SI, the
 residuals r1..r3 of the theta column, applied through ``qfrc_applied``; gravity from MuJoCo.
@@ -36,8 +42,8 @@ from . import Robot, register
 
 __all__ = [
     "NAME", "FT_PER_M", "DEG_PER_RAD", "MPS_PER_KNOT", "S_DIAG", "airspeed_to_rho", "rho_to_airspeed",
-    "VtolDerivatives", "VtolInterface", "VtolGust", "gust_w", "anchors", "linearise",
-    "linearise_transition", "table", "trajectory_errors", "Vtol",
+    "ROTOR_ACTUATORS", "aero_parts", "plant_rotor_lag", "VtolDerivatives", "VtolInterface", "VtolGust",
+    "gust_w", "anchors", "linearise", "linearise_transition", "table", "trajectory_errors", "rotor_steps", "Vtol",
 ]
 
 NAME = "vtol"
@@ -57,6 +63,44 @@ MPS_PER_KNOT = 0.514444
 S_DIAG = np.array([FT_PER_M, FT_PER_M, DEG_PER_RAD, DEG_PER_RAD])
 RHO_PER_KNOT = 0.0091
 V_MIN_KNOTS = 60.0
+
+
+#: the rig's rotor actuators (per agent, behind its prefix): the lag of (collective, cyclic)
+ROTOR_ACTUATORS = ("rotor_collective", "rotor_cyclic")
+
+
+def plant_rotor_lag(plant) -> float | None:
+    """The rotor time constant T (s) a VTOL plant models, or None where it models none.
+
+    n = 4 (the paper's ``vtol``): None. n = 6 (``vtol_physical``): the states 5-6 must be the
+    lagged inputs, a' = (u - a) / T: rows 5-6 of A(rho) = [0, -I / T] for every rho, B2 = [0; I / T],
+    and no disturbance on them (ValueError naming the block otherwise)."""
+    if plant.n == 4:
+        return None
+    if plant.n != 6 or plant.nu != 2:
+        raise ValueError(f"plant: expected a VTOL plant (n = 4, or n = 6 with the rotor lag; nu = 2), got {plant!r}")
+    A0, A1 = plant.part("A_a1", [0.0]), plant.part("A_a1", [1.0])
+    B0, B1 = plant.part("B_a2", [0.0]), plant.part("B_a2", [1.0])
+    T = 1.0 / float(B0[4, 0]) if B0[4, 0] > 0 else float("nan")
+    lag_rows = np.hstack([np.zeros((2, 4)), -np.eye(2) / T])
+    ok = (np.isfinite(T) and np.allclose(A0[4:], lag_rows, rtol=1e-9, atol=1e-12) and np.allclose(A1[4:], lag_rows)
+          and np.allclose(B0, B1) and np.allclose(B0[:4], 0.0) and np.allclose(B0[4:], np.eye(2) / T))
+    if not ok:
+        raise ValueError(f"plant {plant.name!r}: expected states 5-6 to be the rotor lag a' = (u - a) / T "
+                         f"(A rows 5-6 = [0, -I/T], B2 = [0; I/T]), got A rows {A0[4:].tolist()}, B2 {B0.tolist()}")
+    if not np.allclose(plant.part("B_a1", [0.0])[4:], 0.0):
+        raise ValueError(f"plant {plant.name!r}: B_a1 rows 5-6: expected 0 (the disturbances act on the airframe)")
+    return T
+
+
+def aero_parts(plant, rho) -> tuple[np.ndarray, np.ndarray]:
+    """The airframe's (A (4, 4), B (4, 2)) at rho, LPV units: from u (n = 4) or from the rotor's
+    lagged inputs a, A's columns 5-6 (n = 6, :func:`plant_rotor_lag`)."""
+    r = np.atleast_1d(np.asarray(rho, dtype=float))
+    A = plant.part("A_a1", r)
+    if plant_rotor_lag(plant) is None:
+        return A, plant.part("B_a2", r)
+    return A[:4, :4], A[:4, 4:]
 
 
 def airspeed_to_rho(v_mps):
@@ -85,9 +129,7 @@ class VtolDerivatives:
 
     @classmethod
     def from_plant(cls, plant, rho: float, g: float) -> "VtolDerivatives":
-        r = np.atleast_1d(float(rho))
-        A = plant.part("A_a1", r)
-        B = plant.part("B_a2", r)
+        A, B = aero_parts(plant, float(rho))
         A_si = A * S_DIAG[None, :] / S_DIAG[:, None]
         B_si = B / S_DIAG[:, None]
         U0 = float(rho_to_airspeed(rho))
@@ -103,8 +145,10 @@ class VtolInterface:
     """The LPV interface of ``n_agents`` VTOLs in one MuJoCo model.
 
     model: compiled scene whose agent i has joints ``{prefix(i)}slide_x``, ``slide_z``, ``pitch``
-    (see :func:`sim.scenes.build_scene`); plant: ``lpvctrl.load_plant("vtol")``;
+    and the rotor actuators ``ROTOR_ACTUATORS`` (see :func:`sim.scenes.build_scene`); plant:
+    ``lpvctrl.load_plant("vtol")`` or ``"vtol_physical"`` (with the rotor lag: ``rotor_lag``);
     mode: ``"physics"`` (force split of MATH §7.2 step 4) or ``"emulation"`` (step 6 iii).
+    The forces act on the rotor's activations (:meth:`rotor`), which lag the commands (:meth:`command`).
     """
 
     nx, nu, ny, nw = 4, 2, 1, 5
@@ -113,8 +157,10 @@ class VtolInterface:
                  prefixes: list[str] | None = None):
         if mode not in ("physics", "emulation"):
             raise ValueError(f"mode: expected 'physics' or 'emulation', got {mode!r}")
-        if plant.n != 4 or plant.nu != 2 or plant.s != 1:
-            raise ValueError(f"plant: expected the VTOL plant (n=4, nu=2, s=1), got {plant!r}")
+        if plant.n not in (4, 6) or plant.nu != 2 or plant.s != 1:
+            raise ValueError(f"plant: expected a VTOL plant (n=4, or n=6 with the rotor lag; nu=2, s=1), got {plant!r}")
+        #: the rotor time constant the plant models (None: the plant has no rotor states)
+        self.rotor_lag = plant_rotor_lag(plant)
         self.model = model
         self.plant = plant
         self.mode = mode
@@ -129,6 +175,16 @@ class VtolInterface:
         self.qpos_x = np.array([model.joint(p + "slide_x").qposadr[0] for p in prefixes])
         self.qpos_z = np.array([model.joint(p + "slide_z").qposadr[0] for p in prefixes])
         self.qpos_th = np.array([model.joint(p + "pitch").qposadr[0] for p in prefixes])
+        try:
+            acts = [[model.actuator(p + a).id for a in ROTOR_ACTUATORS] for p in prefixes]
+        except KeyError as exc:
+            raise ValueError(f"model: expected the rotor actuators {ROTOR_ACTUATORS} of every agent "
+                             f"(models/vtol/robot.xml): {exc}") from None
+        self.act_rotor = np.array(acts, dtype=int)                  # (N, 2) actuator ids
+        self.act_adr = model.actuator_actadr[self.act_rotor]        # (N, 2) their addresses in data.act
+        filt = (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT))
+        if (self.act_adr < 0).any() or any(int(model.actuator_dyntype[a]) not in filt for a in self.act_rotor.ravel()):
+            raise ValueError("model: expected the rotor actuators to have first-order dynamics (dyntype 'filter')")
         bodies = [model.body(p + "airframe") for p in prefixes]
         self.mass = np.array([b.mass[0] for b in bodies])
         self.iyy = np.array([b.inertia[1] for b in bodies])
@@ -174,11 +230,35 @@ class VtolInterface:
         return np.clip(airspeed_to_rho(self.airspeed(data, wind)), self.rho_lo, self.rho_hi)
 
     def set_trim(self, data: mujoco.MjData, U0) -> None:
-        """Put every agent in trimmed level flight at airspeed U0 (m/s, scalar or (N,))."""
+        """Put every agent in trimmed level flight at airspeed U0 (m/s, scalar or (N,)), its rotor
+        at trim (commanded and lagged inputs 0)."""
         data.qvel[self.dof_x] = U0
         data.qvel[self.dof_z] = 0.0
         data.qvel[self.dof_th] = 0.0
         data.qpos[self.qpos_th] = 0.0
+        data.act[self.act_adr] = 0.0
+        data.ctrl[self.act_rotor] = 0.0
+
+    # ---------------------------------------------------------------- rotor
+    def rotor(self, data: mujoco.MjData) -> np.ndarray:
+        """The rotor's (collective, cyclic) now, the lagged inputs the forces act on: (N, 2), LPV units."""
+        return data.act[self.act_adr].copy()
+
+    def command(self, data: mujoco.MjData, u) -> None:
+        """Command (collective, cyclic) u (N, 2): the rotor actuators' ctrl, which their activations follow."""
+        data.ctrl[self.act_rotor] = np.asarray(u, dtype=float).reshape(self.n_agents, 2)
+
+    def time_constants(self) -> np.ndarray:
+        """The rig's rotor time constants (N, 2), s: each actuator's dynprm[0]."""
+        return self.model.actuator_dynprm[self.act_rotor, 0].copy()
+
+    def rotor_mean(self, data: mujoco.MjData, h: float) -> np.ndarray:
+        """The rotor's (collective, cyclic) averaged over the next step of h s with the command held:
+        c + (a - c) (T / h)(1 - exp(-h / T)), exact for the first-order lag (N, 2). The forces are
+        affine in it, so applying them from this mean over the step is the lag's exact effect
+        (to the state's own change within the step)."""
+        a, c, T = self.rotor(data), data.ctrl[self.act_rotor], self.time_constants()
+        return c + (a - c) * (T / h) * -np.expm1(-h / T)
 
     # ---------------------------------------------------------------- forces
     def derivatives(self, rho) -> tuple[np.ndarray, np.ndarray]:
@@ -256,21 +336,33 @@ class VtolGust(Agents):
     Each rigid body's aerodynamics run on its own measured airspeed rho_i. schedule: ``"own"``
     (the first round: each controller runs on its own rho_i, the delay on the mean) or
     ``"common"`` (the physical controller: every controller and the delay run on the formation's
-    commanded trim rho_bar = rho_trim, so only the plants see their own rho_i, MATH §9.3)."""
+    commanded trim rho_bar = rho_trim, so only the plants see their own rho_i, MATH §9.3).
+    The rotors lag the controllers' u in every run (the rig's ``rotor_*`` actuators); ``lag`` is
+    the time constant the plant models (None for the paper's plant, which has no rotor states:
+    then the lag is listed under ``not_covered``), and the envelope checks the rig's
+    (:meth:`actuator_time_constant`) against it. rotor: ``"lag"`` (the rig's rotor actuators) or
+    ``"ideal"`` (their activations set to each command: the forces of u at once, the rig before
+    it had rotors; for isolating the rotor's share of a comparison). The LPV state x is the
+    plant's: (N, 4), or (N, 6) with the rotor's lagged inputs where the plant models them."""
 
     robot = NAME
     nu, ny = 2, 1
 
     def __init__(self, n_agents: int, plant, rho_trim: float = 0.6825, gust_agents=(0, 1),
                  gust_wind=(0.0, 3.0), gust_start: float = 1.0, gust_end: float = 3.0,
-                 mode: str = "physics", schedule: str = "own"):
+                 mode: str = "physics", schedule: str = "own", rotor: str = "lag"):
         if schedule not in ("own", "common"):
             raise ValueError(f"schedule: expected 'own' or 'common', got {schedule!r}")
+        if rotor not in ("lag", "ideal"):
+            raise ValueError(f"rotor: expected 'lag' or 'ideal', got {rotor!r}")
+        self.rotor = rotor
         self.schedule = schedule
         self.n = int(n_agents)
         self.scene = build_scene(NAME, self.n)
         self.model = self.scene.model
         self.iface = VtolInterface(self.model, plant, self.n, mode=mode)
+        #: the rotor time constant the plant models (None: none; sim.closedloop's envelope reads it)
+        self.lag = self.iface.rotor_lag
         self.rho_trim = float(rho_trim)
         self.U0 = float(rho_to_airspeed(rho_trim))
         self.gust_mask = np.zeros(self.n, dtype=bool)
@@ -286,7 +378,7 @@ class VtolGust(Agents):
     def events(self) -> dict:
         return {"gust_agents": np.flatnonzero(self.gust_mask).tolist(), "gust_window": list(self.gust_window),
                 "gust_wind_mps": self.gust.tolist(), "rho_trim": self.rho_trim, "U0_mps": self.U0,
-                "schedule": self.schedule}
+                "schedule": self.schedule, "rotor": self.rotor, "rotor_time_constant_s": self.actuator_time_constant()}
 
     def wind(self, t):
         w = np.zeros((self.n, 2))
@@ -301,7 +393,10 @@ class VtolGust(Agents):
 
     def measure(self, data, t):
         x = self.iface.state(data, self.U0)
-        return x, x[:, 1:2].copy()
+        y = x[:, 1:2].copy()
+        if self.lag is not None:  # the plant's rotor states: the lagged inputs
+            x = np.hstack([x, self.iface.rotor(data)])
+        return x, y
 
     def scheduling(self, data, t):
         rho = self.iface.rho(data, self.wind(t))[:, None]
@@ -316,22 +411,41 @@ class VtolGust(Agents):
         rho, rho_delay = self.scheduling(data, t)
         return Signals(plant, rho, np.array([self.rho_trim]), rho_delay)
 
-    #: what the plant says of the actuators (the video's certificate line)
-    actuator_coverage = "none: the rig applies the rotor forces of (collective, cyclic) directly, as the plant"
+    def actuator_time_constant(self) -> float:
+        """The rig's slowest rotor time constant (s; 0 for the ideal rotor): what the plant's lag must cover."""
+        return 0.0 if self.rotor == "ideal" else float(np.max(self.iface.time_constants()))
+
+    @property
+    def actuator_coverage(self) -> str:
+        """What the plant says of the actuators where it models none (the video's certificate line)."""
+        if self.rotor == "ideal":
+            return "none: the rig's rotor is ideal (the forces of (collective, cyclic) at once), as the plant"
+        return (f"none: the plant has no rotor states (the rig's rotors lag collective and cyclic, "
+                f"first order, {self.actuator_time_constant():g} s)")
 
     def uncovered(self) -> dict:
-        return {"actuators": {"what": "rotor forces and moments are applied directly from (collective, cyclic): "
-                                      "no actuator lag or rate limit is modelled in this rig", "lag_s": 0.0}}
+        if self.lag is not None:  # the plant models the rotor lag; the envelope checks the rig's against it
+            return {}
+        if self.rotor == "ideal":
+            return {"actuators": {"what": "ideal rotor: the forces of (collective, cyclic) are applied at once "
+                                          "(no rotor lag in rig or plant; a real rotor lags)", "lag_s": 0.0}}
+        return {"actuators": {"what": "the rig's rotors lag (collective, cyclic) by a first-order lag; this plant "
+                                      "has no rotor states (vtol_physical has them)",
+                              "lag_s": self.actuator_time_constant()}}
 
     def actuate(self, data, t, u):
         self.u = np.asarray(u, dtype=float).copy()
+        self.iface.command(data, self.u)
+        if self.rotor == "ideal":  # the activation at the command: it stays there (act' = 0)
+            data.act[self.iface.act_adr] = self.u
 
     def after_control(self, data, t, control_dt):
         pass
 
     def physics_substep(self, data, t):
         wind = self.wind(t)
-        self.iface.apply(data, self.iface.rho(data, wind), self.U0, self.u, wind=wind)
+        a = self.iface.rotor_mean(data, self.model.opt.timestep)  # what the rotor applies over this step
+        self.iface.apply(data, self.iface.rho(data, wind), self.U0, a, wind=wind)
 
     def positions(self, data):
         return data.xpos[self._airframe].copy()
@@ -365,7 +479,9 @@ T_MAP = np.diag([1.0, -1.0, 1.0, 1.0])  # (xdot, zdot, thetadot, theta) -> (u, w
 
 # ===================================================================== VTOL
 class _VtolRig:
-    """One VTOL in its own scene, with helpers to set the reduced state z = (xdot, zdot, thdot, th)."""
+    """One VTOL in its own scene, with helpers to set the reduced state
+    z = (xdot, zdot, thdot, th, a_collective, a_cyclic): SI, and the rotor's lagged inputs (its
+    actuators' activations, LPV units)."""
 
     def __init__(self, plant, mode: str = "physics"):
         self.scene = build_scene(NAME, 1)
@@ -381,49 +497,65 @@ class _VtolRig:
         d.qvel[i.dof_z] = z[1]
         d.qvel[i.dof_th] = z[2]
         d.qpos[i.qpos_th] = z[3]
+        d.act[i.act_adr[0]] = z[4:6]
 
     def get_z(self) -> np.ndarray:
         xd, zd, q, th = self.iface.velocities(self.data)
-        return np.array([xd[0], zd[0], q[0], th[0]])
+        return np.concatenate([[xd[0], zd[0], q[0], th[0]], self.iface.rotor(self.data)[0]])
+
+    def command(self, u: np.ndarray) -> None:
+        self.data.ctrl[self.iface.act_rotor[0]] = u
 
     def zdot(self, z: np.ndarray, u: np.ndarray, rho: float) -> np.ndarray:
-        """Continuous dynamics from MuJoCo: (xddot, zddot, thddot, thdot) at z, u, frozen rho."""
+        """Continuous dynamics from MuJoCo at z, command u, frozen rho: (xddot, zddot, thddot,
+        thdot, a') with the forces from the rotor's activations a = z[4:6] and a' MuJoCo's act_dot."""
         self.set_z(z)
+        self.command(u)
         mujoco.mj_kinematics(self.model, self.data)
         U0 = float(rho_to_airspeed(rho))
-        self.iface.apply(self.data, rho, U0, u[None, :])
+        self.iface.apply(self.data, rho, U0, z[None, 4:6])
         mujoco.mj_forward(self.model, self.data)
         i = self.iface
-        return np.array([self.data.qacc[i.dof_x][0], self.data.qacc[i.dof_z][0],
-                         self.data.qacc[i.dof_th][0], z[2]])
+        return np.concatenate([[self.data.qacc[i.dof_x][0], self.data.qacc[i.dof_z][0],
+                                self.data.qacc[i.dof_th][0], z[2]], self.data.act_dot[i.act_adr[0]]])
 
 
 def _to_lpv(Az: np.ndarray, Bz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """SI linearisation in z = (xdot, zdot, thdot, th) -> LPV units (ft/s, deg)."""
-    Tm = np.diag(S_DIAG) @ T_MAP
+    """SI linearisation in z = (xdot, zdot, thdot, th[, a]) -> LPV units (ft/s, deg; a is in LPV units)."""
+    Tm = np.eye(Az.shape[0])
+    Tm[:4, :4] = np.diag(S_DIAG) @ T_MAP
     return Tm @ Az @ np.linalg.inv(Tm), Tm @ Bz
 
 
+def _z0(rho: float) -> np.ndarray:
+    return np.array([float(rho_to_airspeed(rho)), 0.0, 0.0, 0.0, 0.0, 0.0])
+
+
 def linearise(plant, rho: float, eps: float = 1e-6, mode: str = "physics",
-                   rig: _VtolRig | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous-time (A, B) in LPV units by central differences of MuJoCo's qacc, at trim(rho)."""
+              rig: _VtolRig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time (A, B) in LPV units by central differences of MuJoCo's qacc and act_dot at
+    trim(rho), in the plant's state: for the paper's plant (n = 4, no rotor states) the airframe's
+    (4, 4), (4, 2) from the rotor's lagged inputs a; for the lagged plant (n = 6) the airframe
+    and rotor's (6, 6), (6, 2) from the commanded u."""
     rig = rig or _VtolRig(plant, mode)
-    z0 = np.array([float(rho_to_airspeed(rho)), 0.0, 0.0, 0.0])
-    u0 = np.zeros(2)
+    z0, u0 = _z0(rho), np.zeros(2)
     Az = central_jacobian(lambda z: rig.zdot(z, u0, rho), z0, eps)
     Bz = central_jacobian(lambda u: rig.zdot(z0, u, rho), u0, eps)
-    return _to_lpv(Az, Bz)
+    A, B = _to_lpv(Az, Bz)
+    if plant.n == 4:
+        return A[:4, :4], A[:4, 4:]
+    return A, B
 
 
 class _ForceCallback:
-    """mjcb_control that recomputes the VTOL forces at every RK4 stage (installed in a with-block)."""
+    """mjcb_control that recomputes the VTOL forces from the rotor's activations at every RK4
+    stage (installed in a with-block)."""
 
     def __init__(self, iface: VtolInterface, rho: float, U0: float):
         self.iface, self.rho, self.U0 = iface, rho, U0
-        self.u = np.zeros((1, 2))
 
     def __call__(self, model, data):
-        self.iface.apply(data, self.rho, self.U0, self.u)
+        self.iface.apply(data, self.rho, self.U0, self.iface.rotor(data))
 
     def __enter__(self):
         mujoco.set_mjcb_control(self)
@@ -435,32 +567,39 @@ class _ForceCallback:
 
 
 def linearise_transition(plant, rho: float, eps: float = 1e-6,
-                              rig: _VtolRig | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete linearisation of one RK4 mj_step (forces in mjcb_control), to continuous time."""
+                         rig: _VtolRig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete linearisation of one RK4 mj_step (forces in mjcb_control), to continuous time, in
+    the plant's state (as :func:`linearise`; for n = 4 the rotor's activation is set to the
+    command, so it stays put over the step: the airframe under a held a)."""
     rig = rig or _VtolRig(plant)
     h = rig.model.opt.timestep
-    U0 = float(rho_to_airspeed(rho))
-    z0 = np.array([U0, 0.0, 0.0, 0.0])
-    cb = _ForceCallback(rig.iface, rho, U0)
+    z0 = _z0(rho)
+    n = 6 if plant.n == 6 else 4
+    cb = _ForceCallback(rig.iface, rho, float(rho_to_airspeed(rho)))
 
     def step(z, u):
         mujoco.mj_resetData(rig.model, rig.data)
         rig.set_z(z)
-        cb.u = u[None, :]
+        rig.command(u)
         mujoco.mj_step(rig.model, rig.data)
-        return rig.get_z()
+        return rig.get_z()[:n]
 
-    Ad = np.zeros((4, 4))
-    Bd = np.zeros((4, 2))
+    Ad = np.zeros((n, n))
+    Bd = np.zeros((n, 2))
+    zero = np.zeros(2)
     with cb:
-        for k in range(4):
-            dz = np.zeros(4)
+        for k in range(n):
+            dz = np.zeros(6)
             dz[k] = eps
-            Ad[:, k] = (step(z0 + dz, np.zeros(2)) - step(z0 - dz, np.zeros(2))) / (2 * eps)
+            Ad[:, k] = (step(z0 + dz, zero) - step(z0 - dz, zero)) / (2 * eps)
         for k in range(2):
             du = np.zeros(2)
             du[k] = eps
-            Bd[:, k] = (step(z0, du) - step(z0, -du)) / (2 * eps)
+            if n == 6:
+                Bd[:, k] = (step(z0, du) - step(z0, -du)) / (2 * eps)
+            else:  # the rotor held at the command: a = u over the step
+                da = np.concatenate([np.zeros(4), du])
+                Bd[:, k] = (step(z0 + da, du) - step(z0 - da, -du)) / (2 * eps)
     Az = np.real(scipy.linalg.logm(Ad)) / h
     Bz = np.linalg.solve(_zoh_integral(Az, h), Bd)
     return _to_lpv(Az, Bz)
@@ -488,7 +627,10 @@ def table(plant, rhos, mode: str = "physics") -> list[dict]:
 
 def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3.0) -> list[dict]:
     """Same input u(t) = amp * shape(t) (LPV units) through MuJoCo (forces per RK4 stage) and the
-    LPV model at frozen rho; relative error max|x_mj - x_lpv| / max|x_lpv| per amplitude."""
+    LPV model at frozen rho; relative error max|x_mj - x_lpv| / max|x_lpv| per amplitude. The
+    plant's state: with the rotor lag (n = 6) u is the rotor's command and the lagged inputs are
+    compared too; without (n = 4) the rotor's activation is set to u at every step (the airframe
+    under the input itself, as the paper's plant takes it)."""
     rig = _VtolRig(plant)
     h = rig.model.opt.timestep
     steps = int(round(seconds / h))
@@ -497,6 +639,13 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
     A = plant.part("A_a1", [rho])
     B = plant.part("B_a2", [rho])
     U0 = float(rho_to_airspeed(rho))
+    lagged = plant.n == 6
+    adr = rig.iface.act_adr[0]
+
+    def state():
+        x = rig.iface.state(rig.data, U0)[0]
+        return np.concatenate([x, rig.iface.rotor(rig.data)[0]]) if lagged else x
+
     out = []
     cb = _ForceCallback(rig.iface, rho, U0)
     for amp in amplitudes:
@@ -505,12 +654,14 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
         mujoco.mj_resetData(rig.model, rig.data)
         rig.iface.set_trim(rig.data, U0)
         x_mj = np.zeros_like(x_lpv)
-        x_mj[0] = rig.iface.state(rig.data, U0)[0]
+        x_mj[0] = state()
         with cb:
             for k in range(steps):
-                cb.u = u[k][None, :]
+                rig.command(u[k])
+                if not lagged:
+                    rig.data.act[adr] = u[k]
                 mujoco.mj_step(rig.model, rig.data)
-                x_mj[k + 1] = rig.iface.state(rig.data, U0)[0]
+                x_mj[k + 1] = state()
         err = float(np.max(np.abs(x_mj - x_lpv)) / max(np.max(np.abs(x_lpv)), 1e-300))
         out.append({"amplitude": float(amp), "rel_error": err,
                     "max_abs_state": np.max(np.abs(x_lpv), axis=0).tolist(),
@@ -518,19 +669,64 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
     return out
 
 
+def rotor_steps(plant, size: float = 1.0, rho: float = 0.6825) -> dict:
+    """The rig's rotor actuators against the lag the plant models: a step of ``size`` (LPV units)
+    on each command from trim, the activation's measured 63 % time (linear interpolation on the
+    physics steps, forces applied as in the runs), beside each actuator's dynprm[0] and the
+    plant's T (None where it models no rotor)."""
+    rig = _VtolRig(plant)
+    h = rig.model.opt.timestep
+    U0 = float(rho_to_airspeed(rho))
+    T_rig = rig.iface.time_constants()[0]
+    out = {}
+    cb = _ForceCallback(rig.iface, rho, U0)
+    for ch, name in enumerate(ROTOR_ACTUATORS):
+        mujoco.mj_resetData(rig.model, rig.data)
+        rig.iface.set_trim(rig.data, U0)
+        u = np.zeros(2)
+        u[ch] = size
+        rig.command(u)
+        steps = int(np.ceil(3 * T_rig[ch] / h))
+        a = np.zeros(steps + 1)
+        with cb:
+            for k in range(steps):
+                mujoco.mj_step(rig.model, rig.data)
+                a[k + 1] = rig.iface.rotor(rig.data)[0, ch] / size
+        k = int(np.argmax(a >= 1 - np.exp(-1.0)))
+        t63 = h * (k - 1 + (1 - np.exp(-1.0) - a[k - 1]) / (a[k] - a[k - 1]))
+        out[name] = {"t63_s": float(t63), "dynprm_s": float(T_rig[ch])}
+    return {"actuators": out, "plant": plant.name, "plant_lag_s": plant_rotor_lag(plant), "timestep_s": h,
+            "step": size}
 
 
 def fidelity_report(plant, quick: bool = False) -> dict:
-    """Linearisation table over rho (central differences and one RK4 step), trajectory errors."""
+    """Linearisation table over rho (central differences and one RK4 step) and trajectory errors
+    for the plant given (the paper's ``vtol``: the airframe behind the rotor) and, under
+    ``rotor``, the same for the lagged physical plant (``vtol_physical``: rig and plant with the
+    rotor lag), with the rotor's step responses against the plant's time constant."""
     amps = np.logspace(-3, 1, 5 if quick else 9)
     rhos = np.linspace(0.0, 1.0, 3 if quick else 11)
+    seconds = 1.0 if quick else 3.0
     tab = table(plant, rhos)
-    traj = trajectory_errors(plant, amps, seconds=1.0 if quick else 3.0)
-    worst = max(max(r["central"]["A_rel"], r["central"]["B_rel"]) for r in tab)
-    worst_t = max(max(r["transition"]["A_rel"], r["transition"]["B_rel"]) for r in tab)
+    traj = trajectory_errors(plant, amps, seconds=seconds)
+    phys = plant if plant.n == 6 else lpvctrl.load_plant(Vtol.physical_plant)
+    lag_tab = tab if phys is plant else table(phys, rhos)
+    rotor = {"plant": phys.name, "linearisation": lag_tab,
+             "trajectory": traj if phys is plant else trajectory_errors(phys, amps, seconds=seconds),
+             "steps": rotor_steps(phys)}
+
+    def worst_of(rows, meth):
+        return max(max(r[meth]["A_rel"], r[meth]["B_rel"]) for r in rows)
+
+    worst, worst_t = worst_of(tab, "central"), worst_of(tab, "transition")
+    worst_l = max(worst_of(lag_tab, "central"), worst_of(lag_tab, "transition"))
+    T_rig = max(a["dynprm_s"] for a in rotor["steps"]["actuators"].values())
+    T_plant = rotor["steps"]["plant_lag_s"]
     summary = {"worst_rel_error_central": worst, "worst_rel_error_transition": worst_t,
-               "target": 1e-3, "meets_target": bool(max(worst, worst_t) < 1e-3)}
-    return {"linearisation": tab, "trajectory": traj, "summary": summary}
+               "worst_rel_error_lagged": worst_l, "rotor_time_constant_s": T_rig, "plant_rotor_lag_s": T_plant,
+               "target": 1e-3,
+               "meets_target": bool(max(worst, worst_t, worst_l) < 1e-3 and T_rig <= T_plant)}
+    return {"linearisation": tab, "trajectory": traj, "summary": summary, "rotor": rotor}
 
 
 # ===================================================================== registration
@@ -542,9 +738,9 @@ class Vtol(Robot):
     #: the plant the physical controller is designed and certified for (cruise box, sampled
     #: exchange; its [design] table holds the design options)
     physical_plant = "vtol_physical"
-    #: no rotor lag in the plant or the rig yet: its physical runs are labelled "certified except its
-    #: actuators", not "certified" (issue 19: a rotor lag on collective and cyclic is still to be built)
-    actuators_modelled = False
+    #: the rotor lag (0.08 s) is in the physical plant (states 5-6) and in the rig (rotor_* actuators);
+    #: the envelope checks the rig's time constant against the plant's
+    actuators_modelled = True
     #: the demo's stress scenario: a gust whose airspeed mismatch exceeds the certified delta_bar
     stress = {"gust_wind": (0.0, 8.0)}
     robot_file = "vtol/robot.xml"
@@ -581,6 +777,10 @@ class Vtol(Robot):
         for meth, mk in (("central", "o-"), ("transition", "s--")):
             ax_lin.semilogy(r, [x[meth]["A_rel"] for x in tab], mk, label=f"A ({meth})")
             ax_lin.semilogy(r, [x[meth]["B_rel"] for x in tab], mk, label=f"B ({meth})", alpha=0.7)
+        lag = rep.get("rotor", {}).get("linearisation")
+        if lag is not None and lag is not tab:
+            ax_lin.semilogy(r, [max(x["central"]["A_rel"], x["central"]["B_rel"]) for x in lag], "^:",
+                            label=f"A, B with the rotor lag ({rep['rotor']['plant']})")
         ax_lin.axhline(1e-3, color="k", lw=0.8, ls=":", label="target 1e-3")
         ax_lin.set_xlabel("rho")
         tr = rep["trajectory"]
@@ -630,9 +830,10 @@ class VtolView(RobotView):
     * camera: looks at the formation's trim slots, moving with them at U0;
     * displayed pose: slot + K (physics - slot) for the position, K theta for the pitch, with K the
       visual gain (the video says so on screen when K != 1); white spheres mark the trim slots;
-    * rotor disc: tilted with the displayed pitch plus K times the cyclic input (degrees) about
+    * rotor disc: tilted with the displayed pitch plus K times the rotor's cyclic (degrees) about
       the pitch axis; the orange arrow along the disc normal is the thrust, its length
-      5 m (1 + K dT/T) with dT the normal-force change the inputs command (collective);
+      5 m (1 + K dT/T) with dT the normal-force change of the rotor's inputs (collective); the
+      rotor's inputs are its lagged states where the plant models them, else the commands;
     * gust: a cyan arrow, wind direction and 3 m per m/s long, below each gusted aircraft while
       the gust acts, and an overlay line;
     * trails: each aircraft's deviation history, receding at ``TRAIL_RECEDE_MPS``.
@@ -702,7 +903,8 @@ class VtolView(RobotView):
                 mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_SPHERE, np.array([0.6, 0.6, 0.6]), slot[i],
                                     np.eye(3).ravel(), np.asarray(SLOT_RGBA, np.float32))
                 scene.ngeom += 1
-            u = traj.u[k, i]
+            # the rotor's own (collective, cyclic) where the plant models the lag, else the command
+            u = traj.x[k, i, 4:6] if traj.x.shape[-1] == 6 else traj.u[k, i]
             theta = float(data.qpos[self.qth[i]])
             tilt = np.deg2rad(K * self.cyc_sign * float(u[1]))
             Rd = _pitch_matrix(theta + tilt)
