@@ -126,7 +126,6 @@ def test_lagged_model_fidelity():
     assert fidelity._rel(B, p.part("B_a2", [0.6825])) > 0.5
 
 
-@pytest.mark.slow  # four physics and network runs: 6 s of CPU, 26 s on the loaded 2-core machine
 def test_rotor_share_of_the_physics_twin_difference():
     """The paper's plant (n = 4) has no rotor states: against its network twin the rig with the
     ideal rotor differs by the airspeed scheduling only (< 5 % of the peak), the rig with its rotor
