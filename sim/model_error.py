@@ -79,6 +79,13 @@ def vtol_model_error_report(plant=None, quick: bool = False) -> dict:
     from sim.lpvfit import model_error_gain
 
     plant = plant or lpvctrl.load_plant("vtol_physical")
+    if plant.n != 4:
+        # the sampler sets the four aerodynamic states of the rig; the plant with its rotor lag (n = 6)
+        # adds the lagged inputs as states, which it does not set: no measurement, said as such
+        return {"gain": None, "residual": None, "plant": plant.name, "measured": False, "certified": False,
+                "why": f"the VTOL's model-error sampler takes the aerodynamic plant (n = 4); {plant.name!r} has "
+                       f"n = {plant.n} (the rotor lag's states): not measured for it (1.34 1/s on the plant "
+                       "before the rotor)"}
     rep = model_error_gain(vtol_model_error_samples(plant, 300 if quick else 3000), 0.01)
     rep.update(plant=plant.name, region=dict(VTOL_REGION), on="state",
                certified=False, note="measured only: the VTOL's certificate with this channel is not solved here",
