@@ -2,6 +2,8 @@
 sim.fidelity.model_error_gain against a known answer, the unicycle's rig against its plant
 file's declared size, and a run that leaves the measured region."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -129,7 +131,9 @@ def test_vtol_model_error_is_measured_and_zero_at_trim():
     rotation by the pitch angle is not in the LPV model) and finite."""
     from sim.model_error import vtol_model_error_samples
 
-    p = lpvctrl.load_plant("vtol_physical")
+    # the aerodynamic plant (n = 4): the shipped one has the rotor lag's states, which the sampler does
+    # not set (vtol_model_error_report says so for it)
+    p = lpvctrl.load_plant(Path(__file__).parent / "data" / "vtol_physical_norotor.toml")
     rep = model_error_gain(vtol_model_error_samples(p, 150, rng=2), 0.01)
     assert rep["residual"] < 1e-9 and rep["rest_samples"] > 0
     assert 0.01 < rep["gain"] < 100

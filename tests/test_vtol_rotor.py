@@ -11,6 +11,7 @@ import pytest
 import lpvctrl
 from lpvctrl.model.controller import Controller
 from lpvctrl.model.plantfile import example_path
+from sim.lpvfit import rel
 from sim.scenes import MODELS_DIR
 
 
@@ -115,7 +116,7 @@ def test_lagged_model_fidelity():
         np.testing.assert_allclose(A, p.part("A_a1", [rho]), rtol=1e-6, atol=1e-7)
         np.testing.assert_allclose(B, p.part("B_a2", [rho]), rtol=1e-6, atol=1e-7)
     At, Bt = V.linearise_transition(p, 0.6825)
-    assert fidelity._rel(At, p.part("A_a1", [0.6825])) < 1e-5 and fidelity._rel(Bt, p.part("B_a2", [0.6825])) < 1e-5
+    assert rel(At, p.part("A_a1", [0.6825])) < 1e-5 and rel(Bt, p.part("B_a2", [0.6825])) < 1e-5
     rows = V.trajectory_errors(p, [1e-3, 1.0], seconds=0.5)
     assert rows[0]["rel_error"] < 1e-4 and len(rows[0]["max_abs_state"]) == 6
     assert rows[1]["rel_error"] > 10 * rows[0]["rel_error"]  # the nonlinearity grows with the amplitude
@@ -123,7 +124,7 @@ def test_lagged_model_fidelity():
     rig = V._VtolRig(p)
     rig.model.actuator_dynprm[:, 0] = 0.04  # a faster rotor than the plant's: the check sees it
     A, B = V.linearise(p, 0.6825, rig=rig)
-    assert fidelity._rel(B, p.part("B_a2", [0.6825])) > 0.5
+    assert rel(B, p.part("B_a2", [0.6825])) > 0.5
 
 
 def test_rotor_share_of_the_physics_twin_difference():
