@@ -106,7 +106,6 @@ def test_lagged_model_fidelity():
     A(rho), B(rho) (central differences and one RK4 step), also outside the certified box where
     the matrices are affine; a small input through both gives the same trajectory, rotor states
     included; a rig whose rotor differs from the plant file's is seen by the same check."""
-    from sim import fidelity
     from sim.robots import vtol as V
 
     p = lpvctrl.load_plant("vtol_physical")
