@@ -218,12 +218,13 @@ def test_closedloop_divergence_is_one_line(tmp_path, capsys, monkeypatch):
     # with its plant embedded, as lpvctrl synth writes a file (a bare one is matched to a plant by content)
     ctrl = published_controller("vtol").with_plant(lpvctrl.load_plant("vtol"))
     d = ctrl.to_dict()
-    d["gains"] = {k: (50.0 * np.asarray(v)).tolist() for k, v in d["gains"].items()}
+    # (x200: the rig's rotor lag smooths the forces, so x50 now diverges only at 3.6 s)
+    d["gains"] = {k: (200.0 * np.asarray(v)).tolist() for k, v in d["gains"].items()}
     d.pop("content_sha256", None)
-    p = tmp_path / "x50.json"
+    p = tmp_path / "x200.json"
     p.write_text(json.dumps(d))
     monkeypatch.chdir(tmp_path)
-    rc = closedloop.main(["vtol", "--controller", str(p), "--agents", "3", "--seconds", "2"])  # MuJoCo: bad QACC at 1.44 s
+    rc = closedloop.main(["vtol", "--controller", str(p), "--agents", "3", "--seconds", "2"])  # MuJoCo: bad QACC at 1.1 s
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2, err
     assert err and "diverged" in err[-1] and "Traceback" not in "\n".join(err), err

@@ -297,7 +297,7 @@ def test_renamed_physical_plant_has_the_robots_interface(robot, tmp_path):
     paper = lpvctrl.load_plant(r.plant)
     assert r.plant_role(paper) == "paper"
     # a different input matrix is another robot: refused, the field named
-    bad = re.sub(r"(\[matrices\.B_a2\]\nconst = \[\[)([-0-9.]+)", lambda m: m.group(1) + "3.0", _renamed(robot, 1.0))
+    bad = re.sub(r"(\[matrices\.B_a2\][^\n]*\nconst = \[\[)([-0-9.]+)", lambda m: m.group(1) + "3.0", _renamed(robot, 1.0))
     with pytest.raises(ValueError, match=r"matrices\.B_a2 differs"):
         r.plant_role(lpvctrl.load_plant(_write(tmp_path / "bad.toml", bad)))
 

@@ -321,6 +321,11 @@ class HandPointOrbit(Agents):
         self._om_cmd = None
         self._lag = self._om_cmd_max = self._yaw_rate_max = 0.0
         self._slot_cache = self._nu_cache = None
+        # an episode's own measurements (a scenario reset for another episode starts from none)
+        self._nu_err = self._nu_max = 0.0
+        self._pending = None
+        self._u_held, self._servo_t = None, None
+        self._sub_demand = self._last_sub_demand = 0.0
 
     def _rho1(self, data, t):
         if self.mode == "exogenous":
