@@ -222,20 +222,3 @@ def hinf_sweep_many(cls, taus, omegas: np.ndarray | None = None, *, refine: bool
                 if fj > peaks[j]:
                     peaks[j], wpk[j] = fj, xj
     return peaks, wpk
-    from scipy.optimize import minimize_scalar
-
-    order = np.argsort(w)
-    ws, ss = w[order], sv[order]
-    interior = np.flatnonzero((ss[1:-1] >= ss[:-2]) & (ss[1:-1] >= ss[2:])) + 1
-    cand = list(interior[np.argsort(ss[interior])[::-1][:n_peaks]])
-    if ss[-1] > ss[-2]:
-        cand.append(len(ss) - 1)  # rising at the top end: search the last interval
-    for i in cand:
-        lo, hi = ws[max(i - 1, 0)], ws[min(i + 1, len(ws) - 1)]
-        if hi <= lo:
-            continue
-        res = minimize_scalar(lambda x: -_sigma_max(cl, tau, np.array([x]))[0], bounds=(lo, hi),
-                              method="bounded", options={"xatol": xtol * max(1.0, abs(ws[i]))})
-        if -res.fun > best:
-            best, best_w = float(-res.fun), float(res.x)
-    return best, best_w
