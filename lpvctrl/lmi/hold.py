@@ -354,18 +354,24 @@ def _solve(layout, lmis, eps, label):
     return layout.unpack(x), rep
 
 
+def _worst_at(plant, v: dict, rho, rates, lams, hold, chans, tau_bar, me) -> float:
+    """Largest eigenvalue of -P(rho) and of the held-loop LMI at rho over the rate vertices and lams."""
+    worst = float(np.linalg.eigvalsh(-_affine_eval(v["P"], rho))[-1])
+    for rd in rates:
+        for lam in lams:
+            M = hold_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["R1"], v["R2"], v["G"], v["gamma"], hold,
+                         chans, v["D"], tau_bar, me, v.get("dm"))
+            worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+    return worst
+
+
 def numeric_worst(plant, v: dict, hold, chans, tau_bar=None, me=None) -> float:
     """Largest eigenvalue of every imposed LMI at the values v (numpy; < 0: the certificate holds)."""
     verts, rates, lams = _vertex_set(plant)
     neg = [-v["R1"], -v["R2"]] + [-Dk for Dk in v["D"]] + ([-np.atleast_2d(v["dm"])] if me is not None else [])
     worst = max(float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]) for M in neg)
     for rho in verts:
-        worst = max(worst, float(np.linalg.eigvalsh(-_affine_eval(v["P"], rho))[-1]))
-        for rd in rates:
-            for lam in lams:
-                M = hold_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["R1"], v["R2"], v["G"], v["gamma"], hold,
-                             chans, v["D"], tau_bar, me, v.get("dm"))
-                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+        worst = max(worst, _worst_at(plant, v, rho, rates, lams, hold, chans, tau_bar, me))
     return worst
 
 
@@ -379,13 +385,7 @@ def fine_worst(plant, v: dict, hold, chans, k: int = 5, tau_bar=None, me=None) -
     lams = tuple(lams) + (0.5 * (lams[0] + lams[-1]),)
     worst = -np.inf
     for rho in itertools.product(*axes):
-        rho = np.array(rho)
-        worst = max(worst, float(np.linalg.eigvalsh(-_affine_eval(v["P"], rho))[-1]))
-        for rd in rates:
-            for lam in lams:
-                M = hold_lmi(plant, rho, rd, lam, v["gains"], v["P"], v["R1"], v["R2"], v["G"], v["gamma"], hold,
-                             chans, v["D"], tau_bar, me, v.get("dm"))
-                worst = max(worst, float(np.linalg.eigvalsh(0.5 * (M + M.T))[-1]))
+        worst = max(worst, _worst_at(plant, v, np.array(rho), rates, lams, hold, chans, tau_bar, me))
     return worst
 
 
