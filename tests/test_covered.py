@@ -11,6 +11,7 @@ from lpvctrl.lmi.lifted import _closed_loop_blocks
 from lpvctrl.lmi.solvers import Infeasible, SolverFailed
 from lpvctrl.model.controller import Controller
 from lpvctrl.model.plantfile import plant_from_dict
+from helpers import zero_controller
 
 RING5 = [[1.0, -0.5, 0.0, 0.0, -0.5], [-0.5, 1.0, -0.5, 0.0, 0.0], [0.0, -0.5, 1.0, -0.5, 0.0],
          [0.0, 0.0, -0.5, 1.0, -0.5], [-0.5, 0.0, 0.0, -0.5, 1.0]]
@@ -140,14 +141,6 @@ def test_synthesize_hold_options_are_checked_before_any_solve():
 
 
 
-def _zero_controller(plant):
-    s = plant.s
-    shapes = {"Ma": (plant.n, plant.n), "Mb": (plant.n, plant.n), "Ba": (plant.n, plant.ny),
-              "Ca": (plant.nu, plant.n), "Cb": (plant.nu, plant.n), "Da": (plant.nu, plant.ny)}
-    g = {k: np.zeros((s + 1, *sh)) for k, sh in shapes.items()}
-    g["Ma"][0] = -np.eye(plant.n)
-    return Controller(plant.name, tuple(plant.params), plant.box.lower, plant.box.upper, g)
-
 
 def test_a_slower_actuator_than_the_plant_file_says_leaves_the_envelope():
     """The unicycle's physical plant models its velocity servos as a 10 ms lag (the rig's
@@ -158,7 +151,7 @@ def test_a_slower_actuator_than_the_plant_file_says_leaves_the_envelope():
     from sim.robots import get
 
     p = lpvctrl.load_plant("unicycle_physical")
-    c = _zero_controller(p)
+    c = zero_controller(p)
     runs = {}
     for slow in (1.0, 2.0):
         agents = get("unicycle").scenario(3, p, push_start=0.2)
@@ -189,7 +182,7 @@ def test_diffdrive_physical_scenario_watches_its_motors():
     r = get("diffdrive")
     p = lpvctrl.load_plant(r.physical_plant)
     assert p.name == r.physical_plant and p.n == 4
-    c = _zero_controller(p)
+    c = zero_controller(p)
     out = {}
     for scale in (1.0, 0.02):
         agents = r.scenario(3, p)

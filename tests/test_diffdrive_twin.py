@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import lpvctrl
-from lpvctrl.model.controller import Controller
 from sim.robots import diffdrive as dd
 from sim.robots import get
+from helpers import zero_controller
 
 
 def _steady_hand_velocity(rig, setpoints, seconds=1.2, average=0.3):
@@ -87,20 +87,13 @@ def test_rig_servo_matches_the_plant_files_lag(kind):
     assert abs(st["body_t63_s"] - T) <= 2 * rig.h, st
 
 
-def _zero_controller(plant):
-    shapes = {"Ma": (plant.n, plant.n), "Mb": (plant.n, plant.n), "Ba": (plant.n, plant.ny),
-              "Ca": (plant.nu, plant.n), "Cb": (plant.nu, plant.n), "Da": (plant.nu, plant.ny)}
-    g = {k: np.zeros((plant.s + 1, *sh)) for k, sh in shapes.items()}
-    g["Ma"][0] = -np.eye(plant.n)
-    return Controller(plant.name, tuple(plant.params), plant.box.lower, plant.box.upper, g)
-
 
 def _open_loop_difference(seconds=3.0, **kw):
     from sim.closedloop import run_scenario
     from sim.compare import compare, network_twin
 
     plant = lpvctrl.load_plant(get("diffdrive").physical_plant)
-    ctrl = _zero_controller(plant)
+    ctrl = zero_controller(plant)
     traj = run_scenario("diffdrive", ctrl, 2, seconds, plant=plant, push_force=(0.0, 0.0), **kw)
     return compare(traj, network_twin(traj, plant, ctrl))
 
@@ -143,7 +136,7 @@ def test_the_push_counts_as_the_twins_w_in_the_lag_check(monkeypatch):
     from sim.robots.unicycle import HandPointOrbit
 
     plant = lpvctrl.load_plant(get("diffdrive").physical_plant)
-    ctrl = _zero_controller(plant)
+    ctrl = zero_controller(plant)
 
     def err():
         agents = get("diffdrive").scenario(3, plant, push_start=0.3, push_force=(8.0, 0.0))

@@ -11,6 +11,7 @@ import lpvctrl
 from sim.loop import _cover_model_error
 from sim.lpvfit import lpv_period_step, model_error_gain
 from sim.robots.unicycle import MODEL_ERROR_REGION, model_error_samples
+from helpers import zero_controller
 
 
 def test_model_error_gain_known_answer():
@@ -77,15 +78,6 @@ def test_the_old_rig_departs_far_beyond_the_declared_size():
     assert rep["gain"] > 100 * p.design.model_error.size
 
 
-def _zero_controller(plant):
-    from lpvctrl.model.controller import Controller
-
-    shapes = {"Ma": (plant.n, plant.n), "Mb": (plant.n, plant.n), "Ba": (plant.n, plant.ny),
-              "Ca": (plant.nu, plant.n), "Cb": (plant.nu, plant.n), "Da": (plant.nu, plant.ny)}
-    g = {k: np.zeros((plant.s + 1, *sh)) for k, sh in shapes.items()}
-    g["Ma"][0] = -np.eye(plant.n)
-    return Controller(plant.name, tuple(plant.params), plant.box.lower, plant.box.upper, g)
-
 
 def test_run_inside_the_region_is_covered_and_outside_it_is_not():
     """A coverage with the plant file's model error: the short run stays in the measured region
@@ -97,7 +89,7 @@ def test_run_inside_the_region_is_covered_and_outside_it_is_not():
     from sim.robots import get
 
     p = lpvctrl.load_plant("unicycle_physical")
-    c = _zero_controller(p)
+    c = zero_controller(p)
     me = p.design.model_error.to_dict()
     out = {}
     for name, region in (("measured", me["region"]), ("tight", dict(me["region"], yaw_rate_rad_s=0.01))):

@@ -9,20 +9,11 @@ import numpy as np
 import pytest
 
 import lpvctrl
-from lpvctrl.model.controller import Controller
 from lpvctrl.model.plantfile import example_path
 from sim.lpvfit import rel
 from sim.scenes import MODELS_DIR
+from helpers import zero_controller
 
-
-def _zero_controller(plant):
-    """u = 0 (the controller state decays on its own): a run that only the physics moves."""
-    s = plant.s
-    shapes = {"Ma": (plant.n, plant.n), "Mb": (plant.n, plant.n), "Ba": (plant.n, plant.ny),
-              "Ca": (plant.nu, plant.n), "Cb": (plant.nu, plant.n), "Da": (plant.nu, plant.ny)}
-    g = {k: np.zeros((s + 1, *sh)) for k, sh in shapes.items()}
-    g["Ma"][0] = -np.eye(plant.n)
-    return Controller(plant.name, tuple(plant.params), plant.box.lower, plant.box.upper, g)
 
 
 def test_plant_file_lag_is_the_rigs_rotor():
@@ -67,7 +58,7 @@ def test_a_rotor_slower_than_the_plant_file_says_leaves_the_envelope():
     from sim.robots import get
 
     p = lpvctrl.load_plant("vtol_physical")
-    c = _zero_controller(p)
+    c = zero_controller(p)
     runs = {}
     for slow in (1.0, 2.0):
         agents = get("vtol").scenario(2, p)

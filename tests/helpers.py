@@ -1,0 +1,15 @@
+"""Small helpers shared by test files (imported as ``helpers``: pytest puts tests/ on sys.path)."""
+
+import numpy as np
+
+from lpvctrl.model.controller import Controller
+
+
+def zero_controller(plant) -> Controller:
+    """u = 0 for ``plant`` (the controller state decays on its own, Ma = -I): a run that only the
+    physics moves."""
+    shapes = {"Ma": (plant.n, plant.n), "Mb": (plant.n, plant.n), "Ba": (plant.n, plant.ny),
+              "Ca": (plant.nu, plant.n), "Cb": (plant.nu, plant.n), "Da": (plant.nu, plant.ny)}
+    g = {k: np.zeros((plant.s + 1, *sh)) for k, sh in shapes.items()}
+    g["Ma"][0] = -np.eye(plant.n)
+    return Controller(plant.name, tuple(plant.params), plant.box.lower, plant.box.upper, g)
