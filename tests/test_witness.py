@@ -86,3 +86,38 @@ def test_the_command_line_keeps_witnesses_in_the_cache(disk, capsys):
     assert main(argv) == 0
     assert capsys.readouterr().out == first
     assert sorted(disk.glob("*.npz")) == stored  # nothing new was solved
+
+
+# --- direct LMI problems (lpvctrl.lmi.lmisolve.LMIProblem): the same store -------------------------------------
+def _max_eig_problem(A):
+    """minimise x subject to A - x I <= 0: x = the largest eigenvalue of A (a closed form)."""
+    from scipy import sparse
+
+    from lpvctrl.lmi.lmisolve import LMIProblem
+
+    m = A.shape[0]
+    lp = LMIProblem(1)
+    lp.add_lmi(A, sparse.csr_matrix(-np.eye(m).reshape(1, -1)))
+    return lp
+
+
+def test_a_direct_lmi_problem_met_again_is_answered_by_its_witness(disk):
+    A = np.array([[2.0, 1.0, 0.0], [1.0, 3.0, 0.5], [0.0, 0.5, -1.0]])
+    x1, rep1 = _max_eig_problem(A).solve(np.ones(1))
+    assert x1[0] == pytest.approx(np.linalg.eigvalsh(A)[-1], rel=1e-6)
+    assert not rep1.from_witness and rep1.iterations > 0
+    x2, rep2 = _max_eig_problem(A).solve(np.ones(1))
+    assert rep2.from_witness and rep2.iterations == 0 and x2[0] == x1[0]
+    # another problem (a different A) is solved, not answered by the first one's witness
+    x3, rep3 = _max_eig_problem(A + np.eye(3)).solve(np.ones(1))
+    assert not rep3.from_witness and x3[0] == pytest.approx(x1[0] + 1, rel=1e-6)
+
+
+def test_a_direct_witness_that_fails_its_lmi_is_refused(disk):
+    from lpvctrl.lmi import witness
+
+    A = np.diag([1.0, 2.0])
+    lp = _max_eig_problem(A)
+    witness.store(lp.key(np.ones(1), {}), np.array([1.5]))  # below lambda_max = 2: A - 1.5 I is not <= 0
+    x, rep = lp.solve(np.ones(1))
+    assert not rep.from_witness and x[0] == pytest.approx(2.0, rel=1e-6)
