@@ -139,10 +139,38 @@ def load_controller_for(robot, path: str | Path | None):
     return ctrl, plant
 
 
+def physical_options(robot) -> tuple:
+    """(plant name, plant, synthesis options, certificate options or None) of the robot's
+    physical controller, from its plant file's ``[design]`` table (``plant.design``, the one
+    place these options live): what :func:`physical_controller` synthesises and certifies."""
+    from .robots import get
+
+    r = get(robot)
+    name = r.physical_plant
+    if not name:
+        raise ValueError(f"robot {r.name!r}: no physical plant (Robot.physical_plant); pass --controller")
+    plant = r.load_plant(name)
+    design = plant.design
+    opts = {"mode": "vertex", **design.synthesis_options()}
+    post = design.certificate_options()
+    if not post or not (any(np.atleast_1d(post.get("mismatch", [0.0]))) or post.get("model_error")):
+        return name, plant, opts, None
+    cert_opts = {"delay_rate": opts.get("delay_rate", "grad"), "region": "box", **post}
+    if opts.get("hold"):  # the controller is for a held u: so is its certificate
+        if post.get("controller_rho", "common") != "common":
+            raise ValueError(f"robot {r.name!r}: a hold certificate covers the plant-side mismatch only "
+                             f"(controller_rho 'common'), got {post['controller_rho']!r}")
+        cert_opts["hold"] = float(opts["hold"])  # part of the key: a certificate for another hold is not this one
+    return name, plant, opts, cert_opts
+
+
 def physical_controller(robot, cache_dir=None, progress: bool = False):
     """(controller, plant) of the robot's physical plant (``Robot.physical_plant``), synthesised
     and certified through the one cache (``lpvctrl.cached_synthesis``, default renders/cache)
-    with the options of that plant file's ``[design]`` table (``plant.design``).
+    with the options of that plant file's ``[design]`` table (:func:`physical_options`). A
+    missing cache entry is taken from the certified controller shipped with the plant file when
+    there is one for this plant and these options (``lpvctrl.synth.shipped``: its held-loop
+    certificates computed in this run from the stored multipliers, no solver), else synthesised.
 
     Options the synthesis does not take (``mismatch``, ``controller_rho``: MATH §9.3; a
     ``model_error``, with the hold: :func:`lpvctrl.certify.hold_certificate`) are
@@ -155,31 +183,16 @@ def physical_controller(robot, cache_dir=None, progress: bool = False):
     """
     import dataclasses
 
-    from .robots import get
-
-    r = get(robot)
-    name = r.physical_plant
-    if not name:
-        raise ValueError(f"robot {r.name!r}: no physical plant (Robot.physical_plant); pass --controller")
-    plant = r.load_plant(name)
-    design = plant.design  # the plant file's [design] table: the one place these options live
-    opts = {"mode": "vertex", **design.synthesis_options()}
-    post = design.certificate_options()
+    name, plant, opts, cert_opts = physical_options(robot)
     ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
-    if not post or not (any(np.atleast_1d(post.get("mismatch", [0.0]))) or post.get("model_error")):
+    if cert_opts is None:
         return ctrl, plant
-    cert_opts = {"delay_rate": opts.get("delay_rate", "grad"), "region": "box", **post}
-    if opts.get("hold"):  # the controller is for a held u: so is its certificate
-        if post.get("controller_rho", "common") != "common":
-            raise ValueError(f"robot {r.name!r}: a hold certificate covers the plant-side mismatch only "
-                             f"(controller_rho 'common'), got {post['controller_rho']!r}")
-        cert_opts["hold"] = float(opts["hold"])  # part of the key: a certificate for another hold is not this one
     from lpvctrl.synth.cache import cached_certificate
 
     try:
         cert, note = cached_certificate(name, plant, ctrl, cert_opts, cache_dir, progress=progress)
     except lpvctrl.CertificationError as exc:
-        raise lpvctrl.CertificationError(f"physical controller of {r.name!r}: {exc}", None) from None
+        raise lpvctrl.CertificationError(f"physical controller of {robot!r}: {exc}", None) from None
     info = dict(ctrl.info, certificate=cert, coverage=cert["coverage"],
                 certificate_synthesis=ctrl.info.get("certificate"))
     return dataclasses.replace(ctrl, gamma=float(cert["gamma_certified"]), info=info)._set_record(note), plant

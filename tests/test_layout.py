@@ -321,7 +321,7 @@ SIM_FLOOR = {"sim._cli", "sim.envelope", "sim.exchange", "sim.loop", "sim.lpvfit
 SIM_REGISTRY = {"sim.robots", "sim.robots.base"}
 #: the entry points on top (python -m sim.<module>, the demo, the campaign engine, the environments)
 SIM_ENTRY_POINTS = {"sim", "sim.campaign", "sim.closedloop", "sim.compare", "sim.demo", "sim.fidelity", "sim.render",
-                    "sim.model_error",
+                    "sim.model_error", "sim.certified",
                     "sim.envs", "sim.envs._consensus", "sim.envs.consensus_v0", "sim.envs.evaluate", "sim.envs.ids",
                     "sim.envs.registration"}
 

@@ -81,7 +81,7 @@ from lpvctrl.model.controller import GAIN_KEYS, Controller
 from lpvctrl.model.plantopts import ModelError
 
 __all__ = ["split_loop", "hold_channels", "hold_lmi", "check_split_affine", "HoldAnalysis", "hold_analysis",
-           "hold_vk", "HoldVK", "ModelError", "model_error_channel"]
+           "hold_vk", "HoldVK", "ModelError", "model_error_channel", "analysis_shape"]
 
 
 def _affine_eval(coefs, rho):
@@ -422,6 +422,14 @@ def lmi_size(plant, chans, me=None) -> tuple[int, int]:
     extra = me.rp + me.rq if me is not None else 0
     return (4 * d + plant.nw + plant.nz + 2 * sum(len(c.rows) for c in chans) + extra,
             len(verts) * len(rates) * len(lams))
+
+
+def analysis_shape(plant, mismatch=None, model_error=None) -> tuple[int, int, int]:
+    """(vertex LMIs, rows of each, decision variables) of :func:`hold_analysis` on ``plant``."""
+    chans = hold_channels(plant, mismatch)
+    me = model_error_channel(plant, model_error)
+    size, n = lmi_size(plant, chans, me)
+    return n, size, VarLayout(_lkf_spec(plant, [len(c.rows) for c in chans], True, True, me)).size
 
 
 def hold_analysis(plant, ctrl: Controller, hold: float, *, mismatch=None, tau_bar: float | None = None,

@@ -243,6 +243,9 @@ def _fill(path: Path, plant: str, p, key: str, progress: bool, options: dict):
         if ctrl is not None:
             return ctrl, [tuple(h) for h in ctrl.info.get("history", [])], True
         print(f"synthesis cache: {path} not used because {reason}; synthesising again", file=sys.stderr)
+    seeded = _from_shipped(path, plant, p, key, options)
+    if seeded is not None:
+        return seeded, [tuple(h) for h in seeded.info.get("history", [])], True
     res = synthesize(p, progress=progress, **options)
     ctrl = res.controller.with_plant(p)
     info = dict(ctrl.info, cache_key=key, history=[list(map(float, h)) for h in res.history])
@@ -252,6 +255,33 @@ def _fill(path: Path, plant: str, p, key: str, progress: bool, options: dict):
     data["info"]["entry_sha256"] = entry_sha256(data)
     write_json_atomic(data, path)
     return ctrl, [tuple(h) for h in res.history], False
+
+
+def _from_shipped(path: Path, plant: str, p, key: str, options: dict) -> Controller | None:
+    """The shipped certified controller of this plant and these options (:mod:`lpvctrl.synth.shipped`:
+    checked by content, its held-loop certificate computed in this run from the stored
+    multipliers), written into the cache as the entry at ``path``; None if there is none or it
+    fails (with its reason on stderr)."""
+    from lpvctrl.synth import shipped
+
+    full = _full_options(options)
+    sc = shipped.find(plant, p, full)
+    if sc is None:
+        return None
+    try:
+        ctrl, cert = sc.controller(p, full)
+    except ValueError as exc:
+        print(f"shipped controller {sc.path.name} not used because {exc}; synthesising", file=sys.stderr)
+        return None
+    info = dict(ctrl.info, certificate=cert.to_dict(), coverage=cert.coverage.to_dict(), cache_key=key,
+                shipped=sc.path.name)
+    info.pop("entry_sha256", None)
+    ctrl = dataclasses.replace(ctrl.with_plant(p), info=info, gamma=float(cert.gamma_certified))
+    data = ctrl.to_dict()
+    data["info"]["entry_sha256"] = entry_sha256(data)
+    write_json_atomic(data, path)
+    return ctrl._set_record(f"certified in this run (shipped controller {sc.path.name}: its held-loop certificate "
+                            "re-checked from the stored multipliers by numpy, no solver)")
 
 
 def certificate_sha256(cert: dict) -> str:
@@ -294,8 +324,12 @@ def cached_certificate(name: str, plant, ctrl: Controller, options: dict, cache_
         print(f"certificate of {name} with {opts} (whole box) ...", file=sys.stderr, flush=True)
     from lpvctrl.certify.certificate import certify, hold_certificate
 
+    note = "certified in this run"
     hold = opts.pop("hold", None)
-    if hold:  # the controller is for a held u: so is its certificate
+    c = _shipped_certificate(name, plant, ctrl, options) if hold else None
+    if c is not None:
+        note = f"certified in this run (shipped multipliers of {Path(name).stem}, re-checked by numpy, no solver)"
+    elif hold:  # the controller is for a held u: so is its certificate
         c = hold_certificate(plant, ctrl, float(hold), mismatch=opts.get("mismatch"), model_error=opts.get("model_error"))
     else:
         c = certify(plant, ctrl, synthesis_points_per_axis=2, gamma_claim=None, **opts)
@@ -304,4 +338,23 @@ def cached_certificate(name: str, plant, ctrl: Controller, options: dict, cache_
     cert = dict(c.to_dict(), key=key, options=options)
     cert["sha256"] = certificate_sha256(cert)
     write_json_atomic(cert, path)
-    return cert, "certified in this run"
+    return cert, note
+
+
+def _shipped_certificate(name: str, plant, ctrl: Controller, options: dict):
+    """The held-loop certificate of ``ctrl`` under ``options`` from the multipliers shipped with its
+    plant (computed in this run; None when none match these gains and options, or they fail)."""
+    from lpvctrl.synth import shipped
+
+    sc = shipped.find(name, plant, None)
+    if sc is None:
+        return None
+    try:
+        c = sc.certificate(plant, ctrl, options)
+    except ValueError as exc:
+        print(f"shipped controller {sc.path.name}: its certificate not used because {exc}", file=sys.stderr)
+        return None
+    if c is not None and not c.passed:
+        print(f"shipped controller {sc.path.name}: its certificate does not hold here; certifying", file=sys.stderr)
+        return None
+    return c
