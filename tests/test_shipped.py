@@ -12,7 +12,7 @@ import lpvctrl
 from lpvctrl.synth import shipped
 from lpvctrl.synth.cache import _full_options
 
-ROBOTS_SHIPPED = ("unicycle",)
+ROBOTS_SHIPPED = ("unicycle", "diffdrive")
 
 
 def _options(robot):
