@@ -3,10 +3,11 @@
 ``python -m sim.demo [--quick] [--no-synthesis] [--no-videos] [--no-figures] [--out renders]
 [--robots NAME,NAME] [--workers K]``
 
-0. the solver jobs (each example's synthesis and its published gains' certificate, each robot's
-   physical controller) run ahead on ``--workers`` processes (default 2), most expensive first;
-   their results land in the one cache, where the stages below find them (a job that fails there
-   is left to its stage, which raises it in full);
+0. the independent jobs (each example's synthesis and its published gains' certificate, each
+   robot's physical controller, each robot's fidelity report) run ahead on ``--workers`` processes
+   (default 2); the solvers' results land in the one cache, the fidelity reports in ``--out``,
+   where the stages below find them (a job that fails there is left to its stage, which raises it
+   in full);
 1. synthesis + certificate of both examples (``lpvctrl.cached_synthesis``: cached under
    ``renders/cache/`` by a hash of the plant file, the options and the library version; a stale
    or corrupt entry is re-done) and the certificate of the published gains: a table of gamma,
@@ -68,13 +69,20 @@ class _Stages:
         return out
 
 
-def _solve_job(kind: str, name: str, cache: str) -> str:
-    """One solver job of the main job, in a worker process: its result lands in the one cache (a
-    synthesis entry, or the witnesses of a certificate's analysis LMIs), where the stages find it."""
+def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = False) -> str:
+    """One job of the main job run ahead, in a worker process: a solver job's result lands in the one
+    cache (a synthesis entry, or the witnesses of a certificate's analysis LMIs), where the stages
+    find it; a fidelity job writes the robot's report and plot into ``out`` (its stage reads them)."""
     from lpvctrl.lmi import witness
 
     witness.use_folder(Path(cache) / "witness")
-    if kind == "example":
+    if kind == "fidelity":
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from . import fidelity
+
+        o = Path(out)
+        fidelity.run(name, o / f"fidelity_{name}.json", o / f"fidelity_{name}.png", quick=quick)
+    elif kind == "example":
         lpvctrl.cached_synthesis(name, cache, mode="vertex")
     elif kind == "published":
         from lpvctrl.app.api import certify_controller
@@ -88,24 +96,31 @@ def _solve_job(kind: str, name: str, cache: str) -> str:
     return f"{kind} {name}"
 
 
-def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int) -> None:
-    """Run the independent solver jobs (syntheses, certificates) on ``workers`` processes before the
-    stages that use them; a job that fails here is left to its stage, which raises it in full."""
+def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int, out: Path | None = None,
+                 quick: bool = False) -> set[tuple[str, str]]:
+    """Run the independent jobs (syntheses, certificates, fidelity reports) on ``workers`` processes
+    before the stages that use them; returns the (kind, name) of those that succeeded. A job that
+    fails here is left to its stage, which raises it in full."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    done = set()
     ctx = multiprocessing.get_context("spawn")  # clean interpreters: no forked MuJoCo, BLAS or solver state
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futs = {pool.submit(_solve_job, kind, name, str(cache)): (kind, name) for kind, name in jobs}
+        futs = {pool.submit(_solve_job, kind, name, str(cache), str(out or ""), quick): (kind, name)
+                for kind, name in jobs}
         try:
             for f in as_completed(futs):
                 exc = f.exception()
                 kind, name = futs[f]
-                print(f"  {kind} {name}: " + ("solved" if exc is None else f"left to its stage ({type(exc).__name__})"),
-                      flush=True)
+                if exc is None:
+                    done.add((kind, name))
+                print(f"  {kind} {name}: " + (("written" if kind == "fidelity" else "solved") if exc is None
+                                              else f"left to its stage ({type(exc).__name__})"), flush=True)
         except KeyboardInterrupt:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
+    return done
 
 
 def _check_out_folder(ap, args) -> None:
@@ -165,8 +180,10 @@ def main(argv=None) -> int:
     jobs = [] if args.no_synthesis else (
         [("physical", r) for r in sorted(robots, reverse=True) if robot_of[r].physical_plant]
         + [(kind, p) for p in sorted(paper_plants, reverse=True) for kind in ("published", "example")])
+    jobs += [("fidelity", r) for r in robots]  # independent of every solve: beside them, not after
+    ahead: set = set()
     if args.workers > 1 and len(jobs) > 1:
-        st.run("solvers", lambda: _solve_ahead(jobs, out / "cache", args.workers))
+        ahead = st.run("ahead", lambda: _solve_ahead(jobs, out / "cache", args.workers, out, args.quick))
     if not args.no_synthesis:
         def synth():
             table, paths = lpvctrl.examples_table(out / "controllers", cache_dir=out / "cache", progress=False,
@@ -179,9 +196,14 @@ def main(argv=None) -> int:
         return ctrl_files.get(robot_of[robot].plants()["paper"].name)
 
     def fid():
+        import json
+
         for robot in robots:
-            rep, js, png = fidelity.run(robot_of[robot], out / f"fidelity_{robot}.json", out / f"fidelity_{robot}.png",
-                                        quick=args.quick)
+            js, png = out / f"fidelity_{robot}.json", out / f"fidelity_{robot}.png"
+            if ("fidelity", robot) in ahead:  # written by its job ahead, in this run
+                rep = json.loads(js.read_text())
+            else:
+                rep, js, png = fidelity.run(robot_of[robot], js, png, quick=args.quick)
             print(f"  {robot}: meets target {rep['summary']['meets_target']}; wrote {js.name}, {png.name}")
     st.run("fidelity", fid)
 
