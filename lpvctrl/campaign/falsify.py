@@ -204,15 +204,27 @@ def signals(space: SignalSpace, theta, step: float):
     kk = np.arange(env.size)
 
     def raw(t):
-        e = float(env @ np.cos(kk * math.pi * t / T))
-        return e * np.real(D * np.exp(1j * (om * t + 0.5 * beta * t * t)))
+        """w(t) before scaling, (N, nw); t an array (..., ) gives (..., N, nw)."""
+        t = np.asarray(t, float)
+        e = np.cos(np.multiply.outer(t, kk) * (math.pi / T)) @ env
+        return (e[..., None, None] * np.real(D * np.exp(1j * (om * t + 0.5 * beta * t * t))[..., None, None]))
 
     n = int(math.ceil(T / step - 1e-9))
-    tg = step * np.arange(n + 1)
-    sq = np.array([float(np.sum(raw(t) ** 2)) for t in tg])
+    # w on the half-step grid, once: the fixed-step integrator asks for it at t_k, t_k + h/2 and
+    # t_k + h (RK4 stages); other times are computed as asked
+    half = raw(0.5 * step * np.arange(2 * n + 3))
+    sq = np.sum(half[::2][:n + 1] ** 2, axis=(1, 2))
     energy = float(step * (sq.sum() - 0.5 * (sq[0] + sq[-1])))
     scale = 1.0 / math.sqrt(energy) if energy > 0 else 0.0
-    dist = disturbance_function(lambda t: scale * raw(t), full=True)
+    half *= scale
+
+    def w(t):
+        j = round(2.0 * float(t) / step)
+        if 0 <= j < half.shape[0] and abs(j * 0.5 * step - float(t)) <= 1e-9 * max(1.0, abs(float(t))):
+            return half[j].copy()
+        return scale * raw(float(t))
+
+    dist = disturbance_function(w, full=True)
     return sched, sw, dist, energy
 
 
