@@ -75,6 +75,20 @@ def synth_toy(toy):
     return session_memo("synth_toy", lambda: synthesize(toy, mode="vertex"))
 
 
+#: the same plant with a long delay (tau up to 0.7 s): its certificate depends on the functional
+TOY_DELAY = os.path.join(os.path.dirname(__file__), "data", "toy_delay.toml")
+
+
+@pytest.fixture(scope="session")
+def toy_delay():
+    return lpvctrl.load_plant(TOY_DELAY)
+
+
+@pytest.fixture(scope="session")
+def synth_toy_delay(toy_delay):
+    return session_memo("synth_toy_delay", lambda: synthesize(toy_delay, mode="vertex"))
+
+
 @pytest.fixture(scope="session")
 def unicycle():
     return lpvctrl.load_plant("unicycle")

@@ -1,6 +1,7 @@
 """The analysis options of MATH §9 and the whole-box region, against closed forms and second computations."""
 
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,23 +66,42 @@ def test_plant_file_accepts_rate_inf(tmp_path):
         _unicycle_with(rate=[float("nan"), 5.0])
 
 
-def test_rate_inf_drops_P_and_bounds_the_finite_rates(synth_unicycle):
-    """rate = inf on rho1: P independent of rho1 (exactly), gamma >= the rate-5 value, and the
-    rate-bounded code path converges to it as the bound grows (a second computation)."""
-    ctrl = synth_unicycle.controller
-    pts = certificate_points(_unicycle_with().box, 2)
+def _rate_inf_drops_P_and_bounds_the_finite_rates(with_rate, ctrl, finite_rate):
+    pts = certificate_points(with_rate(finite_rate).box, 2)
     g = {}
-    for rate in (5.0, 1e4, float("inf")):
-        p = _unicycle_with(rate=[rate, 5.0])
-        r = analyze_controller(p, ctrl, pts)
+    for rate in (finite_rate, 1e4, float("inf")):
+        r = analyze_controller(with_rate(rate), ctrl, pts)
         assert r.max_eig < 0
         g[rate] = r.gamma
         if np.isinf(rate):
             assert not np.any(r.P[1])
     # the restriction P_1 = 0 can only raise the optimum; Clarabel's optima are accurate to a few
     # per cent on these problems (on the unicycle box it stops at 0.1358 where SDPA verifies 0.1318)
-    assert g[float("inf")] >= g[5.0] * (1 - SOLVER_REL)
+    assert g[float("inf")] >= g[finite_rate] * (1 - SOLVER_REL)
     assert g[1e4] == pytest.approx(g[float("inf")], rel=SOLVER_REL)
+
+
+def test_rate_inf_drops_P_and_bounds_the_finite_rates_small_plant(synth_toy_delay):
+    """rate = inf on rho1: P independent of rho1 (exactly), gamma >= the rate-2 value, and the
+    rate-bounded code path converges to it as the bound grows (a second computation). On the
+    long-delay one-state plant of tests/data with a constant delay (an infinite rate on rho1 needs
+    tau independent of rho1): gamma 1.211 at rate 2, 1.214 at rate 1e4 and inf. The unicycle's
+    version (9 s) is slow."""
+    d = tomllib.loads((Path(__file__).parent / "data" / "toy_delay.toml").read_text())
+    d["delay"]["grad"] = [0.0]
+
+    def with_rate(rate):
+        d["parameters"]["rate"] = [rate]
+        return plant_from_dict(d)
+
+    _rate_inf_drops_P_and_bounds_the_finite_rates(with_rate, synth_toy_delay.controller, 2.0)
+
+
+@pytest.mark.slow
+def test_rate_inf_drops_P_and_bounds_the_finite_rates(synth_unicycle):
+    """The same on the unicycle (rate 5 on rho1)."""
+    _rate_inf_drops_P_and_bounds_the_finite_rates(lambda rate: _unicycle_with(rate=[rate, 5.0]),
+                                                  synth_unicycle.controller, 5.0)
 
 
 def test_rate_inf_delay_dependence_is_an_error(synth_unicycle):

@@ -109,24 +109,34 @@ def test_wirtinger_lmi_contains_the_jensen_one(unicycle, synth_unicycle):
     assert worst < 0
 
 
-def test_wirtinger_certificate_is_tighter_and_above_the_frozen_peak(unicycle, synth_unicycle):
-    """On the whole box the Wirtinger gamma of the synthesised unicycle controller is at most the
-    Jensen one and at least the frozen H-inf peak; every numpy re-check holds (vertex LMIs, box
-    bound, the fine grid between the vertices)."""
+def _wirtinger_tighter_and_above_the_frozen_peak(plant, ctrl):
     from lpvctrl.certify.certificate import frozen_checks
     from lpvctrl.lmi.analysis import certificate_points
 
-    ctrl = synth_unicycle.controller
     # the certificate's own solvers (Clarabel, SDPA as the fallback): the Jensen problem is the
     # synthesis certificate's and the Wirtinger one `lpvctrl certify --functional wirtinger`'s, so
     # each is solved once in a session (lpvctrl/lmi/witness.py)
-    jen = analyze_controller(unicycle, ctrl, region="box")
-    wir = analyze_controller(unicycle, ctrl, region="box", functional="wirtinger")
+    jen = analyze_controller(plant, ctrl, region="box")
+    wir = analyze_controller(plant, ctrl, region="box", functional="wirtinger")
     assert wir.holds and wir.functional == "wirtinger"
     assert wir.fine_max_eig < 0 and wir.box_bound < 0
-    _, hinf = frozen_checks(unicycle, ctrl, certificate_points(unicycle.box, 2, 4))
+    _, hinf = frozen_checks(plant, ctrl, certificate_points(plant.box, 2, 4))
     assert hinf.data["peak"] <= wir.gamma <= jen.gamma * (1 + 1e-3)
     assert wir.gamma < 0.99 * jen.gamma
+
+
+def test_wirtinger_certificate_is_tighter_and_above_the_frozen_peak_small_plant(toy_delay, synth_toy_delay):
+    """On the whole box the Wirtinger gamma of a synthesised controller is at most the Jensen one
+    and at least the frozen H-inf peak; every numpy re-check holds (vertex LMIs, box bound, the
+    fine grid between the vertices). On the long-delay one-state plant of tests/data (Jensen 1.305,
+    Wirtinger 1.271, frozen peak 1.0; a second in all); the unicycle's version (17 s) is slow."""
+    _wirtinger_tighter_and_above_the_frozen_peak(toy_delay, synth_toy_delay.controller)
+
+
+@pytest.mark.slow
+def test_wirtinger_certificate_is_tighter_and_above_the_frozen_peak(unicycle, synth_unicycle):
+    """The same on the synthesised unicycle controller."""
+    _wirtinger_tighter_and_above_the_frozen_peak(unicycle, synth_unicycle.controller)
 
 
 def test_wirtinger_refuses_what_it_does_not_cover(unicycle, synth_unicycle):
@@ -151,21 +161,22 @@ def test_cli_delay_margin_with_the_wirtinger_functional(capsys):
         main(["delay-margin", "--A", "[[0.0]]", "--Ad", "[[-1.0]]", "--functional", "nope"])
 
 
-def test_cli_certify_with_the_wirtinger_functional(tmp_path, capsys, synth_unicycle, unicycle):
+def test_cli_certify_with_the_wirtinger_functional(tmp_path, capsys, synth_toy_delay, toy_delay):
     """`lpvctrl certify FILE --functional wirtinger`: the headline whole-box check says which
     functional it used and certifies no more than the Jensen guarantee the file carries; options
-    it does not cover are refused before any solve."""
+    it does not cover are refused before any solve. On the long-delay plant of tests/data, whose
+    Wirtinger certificate is tighter (above)."""
     from lpvctrl.app.cli import main
 
     f = tmp_path / "u.json"
-    synth_unicycle.controller.with_plant(unicycle).save(f)
+    synth_toy_delay.controller.with_plant(toy_delay).save(f)
     assert main(["certify", str(f), "--functional", "wirtinger"]) == 0
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines() if "analysis_box" in ln)
     assert "wirtinger functional" in line and "[ok]" in line
     g = float(line.split("gamma ")[1].split()[0])
-    assert g <= synth_unicycle.controller.gamma * (1 + 1e-3)
-    assert main(["certify", str(f), "--functional", "wirtinger", "--mismatch", "0.1,0"]) == 2
+    assert g <= synth_toy_delay.controller.gamma * (1 + 1e-3)
+    assert main(["certify", str(f), "--functional", "wirtinger", "--mismatch", "0.1"]) == 2
     assert "--functional wirtinger: needs --delay-rate grad and no --mismatch" in capsys.readouterr().err
 
 
