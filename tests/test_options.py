@@ -107,21 +107,24 @@ def test_the_help_comparison_can_fail():
     assert _help_blocks(p)["--exchange-period"] == "--exchange-period EXCHANGE_PERIOD period"
 
 
-def test_the_help_of_the_commands_shows_the_shared_text():
-    """The rendered --help (the text a person reads) of lpvctrl simulate and sim.closedloop."""
-    import subprocess
-    import sys
-    from pathlib import Path
+def test_the_help_of_the_commands_shows_the_shared_text(monkeypatch, capsys):
+    """The rendered --help (the text a person reads) of lpvctrl simulate and sim.closedloop, through
+    their main() in process at a fixed width (tests/test_entry_points.py starts each command's
+    --help as a process)."""
+    from lpvctrl.app import cli
+    from sim import closedloop
 
-    root = str(Path(__file__).resolve().parents[1])  # this checkout's packages, not an installed copy
+    monkeypatch.setenv("COLUMNS", "100")  # argparse reads the width when it renders
 
-    def block(argv, flag):
-        out = subprocess.run([sys.executable, *argv, "--help"], capture_output=True, text=True, check=True, cwd=root,
-                             env={"COLUMNS": "100", "PATH": "", "MUJOCO_GL": "egl", "PYTHONPATH": root}).stdout
+    def block(main, argv, flag):
+        with pytest.raises(SystemExit) as exc:
+            main([*argv, "--help"])
+        assert exc.value.code == 0
+        out = capsys.readouterr().out
         return _help_blocks(SimpleNamespace(format_help=lambda: out))[flag]
 
     for flag in ("--exchange-period", "--packet-loss", "--seed"):
-        assert block(["-m", "lpvctrl", "simulate"], flag) == block(["-m", "sim.closedloop"], flag)
+        assert block(cli.main, ["simulate"], flag) == block(closedloop.main, [], flag)
 
 
 # ----------------------------------------------------------------------------- DelayRate
