@@ -1,5 +1,6 @@
 """Every entry point starts: each bench script, each ``python -m sim.*`` command and each
-``lpvctrl`` subcommand answers ``--help`` with exit 0, so a broken import cannot land again."""
+``lpvctrl`` subcommand answers ``--help`` with exit 0, so a broken import cannot land again (the
+subcommands in process, behind one start of ``python -m lpvctrl``)."""
 
 import os
 import subprocess
@@ -37,10 +38,21 @@ def test_sim_module_help(module):
     _help(["-m", f"sim.{module}"])
 
 
-def test_lpvctrl_subcommand_help():
-    from lpvctrl.app.cli import build_parser
+def test_lpvctrl_help_starts():
+    """`python -m lpvctrl --help` as a process: the package's entry module and its parser."""
+    assert "synth" in _help(["-m", "lpvctrl"])
+
+
+def test_lpvctrl_subcommand_help(capsys):
+    """Each subcommand's --help through lpvctrl's main() in process (one interpreter start each
+    was 0.4 s; the entry module itself is started above)."""
+    from lpvctrl.app.cli import build_parser, main
 
     sub = next(a for a in build_parser()._actions if a.__class__.__name__ == "_SubParsersAction")
     assert {"synth", "certify", "simulate"} <= set(sub.choices)
     for name in sub.choices:
-        _help(["-m", "lpvctrl", name])
+        with pytest.raises(SystemExit) as exc:
+            main([name, "--help"])
+        assert exc.value.code == 0, name
+        out = capsys.readouterr().out
+        assert out.startswith("usage:") and f" {name}" in out.splitlines()[0], name
