@@ -35,7 +35,7 @@ def test_unavailable_gl_backend_is_one_line(module, gl):
     assert "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("args", [
+BAD_INPUT = [
     ["sim.closedloop", "unicycle", "--controller", "{bad}"],
     ["sim.compare", "unicycle", "--controller", "{bad}"],
     ["sim.render", "unicycle", "--controller", "{bad}", "--out", "{d}/v.mp4"],
@@ -43,14 +43,41 @@ def test_unavailable_gl_backend_is_one_line(module, gl):
     ["sim.compare", "unicycle", "--plot", "{d}/file/x.png"],
     ["sim.fidelity", "unicycle", "--out", "{d}/f.txt"],
     ["sim.demo", "--out", "{d}/file"],
-])
-def test_bad_input_is_one_line_before_work(tmp_path, args):
+]
+
+
+def _bad_input_files(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "lpvctrl-controller/1", "plant": "unicycle", "params": "rho1"}')
     (tmp_path / "file").write_text("keep")
-    before = sorted(os.listdir(tmp_path))
-    r = _run([a.format(bad=bad, d=tmp_path) for a in args])
-    assert r.returncode == 2, r.stderr
-    err = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith(("usage:", " "))]
-    assert len(err) == 1 and "error:" in err[0] and "Traceback" not in r.stderr, r.stderr
+    return bad, sorted(os.listdir(tmp_path))
+
+
+def _one_line_and_nothing_written(tmp_path, before, code, stderr):
+    assert code == 2, stderr
+    err = [ln for ln in stderr.splitlines() if ln.strip() and not ln.startswith(("usage:", " "))]
+    assert len(err) == 1 and "error:" in err[0] and "Traceback" not in stderr, stderr
     assert sorted(os.listdir(tmp_path)) == before and (tmp_path / "file").read_text() == "keep"
+
+
+@pytest.mark.parametrize("args", BAD_INPUT, ids=lambda a: " ".join(a[:1] + a[2:3]))
+def test_bad_input_is_one_line_before_work(tmp_path, capsys, args):
+    """Each command's main() in process, as its ``python -m`` entry runs it (the wrapper of
+    sim/_cli.py; an argparse error is its SystemExit 2); one of them as a process below."""
+    import importlib
+
+    bad, before = _bad_input_files(tmp_path)
+    argv = [a.format(bad=bad, d=tmp_path) for a in args]
+    main = importlib.import_module(argv[0]).main
+    try:
+        code = main(argv[1:])
+    except SystemExit as exc:
+        code = exc.code
+    _one_line_and_nothing_written(tmp_path, before, code, capsys.readouterr().err)
+
+
+def test_bad_input_is_one_line_before_work_as_a_process(tmp_path):
+    """The same through ``python -m sim.closedloop``: what a person sees, from a fresh interpreter."""
+    bad, before = _bad_input_files(tmp_path)
+    r = _run([a.format(bad=bad, d=tmp_path) for a in BAD_INPUT[0]])
+    _one_line_and_nothing_written(tmp_path, before, r.returncode, r.stderr)

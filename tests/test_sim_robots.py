@@ -99,13 +99,7 @@ def test_import_sim_loads_no_mujoco_and_sets_no_gl():
     assert out.stdout.split() == ["False", "False"]
 
 
-@pytest.mark.parametrize("cmd", [["-m", "sim.fidelity"], ["-m", "sim.closedloop"], ["-m", "sim.compare"],
-                                 ["-m", "sim.render"], ["-m", "sim.demo"], ["bench/bench_physics.py"]],
-                         ids=lambda c: c[-1])
-def test_entry_point_help(cmd):
-    out = subprocess.run([sys.executable, *cmd, "--help"], cwd=ROOT, capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert "usage:" in out.stdout
+# each python -m sim.* command's and each bench script's --help: tests/test_entry_points.py
 
 
 @pytest.mark.parametrize("name", ["unicycle", "vtol"])
