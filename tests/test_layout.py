@@ -25,7 +25,7 @@ def _layer(module: str) -> int:
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
-    tree = ast.parse(path.read_text(), str(path))
+    tree = _tree(path)
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -94,7 +94,7 @@ def test_no_library_module_picks_a_backend(pkg):
     # module level code and library functions may not, and nobody calls matplotlib.use
     bad = []
     for p in sorted((ROOT / pkg).rglob("*.py")):
-        tree = ast.parse(p.read_text())
+        tree = _tree(p)
         for node in ast.walk(tree):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
                 if node.func.attr == "use" and getattr(node.func.value, "id", "") == "matplotlib":
