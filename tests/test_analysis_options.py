@@ -274,19 +274,29 @@ def test_reduced_form_is_theta_het(synth_unicycle, region):
     assert worst < 0
 
 
-def test_reduced_form_with_mismatch_channel(synth_unicycle):
-    """The mismatch channel's p and q blocks survive the reduction (Lx, Lz join the eliminated
-    rows): the same optimum as Theta_het with the channel, and Theta_het < 0 at the solution."""
-    plant = lpvctrl.load_plant("unicycle")
-    ctrl = synth_unicycle.controller
+def _reduced_form_with_mismatch_channel(plant, ctrl, mismatch):
     pts = plant.box.vertices()
-    kw = dict(region="grid", solver="SDPA", fallback=(), mismatch=[1.0, 0.0])
+    kw = dict(region="grid", solver="SDPA", fallback=(), mismatch=mismatch)
     red = analyze_controller(plant, ctrl, pts, **kw)
     sch = analyze_controller(plant, ctrl, pts, form="schur", **kw)
     assert red.max_eig < 0 and red.schur_max_eig < 0 and sch.max_eig < 0
     assert red.gamma == pytest.approx(sch.gamma, rel=SOLVER_REL)
     nominal = analyze_controller(plant, ctrl, pts, region="grid", solver="SDPA", fallback=())
     assert red.gamma >= nominal.gamma * (1 - SOLVER_REL)  # the channel only adds uncertainty
+
+
+def test_reduced_form_with_mismatch_channel_small_plant(toy_delay, synth_toy_delay):
+    """The mismatch channel's p and q blocks survive the reduction (Lx, Lz join the eliminated
+    rows): the same optimum as Theta_het with the channel, and Theta_het < 0 at the solution. On
+    the long-delay one-state plant of tests/data (1.445 in both forms with dbar 0.3, 1.297 without);
+    the unicycle's version (8 s) is slow."""
+    _reduced_form_with_mismatch_channel(toy_delay, synth_toy_delay.controller, [0.3])
+
+
+@pytest.mark.slow
+def test_reduced_form_with_mismatch_channel(unicycle, synth_unicycle):
+    """The same on the unicycle (dbar 1 on rho1)."""
+    _reduced_form_with_mismatch_channel(unicycle, synth_unicycle.controller, [1.0, 0.0])
 
 
 def test_reduced_form_falls_back_to_theta_het_on_the_published_vtol_gains():
