@@ -338,7 +338,8 @@ def test_l2_gain_of_our_synthesis_below_its_certificate():
 def test_delay_shorter_than_step_reaching_zero_keeps_order():
     # tau(t) = 0.09 sin^2 t reaches 0 (like the unicycle's 0.09 |cos 5t|, but smooth, so that the
     # order is not limited by kinks of tau): the stages then read the extrapolated last Hermite
-    # interval. Self-convergence against h = 5e-4 (its own error ~ (5e-4/5e-3)^4 smaller).
+    # interval. Self-convergence against h = 1e-3 (its own error ~ (1e-3/5e-3)^4 = 1/625 of the
+    # finest run's; against h = 5e-4, 2.5 times the work, the orders are the same to 3 digits).
     c = lambda v: np.array([[[v]], [[0.0]]])
     plant = Plant(name="s", dims={"n": 1, "nw": 1, "nu": 1, "nz": 1, "ny": 1},
                   box=ParameterBox(("p",), [0.0], [1.0], [2.0]), delay=Delay(0.0, [0.09], 0.09),
@@ -350,11 +351,11 @@ def test_delay_shorter_than_step_reaching_zero_keeps_order():
                                           lambda t: np.array([np.sin(2 * t)]), ["p"])
     w = signals.disturbance_function(lambda t: np.sin(3 * t) ** 3)  # w(0) = w'(0) = 0: smooth start
     go = lambda h: netsim.simulate(net, sch, signals.constant_switching(0, 1), 4.0, step=h, disturbance=w)
-    ref = go(0.0005)
+    ref = go(0.001)
     errs = []
     for h in (0.02, 0.01, 0.005):
         r = go(h)
         assert (r.tau < h).mean() > 0.1  # the short-delay branch is really exercised
-        errs.append(np.abs(r.x[:, 0, 0] - ref.x[:: int(round(h / 0.0005)), 0, 0]).max())
+        errs.append(np.abs(r.x[:, 0, 0] - ref.x[:: int(round(h / 0.001)), 0, 0]).max())
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(orders >= 3.0), (errs, orders)
