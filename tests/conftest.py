@@ -43,6 +43,36 @@ import lpvctrl  # noqa: E402
 from lpvctrl.synth import synthesize  # noqa: E402
 
 
+#: the files that take the longest (measured with --durations=0 in the README's `-n 2 --dist loadfile`
+#: run), in the order they are handed out: the two workers start on the two session syntheses at once
+#: (test_analysis_options needs synth_unicycle first, test_hardening_inputs synth_vtol first), then
+#: take the long files before the many short ones, so that neither ends with a long file while the
+#: other is idle. Only an order: a file missing here runs after these (tests/test_layout.py checks
+#: that each name exists).
+LONGEST_FIRST = (
+    "test_analysis_options.py", "test_hardening_inputs.py", "test_envs.py", "test_analysis.py", "test_netsim.py",
+    "test_campaign_falsify.py", "test_fast_certificate.py", "test_cli.py", "test_campaign.py", "test_own_plant.py",
+    "test_sim_closedloop.py", "test_synthesis.py", "test_wirtinger.py", "test_hardening_round2.py",
+)
+
+
+def pytest_configure(config):
+    # pytest-xdist hands out whole files (--dist loadfile), by default the files with the most
+    # tests first, whatever their duration; keep the collection order set below instead
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(config, items):
+    """LONGEST_FIRST's files first, in its order; the others after, those with the most tests first
+    (xdist's own order); within a file, the file's order."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    count: dict[str, int] = {}
+    for it in items:
+        count[it.path.name] = count.get(it.path.name, 0) + 1
+    items.sort(key=lambda it: (rank.get(it.path.name, len(rank)), -count[it.path.name], it.path.name))
+
+
 def session_memo(key: str, compute):
     """compute() once per test session, across pytest-xdist's worker processes: the first worker to
     ask computes it under a file lock and pickles it into the session folder; the others wait and

@@ -410,3 +410,19 @@ def test_the_sim_layout_checker_sees_wrong_imports(tmp_path):
                  "from numpy import _core\nimport sim._cli\n")
     assert [b.split(" ", 1)[1] for b in private_imports(f)] == [
         "from ..lpvfit import _zoh", "from .._cli import x", "import sim._cli"]
+
+
+def test_the_suites_longest_first_order_names_existing_files(request):
+    """tests/conftest.py's LONGEST_FIRST (the order xdist hands the files out) names test files
+    that exist, and puts them first in this session's collection."""
+    from conftest import LONGEST_FIRST
+
+    here = Path(__file__).parent
+    missing = [name for name in LONGEST_FIRST if not (here / name).is_file()]
+    assert not missing, f"LONGEST_FIRST names files that do not exist: {missing}"
+    assert len(set(LONGEST_FIRST)) == len(LONGEST_FIRST)
+    assert request.config.option.loadscopereorder is False
+    seen = list(dict.fromkeys(it.path.name for it in request.session.items))
+    ranked = [name for name in seen if name in LONGEST_FIRST]
+    assert ranked == [name for name in LONGEST_FIRST if name in seen]
+    assert seen[:len(ranked)] == ranked
