@@ -1,6 +1,7 @@
 """The falsifier: frozen peak against an independent formula, admissible signals by construction,
 the finite-horizon ratio bracketed by the frozen peak, a real search, and a counterexample."""
 
+import copy
 import json
 import math
 
@@ -15,6 +16,36 @@ pytest.importorskip("cma")
 from lpvctrl.campaign.falsify import SignalSpace, evaluate, falsify, frozen_peak, signals  # noqa: E402
 from lpvctrl.model.modal import closed_loop  # noqa: E402
 from lpvctrl.netsim.network import controller_for  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _each_frozen_peak_once():
+    """falsify() starts with two frozen-peak sweeps (2 + 3 s for the unicycle); the three searches
+    below are on the same gains (the published unicycle's; the fake file only claims another gamma),
+    so each sweep is computed once in this module and handed out again. frozen_peak itself is tested
+    against an independent formula above and below (test_frozen_peak_is_the_dc_gain_for_vtol, the
+    seed ratio), through the module's own import, not this memo."""
+    import hashlib
+
+    import lpvctrl.campaign.falsify as F
+
+    real, memo = F.frozen_peak, {}
+
+    def key(plant, ctrl, lams, n_rho):
+        h = hashlib.sha256(repr((plant.name, plant.box.lower.tolist(), plant.box.upper.tolist())).encode())
+        for name in sorted(ctrl.gains):
+            h.update(name.encode() + np.ascontiguousarray(ctrl.gains[name], float).tobytes())
+        return h.hexdigest(), None if lams is None else tuple(np.asarray(lams, float).ravel()), n_rho
+
+    def once(plant, ctrl, lams=None, n_rho: int = 9):
+        k = key(plant, ctrl, lams, n_rho)
+        if k not in memo:
+            memo[k] = real(plant, ctrl, lams=lams, n_rho=n_rho)
+        return copy.deepcopy(memo[k])
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(F, "frozen_peak", once)
+        yield
 
 
 @pytest.fixture(scope="module")
