@@ -201,12 +201,16 @@ def _env():
     return dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
 
 
-def test_cli_bad_spec_exits_2_without_traceback(tmp_path):
+def test_cli_bad_spec_exits_2_without_traceback(tmp_path, capsys):
+    """`lpvctrl campaign` through its main() in process (an exception it did not turn into the
+    one-line error would fail this test; the Ctrl-C test below starts the command as a process)."""
+    from lpvctrl.app.cli import main
+
     bad = tmp_path / "bad.toml"
     bad.write_text(SMOKE.read_text().replace("[fixed]", "[fixed]\nduraton = 3.0"))
-    out = subprocess.run([sys.executable, "-m", "lpvctrl", "campaign", str(bad), "--out", str(tmp_path / "x.zarr")],
-                         cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2 and "did you mean 'duration'" in out.stderr and "Traceback" not in out.stderr
+    assert main(["campaign", str(bad), "--out", str(tmp_path / "x.zarr")]) == 2
+    err = capsys.readouterr().err
+    assert "did you mean 'duration'" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x.zarr").exists()
 
 
