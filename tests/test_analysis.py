@@ -33,7 +33,11 @@ def test_lti_performance_matches_hinf_norm_without_delay():
     assert res.gamma == pytest.approx(1.0, abs=1e-3)
 
 
-@pytest.mark.parametrize("name,published_gamma", [("unicycle", 0.731), ("vtol", 10.50)])
+# the VTOL's 11-point grid is one Clarabel solve of 17-24 s: under slow. The default suite checks
+# the published VTOL gains' 10.50 on the whole box (Theta_het, a condition at least as strong as the
+# grid's: tests/test_analysis_options.py::test_reduced_form_falls_back_to_theta_het_on_the_published_vtol_gains)
+@pytest.mark.parametrize("name,published_gamma", [("unicycle", 0.731),
+                                                  pytest.param("vtol", 10.50, marks=pytest.mark.slow)])
 def test_published_gains_certified_gamma(name, published_gamma):
     """MATH §5.3: the analysis LMI on the published gains gives 0.731 (unicycle) and 10.50 (VTOL)."""
     p = lpvctrl.load_plant(name)

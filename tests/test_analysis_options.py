@@ -301,7 +301,9 @@ def test_reduced_form_with_mismatch_channel(unicycle, synth_unicycle):
 
 def test_reduced_form_falls_back_to_theta_het_on_the_published_vtol_gains():
     """The published VTOL gains (gamma 10.5): the reduced form's scaling defeats SDPA (it reports
-    infeasible); the default form then solves Theta_het and reproduces the published 10.5."""
+    infeasible); the default form then solves Theta_het and reproduces the published 10.5 (MATH
+    §5.3's value on its 11-point grid, here on the whole box: the default suite's check of it; the
+    grid's own, tests/test_analysis.py, is slow)."""
     from lpvctrl.paper import published_controller
 
     plant = lpvctrl.load_plant("vtol")
