@@ -50,9 +50,10 @@ from lpvctrl.synth import synthesize  # noqa: E402
 #: other is idle. Only an order: a file missing here runs after these (tests/test_layout.py checks
 #: that each name exists).
 LONGEST_FIRST = (
-    "test_analysis_options.py", "test_hardening_inputs.py", "test_envs.py", "test_netsim.py", "test_campaign_falsify.py",
-    "test_wirtinger.py", "test_cli.py", "test_fast_certificate.py", "test_own_plant.py", "test_sim_closedloop.py",
-    "test_synthesis.py", "test_campaign.py", "test_sim_diffdrive.py", "test_netsim_profiles.py", "test_diffdrive_twin.py",
+    "test_analysis_options.py", "test_hardening_inputs.py", "test_envs.py", "test_netsim.py",
+    "test_campaign_falsify.py", "test_wirtinger.py", "test_cli.py", "test_fast_certificate.py", "test_own_plant.py",
+    "test_sim_closedloop.py", "test_synthesis.py", "test_campaign.py", "test_sim_diffdrive.py",
+    "test_netsim_profiles.py", "test_diffdrive_twin.py",
 )
 
 
