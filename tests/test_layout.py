@@ -421,7 +421,7 @@ def test_the_suites_longest_first_order_names_existing_files(request):
     missing = [name for name in LONGEST_FIRST if not (here / name).is_file()]
     assert not missing, f"LONGEST_FIRST names files that do not exist: {missing}"
     assert len(set(LONGEST_FIRST)) == len(LONGEST_FIRST)
-    assert request.config.option.loadscopereorder is False
+    assert getattr(request.config.option, "loadscopereorder", False) is False  # (no option without xdist)
     seen = list(dict.fromkeys(it.path.name for it in request.session.items))
     ranked = [name for name in seen if name in LONGEST_FIRST]
     assert ranked == [name for name in LONGEST_FIRST if name in seen]
