@@ -1,6 +1,7 @@
 """The analysis options of MATH §9 and the whole-box region, against closed forms and second computations."""
 
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,23 +66,42 @@ def test_plant_file_accepts_rate_inf(tmp_path):
         _unicycle_with(rate=[float("nan"), 5.0])
 
 
-def test_rate_inf_drops_P_and_bounds_the_finite_rates(synth_unicycle):
-    """rate = inf on rho1: P independent of rho1 (exactly), gamma >= the rate-5 value, and the
-    rate-bounded code path converges to it as the bound grows (a second computation)."""
-    ctrl = synth_unicycle.controller
-    pts = certificate_points(_unicycle_with().box, 2)
+def _rate_inf_drops_P_and_bounds_the_finite_rates(with_rate, ctrl, finite_rate):
+    pts = certificate_points(with_rate(finite_rate).box, 2)
     g = {}
-    for rate in (5.0, 1e4, float("inf")):
-        p = _unicycle_with(rate=[rate, 5.0])
-        r = analyze_controller(p, ctrl, pts)
+    for rate in (finite_rate, 1e4, float("inf")):
+        r = analyze_controller(with_rate(rate), ctrl, pts)
         assert r.max_eig < 0
         g[rate] = r.gamma
         if np.isinf(rate):
             assert not np.any(r.P[1])
     # the restriction P_1 = 0 can only raise the optimum; Clarabel's optima are accurate to a few
     # per cent on these problems (on the unicycle box it stops at 0.1358 where SDPA verifies 0.1318)
-    assert g[float("inf")] >= g[5.0] * (1 - SOLVER_REL)
+    assert g[float("inf")] >= g[finite_rate] * (1 - SOLVER_REL)
     assert g[1e4] == pytest.approx(g[float("inf")], rel=SOLVER_REL)
+
+
+def test_rate_inf_drops_P_and_bounds_the_finite_rates_small_plant(synth_toy_delay):
+    """rate = inf on rho1: P independent of rho1 (exactly), gamma >= the rate-2 value, and the
+    rate-bounded code path converges to it as the bound grows (a second computation). On the
+    long-delay one-state plant of tests/data with a constant delay (an infinite rate on rho1 needs
+    tau independent of rho1): gamma 1.211 at rate 2, 1.214 at rate 1e4 and inf. The unicycle's
+    version (9 s) is slow."""
+    d = tomllib.loads((Path(__file__).parent / "data" / "toy_delay.toml").read_text())
+    d["delay"]["grad"] = [0.0]
+
+    def with_rate(rate):
+        d["parameters"]["rate"] = [rate]
+        return plant_from_dict(d)
+
+    _rate_inf_drops_P_and_bounds_the_finite_rates(with_rate, synth_toy_delay.controller, 2.0)
+
+
+@pytest.mark.slow
+def test_rate_inf_drops_P_and_bounds_the_finite_rates(synth_unicycle):
+    """The same on the unicycle (rate 5 on rho1)."""
+    _rate_inf_drops_P_and_bounds_the_finite_rates(lambda rate: _unicycle_with(rate=[rate, 5.0]),
+                                                  synth_unicycle.controller, 5.0)
 
 
 def test_rate_inf_delay_dependence_is_an_error(synth_unicycle):
@@ -254,13 +274,9 @@ def test_reduced_form_is_theta_het(synth_unicycle, region):
     assert worst < 0
 
 
-def test_reduced_form_with_mismatch_channel(synth_unicycle):
-    """The mismatch channel's p and q blocks survive the reduction (Lx, Lz join the eliminated
-    rows): the same optimum as Theta_het with the channel, and Theta_het < 0 at the solution."""
-    plant = lpvctrl.load_plant("unicycle")
-    ctrl = synth_unicycle.controller
+def _reduced_form_with_mismatch_channel(plant, ctrl, mismatch):
     pts = plant.box.vertices()
-    kw = dict(region="grid", solver="SDPA", fallback=(), mismatch=[1.0, 0.0])
+    kw = dict(region="grid", solver="SDPA", fallback=(), mismatch=mismatch)
     red = analyze_controller(plant, ctrl, pts, **kw)
     sch = analyze_controller(plant, ctrl, pts, form="schur", **kw)
     assert red.max_eig < 0 and red.schur_max_eig < 0 and sch.max_eig < 0
@@ -269,9 +285,25 @@ def test_reduced_form_with_mismatch_channel(synth_unicycle):
     assert red.gamma >= nominal.gamma * (1 - SOLVER_REL)  # the channel only adds uncertainty
 
 
+def test_reduced_form_with_mismatch_channel_small_plant(toy_delay, synth_toy_delay):
+    """The mismatch channel's p and q blocks survive the reduction (Lx, Lz join the eliminated
+    rows): the same optimum as Theta_het with the channel, and Theta_het < 0 at the solution. On
+    the long-delay one-state plant of tests/data (1.445 in both forms with dbar 0.3, 1.297 without);
+    the unicycle's version (8 s) is slow."""
+    _reduced_form_with_mismatch_channel(toy_delay, synth_toy_delay.controller, [0.3])
+
+
+@pytest.mark.slow
+def test_reduced_form_with_mismatch_channel(unicycle, synth_unicycle):
+    """The same on the unicycle (dbar 1 on rho1)."""
+    _reduced_form_with_mismatch_channel(unicycle, synth_unicycle.controller, [1.0, 0.0])
+
+
 def test_reduced_form_falls_back_to_theta_het_on_the_published_vtol_gains():
     """The published VTOL gains (gamma 10.5): the reduced form's scaling defeats SDPA (it reports
-    infeasible); the default form then solves Theta_het and reproduces the published 10.5."""
+    infeasible); the default form then solves Theta_het and reproduces the published 10.5 (MATH
+    §5.3's value on its 11-point grid, here on the whole box: the default suite's check of it; the
+    grid's own, tests/test_analysis.py, is slow)."""
     from lpvctrl.paper import published_controller
 
     plant = lpvctrl.load_plant("vtol")

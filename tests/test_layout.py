@@ -25,7 +25,7 @@ def _layer(module: str) -> int:
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
-    tree = ast.parse(path.read_text(), str(path))
+    tree = _tree(path)
     out = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -94,7 +94,7 @@ def test_no_library_module_picks_a_backend(pkg):
     # module level code and library functions may not, and nobody calls matplotlib.use
     bad = []
     for p in sorted((ROOT / pkg).rglob("*.py")):
-        tree = ast.parse(p.read_text())
+        tree = _tree(p)
         for node in ast.walk(tree):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
                 if node.func.attr == "use" and getattr(node.func.value, "id", "") == "matplotlib":
@@ -410,3 +410,19 @@ def test_the_sim_layout_checker_sees_wrong_imports(tmp_path):
                  "from numpy import _core\nimport sim._cli\n")
     assert [b.split(" ", 1)[1] for b in private_imports(f)] == [
         "from ..lpvfit import _zoh", "from .._cli import x", "import sim._cli"]
+
+
+def test_the_suites_longest_first_order_names_existing_files(request):
+    """tests/conftest.py's LONGEST_FIRST (the order xdist hands the files out) names test files
+    that exist, and puts them first in this session's collection."""
+    from conftest import LONGEST_FIRST
+
+    here = Path(__file__).parent
+    missing = [name for name in LONGEST_FIRST if not (here / name).is_file()]
+    assert not missing, f"LONGEST_FIRST names files that do not exist: {missing}"
+    assert len(set(LONGEST_FIRST)) == len(LONGEST_FIRST)
+    assert getattr(request.config.option, "loadscopereorder", False) is False  # (no option without xdist)
+    seen = list(dict.fromkeys(it.path.name for it in request.session.items))
+    ranked = [name for name in seen if name in LONGEST_FIRST]
+    assert ranked == [name for name in LONGEST_FIRST if name in seen]
+    assert seen[:len(ranked)] == ranked
