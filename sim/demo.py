@@ -133,10 +133,25 @@ def _check_out_folder(ap, args) -> None:
         ap.error(str(exc))
 
 
+def _fidelity_stage(robot_of: dict, out: Path, ahead: set, quick: bool) -> None:
+    """Each robot's fidelity report: read where its job ran ahead in this run, else made here."""
+    import json
+
+    from . import fidelity
+
+    for robot, r in robot_of.items():
+        js, png = out / f"fidelity_{robot}.json", out / f"fidelity_{robot}.png"
+        if ("fidelity", robot) in ahead:  # written by its job ahead, in this run
+            rep = json.loads(js.read_text())
+        else:
+            rep, js, png = fidelity.run(r, js, png, quick=quick)
+        print(f"  {robot}: meets target {rep['summary']['meets_target']}; wrote {js.name}, {png.name}")
+
+
 @entry_point("sim.demo")
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from . import compare, fidelity
+    from . import compare
     from .closedloop import (load_controller_for, physical_controller, run_label, run_scenario, summarize,
                              uncovered_actuation)
     from .robots import get, names
@@ -195,17 +210,7 @@ def main(argv=None) -> int:
     def controller_file(robot):
         return ctrl_files.get(robot_of[robot].plants()["paper"].name)
 
-    def fid():
-        import json
-
-        for robot in robots:
-            js, png = out / f"fidelity_{robot}.json", out / f"fidelity_{robot}.png"
-            if ("fidelity", robot) in ahead:  # written by its job ahead, in this run
-                rep = json.loads(js.read_text())
-            else:
-                rep, js, png = fidelity.run(robot_of[robot], js, png, quick=args.quick)
-            print(f"  {robot}: meets target {rep['summary']['meets_target']}; wrote {js.name}, {png.name}")
-    st.run("fidelity", fid)
+    st.run("fidelity", lambda: _fidelity_stage(robot_of, out, ahead, args.quick))
 
     failures: list[str] = []  # certified runs that left their envelope
     phys_files: dict[str, Path] = {}  # robot -> physical controller file (for the videos)
