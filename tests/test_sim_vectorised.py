@@ -163,3 +163,55 @@ def test_the_1000_agent_family_is_inside_the_certified_lambda_range(plant):
     assert SPARSE_PATTERNS_FROM <= 1000
     x = np.random.default_rng(0).standard_normal((1000, 4))
     np.testing.assert_allclose(scipy.sparse.csr_array(fam[1]) @ x, fam[1] @ x, rtol=0, atol=1e-14)
+
+
+def _servo_reference(ag, data, t):
+    """The per-step servo law agent by agent, written as MATH §7.1's rig states it (world-frame
+    target S = R(psi) diag(1, d) u + r' - T Omega^2 r at the step's lag-weighted mean time,
+    v = e(phi) . S + T d <omega^2>, omega = n(phi) . S / d at the heading's mean), with
+    orbit_slots and slot_frame: (N, 3) setpoints (x, y, yaw)."""
+    from sim.robots.unicycle import orbit_slots, slot_frame
+
+    h, T, d = ag.model.opt.timestep, ag.lag, ag.iface.d
+    a = np.exp(-h / T)
+    tw = h / (1 - a) - T
+    m1, relax = h * a / (T * (1 - a)), T * (1 - np.exp(-tw / T))
+    r, rdot = orbit_slots(t + tw, ag.n, ag.radius, ag.omega)
+    psi = slot_frame(t + tw, ag.n, ag.omega)
+    out = np.zeros((ag.n, 3))
+    for i in range(ag.n):
+        c, s = np.cos(psi[i]), np.sin(psi[i])
+        S = np.array([[c, -s], [s, c]]) @ (np.array([1.0, d]) * ag._u_held[i]) + rdot[i] - T * ag.omega ** 2 * r[i]
+        om0, heading = data.qvel[ag.iface.dof_phi[i]], data.qpos[ag.iface.qpos_phi[i]]
+        phi = heading + tw * om0
+        for _ in range(2):
+            w = (-np.sin(phi) * S[0] + np.cos(phi) * S[1]) / d
+            phi = heading + w * tw + (om0 - w) * relax
+        e, nrm = np.array([np.cos(phi), np.sin(phi)]), np.array([-np.sin(phi), np.cos(phi)])
+        w = nrm @ S / d
+        om2 = w * w + 2 * w * (om0 - w) * m1 + (om0 - w) ** 2 * a
+        v = e @ S + T * d * om2
+        out[i] = [v * e[0], v * e[1], w]
+    return out
+
+
+def test_per_step_servo_law_equals_the_per_agent_formula(plant):
+    """The servo setpoints written at each physics step (one pass over the agents, in the slot's
+    angle and the heading's offset from it) equal the law computed agent by agent in the world
+    frame, at random poses, velocities, inputs and times; and the demand is the largest
+    |setpoint| / range."""
+    ag = _orbit(plant)
+    data = mujoco.MjData(ag.model)
+    rng = np.random.default_rng(5)
+    i = ag.iface
+    for _ in range(5):
+        data.qpos[:] = rng.uniform(-3, 3, ag.model.nq)
+        data.qvel[:] = rng.uniform(-8, 8, ag.model.nv)
+        t = float(rng.uniform(0, 10))
+        ag.actuate(data, t, rng.uniform(-4, 4, (N, 2)))
+        ref = _servo_reference(ag, data, t)
+        got = np.stack([data.ctrl[i.act_x], data.ctrl[i.act_y], data.ctrl[i.act_phi]], axis=1)
+        assert np.max(np.abs(ref)) > 1.0
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+        rngs = ag.model.actuator_ctrlrange[np.stack([i.act_x, i.act_y, i.act_phi], axis=1), 1]
+        assert ag.demand() >= np.max(np.abs(ref) / rngs) - 1e-12

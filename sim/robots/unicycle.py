@@ -620,46 +620,82 @@ class UnicycleOrbit(HandPointOrbit):
             tw = h / (1 - a) - T
             ia = self.iface
             rng = self.model.actuator_ctrlrange
+            ranges = [np.max(np.abs(rng[acts]), axis=1) for acts in (ia.act_x, ia.act_y, ia.act_phi)]
+            sl = {key: _as_slice(getattr(ia, key)) for key in ("act_x", "act_y", "act_phi", "qpos_phi", "dof_phi")}
             k = self._servo_k = {
                 "d": getattr(ia, "d", HAND_OFFSET), "T": T, "tw": tw, "m1": h * a / (T * (1 - a)), "m2": a,
-                "relax": T * (1 - np.exp(-tw / T)), "lim": getattr(ia, "omega_limit", None),
-                "range": [np.max(np.abs(rng[acts]), axis=1) for acts in (ia.act_x, ia.act_y, ia.act_phi)]}
+                "relax": T * (1 - np.exp(-tw / T)), "lim": getattr(ia, "omega_limit", None), "range": ranges,
+                # 1 / range per setpoint row (x, y, yaw) for the demand, and the slot angles' constant part
+                "inv_range": 1.0 / np.stack(ranges), "base": 2 * np.pi * np.arange(self.n) / self.n,
+                "sl": sl, "buf": np.empty((3, self.n))}
         return k
+
+    def _servo_inputs(self):
+        """(A, B) (N,) of the held u (once a control period): the servos' target S(t) = R(psi) diag(1, d) u
+        + r' - T Omega^2 r of :meth:`_set_servos` is R(a(t)) (-B, A) with a = psi - pi/2 the slot's
+        angle on the orbit (r = R (cos a, sin a), r' = R Omega (-sin a, cos a), R(psi) = R(a) J^T)."""
+        c = self._servo_ab
+        if c is None or c[0] is not self._u_held:
+            k = self._servo_constants()
+            u = self._u_held
+            A = u[:, 0] + self.radius * self.omega
+            B = k["d"] * u[:, 1] + k["T"] * self.omega ** 2 * self.radius
+            c = self._servo_ab = (self._u_held, A, B)
+        return c[1], c[2]
+
+    _servo_ab = None
 
     def _set_servos(self, data, t):
         """The servo setpoints of the held u for the physics step [t, t + h) (comment above): the
         setpoints are held over the step, so the slot's motion is taken at the lag-weighted mean
         time of the step and the yaw servo's centripetal term d omega^2 at its lag-weighted mean
-        over the step (omega relaxes to its setpoint with the same time constant T)."""
+        over the step (omega relaxes to its setpoint with the same time constant T).
+
+        In the heading's terms: with S = R(a) (-B, A) (:meth:`_servo_inputs`) and theta = a - phi,
+        the yaw setpoint n(phi) . S / d = (A cos theta - B sin theta) / d and the speed along the
+        heading e(phi) . S = -(B cos theta + A sin theta): one cos and one sin a pass over the agents
+        (this runs at every physics step)."""
         k = self._servo_constants()
-        d, T, tw, m1, m2 = k["d"], k["T"], k["tw"], k["m1"], k["m2"]
+        d, T, tw, m1, m2, relax = k["d"], k["T"], k["tw"], k["m1"], k["m2"], k["relax"]
+        sl = k["sl"]
         self._servo_t = t
-        r, rdot = orbit_slots(t + tw, self.n, self.radius, self.omega)
-        psi = slot_frame(t + tw, self.n, self.omega)
-        u = self._u_held
-        ia = self.iface
-        om0 = ia.yaw_rate(data)
-        heading = ia.heading(data)
-        S = _rot(psi, _cols(u[:, 0], d * u[:, 1])) + rdot - T * self.omega ** 2 * r
-        S0, S1 = S[:, 0], S[:, 1]
+        A, B = self._servo_inputs()
+        ang = k["base"] + self.omega * (t + tw)  # the slot angles a at the step's mean time
+        om0 = data.qvel[sl["dof_phi"]]
+        heading = data.qpos[sl["qpos_phi"]]
+
+        def yaw_setpoint(phi):
+            th = ang - phi
+            return (A * np.cos(th) - B * np.sin(th)) / d, th
+
         phi = heading + tw * om0
         for _ in range(2):  # the heading at the mean time, with omega relaxing to its setpoint
-            w = (-np.sin(phi) * S0 + np.cos(phi) * S1) / d
-            phi = heading + w * tw + (om0 - w) * k["relax"]
-        c, sn = np.cos(phi), np.sin(phi)
-        w = (-sn * S0 + c * S1) / d
+            w, _ = yaw_setpoint(phi)
+            phi = heading + w * tw + (om0 - w) * relax
+        th = ang - phi
+        ct, st = np.cos(th), np.sin(th)
+        w = (A * ct - B * st) / d
         # omega(s) = w + (om0 - w) e^{-s/T}: the weighted mean of omega^2 over the step
-        om2 = w * w + 2 * w * (om0 - w) * m1 + (om0 - w) ** 2 * m2
-        v = (c * S0 + sn * S1) + T * d * om2
+        dw = om0 - w
+        om2 = w * w + 2 * m1 * w * dw + m2 * dw * dw
+        v = T * d * om2 - (B * ct + A * st)
         lim = k["lim"]
         if lim is not None:
             w = np.clip(w, -lim, lim)
-        sx, sy = v * c, v * sn
-        data.ctrl[ia.act_x], data.ctrl[ia.act_y], data.ctrl[ia.act_phi] = sx, sy, w
-        ratio = max(float(np.max(np.abs(col) / den)) for col, den in zip((sx, sy, w), k["range"]))
-        self._sub_demand = max(getattr(self, "_sub_demand", 0.0), ratio)
+        buf = k["buf"]
+        np.multiply(v, np.cos(phi), out=buf[0])
+        np.multiply(v, np.sin(phi), out=buf[1])
+        buf[2] = w
+        data.ctrl[sl["act_x"]], data.ctrl[sl["act_y"]], data.ctrl[sl["act_phi"]] = buf
+        np.abs(buf, out=buf)
+        buf *= k["inv_range"]
+        ratio = float(buf.max())
+        if ratio > self._sub_demand:
+            self._sub_demand = ratio
         self._om_cmd = w
-        self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(w))))
+        wmax = float(np.abs(w).max())
+        if wmax > self._om_cmd_max:
+            self._om_cmd_max = wmax
 
     #: the not_covered entries a model-error channel covers (the run inside its region)
     model_error_keys = ("hand_velocity_model_error", "state_outside_the_lpv_model")
