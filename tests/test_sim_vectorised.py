@@ -215,3 +215,29 @@ def test_per_step_servo_law_equals_the_per_agent_formula(plant):
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
         rngs = ag.model.actuator_ctrlrange[np.stack([i.act_x, i.act_y, i.act_phi], axis=1), 1]
         assert ag.demand() >= np.max(np.abs(ref) / rngs) - 1e-12
+
+
+def test_skipped_stages_change_no_bit_of_the_physics(plant):
+    """The unicycle scene skips what computes zeros for it (sensors, contacts, constraints, springs,
+    dampers, gravity, whose generalized force vanishes with slides across it and hinges along it):
+    the same qpos and qvel, bit for bit, as with every stage on; a tilted hinge keeps gravity."""
+    from sim.robots.unicycle import _gravity_does_no_work
+
+    ag = _orbit(plant)
+    m = ag.model
+    D = mujoco.mjtDisableBit
+    for bit in (D.mjDSBL_GRAVITY, D.mjDSBL_SPRING, D.mjDSBL_DAMPER, D.mjDSBL_CONTACT):
+        assert m.opt.disableflags & int(bit)
+    rng = np.random.default_rng(7)
+    q0, v0, c = rng.uniform(-2, 2, m.nq), rng.uniform(-3, 3, m.nv), rng.uniform(-5, 5, m.nu)
+    out = []
+    for flags in (m.opt.disableflags, 0):
+        m.opt.disableflags = flags
+        data = mujoco.MjData(m)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = q0, v0, c
+        mujoco.mj_step(m, data, nstep=20)
+        out.append((data.qpos.copy(), data.qvel.copy()))
+    assert np.max(np.abs(out[0][0] - q0)) > 0.01
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+    m.jnt_axis[m.joint("agent0/yaw").id] = (0.0, 0.6, 0.8)  # agent 0's yaw hinge tilted: gravity works
+    assert not _gravity_does_no_work(m)

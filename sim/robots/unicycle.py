@@ -546,6 +546,37 @@ def _lag_step(nu, target, omega: float, T: float, h: float) -> np.ndarray:
     return nu @ a + target @ b
 
 
+def _passive_forces_vanish(m: mujoco.MjModel) -> bool:
+    """Whether the model's spring and damper forces are zero in every state: no joint stiffness or
+    damping, no tendon, no flex, no fluid forces (the scene's passive stage then computes zeros)."""
+    return (not np.any(m.jnt_stiffness) and not np.any(m.dof_damping) and m.ntendon == 0 and m.nflex == 0
+            and float(m.opt.density) == 0.0 and float(m.opt.viscosity) == 0.0)
+
+
+def _gravity_does_no_work(m: mujoco.MjModel, tol: float = 1e-12) -> bool:
+    """Whether gravity's generalized force is zero in every pose: only slide joints across gravity
+    and hinges along it (so no pose changes a body's height: the potential is constant), no free or
+    ball joint, no gravity compensation. The scene's mj_rne then adds zeros for gravity."""
+    g = np.asarray(m.opt.gravity, float)
+    if not np.any(g):
+        return True
+    gn = g / np.linalg.norm(g)
+    # a joint's axis in the world: its body's frame is the world's at every pose of the joints before it
+    # only when they are slides across g and hinges along g; check the axes at the reference pose of
+    # bodies hanging from the world (the scenes here: every agent's base attached to the world)
+    if np.any(m.body_gravcomp) or np.any(m.body_parentid[m.jnt_bodyid] != 0) or np.any(m.body_quat[m.jnt_bodyid, 1:]):
+        return False
+    for j in range(m.njnt):
+        axis = np.asarray(m.jnt_axis[j], float)
+        kind = m.jnt_type[j]
+        if kind == mujoco.mjtJoint.mjJNT_SLIDE and abs(axis @ gn) <= tol:
+            continue
+        if kind == mujoco.mjtJoint.mjJNT_HINGE and abs(abs(axis @ gn) - 1.0) <= tol:
+            continue
+        return False
+    return True
+
+
 class UnicycleOrbit(HandPointOrbit):
     """:class:`HandPointOrbit` with servo-driven unicycles (:class:`UnicycleInterface`).
 
@@ -558,7 +589,10 @@ class UnicycleOrbit(HandPointOrbit):
     The scenario reads joints and sites, never ``sensordata``, and no two geoms of its scene can
     touch (every contype and conaffinity is 0): its scene's model skips the sensor, contact and
     constraint stages (MuJoCo's disable flags; the same qpos and qvel, bit for bit, about 10 %
-    less physics time at 1000 agents). A scene with a colliding geom keeps them."""
+    less physics time at 1000 agents). A scene with a colliding geom keeps them. Likewise the
+    spring and damper forces when no joint has stiffness or damping, and gravity when it does
+    no work in any pose (slides across it, hinges along it): the same qpos and qvel, bit for bit,
+    a few per cent less physics time."""
 
     def __init__(self, *args, **kw):
         super().__init__(*args, **kw)
@@ -570,6 +604,11 @@ class UnicycleOrbit(HandPointOrbit):
                 and not np.any(m.dof_frictionloss) and m.ntendon == 0):
             D = mujoco.mjtDisableBit
             m.opt.disableflags |= int(D.mjDSBL_SENSOR) | int(D.mjDSBL_CONTACT) | int(D.mjDSBL_CONSTRAINT)
+        D = mujoco.mjtDisableBit
+        if _passive_forces_vanish(m):
+            m.opt.disableflags |= int(D.mjDSBL_SPRING) | int(D.mjDSBL_DAMPER)
+        if _gravity_does_no_work(m):
+            m.opt.disableflags |= int(D.mjDSBL_GRAVITY)
 
     def substep_runs(self, t, h, k):
         """With the servos in the plant (slot frame, ``lag``) the setpoints are set at every physics
