@@ -670,16 +670,16 @@ class UnicycleOrbit(HandPointOrbit):
         return k
 
     def _servo_inputs(self):
-        """(A, B) (N,) of the held u (once a control period): the servos' target S(t) = R(psi) diag(1, d) u
-        + r' - T Omega^2 r of :meth:`_set_servos` is R(a(t)) (-B, A) with a = psi - pi/2 the slot's
-        angle on the orbit (r = R (cos a, sin a), r' = R Omega (-sin a, cos a), R(psi) = R(a) J^T)."""
+        """Z = A + iB (N,) complex, of the held u (once a control period): the servos' target
+        S(t) = R(psi) diag(1, d) u + r' - T Omega^2 r of :meth:`_set_servos` is R(a(t)) (-B, A) with a =
+        psi - pi/2 the slot's angle on the orbit (r = R (cos a, sin a), r' = R Omega (-sin a, cos a),
+        R(psi) = R(a) J^T), A = u1 + R Omega, B = d u2 + T Omega^2 R; and Z / d."""
         c = self._servo_ab
         if c is None or c[0] is not self._u_held:
             k = self._servo_constants()
             u = self._u_held
-            A = u[:, 0] + self.radius * self.omega
-            B = k["d"] * u[:, 1] + k["T"] * self.omega ** 2 * self.radius
-            c = self._servo_ab = (self._u_held, A, B)
+            Z = (u[:, 0] + self.radius * self.omega) + 1j * (k["d"] * u[:, 1] + k["T"] * self.omega ** 2 * self.radius)
+            c = self._servo_ab = (self._u_held, Z, Z / k["d"])
         return c[1], c[2]
 
     _servo_ab = None
@@ -691,40 +691,35 @@ class UnicycleOrbit(HandPointOrbit):
         over the step (omega relaxes to its setpoint with the same time constant T).
 
         In the heading's terms: with S = R(a) (-B, A) (:meth:`_servo_inputs`) and theta = a - phi,
-        the yaw setpoint n(phi) . S / d = (A cos theta - B sin theta) / d and the speed along the
-        heading e(phi) . S = -(B cos theta + A sin theta): one cos and one sin a pass over the agents
-        (this runs at every physics step)."""
+        n(phi) . S = Re(Z e^{i theta}) and e(phi) . S = -Im(Z e^{i theta}); the heading at the mean
+        time, phi = heading + relax omega0 + (tw - relax) w, makes theta = G - (tw - relax) w with G
+        fixed over the step. One complex exponential a pass over the agents (this runs at every
+        physics step)."""
         k = self._servo_constants()
         d, T, tw, m1, m2, relax = k["d"], k["T"], k["tw"], k["m1"], k["m2"], k["relax"]
         sl = k["sl"]
         self._servo_t = t
-        A, B = self._servo_inputs()
+        Z, Zd = self._servo_inputs()
         ang = k["base"] + self.omega * (t + tw)  # the slot angles a at the step's mean time
         om0 = data.qvel[sl["dof_phi"]]
-        heading = data.qpos[sl["qpos_phi"]]
-
-        def yaw_setpoint(phi):
-            th = ang - phi
-            return (A * np.cos(th) - B * np.sin(th)) / d, th
-
-        phi = heading + tw * om0
+        G = ang - data.qpos[sl["qpos_phi"]] - relax * om0
+        c1 = tw - relax
+        w = om0  # the first guess of the heading at the mean time: heading + tw omega0
         for _ in range(2):  # the heading at the mean time, with omega relaxing to its setpoint
-            w, _ = yaw_setpoint(phi)
-            phi = heading + w * tw + (om0 - w) * relax
-        th = ang - phi
-        ct, st = np.cos(th), np.sin(th)
-        w = (A * ct - B * st) / d
+            w = (Zd * np.exp(1j * (G - c1 * w))).real
+        th = G - c1 * w
+        P = Zd * np.exp(1j * th)
+        w = P.real
         # omega(s) = w + (om0 - w) e^{-s/T}: the weighted mean of omega^2 over the step
         dw = om0 - w
-        om2 = w * w + 2 * m1 * w * dw + m2 * dw * dw
-        v = T * d * om2 - (B * ct + A * st)
+        om2 = w * (w + 2 * m1 * dw) + m2 * dw * dw
+        v = T * d * om2 - d * P.imag
         lim = k["lim"]
         if lim is not None:
             w = np.clip(w, -lim, lim)
+        sxy = v * np.exp(1j * (ang - th))  # v e(phi), phi = a - theta
         buf = k["buf"]
-        np.multiply(v, np.cos(phi), out=buf[0])
-        np.multiply(v, np.sin(phi), out=buf[1])
-        buf[2] = w
+        buf[0], buf[1], buf[2] = sxy.real, sxy.imag, w
         data.ctrl[sl["act_x"]], data.ctrl[sl["act_y"]], data.ctrl[sl["act_phi"]] = buf
         np.abs(buf, out=buf)
         buf *= k["inv_range"]
