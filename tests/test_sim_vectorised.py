@@ -241,3 +241,41 @@ def test_skipped_stages_change_no_bit_of_the_physics(plant):
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
     m.jnt_axis[m.joint("agent0/yaw").id] = (0.0, 0.6, 0.8)  # agent 0's yaw hinge tilted: gravity works
     assert not _gravity_does_no_work(m)
+
+
+def test_measured_hand_velocity_is_that_of_the_state_reached(plant, ctrl):
+    """Every tick's measured slot-frame hand velocity (x[:, 2:4]) is the velocity of the state the
+    physics reached, as a fresh mj_forward and mj_objectVelocity of a copy of it give, not that of
+    the integrator's last RK4 stage (what MuJoCo's derived quantities hold after mj_step, about
+    1e-3 m/s off: read before the forward and kept for the next tick, it was the measured x in 3
+    ticks of 4)."""
+    import copy
+
+    from sim.robots.unicycle import orbit_slots, slot_frame
+
+    ag = _orbit(plant)
+    ref = _orbit(plant, PerAgent)
+    loop = PhysicsLoop(ag, plant, SECONDS, ctrl.n, ctrl.nu, rng=0, exchange=default_exchange(0),
+                       coverage=coverage_of(ctrl, plant))
+    worst = 0.0
+    for s in range(loop.steps + 1):
+        tick = loop.sense(np.zeros((N, ctrl.n)))
+        d2 = _forwarded(ag.model, copy.copy(loop.data))
+        _, rdot = orbit_slots(tick.t, N, ag.radius, ag.omega)
+        psi = slot_frame(tick.t, N, ag.omega)
+        v = PerAgent.hand_velocity(ref, d2) - rdot
+        nu = np.stack([np.cos(psi) * v[:, 0] + np.sin(psi) * v[:, 1], -np.sin(psi) * v[:, 0] + np.cos(psi) * v[:, 1]], 1)
+        worst = max(worst, float(np.max(np.abs(tick.x[:, 2:4] - nu))))
+        loop.act(np.full((N, ctrl.nu), 0.5) * np.sin(s))  # a moving input: the servos in their transients
+    assert worst < 1e-12, worst
+    # and the stale stage is far from it (what the check guards against): one step without the forward
+    d3 = copy.copy(loop.data)
+    ag.actuate(d3, float(loop.out_t[-1]), np.full((N, ctrl.nu), 2.0))
+    mujoco.mj_step(ag.model, d3)
+    before = PerAgent.hand_velocity(ref, d3)
+    assert np.max(np.abs(before - PerAgent.hand_velocity(ref, _forwarded(ag.model, d3)))) > 1e-5
+
+
+def _forwarded(model, data):
+    mujoco.mj_forward(model, data)
+    return data

@@ -617,9 +617,28 @@ class UnicycleOrbit(HandPointOrbit):
             return None
         return self._push_runs(t, h, k)
 
+    _fresh = None  # (id(data), data.time) of the state whose derived quantities after_control brought up to date
+
+    def reset(self, data, rng):
+        super().reset(data, rng)
+        self._fresh = None
+
     def measure(self, data, t):
-        mujoco.mj_forward(self.model, data)
+        if self._fresh != (id(data), float(data.time)):
+            mujoco.mj_forward(self.model, data)
+        self._fresh = None
         return super().measure(data, t)
+
+    def after_control(self, data, t, control_dt):
+        """The lag model's check reads the hand's velocity of the new state: after ``mj_step`` the
+        derived quantities are those of the integrator's last stage (RK4), not of the state it
+        reached, so they are brought up to date first (``mj_forward``, once: the next tick's
+        measure() reads the same state and skips its own). Read before it, the hand velocity was an
+        RK4 stage old (about 1e-3 m/s off), and kept for the next tick's measured x where the tick's
+        time matched (3 ticks in 4)."""
+        mujoco.mj_forward(self.model, data)
+        self._fresh = (id(data), float(data.time))
+        super().after_control(data, t, control_dt)
 
     # With the servos in the plant (slot frame, ``lag``) the robot realises the plant's actuator
     # exactly: at every physics step (not only at the control tick) it turns the held u into the
