@@ -15,10 +15,16 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-__all__ = ["MODELS_DIR", "Scene", "build_scene", "robot_path", "scene_path", "prefix"]
+__all__ = ["MODELS_DIR", "FAR_VIEW_AGENTS", "Scene", "build_scene", "robot_path", "scene_path", "prefix"]
 
 #: The repository's ``models/`` folder.
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+
+#: formations of more than this many agents keep only their robot's ``far_view_geoms`` (seen from
+#: far enough to hold them all, a robot is a few pixels: the videos draw such formations with their
+#: graph's edges and no trails, ``sim.render.TRAIL_MAX_AGENTS``); MuJoCo computes every geom's pose at
+#: every force evaluation, so the rest would only cost physics time
+FAR_VIEW_AGENTS = 64
 
 
 def _robot(robot):
@@ -75,11 +81,37 @@ class Scene:
         return prefix(i) + element
 
 
-def build_scene(robot, n_agents: int) -> Scene:
+def _far_view(template: mujoco.MjSpec, keep, robot_name: str) -> None:
+    """Delete the template's geoms not named in ``keep``, after checking that none of them can
+    touch anything (contype = conaffinity = 0) and that the robot's masses and inertias are those
+    of the full template (each body's inertia given by its ``inertial``, not by its geoms)."""
+    keep = set(keep)
+    names = {g.name for g in template.geoms}
+    missing = sorted(keep - names)
+    if missing:
+        raise ValueError(f"robot {robot_name!r}: far_view_geoms names geoms {missing} the robot file does not have")
+    drop = [g for g in template.geoms if g.name not in keep]
+    full = template.compile()
+    for g in drop:
+        if g.contype or g.conaffinity:
+            raise ValueError(f"robot {robot_name!r}: far_view_geoms leaves out geom {g.name!r}, which can collide")
+        template.delete(g)
+    thin = template.compile()
+    for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat", "dof_M0"):
+        if not np.array_equal(getattr(full, field), getattr(thin, field)):
+            raise ValueError(f"robot {robot_name!r}: far_view_geoms changes the robot's {field} (a body's inertia "
+                             "comes from the geoms left out: give it an <inertial>)")
+
+
+def build_scene(robot, n_agents: int, far_view: bool | None = None) -> Scene:
     """Assemble ``n_agents`` copies of ``robot`` (a ``sim.robots.Robot``) into its environment, agent i
     attached at ``Robot.anchors(n)[i]``. The robot file's physics options (timestep, integrator,
     gravity) are carried over to the scene. Keyframes of the single robot are not carried over
     (their size would not match).
+
+    far_view: keep only the robot's ``far_view_geoms`` (visual geoms: the same masses, inertias and
+    physics, checked); None (default): for more than :data:`FAR_VIEW_AGENTS` agents, when the
+    robot names them.
     """
     r = _robot(robot)
     if isinstance(n_agents, bool) or not isinstance(n_agents, (int, np.integer)) or n_agents < 1:
@@ -88,6 +120,13 @@ def build_scene(robot, n_agents: int) -> Scene:
     template = mujoco.MjSpec.from_file(str(MODELS_DIR / r.robot_file))
     for key in list(template.keys):
         template.delete(key)
+    keep = getattr(r, "far_view_geoms", None)
+    if far_view is None:
+        far_view = keep is not None and n_agents > FAR_VIEW_AGENTS
+    if far_view:
+        if keep is None:
+            raise ValueError(f"far_view: robot {r.name!r} names no far_view_geoms")
+        _far_view(template, keep, r.name)
     parent = mujoco.MjSpec.from_file(str(MODELS_DIR / r.env_file))
     parent.modelname = f"{r.name} x{n_agents}"
     parent.option.timestep = template.option.timestep

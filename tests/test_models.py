@@ -157,3 +157,44 @@ def test_dm_control_named_views_match_the_assembled_model(robot):
             name = sc.model.site(k).name
             if name.startswith(f"agent{i}/"):
                 np.testing.assert_allclose(physics.named.data.site_xpos[name], data.site(name).xpos, atol=1e-9)
+
+
+def test_far_view_scene_keeps_the_physics_and_drops_the_small_geoms():
+    """Beyond FAR_VIEW_AGENTS agents a unicycle keeps its chassis and hand marker only: the same
+    masses, inertias and trajectory, bit for bit, as with all seven geoms, and 5 geoms fewer an
+    agent (what MuJoCo poses at every force evaluation)."""
+    from sim.scenes import FAR_VIEW_AGENTS
+
+    r = get("unicycle")
+    n = 8
+    thin, full = build_scene(r, n, far_view=True).model, build_scene(r, n, far_view=False).model
+    assert full.ngeom - thin.ngeom == 5 * n
+    assert build_scene(r, FAR_VIEW_AGENTS).model.ngeom == FAR_VIEW_AGENTS * 7 + 2  # the default: all up to 64
+    for f in ("body_mass", "body_inertia", "dof_M0", "site_pos", "actuator_gainprm", "actuator_biasprm"):
+        np.testing.assert_array_equal(getattr(thin, f), getattr(full, f), err_msg=f)
+    rng = np.random.default_rng(4)
+    q0, v0, c = rng.uniform(-2, 2, full.nq), rng.uniform(-3, 3, full.nv), rng.uniform(-5, 5, full.nu)
+    out = []
+    for m in (thin, full):
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = q0, v0, c
+        mujoco.mj_step(m, d, nstep=25)
+        out.append((d.qpos.copy(), d.qvel.copy(), d.site_xpos.copy()))
+    assert np.max(np.abs(out[0][0] - q0)) > 0.01
+    for a, b in zip(*out):
+        assert np.array_equal(a, b)
+
+
+def test_far_view_geoms_are_checked():
+    """A far view that names a geom the robot lacks, or one asked of a robot that names none, is a
+    one-line error naming the robot; a robot without far_view_geoms keeps all its geoms at any N."""
+    import copy
+
+    r = copy.copy(get("unicycle"))
+    r.far_view_geoms = ("chassis", "antenna")
+    with pytest.raises(ValueError, match=r"robot 'unicycle': far_view_geoms names geoms \['antenna'\]"):
+        build_scene(r, 3, far_view=True)
+    v = copy.copy(get("vtol"))  # no far view of its own
+    with pytest.raises(ValueError, match="far_view: robot 'vtol' names no far_view_geoms"):
+        build_scene(v, 3, far_view=True)
+    assert build_scene(v, 70).model.ngeom == build_scene(v, 70, far_view=False).model.ngeom

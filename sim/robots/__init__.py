@@ -30,6 +30,8 @@ declared on :class:`Robot` with its default; a robot sets no attribute the base 
                   "compare_seconds": T, "demo_cases": [(N, T), ...], "video": "file stem",
                   "video_gain": K (the demo video's visual gain, default 1)}
     render_lift, render_edge_width   z offset (m) and width of the graph edges in videos
+    far_view_geoms  optional: the geoms a formation of more than sim.scenes.FAR_VIEW_AGENTS agents
+                  keeps (visual only; default None: all of them)
     actuators_modelled  whether its physical plant and rig model the actuators (default True)
     stress        optional: the demo's stress scenario (scenario keywords that leave the envelope)
     compare_physical  whether ``sim.compare`` runs the physical controller (default False)

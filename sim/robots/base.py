@@ -29,6 +29,11 @@ class Robot:
     actuators_modelled: bool = True
     render_lift: float = 0.0
     render_edge_width: float = 0.35
+    #: the geoms (names in the robot file) a formation of more than ``sim.scenes.FAR_VIEW_AGENTS``
+    #: agents keeps: seen from far, the rest are sub-pixel and only cost physics time (MuJoCo poses
+    #: every geom at every force evaluation); visual geoms only, the robot's inertia from its
+    #: ``inertial`` (checked). None: every geom at any N
+    far_view_geoms: tuple[str, ...] | None = None
     #: the plant the robot's physical controller is designed and certified for (a plant name or
     #: file with a ``[design]`` table), or None
     physical_plant: str | None = None

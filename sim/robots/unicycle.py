@@ -1126,6 +1126,9 @@ class Unicycle(Robot):
                 "demo_cases": [(5, 12.0), (30, 12.0)], "video": "unicycle_orbit"}
     render_lift = 0.12
     render_edge_width = 0.012
+    #: beyond 64 agents: the chassis and the hand marker (2 of the 7 geoms; the orbit is then >= 4.6 m
+    #: in radius, a robot a few pixels across in the video)
+    far_view_geoms = ("chassis", "hand_marker")
 
     def interface(self, model, n_agents, plant=None, **kw):
         return UnicycleInterface(model, n_agents, **kw)
