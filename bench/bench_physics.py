@@ -43,7 +43,7 @@ from sim.render import render_trajectory  # noqa: E402
 CASES = [("unicycle", 5, 10.0, "physical"), ("unicycle", 30, 5.0, "physical"),
          ("unicycle", 1000, 10.0, "physical"), ("vtol", 4, 6.0, "published"), ("vtol", 100, 2.0, "published")]
 VIDEO = Path(__file__).resolve().parents[1] / "renders" / "unicycle_1000.mp4"
-#: frames per second of that video (a CPU rasteriser draws the 7000 geoms of 1000 robots at about a frame a second)
+#: frames per second of that video (a CPU rasteriser draws the 2000 far-view geoms of 1000 robots at about two frames a second)
 VIDEO_FPS = 15
 
 
