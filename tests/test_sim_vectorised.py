@@ -163,3 +163,119 @@ def test_the_1000_agent_family_is_inside_the_certified_lambda_range(plant):
     assert SPARSE_PATTERNS_FROM <= 1000
     x = np.random.default_rng(0).standard_normal((1000, 4))
     np.testing.assert_allclose(scipy.sparse.csr_array(fam[1]) @ x, fam[1] @ x, rtol=0, atol=1e-14)
+
+
+def _servo_reference(ag, data, t):
+    """The per-step servo law agent by agent, written as MATH §7.1's rig states it (world-frame
+    target S = R(psi) diag(1, d) u + r' - T Omega^2 r at the step's lag-weighted mean time,
+    v = e(phi) . S + T d <omega^2>, omega = n(phi) . S / d at the heading's mean), with
+    orbit_slots and slot_frame: (N, 3) setpoints (x, y, yaw)."""
+    from sim.robots.unicycle import orbit_slots, slot_frame
+
+    h, T, d = ag.model.opt.timestep, ag.lag, ag.iface.d
+    a = np.exp(-h / T)
+    tw = h / (1 - a) - T
+    m1, relax = h * a / (T * (1 - a)), T * (1 - np.exp(-tw / T))
+    r, rdot = orbit_slots(t + tw, ag.n, ag.radius, ag.omega)
+    psi = slot_frame(t + tw, ag.n, ag.omega)
+    out = np.zeros((ag.n, 3))
+    for i in range(ag.n):
+        c, s = np.cos(psi[i]), np.sin(psi[i])
+        S = np.array([[c, -s], [s, c]]) @ (np.array([1.0, d]) * ag._u_held[i]) + rdot[i] - T * ag.omega ** 2 * r[i]
+        om0, heading = data.qvel[ag.iface.dof_phi[i]], data.qpos[ag.iface.qpos_phi[i]]
+        phi = heading + tw * om0
+        for _ in range(2):
+            w = (-np.sin(phi) * S[0] + np.cos(phi) * S[1]) / d
+            phi = heading + w * tw + (om0 - w) * relax
+        e, nrm = np.array([np.cos(phi), np.sin(phi)]), np.array([-np.sin(phi), np.cos(phi)])
+        w = nrm @ S / d
+        om2 = w * w + 2 * w * (om0 - w) * m1 + (om0 - w) ** 2 * a
+        v = e @ S + T * d * om2
+        out[i] = [v * e[0], v * e[1], w]
+    return out
+
+
+def test_per_step_servo_law_equals_the_per_agent_formula(plant):
+    """The servo setpoints written at each physics step (one pass over the agents, in the slot's
+    angle and the heading's offset from it) equal the law computed agent by agent in the world
+    frame, at random poses, velocities, inputs and times; and the demand is the largest
+    |setpoint| / range."""
+    ag = _orbit(plant)
+    data = mujoco.MjData(ag.model)
+    rng = np.random.default_rng(5)
+    i = ag.iface
+    for _ in range(5):
+        data.qpos[:] = rng.uniform(-3, 3, ag.model.nq)
+        data.qvel[:] = rng.uniform(-8, 8, ag.model.nv)
+        t = float(rng.uniform(0, 10))
+        ag.actuate(data, t, rng.uniform(-4, 4, (N, 2)))
+        ref = _servo_reference(ag, data, t)
+        got = np.stack([data.ctrl[i.act_x], data.ctrl[i.act_y], data.ctrl[i.act_phi]], axis=1)
+        assert np.max(np.abs(ref)) > 1.0
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+        rngs = ag.model.actuator_ctrlrange[np.stack([i.act_x, i.act_y, i.act_phi], axis=1), 1]
+        assert ag.demand() >= np.max(np.abs(ref) / rngs) - 1e-12
+
+
+def test_skipped_stages_change_no_bit_of_the_physics(plant):
+    """The unicycle scene skips what computes zeros for it (sensors, contacts, constraints, springs,
+    dampers, gravity, whose generalized force vanishes with slides across it and hinges along it):
+    the same qpos and qvel, bit for bit, as with every stage on; a tilted hinge keeps gravity."""
+    from sim.robots.unicycle import _gravity_does_no_work
+
+    ag = _orbit(plant)
+    m = ag.model
+    D = mujoco.mjtDisableBit
+    for bit in (D.mjDSBL_GRAVITY, D.mjDSBL_SPRING, D.mjDSBL_DAMPER, D.mjDSBL_CONTACT):
+        assert m.opt.disableflags & int(bit)
+    rng = np.random.default_rng(7)
+    q0, v0, c = rng.uniform(-2, 2, m.nq), rng.uniform(-3, 3, m.nv), rng.uniform(-5, 5, m.nu)
+    out = []
+    for flags in (m.opt.disableflags, 0):
+        m.opt.disableflags = flags
+        data = mujoco.MjData(m)
+        data.qpos[:], data.qvel[:], data.ctrl[:] = q0, v0, c
+        mujoco.mj_step(m, data, nstep=20)
+        out.append((data.qpos.copy(), data.qvel.copy()))
+    assert np.max(np.abs(out[0][0] - q0)) > 0.01
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+    m.jnt_axis[m.joint("agent0/yaw").id] = (0.0, 0.6, 0.8)  # agent 0's yaw hinge tilted: gravity works
+    assert not _gravity_does_no_work(m)
+
+
+def test_measured_hand_velocity_is_that_of_the_state_reached(plant, ctrl):
+    """Every tick's measured slot-frame hand velocity (x[:, 2:4]) is the velocity of the state the
+    physics reached, as a fresh mj_forward and mj_objectVelocity of a copy of it give, not that of
+    the integrator's last RK4 stage (what MuJoCo's derived quantities hold after mj_step, about
+    1e-3 m/s off: read before the forward and kept for the next tick, it was the measured x in 3
+    ticks of 4)."""
+    import copy
+
+    from sim.robots.unicycle import orbit_slots, slot_frame
+
+    ag = _orbit(plant)
+    ref = _orbit(plant, PerAgent)
+    loop = PhysicsLoop(ag, plant, SECONDS, ctrl.n, ctrl.nu, rng=0, exchange=default_exchange(0),
+                       coverage=coverage_of(ctrl, plant))
+    worst = 0.0
+    for s in range(loop.steps + 1):
+        tick = loop.sense(np.zeros((N, ctrl.n)))
+        d2 = _forwarded(ag.model, copy.copy(loop.data))
+        _, rdot = orbit_slots(tick.t, N, ag.radius, ag.omega)
+        psi = slot_frame(tick.t, N, ag.omega)
+        v = PerAgent.hand_velocity(ref, d2) - rdot
+        nu = np.stack([np.cos(psi) * v[:, 0] + np.sin(psi) * v[:, 1], -np.sin(psi) * v[:, 0] + np.cos(psi) * v[:, 1]], 1)
+        worst = max(worst, float(np.max(np.abs(tick.x[:, 2:4] - nu))))
+        loop.act(np.full((N, ctrl.nu), 0.5) * np.sin(s))  # a moving input: the servos in their transients
+    assert worst < 1e-12, worst
+    # and the stale stage is far from it (what the check guards against): one step without the forward
+    d3 = copy.copy(loop.data)
+    ag.actuate(d3, float(loop.out_t[-1]), np.full((N, ctrl.nu), 2.0))
+    mujoco.mj_step(ag.model, d3)
+    before = PerAgent.hand_velocity(ref, d3)
+    assert np.max(np.abs(before - PerAgent.hand_velocity(ref, _forwarded(ag.model, d3)))) > 1e-5
+
+
+def _forwarded(model, data):
+    mujoco.mj_forward(model, data)
+    return data

@@ -546,6 +546,37 @@ def _lag_step(nu, target, omega: float, T: float, h: float) -> np.ndarray:
     return nu @ a + target @ b
 
 
+def _passive_forces_vanish(m: mujoco.MjModel) -> bool:
+    """Whether the model's spring and damper forces are zero in every state: no joint stiffness or
+    damping, no tendon, no flex, no fluid forces (the scene's passive stage then computes zeros)."""
+    return (not np.any(m.jnt_stiffness) and not np.any(m.dof_damping) and m.ntendon == 0 and m.nflex == 0
+            and float(m.opt.density) == 0.0 and float(m.opt.viscosity) == 0.0)
+
+
+def _gravity_does_no_work(m: mujoco.MjModel, tol: float = 1e-12) -> bool:
+    """Whether gravity's generalized force is zero in every pose: only slide joints across gravity
+    and hinges along it (so no pose changes a body's height: the potential is constant), no free or
+    ball joint, no gravity compensation. The scene's mj_rne then adds zeros for gravity."""
+    g = np.asarray(m.opt.gravity, float)
+    if not np.any(g):
+        return True
+    gn = g / np.linalg.norm(g)
+    # a joint's axis in the world: its body's frame is the world's at every pose of the joints before it
+    # only when they are slides across g and hinges along g; check the axes at the reference pose of
+    # bodies hanging from the world (the scenes here: every agent's base attached to the world)
+    if np.any(m.body_gravcomp) or np.any(m.body_parentid[m.jnt_bodyid] != 0) or np.any(m.body_quat[m.jnt_bodyid, 1:]):
+        return False
+    for j in range(m.njnt):
+        axis = np.asarray(m.jnt_axis[j], float)
+        kind = m.jnt_type[j]
+        if kind == mujoco.mjtJoint.mjJNT_SLIDE and abs(axis @ gn) <= tol:
+            continue
+        if kind == mujoco.mjtJoint.mjJNT_HINGE and abs(abs(axis @ gn) - 1.0) <= tol:
+            continue
+        return False
+    return True
+
+
 class UnicycleOrbit(HandPointOrbit):
     """:class:`HandPointOrbit` with servo-driven unicycles (:class:`UnicycleInterface`).
 
@@ -558,7 +589,10 @@ class UnicycleOrbit(HandPointOrbit):
     The scenario reads joints and sites, never ``sensordata``, and no two geoms of its scene can
     touch (every contype and conaffinity is 0): its scene's model skips the sensor, contact and
     constraint stages (MuJoCo's disable flags; the same qpos and qvel, bit for bit, about 10 %
-    less physics time at 1000 agents). A scene with a colliding geom keeps them."""
+    less physics time at 1000 agents). A scene with a colliding geom keeps them. Likewise the
+    spring and damper forces when no joint has stiffness or damping, and gravity when it does
+    no work in any pose (slides across it, hinges along it): the same qpos and qvel, bit for bit,
+    a few per cent less physics time."""
 
     def __init__(self, *args, **kw):
         super().__init__(*args, **kw)
@@ -570,6 +604,11 @@ class UnicycleOrbit(HandPointOrbit):
                 and not np.any(m.dof_frictionloss) and m.ntendon == 0):
             D = mujoco.mjtDisableBit
             m.opt.disableflags |= int(D.mjDSBL_SENSOR) | int(D.mjDSBL_CONTACT) | int(D.mjDSBL_CONSTRAINT)
+        D = mujoco.mjtDisableBit
+        if _passive_forces_vanish(m):
+            m.opt.disableflags |= int(D.mjDSBL_SPRING) | int(D.mjDSBL_DAMPER)
+        if _gravity_does_no_work(m):
+            m.opt.disableflags |= int(D.mjDSBL_GRAVITY)
 
     def substep_runs(self, t, h, k):
         """With the servos in the plant (slot frame, ``lag``) the setpoints are set at every physics
@@ -578,9 +617,28 @@ class UnicycleOrbit(HandPointOrbit):
             return None
         return self._push_runs(t, h, k)
 
+    _fresh = None  # (id(data), data.time) of the state whose derived quantities after_control brought up to date
+
+    def reset(self, data, rng):
+        super().reset(data, rng)
+        self._fresh = None
+
     def measure(self, data, t):
-        mujoco.mj_forward(self.model, data)
+        if self._fresh != (id(data), float(data.time)):
+            mujoco.mj_forward(self.model, data)
+        self._fresh = None
         return super().measure(data, t)
+
+    def after_control(self, data, t, control_dt):
+        """The lag model's check reads the hand's velocity of the new state: after ``mj_step`` the
+        derived quantities are those of the integrator's last stage (RK4), not of the state it
+        reached, so they are brought up to date first (``mj_forward``, once: the next tick's
+        measure() reads the same state and skips its own). Read before it, the hand velocity was an
+        RK4 stage old (about 1e-3 m/s off), and kept for the next tick's measured x where the tick's
+        time matched (3 ticks in 4)."""
+        mujoco.mj_forward(self.model, data)
+        self._fresh = (id(data), float(data.time))
+        super().after_control(data, t, control_dt)
 
     # With the servos in the plant (slot frame, ``lag``) the robot realises the plant's actuator
     # exactly: at every physics step (not only at the control tick) it turns the held u into the
@@ -620,46 +678,77 @@ class UnicycleOrbit(HandPointOrbit):
             tw = h / (1 - a) - T
             ia = self.iface
             rng = self.model.actuator_ctrlrange
+            ranges = [np.max(np.abs(rng[acts]), axis=1) for acts in (ia.act_x, ia.act_y, ia.act_phi)]
+            sl = {key: _as_slice(getattr(ia, key)) for key in ("act_x", "act_y", "act_phi", "qpos_phi", "dof_phi")}
             k = self._servo_k = {
                 "d": getattr(ia, "d", HAND_OFFSET), "T": T, "tw": tw, "m1": h * a / (T * (1 - a)), "m2": a,
-                "relax": T * (1 - np.exp(-tw / T)), "lim": getattr(ia, "omega_limit", None),
-                "range": [np.max(np.abs(rng[acts]), axis=1) for acts in (ia.act_x, ia.act_y, ia.act_phi)]}
+                "relax": T * (1 - np.exp(-tw / T)), "lim": getattr(ia, "omega_limit", None), "range": ranges,
+                # 1 / range per setpoint row (x, y, yaw) for the demand, and the slot angles' constant part
+                "inv_range": 1.0 / np.stack(ranges), "base": 2 * np.pi * np.arange(self.n) / self.n,
+                "sl": sl, "buf": np.empty((3, self.n))}
         return k
+
+    def _servo_inputs(self):
+        """Z = A + iB (N,) complex, of the held u (once a control period): the servos' target
+        S(t) = R(psi) diag(1, d) u + r' - T Omega^2 r of :meth:`_set_servos` is R(a(t)) (-B, A) with a =
+        psi - pi/2 the slot's angle on the orbit (r = R (cos a, sin a), r' = R Omega (-sin a, cos a),
+        R(psi) = R(a) J^T), A = u1 + R Omega, B = d u2 + T Omega^2 R; and Z / d."""
+        c = self._servo_ab
+        if c is None or c[0] is not self._u_held:
+            k = self._servo_constants()
+            u = self._u_held
+            Z = (u[:, 0] + self.radius * self.omega) + 1j * (k["d"] * u[:, 1] + k["T"] * self.omega ** 2 * self.radius)
+            c = self._servo_ab = (self._u_held, Z, Z / k["d"])
+        return c[1], c[2]
+
+    _servo_ab = None
 
     def _set_servos(self, data, t):
         """The servo setpoints of the held u for the physics step [t, t + h) (comment above): the
         setpoints are held over the step, so the slot's motion is taken at the lag-weighted mean
         time of the step and the yaw servo's centripetal term d omega^2 at its lag-weighted mean
-        over the step (omega relaxes to its setpoint with the same time constant T)."""
+        over the step (omega relaxes to its setpoint with the same time constant T).
+
+        In the heading's terms: with S = R(a) (-B, A) (:meth:`_servo_inputs`) and theta = a - phi,
+        n(phi) . S = Re(Z e^{i theta}) and e(phi) . S = -Im(Z e^{i theta}); the heading at the mean
+        time, phi = heading + relax omega0 + (tw - relax) w, makes theta = G - (tw - relax) w with G
+        fixed over the step. One complex exponential a pass over the agents (this runs at every
+        physics step)."""
         k = self._servo_constants()
-        d, T, tw, m1, m2 = k["d"], k["T"], k["tw"], k["m1"], k["m2"]
+        d, T, tw, m1, m2, relax = k["d"], k["T"], k["tw"], k["m1"], k["m2"], k["relax"]
+        sl = k["sl"]
         self._servo_t = t
-        r, rdot = orbit_slots(t + tw, self.n, self.radius, self.omega)
-        psi = slot_frame(t + tw, self.n, self.omega)
-        u = self._u_held
-        ia = self.iface
-        om0 = ia.yaw_rate(data)
-        heading = ia.heading(data)
-        S = _rot(psi, _cols(u[:, 0], d * u[:, 1])) + rdot - T * self.omega ** 2 * r
-        S0, S1 = S[:, 0], S[:, 1]
-        phi = heading + tw * om0
+        Z, Zd = self._servo_inputs()
+        ang = k["base"] + self.omega * (t + tw)  # the slot angles a at the step's mean time
+        om0 = data.qvel[sl["dof_phi"]]
+        G = ang - data.qpos[sl["qpos_phi"]] - relax * om0
+        c1 = tw - relax
+        w = om0  # the first guess of the heading at the mean time: heading + tw omega0
         for _ in range(2):  # the heading at the mean time, with omega relaxing to its setpoint
-            w = (-np.sin(phi) * S0 + np.cos(phi) * S1) / d
-            phi = heading + w * tw + (om0 - w) * k["relax"]
-        c, sn = np.cos(phi), np.sin(phi)
-        w = (-sn * S0 + c * S1) / d
+            w = (Zd * np.exp(1j * (G - c1 * w))).real
+        th = G - c1 * w
+        P = Zd * np.exp(1j * th)
+        w = P.real
         # omega(s) = w + (om0 - w) e^{-s/T}: the weighted mean of omega^2 over the step
-        om2 = w * w + 2 * w * (om0 - w) * m1 + (om0 - w) ** 2 * m2
-        v = (c * S0 + sn * S1) + T * d * om2
+        dw = om0 - w
+        om2 = w * (w + 2 * m1 * dw) + m2 * dw * dw
+        v = T * d * om2 - d * P.imag
         lim = k["lim"]
         if lim is not None:
             w = np.clip(w, -lim, lim)
-        sx, sy = v * c, v * sn
-        data.ctrl[ia.act_x], data.ctrl[ia.act_y], data.ctrl[ia.act_phi] = sx, sy, w
-        ratio = max(float(np.max(np.abs(col) / den)) for col, den in zip((sx, sy, w), k["range"]))
-        self._sub_demand = max(getattr(self, "_sub_demand", 0.0), ratio)
+        sxy = v * np.exp(1j * (ang - th))  # v e(phi), phi = a - theta
+        buf = k["buf"]
+        buf[0], buf[1], buf[2] = sxy.real, sxy.imag, w
+        data.ctrl[sl["act_x"]], data.ctrl[sl["act_y"]], data.ctrl[sl["act_phi"]] = buf
+        np.abs(buf, out=buf)
+        buf *= k["inv_range"]
+        ratio = float(buf.max())
+        if ratio > self._sub_demand:
+            self._sub_demand = ratio
         self._om_cmd = w
-        self._om_cmd_max = max(self._om_cmd_max, float(np.max(np.abs(w))))
+        wmax = float(np.abs(w).max())
+        if wmax > self._om_cmd_max:
+            self._om_cmd_max = wmax
 
     #: the not_covered entries a model-error channel covers (the run inside its region)
     model_error_keys = ("hand_velocity_model_error", "state_outside_the_lpv_model")
@@ -1037,6 +1126,9 @@ class Unicycle(Robot):
                 "demo_cases": [(5, 12.0), (30, 12.0)], "video": "unicycle_orbit"}
     render_lift = 0.12
     render_edge_width = 0.012
+    #: beyond 64 agents: the chassis and the hand marker (2 of the 7 geoms; the orbit is then >= 4.6 m
+    #: in radius, a robot a few pixels across in the video)
+    far_view_geoms = ("chassis", "hand_marker")
 
     def interface(self, model, n_agents, plant=None, **kw):
         return UnicycleInterface(model, n_agents, **kw)
