@@ -478,7 +478,7 @@ def gen_cli_lpvctrl(root: Path) -> str:
 
 
 #: the ``python -m sim.*`` entry points, in the order of the reference
-SIM_ENTRY_POINTS = ("sim.demo", "sim.closedloop", "sim.render", "sim.fidelity", "sim.compare")
+SIM_ENTRY_POINTS = ("sim.demo", "sim.closedloop", "sim.render", "sim.fidelity", "sim.compare", "sim.certified")
 
 
 def gen_cli_sim(root: Path) -> str:

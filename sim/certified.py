@@ -43,20 +43,20 @@ def check_robot(robot: str, path=None) -> tuple[bool, str]:
     """(passed, one line) for the robot's shipped controller (or the file ``path``), re-checked."""
     from lpvctrl.console import fmt
     from lpvctrl.synth import shipped
-    from lpvctrl.synth.cache import _full_options
+    from lpvctrl.synth.cache import full_options
 
     from .closedloop import physical_options
 
     t = time.perf_counter()
     name, plant, opts, cert_opts = physical_options(robot)
-    sc = shipped.find(name, plant, _full_options(opts), path=path)
+    sc = shipped.find(name, plant, full_options(opts), path=path)
     label = shipped.shipped_path(name).name
     if sc is None:
         where = shipped.shipped_path(name) if path is None else path
         why = "its reason above" if Path(where).is_file() else f"no file {where}"
         return False, f"{robot}: no shipped controller usable for {name} ({why})"
     try:
-        ctrl, cert = sc.controller(plant, _full_options(opts))
+        ctrl, cert = sc.controller(plant, full_options(opts))
         lines = [f"synthesis certificate gamma {fmt(cert.gamma_certified)}"]
         if cert_opts is not None:
             c2 = sc.certificate(plant, ctrl, cert_opts)
@@ -75,17 +75,13 @@ def write_robot(robot: str, cache_dir=None, progress: bool = True, controller=No
     """Write the robot's shipped file from its physical controller (the one cache), or from the
     controller file ``controller`` (e.g. a cache entry written by an earlier version of the code)."""
     import lpvctrl
-    from lpvctrl.lmi.hold import hold_analysis
     from lpvctrl.synth import shipped
-    from lpvctrl.synth.cache import _full_options
+    from lpvctrl.synth.cache import full_options
 
     from .closedloop import physical_options
 
     name, plant, opts, cert_opts = physical_options(robot)
-    full = _full_options(opts)
-    if not full.get("hold"):
-        raise ValueError(f"robot {robot!r}: plant {name} has no [design].hold_period: only held-loop certificates "
-                         "are shipped (their multipliers are the certificate)")
+    full = full_options(opts)
     if controller is not None:
         from .closedloop import load_controller_for
 
@@ -93,20 +89,7 @@ def write_robot(robot: str, cache_dir=None, progress: bool = True, controller=No
         ctrl.check_plant(plant)
     else:
         ctrl, _, _ = lpvctrl.cached_synthesis(name, cache_dir, progress=progress, **opts)
-    hold = float(full["hold"])
-    mism = full.get("hold_mismatch") or full.get("mismatch")
-    certs = []
-    a = hold_analysis(plant, ctrl, hold, mismatch=mism)
-    if not a.holds or abs(a.gamma - ctrl.gamma) > 1e-6 * ctrl.gamma:
-        raise ValueError(f"robot {robot!r}: the held-loop analysis of the cached controller gives gamma {a.gamma:.6g} "
-                         f"(holds {a.holds}), not its gamma {ctrl.gamma:.6g}")
-    certs.append(("synthesis", full, a.values))
-    if cert_opts is not None:
-        a2 = hold_analysis(plant, ctrl, hold, mismatch=cert_opts.get("mismatch"),
-                           model_error=cert_opts.get("model_error"))
-        if not a2.holds:
-            raise ValueError(f"robot {robot!r}: the physical certificate's analysis does not hold")
-        certs.append(("certificate", cert_opts, a2.values))
+    certs = shipped.held_certificates(plant, ctrl, full, cert_opts)
     from lpvctrl.atomic import atomic_output
 
     final = shipped.shipped_path(name)

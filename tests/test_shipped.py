@@ -10,9 +10,16 @@ import pytest
 
 import lpvctrl
 from lpvctrl.synth import shipped
-from lpvctrl.synth.cache import _full_options
+from lpvctrl.synth.cache import full_options
 
-ROBOTS_SHIPPED = ("unicycle", "diffdrive")
+def _with_physical_plant():
+    from sim.robots import ROBOTS, get
+
+    return tuple(r for r in ROBOTS if get(r).physical_plant)
+
+
+#: every robot with a physical plant ships its certified controller (all of them certify a hold)
+ROBOTS_SHIPPED = _with_physical_plant()
 
 
 def _options(robot):
@@ -24,9 +31,9 @@ def _options(robot):
 @pytest.fixture(scope="module")
 def unicycle():
     name, plant, opts, cert_opts = _options("unicycle")
-    sc = shipped.find(name, plant, _full_options(opts))
+    sc = shipped.find(name, plant, full_options(opts))
     assert sc is not None, f"no usable shipped controller for {name}"
-    ctrl, cert = sc.controller(plant, _full_options(opts))
+    ctrl, cert = sc.controller(plant, full_options(opts))
     return name, plant, opts, cert_opts, sc, ctrl, cert
 
 
@@ -37,9 +44,9 @@ def test_every_shipped_controller_matches_its_plant_file_and_design(robot):
     path = shipped.shipped_path(name)
     data = json.loads(path.read_text())
     assert data["plant_sha256"] == lpvctrl.model.plantfile.plant_sha256(plant), f"{path.name} is stale: its plant changed"
-    assert data["options"] == json.loads(json.dumps(_full_options(opts), sort_keys=True, default=str)), \
+    assert data["options"] == json.loads(json.dumps(full_options(opts), sort_keys=True, default=str)), \
         f"{path.name} is stale: its synthesis options changed"
-    assert shipped.find(name, plant, _full_options(opts), quiet=True) is not None
+    assert shipped.find(name, plant, full_options(opts), quiet=True) is not None
 
 
 def test_the_shipped_unicycle_certificates_hold_when_re_checked(unicycle):
@@ -60,10 +67,10 @@ def test_a_multiplier_edited_and_rehashed_fails_its_re_check(unicycle, tmp_path)
     data["sha256"] = shipped._sha(data)
     bad = tmp_path / "edited.json"
     bad.write_text(json.dumps(data))
-    sc2 = shipped.find(name, plant, _full_options(opts), path=bad)
+    sc2 = shipped.find(name, plant, full_options(opts), path=bad)
     assert sc2 is not None  # hash and content checks pass: only the certificate can tell
     with pytest.raises(ValueError, match="does not hold"):
-        sc2.controller(plant, _full_options(opts))
+        sc2.controller(plant, full_options(opts))
 
 
 def test_an_edited_file_and_another_plant_are_refused(unicycle, tmp_path, capsys):
@@ -71,12 +78,12 @@ def test_an_edited_file_and_another_plant_are_refused(unicycle, tmp_path, capsys
     src = shipped.shipped_path(name)
     edited = tmp_path / "edited.json"
     edited.write_text(src.read_text().replace('"hold": 0.01', '"hold": 0.02', 1))
-    assert shipped.find(name, plant, _full_options(opts), path=edited) is None
+    assert shipped.find(name, plant, full_options(opts), path=edited) is None
     assert "content hash" in capsys.readouterr().err
     other = lpvctrl.load_plant("unicycle")  # the paper's plant, not the physical one
-    assert shipped.find(name, other, _full_options(opts), path=src) is None
+    assert shipped.find(name, other, full_options(opts), path=src) is None
     assert "other plant data" in capsys.readouterr().err
-    assert shipped.find(name, plant, dict(_full_options(opts), hold_iter=3), path=src) is None
+    assert shipped.find(name, plant, dict(full_options(opts), hold_iter=3), path=src) is None
     assert "other synthesis options" in capsys.readouterr().err
 
 

@@ -34,7 +34,7 @@ from lpvctrl.lmi.witness import cache_root
 from lpvctrl.model.controller import MAX_CONTROLLER_BYTES, Controller
 from lpvctrl.model.plantfile import EXAMPLES, example_path, load_plant, max_plant_bytes, plant_sha256, read_capped
 
-__all__ = ["cache_key", "cached_synthesis", "cached_certificate", "code_fingerprint", "default_cache_dir",
+__all__ = ["cache_key", "full_options", "cached_synthesis", "cached_certificate", "code_fingerprint", "default_cache_dir",
            "SOURCE_PACKAGES", "entry_sha256", "recheck_entry", "certificate_sha256"]
 
 #: lpvctrl subpackages whose code decides what a synthesis returns (plant reading, LMIs, solver
@@ -95,6 +95,12 @@ def _full_options(options: dict) -> dict:
     from lpvctrl.options import json_value
 
     return {k: json_value(v) for k, v in full.items()}  # a typed option keys as its JSON form
+
+
+def full_options(options: dict) -> dict:
+    """The synthesis options with every default of :func:`lpvctrl.synth.synthesize` filled in, in
+    their JSON forms (what keys the cache and the shipped controllers)."""
+    return _full_options(options)
 
 
 def cache_key(plant: str, options: dict) -> str:

@@ -203,6 +203,33 @@ def find(name: str, plant, full_options: dict | None, *, path: str | Path | None
     return ShippedController(path, data, ctrl)
 
 
+def held_certificates(plant, ctrl: Controller, full_options: dict, certificate_options: dict | None = None
+                      ) -> list[tuple[str, dict, dict]]:
+    """(role, options, multipliers) of each held-loop certificate of ``ctrl`` for :func:`write`: the
+    synthesis's (``full_options``' hold and hold mismatch) and, with ``certificate_options``, the
+    physical one (:func:`lpvctrl.synth.cache.cached_certificate`'s options with ``hold``). Each is
+    :func:`lpvctrl.lmi.hold.hold_analysis` (answered by the witness store where the synthesis solved
+    it; else solved). ValueError if the plant has no hold or an analysis does not hold."""
+    from lpvctrl.lmi.hold import hold_analysis
+
+    if not full_options.get("hold"):
+        raise ValueError(f"plant {plant.name!r}: no [design].hold_period: only held-loop certificates are shipped "
+                         "(their multipliers are the certificate)")
+    hold = float(full_options["hold"])
+    a = hold_analysis(plant, ctrl, hold, mismatch=full_options.get("hold_mismatch") or full_options.get("mismatch"))
+    if not a.holds or abs(a.gamma - ctrl.gamma) > 1e-6 * ctrl.gamma:
+        raise ValueError(f"plant {plant.name!r}: the held-loop analysis of the controller gives gamma {a.gamma:.6g} "
+                         f"(holds: {a.holds}), not its gamma {ctrl.gamma:.6g}")
+    out = [("synthesis", full_options, a.values)]
+    if certificate_options is not None:
+        a2 = hold_analysis(plant, ctrl, float(certificate_options["hold"]), mismatch=certificate_options.get("mismatch"),
+                           model_error=certificate_options.get("model_error"))
+        if not a2.holds:
+            raise ValueError(f"plant {plant.name!r}: the physical certificate's held-loop analysis does not hold")
+        out.append(("certificate", certificate_options, a2.values))
+    return out
+
+
 def write(name: str, plant, ctrl: Controller, full_options: dict, certificates: list[tuple[str, dict, dict]], path: str | Path | None = None) -> Path:
     """Write the shipped file of plant ``name``: ``ctrl`` and its held-loop certificates, each
     (role "synthesis" or "certificate", its options, the multipliers of its
