@@ -69,10 +69,12 @@ class _Stages:
         return out
 
 
-def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = False) -> str:
+def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = False):
     """One job of the main job run ahead, in a worker process: a solver job's result lands in the one
     cache (a synthesis entry, or the witnesses of a certificate's analysis LMIs), where the stages
-    find it; a fidelity job writes the robot's report and plot into ``out`` (its stage reads them)."""
+    find it; a fidelity job writes the robot's report and plot into ``out`` (its stage reads them); a
+    robot job runs the robot's physics runs and (robot+video) renders its video, writing into
+    ``out``, and returns what its stage prints (:func:`_robot_runs` without the trajectory)."""
     from lpvctrl.lmi import witness
 
     witness.use_folder(Path(cache) / "witness")
@@ -89,22 +91,94 @@ def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = Fa
         from lpvctrl.paper.published import published_controller
 
         certify_controller(published_controller(name), name)
-    elif kind == "physical":
-        from .closedloop import physical_controller
+    elif kind in ("robot", "robot+video"):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from .robots import get
 
-        physical_controller(name, cache_dir=cache)
-    return f"{kind} {name}"
+        r = get(name)
+        got = _robot_runs(r, Path(out), Path(cache), quick, None)
+        traj = got.pop("trajectory")
+        if kind == "robot+video":
+            got["video"] = str(_render_video(r, got["phys_file"], Path(out), quick, traj, progress=False))
+        return got
+    return None
+
+
+#: rough CPU seconds of each job run ahead (a quiet 2-core machine, bench/bench_suite.py's main job),
+#: for the order they start in: the longest first, so that the two workers end together
+_JOB_COST = {("published", "vtol"): 33.0, ("robot+video", "vtol"): 30.0, ("robot+video", "unicycle"): 28.0,
+             ("example", "vtol"): 25.0, ("fidelity", "unicycle"): 22.0, ("robot+video", "diffdrive"): 18.0,
+             ("example", "unicycle"): 15.0, ("published", "unicycle"): 6.0}
+
+
+def _video_name(r) -> str:
+    return f"{r.default('video') or f'{r.name}_demo'}.mp4"
+
+
+def _render_video(r, controller, out: Path, quick: bool, traj, progress: bool = True) -> Path:
+    """The robot's video of ``traj`` (its first physics run), or of a run made for it when None."""
+    from .render import render
+
+    return render(r, controller, out / _video_name(r), seconds=4.0 if quick else None, progress=progress,
+                  visual_gain=r.default("video_gain"), trajectory=traj)
+
+
+def _robot_runs(r, out: Path, cache: Path, quick: bool, controller_file) -> dict:
+    """The robot's demo cases and its stress scenario (stage 3 without the network comparison):
+    the printed lines, the certified runs that left their envelope or list an actuation under
+    not_covered, the physical controller's file and the first run's trajectory. controller_file:
+    the paper controller for a robot without a physical plant (None: its physical controller)."""
+    from .closedloop import (load_controller_for, physical_controller, run_label, run_scenario, summarize,
+                             uncovered_actuation)
+
+    lines, failures, phys_file, first = [], [], None, None
+    scale = 0.5 if quick else 1.0
+    robot = r.name
+    if r.physical_plant and controller_file is None:
+        ctrl, plant = physical_controller(r, cache_dir=cache)
+        phys_file = str(ctrl.save(out / "controllers" / f"{plant.name}.json"))
+        label = run_label(r, ctrl, plant)
+    else:
+        ctrl, plant = load_controller_for(r, controller_file)
+        label = "first round (not certified for the physics)"
+    for n, secs in r.default("demo_cases"):
+        traj = run_scenario(r, ctrl, n, secs * scale, plant=plant)
+        first = traj if first is None else first
+        summ = dict(summarize(traj, fidelity_dir=out), label=label)
+        lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
+        env = summ["envelope"]
+        verdict = "inside its envelope" if env["inside"] else f"LEFT its envelope ({', '.join(env['left'])})"
+        lines.append(f"  {robot} x{n} [{label}, gamma {fmt(env['certificate'].get('gamma'))}]: {verdict}; "
+                     f"consensus error {summ['initial']:.3g} -> peak {summ['peak_after_disturbance']:.3g} at "
+                     f"{summ['t_peak']:.2f} s -> {summ['final']:.3g} at {summ['seconds']:.0f} s "
+                     f"(real time x{summ['realtime_factor']:.1f})")
+        if label.startswith("certified") and not env["inside"]:  # also "certified except its actuators"
+            failures.append(f"{robot} x{n}: left {env['left']} (first at t = {env['first_exit']:.2f} s)")
+        bare = uncovered_actuation(summ["not_covered"]) if label == "certified" else []
+        if bare:  # certified must mean covered: the hold and the actuators inside the certificate
+            failures.append(f"{robot} x{n}: lists {bare} under not_covered")
+    stress = r.stress
+    if stress and label.startswith("certified"):
+        n = r.default("agents")
+        traj = run_scenario(r, ctrl, n, r.default("seconds") * scale, plant=plant, **stress)
+        summ = dict(summarize(traj, fidelity_dir=out), label="outside the certificate", stress=stress)
+        lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_stress.json")
+        env = summ["envelope"]
+        lines.append(f"  {robot} x{n} [outside the certificate: {stress}]: envelope inside = {env['inside']}"
+                     + (f" (left {', '.join(env['left'])}, first at t = {env['first_exit']:.2f} s)" if not env["inside"]
+                        else " -- the stress did not leave the envelope"))
+    return {"lines": lines, "failures": failures, "phys_file": phys_file, "trajectory": first}
 
 
 def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int, out: Path | None = None,
-                 quick: bool = False) -> set[tuple[str, str]]:
-    """Run the independent jobs (syntheses, certificates, fidelity reports) on ``workers`` processes
-    before the stages that use them; returns the (kind, name) of those that succeeded. A job that
-    fails here is left to its stage, which raises it in full."""
+                 quick: bool = False) -> dict:
+    """Run the independent jobs (syntheses, certificates, fidelity reports, robot runs) on ``workers``
+    processes before the stages that use them; returns {(kind, name): result} of those that
+    succeeded. A job that fails here is left to its stage, which raises it in full."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    done = set()
+    done: dict = {}
     ctx = multiprocessing.get_context("spawn")  # clean interpreters: no forked MuJoCo, BLAS or solver state
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futs = {pool.submit(_solve_job, kind, name, str(cache), str(out or ""), quick): (kind, name)
@@ -114,9 +188,10 @@ def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int, out: Pa
                 exc = f.exception()
                 kind, name = futs[f]
                 if exc is None:
-                    done.add((kind, name))
-                print(f"  {kind} {name}: " + (("written" if kind == "fidelity" else "solved") if exc is None
-                                              else f"left to its stage ({type(exc).__name__})"), flush=True)
+                    done[(kind, name)] = f.result()
+                what = "solved" if kind in ("example", "published") else "done"
+                print(f"  {kind} {name}: " + (what if exc is None else f"left to its stage ({type(exc).__name__}: "
+                                                                      f"{str(exc)[:120]})"), flush=True)
         except KeyboardInterrupt:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
@@ -152,8 +227,6 @@ def _fidelity_stage(robot_of: dict, out: Path, ahead: set, quick: bool) -> None:
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from . import compare
-    from .closedloop import (load_controller_for, physical_controller, run_label, run_scenario, summarize,
-                             uncovered_actuation)
     from .robots import get, names
 
     ap = argparse.ArgumentParser(prog="python -m sim.demo", description=__doc__.splitlines()[0])
@@ -163,8 +236,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-videos", action="store_true")
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--workers", type=int, default=2,
-                    help="processes for the solver jobs (syntheses and certificates) run ahead of the stages "
-                         "(default 2; 1: every solve in its stage)")
+                    help="processes for the jobs run ahead of the stages (syntheses, certificates, fidelity "
+                         "reports, each robot's physics runs and video; default 2; 1: each in its stage)")
     ap.add_argument("--robots", default=None,
                     help=f"comma-separated robots (default all registered: {','.join(names())})")
     args = ap.parse_args(argv)
@@ -192,13 +265,15 @@ def main(argv=None) -> int:
     paper_plants = {robot_of[r].plants()["paper"].name for r in robots} & all_paper_plants
 
     # the solver jobs are independent: run them ahead on --workers processes, most expensive first
-    jobs = [] if args.no_synthesis else (
-        [("physical", r) for r in sorted(robots, reverse=True) if robot_of[r].physical_plant]
-        + [(kind, p) for p in sorted(paper_plants, reverse=True) for kind in ("published", "example")])
+    jobs = [] if args.no_synthesis else [(kind, p) for p in sorted(paper_plants) for kind in ("published", "example")]
     jobs += [("fidelity", r) for r in robots]  # independent of every solve: beside them, not after
-    ahead: set = set()
+    if not args.no_synthesis:  # each robot's physics runs (and video) with its physical controller
+        jobs += [("robot" if args.no_videos else "robot+video", r) for r in robots if robot_of[r].physical_plant]
+    jobs.sort(key=lambda j: -_JOB_COST.get(j, 1.0))  # the longest first: two workers end together
+    ahead_results: dict = {}
     if args.workers > 1 and len(jobs) > 1:
-        ahead = st.run("ahead", lambda: _solve_ahead(jobs, out / "cache", args.workers, out, args.quick))
+        ahead_results = st.run("ahead", lambda: _solve_ahead(jobs, out / "cache", args.workers, out, args.quick))
+    ahead = set(ahead_results)
     if not args.no_synthesis:
         def synth():
             table, paths = lpvctrl.examples_table(out / "controllers", cache_dir=out / "cache", progress=False,
@@ -215,44 +290,21 @@ def main(argv=None) -> int:
     failures: list[str] = []  # certified runs that left their envelope
     phys_files: dict[str, Path] = {}  # robot -> physical controller file (for the videos)
     video_runs: dict = {}  # robot -> its first demo case's trajectory: the video shows that run, not a re-run
+    videos_done: set[str] = set()  # robots whose video was rendered by their job ahead
 
     def physics():
-        scale = 0.5 if args.quick else 1.0
         for robot in robots:
-            r = robot_of[robot]
-            if r.physical_plant and not args.no_synthesis:
-                ctrl, plant = physical_controller(r, cache_dir=out / "cache")
-                phys_files[robot] = ctrl.save(out / "controllers" / f"{plant.name}.json")
-                label = run_label(r, ctrl, plant)
-            else:
-                ctrl, plant = load_controller_for(r, controller_file(robot))
-                label = "first round (not certified for the physics)"
-            for n, secs in r.default("demo_cases"):
-                traj = run_scenario(r, ctrl, n, secs * scale, plant=plant)
-                video_runs.setdefault(robot, traj)
-                summ = dict(summarize(traj, fidelity_dir=out), label=label)
-                lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_{n}.json")
-                env = summ["envelope"]
-                verdict = "inside its envelope" if env["inside"] else f"LEFT its envelope ({', '.join(env['left'])})"
-                print(f"  {robot} x{n} [{label}, gamma {fmt(env['certificate'].get('gamma'))}]: {verdict}; "
-                      f"consensus error {summ['initial']:.3g} -> peak {summ['peak_after_disturbance']:.3g} at "
-                      f"{summ['t_peak']:.2f} s -> {summ['final']:.3g} at {summ['seconds']:.0f} s "
-                      f"(real time x{summ['realtime_factor']:.1f})")
-                if label.startswith("certified") and not env["inside"]:  # also "certified except its actuators"
-                    failures.append(f"{robot} x{n}: left {env['left']} (first at t = {env['first_exit']:.2f} s)")
-                bare = uncovered_actuation(summ["not_covered"]) if label == "certified" else []
-                if bare:  # certified must mean covered: the hold and the actuators inside the certificate
-                    failures.append(f"{robot} x{n}: lists {bare} under not_covered")
-            stress = r.stress
-            if stress and label.startswith("certified"):
-                n = r.default("agents")
-                traj = run_scenario(r, ctrl, n, r.default("seconds") * scale, plant=plant, **stress)
-                summ = dict(summarize(traj, fidelity_dir=out), label="outside the certificate", stress=stress)
-                lpvctrl.write_json_atomic(summ, out / f"closedloop_{robot}_stress.json")
-                env = summ["envelope"]
-                print(f"  {robot} x{n} [outside the certificate: {stress}]: envelope inside = {env['inside']}"
-                      + (f" (left {', '.join(env['left'])}, first at t = {env['first_exit']:.2f} s)" if not env["inside"]
-                         else " -- the stress did not leave the envelope"))
+            got = ahead_results.get(("robot", robot)) or ahead_results.get(("robot+video", robot))
+            if got is None:  # not run ahead (one worker, no physical plant, or its job failed): here
+                cf = None if (robot_of[robot].physical_plant and not args.no_synthesis) else controller_file(robot)
+                got = _robot_runs(robot_of[robot], out, out / "cache", args.quick, cf)
+                video_runs[robot] = got.pop("trajectory")
+            elif got.get("video"):
+                videos_done.add(robot)
+            print("\n".join(got["lines"]))
+            failures.extend(got["failures"])
+            if got["phys_file"]:
+                phys_files[robot] = Path(got["phys_file"])
         for robot in robots:
             # a robot whose network twin runs on its physical plant compares its physical controller
             cf = (phys_files.get(robot) if robot_of[robot].compare_physical else None) \
@@ -265,13 +317,12 @@ def main(argv=None) -> int:
 
     if not args.no_videos:
         def videos():
-            from .render import render
-
             for robot in robots:
-                name = robot_of[robot].default("video") or f"{robot}_demo"
-                p = render(robot_of[robot], phys_files.get(robot) or controller_file(robot), out / f"{name}.mp4",
-                           seconds=4.0 if args.quick else None, progress=True,
-                           visual_gain=robot_of[robot].default("video_gain"), trajectory=video_runs.get(robot))
+                if robot in videos_done:
+                    print(f"  wrote {out / _video_name(robot_of[robot])} (rendered ahead from its first physics run)")
+                    continue
+                p = _render_video(robot_of[robot], phys_files.get(robot) or controller_file(robot), out, args.quick,
+                                  video_runs.get(robot))
                 print(f"  wrote {p}")
         st.run("videos", videos)
 
