@@ -69,6 +69,13 @@ class _Stages:
         return out
 
 
+def _timed_job(*args) -> tuple[float, float, object]:
+    """(wall s, CPU s, result) of :func:`_solve_job` in its worker."""
+    t, c = time.perf_counter(), time.process_time()
+    res = _solve_job(*args)
+    return time.perf_counter() - t, time.process_time() - c, res
+
+
 def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = False):
     """One job of the main job run ahead, in a worker process: a solver job's result lands in the one
     cache (a synthesis entry, or the witnesses of a certificate's analysis LMIs), where the stages
@@ -91,6 +98,11 @@ def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = Fa
         from lpvctrl.paper.published import published_controller
 
         certify_controller(published_controller(name), name)
+    elif kind == "compare":  # name: the robot; its controller exists by now (see _JOB_NEEDS)
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        return _compare(name, Path(out), Path(cache), quick)
+    elif kind == "figures":
+        return [str(p) for p in lpvctrl.make_figures(Path(out) / "figures", synthesis=True, cache_dir=cache)]
     elif kind in ("robot", "robot+video"):
         os.environ.setdefault("MUJOCO_GL", "egl")
         from .robots import get
@@ -108,7 +120,32 @@ def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = Fa
 #: for the order they start in: the longest first, so that the two workers end together
 _JOB_COST = {("published", "vtol"): 33.0, ("robot+video", "vtol"): 30.0, ("robot+video", "unicycle"): 28.0,
              ("example", "vtol"): 25.0, ("fidelity", "unicycle"): 22.0, ("robot+video", "diffdrive"): 18.0,
-             ("example", "unicycle"): 15.0, ("published", "unicycle"): 6.0}
+             ("example", "unicycle"): 15.0, ("figures", "paper"): 9.0, ("published", "unicycle"): 6.0}
+
+
+def _compare_controller(r, out: Path, cache: Path) -> Path:
+    """The controller file a robot's physics-vs-network comparison runs: its physical controller's
+    (written by its physics runs) if ``compare_physical``, else its paper example's synthesis from
+    the cache, written where the synthesis stage writes it."""
+    if r.compare_physical and r.physical_plant:
+        return out / "controllers" / f"{r.physical_plant}.json"
+    name = r.plants()["paper"].name
+    path = out / "controllers" / f"{name}.json"
+    ctrl, _, _ = lpvctrl.cached_synthesis(name, cache, mode="vertex")
+    ctrl.save(path)
+    return path
+
+
+def _compare(robot: str, out: Path, cache: Path, quick: bool) -> str:
+    """A robot's physics-vs-network comparison (``compare_<robot>.json``, ``.png``); its line."""
+    from . import compare
+    from .robots import get
+
+    r = get(robot)
+    rep, png = compare.run(r, out / f"compare_{robot}.json", out / f"compare_{robot}.png",
+                           seconds=5.0 if quick else None, controller=_compare_controller(r, out, cache))
+    return (f"  {robot}: physics vs network, max |difference| {rep['max_abs_difference']:.3g} "
+            f"({rep['max_difference_relative_to_peak']:.2%} of the peak); wrote {png.name}")
 
 
 def _video_name(r) -> str:
@@ -171,27 +208,41 @@ def _robot_runs(r, out: Path, cache: Path, quick: bool, controller_file) -> dict
 
 
 def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int, out: Path | None = None,
-                 quick: bool = False) -> dict:
-    """Run the independent jobs (syntheses, certificates, fidelity reports, robot runs) on ``workers``
-    processes before the stages that use them; returns {(kind, name): result} of those that
-    succeeded. A job that fails here is left to its stage, which raises it in full."""
+                 quick: bool = False, needs: dict | None = None) -> dict:
+    """Run the jobs (syntheses, certificates, fidelity reports, robot runs, comparisons, figures) on
+    ``workers`` processes before the stages that use them, each as soon as the jobs it ``needs``
+    ({job: [jobs]}) have succeeded, in the order given otherwise; returns {(kind, name): result} of
+    those that succeeded. A job that fails here (or whose prerequisite failed) is left to its stage,
+    which raises it in full."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+    needs = needs or {}
     done: dict = {}
+    waiting = list(jobs)
     ctx = multiprocessing.get_context("spawn")  # clean interpreters: no forked MuJoCo, BLAS or solver state
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futs = {pool.submit(_solve_job, kind, name, str(cache), str(out or ""), quick): (kind, name)
-                for kind, name in jobs}
+        futs: dict = {}
+
+        def submit_ready():
+            for job in [j for j in waiting if all(n in done for n in needs.get(j, ()))]:
+                waiting.remove(job)
+                futs[pool.submit(_timed_job, job[0], job[1], str(cache), str(out or ""), quick)] = job
+
         try:
-            for f in as_completed(futs):
-                exc = f.exception()
-                kind, name = futs[f]
-                if exc is None:
-                    done[(kind, name)] = f.result()
-                what = "solved" if kind in ("example", "published") else "done"
-                print(f"  {kind} {name}: " + (what if exc is None else f"left to its stage ({type(exc).__name__}: "
-                                                                      f"{str(exc)[:120]})"), flush=True)
+            submit_ready()
+            while futs:
+                finished, _ = wait(list(futs), return_when=FIRST_COMPLETED)
+                for f in finished:
+                    kind, name = futs.pop(f)
+                    exc = f.exception()
+                    if exc is None:
+                        wall, cpu, done[(kind, name)] = f.result()
+                    what = "solved" if kind in ("example", "published") else "done"
+                    what += f" in {wall:.1f} s ({cpu:.1f} s CPU)" if exc is None else ""
+                    print(f"  {kind} {name}: " + (what if exc is None else f"left to its stage ({type(exc).__name__}: "
+                                                                          f"{str(exc)[:120]})"), flush=True)
+                submit_ready()
         except KeyboardInterrupt:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
@@ -269,10 +320,22 @@ def main(argv=None) -> int:
     jobs += [("fidelity", r) for r in robots]  # independent of every solve: beside them, not after
     if not args.no_synthesis:  # each robot's physics runs (and video) with its physical controller
         jobs += [("robot" if args.no_videos else "robot+video", r) for r in robots if robot_of[r].physical_plant]
+    needs: dict = {}
+    if not args.no_synthesis:  # the comparisons and the figures need controllers: they follow their jobs
+        for r in robots:
+            rb = robot_of[r]
+            if rb.compare_physical and rb.physical_plant:
+                needs[("compare", r)] = [("robot" if args.no_videos else "robot+video", r)]
+            elif rb.plants()["paper"].name in paper_plants:
+                needs[("compare", r)] = [("example", rb.plants()["paper"].name)]
+        if not args.no_figures and paper_plants == all_paper_plants:
+            needs[("figures", "paper")] = [("example", p) for p in sorted(paper_plants)]
+        jobs += [j for j, pre in needs.items() if pre]
     jobs.sort(key=lambda j: -_JOB_COST.get(j, 1.0))  # the longest first: two workers end together
     ahead_results: dict = {}
     if args.workers > 1 and len(jobs) > 1:
-        ahead_results = st.run("ahead", lambda: _solve_ahead(jobs, out / "cache", args.workers, out, args.quick))
+        ahead_results = st.run("ahead", lambda: _solve_ahead(jobs, out / "cache", args.workers, out, args.quick,
+                                                             needs))
     ahead = set(ahead_results)
     if not args.no_synthesis:
         def synth():
@@ -306,6 +369,9 @@ def main(argv=None) -> int:
             if got["phys_file"]:
                 phys_files[robot] = Path(got["phys_file"])
         for robot in robots:
+            if ("compare", robot) in ahead_results:
+                print(ahead_results[("compare", robot)])
+                continue
             # a robot whose network twin runs on its physical plant compares its physical controller
             cf = (phys_files.get(robot) if robot_of[robot].compare_physical else None) \
                 or controller_file(robot)
@@ -331,7 +397,8 @@ def main(argv=None) -> int:
               "(run without --robots, or with --no-synthesis)")
     elif not args.no_figures:
         def figures():
-            paths = lpvctrl.make_figures(out / "figures", synthesis=not args.no_synthesis, cache_dir=out / "cache")
+            paths = ahead_results.get(("figures", "paper")) or \
+                lpvctrl.make_figures(out / "figures", synthesis=not args.no_synthesis, cache_dir=out / "cache")
             print("  wrote " + ", ".join(str(p) for p in paths))
         st.run("figures", figures)
 
