@@ -273,43 +273,68 @@ class VtolInterface:
         rho: (N,) or scalar, schedules the derivatives; U0: trim airspeed (m/s) the deviations are
         taken against; w: (N, 5) LPV-unit disturbances (w4 must be 0); wind: (N, 2) air-mass
         velocity (m/s); U0_dot: trim acceleration feedforward (MATH §7.2 caveat i).
+
+        Called at every RK4 stage of every physics step (the runs' and the fidelity report's
+        mjcb_control): a scalar rho and U0 evaluate the derivatives once for all agents, and every
+        entry is the same arithmetic as :meth:`derivatives` and the loops' einsum, term by term.
         """
         N = self.n_agents
         u = np.asarray(u, dtype=float).reshape(N, 2)
-        rho = np.broadcast_to(np.asarray(rho, dtype=float), (N,))
-        U0 = np.broadcast_to(np.asarray(U0, dtype=float), (N,))
-        A, B = self.derivatives(rho)
-        xd, zd, q, th = self.velocities(data)
+        rho = np.asarray(rho, dtype=float)
+        U0 = np.asarray(U0, dtype=float)
+        if rho.ndim:  # per agent: (N, 1, 1) against the (4, 4) coefficients, as derivatives() does
+            r = np.broadcast_to(rho, (N,)).reshape(N, 1, 1)
+            A, B = self._A0[:3] + r * self._A1[:3], self._B0[:3] + r * self._B1[:3]
+            col = lambda M, i, j: M[:, i, j]  # noqa: E731
+        else:
+            A, B = self._A0[:3] + rho * self._A1[:3], self._B0[:3] + rho * self._B1[:3]
+            col = lambda M, i, j: M[i, j]  # noqa: E731
+        if U0.ndim:
+            U0 = np.broadcast_to(U0, (N,))
+        qv = data.qvel
+        xd, zd, q, th = qv[self.dof_x], qv[self.dof_z], qv[self.dof_th], data.qpos[self.qpos_th]
         if wind is not None:
             wind = np.asarray(wind, dtype=float).reshape(N, 2)
             xa, za = xd - wind[:, 0], zd - wind[:, 1]
         else:
             xa, za = xd, zd
-        acc_w = np.zeros((N, 3))
+        u0, u1 = u[:, 0], u[:, 1]
+        # SI accelerations from the controls, row by row (the einsum's two products, summed in order)
+        bu = [col(B, i, 0) * u0 + col(B, i, 1) * u1 for i in range(3)]
         if w is not None:
             w = np.asarray(w, dtype=float).reshape(N, 5)
             if np.any(w[:, 3] != 0):
                 raise ValueError("w: channel w4 acts on theta' = q and cannot be realised by a force; expected 0")
-            acc_w = w[:, :3] * self._B1w_si
+            acc = w[:, :3] * self._B1w_si
+            aw = [acc[:, 0], acc[:, 1], acc[:, 2]]
+        else:
+            aw = [0.0, 0.0, 0.0]
         m, iyy, g = self.mass, self.iyy, self.g
-        bu = np.einsum("nij,nj->ni", B[:, :3], u)  # SI accelerations from the controls
         if self.mode == "emulation":
-            x_si = np.stack([xa - U0, -za, q, th], axis=1)
-            a = np.einsum("nij,nj->ni", A[:, :3], x_si) + bu + acc_w
-            return np.stack([m * (a[:, 0] + U0_dot), m * g - m * a[:, 1], iyy * a[:, 2]], axis=1)
+            x_si = (xa - U0, -za, q, th)
+            a = [((col(A, i, 0) * x_si[0] + col(A, i, 1) * x_si[1]) + col(A, i, 2) * x_si[2]) + col(A, i, 3) * x_si[3]
+                 for i in range(3)]
+            a = [a[i] + bu[i] + aw[i] for i in range(3)]
+            out = np.empty((N, 3))
+            out[:, 0] = m * (a[0] + U0_dot)
+            out[:, 1] = m * g - m * a[1]
+            out[:, 2] = iyy * a[2]
+            return out
         c, s = np.cos(th), np.sin(th)
         ub = xa * c + za * s - U0          # body-axis airspeed deviation
         wb = xa * s - za * c               # body-normal airspeed, down positive (w + U0 theta)
-        r1 = A[:, 0, 3] - (A[:, 0, 1] * U0 - g)
-        r2 = A[:, 1, 3] - A[:, 1, 1] * U0
-        r3 = A[:, 2, 3] - A[:, 2, 1] * U0
-        fx = m * (A[:, 0, 0] * ub + A[:, 0, 1] * wb + A[:, 0, 2] * q + r1 * th + bu[:, 0] + acc_w[:, 0])
-        fz = m * (A[:, 1, 0] * ub + A[:, 1, 1] * wb + A[:, 1, 2] * q + r2 * th + bu[:, 1] + acc_w[:, 1])
-        my = iyy * (A[:, 2, 0] * ub + A[:, 2, 1] * wb + A[:, 2, 2] * q + r3 * th + bu[:, 2] + acc_w[:, 2])
+        r1 = col(A, 0, 3) - (col(A, 0, 1) * U0 - g)
+        r2 = col(A, 1, 3) - col(A, 1, 1) * U0
+        r3 = col(A, 2, 3) - col(A, 2, 1) * U0
+        fx = m * (col(A, 0, 0) * ub + col(A, 0, 1) * wb + col(A, 0, 2) * q + r1 * th + bu[0] + aw[0])
+        fz = m * (col(A, 1, 0) * ub + col(A, 1, 1) * wb + col(A, 1, 2) * q + r2 * th + bu[1] + aw[1])
+        my = iyy * (col(A, 2, 0) * ub + col(A, 2, 1) * wb + col(A, 2, 2) * q + r3 * th + bu[2] + aw[2])
         thrust = m * g
-        FX = fx * c + (fz - thrust) * s + m * U0_dot
-        FZ = fx * s - (fz - thrust) * c
-        return np.stack([FX, FZ, my], axis=1)
+        out = np.empty((N, 3))
+        out[:, 0] = fx * c + (fz - thrust) * s + m * U0_dot
+        out[:, 1] = fx * s - (fz - thrust) * c
+        out[:, 2] = my
+        return out
 
     def apply(self, data: mujoco.MjData, rho, U0, u, w=None, wind=None, U0_dot=0.0) -> np.ndarray:
         """Compute :meth:`forces` and write them into ``data.qfrc_applied``; returns them (N, 3)."""
