@@ -433,7 +433,11 @@ def gen_falsify(root: Path) -> str:
 def gen_demo_times(root: Path) -> str:
     d = _load(root, "renders/demo_times.json")
     rows = [[k, f(v, 1)] for k, v in d["stages_s"].items()] + [["**total**", f"**{f(d['total_s'], 1)}**"]]
-    return (table(["stage", "wall s"], rows)
+    jobs = d.get("ahead_jobs") or {}
+    ahead = ("" if not jobs else "\nThe jobs of the first stage (two worker processes, the longest first; a job's "
+             "results are read by its stage):\n\n" + table(["job", "wall s", "CPU s"], [
+                 [k, f(v["wall_s"], 1), f(v["cpu_s"], 1)] for k, v in jobs.items()]))
+    return (table(["stage", "wall s"], rows) + ahead
             + f"\nRobots: {', '.join(d['robots'])}; certified runs outside their envelope: "
               f"{len(d['certified_runs_outside'])}. " + source("renders/demo_times.json"))
 

@@ -69,6 +69,10 @@ class _Stages:
         return out
 
 
+#: wall and CPU seconds of each job run ahead in this process's main job (written to demo_times.json)
+JOB_TIMES: dict[str, dict] = {}
+
+
 def _timed_job(*args) -> tuple[float, float, object]:
     """(wall s, CPU s, result) of :func:`_solve_job` in its worker."""
     t, c = time.perf_counter(), time.process_time()
@@ -238,6 +242,7 @@ def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int, out: Pa
                     exc = f.exception()
                     if exc is None:
                         wall, cpu, done[(kind, name)] = f.result()
+                        JOB_TIMES[f"{kind} {name}"] = {"wall_s": wall, "cpu_s": cpu}
                     what = "solved" if kind in ("example", "published") else "done"
                     what += f" in {wall:.1f} s ({cpu:.1f} s CPU)" if exc is None else ""
                     print(f"  {kind} {name}: " + (what if exc is None else f"left to its stage ({type(exc).__name__}: "
@@ -407,7 +412,7 @@ def main(argv=None) -> int:
     for k, v in st.times.items():
         print(f"  {k:<10} {v:7.1f} s")
     print(f"  {'total':<10} {total:7.1f} s")
-    lpvctrl.write_json_atomic({"stages_s": st.times, "total_s": total, "quick": args.quick,
+    lpvctrl.write_json_atomic({"stages_s": st.times, "total_s": total, "quick": args.quick, "ahead_jobs": JOB_TIMES,
                                "robots": robots, "certified_runs_outside": failures}, out / "demo_times.json")
     if failures:
         print("\nruns labelled certified that left their envelope:\n  " + "\n  ".join(failures), file=sys.stderr)
