@@ -889,9 +889,13 @@ def _solve_forms(o: _Options) -> AnalysisResult:
     """form="reduced": the reduced form first and, if it gives no valid certificate (a solver
     failure or a failed numpy re-check), Theta_het; "reduced-only" and "schur": that form alone.
 
-    The reduced form is the same condition, but its scaling (LKF x gamma, mu = gamma^2) can
-    defeat the solvers where gamma or the gains are large (the published VTOL gains, gamma 10.5:
-    SDPA reports it infeasible, Clarabel breaks down)."""
+    At a point the reduced form is the same condition (on a grid both give one gamma), but its
+    scaling (LKF x gamma, mu = gamma^2) can defeat the solvers where gamma or the gains are large
+    (the published VTOL gains, gamma 10.5: SDPA reports it infeasible, Clarabel breaks down). On
+    the whole box the two are different sufficient conditions: the reduced form's blocks are
+    quadratic in rho (tb^2 Ar^T R Ar, Cr^T Cr) where Theta_het's are affine, so the vertex and
+    curvature conditions differ (tests/data/toy_delay.toml: 1.3049 reduced, 1.3704 Theta_het;
+    equal on the unicycle). Either is a valid certificate; the first that holds is returned."""
     if o.form != Form.REDUCED:
         return _solve_margins(replace(o, form=Form.REDUCED if o.form == Form.REDUCED_ONLY else o.form))
     t_start = time.perf_counter()
