@@ -114,7 +114,11 @@ def test_search_within_budget_and_replay(tmp_path, client):
     res = falsify("unicycle", "published", budget=12, out=tmp_path / "f.json", duration=5.0, gamma_source="none",
                   client=client, progress=False)
     assert res["simulations"] <= 12 and not res["counterexample"]
-    assert res["gamma_found"] >= res["history"][0]["best"] > 0
+    # the search ranks at its own step (twice the default where the integrator accepts it) and never
+    # loses its seeded start; the reported value is the best point again at the default step
+    assert res["search_step"] in (res["step"], 2 * res["step"])
+    assert res["gamma_found_search_step"] >= res["history"][0]["best"] > 0
+    assert res["gamma_found"] == pytest.approx(res["gamma_found_search_step"], rel=1e-3)
     assert res["gamma_found"] <= 0.7311  # the certified gamma of the published unicycle gains (README, MATH §5.6)
     saved = json.loads((tmp_path / "f.json").read_text())
     assert saved["gamma_found"] == res["gamma_found"]
@@ -157,3 +161,16 @@ def test_a_false_certificate_is_caught(tmp_path, uni_pub, client, capsys):
     res = json.loads((tmp_path / "f.json").read_text())
     assert res["counterexample"] and res["gamma_found"] > 0.3 + res["integration_error"]
     assert not math.isnan(res["gamma_found"])
+
+
+def test_the_search_step_doubles_only_inside_what_the_integrator_accepts():
+    from types import SimpleNamespace
+
+    from lpvctrl.campaign.falsify import search_step
+
+    def net(r, tau_bar):
+        return SimpleNamespace(stiffness=lambda: r, plant=SimpleNamespace(delay=SimpleNamespace(tau_bar=tau_bar)))
+
+    assert search_step(net(10.0, 0.45), 0.05) == 0.1  # 2 h r = 1 <= 2.5 and 2 h <= tau_bar / 4
+    assert search_step(net(10.0, 0.3), 0.05) == 0.05  # 2 h = 0.1 > tau_bar / 4 = 0.075: the buffer
+    assert search_step(net(30.0, 0.45), 0.05) == 0.05  # 2 h r = 3 > 2.5: RK4's stability region

@@ -25,8 +25,10 @@ are frozen, so this peak is the largest gain a frozen network can show) with lpv
 .hinf_sweep, refined in frequency; the peak over the whole design range [lam_min, lam_max] is
 reported too. A finite horizon T from zero state can only approach the frozen peak from below.
 
-Integration error: the best point is simulated again with the step halved; the difference is
-the error estimate. gamma_found > gamma_certified + error is a counterexample to the certificate.
+Steps: the search simulates with twice the network's default step where the integrator accepts
+it (:func:`search_step`: it only ranks candidates); the best point is then simulated at the
+default step h (gamma_found, and the replay) and at h / 2: the difference is the integration
+error estimate. gamma_found > gamma_certified + error is a counterexample to the certificate.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SignalSpace", "frozen_peak", "evaluate", "falsify", "K_ENVELOPE"]
+__all__ = ["SignalSpace", "frozen_peak", "evaluate", "falsify", "search_step", "K_ENVELOPE"]
 
 K_ENVELOPE = 4
 
@@ -228,6 +230,21 @@ def signals(space: SignalSpace, theta, step: float):
     return sched, sw, dist, energy
 
 
+def search_step(net, h: float) -> float:
+    """The step the search simulates with: 2 h where that is still inside what the integrator
+    accepts for this network (:func:`lpvctrl.netsim.integrator.check_step`: RK4's stability region
+    for the fastest frozen mode, at least 4 samples across the longest delay), else h. The search
+    only ranks candidates; the best one is simulated again at h (the reported lower bound) and at
+    h / 2 (its integration error)."""
+    from lpvctrl.netsim.integrator import check_step
+
+    try:
+        check_step(net, 2.0 * h)
+    except ValueError:
+        return h
+    return 2.0 * h
+
+
 def evaluate(space: SignalSpace, theta, step: float | None = None, save: str | None = None) -> float:
     """||z||_2 / ||w||_2 of the network from zero initial state under the signals of theta
     (nan if w vanishes; inf if the run diverges)."""
@@ -251,8 +268,8 @@ def evaluate(space: SignalSpace, theta, step: float | None = None, save: str | N
 
 
 def _cma_search(client, space, h, x0, sigma0, seed, budget, patience, rtol, bar):
-    """CMA-ES from x0, each generation's simulations a batch of Dask tasks, until the budget (one
-    simulation is left for the step-halving check), CMA-ES's own termination, a diverging run or
+    """CMA-ES from x0, each generation's simulations a batch of Dask tasks at step h, until the
+    budget (two simulations are left: the best point at the default step and at half of it), CMA-ES's own termination, a diverging run or
     ``patience`` generations without a gain over ``rtol``. Returns (best ratio, its theta, history,
     simulations used, why it stopped, the strategy)."""
     import cma
@@ -275,7 +292,7 @@ def _cma_search(client, space, h, x0, sigma0, seed, budget, patience, rtol, bar)
     es = cma.CMAEvolutionStrategy(x0, sigma0, {"seed": int(seed) + 1, "verbose": -9, "maxfevals": budget,
                                                "popsize": max(8, 2 * (len(client.nthreads()) or 1) * 4)})
     stopped, flat = "budget", 0
-    while used + es.popsize <= budget - 1:
+    while used + es.popsize <= budget - 2:  # two left for the best point at h and h / 2
         cma_stop = {k: v for k, v in es.stop().items() if k != "maxfevals"}
         if es.stop().get("maxfevals"):
             break
@@ -345,6 +362,7 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         duration = float(np.clip(25.0 / max(1e-6, -fz["abscissa"]), 20.0, 600.0))
     _, net = _net_for(plant_ref, controller_ref)
     h = default_step(net)
+    h_search = search_step(net, h)
     space = SignalSpace(plant_ref, controller_ref, net.N, net.nw, net.m, tuple(map(float, plant.box.lower)),
                         tuple(map(float, plant.box.upper)), tuple(map(float, plant.box.rate)), float(duration),
                         omega_scale=max(1.0, 2.0 * fz["omega"]))
@@ -376,13 +394,17 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
 
         bar = progress_bar(progress, budget, f"falsify {plant.name}", "sim")
     try:
-        search = _cma_search(client, space, h, x0, sigma0, seed, budget, patience, rtol, bar)
-        best_f, best_x, history, used, stopped, es = search
-        # integration error: the best point again with the step halved (counts as a simulation)
-        f_half = client.gather(client.submit(evaluate, space, best_x, h / 2.0, pure=False))
-        used += 1
+        search = _cma_search(client, space, h_search, x0, sigma0, seed, budget, patience, rtol, bar)
+        f_search, best_x, history, used, stopped, es = search
+        # the best point at the simulation step h (the reported value, and its replay) and with the
+        # step halved (the integration error); each counts as a simulation
+        half = client.submit(evaluate, space, best_x, h / 2.0, pure=False)
+        replay = out.with_suffix(".worst.npz")
+        best_f = evaluate(space, best_x, h, save=str(replay))
+        f_half = client.gather(half)
+        used += 2
         if bar is not None:
-            bar.update(1)
+            bar.update(2)
     finally:
         if bar is not None:
             bar.close()
@@ -391,12 +413,11 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
             if cluster is not None:
                 cluster.close()
     err = abs(best_f - f_half) if math.isfinite(best_f) and math.isfinite(f_half) else math.nan
-    replay = out.with_suffix(".worst.npz")
-    evaluate(space, best_x, h, save=str(replay))
     counter = bool(math.isfinite(gamma) and best_f > gamma + (err if math.isfinite(err) else 0.0))
     res = {
         "plant": plant.name, "plant_ref": plant_ref, "controller": controller_ref, "budget": budget,
-        "simulations": used, "stopped": stopped, "patience": patience, "duration": duration, "step": h, "seed": seed,
+        "simulations": used, "stopped": stopped, "patience": patience, "duration": duration, "step": h,
+        "search_step": h_search, "gamma_found_search_step": f_search, "seed": seed,
         "search_start": seed_desc,
         "gamma_found": best_f, "gamma_found_half_step": f_half, "integration_error": err,
         "gamma_certified": gamma, "gamma_covers": cover,
