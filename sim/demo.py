@@ -3,11 +3,14 @@
 ``python -m sim.demo [--quick] [--no-synthesis] [--no-videos] [--no-figures] [--out renders]
 [--robots NAME,NAME] [--workers K]``
 
-0. the independent jobs (each example's synthesis and its published gains' certificate, each
-   robot's physical controller, each robot's fidelity report) run ahead on ``--workers`` processes
-   (default 2); the solvers' results land in the one cache, the fidelity reports in ``--out``,
-   where the stages below find them (a job that fails there is left to its stage, which raises it
-   in full);
+0. "ahead": the work of the stages below as jobs on ``--workers`` processes (default 2), the
+   longest first, each as soon as what it needs exists: each example's synthesis and its
+   published gains' certificate, each robot's fidelity report, each robot's physics runs with
+   its physical controller and the video of its first run (one job, so that the video shows that
+   run), each robot's comparison with the network simulation (after its controller's job) and the
+   paper's figures (after both syntheses). Solver results land in the one cache, files in
+   ``--out``; the stages below print what their jobs did and do themselves whatever did not run
+   ahead (one worker, or a job that failed there: its stage raises it in full);
 1. synthesis + certificate of both examples (``lpvctrl.cached_synthesis``: cached under
    ``renders/cache/`` by a hash of the plant file, the options and the library version; a stale
    or corrupt entry is re-done) and the certificate of the published gains: a table of gamma,
