@@ -215,16 +215,18 @@ def _robot_runs(r, out: Path, cache: Path, quick: bool, controller_file) -> dict
 
 
 def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int, out: Path | None = None,
-                 quick: bool = False, needs: dict | None = None) -> dict:
+                 quick: bool = False, needs: dict | None = None, run=None) -> dict:
     """Run the jobs (syntheses, certificates, fidelity reports, robot runs, comparisons, figures) on
     ``workers`` processes before the stages that use them, each as soon as the jobs it ``needs``
     ({job: [jobs]}) have succeeded, in the order given otherwise; returns {(kind, name): result} of
     those that succeeded. A job that fails here (or whose prerequisite failed) is left to its stage,
-    which raises it in full."""
+    which raises it in full. run: the worker function (default :func:`_timed_job`; importable, it
+    runs in spawned processes)."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     needs = needs or {}
+    run = run or _timed_job
     done: dict = {}
     waiting = list(jobs)
     ctx = multiprocessing.get_context("spawn")  # clean interpreters: no forked MuJoCo, BLAS or solver state
@@ -234,7 +236,7 @@ def _solve_ahead(jobs: list[tuple[str, str]], cache: Path, workers: int, out: Pa
         def submit_ready():
             for job in [j for j in waiting if all(n in done for n in needs.get(j, ()))]:
                 waiting.remove(job)
-                futs[pool.submit(_timed_job, job[0], job[1], str(cache), str(out or ""), quick)] = job
+                futs[pool.submit(run, job[0], job[1], str(cache), str(out or ""), quick)] = job
 
         try:
             submit_ready()

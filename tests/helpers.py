@@ -13,3 +13,19 @@ def zero_controller(plant) -> Controller:
     g = {k: np.zeros((plant.s + 1, *sh)) for k, sh in shapes.items()}
     g["Ma"][0] = -np.eye(plant.n)
     return Controller(plant.name, tuple(plant.params), plant.box.lower, plant.box.upper, g)
+
+
+def logged_job(kind: str, name: str, cache: str, out: str = "", quick: bool = False):
+    """A stand-in for sim.demo's job runner (spawned workers import it from here): appends
+    "start NAME" and "end NAME" lines to ``out`` (a file), sleeps 0.3 s, fails for kind "fail";
+    returns (wall, CPU, result) as the real one does."""
+    import time
+
+    with open(out, "a") as f:
+        f.write(f"start {name}\n")
+    time.sleep(0.3)
+    if kind == "fail":
+        raise RuntimeError(f"job {name} fails")
+    with open(out, "a") as f:
+        f.write(f"end {name}\n")
+    return 0.3, 0.0, f"result {name}"

@@ -45,3 +45,19 @@ def test_demo_quick_smoke(tmp_path, capsys):
     _smoke(tmp_path, capsys, None,
            ("fidelity_unicycle.json", "fidelity_vtol.png", "fidelity_diffdrive.json", "closedloop_unicycle_30.json",
             "closedloop_vtol_4.json", "compare_vtol.png", "compare_diffdrive.png"))
+
+
+def test_jobs_ahead_start_only_after_what_they_need(tmp_path, capsys):
+    """The first stage's scheduler: a job runs once every job it needs has succeeded; one whose
+    prerequisite failed is left to its stage (not in the results); the others all run."""
+    import helpers
+
+    log = tmp_path / "log.txt"
+    jobs = [("ok", "a"), ("ok", "b"), ("fail", "c"), ("ok", "after_a_b"), ("ok", "after_c")]
+    needs = {("ok", "after_a_b"): [("ok", "a"), ("ok", "b")], ("ok", "after_c"): [("fail", "c")]}
+    res = demo._solve_ahead(jobs, tmp_path, 2, log, needs=needs, run=helpers.logged_job)
+    assert set(res) == {("ok", "a"), ("ok", "b"), ("ok", "after_a_b")} and res[("ok", "a")] == "result a"
+    lines = log.read_text().split("\n")
+    assert lines.index("start after_a_b") > max(lines.index("end a"), lines.index("end b"))
+    assert "start after_c" not in lines
+    assert "left to its stage (RuntimeError: job c fails)" in capsys.readouterr().out
