@@ -290,7 +290,9 @@ def render_trajectory(traj, model: mujoco.MjModel, out: str | Path, size=(640, 4
         bar = progress_bar(progress, n_frames, f"render {out.name}", "frame", leave=False)
     try:
         with lpvctrl.atomic_output(out) as tmp, fm:
-            with mediapy.VideoWriter(tmp, shape=fm.shape, fps=fps) as writer:
+            # x264's veryfast preset: a third of the default preset's encoding CPU, about the same size
+            # for these scenes (flat shading, a few moving bodies)
+            with mediapy.VideoWriter(tmp, shape=fm.shape, fps=fps, ffmpeg_args=["-preset", "veryfast"]) as writer:
                 for f in range(n_frames):
                     writer.add_image(fm.frame(f / fps))
                     if bar is not None:
