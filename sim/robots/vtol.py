@@ -655,9 +655,15 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
     LPV model at frozen rho; relative error max|x_mj - x_lpv| / max|x_lpv| per amplitude. The
     plant's state: with the rotor lag (n = 6) u is the rotor's command and the lagged inputs are
     compared too; without (n = 4) the rotor's activation is set to u at every step (the airframe
-    under the input itself, as the paper's plant takes it)."""
-    rig = _VtolRig(plant)
-    h = rig.model.opt.timestep
+    under the input itself, as the paper's plant takes it). Every amplitude is one VTOL of one
+    scene (independent bodies, stepped together: the callback's per-stage Python once for all)."""
+    amps = np.asarray(amplitudes, dtype=float).reshape(-1)
+    n = amps.size
+    scene = build_scene(ROBOT, n)
+    model = scene.model
+    data = mujoco.MjData(model)
+    iface = VtolInterface(model, plant, n)
+    h = model.opt.timestep
     steps = int(round(seconds / h))
     t = np.arange(steps) * h
     shape = input_sequence(t, 2)
@@ -665,32 +671,30 @@ def trajectory_errors(plant, amplitudes, rho: float = 0.6825, seconds: float = 3
     B = plant.part("B_a2", [rho])
     U0 = float(rho_to_airspeed(rho))
     lagged = plant.n == 6
-    adr = rig.iface.act_adr[0]
 
     def state():
-        x = rig.iface.state(rig.data, U0)[0]
-        return np.concatenate([x, rig.iface.rotor(rig.data)[0]]) if lagged else x
+        x = iface.state(data, U0)
+        return np.concatenate([x, iface.rotor(data)], axis=1) if lagged else x
 
+    mujoco.mj_resetData(model, data)
+    iface.set_trim(data, U0)
+    x_mj = np.zeros((steps + 1, n, plant.n))
+    x_mj[0] = state()
+    with _ForceCallback(iface, rho, U0):
+        for k in range(steps):
+            uk = amps[:, None] * shape[k][None, :]
+            iface.command(data, uk)
+            if not lagged:
+                data.act[iface.act_adr] = uk
+            mujoco.mj_step(model, data)
+            x_mj[k + 1] = state()
     out = []
-    cb = _ForceCallback(rig.iface, rho, U0)
-    for amp in amplitudes:
-        u = amp * shape
-        x_lpv = lpv_zoh_sim(A, B, u, h)
-        mujoco.mj_resetData(rig.model, rig.data)
-        rig.iface.set_trim(rig.data, U0)
-        x_mj = np.zeros_like(x_lpv)
-        x_mj[0] = state()
-        with cb:
-            for k in range(steps):
-                rig.command(u[k])
-                if not lagged:
-                    rig.data.act[adr] = u[k]
-                mujoco.mj_step(rig.model, rig.data)
-                x_mj[k + 1] = state()
-        err = float(np.max(np.abs(x_mj - x_lpv)) / max(np.max(np.abs(x_lpv)), 1e-300))
+    for j, amp in enumerate(amps):
+        x_lpv = lpv_zoh_sim(A, B, amp * shape, h)
+        err = float(np.max(np.abs(x_mj[:, j] - x_lpv)) / max(np.max(np.abs(x_lpv)), 1e-300))
         out.append({"amplitude": float(amp), "rel_error": err,
                     "max_abs_state": np.max(np.abs(x_lpv), axis=0).tolist(),
-                    "max_pitch_deg": float(np.max(np.abs(x_mj[:, 3])))})
+                    "max_pitch_deg": float(np.max(np.abs(x_mj[:, j, 3])))})
     return out
 
 
