@@ -124,10 +124,12 @@ def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = Fa
 
 
 #: rough CPU seconds of each job run ahead (a quiet 2-core machine, bench/bench_suite.py's main job),
-#: for the order they start in: the longest first, so that the two workers end together
-_JOB_COST = {("published", "vtol"): 33.0, ("robot+video", "vtol"): 30.0, ("robot+video", "unicycle"): 28.0,
-             ("example", "vtol"): 25.0, ("fidelity", "unicycle"): 22.0, ("robot+video", "diffdrive"): 18.0,
-             ("example", "unicycle"): 15.0, ("figures", "paper"): 9.0, ("published", "unicycle"): 6.0}
+#: for the order they start in: the longest first, so that the two workers end together (the two
+#: syntheses a little earlier than their own cost says: the comparisons and the figures wait for them)
+_JOB_COST = {("published", "vtol"): 36.0, ("robot+video", "vtol"): 33.0, ("robot+video", "diffdrive"): 20.0,
+             ("example", "vtol"): 19.0, ("example", "unicycle"): 18.0, ("fidelity", "unicycle"): 18.0,
+             ("robot+video", "unicycle"): 16.0, ("fidelity", "diffdrive"): 14.0, ("figures", "paper"): 10.0,
+             ("published", "unicycle"): 6.0, ("fidelity", "vtol"): 4.0}
 
 
 def _compare_controller(r, out: Path, cache: Path) -> Path:
