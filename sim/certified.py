@@ -49,14 +49,15 @@ def check_robot(robot: str, path=None) -> tuple[bool, str]:
 
     t = time.perf_counter()
     name, plant, opts, cert_opts = physical_options(robot)
-    sc = shipped.find(name, plant, full_options(opts), path=path)
+    full = full_options(opts)
+    sc = shipped.find(name, plant, full, path=path)
     label = shipped.shipped_path(name).name
     if sc is None:
         where = shipped.shipped_path(name) if path is None else path
         why = "its reason above" if Path(where).is_file() else f"no file {where}"
         return False, f"{robot}: no shipped controller usable for {name} ({why})"
     try:
-        ctrl, cert = sc.controller(plant, full_options(opts))
+        ctrl, cert = sc.controller(plant, full)
         lines = [f"synthesis certificate gamma {fmt(cert.gamma_certified)}"]
         if cert_opts is not None:
             c2 = sc.certificate(plant, ctrl, cert_opts)

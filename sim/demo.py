@@ -330,14 +330,15 @@ def main(argv=None) -> int:
     # the solver jobs are independent: run them ahead on --workers processes, most expensive first
     jobs = [] if args.no_synthesis else [(kind, p) for p in sorted(paper_plants) for kind in ("published", "example")]
     jobs += [("fidelity", r) for r in robots]  # independent of every solve: beside them, not after
+    robot_kind = "robot" if args.no_videos else "robot+video"
     if not args.no_synthesis:  # each robot's physics runs (and video) with its physical controller
-        jobs += [("robot" if args.no_videos else "robot+video", r) for r in robots if robot_of[r].physical_plant]
+        jobs += [(robot_kind, r) for r in robots if robot_of[r].physical_plant]
     needs: dict = {}
     if not args.no_synthesis:  # the comparisons and the figures need controllers: they follow their jobs
         for r in robots:
             rb = robot_of[r]
             if rb.compare_physical and rb.physical_plant:
-                needs[("compare", r)] = [("robot" if args.no_videos else "robot+video", r)]
+                needs[("compare", r)] = [(robot_kind, r)]
             elif rb.plants()["paper"].name in paper_plants:
                 needs[("compare", r)] = [("example", rb.plants()["paper"].name)]
         if not args.no_figures and paper_plants == all_paper_plants:
@@ -369,7 +370,7 @@ def main(argv=None) -> int:
 
     def physics():
         for robot in robots:
-            got = ahead_results.get(("robot", robot)) or ahead_results.get(("robot+video", robot))
+            got = ahead_results.get((robot_kind, robot))
             if got is None:  # not run ahead (one worker, no physical plant, or its job failed): here
                 cf = None if (robot_of[robot].physical_plant and not args.no_synthesis) else controller_file(robot)
                 got = _robot_runs(robot_of[robot], out, out / "cache", args.quick, cf)
