@@ -17,7 +17,7 @@ pytest.importorskip("xarray")
 pytest.importorskip("zarr")
 
 from lpvctrl.campaign.report import make_report, replay  # noqa: E402
-from lpvctrl.campaign.runner import run_campaign  # noqa: E402
+from lpvctrl.campaign.runner import gather_interruptible, run_campaign  # noqa: E402
 from lpvctrl.campaign.spec import load_spec, spec_from_dict  # noqa: E402
 from lpvctrl.campaign.store import open_results  # noqa: E402
 from lpvctrl.campaign.tasks import netsim_task, run_scenario  # noqa: E402
@@ -212,6 +212,56 @@ def test_cli_bad_spec_exits_2_without_traceback(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "did you mean 'duration'" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x.zarr").exists()
+
+
+def test_gather_interruptible_is_client_gather(client):
+    # in the futures' order whatever order they finish in; a task's error raised as gather raises it
+    futs = [client.submit(lambda k, s: (time.sleep(s), k)[1], k, 0.1 * (2 - k), pure=False) for k in range(3)]
+    assert gather_interruptible(futs) == client.gather(futs) == [0, 1, 2]
+    with pytest.raises(ZeroDivisionError):
+        gather_interruptible([client.submit(lambda: 1 / 0, pure=False)])
+    with pytest.raises(ValueError, match="distinct keys"):
+        gather_interruptible([futs[0], futs[0]])
+
+
+_RACE = """
+import logging, os, signal, sys, threading, time
+from dask.distributed import Client, LocalCluster
+from lpvctrl.campaign.runner import gather_interruptible
+errors = []
+class H(logging.Handler):
+    def emit(self, r):
+        errors.append(r.getMessage())
+logging.getLogger("tornado.application").addHandler(H())
+cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0", silence_logs=40)
+client = Client(cluster)
+for how in ("client.gather", "gather_interruptible"):
+    fut = client.submit(time.sleep, 2.0, pure=False)
+    errors.clear()
+    client.loop.add_callback(time.sleep, 0.6)  # the event loop busy when Ctrl-C comes
+    threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT)).start()
+    try:
+        client.gather([fut]) if how == "client.gather" else gather_interruptible([fut])
+        print(how, "not interrupted")
+    except KeyboardInterrupt:
+        time.sleep(1.0)  # the loop free again: what Ctrl-C left scheduled on it runs
+        print(how, "interrupted, tornado errors:", len(errors))
+    client.cancel([fut])
+client.close()
+cluster.close()
+"""
+
+
+def test_ctrl_c_while_the_event_loop_is_busy_leaves_no_traceback():
+    # The race behind a Ctrl-C traceback seen once in CI: distributed's sync() (client.gather,
+    # Future.result) answers KeyboardInterrupt by scheduling a cancel that fails when its
+    # coroutine has not started. With the loop busy the window is certain, not a matter of luck.
+    r = subprocess.run([sys.executable, "-c", _RACE], cwd=ROOT, env=_env(), capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    # the setup does reach the window (if a distributed release fixes sync(), this line says so)
+    assert "client.gather interrupted, tornado errors: 1" in r.stdout, r.stdout + r.stderr[-2000:]
+    assert "gather_interruptible interrupted, tornado errors: 0" in r.stdout, r.stdout + r.stderr[-2000:]
 
 
 @pytest.mark.integration

@@ -274,12 +274,14 @@ def _cma_search(client, space, h, x0, sigma0, seed, budget, patience, rtol, bar)
     simulations used, why it stopped, the strategy)."""
     import cma
 
+    from lpvctrl.campaign.runner import gather_interruptible
+
     used, best_f, best_x, history = 0, -math.inf, x0.copy(), []
 
     def run_batch(X):
         nonlocal used
         futs = client.map(evaluate, [space] * len(X), [np.asarray(x) for x in X], [h] * len(X), pure=False)
-        vals = client.gather(futs)
+        vals = gather_interruptible(futs)  # not client.gather: Ctrl-C while waiting stops cleanly
         used += len(X)
         if bar is not None:
             bar.update(len(X))
@@ -334,7 +336,7 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
     import cma
 
     from lpvctrl.atomic import write_json_atomic
-    from lpvctrl.campaign.runner import certified_gamma, dask_client
+    from lpvctrl.campaign.runner import certified_gamma, dask_client, gather_interruptible
     from lpvctrl.model.plantfile import load_plant
     from lpvctrl.netsim.network import controller_for, default_step
 
@@ -401,7 +403,7 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         half = client.submit(evaluate, space, best_x, h / 2.0, pure=False)
         replay = out.with_suffix(".worst.npz")
         best_f = evaluate(space, best_x, h, save=str(replay))
-        f_half = client.gather(half)
+        f_half = gather_interruptible([half])[0]
         used += 2
         if bar is not None:
             bar.update(2)

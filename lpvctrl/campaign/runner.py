@@ -13,6 +13,7 @@ cluster is closed, and KeyboardInterrupt propagates (the CLI exits 130).
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import resource
@@ -27,7 +28,8 @@ from lpvctrl.campaign.spec import CampaignSpec
 from lpvctrl.campaign.store import ResultStore, controller_sha256, create_store, git_commit
 from lpvctrl.campaign.tasks import STATUS, resolve_engine, run_scenario
 
-__all__ = ["run_campaign", "campaign_context", "certified_gamma", "check_output", "dask_client", "check_campaign_size",
+__all__ = ["run_campaign", "campaign_context", "certified_gamma", "check_output", "dask_client",
+           "gather_interruptible", "check_campaign_size",
            "check_workers", "scenario_bytes", "axis_values"]
 
 
@@ -166,9 +168,35 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     k = (os.cpu_count() or 1) if workers is None else int(workers)
     if k < 1:
         raise ValueError(f"--workers: expected a positive integer, given {workers!r}")
+    # the workers' own log at CRITICAL only: what fails in a task comes back with its result (the
+    # campaign records it, the falsifier raises it), and a stop (Ctrl-C, SIGTERM) closing the
+    # scheduler under a busy worker made it print a heartbeat traceback ("Failed to communicate
+    # with scheduler"), seen in CI after the clean one-line stop message
     cluster = LocalCluster(n_workers=k, threads_per_worker=1, processes=True, dashboard_address=":0",
-                           silence_logs=40)
+                           silence_logs=logging.CRITICAL)
     return Client(cluster), cluster
+
+
+def gather_interruptible(futures: list) -> list:
+    """The futures' results in their order, as ``client.gather`` gives them (a task's error is
+    raised), waited for through ``as_completed``: its wait is a threading condition, so Ctrl-C
+    (or SIGTERM, raised as :class:`lpvctrl.atomic.Terminated`) while waiting stops cleanly.
+    ``client.gather`` and ``Future.result`` wait in distributed's ``sync()``, whose
+    KeyboardInterrupt handler can run before the coroutine it cancels exists (distributed
+    2026.8.0: "NameError: cannot access free variable 'future'", a traceback on stderr)."""
+    from concurrent.futures import CancelledError
+
+    from dask.distributed import as_completed
+
+    pos = {f.key: k for k, f in enumerate(futures)}
+    if len(pos) != len(futures):
+        raise ValueError("gather_interruptible: the futures must have distinct keys (submit with pure=False)")
+    out: list = [None] * len(futures)
+    for f, res in as_completed(futures, with_results=True, raise_errors=True):
+        if f.cancelled() or isinstance(res, CancelledError):
+            raise CancelledError(f"task {f.key} was cancelled on the cluster")
+        out[pos[f.key]] = res
+    return out
 
 
 def _peak_rss_mb() -> float:
@@ -268,7 +296,9 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
                              pure=False)
 
     futures = {}
-    ac = as_completed()
+    # results arrive with their futures: no Future.result() (distributed's sync(), which a Ctrl-C
+    # can catch half set up; see gather_interruptible)
+    ac = as_completed(with_results=True, raise_errors=False)
     interrupted = False
     try:
         for i in it:
@@ -277,11 +307,11 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, workers: int | None = N
             ac.add(f)
             if len(futures) >= window:
                 break
-        for f in ac:
+        for f, res in ac:
             _, i = futures.pop(f.key)
-            try:
-                res = f.result()
-            except Exception as exc:  # a worker lost for good, a scheduler error: record, go on
+            if f.status == "error" or f.cancelled() or not isinstance(res, dict):
+                # a worker lost for good, a scheduler error: record, go on
+                exc = res[1] if f.status == "error" else res
                 res = {"index": i, "status": 2, "error": f"{type(exc).__name__}: {exc} (on the cluster)",
                        "metrics": {}, "seconds": math.nan}
             f.release()
