@@ -2,7 +2,9 @@
 
 Each N runs in its own subprocess so that its peak memory (max RSS) is its own. Prints a table
 and writes bench/results/netsim.json: wall time, peak memory, simulated/wall ratio, steps, and
-the cost per agent-step (linear cost in N means this stays flat).
+the cost per agent-step (linear cost in N means this stays flat); then the same run as a user
+types it, ``lpvctrl simulate vtol --agents N --duration 60 --disturbance pulse --out F --quiet``,
+timed as a whole process (imports, plant and controller checks, the file written).
 
     python bench/bench_netsim.py [--agents 4 100 1000 10000] [--duration 60]
 """
@@ -51,6 +53,19 @@ def one(N: int, duration: float) -> dict:
     }
 
 
+def whole_process(N: int, duration: float) -> dict:
+    """The CLI run timed from the outside: wall seconds of the whole process."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        cmd = [sys.executable, "-m", "lpvctrl", "simulate", "vtol", "--agents", str(N), "--duration", str(duration),
+               "--disturbance", "pulse", "--out", str(Path(d) / "run.npz"), "--quiet"]
+        t = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True, text=True)
+        wall = time.perf_counter() - t
+    return {"cli_wall_s": wall, "cli_sim_over_wall": duration / wall, "cli": " ".join(["lpvctrl"] + cmd[3:-3])}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--agents", type=int, nargs="+", default=[4, 100, 1000, 10000])
@@ -63,19 +78,22 @@ def main(argv=None) -> int:
         return 0
     rows = []
     print(f"{'N':>6} {'step':>6} {'steps':>6} {'wall s':>8} {'sim/wall':>9} {'us/step':>8} "
-          f"{'ns/agent-step':>13} {'peak MiB':>9}")
+          f"{'ns/agent-step':>13} {'peak MiB':>9} {'CLI wall s':>10} {'CLI sim/wall':>12}")
     for N in a.agents:
         out = subprocess.run([sys.executable, __file__, "--one", str(N), "--duration", str(a.duration)],
                              check=True, capture_output=True, text=True).stdout
         r = json.loads(out.strip().splitlines()[-1])
+        r.update(whole_process(N, a.duration))
         rows.append(r)
         print(f"{r['N']:>6} {r['step_s']:>6} {r['n_steps']:>6} {r['wall_s']:>8.3f} {r['sim_over_wall']:>9.1f} "
-              f"{r['us_per_step']:>8.1f} {r['ns_per_agent_step']:>13.1f} {r['peak_rss_MiB']:>9.1f}", flush=True)
+              f"{r['us_per_step']:>8.1f} {r['ns_per_agent_step']:>13.1f} {r['peak_rss_MiB']:>9.1f} "
+              f"{r['cli_wall_s']:>10.2f} {r['cli_sim_over_wall']:>12.1f}", flush=True)
     path = Path(a.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     meta = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
             "python": platform.python_version(), "plant": "vtol", "controller": "published (48)-(51)",
-            "integrator": "RK4 + cubic Hermite history", "target": "N = 1000 >= 10x real time"}
+            "integrator": "RK4 + cubic Hermite history", "target": "N = 1000 >= 13x real time as a whole process (issue 17)",
+            "note": "timed while another job held one of the two cores" if os.environ.get("BENCH_LOADED") else "quiet"}
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps({"meta": meta, "runs": rows}, indent=1))
     os.replace(tmp, path)

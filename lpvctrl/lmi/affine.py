@@ -12,10 +12,13 @@ scalars (B, 1, 1). Constants broadcast.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import cvxpy as cp
 import numpy as np
 from scipy import sparse
+
+if TYPE_CHECKING:  # cvxpy is imported by lmi_constraint, when a cvxpy problem is built
+    import cvxpy as cp
 
 __all__ = ["VarLayout", "tr", "bblock", "lmi_coefficients", "lmi_constraint"]
 
@@ -116,6 +119,8 @@ def lmi_coefficients(fun, layout: VarLayout, chunks: list[dict] | None = None) -
 def lmi_constraint(x: cp.Variable, f0: np.ndarray, F: sparse.csr_matrix, margin: float = 0.0) -> cp.Constraint:
     """The cvxpy constraint ``f0 + sum_k x_k F_k  <=  -margin I`` (negative semidefinite);
     F as returned by :func:`lmi_coefficients`."""
+    import cvxpy as cp
+
     m = f0.shape[0]
     expr = cp.reshape(F.T @ x + (f0 + margin * np.eye(m)).reshape(m * m), (m, m), order="C")
     return expr << 0

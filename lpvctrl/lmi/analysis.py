@@ -70,7 +70,6 @@ import time
 from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
-import cvxpy as cp
 import numpy as np
 from scipy import sparse
 
@@ -545,6 +544,8 @@ class _AnalysisProblem:
                             + len(self.points) + 2, d, self.nw, self.nz,
                             6 * d + self.nw + self.nz if self.wirt else None)  # lmi/size.py
         self.basis = layout.basis_chunks()
+        import cvxpy as cp  # here, not at the top: a certificate that solves nothing does not pay its import
+
         self.x = cp.Variable(layout.size, name="x")
         # the problem's own numbers, for the witness store (lmi/witness.py): each LMI is added as it is built
         self.pkey = witness.ProblemKey("analysis", o.form, o.functional, o.region, o.solver, tuple(o.fallback), o.eps,
@@ -678,6 +679,8 @@ class _AnalysisProblem:
 
     def _build_objective(self) -> None:
         """Minimise gamma (mu), or feasibility at gamma_fixed; gamma = 0 for a stability test."""
+        import cvxpy as cp
+
         x, cons = self.x, self.cons
         if self.o.gamma_fixed is None:
             e_gamma = np.zeros(self.layout.size)

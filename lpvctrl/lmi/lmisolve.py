@@ -1,4 +1,4 @@
-"""LMI problems handed to Clarabel as problem data, without cvxpy's reduction chain.
+"""LMI problems handed to Clarabel or SDPA as problem data, without cvxpy's reduction chain.
 
 A problem is ``minimise c^T x`` subject to LMIs ``f0 + sum_k x_k F_k <= -margin I`` (the
 (f0, F) pairs of :func:`lpvctrl.lmi.affine.lmi_coefficients`) and linear rows ``a^T x >= b``.
@@ -10,20 +10,33 @@ A problem met again (the same numbers: every LMI, margin, linear row, the object
 settings) is answered from the witness store (:mod:`lpvctrl.lmi.witness`) when its stored x
 satisfies every LMI and row here (numpy eigenvalues, no solver); the callers' own re-checks run
 on it as on a solved x. Only solved x's are stored.
+
+:meth:`LMIProblem.solve_sdpa` hands the same data to SDPA (sdpap's CLP form ``A x - b in J``,
+x free): the synthesis's path with the default solver, which then needs neither cvxpy's import
+(about 1 s, scipy.stats included) nor its canonicalisation; its status is judged as
+:func:`lpvctrl.lmi.solvers.solve` judges cvxpy's, and it is interruptible in the same way.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
 
-from lpvctrl.lmi.solvers import Infeasible, SolverFailed
+from lpvctrl.lmi.solvers import Inaccurate, Infeasible, SolveReport, SolverFailed
 
-__all__ = ["LMIProblem", "DirectReport", "svec_matrix", "DEFAULT_SETTINGS"]
+__all__ = ["LMIProblem", "DirectReport", "svec_matrix", "DEFAULT_SETTINGS", "SDPA_STATUS"]
+
+#: SDPA's phase value -> the status words of cvxpy's SDPA interface (so that a direct solve and a
+#: solve through cvxpy are judged alike; tests/test_lmisolve_sdpa.py solves both)
+SDPA_STATUS = {"pdOPT": "optimal", "pFEAS": "optimal_inaccurate", "dFEAS": "optimal_inaccurate",
+               "pdFEAS": "optimal_inaccurate", "pdINF": "infeasible", "pFEAS_dINF": "unbounded",
+               "pINF_dFEAS": "infeasible", "pUNBD": "unbounded", "dUNBD": "infeasible", "noINFO": "solver_error"}
 
 #: Clarabel settings of every direct solve (``settings`` of :meth:`LMIProblem.solve` override
 #: them): faer's supernodal factorisation of the KKT system, whose dense blocks (one per PSD cone)
@@ -167,3 +180,74 @@ class LMIProblem:
         if status not in ("Solved", "AlmostSolved"):
             raise SolverFailed(f"{label}: Clarabel stopped with status {status}", status=status)
         return np.asarray(sol.x, float), rep
+
+    def clp_data(self):
+        """(A, b, l, s): the problem as ``A x - b in J`` with J = R^l_+ x the PSD cones of sizes s
+        (full m * m blocks, vec column by column), x free: a linear row a^T x >= b is (a, b), an
+        LMI f0 + margin I + sum x_k F_k <= 0 is -(f0 + margin I + sum x_k F_k) >= 0."""
+        rows, rhs = [], []
+        if self._lin_A:
+            rows.append(sparse.csr_matrix(np.array(self._lin_A)))
+            rhs.append(np.array(self._lin_b))
+        sizes = []
+        for f0m, F in self._raw:
+            m = f0m.shape[0]
+            rows.append(-(F.T.tocsr()))  # (m * m, n); F_k symmetric: row- and column-major vec agree
+            rhs.append(f0m.T.reshape(-1))
+            sizes.append(m)
+        A = sparse.vstack(rows, format="csc") if rows else sparse.csc_matrix((0, self.n))
+        b = np.concatenate(rhs) if rhs else np.zeros(0)
+        return A, b, len(self._lin_b), sizes
+
+    def solve_sdpa(self, c: np.ndarray, *, label: str = "LMI problem", progress: bool = False,
+                   **opts) -> tuple[np.ndarray, SolveReport]:
+        """x minimising c^T x with SDPA (sdpap), ``opts`` over :data:`lpvctrl.lmi.solvers.SOLVER_LIMITS`;
+        (x, SolveReport) as :func:`lpvctrl.lmi.solvers.solve` reports (status in cvxpy's words,
+        the iterations parsed from SDPA's log). Raises Infeasible / Inaccurate / SolverFailed as
+        that function does. Not answered from the witness store (the synthesis has its own cache)."""
+        from lpvctrl.lmi import solvers as sv
+
+        t0 = time.perf_counter()
+        A, b, n_lin, sizes = self.clp_data()
+        opts = {**sv.SOLVER_LIMITS["SDPA"], **opts, "print": "display"}
+        c = np.asarray(c, float).reshape(-1)
+        if c.shape != (self.n,):
+            raise ValueError(f"{label}: the objective has {c.size} entries, the problem {self.n} variables")
+
+        def job():
+            import sdpap
+
+            K = sdpap.SymCone(f=self.n)
+            J = sdpap.SymCone(l=n_lin, s=tuple(sizes))
+            with warnings.catch_warnings(record=True) as caught:  # (in the child too: they come back)
+                warnings.simplefilter("always")
+                x, _, info, _, _ = sdpap.solve(A, b, c, K, J, dict(opts))
+            return (np.asarray(x.toarray(), float).reshape(-1), str(info["phasevalue"]), float(info["primalObj"]),
+                    [str(w.message) for w in caught])
+
+        setup = time.perf_counter() - t0
+        cap = sv._FdCapture(sv._ITER_PATTERNS.get("SDPA"), progress, label)
+        with sv._interruptible(label, "SDPA"), cap:
+            if sv._exit_mode() and hasattr(os, "fork") and threading.current_thread() is threading.main_thread():
+                x, phase, obj, said_warnings = sv.run_in_child(job)  # SDPA holds the GIL: Ctrl-C is the parent's
+            else:
+                x, phase, obj, said_warnings = job()
+        wall = time.perf_counter() - t0
+        status = SDPA_STATUS.get(phase, "solver_error")
+        words = sv._solver_words(cap.lines)
+        said = f" (solver says: {words})" if words else ""
+        if status == "solver_error":
+            raise Infeasible(f"{label}: solver SDPA failed (phase {phase}{'; ' + words if words else ''}); "
+                             "treated as infeasible", status="solver_error")
+        if status in ("infeasible", "unbounded"):
+            raise Infeasible(f"{label}: solver SDPA reports the LMIs {status}{said}", status=status)
+        iters = cap.history[-1][0] if cap.history else None
+        if status == "optimal_inaccurate" and iters is not None and iters >= opts["maxIteration"]:
+            raise Inaccurate(f"{label}: solver SDPA stopped at its iteration limit ({iters} iterations, status "
+                             f"{status!r}{said}) after {wall:.1f} s: neither a solution nor a proof of infeasibility",
+                             status=status)
+        if not np.all(np.isfinite(x)):
+            raise SolverFailed(f"{label}: solver SDPA returned a non-finite x (phase {phase})", status=status)
+        return x, SolveReport(solver="SDPA", status=status, inaccurate=status == "optimal_inaccurate",
+                              solve_time=wall - setup, compile_time=setup, objective=obj, history=cap.history,
+                              warnings=said_warnings)

@@ -107,19 +107,19 @@ _HOLDS_GIL = {"SDPA"}
 _CHILDREN: set[int] = set()
 
 
-def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
-    """problem.solve in a forked child; the status, value, statistics and variable values come
-    back through a pipe (pickled) and are set on ``problem`` as cvxpy's own unpacking does. A
-    cvxpy SolverError in the child is raised here."""
+def run_in_child(job):
+    """``job()`` in a forked child (for native solvers that hold the GIL, see above); its return
+    value (picklable) comes back through a pipe. An exception of ``job`` is raised here (the same
+    exception when it pickles, else a RuntimeError with its text); a child that ends without an
+    answer is a SolverFailed ("crashed"). The parent waits in Python, so Ctrl-C and SIGTERM are
+    handled at once, and the child never outlives it."""
     import pickle
-
-    import cvxpy as cp
 
     r, w = os.pipe()
     sys.stdout.flush()
     sys.stderr.flush()
     pid = os.fork()
-    if pid == 0:  # child: solve, send the result, leave without running any parent cleanup
+    if pid == 0:  # child: run, send the answer, leave without running any parent cleanup
         code = 0
         try:
             os.close(r)
@@ -128,12 +128,13 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
                 if signal.getsignal(sig) is not signal.SIG_IGN:  # (SIGHUP stays ignored under nohup)
                     signal.signal(sig, signal.SIG_DFL)
             try:
-                problem.solve(solver=solver, verbose=True, **opts)
-                payload = {"status": problem.status, "value": problem._value,
-                           "stats": problem.solver_stats, "compile": problem.compilation_time,
-                           "vars": [v.value for v in problem.variables()]}
-            except cp.error.SolverError as exc:
-                payload = {"solver_error": str(exc)}
+                payload = {"value": job()}
+            except Exception as exc:  # noqa: BLE001 - raised again in the parent
+                try:
+                    pickle.dumps(exc)
+                    payload = {"error": exc}
+                except Exception:  # noqa: BLE001
+                    payload = {"error": RuntimeError(f"{type(exc).__name__}: {exc}")}
             data = pickle.dumps(payload)
             with os.fdopen(w, "wb") as f:
                 f.write(data)
@@ -163,11 +164,29 @@ def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
         _CHILDREN.discard(pid)
         os.close(r)
     if not chunks or os.waitstatus_to_exitcode(status) != 0:
-        raise SolverFailed(f"solver {solver}: the solve process ended without a result "
+        raise SolverFailed(f"the solve process ended without a result "
                            f"(exit status {os.waitstatus_to_exitcode(status)})", status="crashed")
     payload = pickle.loads(b"".join(chunks))
-    if "solver_error" in payload:
-        raise cp.error.SolverError(payload["solver_error"])
+    if "error" in payload:
+        raise payload["error"]
+    return payload["value"]
+
+
+def _solve_in_child(problem: cp.Problem, solver: str, opts: dict) -> None:
+    """problem.solve in a forked child (:func:`run_in_child`); the status, value, statistics and
+    variable values are set on ``problem`` as cvxpy's own unpacking does. A cvxpy SolverError in
+    the child is raised here."""
+    def job():
+        problem.solve(solver=solver, verbose=True, **opts)
+        return {"status": problem.status, "value": problem._value, "stats": problem.solver_stats,
+                "compile": problem.compilation_time, "vars": [v.value for v in problem.variables()]}
+
+    try:
+        payload = run_in_child(job)
+    except SolverFailed as exc:
+        if exc.status == "crashed":
+            raise SolverFailed(f"solver {solver}: {exc}", status="crashed") from None
+        raise
     for v, val in zip(problem.variables(), payload["vars"]):
         v.value = val
     problem._status = payload["status"]
@@ -270,11 +289,18 @@ def available_solvers() -> list[str]:
     return list(_installed_sdp_solvers())
 
 
+#: the SDP solvers cvxpy can call and the Python module each one needs
+SDP_SOLVER_MODULES = {"CLARABEL": "clarabel", "SCS": "scs", "SDPA": "sdpap", "CVXOPT": "cvxopt", "MOSEK": "mosek"}
+
+
 @functools.lru_cache(maxsize=1)
 def _installed_sdp_solvers() -> tuple[str, ...]:
-    import cvxpy as cp
+    """The SDP solvers whose module is installed, found without importing them or cvxpy (whose
+    own ``installed_solvers`` imports cvxpy, about 1 s, and every solver it knows;
+    tests/test_solvers.py checks that both lists agree)."""
+    import importlib.util
 
-    return tuple(s for s in cp.installed_solvers() if s in ("CLARABEL", "SCS", "SDPA", "CVXOPT", "MOSEK"))
+    return tuple(name for name, mod in SDP_SOLVER_MODULES.items() if importlib.util.find_spec(mod) is not None)
 
 
 def check_solver(solver) -> str:

@@ -19,9 +19,9 @@ Either keeps L multi-affine in (rho, rho_dot, lam), so the vertices stay exact.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import cvxpy as cp
 import numpy as np
 
 from lpvctrl.lmi.size import check_synthesis_size
@@ -29,6 +29,10 @@ from lpvctrl.lmi.size import check_synthesis_size
 from lpvctrl.model.plant import AssumptionError, Plant
 from lpvctrl.options import GRAD, ControllerRho, DelayRate, Mode
 from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
+from lpvctrl.lmi.lmisolve import LMIProblem
+
+if TYPE_CHECKING:  # cvxpy is imported where the cvxpy form of a problem is first asked for
+    import cvxpy as cp
 
 __all__ = ["SynthesisProblem", "SynthesisMismatch", "build_synthesis", "points_per_axis", "synthesis_points", "synthesis_layout", "lmi_matrix", "lmi_blocks_numeric"]
 
@@ -63,11 +67,15 @@ def check_vertex_exactness(plant: Plant) -> None:
 
 @dataclass
 class SynthesisProblem:
-    """The built problem: the cvxpy Problem over one decision vector ``x``, its layout (names and
-    shapes of the variables), the scheduling points, rate vertices, lam values and strictness eps."""
+    """The built problem over one decision vector: its LMIs as numbers (``lmis``: (f0, F, margin),
+    ``f0 + sum_k x_k F_k <= -margin I``), the objective gamma as a coefficient row, the layout
+    (names and shapes of the variables), the scheduling points, rate vertices, lam values and
+    strictness eps. :meth:`direct` hands them to a solver as data (:class:`LMIProblem`);
+    ``problem`` and ``x`` are the same problem in cvxpy, built on first use (cvxpy is imported
+    only then)."""
 
-    problem: cp.Problem
-    x: cp.Variable
+    lmis: list
+    gamma_row: tuple
     layout: VarLayout
     points: np.ndarray
     rate_vertices: np.ndarray
@@ -77,21 +85,65 @@ class SynthesisProblem:
     n_lmis: int
     delay_rate: DelayRate = GRAD
     mismatch: tuple = ()
+    _x: object = field(default=None, repr=False)
+    _problem: object = field(default=None, repr=False)
 
-    def linear(self, fun) -> cp.Expression:
-        """A scalar affine function of the variables (numpy, batched) as a cvxpy expression."""
+    @property
+    def x(self) -> "cp.Variable":
+        if self._x is None:
+            import cvxpy as cp
+
+            self._x = cp.Variable(self.layout.size, name="x")
+        return self._x
+
+    @property
+    def problem(self) -> "cp.Problem":
+        """minimise gamma subject to every LMI and gamma >= 0, in cvxpy."""
+        if self._problem is None:
+            import cvxpy as cp
+
+            cons = [lmi_constraint(self.x, f0, F, margin) for f0, F, margin in self.lmis]
+            a, a0 = self.gamma_row
+            gamma = a @ self.x + a0
+            self._problem = cp.Problem(cp.Minimize(gamma), cons + [gamma >= 0])
+        return self._problem
+
+    def linear_coefficients(self, fun) -> tuple[np.ndarray, float]:
+        """(a, a0) of a scalar affine function of the variables (numpy, batched): a @ x + a0."""
         f0, F = lmi_coefficients(lambda v: np.asarray(fun(v)).reshape(-1, 1, 1), self.layout)
-        return F[:, 0].toarray().ravel() @ self.x + f0[0, 0]
+        return F[:, 0].toarray().ravel(), float(f0[0, 0])
 
-    def constraint(self, fun, margin: float = 0.0) -> cp.Constraint:
-        """fun(v) <= -margin I for a symmetric affine matrix function of the variables."""
+    def linear(self, fun) -> "cp.Expression":
+        """A scalar affine function of the variables (numpy, batched) as a cvxpy expression."""
+        a, a0 = self.linear_coefficients(fun)
+        return a @ self.x + a0
+
+    def lmi(self, fun, margin: float = 0.0) -> tuple:
+        """(f0, F, margin) of fun(v) <= -margin I, a symmetric affine matrix function of the variables."""
         f0, F = lmi_coefficients(fun, self.layout)
-        return lmi_constraint(self.x, f0, F, margin)
+        return f0, F, margin
 
-    def values(self) -> dict:
-        """The solved variables by name (lists for the affine ones; P~ as a full stack, Q~ = 0 when
-        delay_rate="any", see :func:`full_values`), gamma as a float."""
-        v = full_values(self.plant, self.layout.unpack(self.x.value))
+    def constraint(self, fun, margin: float = 0.0) -> "cp.Constraint":
+        """fun(v) <= -margin I for a symmetric affine matrix function of the variables."""
+        return lmi_constraint(self.x, *self.lmi(fun, margin))
+
+    def direct(self, extra_lmis=(), extra_rows=()) -> LMIProblem:
+        """Every LMI and gamma >= 0 as an :class:`LMIProblem`, with ``extra_lmis`` ((f0, F, margin))
+        and ``extra_rows`` ((a, b): a^T x >= b) added."""
+        lp = LMIProblem(self.layout.size)
+        for f0, F, margin in (*self.lmis, *extra_lmis):
+            lp.add_lmi(f0, F, margin)
+        a, a0 = self.gamma_row
+        lp.add_linear(a, -a0)
+        for a, b in extra_rows:
+            lp.add_linear(a, b)
+        return lp
+
+    def values(self, x: np.ndarray | None = None) -> dict:
+        """The variables at ``x`` (default: the cvxpy variable's value after a cvxpy solve) by name
+        (lists for the affine ones; P~ as a full stack, Q~ = 0 when delay_rate="any", see
+        :func:`full_values`), gamma as a float."""
+        v = full_values(self.plant, self.layout.unpack(self.x.value if x is None else x))
         v["gamma"] = float(np.asarray(v["gamma"]).reshape(()))
         return v
 
@@ -278,7 +330,6 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
     pts = synthesis_points(plant, mode, grid) if points is None else np.atleast_2d(points)
     layout = synthesis_layout(plant, delay_rate)
     check_synthesis_size(plant, len(pts), layout.size)  # refuse before allocating what cannot fit (lmi/size.py)
-    x = cp.Variable(layout.size, name="x")
     basis = layout.basis_chunks()
     lams = tuple(dict.fromkeys(plant.lam_range))
     rv = plant.box.rate_vertices()
@@ -287,17 +338,16 @@ def build_synthesis(plant: Plant, mode: str = "vertex", grid: int | None = None,
         for rd in rv:
             for lam in lams:
                 f0, F = lmi_coefficients(lambda v: lmi_matrix(plant, v, rho, rd, lam, delay_rate, mismatch), layout, basis)
-                cons.append(lmi_constraint(x, f0, F, eps))
+                cons.append((f0, F, eps))
     n_lmis = len(cons)
     for rho in plant.box.vertices():  # P~(rho) > 0 on the box: affine, so the vertices suffice
         f0, F = lmi_coefficients(lambda v: -_affine(full_values(plant, v)["Pt"], rho), layout, basis)
-        cons.append(lmi_constraint(x, f0, F, eps))
+        cons.append((f0, F, eps))
     for name in (("Qt", "Rt") if delay_rate.uses_Q else ("Rt",)):
         f0, F = lmi_coefficients(lambda v: -v[name], layout, basis)
-        cons.append(lmi_constraint(x, f0, F, eps))
-    sp = SynthesisProblem(None, x, layout, pts, rv, lams, eps, plant, n_lmis, delay_rate, mismatch)
-    gamma = sp.linear(lambda v: v["gamma"])
-    sp.problem = cp.Problem(cp.Minimize(gamma), cons + [gamma >= 0])
+        cons.append((f0, F, eps))
+    sp = SynthesisProblem(cons, (np.zeros(0), 0.0), layout, pts, rv, lams, eps, plant, n_lmis, delay_rate, mismatch)
+    sp.gamma_row = sp.linear_coefficients(lambda v: v["gamma"])
     return sp
 
 

@@ -7,7 +7,6 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-import cvxpy as cp
 import numpy as np
 
 from lpvctrl.certify.certificate import Certificate, certify
@@ -270,8 +269,7 @@ def _mismatch_channels(plant: Plant, mismatch, mismatch_eps, controller_rho: str
     def gamma_of(e):
         spx = build_synthesis(plant, mode=mode, grid=grid, eps=eps, delay_rate=delay_rate, mismatch=make(e))
         try:
-            solve(spx.problem, solver, label=f"mismatch eps {e:.3g}")
-            g = spx.values()["gamma"]
+            g = _solve_synthesis(spx, solver, f"mismatch eps {e:.3g}", False)[1]["gamma"]
         except SolverFailed:
             g = np.inf
         search.append((float(e), float(g)))
@@ -320,13 +318,41 @@ def mismatch_line_search(gamma_of, golden_steps: int = 4) -> float:
     return min(tried, key=lambda p: p[1])[0]
 
 
+#: the solver whose synthesis problems are handed over as data (LMIProblem.solve_sdpa), not through
+#: cvxpy: the same problem (tests/test_lmisolve_sdpa.py solves it both ways), without cvxpy's
+#: import and canonicalisation (about 1.3 s of a 3 s synthesis)
+DIRECT_SOLVERS = ("SDPA",)
+
+
+def _solve_synthesis(sp: SynthesisProblem, solver: str, label: str, progress: bool, *, objective=None,
+                     extra_lmis=(), extra_rows=()) -> tuple[SolveReport, dict]:
+    """Minimise gamma (or ``objective``, (a, a0)) over the synthesis LMIs and the extra ones; the
+    report and the solution's values. SDPA gets the problem as data; another solver through cvxpy."""
+    a, a0 = sp.gamma_row if objective is None else objective
+    if solver in DIRECT_SOLVERS:
+        x, rep = sp.direct(extra_lmis, extra_rows).solve_sdpa(a, label=label, progress=progress)
+        rep.objective += a0
+        return rep, sp.values(x)
+    if objective is None and not extra_lmis and not extra_rows:
+        prob = sp.problem
+    else:
+        import cvxpy as cp
+
+        from lpvctrl.lmi.affine import lmi_constraint
+
+        extra = [lmi_constraint(sp.x, f0, F, margin) for f0, F, margin in extra_lmis]
+        extra += [r @ sp.x >= b for r, b in extra_rows]
+        prob = cp.Problem(cp.Minimize(a @ sp.x + a0), sp.problem.constraints + extra)
+    rep = solve(prob, solver, progress=progress, label=label)
+    return rep, sp.values()
+
+
 def _gamma_pass(sp: SynthesisProblem, solver: str, why: _Explain, progress: bool) -> tuple[SolveReport, dict]:
     """The first pass: minimise gamma; its report and the solution's values."""
     try:
-        rep = solve(sp.problem, solver, progress=progress, label="minimise gamma")
+        return _solve_synthesis(sp, solver, "minimise gamma", progress)
     except Infeasible as exc:
         raise why(exc) from None
-    return rep, sp.values()
 
 
 def _conditioning_pass(sp: SynthesisProblem, values: dict, gamma_star: float, cond_info: dict,
@@ -337,14 +363,14 @@ def _conditioning_pass(sp: SynthesisProblem, values: dict, gamma_star: float, co
     from lpvctrl.lmi.affine import bblock
 
     eye = beta * np.eye(sp.plant.n)
-    extra = [sp.linear(lambda v: v["gamma"]) <= gamma_slack * gamma_star,
-             sp.constraint(lambda v: -bblock([[v["Y"], eye + 0 * v["X"]], [eye + 0 * v["X"], v["X"]]]))]
-    trace = sp.linear(lambda v: np.trace(v["X"], axis1=-2, axis2=-1) + np.trace(v["Y"], axis1=-2, axis2=-1))
-    prob2 = cp.Problem(cp.Minimize(trace), sp.problem.constraints + extra)
+    g, g0 = sp.gamma_row
+    rows = [(-g, g0 - gamma_slack * gamma_star)]  # gamma <= gamma_slack * gamma*
+    lmis = [sp.lmi(lambda v: -bblock([[v["Y"], eye + 0 * v["X"]], [eye + 0 * v["X"], v["X"]]]))]
+    trace = sp.linear_coefficients(lambda v: np.trace(v["X"], axis1=-2, axis2=-1) + np.trace(v["Y"], axis1=-2, axis2=-1))
     try:
-        rep2 = solve(prob2, solver, progress=progress, label="condition (min tr X + tr Y)")
+        rep2, cond_values = _solve_synthesis(sp, solver, "condition (min tr X + tr Y)", progress, objective=trace,
+                                             extra_lmis=lmis, extra_rows=rows)
         reports["condition"] = rep2
-        cond_values = sp.values()
         worst = _max_eig(sp, cond_values)
         if worst < 0:
             cond_info.update(status=rep2.status, beta=beta, gamma_slack=gamma_slack, max_eig=worst)
