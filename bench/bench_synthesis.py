@@ -24,7 +24,7 @@
    the project's full certificate); VTOL grid mode (50 points) with the fast certificate, with
    and without conditioning. Targets: VTOL <= 3 s and < 1 GB, unicycle <= 3 s, VTOL grid <= 5 min
    and <= 4 GB. "median s" is in-process wall (synthesis + certificate), "process s" the whole
-   subprocess (imports included: cvxpy alone takes about 1.3 s). ``--profile`` adds a cProfile
+   subprocess (imports included; the SDPA synthesis no longer imports cvxpy, which alone takes about 1.2 s). ``--profile`` adds a cProfile
    of the VTOL fast case (top functions by cumulative time).
 Each case runs in a fresh subprocess so that peak memory is its own.
 """

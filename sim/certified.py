@@ -9,6 +9,11 @@
     minutes), with the multipliers of its certificates (their analysis LMIs are answered by the
     witness store when the cache solved them; otherwise solved again). Each written file is
     re-checked as ``check`` does before it replaces the old one.
+``python -m sim.certified witnesses``  solve the paper's certificates afresh (the published
+    gains' and the paper examples' syntheses', as the main job runs them; about a minute) and
+    replace ``lpvctrl/examples/witness`` with their witnesses and failure markers
+    (``lpvctrl.lmi.witness``): a fresh clone then re-checks those certificates instead of solving them. Run it when a test says the
+    shipped witnesses no longer answer the published certificates.
 """
 
 from __future__ import annotations
@@ -25,7 +30,11 @@ import time  # noqa: E402
 
 from ._cli import entry_point  # noqa: E402
 
-__all__ = ["main", "check_robot", "write_robot"]
+__all__ = ["main", "check_robot", "write_robot", "write_witnesses", "PAPER_PLANTS"]
+
+#: the paper's examples, whose certificates the main job computes (the published gains' and the
+#: vertex syntheses')
+PAPER_PLANTS = ("unicycle", "vtol")
 
 
 def _robots(names) -> list[str]:
@@ -102,18 +111,67 @@ def write_robot(robot: str, cache_dir=None, progress: bool = True, controller=No
     return final, line
 
 
+def write_witnesses() -> tuple[Path, int]:
+    """Solve the paper's certificates with an empty store (the shipped witnesses not looked up) and
+    replace :data:`lpvctrl.lmi.witness.SHIPPED_FOLDER` with the witnesses found: (folder, count)."""
+    import shutil
+    import tempfile
+
+    import lpvctrl
+    from lpvctrl.app.api import certify_controller
+    from lpvctrl.atomic import atomic_output
+    from lpvctrl.lmi import witness
+    from lpvctrl.paper.published import published_controller
+
+    if not witness.enabled():
+        raise ValueError("LPVCTRL_WITNESS=0: the witness store is off, so no witness would be kept")
+    dest = witness.SHIPPED_FOLDER
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        before, shipped_before = witness.use_folder(d / "witness"), witness.SHIPPED_FOLDER
+        witness.SHIPPED_FOLDER = None
+        witness.clear_memory()
+        try:
+            for name in PAPER_PLANTS:  # as the main job's jobs "published" and "example" run them
+                certify_controller(published_controller(name), name)
+                lpvctrl.cached_synthesis(name, d / "cache", mode="vertex")
+        finally:
+            witness.use_folder(before)
+            witness.SHIPPED_FOLDER = shipped_before
+            witness.clear_memory()
+        found = sorted(f for f in (d / "witness").iterdir() if f.suffix in (".npz", ".failed"))
+        if not found:
+            raise ValueError("no witness was stored: nothing solved?")
+        dest.mkdir(parents=True, exist_ok=True)
+        for f in found:
+            with atomic_output(dest / f.name) as tmp:
+                shutil.copyfile(f, tmp)
+        keep = {f.name for f in found}
+        for old in dest.iterdir():
+            if old.suffix in (".npz", ".failed") and old.name not in keep:
+                old.unlink()
+    return dest, len(found)
+
+
 @entry_point("python -m sim.certified")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.certified", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[1:]))
-    ap.add_argument("action", choices=["check", "write"], help="re-check the shipped files, or write them from the cache")
+    ap.add_argument("action", choices=["check", "write", "witnesses"],
+                    help="re-check the shipped files, write them from the cache, or write the paper's shipped witnesses")
     ap.add_argument("robots", nargs="*", metavar="ROBOT", help="robots with a physical plant (default: every one)")
     ap.add_argument("--controller", metavar="FILE", default=None,
                     help="write: the controller file to ship (one robot; default: its physical controller from the cache)")
     args = ap.parse_args(argv)
     if args.controller is not None and (args.action != "write" or len(args.robots) != 1):
         ap.error(f"--controller: expected with 'write' and one ROBOT, got {args.action!r} and {len(args.robots)} robots")
+    if args.action == "witnesses":
+        if args.robots or args.controller is not None:
+            ap.error("witnesses: takes no ROBOT and no --controller (it writes the paper examples' witnesses)")
+        folder, n = write_witnesses()
+        print(f"wrote {n} witnesses into {folder}", flush=True)
+        return 0
     robots = _robots(args.robots)
     failed = 0
     for r in robots:

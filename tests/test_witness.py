@@ -121,3 +121,51 @@ def test_a_direct_witness_that_fails_its_lmi_is_refused(disk):
     witness.store(lp.key(np.ones(1), {}), np.array([1.5]))  # below lambda_max = 2: A - 1.5 I is not <= 0
     x, rep = lp.solve(np.ones(1))
     assert not rep.from_witness and x[0] == pytest.approx(2.0, rel=1e-6)
+
+
+def _no_solver(*a, **k):
+    raise AssertionError("a solver ran")
+
+
+@pytest.fixture
+def fresh(monkeypatch):
+    """A fresh clone's store: nothing in memory, no cache folder (only the shipped witnesses)."""
+    monkeypatch.delenv("LPVCTRL_CACHE_DIR", raising=False)
+    before = witness.use_folder(None)
+    witness.clear_memory()
+    yield
+    witness.use_folder(before)
+    witness.clear_memory()
+
+
+def test_the_shipped_witnesses_answer_the_published_certificates(fresh, monkeypatch):
+    # the paper's published VTOL gains, certified 10.50 on the whole box (MATH §5), with no solver:
+    # every analysis LMI of the certificate is answered by a shipped witness, re-checked here
+    # (fails when the code that builds those LMIs changes: python -m sim.certified witnesses)
+    from lpvctrl.app.api import certify_controller
+    from lpvctrl.lmi import analysis
+    from lpvctrl.paper.published import published_controller
+
+    monkeypatch.setattr(analysis, "solve", _no_solver)
+    cert = certify_controller(published_controller("vtol"), "vtol")
+    assert cert.passed and cert.gamma_certified == pytest.approx(10.50, abs=0.01)
+    assert all(p.suffix in (".npz", ".failed") for p in witness.SHIPPED_FOLDER.iterdir())
+
+
+def test_an_edited_shipped_witness_is_refused(fresh, monkeypatch, tmp_path):
+    # the same files with x scaled: each fails its re-check, so the certificate goes to the solver
+    from lpvctrl.app.api import certify_controller
+    from lpvctrl.lmi import analysis
+    from lpvctrl.paper.published import published_controller
+
+    for f in witness.SHIPPED_FOLDER.glob("*.failed"):  # the markers kept: only the witnesses edited
+        (tmp_path / f.name).touch()
+    for f in witness.SHIPPED_FOLDER.glob("*.npz"):
+        with np.load(f) as z:
+            d = {k: z[k] for k in z.files}
+        d["x"] = d["x"] * 1.5 + 1.0
+        np.savez(tmp_path / f.name, **d)
+    monkeypatch.setattr(witness, "SHIPPED_FOLDER", tmp_path)
+    monkeypatch.setattr(analysis, "solve", _no_solver)
+    with pytest.raises(AssertionError, match="a solver ran"):
+        certify_controller(published_controller("vtol"), "vtol")

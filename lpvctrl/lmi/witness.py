@@ -17,6 +17,14 @@ and ``python -m sim.*`` name the one cache's ``witness/`` folder, ``renders/cach
 ``$LPVCTRL_CACHE_DIR/witness``; ``python -m sim.demo`` its own ``--out``'s cache), else
 ``$LPVCTRL_CACHE_DIR/witness`` if that variable is set. ``LPVCTRL_WITNESS=0`` turns the store off (the
 benchmarks do, to time the solvers).
+
+Shipped: a problem not found there is looked up in :data:`SHIPPED_FOLDER`
+(``lpvctrl/examples/witness``, read only), the witnesses of the paper's certificates (the
+published gains' and the paper examples' syntheses', written by ``python -m sim.certified
+witnesses``), so that a fresh clone re-checks them (about 1 s for the published VTOL gains)
+instead of solving them (about 40 s). They are looked up by the same key and re-checked in full
+like any other; a problem whose numbers differ in a bit (other code, another machine's floating
+point) has another key and is solved as usual.
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ from typing import Iterator
 
 import numpy as np
 
-__all__ = ["Witness", "ProblemKey", "cache_root", "lookup", "store", "mark_failed", "failed", "use_folder", "disabled", "enabled",
+__all__ = ["Witness", "ProblemKey", "SHIPPED_FOLDER", "cache_root", "lookup", "store", "mark_failed", "failed", "use_folder", "disabled", "enabled",
            "clear_memory", "MEMORY_ENTRIES", "MAX_WITNESS_ENTRIES"]
 
 #: problems whose witness is kept in memory (each a vector of a few thousand floats at most)
@@ -42,6 +50,8 @@ _MEMORY: OrderedDict[str, "Witness"] = OrderedDict()
 _FAILED: set[str] = set()
 _FOLDER: Path | None = None
 _DISABLED = 0
+#: the witnesses shipped with the package (read only; see the module docstring)
+SHIPPED_FOLDER = Path(__file__).resolve().parents[1] / "examples" / "witness"
 
 
 class Witness:
@@ -125,22 +135,30 @@ def lookup(key: str, size: int) -> Witness | None:
         return None
     w = _MEMORY.get(key)
     if w is None:
-        folder = _folder()
-        if folder is None:
+        for folder in (_folder(), SHIPPED_FOLDER):
+            w = _read(folder, key, size) if folder is not None else None
+            if w is not None:
+                break
+        if w is None:
             return None
-        path = folder / f"{key}.npz"
-        try:
-            if not path.is_file() or path.stat().st_size > 4096 + 8 * min(size, MAX_WITNESS_ENTRIES):
-                return None
-            with np.load(path, allow_pickle=False) as z:
-                w = Witness(np.asarray(z["x"]), str(z["solver"][()])[:40], str(z["status"][()])[:80],
-                            bool(z["inaccurate"][()]))
-        except (OSError, ValueError, EOFError, KeyError, TypeError):
-            return None  # unreadable or damaged: solve instead
     if w.x.dtype != np.float64 or w.x.shape != (size,) or not np.all(np.isfinite(w.x)):
         return None
     _remember(key, w)
     return Witness(w.x.copy(), w.solver, w.status, w.inaccurate)
+
+
+def _read(folder: Path, key: str, size: int) -> Witness | None:
+    """The witness file of ``key`` in ``folder``, or None (absent, too large, unreadable or damaged:
+    the problem is then solved instead)."""
+    path = folder / f"{key}.npz"
+    try:
+        if not path.is_file() or path.stat().st_size > 4096 + 8 * min(size, MAX_WITNESS_ENTRIES):
+            return None
+        with np.load(path, allow_pickle=False) as z:
+            return Witness(np.asarray(z["x"]), str(z["solver"][()])[:40], str(z["status"][()])[:80],
+                           bool(z["inaccurate"][()]))
+    except (OSError, ValueError, EOFError, KeyError, TypeError):
+        return None
 
 
 def store(key: str, x: np.ndarray, solver: str = "", status: str = "", inaccurate: bool = False) -> None:
@@ -170,15 +188,37 @@ def store(key: str, x: np.ndarray, solver: str = "", status: str = "", inaccurat
 
 
 def mark_failed(key: str) -> None:
-    """Remember (in memory only) that problem ``key`` gave no valid certificate: used for the reduced
-    analysis form alone, whose failure only sends the caller to the equivalent Theta_het form, so
-    the marker can cost a route, never a wrong answer."""
-    if enabled():
-        _FAILED.add(key)
+    """Remember that problem ``key`` gave no valid certificate: used for the reduced analysis form
+    alone, whose failure only sends the caller to the equivalent Theta_het form, so the marker can
+    cost a route, never a wrong answer. In memory, and as an empty ``KEY.failed`` file where a
+    folder is set (the reduced form of the published VTOL gains fails after 25 s of two solvers:
+    a later run, or a fresh clone with the shipped markers, goes to Theta_het at once)."""
+    if not enabled():
+        return
+    _FAILED.add(key)
+    folder = _folder()
+    if folder is None:
+        return
+    from lpvctrl.atomic import atomic_output
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with atomic_output(folder / f"{key}.failed") as tmp:
+            open(tmp, "wb").close()
+    except OSError:
+        pass
 
 
 def failed(key: str) -> bool:
-    return enabled() and key in _FAILED
+    if not enabled():
+        return False
+    if key in _FAILED:
+        return True
+    for folder in (_folder(), SHIPPED_FOLDER):
+        if folder is not None and (folder / f"{key}.failed").is_file():
+            _FAILED.add(key)
+            return True
+    return False
 
 
 def _remember(key: str, w: Witness) -> None:
