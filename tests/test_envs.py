@@ -43,25 +43,13 @@ def _no_warnings_but_advice(caught):
 
 
 @pytest.fixture(scope="session")
-def uni(tmp_path_factory):
-    """(controller, plant) certified (whole box, any delay rate) for the unicycle's physical plant,
-    here designed without the controllers' 10 ms hold (and so without its model-error channel): the
-    held design's certificate takes minutes on 2 cores (tests/test_covered.py certifies the hold; the
-    env does not depend on which certified controller it runs). The plant file is the shipped one
-    less its [design] hold and model-error lines."""
-    import re
+def uni():
+    """(controller, plant): the unicycle's physical controller, certified (held loop, whole box, any
+    delay rate): the shipped one re-checked without a solver (lpvctrl.synth.shipped; the session's
+    cache is empty). Synthesised here without the hold it cost 14 s of the suite."""
+    from sim.closedloop import physical_controller
 
-    from lpvctrl.model.plantfile import example_path
-
-    # without the hold, and so without the model-error channel (the held-loop certificate carries it)
-    text = re.sub(r"^(hold_period|hold_iter|model_error) *=.*\n", "", example_path("unicycle_physical").read_text(),
-                  flags=re.M)
-    assert "hold_period" not in text and "model_error =" not in text
-    f = tmp_path_factory.mktemp("env_plant") / "unicycle_physical.toml"
-    f.write_text(text)
-    plant = lpvctrl.load_plant(f)
-    ctrl = lpvctrl.synthesize(plant, mode="vertex", delay_rate="any").controller.with_plant(plant)
-    return ctrl, plant
+    return physical_controller("unicycle")
 
 
 def _run(env, policy, seed):

@@ -487,7 +487,11 @@ class _AnalysisProblem:
         self.region, self.eps = o.region, o.eps
         self._build_grid()
         self._build_variables()
+        # the constraints as numbers: ("lmi", f0, F, margin): f0 + sum x_k F_k <= -margin I, or
+        # ("eq", a, b): a @ x + b == 0; cvxpy's problem is built from them only for a solve (a
+        # problem answered by its witness never imports cvxpy)
         self.cons: list = []
+        self._x = self._prob = None
         self.lmis: list = []  # (kind, fun, margin): "neg": fun <= -margin I
         self._build_lmis()
         self.curv_funs: list = []
@@ -544,9 +548,6 @@ class _AnalysisProblem:
                             + len(self.points) + 2, d, self.nw, self.nz,
                             6 * d + self.nw + self.nz if self.wirt else None)  # lmi/size.py
         self.basis = layout.basis_chunks()
-        import cvxpy as cp  # here, not at the top: a certificate that solves nothing does not pay its import
-
-        self.x = cp.Variable(layout.size, name="x")
         # the problem's own numbers, for the witness store (lmi/witness.py): each LMI is added as it is built
         self.pkey = witness.ProblemKey("analysis", o.form, o.functional, o.region, o.solver, tuple(o.fallback), o.eps,
                                        o.gamma_fixed, layout.size, self.perf, o.fine, spec)
@@ -602,7 +603,7 @@ class _AnalysisProblem:
 
     def add(self, fun, margin, kind="neg"):
         f0, F = lmi_coefficients(fun, self.layout, self.basis)
-        self.cons.append(lmi_constraint(self.x, f0, F, margin))
+        self.cons.append(("lmi", f0, F, margin))
         self.lmis.append((kind, fun, margin))
         self.pkey.add(kind, margin, f0, F)
 
@@ -640,7 +641,7 @@ class _AnalysisProblem:
     def _build_curvatures(self) -> None:
         """region="box": d^2 Theta / d rho_j^2 >= 0 along each axis P depends on, at both lam ends
         (its structurally zero rows dropped; a zero diagonal forces its row's entries to 0)."""
-        o, s, x = self.o, self.s, self.x
+        o, s = self.o, self.s
         c, h = 0.5 * (self.lower + self.upper), 0.5 * (self.upper - self.lower)
         rd0 = np.zeros(s)
         for j in self.pidx:
@@ -669,28 +670,45 @@ class _AnalysisProblem:
                 for i_ in np.flatnonzero(rows_live & ~diag_live):
                     for k_ in np.flatnonzero(live[i_]):
                         if diag_live[k_] or k_ > i_:  # each entry once
-                            self.cons.append(Fd[:, i_, k_] @ x + f0[i_, k_] == 0)
+                            self.cons.append(("eq", Fd[:, i_, k_], f0[i_, k_]))
                 if keep.size:
                     sel = np.ix_(keep, keep)
                     f0k = f0[sel]
                     Fk = Fd[:, keep][:, :, keep].reshape(F.shape[0], -1)
-                    self.cons.append(lmi_constraint(x, -f0k, sparse.csr_matrix(-Fk), 0.0))
+                    self.cons.append(("lmi", -f0k, sparse.csr_matrix(-Fk), 0.0))
                 self.curv_funs.append((j, lam, curv, keep))
 
     def _build_objective(self) -> None:
-        """Minimise gamma (mu), or feasibility at gamma_fixed; gamma = 0 for a stability test."""
-        import cvxpy as cp
+        """Minimise gamma (mu), or feasibility at gamma_fixed; gamma = 0 for a stability test
+        (built into cvxpy by :attr:`prob`)."""
+        self.objective = "feasible" if self.o.gamma_fixed is not None else "gamma" if self.perf else "zero gamma"
 
-        x, cons = self.x, self.cons
-        if self.o.gamma_fixed is None:
+    @property
+    def x(self):
+        """The decision vector as a cvxpy variable (created on first use)."""
+        if self._x is None:
+            import cvxpy as cp  # here, not at the top: a problem answered by its witness does not pay its import
+
+            self._x = cp.Variable(self.layout.size, name="x")
+        return self._x
+
+    @property
+    def prob(self):
+        """The problem in cvxpy, built from :attr:`cons` on first use."""
+        if self._prob is None:
+            import cvxpy as cp
+
+            x = self.x
+            cons = [lmi_constraint(x, c[1], c[2], c[3]) if c[0] == "lmi" else c[1] @ x + c[2] == 0 for c in self.cons]
             e_gamma = np.zeros(self.layout.size)
             e_gamma[-1] = 1.0
-            if self.perf:
-                self.prob = cp.Problem(cp.Minimize(e_gamma @ x), cons + [e_gamma @ x >= 0])
+            if self.objective == "gamma":
+                self._prob = cp.Problem(cp.Minimize(e_gamma @ x), cons + [e_gamma @ x >= 0])
+            elif self.objective == "zero gamma":
+                self._prob = cp.Problem(cp.Minimize(0), cons + [e_gamma @ x == 0])
             else:
-                self.prob = cp.Problem(cp.Minimize(0), cons + [e_gamma @ x == 0])
-        else:
-            self.prob = cp.Problem(cp.Minimize(0), cons)
+                self._prob = cp.Problem(cp.Minimize(0), cons)
+        return self._prob
 
     # -- check a solution ----------------------------------------------------------------------
     def _gamma_of(self, xv: np.ndarray) -> float:
@@ -700,12 +718,12 @@ class _AnalysisProblem:
             return float(np.sqrt(max(xv[-1], 0.0))) if self.reduced else float(xv[-1])
         return float("nan")
 
-    def evaluate(self, rep: SolveReport) -> AnalysisResult:
-        """The solution at x.value, every imposed LMI re-checked by numpy eigenvalues; with the
+    def evaluate(self, rep: SolveReport, x: np.ndarray) -> AnalysisResult:
+        """The solution at x, every imposed LMI re-checked by numpy eigenvalues; with the
         reduced form the LKF is mapped back to the scale of Theta_het (divided by gamma) and
         Theta_het is evaluated at every imposed point as well."""
         layout, d = self.layout, self.d
-        xv = np.array(self.x.value, float)
+        xv = np.array(x, float)
         vb = layout.unpack(xv[None])
         worst = -np.inf
         for kind, fun, _ in self.lmis:
@@ -796,10 +814,9 @@ class _AnalysisProblem:
         known = witness.lookup(self.key, self.layout.size)
         if known is None:
             return None
-        self.x.value = known.x
         r = self.evaluate(SolveReport(solver="witness", status=f"{known.solver} {known.status}, witness re-checked",
                                       inaccurate=known.inaccurate, solve_time=0.0, compile_time=0.0,
-                                      objective=float(known.x[-1])))
+                                      objective=float(known.x[-1])), known.x)
         if self.valid(r):
             r = self.finish(r)
             if r.holds:
@@ -822,7 +839,8 @@ class _AnalysisProblem:
         tried = []
         for k, sv in enumerate([o.solver, *fallback]):
             try:
-                r = self.evaluate(solve(self.prob, sv, progress=o.progress, label=o.label))
+                report = solve(self.prob, sv, progress=o.progress, label=o.label)
+                r = self.evaluate(report, self.x.value)
             except Infeasible as exc:
                 # the fallbacks retry an inaccurate or crashed solve (Clarabel raises near the
                 # feasibility boundary), not one the solver reports infeasible
