@@ -37,6 +37,11 @@ __all__ = ["LMIProblem", "DirectReport", "svec_matrix", "DEFAULT_SETTINGS", "SDP
 SDPA_STATUS = {"pdOPT": "optimal", "pFEAS": "optimal_inaccurate", "dFEAS": "optimal_inaccurate",
                "pdFEAS": "optimal_inaccurate", "pdINF": "infeasible", "pFEAS_dINF": "unbounded",
                "pINF_dFEAS": "infeasible", "pUNBD": "unbounded", "dUNBD": "infeasible", "noINFO": "solver_error"}
+#: SDPA's phase for the SeDuMi form it solves -> the phase for its dual, the LMI problem here
+#: (the flips of sdpap.solve's own conversion)
+_SEDUMI_DUAL_PHASE = {"noINFO": "noINFO", "pFEAS": "dFEAS", "dFEAS": "pFEAS", "pdFEAS": "pdFEAS", "pdINF": "pdINF",
+                      "pFEAS_dINF": "pINF_dFEAS", "pINF_dFEAS": "pFEAS_dINF", "pdOPT": "pdOPT", "pUNBD": "dUNBD",
+                      "dUNBD": "pUNBD"}
 
 #: Clarabel settings of every direct solve (``settings`` of :meth:`LMIProblem.solve` override
 #: them): faer's supernodal factorisation of the KKT system, whose dense blocks (one per PSD cone)
@@ -215,15 +220,24 @@ class LMIProblem:
             raise ValueError(f"{label}: the objective has {c.size} entries, the problem {self.n} variables")
 
         def job():
-            import sdpap
+            # sdpap.solve converts this CLP form (x free) to SeDuMi's dual form, A2 = -A^T, c2 = -b,
+            # b2 = -c, K2 = J, solves, and then recomputes feasibility errors with ARPACK (0.4 s of a
+            # 2 s VTOL synthesis, never used: the callers re-check the LMIs). The same conversion is
+            # done here and SDPA called on it; SDPA's phase is that of the SeDuMi form, whose dual
+            # is this problem: flipped as sdpap flips it.
+            from sdpap.param import param
+            from sdpap.sdpacall import sdpacall
+            from sdpap.symcone import SymCone
 
-            K = sdpap.SymCone(f=self.n)
-            J = sdpap.SymCone(l=n_lin, s=tuple(sizes))
+            K2 = SymCone(l=n_lin, s=tuple(sizes))
+            option = param(dict(opts), sdpacall.get_backend_info()["gmp"])
             with warnings.catch_warnings(record=True) as caught:  # (in the child too: they come back)
                 warnings.simplefilter("always")
-                x, _, info, _, _ = sdpap.solve(A, b, c, K, J, dict(opts))
-            return (np.asarray(x.toarray(), float).reshape(-1), str(info["phasevalue"]), float(info["primalObj"]),
-                    [str(w.message) for w in caught])
+                _, y, _, info = sdpacall.solve_sdpa((-A.T).tocsc(), sparse.csc_matrix(-c.reshape(-1, 1)),
+                                                    sparse.csc_matrix(-b.reshape(-1, 1)), K2, option)
+            x = np.asarray(y.toarray(), float).reshape(-1)
+            return x, _SEDUMI_DUAL_PHASE.get(str(info["phasevalue"]), "noINFO"), float(c @ x), \
+                [str(w.message) for w in caught]
 
         setup = time.perf_counter() - t0
         cap = sv._FdCapture(sv._ITER_PATTERNS.get("SDPA"), progress, label)
