@@ -328,8 +328,11 @@ def gen_fidelity_trajectories(root: Path) -> str:
 def gen_netsim(root: Path) -> str:
     d = _load(root, "bench/results/netsim.json")
     rows = [[g(r["N"]), g(r["duration_s"], 3), f(r["wall_s"], 2), f(r["sim_over_wall"], 1),
-             f(r["ns_per_agent_step"] / 1000, 2), f(r["peak_rss_MiB"], 0)] for r in d["runs"]]
-    out = table(["N", "simulated s", "wall s", "× real time", "µs per agent-step", "peak MiB"], rows)
+             f(r["ns_per_agent_step"] / 1000, 2), f(r["peak_rss_MiB"], 0),
+             f(r["cli_wall_s"], 2) if "cli_wall_s" in r else "—",
+             f(r["cli_sim_over_wall"], 1) if "cli_sim_over_wall" in r else "—"] for r in d["runs"]]
+    out = table(["N", "simulated s", "wall s", "× real time", "µs per agent-step", "peak MiB",
+                 "`lpvctrl simulate`, whole process s", "whole process × real time"], rows)
     m = d["meta"]
     out += f"\nPlant {m['plant']}, controller {m['controller']}, {m['integrator']}; target {m['target']}.\n\n"
     a = _load(root, "bench/results/netsim_agents.json")

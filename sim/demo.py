@@ -123,13 +123,15 @@ def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = Fa
     return None
 
 
-#: rough CPU seconds of each job run ahead (a quiet 2-core machine, bench/bench_suite.py's main job),
-#: for the order they start in: the longest first, so that the two workers end together (the two
-#: syntheses a little earlier than their own cost says: the comparisons and the figures wait for them)
-_JOB_COST = {("published", "vtol"): 36.0, ("robot+video", "vtol"): 33.0, ("robot+video", "diffdrive"): 20.0,
-             ("example", "vtol"): 19.0, ("example", "unicycle"): 18.0, ("fidelity", "unicycle"): 18.0,
-             ("robot+video", "unicycle"): 16.0, ("fidelity", "diffdrive"): 14.0, ("figures", "paper"): 10.0,
-             ("published", "unicycle"): 6.0, ("fidelity", "vtol"): 4.0}
+#: rough CPU seconds of each job run ahead (a quiet 2-core machine, bench/bench_suite.py's main job
+#: at the shipped witnesses: the published gains' certificates are re-checks now), for the order they
+#: start in: the longest first, so that the two workers end together; the two syntheses ranked as if
+#: they cost 20 s (they take 5-7), so that they start first on the second worker: the comparisons and
+#: the figures wait for them
+_JOB_COST = {("robot+video", "vtol"): 36.0, ("example", "vtol"): 21.0, ("example", "unicycle"): 20.5,
+             ("robot+video", "diffdrive"): 20.0, ("fidelity", "unicycle"): 19.0, ("robot+video", "unicycle"): 18.0,
+             ("fidelity", "diffdrive"): 14.0, ("figures", "paper"): 10.0, ("fidelity", "vtol"): 4.0,
+             ("published", "vtol"): 1.5, ("published", "unicycle"): 1.5}
 
 
 def _compare_controller(r, out: Path, cache: Path) -> Path:
