@@ -97,13 +97,14 @@ def main(argv=None) -> int:
             res["main_job"]["stages_s"] = json.loads(times.read_text()).get("stages_s")
         print(f"main job (python -m sim.demo, empty cache): {r['wall_s']:.1f} s, exit {r['exit']}; "
               f"stages {res['main_job'].get('stages_s')}")
-    ref = res.get("reference", {}).get("wall_s")
-    if ref:
-        res["ratios_to_reference"] = {k: round(res[k]["wall_s"] / ref, 2)
-                                      for k in ("tests", "integration", "main_job") if k in res}
-        print(f"ratios to the reference: {res['ratios_to_reference']}")
     old = json.loads(OUT.read_text()) if OUT.exists() else {}
     old.update({k: v for k, v in res.items()})
+    # the ratios from the figures the file now holds (an --only run keeps the others' last figures)
+    ref = old.get("reference", {}).get("wall_s")
+    if ref:
+        old["ratios_to_reference"] = {k: round(old[k]["wall_s"] / ref, 2)
+                                      for k in ("tests", "integration", "main_job") if k in old}
+        print(f"ratios to the reference: {old['ratios_to_reference']}")
     from lpvctrl.atomic import write_json_atomic
 
     write_json_atomic(old, OUT)

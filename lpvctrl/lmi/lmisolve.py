@@ -11,8 +11,9 @@ settings) is answered from the witness store (:mod:`lpvctrl.lmi.witness`) when i
 satisfies every LMI and row here (numpy eigenvalues, no solver); the callers' own re-checks run
 on it as on a solved x. Only solved x's are stored.
 
-:meth:`LMIProblem.solve_sdpa` hands the same data to SDPA (sdpap's CLP form ``A x - b in J``,
-x free): the synthesis's path with the default solver, which then needs neither cvxpy's import
+:meth:`LMIProblem.solve_sdpa` hands the same data to SDPA (sdpap's CLP form ``A x - b in J``
+with x free, converted to SeDuMi's dual form as sdpap converts it): the synthesis's path with the
+default solver, which then needs neither cvxpy's import
 (about 1 s, scipy.stats included) nor its canonicalisation; its status is judged as
 :func:`lpvctrl.lmi.solvers.solve` judges cvxpy's, and it is interruptible in the same way.
 """
