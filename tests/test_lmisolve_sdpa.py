@@ -72,3 +72,16 @@ def test_the_solver_list_needs_no_cvxpy_and_agrees_with_it():
     from lpvctrl.lmi.solvers import SDP_SOLVER_MODULES
 
     assert set(available_solvers()) == {s for s in cp.installed_solvers() if s in SDP_SOLVER_MODULES}
+
+
+def test_a_solve_cut_at_its_iteration_limit_is_no_solution(toy):
+    # 5 iterations of the toy synthesis: SDPA stops short (noINFO or an inaccurate phase at the
+    # limit), which is never returned as a solution (SolverFailed: Infeasible or Inaccurate)
+    from lpvctrl.lmi.solvers import SolverFailed
+    from lpvctrl.lmi.synthesis import build_synthesis
+
+    sp = build_synthesis(toy)
+    x, rep = sp.direct().solve_sdpa(sp.gamma_row[0])
+    assert len(rep.history) > 5  # the full solve needs more than the limit below
+    with pytest.raises(SolverFailed, match="SDPA"):
+        sp.direct().solve_sdpa(sp.gamma_row[0], maxIteration=5)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
-from lpvctrl.lmi.solvers import Inaccurate, Infeasible, SolveReport, SolverFailed
+from lpvctrl.lmi.solvers import Infeasible, SolveReport, SolverFailed
 
 __all__ = ["LMIProblem", "DirectReport", "svec_matrix", "DEFAULT_SETTINGS", "SDPA_STATUS"]
 
@@ -249,18 +249,11 @@ class LMIProblem:
                 x, phase, obj, said_warnings = job()
         wall = time.perf_counter() - t0
         status = SDPA_STATUS.get(phase, "solver_error")
-        words = sv._solver_words(cap.lines)
-        said = f" (solver says: {words})" if words else ""
-        if status == "solver_error":
+        if status == "solver_error":  # as solvers.solve treats cvxpy's SolverError
+            words = sv._solver_words(cap.lines)
             raise Infeasible(f"{label}: solver SDPA failed (phase {phase}{'; ' + words if words else ''}); "
                              "treated as infeasible", status="solver_error")
-        if status in ("infeasible", "unbounded"):
-            raise Infeasible(f"{label}: solver SDPA reports the LMIs {status}{said}", status=status)
-        iters = cap.history[-1][0] if cap.history else None
-        if status == "optimal_inaccurate" and iters is not None and iters >= opts["maxIteration"]:
-            raise Inaccurate(f"{label}: solver SDPA stopped at its iteration limit ({iters} iterations, status "
-                             f"{status!r}{said}) after {wall:.1f} s: neither a solution nor a proof of infeasibility",
-                             status=status)
+        sv.judge(label, "SDPA", status, cap.history[-1][0] if cap.history else None, opts, cap.lines, wall)
         if not np.all(np.isfinite(x)):
             raise SolverFailed(f"{label}: solver SDPA returned a non-finite x (phase {phase})", status=status)
         return x, SolveReport(solver="SDPA", status=status, inaccurate=status == "optimal_inaccurate",

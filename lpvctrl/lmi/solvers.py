@@ -19,7 +19,7 @@ if TYPE_CHECKING:  # cvxpy is imported where a problem is solved: the CLI's comm
     import cvxpy as cp  # (simulate, falsify, campaign) and its Ctrl-C set-up do not pay its import
 
 __all__ = ["SolveReport", "SolverFailed", "Infeasible", "Inaccurate", "solve", "available_solvers", "check_solver", "DEFAULT_SOLVER",
-           "CERTIFY_SOLVER", "SOLVER_LIMITS", "exit_on_interrupt"]
+           "CERTIFY_SOLVER", "SOLVER_LIMITS", "exit_on_interrupt", "judge", "run_in_child"]
 
 #: the default solvers (chosen by bench/bench_synthesis.py) live in a light module for the CLI parsers
 from lpvctrl.lmi.defaults import CERTIFY_SOLVER, DEFAULT_SOLVER  # noqa: E402  (re-exported)
@@ -382,6 +382,28 @@ class _FdCapture:
         return False
 
 
+def judge(label: str, solver: str, status: str, iters: int | None, opts: dict, lines: list[str], wall: float) -> None:
+    """Raise what a solve's ``status`` (cvxpy's words) means unless it is a solution: Infeasible
+    (infeasible or unbounded), Inaccurate (a limit, an inaccurate non-solution, or an accepted
+    "inaccurate" answer at the iteration limit: where the solver gave up), SolverFailed (anything
+    else); the solver's own last words from its log ``lines`` in the message."""
+    words = _solver_words(lines)
+    said = f" (solver says: {words})" if words else ""
+    if status in _INFEASIBLE:
+        raise Infeasible(f"{label}: solver {solver} reports the LMIs {status}{said}", status=status)
+    if status not in _ACCEPTED:
+        if status == _USER_LIMIT or "inaccurate" in str(status):
+            raise Inaccurate(f"{label}: solver {solver} stopped without a solution: status {status!r}{said} "
+                             f"after {wall:.1f} s (limits {opts})", status=status)
+        raise SolverFailed(f"{label}: solver {solver} failed with status {status!r}{said}", status=status)
+    cap_iters = next((v for k, v in opts.items() if k in ("max_iters", "max_iter", "maxIteration")), None)
+    if _ACCEPTED[status] and iters is not None and cap_iters is not None and iters >= cap_iters:
+        # an "inaccurate" answer at the iteration limit is where the solver gave up, not a solution
+        raise Inaccurate(f"{label}: solver {solver} stopped at its iteration limit ({iters} iterations, status "
+                         f"{status!r}{said}) after {wall:.1f} s: neither a solution nor a proof of infeasibility",
+                         status=status)
+
+
 def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool = False,
           label: str = "solve", **opts) -> SolveReport:
     """Solve ``problem`` with ``solver``; return a SolveReport or raise Infeasible / SolverFailed.
@@ -423,23 +445,8 @@ def solve(problem: cp.Problem, solver: str = DEFAULT_SOLVER, *, progress: bool =
         logger.setLevel(level)
     wall = time.perf_counter() - t0
     status = problem.status
-    words = _solver_words(cap.lines)
-    said = f" (solver says: {words})" if words else ""
-    if status in _INFEASIBLE:
-        raise Infeasible(f"{label}: solver {solver} reports the LMIs {status}{said}", status=status)
-    if status not in _ACCEPTED:
-        if status == _USER_LIMIT or "inaccurate" in str(status):
-            raise Inaccurate(f"{label}: solver {solver} stopped without a solution: status {status!r}{said} "
-                             f"after {wall:.1f} s (limits {opts})", status=status)
-        raise SolverFailed(f"{label}: solver {solver} failed with status {status!r}{said}", status=status)
     stats = problem.solver_stats
-    iters = getattr(stats, "num_iters", None)
-    cap_iters = next((v for k, v in opts.items() if k in ("max_iters", "max_iter", "maxIteration")), None)
-    if _ACCEPTED[status] and iters is not None and cap_iters is not None and iters >= cap_iters:
-        # an "inaccurate" answer at the iteration limit is where the solver gave up, not a solution
-        raise Inaccurate(f"{label}: solver {solver} stopped at its iteration limit ({iters} iterations, status "
-                         f"{status!r}{said}) after {wall:.1f} s: neither a solution nor a proof of infeasibility",
-                         status=status)
+    judge(label, solver, status, getattr(stats, "num_iters", None), opts, cap.lines, wall)
     compile_time = float(getattr(problem, "compilation_time", 0.0) or 0.0)
     return SolveReport(
         solver=solver, status=status, inaccurate=_ACCEPTED[status],
