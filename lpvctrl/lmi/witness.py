@@ -172,6 +172,16 @@ def store(key: str, x: np.ndarray, solver: str = "", status: str = "", inaccurat
         return
     w = Witness(x, solver, status, inaccurate)
     _remember(key, w)
+
+    def save(fh):
+        np.savez(fh, x=x, solver=np.str_(w.solver), status=np.str_(w.status), inaccurate=np.bool_(w.inaccurate))
+
+    _write(f"{key}.npz", save)
+
+
+def _write(name: str, fill) -> None:
+    """Write the file ``name`` into the disk folder (if one is set) atomically, ``fill(fh)`` giving
+    its bytes; a disk that cannot be written loses the disk copy only."""
     folder = _folder()
     if folder is None:
         return
@@ -179,10 +189,9 @@ def store(key: str, x: np.ndarray, solver: str = "", status: str = "", inaccurat
 
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        with atomic_output(folder / f"{key}.npz") as tmp:
+        with atomic_output(folder / name) as tmp:
             with open(tmp, "wb") as fh:
-                np.savez(fh, x=x, solver=np.str_(w.solver), status=np.str_(w.status),
-                         inaccurate=np.bool_(w.inaccurate))
+                fill(fh)
     except OSError:
         pass
 
@@ -196,17 +205,7 @@ def mark_failed(key: str) -> None:
     if not enabled():
         return
     _FAILED.add(key)
-    folder = _folder()
-    if folder is None:
-        return
-    from lpvctrl.atomic import atomic_output
-
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with atomic_output(folder / f"{key}.failed") as tmp:
-            open(tmp, "wb").close()
-    except OSError:
-        pass
+    _write(f"{key}.failed", lambda fh: None)  # an empty file
 
 
 def failed(key: str) -> bool:
