@@ -236,15 +236,15 @@ logging.getLogger("tornado.application").addHandler(H())
 cluster = LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0", silence_logs=40)
 client = Client(cluster)
 for how in ("client.gather", "gather_interruptible"):
-    fut = client.submit(time.sleep, 2.0, pure=False)
+    fut = client.submit(time.sleep, 3.0, pure=False)
     errors.clear()
-    client.loop.add_callback(time.sleep, 0.6)  # the event loop busy when Ctrl-C comes
+    client.loop.add_callback(time.sleep, 1.5)  # the event loop busy when Ctrl-C comes (1.3 s of margin)
     threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT)).start()
     try:
         client.gather([fut]) if how == "client.gather" else gather_interruptible([fut])
         print(how, "not interrupted")
     except KeyboardInterrupt:
-        time.sleep(1.0)  # the loop free again: what Ctrl-C left scheduled on it runs
+        time.sleep(2.0)  # the loop free again: what Ctrl-C left scheduled on it runs
         print(how, "interrupted, tornado errors:", len(errors))
     client.cancel([fut])
 client.close()
