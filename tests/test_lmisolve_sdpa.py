@@ -85,3 +85,31 @@ def test_a_solve_cut_at_its_iteration_limit_is_no_solution(toy):
     assert len(rep.history) > 5  # the full solve needs more than the limit below
     with pytest.raises(SolverFailed, match="SDPA"):
         sp.direct().solve_sdpa(sp.gamma_row[0], maxIteration=5)
+
+
+def test_an_equality_row_binds():
+    # the LP above with x2 = x1 + 2: x1 = 1.5, x2 = 3.5 (without the row: 1.5, 2.5)
+    lp = LMIProblem(2)
+    lp.add_lmi(np.diag([1.0, 2.0]), _vec_rows(np.diag([-1.0, 0.0]), np.diag([0.0, -1.0])), margin=0.5)
+    lp.add_equality(np.array([1.0, -1.0]), 2.0)
+    x, _ = lp.solve_sdpa(np.array([1.0, 1.0]))
+    np.testing.assert_allclose(x, [1.5, 3.5], rtol=1e-6)
+    assert lp.satisfied(x, rtol=1e-6)
+    with pytest.raises(ValueError, match="equality"):  # Clarabel's direct path has no equality rows
+        lp.solve(np.array([1.0, 1.0]))
+
+
+@pytest.mark.parametrize("region", ["box", "grid"])
+def test_an_analysis_as_data_is_the_analysis_through_cvxpy(synth_toy, toy, monkeypatch, region):
+    # the toy controller's analysis LMI with SDPA, as data and through cvxpy: one gamma (the box
+    # region has the curvature conditions, and with them equality rows where a diagonal is zero)
+    from lpvctrl.lmi import analysis, witness
+
+    ctrl = synth_toy.controller
+    pts = None if region == "box" else toy.box.grid(3)
+    with witness.disabled():
+        direct = analysis.analyze_controller(toy, ctrl, pts, region=region, solver="SDPA", fallback=())
+        monkeypatch.setattr(analysis, "DIRECT_SOLVERS", ())
+        through = analysis.analyze_controller(toy, ctrl, pts, region=region, solver="SDPA", fallback=())
+    assert direct.holds and through.holds
+    assert direct.gamma == pytest.approx(through.gamma, rel=1e-5)

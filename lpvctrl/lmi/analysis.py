@@ -407,6 +407,11 @@ def _affine_check(system, lower, upper, lams) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
+#: the solvers an analysis problem is handed to as data (LMIProblem.solve_sdpa) instead of through
+#: cvxpy: the same problem (tests/test_lmisolve_sdpa.py solves one both ways)
+DIRECT_SOLVERS = ("SDPA",)
+
+
 # the analysis as a problem object: options -> build the LMIs -> solve (fallback solvers) ->
 # evaluate at a solution with numpy -> the box bound and the fine grid; the retries (the reduced
 # form falling back to Theta_het, region="box" with a ten times larger margin) are loops in
@@ -692,6 +697,31 @@ class _AnalysisProblem:
             self._x = cp.Variable(self.layout.size, name="x")
         return self._x
 
+    def objective_row(self) -> np.ndarray:
+        """c of minimise c^T x: gamma (the last variable), or 0 for a feasibility problem."""
+        c = np.zeros(self.layout.size)
+        if self.objective == "gamma":
+            c[-1] = 1.0
+        return c
+
+    def direct(self):
+        """The problem as data (:class:`lpvctrl.lmi.lmisolve.LMIProblem`), the same as :attr:`prob`."""
+        from lpvctrl.lmi.lmisolve import LMIProblem
+
+        lp = LMIProblem(self.layout.size)
+        for con in self.cons:
+            if con[0] == "lmi":
+                lp.add_lmi(con[1], con[2], con[3])
+            else:
+                lp.add_equality(con[1], con[2])
+        e_gamma = np.zeros(self.layout.size)
+        e_gamma[-1] = 1.0
+        if self.objective == "gamma":
+            lp.add_linear(e_gamma, 0.0)
+        elif self.objective == "zero gamma":
+            lp.add_equality(e_gamma, 0.0)
+        return lp
+
     @property
     def prob(self):
         """The problem in cvxpy, built from :attr:`cons` on first use."""
@@ -839,8 +869,12 @@ class _AnalysisProblem:
         tried = []
         for k, sv in enumerate([o.solver, *fallback]):
             try:
-                report = solve(self.prob, sv, progress=o.progress, label=o.label)
-                r = self.evaluate(report, self.x.value)
+                if sv.upper() in DIRECT_SOLVERS:  # the LMIs as data, no cvxpy (lmisolve.LMIProblem.solve_sdpa)
+                    xv, report = self.direct().solve_sdpa(self.objective_row(), label=o.label, progress=o.progress)
+                else:
+                    report = solve(self.prob, sv, progress=o.progress, label=o.label)
+                    xv = self.x.value
+                r = self.evaluate(report, xv)
             except Infeasible as exc:
                 # the fallbacks retry an inaccurate or crashed solve (Clarabel raises near the
                 # feasibility boundary), not one the solver reports infeasible

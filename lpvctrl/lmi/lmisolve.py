@@ -98,6 +98,8 @@ class LMIProblem:
         self._raw: list[tuple[np.ndarray, sparse.csr_matrix]] = []  # (f0 + margin I, F): the witness re-check
         self._lin_A: list[np.ndarray] = []
         self._lin_b: list[float] = []
+        self._eq_A: list[np.ndarray] = []
+        self._eq_b: list[float] = []
 
     def add_lmi(self, f0: np.ndarray, F: sparse.spmatrix, margin: float = 0.0) -> None:
         """f0 + sum_k x_k F_k <= -margin I; F (n, m * m) sparse, row k = vec(F_k) (row-major)."""
@@ -114,6 +116,11 @@ class LMIProblem:
         self._lin_A.append(np.asarray(a, float))
         self._lin_b.append(float(b))
 
+    def add_equality(self, a: np.ndarray, b: float) -> None:
+        """a^T x + b == 0 (solve_sdpa only; the Clarabel path refuses a problem with one)."""
+        self._eq_A.append(np.asarray(a, float))
+        self._eq_b.append(float(b))
+
     def key(self, c: np.ndarray, settings: dict) -> str:
         """sha256 over the problem's numbers (the witness store's key)."""
         from lpvctrl.lmi.witness import ProblemKey
@@ -123,6 +130,8 @@ class LMIProblem:
             k.add(f0m, F)
         for a, b in zip(self._lin_A, self._lin_b):
             k.add(a, b)
+        for a, b in zip(self._eq_A, self._eq_b):
+            k.add("eq", a, b)
         return k.hexdigest()
 
     def satisfied(self, x: np.ndarray, rtol: float = WITNESS_RTOL) -> bool:
@@ -136,7 +145,8 @@ class LMIProblem:
             M = f0m + (F.T @ x).reshape(f0m.shape)
             if np.linalg.eigvalsh(0.5 * (M + M.T))[-1] > rtol * max(1.0, float(np.abs(M).max())):
                 return False
-        return all(float(a @ x) >= b - rtol * max(1.0, abs(b)) for a, b in zip(self._lin_A, self._lin_b))
+        return all(float(a @ x) >= b - rtol * max(1.0, abs(b)) for a, b in zip(self._lin_A, self._lin_b)) and \
+            all(abs(float(a @ x) + b) <= rtol * max(1.0, abs(b), float(np.abs(a).max())) for a, b in zip(self._eq_A, self._eq_b))
 
     def solve(self, c: np.ndarray, *, label: str = "LMI problem", **settings) -> tuple[np.ndarray, DirectReport]:
         """x minimising c^T x (Clarabel, ``settings`` on its DefaultSettings), or a stored witness of
@@ -157,6 +167,8 @@ class LMIProblem:
     def _solve(self, c, label, settings, t0):
         import clarabel
 
+        if self._eq_A:
+            raise ValueError(f"{label}: equality rows are solved by solve_sdpa only")
         blocks, rhs, cones = [], [], []
         if self._lin_A:
             blocks.append(sparse.csc_matrix(-np.array(self._lin_A)))
@@ -188,10 +200,14 @@ class LMIProblem:
         return np.asarray(sol.x, float), rep
 
     def clp_data(self):
-        """(A, b, l, s): the problem as ``A x - b in J`` with J = R^l_+ x the PSD cones of sizes s
-        (full m * m blocks, vec column by column), x free: a linear row a^T x >= b is (a, b), an
-        LMI f0 + margin I + sum x_k F_k <= 0 is -(f0 + margin I + sum x_k F_k) >= 0."""
+        """(A, b, f, l, s): the problem as ``A x - b in J`` with J = {0}^f x R^l_+ x the PSD cones of
+        sizes s (full m * m blocks, vec column by column), x free: an equality a^T x + b == 0 is
+        (a, -b), a linear row a^T x >= b is (a, b), an LMI f0 + margin I + sum x_k F_k <= 0 is
+        -(f0 + margin I + sum x_k F_k) >= 0."""
         rows, rhs = [], []
+        if self._eq_A:
+            rows.append(sparse.csr_matrix(np.array(self._eq_A)))
+            rhs.append(-np.array(self._eq_b))
         if self._lin_A:
             rows.append(sparse.csr_matrix(np.array(self._lin_A)))
             rhs.append(np.array(self._lin_b))
@@ -203,7 +219,7 @@ class LMIProblem:
             sizes.append(m)
         A = sparse.vstack(rows, format="csc") if rows else sparse.csc_matrix((0, self.n))
         b = np.concatenate(rhs) if rhs else np.zeros(0)
-        return A, b, len(self._lin_b), sizes
+        return A, b, len(self._eq_b), len(self._lin_b), sizes
 
     def solve_sdpa(self, c: np.ndarray, *, label: str = "LMI problem", progress: bool = False,
                    **opts) -> tuple[np.ndarray, SolveReport]:
@@ -214,7 +230,7 @@ class LMIProblem:
         from lpvctrl.lmi import solvers as sv
 
         t0 = time.perf_counter()
-        A, b, n_lin, sizes = self.clp_data()
+        A, b, n_eq, n_lin, sizes = self.clp_data()
         opts = {**sv.SOLVER_LIMITS["SDPA"], **opts, "print": "display"}
         c = np.asarray(c, float).reshape(-1)
         if c.shape != (self.n,):
@@ -223,22 +239,29 @@ class LMIProblem:
         def job():
             # sdpap.solve converts this CLP form (x free) to SeDuMi's dual form, A2 = -A^T, c2 = -b,
             # b2 = -c, K2 = J, solves, and then recomputes feasibility errors with ARPACK (0.4 s of a
-            # 2 s VTOL synthesis, never used: the callers re-check the LMIs). The same conversion is
-            # done here and SDPA called on it; SDPA's phase is that of the SeDuMi form, whose dual
-            # is this problem: flipped as sdpap flips it.
+            # 2 s VTOL synthesis, never used: the callers re-check the LMIs). Without equality rows
+            # the same conversion is done here and SDPA called on it; SDPA's phase is that of the
+            # SeDuMi form, whose dual is this problem: flipped as sdpap flips it. With equality rows
+            # (free SeDuMi variables, which sdpap splits) sdpap.solve does it all.
+            import sdpap
             from sdpap.param import param
             from sdpap.sdpacall import sdpacall
             from sdpap.symcone import SymCone
 
-            K2 = SymCone(l=n_lin, s=tuple(sizes))
-            option = param(dict(opts), sdpacall.get_backend_info()["gmp"])
             with warnings.catch_warnings(record=True) as caught:  # (in the child too: they come back)
                 warnings.simplefilter("always")
-                _, y, _, info = sdpacall.solve_sdpa((-A.T).tocsc(), sparse.csc_matrix(-c.reshape(-1, 1)),
-                                                    sparse.csc_matrix(-b.reshape(-1, 1)), K2, option)
-            x = np.asarray(y.toarray(), float).reshape(-1)
-            return x, _SEDUMI_DUAL_PHASE.get(str(info["phasevalue"]), "noINFO"), float(c @ x), \
-                [str(w.message) for w in caught]
+                if n_eq:
+                    xs, _, info, _, _ = sdpap.solve(A, b, c, SymCone(f=self.n), SymCone(f=n_eq, l=n_lin, s=tuple(sizes)),
+                                                    dict(opts))
+                    phase = str(info["phasevalue"])
+                else:
+                    option = param(dict(opts), sdpacall.get_backend_info()["gmp"])
+                    _, xs, _, info = sdpacall.solve_sdpa((-A.T).tocsc(), sparse.csc_matrix(-c.reshape(-1, 1)),
+                                                         sparse.csc_matrix(-b.reshape(-1, 1)),
+                                                         SymCone(l=n_lin, s=tuple(sizes)), option)
+                    phase = _SEDUMI_DUAL_PHASE.get(str(info["phasevalue"]), "noINFO")
+            x = np.asarray(xs.toarray(), float).reshape(-1)
+            return x, phase, float(c @ x), [str(w.message) for w in caught]
 
         setup = time.perf_counter() - t0
         cap = sv._FdCapture(sv._ITER_PATTERNS.get("SDPA"), progress, label)
