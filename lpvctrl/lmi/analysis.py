@@ -79,7 +79,7 @@ from lpvctrl.lmi.size import check_analysis_size
 from lpvctrl.model.modal import ClosedLoop
 from lpvctrl.options import AnalysisOptions, ControllerRho, DelayRate, Form, Functional, Multiplier, Region
 from lpvctrl.lmi.solvers import CERTIFY_SOLVER, Infeasible, SolveReport, SolverFailed, solve
-from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, lmi_constraint, tr
+from lpvctrl.lmi.affine import VarLayout, bblock, lmi_coefficients, tr
 
 __all__ = ["AnalysisResult", "Channel", "analyze", "theta_blocks", "theta_reduced", "theta_wirtinger", "wirtinger_pa",
            "wirtinger_rc", "wirtinger_form", "wirtinger_spec", "WIRTINGER_KEYS", "check_functional", "max_delay", "analyze_controller",
@@ -724,20 +724,9 @@ class _AnalysisProblem:
 
     @property
     def prob(self):
-        """The problem in cvxpy, built from :attr:`cons` on first use."""
+        """The problem in cvxpy (:meth:`direct`'s, built on first use)."""
         if self._prob is None:
-            import cvxpy as cp
-
-            x = self.x
-            cons = [lmi_constraint(x, c[1], c[2], c[3]) if c[0] == "lmi" else c[1] @ x + c[2] == 0 for c in self.cons]
-            e_gamma = np.zeros(self.layout.size)
-            e_gamma[-1] = 1.0
-            if self.objective == "gamma":
-                self._prob = cp.Problem(cp.Minimize(e_gamma @ x), cons + [e_gamma @ x >= 0])
-            elif self.objective == "zero gamma":
-                self._prob = cp.Problem(cp.Minimize(0), cons + [e_gamma @ x == 0])
-            else:
-                self._prob = cp.Problem(cp.Minimize(0), cons)
+            self._prob = self.direct().to_cvxpy(self.x, self.objective_row())
         return self._prob
 
     # -- check a solution ----------------------------------------------------------------------

@@ -94,7 +94,6 @@ class LMIProblem:
 
     def __init__(self, n: int):
         self.n = n
-        self._psd: list[tuple[int, sparse.csr_matrix, np.ndarray]] = []
         self._raw: list[tuple[np.ndarray, sparse.csr_matrix]] = []  # (f0 + margin I, F): the witness re-check
         self._lin_A: list[np.ndarray] = []
         self._lin_b: list[float] = []
@@ -103,13 +102,7 @@ class LMIProblem:
 
     def add_lmi(self, f0: np.ndarray, F: sparse.spmatrix, margin: float = 0.0) -> None:
         """f0 + sum_k x_k F_k <= -margin I; F (n, m * m) sparse, row k = vec(F_k) (row-major)."""
-        m = f0.shape[0]
-        S = svec_matrix(m)
-        A = (S @ sparse.csr_matrix(F).T).tocsc()  # (T, n): s = b - A x = -svec(f0 + margin I + sum x F)
-        f0m = f0 + margin * np.eye(m)
-        b = -(S @ f0m.reshape(-1))
-        self._psd.append((m, A, b))
-        self._raw.append((f0m, sparse.csr_matrix(F)))
+        self._raw.append((f0 + margin * np.eye(f0.shape[0]), sparse.csr_matrix(F)))
 
     def add_linear(self, a: np.ndarray, b: float) -> None:
         """a^T x >= b."""
@@ -174,9 +167,11 @@ class LMIProblem:
             blocks.append(sparse.csc_matrix(-np.array(self._lin_A)))
             rhs.append(-np.array(self._lin_b))
             cones.append(clarabel.NonnegativeConeT(len(self._lin_b)))
-        for m, A, b in self._psd:
-            blocks.append(A)
-            rhs.append(b)
+        for f0m, F in self._raw:
+            m = f0m.shape[0]
+            S = svec_matrix(m)
+            blocks.append((S @ F.T).tocsc())  # (T, n): s = b - A x = -svec(f0 + margin I + sum x F)
+            rhs.append(-(S @ f0m.reshape(-1)))
             cones.append(clarabel.PSDTriangleConeT(m))
         A = sparse.vstack(blocks, format="csc")
         b = np.concatenate(rhs)
@@ -198,6 +193,18 @@ class LMIProblem:
         if status not in ("Solved", "AlmostSolved"):
             raise SolverFailed(f"{label}: Clarabel stopped with status {status}", status=status)
         return np.asarray(sol.x, float), rep
+
+    def to_cvxpy(self, x, c: np.ndarray, c0: float = 0.0):
+        """The same problem in cvxpy over its variable ``x``: minimise c^T x + c0 (for the solvers
+        that are not handed the data; cvxpy is imported here)."""
+        import cvxpy as cp
+
+        from lpvctrl.lmi.affine import lmi_constraint
+
+        cons = [lmi_constraint(x, f0m, F, 0.0) for f0m, F in self._raw]
+        cons += [a @ x >= b for a, b in zip(self._lin_A, self._lin_b)]
+        cons += [a @ x + b == 0 for a, b in zip(self._eq_A, self._eq_b)]
+        return cp.Problem(cp.Minimize(np.asarray(c, float) @ x + c0), cons)
 
     def clp_data(self):
         """(A, b, f, l, s): the problem as ``A x - b in J`` with J = {0}^f x R^l_+ x the PSD cones of

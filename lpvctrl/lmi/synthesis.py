@@ -100,12 +100,7 @@ class SynthesisProblem:
     def problem(self) -> "cp.Problem":
         """minimise gamma subject to every LMI and gamma >= 0, in cvxpy."""
         if self._problem is None:
-            import cvxpy as cp
-
-            cons = [lmi_constraint(self.x, f0, F, margin) for f0, F, margin in self.lmis]
-            a, a0 = self.gamma_row
-            gamma = a @ self.x + a0
-            self._problem = cp.Problem(cp.Minimize(gamma), cons + [gamma >= 0])
+            self._problem = self.direct().to_cvxpy(self.x, *self.gamma_row)
         return self._problem
 
     def linear_coefficients(self, fun) -> tuple[np.ndarray, float]:

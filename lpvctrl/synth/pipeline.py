@@ -336,13 +336,7 @@ def _solve_synthesis(sp: SynthesisProblem, solver: str, label: str, progress: bo
     if objective is None and not extra_lmis and not extra_rows:
         prob = sp.problem
     else:
-        import cvxpy as cp
-
-        from lpvctrl.lmi.affine import lmi_constraint
-
-        extra = [lmi_constraint(sp.x, f0, F, margin) for f0, F, margin in extra_lmis]
-        extra += [r @ sp.x >= b for r, b in extra_rows]
-        prob = cp.Problem(cp.Minimize(a @ sp.x + a0), sp.problem.constraints + extra)
+        prob = sp.direct(extra_lmis, extra_rows).to_cvxpy(sp.x, a, a0)
     rep = solve(prob, solver, progress=progress, label=label)
     return rep, sp.values()
 
