@@ -1,5 +1,6 @@
 """Campaign specs, tasks, the results store and the runner (a local Dask cluster of one worker)."""
 
+import importlib.util
 import json
 import math
 import os
@@ -13,8 +14,9 @@ import numpy as np
 import pytest
 
 pytest.importorskip("dask.distributed")
-pytest.importorskip("xarray")
-pytest.importorskip("zarr")
+# found, not imported: collection (in each xdist worker) does not pay their import (~1-3 s each)
+pytestmark = pytest.mark.skipif(any(importlib.util.find_spec(m) is None for m in ("xarray", "zarr",)),
+                                reason="needs xarray and zarr")
 
 from lpvctrl.campaign.report import make_report, replay  # noqa: E402
 from lpvctrl.campaign.runner import gather_interruptible, run_campaign  # noqa: E402

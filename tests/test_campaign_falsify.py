@@ -2,6 +2,7 @@
 the finite-horizon ratio bracketed by the frozen peak, a real search, and a counterexample."""
 
 import copy
+import importlib.util
 import json
 import math
 
@@ -11,7 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 pytest.importorskip("dask.distributed")
-pytest.importorskip("cma")
+# found, not imported: collection (in each xdist worker) does not pay their import (~1-3 s each)
+pytestmark = pytest.mark.skipif(any(importlib.util.find_spec(m) is None for m in ("cma",)),
+                                reason="needs cma")
 
 from lpvctrl.campaign.falsify import SignalSpace, evaluate, falsify, frozen_peak, signals  # noqa: E402
 from lpvctrl.model.modal import closed_loop  # noqa: E402

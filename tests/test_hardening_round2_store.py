@@ -3,6 +3,7 @@
 counts and workers are validated before the store is created; the largest scenario's memory is
 estimated before anything runs."""
 
+import importlib.util
 import json
 import math
 import shutil
@@ -10,8 +11,9 @@ import shutil
 import numpy as np
 import pytest
 
-pytest.importorskip("xarray")
-pytest.importorskip("zarr")
+# found, not imported: collection (in each xdist worker) does not pay their import (~1-3 s each)
+pytestmark = pytest.mark.skipif(any(importlib.util.find_spec(m) is None for m in ("xarray", "zarr",)),
+                                reason="needs xarray and zarr")
 
 from lpvctrl.app.cli import main  # noqa: E402
 from lpvctrl.campaign.spec import spec_from_dict  # noqa: E402

@@ -1,5 +1,7 @@
 """python-control interop: frozen controllers and Pade-approximated modal loops (optional extra)."""
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -8,7 +10,8 @@ from lpvctrl.certify.dde import hinf_sweep, spectral_abscissa
 from lpvctrl.model.modal import closed_loop
 from lpvctrl.paper.published import published_controller
 
-control = pytest.importorskip("control")
+# found, not imported: collection (in each xdist worker) does not pay python-control's import (~2 s)
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("control") is None, reason="needs python-control (the control extra)")
 
 
 def _frozen_loops(name):
@@ -25,6 +28,8 @@ def test_pade_loop_linfnorm_matches_the_sweep(name):
     """control.linfnorm (SLICOT ab13dd, a Hamiltonian bisection) of the Pade loop and the refined
     frequency sweep of the exact delay loop are two independent computations of one number."""
     pytest.importorskip("slycot")
+    import control
+
     n, taus = 0, []
     for plant, ctrl, rho, lam, cl, tau in _frozen_loops(name):
         assert spectral_abscissa(cl.A1, cl.A2, tau) < 0
