@@ -448,10 +448,15 @@ class SynthesisOptions:
         object.__setattr__(self, "hold", float(h))
         if not self.delay_rate.is_any:
             raise OptionError(f"hold: the held-loop certificate is the Q = 0 functional, so it needs delay_rate 'any', "
-                              f"got {self.delay_rate.to_json()!r}")
+                              f"got {self.delay_rate.to_json()!r}",
+                              flags=f"--hold {h:g}: the held-loop certificate is the Q = 0 functional, so it needs "
+                                    f"--delay-rate any (or the plant file's design.delay_rate = \"any\"), got "
+                                    f"{self.delay_rate.to_json()!r}")
         if self.mismatch is not None and self.controller_rho != ControllerRho.COMMON:
             raise OptionError(f"hold with mismatch: the held-loop certificate covers the plant-side mismatch "
-                              f"(controller_rho 'common'), got controller_rho {str(self.controller_rho)!r}")
+                              f"(controller_rho 'common'), got controller_rho {str(self.controller_rho)!r}",
+                              flags=f"--hold with --mismatch: the held-loop certificate covers the plant-side mismatch "
+                                    f"(--controller-rho common), got {str(self.controller_rho)!r}")
         if not self.certify_result:
             raise OptionError("hold: the controller for the hold is certified by construction; certify_result=False "
                               "is not available with it")

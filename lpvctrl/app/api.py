@@ -60,7 +60,7 @@ def synth_to_file(plant: str, out: str | Path, *, options: SynthesisOptions | No
                   grid: int | None = None, solver: str = DEFAULT_SOLVER, certify_solver: str | None = None,
                   condition: bool = True, progress: bool = True, delay_rate="grad", mismatch=None,
                   controller_rho: str = "own", certificate: str = "full",
-                  certify_mismatch=None) -> SynthesisResult:
+                  certify_mismatch=None, model_error=None) -> SynthesisResult:
     """Synthesise for ``plant`` (name or file) and save the certified controller to ``out``.
 
     Nothing is written unless the certificate passes (CertificationError otherwise). The file
@@ -69,7 +69,11 @@ def synth_to_file(plant: str, out: str | Path, *, options: SynthesisOptions | No
     it they are parsed here from mode, grid, delay_rate, mismatch, controller_rho, certificate.
     mismatch: designed for in the synthesis (``--mismatch``); certify_mismatch: certified after
     a synthesis without it (a plant file's ``[design] mismatch``, as the robots' physical
-    controllers are made: :func:`certify_design`), with ``controller_rho``."""
+    controllers are made: :func:`certify_design`), with ``controller_rho``. model_error: a
+    :class:`lpvctrl.lmi.hold.ModelError` (a plant file's ``[design] model_error``) certified after
+    a synthesis with a hold, by the held-loop certificate with the hold's mismatch
+    (:func:`certify_model_error`, as ``sim.closedloop.physical_controller`` does); ValueError
+    without a hold, before any solve."""
     from lpvctrl.atomic import check_output_path
 
     out = check_output_path(out, "--out", (".json",))
@@ -80,10 +84,17 @@ def synth_to_file(plant: str, out: str | Path, *, options: SynthesisOptions | No
         except OptionError as exc:
             raise ValueError(exc.for_flags()) from None
     _solver_flags(solver, certify_solver)
+    if model_error is not None and options.hold is None:
+        raise ValueError("model_error: certified by the held-loop certificate only: expected a hold (--hold or the "
+                         "plant file's design.hold_period), got none")
     p = load_plant(plant)
     res = synthesize(p, solver=solver, certify_solver=certify_solver, condition=condition, progress=progress,
                      **options.keywords())
-    if certify_mismatch is not None and any(certify_mismatch):
+    if model_error is not None:
+        mm = options.hold_mismatch if options.hold_mismatch is not None else options.mismatch
+        res.controller, res.certificate = certify_model_error(p, res.controller, options.hold, mm, model_error,
+                                                              progress=progress)
+    elif certify_mismatch is not None and any(certify_mismatch):
         res.controller, res.certificate = certify_design(p, res.controller, certify_mismatch, options.controller_rho,
                                                          options.delay_rate, progress=progress)
     res.controller = res.controller.with_plant(p)
@@ -111,6 +122,29 @@ def certify_design(plant, ctrl: Controller, mismatch, controller_rho: str, delay
     info = dict(ctrl.info, certificate=c.to_dict(), coverage=c.coverage.to_dict(),
                 certificate_synthesis=ctrl.info.get("certificate"), mismatch=list(map(float, mismatch)),
                 controller_rho=str(controller_rho))
+    return dataclasses.replace(ctrl, gamma=float(c.gamma_certified), info=info), c
+
+
+def certify_model_error(plant, ctrl: Controller, hold: float, mismatch, model_error, progress: bool = False):
+    """(controller, certificate): ``ctrl`` (designed for the hold ``hold``) certified by the held-loop
+    certificate with the plant-side ``mismatch`` (or None) and the norm-bounded ``model_error``
+    (:func:`lpvctrl.certify.hold_certificate`); that certificate, its coverage and gamma replace the
+    synthesis's (kept as ``info["certificate_synthesis"]``). CertificationError if it does not pass."""
+    import dataclasses
+    import sys
+
+    from lpvctrl.certify.certificate import hold_certificate
+    from lpvctrl.synth.pipeline import CertificationError
+
+    me = model_error.to_dict() if hasattr(model_error, "to_dict") else dict(model_error)
+    if progress:
+        print(f"held-loop certificate with the model error (size {me['size']:g}, on {me['on']}; T_c = {hold:g} s) ...",
+              file=sys.stderr, flush=True)
+    c = hold_certificate(plant, ctrl, float(hold), mismatch=None if mismatch is None else list(mismatch), model_error=me)
+    if not c.passed:
+        raise CertificationError(f"no held-loop certificate with the model error {me}:\n" + c.summary(), None)
+    info = dict(ctrl.info, certificate=c.to_dict(), coverage=c.coverage.to_dict(),
+                certificate_synthesis=ctrl.info.get("certificate"))
     return dataclasses.replace(ctrl, gamma=float(c.gamma_certified), info=info), c
 
 

@@ -19,17 +19,19 @@ def _cmd_synth(args) -> int:
     design = p.design
     used = [f"{k} = {getattr(design, k)!r}" for k in design.declared
             if getattr(args, k, None) is None and k not in ("hold_period", "model_error")]
+    if "hold_period" in design.declared and args.hold is None:
+        used.append(f"hold_period = {design.hold_period:g} s")
+    model_error = design.model_error if opts.hold is not None else None
+    if model_error is not None:
+        used.append(f"model_error = {model_error.size:g} ({model_error.on})")
     if used:
         print(f"design options from {args.plant} [design]: {', '.join(used)} (flags override)", flush=True)
-    if design.hold_period is not None:
-        print(f"design.hold_period = {design.hold_period:g} s: recorded, not certified (the synthesis takes no "
-              "zero-order hold yet)", flush=True)
-    if design.model_error is not None:
-        print(f"design.model_error = {design.model_error.size:g} ({design.model_error.on}): recorded, not certified "
-              "here (the held-loop certificate covers it: lpvctrl.certify.hold_certificate(..., model_error=...), as "
-              "sim.closedloop.physical_controller does)", flush=True)
+    if design.model_error is not None and model_error is None:
+        print(f"design.model_error = {design.model_error.size:g} ({design.model_error.on}): not certified (the "
+              "held-loop certificate covers it; --hold none asks for a continuous-time controller)", flush=True)
     res = synth_to_file(args.plant, args.out, options=opts, solver=args.solver, certify_solver=args.certify_solver,
-                        condition=not args.no_condition, progress=not args.quiet, certify_mismatch=post)
+                        condition=not args.no_condition, progress=not args.quiet, certify_mismatch=post,
+                        model_error=model_error)
     print(res.summary())
     if res.certificate is not None and post:
         print("mismatch certificate (after the synthesis): " + res.certificate.summary().splitlines()[0])
@@ -143,7 +145,7 @@ def add_parsers(sub) -> None:
     s = sub.add_parser("synth", help="synthesise and certify a distributed controller, save it as JSON",
                        description="Synthesise and certify a distributed controller for a plant file. The plant "
                                    "file's optional [design] table (delay_rate, mismatch, controller_rho, "
-                                   "hold_period; docs/plant-file.md) gives the defaults; flags override them.")
+                                   "hold_period, hold_iter, model_error; docs/plant-file.md) gives the defaults; flags override them.")
     s.add_argument("plant", help="an example name (unicycle, vtol) or a path to a plant file (.toml)")
     s.add_argument("--solver", default=DEFAULT_SOLVER, help=f"SDP solver for the synthesis (default {DEFAULT_SOLVER})")
     s.add_argument("--certify-solver", default=None,

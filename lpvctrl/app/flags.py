@@ -41,7 +41,7 @@ from lpvctrl.options import (GRAD, AnalysisOptions, CertificateKind, ControllerR
 __all__ = ["add_delay_rate_arguments", "delay_rate_from_args", "add_controller_rho_arguments",
            "controller_rho_from_args", "add_mismatch_arguments", "mismatch_from_args", "add_functional_arguments",
            "add_analysis_arguments", "analysis_options_from_args", "add_synthesis_arguments",
-           "synthesis_options_from_args", "add_exchange_arguments", "exchange_from_args", "add_seed_arguments",
+           "synthesis_options_from_args", "hold_from_args", "add_exchange_arguments", "exchange_from_args", "add_seed_arguments",
            "add_rerun_arguments", "check_outputs", "EXCHANGE_FLAGS"]
 
 
@@ -152,21 +152,58 @@ def add_synthesis_arguments(ap) -> None:
     add_delay_rate_arguments(ap)
     add_mismatch_arguments(ap)
     add_controller_rho_arguments(ap)
+    ap.add_argument("--hold", default=None, metavar="T_C|none",
+                    help="the controllers' zero-order hold of u, s: the synthesis starts from the continuous-time "
+                         "design and its certificate is the held-loop one (needs delay rate any; MATH 9.1 and "
+                         "lpvctrl.lmi.hold); none: a continuous-time controller (default: the plant file's "
+                         "design.hold_period, else none)")
+    ap.add_argument("--hold-iter", type=int, default=None, metavar="K",
+                    help="V-K rounds on the held loop after the start (each a whole-box solve; default: the plant "
+                         "file's design.hold_iter, else 0)")
+
+
+def hold_from_args(args, design) -> float | None:
+    """``--hold``: a period > 0 (s), ``none``, or the plant file's ``design.hold_period``."""
+    text = getattr(args, "hold", None)
+    if text is None:
+        return design.hold_period
+    if str(text).strip().lower() == "none":
+        return None
+    try:
+        h = float(text)
+    except ValueError:
+        h = float("nan")
+    if not (math.isfinite(h) and h > 0):
+        raise ValueError(f"--hold: expected a control period > 0 in seconds or 'none', got {text!r}")
+    return h
 
 
 def synthesis_options_from_args(args, plant) -> tuple[SynthesisOptions, tuple[float, ...] | None]:
     """(the :class:`lpvctrl.options.SynthesisOptions` of the parsed flags over the plant file's
     ``[design]`` defaults, the mismatch to certify after the synthesis: the design's where no
-    ``--mismatch`` was given, else None)."""
+    ``--mismatch`` was given and no hold covers it, else None). With a hold (``--hold`` or
+    ``design.hold_period``) the design's mismatch is the hold stage's plant-side mismatch
+    (``hold_mismatch``), as the robots' physical controllers are made
+    (:meth:`lpvctrl.model.plantopts.DesignOptions.synthesis_options`)."""
     design = plant.design
+    hold = hold_from_args(args, design)
+    it = getattr(args, "hold_iter", None)
+    if it is not None and hold is None:
+        raise ValueError(f"--hold-iter: only with a hold (--hold or the plant file's design.hold_period), got --hold-iter {it}")
     try:
         mismatch = mismatch_from_args(args, plant)
+        kw: dict = {}
+        post = design.mismatch if mismatch is None else None
+        if hold is not None:
+            kw.update(hold=hold, hold_iter=design.hold_iter if it is None else it)
+            if post is not None and any(post):
+                kw["hold_mismatch"], post = post, None
         opts = SynthesisOptions(mode=args.mode, grid=args.grid, delay_rate=delay_rate_from_args(args, design.delay_rate),
                                 mismatch=mismatch, controller_rho=controller_rho_from_args(args, design.controller_rho),
-                                certificate=args.certificate).check_plant(plant)
+                                certificate=args.certificate, **kw).check_plant(plant)
     except OptionError as exc:
         raise _flags_error(exc) from None
-    return opts, (design.mismatch if mismatch is None else None)
+    return opts, post
 
 
 # ----------------------------------------------------------------------------- exchange
