@@ -1,4 +1,4 @@
-"""N-agent scenes assembled with ``mujoco.MjSpec`` attach (prefix ``agent{i}/``).
+"""N-agent scenes assembled with ``mujoco.MjSpec`` attach (prefix ``agent{i}/``, in groups of about sqrt(N)).
 
 A robot (a ``sim.robots.Robot``, resolved from its name by the caller: this floor module names
 no robot and does not import the registry) names its single-robot file and the environment its
@@ -9,6 +9,7 @@ the prefix, e.g. ``agent3/yaw``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -103,6 +104,49 @@ def _far_view(template: mujoco.MjSpec, keep, robot_name: str) -> None:
                              "comes from the geoms left out: give it an <inertial>)")
 
 
+#: the fields of MjSpec.option (MjOption's, and the o_* overrides)
+_OPTION_FIELDS = tuple(k for k in dir(mujoco.MjSpec().option) if not k.startswith("_"))
+
+
+def _group_prefixes(n: int) -> list[tuple[str, list[tuple[int, str]]]]:
+    """Agents 0..n-1 in groups of 10^d (10^d about sqrt(n), d >= 1): [(outer, [(i, inner), ...]), ...] with
+    outer + inner == prefix(i) for every agent: group k >= 1 holds the agents k 10^d + j, outer
+    "agent<k>", inner the d digits of j and "/"; group 0 outer "agent", inner "<j>/"."""
+    d = max(1, int(round(math.log10(max(n, 1)) / 2)))
+    size = 10 ** d
+    groups = []
+    for k in range(0, (n - 1) // size + 1):
+        members = range(k * size, min(n, (k + 1) * size))
+        if k == 0:
+            groups.append(("agent", [(i, f"{i}/") for i in members]))
+        else:
+            groups.append((f"agent{k}", [(i, f"{i - k * size:0{d}d}/") for i in members]))
+    return groups
+
+
+def _attach_agents(parent: mujoco.MjSpec, template: mujoco.MjSpec, anchors: np.ndarray) -> None:
+    """Attach one copy of ``template`` per anchor to ``parent``, agent i's names prefixed with
+    ``prefix(i)`` and its root placed at ``anchors[i]``. MjSpec.attach costs time in the size of
+    the spec attached to, so attaching N robots one by one to the scene is quadratic (12 s for
+    1000 unicycles): here they are attached in groups of about sqrt(N) to a small spec each, and
+    the groups to the scene, the group's prefix and the agent's adding up to ``prefix(i)`` (the
+    same model: every name, index and number equal; tests/test_scene_assembly.py)."""
+    n = anchors.shape[0]
+    if n <= 10:  # one by one: as fast, and the same names
+        for i in range(n):
+            frame = parent.worldbody.add_frame(name=f"{prefix(i)}mount", pos=anchors[i])
+            parent.attach(template.copy(), prefix=prefix(i), frame=frame)
+        return
+    for outer, members in _group_prefixes(n):
+        group = mujoco.MjSpec()
+        for key in _OPTION_FIELDS:  # the scene's options: attaching a spec whose options differ warns
+            setattr(group.option, key, getattr(parent.option, key))
+        for i, inner in members:
+            frame = group.worldbody.add_frame(name=f"{inner}mount", pos=anchors[i])
+            group.attach(template.copy(), prefix=inner, frame=frame)
+        parent.attach(group, prefix=outer, frame=parent.worldbody.add_frame(pos=[0.0, 0.0, 0.0]))
+
+
 def build_scene(robot, n_agents: int, far_view: bool | None = None) -> Scene:
     """Assemble ``n_agents`` copies of ``robot`` (a ``sim.robots.Robot``) into its environment, agent i
     attached at ``Robot.anchors(n)[i]``. The robot file's physics options (timestep, integrator,
@@ -133,9 +177,7 @@ def build_scene(robot, n_agents: int, far_view: bool | None = None) -> Scene:
     parent.option.integrator = template.option.integrator
     parent.option.gravity = template.option.gravity
     anchors = np.array(r.anchors(n_agents), dtype=float).reshape(n_agents, 3)
-    for i in range(n_agents):
-        frame = parent.worldbody.add_frame(name=f"{prefix(i)}mount", pos=anchors[i])
-        parent.attach(template.copy(), prefix=prefix(i), frame=frame)
+    _attach_agents(parent, template, anchors)
     model = parent.compile()
     anchors.setflags(write=False)
     return Scene(robot=r, n_agents=n_agents, model=model, spec=parent, anchors=anchors)
