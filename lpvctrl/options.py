@@ -449,9 +449,9 @@ class SynthesisOptions:
         if not self.delay_rate.is_any:
             raise OptionError(f"hold: the held-loop certificate is the Q = 0 functional, so it needs delay_rate 'any', "
                               f"got {self.delay_rate.to_json()!r}",
-                              flags=f"--hold {h:g}: the held-loop certificate is the Q = 0 functional, so it needs "
-                                    f"--delay-rate any (or the plant file's design.delay_rate = \"any\"), got "
-                                    f"{self.delay_rate.to_json()!r}")
+                              flags=f"hold T_c = {h:g} s (--hold or the plant file's design.hold_period): the held-loop "
+                                    f"certificate is the Q = 0 functional, so it needs --delay-rate any, got "
+                                    f"{self.delay_rate.to_json()!r} (--hold none: a continuous-time controller)")
         if self.mismatch is not None and self.controller_rho != ControllerRho.COMMON:
             raise OptionError(f"hold with mismatch: the held-loop certificate covers the plant-side mismatch "
                               f"(controller_rho 'common'), got controller_rho {str(self.controller_rho)!r}",

@@ -302,7 +302,8 @@ def test_renamed_physical_plant_has_the_robots_interface(robot, tmp_path):
         r.plant_role(lpvctrl.load_plant(_write(tmp_path / "bad.toml", bad)))
 
 
-@pytest.mark.slow  # synthesises and certifies both physical controllers (about a minute each)
+@pytest.mark.slow  # synthesises both physical controllers for their hold and certifies them (2 min, ~15-35 min)
+@pytest.mark.timeout(3600)
 @pytest.mark.parametrize("robot", ["unicycle", "vtol"])
 def test_renamed_physical_copy_synthesised_without_flags_runs_inside_its_envelope(robot, tmp_path):
     pytest.importorskip("mujoco")
@@ -315,9 +316,10 @@ def test_renamed_physical_copy_synthesised_without_flags_runs_inside_its_envelop
     assert p.name == f"my_{robot}"
     tr = run_scenario(robot, ctrl, None, 4.0, plant=p)
     assert tr.envelope["inside"], tr.envelope["left"]
-    # the same plant synthesised with the old default (--delay-rate grad) is refused, the field named
+    # the same plant synthesised with the old default (--delay-rate grad, so without the file's hold)
+    # is refused, the field named
     out2 = tmp_path / "grad.json"
-    assert main(["synth", plant, "--out", str(out2), "--quiet", "--delay-rate", "grad"]) == 0
+    assert main(["synth", plant, "--out", str(out2), "--quiet", "--delay-rate", "grad", "--hold", "none"]) == 0
     with pytest.raises(ValueError, match=r"coverage\.delay_rate.*design\.delay_rate = 'any'"):
         load_controller_for(robot, out2)
 

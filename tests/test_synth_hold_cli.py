@@ -51,7 +51,8 @@ def test_hold_none_gives_a_continuous_time_controller_and_says_the_model_error_i
     (["--hold", "0"], r"--hold: expected a control period > 0 in seconds or 'none', got '0'"),
     (["--hold", "fast"], r"--hold: expected a control period > 0 in seconds or 'none', got 'fast'"),
     (["--hold", "none", "--hold-iter", "2"], r"--hold-iter: only with a hold"),
-    (["--delay-rate", "grad"], r"--hold 0\.05: the held-loop certificate .* needs --delay-rate any"),
+    (["--delay-rate", "grad"], r"hold T_c = 0\.05 s \(--hold or the plant file's design\.hold_period\): the held-loop "
+                               r"certificate .* needs --delay-rate any, got 'grad' \(--hold none"),
 ])
 def test_hold_flags_are_checked_before_any_solve(flags, pattern, tmp_path, capsys):
     out = tmp_path / "c.json"
