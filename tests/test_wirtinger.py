@@ -89,7 +89,9 @@ def test_wirtinger_lmi_contains_the_jensen_one(unicycle, synth_unicycle):
     from lpvctrl.model.modal import closed_loop
 
     ctrl = synth_unicycle.controller
-    r = analyze_controller(unicycle, ctrl, region="box", form="schur", solver="SDPA")
+    # the problem of tests/test_analysis_options.py::test_reduced_form_is_theta_het[box] (the same
+    # options, so the session's witness store answers it when that test ran first: re-checked)
+    r = analyze_controller(unicycle, ctrl, region="box", form="schur", solver="SDPA", fallback=())
     assert r.holds
     d = r.R.shape[0]
     small = 1e-9 * np.eye(d)
