@@ -2,6 +2,7 @@
 
     python bench/bench_physics.py [--quick] [--no-video] [--out bench/results/physics.json]
 
+Scene build: seconds of :func:`sim.scenes.build_scene` for the N robots (not in the loop).
 Real-time factor = simulated seconds / seconds of :func:`sim.loop.simulate`'s loop (each
 robot's scenario from the registry, :func:`sim.closedloop.run_scenario`, the envelope monitor
 and the default sampled exchange on), both wall seconds and this process's CPU seconds (on a
@@ -81,7 +82,13 @@ def physics_rtf(robot: str, n: int, seconds: float, which: str = "published", re
     ``keep`` also the last trajectory and the controller."""
     from sim.closedloop import run_label
 
+    from sim.robots import get
+    from sim.scenes import build_scene
+
     ctrl, plant = _controller(robot, which)
+    t0 = time.perf_counter()
+    build_scene(get(robot), n)  # the N-robot scene alone (each run below builds its own)
+    scene_s = time.perf_counter() - t0
     walls, cpus = [], []
     for _ in range(repeat):
         traj = run_scenario(robot, ctrl, n, seconds, plant=plant)
@@ -90,7 +97,7 @@ def physics_rtf(robot: str, n: int, seconds: float, which: str = "published", re
     best, best_cpu = min(walls), min(cpus)
     env = traj.envelope
     row = {"robot": robot, "agents": n, "controller": which, "label": run_label(robot, ctrl, plant),
-           "sim_seconds": seconds, "loop_wall_s": best, "loop_wall_s_all": walls, "loop_cpu_s": best_cpu,
+           "sim_seconds": seconds, "scene_build_s": scene_s, "loop_wall_s": best, "loop_wall_s_all": walls, "loop_cpu_s": best_cpu,
            "loop_cpu_s_all": cpus, "realtime_factor": seconds / best, "realtime_factor_cpu": seconds / best_cpu,
            "physics_steps_per_s": seconds / traj.physics_dt / best,
            "certified_gamma": env.get("certificate", {}).get("gamma"),
@@ -132,14 +139,14 @@ def main(argv=None) -> int:
         check_output(str(VIDEO), ".mp4", "--video")
     scale = 0.3 if args.quick else 1.0
     rows = []
-    print(f"{'robot':>9} {'N':>5} {'ctrl':>9} {'sim s':>6} {'wall s':>7} {'RTF':>7} {'cpu s':>7} {'RTF cpu':>8} envelope")
+    print(f"{'robot':>9} {'N':>5} {'ctrl':>9} {'scene s':>7} {'sim s':>6} {'wall s':>7} {'RTF':>7} {'cpu s':>7} {'RTF cpu':>8} envelope")
     for robot, n, secs, which in CASES:
         big = n > 100
         out = physics_rtf(robot, n, round(secs * scale, 2), which, repeat=1 if (args.quick or big) else 3,
                           keep=(robot == "unicycle" and big))
         r = out[0] if isinstance(out, tuple) else out
         rows.append(r)
-        print(f"{robot:>9} {n:>5} {which:>9} {r['sim_seconds']:>6.1f} {r['loop_wall_s']:>7.2f} "
+        print(f"{robot:>9} {n:>5} {which:>9} {r['scene_build_s']:>7.2f} {r['sim_seconds']:>6.1f} {r['loop_wall_s']:>7.2f} "
               f"{r['realtime_factor']:>7.2f} {r['loop_cpu_s']:>7.2f} {r['realtime_factor_cpu']:>8.2f} "
               f"{'inside' if r['envelope_inside'] else 'LEFT ' + ', '.join(r['envelope_left'] or [])}", flush=True)
         if "family" in r:

@@ -346,12 +346,13 @@ def gen_netsim(root: Path) -> str:
 
 def gen_physics_speed(root: Path) -> str:
     d = _load(root, "bench/results/physics.json")
-    rows = [[r["robot"], g(r["agents"]), r.get("controller", "published"), g(r["sim_seconds"], 3),
+    rows = [[r["robot"], g(r["agents"]), r.get("controller", "published"),
+             f(r["scene_build_s"], 2) if r.get("scene_build_s") is not None else "—", g(r["sim_seconds"], 3),
              f(r["loop_wall_s"], 2), f(r["realtime_factor"], 1),
              f(r["realtime_factor_cpu"], 1) if r.get("realtime_factor_cpu") else "—",
              {True: "inside", False: "left", None: "—"}[r.get("envelope_inside")]]
             for r in d["physics"]]
-    out = table(["robot", "agents", "controller", "simulated s", "wall s (best)", "real-time factor (wall)",
+    out = table(["robot", "agents", "controller", "scene build s", "simulated s", "wall s (best)", "real-time factor (wall)",
                  "real-time factor (CPU)", "envelope"], rows)
     fam = [r for r in d["physics"] if r.get("family")]
     for r in fam:
