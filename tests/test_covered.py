@@ -214,3 +214,42 @@ def test_a_robot_whose_actuators_are_not_modelled_is_not_called_certified(monkey
     failed = SimpleNamespace(info={"certificate": {"passed": False}})
     assert run_label("unicycle", failed, SimpleNamespace(name="unicycle_physical")).startswith("first round")
     assert run_label("vtol", passed, SimpleNamespace(name="vtol")).startswith("first round")  # the paper's plant
+
+
+def test_hold_analysis_falls_back_to_sdpa_where_clarabel_stops(monkeypatch):
+    """Clarabel stopping without an answer (NumericalError: the held loop of the one-state plant of
+    tests/data/toy_scalar.toml at T_c = 0.05 s does) is not the end: SDPA solves the same LMIs, and
+    its answer is re-checked like Clarabel's. Forced here, on a plant Clarabel solves: both solvers
+    find one optimum (a second computation), and with both failing the error names both."""
+    from lpvctrl.lmi import lmisolve
+    from lpvctrl.lmi.solvers import available_solvers
+
+    if "SDPA" not in available_solvers():
+        pytest.skip("needs SDPA (sdpa-python)")
+    p = _scalar_plant(lower=0.0, upper=0.5, a_rho=1.0)
+    c = _static_gain(p, 2.0)
+    ref = hold_analysis(p, c, 0.01)
+    assert ref.holds and "Solved" in ref.status
+
+    def clarabel_stops(self, *a, **k):
+        raise SolverFailed("hold certificate: Clarabel stopped with status NumericalError", status="NumericalError")
+
+    monkeypatch.setattr(lmisolve.LMIProblem, "_solve", clarabel_stops)
+    monkeypatch.setenv("LPVCTRL_WITNESS", "0")  # (not answered from the store: solved again)
+    got = hold_analysis(p, c, 0.01)
+    assert got.holds and "optimal" in got.status
+    assert got.gamma == pytest.approx(ref.gamma, rel=1e-3)
+
+    def sdpa_stops(self, *a, **k):
+        raise SolverFailed("SDPA stopped", status="crashed")
+
+    monkeypatch.setattr(lmisolve.LMIProblem, "solve_sdpa", sdpa_stops)
+    with pytest.raises(SolverFailed, match=r"Clarabel stopped with status NumericalError; then SDPA stopped"):
+        hold_analysis(p, c, 0.01)
+
+    def clarabel_refuses(self, *a, **k):
+        raise Infeasible("hold certificate: Clarabel reports PrimalInfeasible", status="PrimalInfeasible")
+
+    monkeypatch.setattr(lmisolve.LMIProblem, "_solve", clarabel_refuses)  # a proof of infeasibility is final
+    with pytest.raises(Infeasible, match="PrimalInfeasible"):
+        hold_analysis(p, c, 0.01)

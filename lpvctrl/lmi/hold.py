@@ -341,7 +341,10 @@ def _lmis(plant, layout, vars_of, hold, chans, tau_bar, me=None):
 
 
 def _solve(layout, lmis, eps, label):
+    """Minimise gamma: Clarabel (the LMIs as data), and SDPA where Clarabel stops without an answer
+    (NumericalError, a limit). Infeasible from the first solver is final."""
     from lpvctrl.lmi.lmisolve import LMIProblem
+    from lpvctrl.lmi.solvers import Infeasible, SolverFailed
 
     k, _ = layout.offsets[[n for n, _, _ in layout.spec].index("gamma")]
     e = np.zeros(layout.size)
@@ -350,7 +353,19 @@ def _solve(layout, lmis, eps, label):
     for f0, F in lmis:
         lp.add_lmi(f0, F, eps)
     lp.add_linear(e, 0.0)
-    x, rep = lp.solve(e, label=label)
+    try:
+        x, rep = lp.solve(e, label=label)
+    except Infeasible:
+        raise
+    except SolverFailed as exc:  # Clarabel stopped (NumericalError, a limit): the other solver, as the analysis does
+        from lpvctrl.lmi.solvers import available_solvers
+
+        if "SDPA" not in available_solvers():
+            raise
+        try:
+            x, rep = lp.solve_sdpa(e, label=f"{label} (SDPA after Clarabel's {exc.status})")
+        except SolverFailed as again:
+            raise SolverFailed(f"{exc}; then {again}", status=again.status) from None
     return layout.unpack(x), rep
 
 
