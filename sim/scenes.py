@@ -147,10 +147,51 @@ def _attach_agents(parent: mujoco.MjSpec, template: mujoco.MjSpec, anchors: np.n
         parent.attach(group, prefix=outer, frame=parent.worldbody.add_frame(pos=[0.0, 0.0, 0.0]))
 
 
+#: what build_scene always takes from the robot file (its physics)
+_ALWAYS_CARRIED = ("timestep", "integrator", "gravity")
+
+
+def _option_attributes(path: Path) -> tuple[dict, bool]:
+    """({attribute: text} of the file's top-level ``<option>`` elements, whether one has a ``<flag>``)."""
+    import xml.etree.ElementTree as ET
+
+    attrs, flag = {}, False
+    for el in ET.parse(path).getroot().findall("option"):
+        attrs.update(el.attrib)
+        flag = flag or el.find("flag") is not None
+    return attrs, flag
+
+
+def _carried_options(r) -> tuple[str, ...]:
+    """The MjSpec.option fields the scene takes from robot ``r``'s file: :data:`_ALWAYS_CARRIED` and
+    every other option attribute the file sets. ValueError for an attribute the environment file
+    sets to another value, for one MjSpec has no field for, and for a ``<flag>`` in the robot file."""
+    robot_path, env_path = MODELS_DIR / r.robot_file, MODELS_DIR / r.env_file
+    mine, flag = _option_attributes(robot_path)
+    if flag:
+        raise ValueError(f"robot {r.name!r}: {r.robot_file} sets <option><flag>, which a scene does not carry over "
+                         f"from a robot file: set it in the environment file {r.env_file}")
+    theirs, _ = _option_attributes(env_path)
+    out = list(_ALWAYS_CARRIED)
+    for key, text in mine.items():
+        if key in out:
+            continue
+        if key not in _OPTION_FIELDS:
+            raise ValueError(f"robot {r.name!r}: {r.robot_file} sets <option {key}=...>, which the scene cannot carry "
+                             f"over (expected one of MjSpec.option's fields: {', '.join(_OPTION_FIELDS)})")
+        if key in theirs and theirs[key].split() != text.split():
+            raise ValueError(f"robot {r.name!r}: <option {key}>: the robot file {r.robot_file} says {text!r}, the "
+                             f"environment file {r.env_file} {theirs[key]!r}: expected one value")
+        out.append(key)
+    return tuple(out)
+
+
 def build_scene(robot, n_agents: int, far_view: bool | None = None) -> Scene:
     """Assemble ``n_agents`` copies of ``robot`` (a ``sim.robots.Robot``) into its environment, agent i
-    attached at ``Robot.anchors(n)[i]``. The robot file's physics options (timestep, integrator,
-    gravity) are carried over to the scene. Keyframes of the single robot are not carried over
+    attached at ``Robot.anchors(n)[i]``. The robot file's physics options are carried over to the
+    scene: timestep, integrator and gravity always, and every other ``<option>`` attribute the robot
+    file sets (:func:`_carried_options`: one the environment file sets otherwise is an error, as is a
+    ``<flag>``, which the scene would not carry). Keyframes of the single robot are not carried over
     (their size would not match).
 
     far_view: keep only the robot's ``far_view_geoms`` (visual geoms: the same masses, inertias and
@@ -173,9 +214,8 @@ def build_scene(robot, n_agents: int, far_view: bool | None = None) -> Scene:
         _far_view(template, keep, r.name)
     parent = mujoco.MjSpec.from_file(str(MODELS_DIR / r.env_file))
     parent.modelname = f"{r.name} x{n_agents}"
-    parent.option.timestep = template.option.timestep
-    parent.option.integrator = template.option.integrator
-    parent.option.gravity = template.option.gravity
+    for key in _carried_options(r):
+        setattr(parent.option, key, getattr(template.option, key))
     anchors = np.array(r.anchors(n_agents), dtype=float).reshape(n_agents, 3)
     _attach_agents(parent, template, anchors)
     model = parent.compile()

@@ -59,3 +59,39 @@ def test_grouped_scene_is_the_one_by_one_scene(robot, n):
     # the spec saves and loads again (Scene.physics reads the scene through its MJCF)
     again = mujoco.MjModel.from_xml_string(spec.to_xml())
     assert again.nbody == grouped.nbody and again.nu == grouped.nu
+
+
+def _files(tmp_path, robot_option: str, env_option: str = ""):
+    from types import SimpleNamespace
+
+    (tmp_path / "r.xml").write_text(f'<mujoco model="r">{robot_option}<worldbody><body name="b">'
+                                    '<freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
+    (tmp_path / "e.xml").write_text(f'<mujoco model="e">{env_option}<worldbody/></mujoco>')
+    return SimpleNamespace(name="r", robot_file="r.xml", env_file="e.xml")
+
+
+def test_the_robot_files_options_are_carried_or_refused(tmp_path, monkeypatch):
+    """Every <option> attribute a robot file sets reaches the scene (before, all but timestep,
+    integrator and gravity were dropped without a word); one the environment sets otherwise, one
+    MjSpec has no field for, and a <flag> are refused, each named."""
+    import sim.scenes as scenes
+
+    monkeypatch.setattr(scenes, "MODELS_DIR", tmp_path)
+    r = _files(tmp_path, '<option timestep="0.001" impratio="10" cone="elliptic"/>', '<option cone="elliptic"/>')
+    assert scenes._carried_options(r) == ("timestep", "integrator", "gravity", "impratio", "cone")
+    r = _files(tmp_path, '<option impratio="10"/>', '<option impratio="5"/>')
+    with pytest.raises(ValueError, match=r"<option impratio>: the robot file r\.xml says '10', the environment file e\.xml '5'"):
+        scenes._carried_options(r)
+    r = _files(tmp_path, '<option><flag contact="disable"/></option>')
+    with pytest.raises(ValueError, match=r"r\.xml sets <option><flag>.*set it in the environment file e\.xml"):
+        scenes._carried_options(r)
+    r = _files(tmp_path, '<option apirate="10"/>')
+    with pytest.raises(ValueError, match=r"sets <option apirate=\.\.\.>, which the scene cannot carry"):
+        scenes._carried_options(r)
+
+
+def test_the_diffdrive_scene_keeps_its_elliptic_cone():
+    from sim.scenes import build_scene
+
+    m = build_scene(robots.get("diffdrive"), 12).model
+    assert m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC and m.opt.timestep == 0.002
