@@ -131,13 +131,7 @@ def _attach_agents(parent: mujoco.MjSpec, template: mujoco.MjSpec, anchors: np.n
     1000 unicycles): here they are attached in groups of about sqrt(N) to a small spec each, and
     the groups to the scene, the group's prefix and the agent's adding up to ``prefix(i)`` (the
     same model: every name, index and number equal; tests/test_scene_assembly.py)."""
-    n = anchors.shape[0]
-    if n <= 10:  # one by one: as fast, and the same names
-        for i in range(n):
-            frame = parent.worldbody.add_frame(name=f"{prefix(i)}mount", pos=anchors[i])
-            parent.attach(template.copy(), prefix=prefix(i), frame=frame)
-        return
-    for outer, members in _group_prefixes(n):
+    for outer, members in _group_prefixes(anchors.shape[0]):
         group = mujoco.MjSpec()
         for key in _OPTION_FIELDS:  # the scene's options: attaching a spec whose options differ warns
             setattr(group.option, key, getattr(parent.option, key))

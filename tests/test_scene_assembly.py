@@ -40,7 +40,7 @@ def _scene(robot, n, attach):
     return parent, parent.compile()
 
 
-@pytest.mark.parametrize("robot, n", [("unicycle", 23), ("diffdrive", 12), ("vtol", 31)])
+@pytest.mark.parametrize("robot, n", [("unicycle", 1), ("vtol", 4), ("unicycle", 23), ("diffdrive", 12), ("vtol", 31)])
 def test_grouped_scene_is_the_one_by_one_scene(robot, n):
     spec, grouped = _scene(robot, n, _attach_agents)
     _, single = _scene(robot, n, _one_by_one)

@@ -46,6 +46,9 @@ class _Walk:
         robot_files = {str(scenes.MODELS_DIR / r.robot_file) for r in base.ROBOTS.values()}
 
         class Spec:  # build_scene reads the robot file once per scene it compiles
+            def __new__(cls):  # (an empty spec, as the scene's groups of robots are assembled in)
+                return mujoco.MjSpec()
+
             @staticmethod
             def from_file(path):
                 if path in robot_files:

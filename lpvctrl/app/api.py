@@ -107,7 +107,6 @@ def certify_design(plant, ctrl: Controller, mismatch, controller_rho: str, delay
     ``mismatch`` (MATH §9.3) with ``controller_rho`` and ``delay_rate``; that certificate, its
     coverage and gamma replace the synthesis certificate (kept as ``info["certificate_synthesis"]``).
     CertificationError if it does not pass."""
-    import dataclasses
     import sys
 
     from lpvctrl.synth.pipeline import CertificationError
@@ -119,10 +118,17 @@ def certify_design(plant, ctrl: Controller, mismatch, controller_rho: str, delay
                 mismatch=list(mismatch), controller_rho=controller_rho)
     if not c.passed:
         raise CertificationError(f"no certificate with mismatch {list(mismatch)}:\n" + c.summary(), None)
+    return _certified_by(ctrl, c, mismatch=list(map(float, mismatch)), controller_rho=str(controller_rho)), c
+
+
+def _certified_by(ctrl: Controller, c, **info) -> Controller:
+    """``ctrl`` with the certificate ``c`` (made after its synthesis): its dict, coverage and gamma
+    replace the synthesis's, which is kept as ``info["certificate_synthesis"]``."""
+    import dataclasses
+
     info = dict(ctrl.info, certificate=c.to_dict(), coverage=c.coverage.to_dict(),
-                certificate_synthesis=ctrl.info.get("certificate"), mismatch=list(map(float, mismatch)),
-                controller_rho=str(controller_rho))
-    return dataclasses.replace(ctrl, gamma=float(c.gamma_certified), info=info), c
+                certificate_synthesis=ctrl.info.get("certificate"), **info)
+    return dataclasses.replace(ctrl, gamma=float(c.gamma_certified), info=info)
 
 
 def certify_model_error(plant, ctrl: Controller, hold: float, mismatch, model_error, progress: bool = False):
@@ -130,7 +136,6 @@ def certify_model_error(plant, ctrl: Controller, hold: float, mismatch, model_er
     certificate with the plant-side ``mismatch`` (or None) and the norm-bounded ``model_error``
     (:func:`lpvctrl.certify.hold_certificate`); that certificate, its coverage and gamma replace the
     synthesis's (kept as ``info["certificate_synthesis"]``). CertificationError if it does not pass."""
-    import dataclasses
     import sys
 
     from lpvctrl.certify.certificate import hold_certificate
@@ -143,9 +148,7 @@ def certify_model_error(plant, ctrl: Controller, hold: float, mismatch, model_er
     c = hold_certificate(plant, ctrl, float(hold), mismatch=None if mismatch is None else list(mismatch), model_error=me)
     if not c.passed:
         raise CertificationError(f"no held-loop certificate with the model error {me}:\n" + c.summary(), None)
-    info = dict(ctrl.info, certificate=c.to_dict(), coverage=c.coverage.to_dict(),
-                certificate_synthesis=ctrl.info.get("certificate"))
-    return dataclasses.replace(ctrl, gamma=float(c.gamma_certified), info=info), c
+    return _certified_by(ctrl, c), c
 
 
 def resolve_plant(ctrl: Controller, plant=None):
