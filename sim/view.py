@@ -32,6 +32,7 @@ class TextOverlay:
         self._fig = Figure(figsize=(self.w / 100, self.h / 100), dpi=100)
         self._fig.patch.set_alpha(0.0)
         self._canvas = FigureCanvasAgg(self._fig)
+        self._lines: dict[str, np.ndarray] = {}
 
     def glyph(self, ch: str) -> np.ndarray:
         """Alpha mask (h, w) in [0, 1] for one character."""
@@ -48,9 +49,29 @@ class TextOverlay:
             self._cache[(self.h, ch)] = g
         return g
 
+    #: line masks kept per overlay (most lines repeat from frame to frame: the certificate, the notes)
+    _LINE_CACHE = 256
+
+    def line_mask(self, line: str) -> np.ndarray:
+        """Alpha mask (h, len(line) w, 1) of a line: its glyphs side by side (kept for the
+        :attr:`_LINE_CACHE` most recent lines; read only)."""
+        lines = self._lines
+        m = lines.get(line)
+        if m is None:
+            m = np.concatenate([self.glyph(ch) for ch in line], axis=1)[..., None] if line \
+                else np.zeros((self.h, 0, 1), np.float32)
+            m.setflags(write=False)
+            if len(lines) >= self._LINE_CACHE:
+                lines.pop(next(iter(lines)))
+            lines[line] = m
+        return m
+
     def draw(self, frame: np.ndarray, lines: list[str], xy=(8, 8), box_rgb=None) -> np.ndarray:
         """Draw ``lines`` at ``xy`` (a negative y counts from the bottom edge); box_rgb: the
-        colour of the translucent box behind the text (default: darkened background)."""
+        colour of the translucent box behind the text (default: darkened background). A line
+        is cut at the last character that fits the frame's width; one below its bottom edge is
+        not drawn. Each line is composited in one array operation (the glyphs do not overlap:
+        per pixel the same arithmetic as one glyph at a time)."""
         if not lines:
             return frame
         x0, y0 = xy
@@ -65,16 +86,24 @@ class TextOverlay:
             frame[y0:y1, x0:x1] = (0.45 * box).astype(np.uint8)
         else:
             frame[y0:y1, x0:x1] = (0.25 * box + 0.75 * np.asarray(box_rgb, np.float32)).astype(np.uint8)
+        xs = x0 + 4
+        fit = max(0, (W - xs) // self.w) if xs <= W else 0  # characters whose glyph ends inside the frame
         for li, line in enumerate(lines):
             y = y0 + 3 + li * (self.h + 2)
-            for ci, ch in enumerate(line):
-                x = x0 + 4 + ci * self.w
-                if x + self.w > W or y + self.h > H:
-                    break
-                a = self.glyph(ch)[..., None]
-                region = frame[y:y + self.h, x:x + self.w].astype(np.float32)
-                frame[y:y + self.h, x:x + self.w] = (region * (1 - a) + 255.0 * a).astype(np.uint8)
+            n = min(len(line), fit)
+            if n == 0 or y + self.h > H:
+                continue
+            a = self.line_mask(line)[:, : n * self.w]
+            x_end = xs + n * self.w
+            region = frame[y:y + self.h, xs:x_end].astype(np.float32)
+            frame[y:y + self.h, xs:x_end] = (region * (1 - a) + 255.0 * a).astype(np.uint8)
         return frame
+
+
+_ZERO3 = np.zeros(3)
+_EYE9 = np.eye(3).ravel()
+_ZERO3.setflags(write=False)
+_EYE9.setflags(write=False)
 
 
 def add_line(scene: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, rgba, width: float,
@@ -82,7 +111,7 @@ def add_line(scene: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, rgba, width: 
     if scene.ngeom >= scene.maxgeom:
         return False
     g = scene.geoms[scene.ngeom]
-    mujoco.mjv_initGeom(g, kind, np.zeros(3), np.zeros(3), np.eye(3).ravel(), np.asarray(rgba, np.float32))
+    mujoco.mjv_initGeom(g, kind, _ZERO3, _ZERO3, _EYE9, np.asarray(rgba, np.float32))
     mujoco.mjv_connector(g, kind, width, np.asarray(a, float), np.asarray(b, float))
     scene.ngeom += 1
     return True

@@ -163,3 +163,47 @@ def test_envelope_is_shown_live_and_in_the_certificate_line():
         assert a.shape == b.shape == (240, 320 + 240, 3)
         pa, pb = a[4:10, 326:360].reshape(-1, 3).mean(0), b[4:10, 326:360].reshape(-1, 3).mean(0)
         assert pa[1] > pa[0] and pb[0] > pb[1]    # panel status: green inside, red outside
+
+
+def _draw_glyph_by_glyph(ov, frame, lines, xy=(8, 8), box_rgb=None):
+    """The overlay's first implementation, one glyph at a time: the reference for the line-at-a-time one."""
+    x0, y0 = xy
+    H, W = frame.shape[:2]
+    width = max(len(s) for s in lines) * ov.w + 8
+    height = len(lines) * (ov.h + 2) + 6
+    if y0 < 0:
+        y0 = max(0, H + y0 - height)
+    x1, y1 = min(W, x0 + width), min(H, y0 + height)
+    box = frame[y0:y1, x0:x1].astype(np.float32)
+    if box_rgb is None:
+        frame[y0:y1, x0:x1] = (0.45 * box).astype(np.uint8)
+    else:
+        frame[y0:y1, x0:x1] = (0.25 * box + 0.75 * np.asarray(box_rgb, np.float32)).astype(np.uint8)
+    for li, line in enumerate(lines):
+        y = y0 + 3 + li * (ov.h + 2)
+        for ci, ch in enumerate(line):
+            x = x0 + 4 + ci * ov.w
+            if x + ov.w > W or y + ov.h > H:
+                break
+            a = ov.glyph(ch)[..., None]
+            region = frame[y:y + ov.h, x:x + ov.w].astype(np.float32)
+            frame[y:y + ov.h, x:x + ov.w] = (region * (1 - a) + 255.0 * a).astype(np.uint8)
+    return frame
+
+
+@pytest.mark.parametrize("size, xy, box", [(14, (8, 8), None), (10, (8, -8), (20, 110, 45)), (16, (150, 5), None),
+                                           (12, (3, 30), (150, 30, 25)), (14, (197, 8), None)])
+def test_text_overlay_equals_the_glyph_by_glyph_drawing(size, xy, box):
+    """Line at a time = glyph at a time, pixel for pixel, on a noisy frame: lines cut at the right
+    edge, lines below the bottom edge, an empty line, a bottom-anchored box, a repeated line (the
+    line cache)."""
+    rng = np.random.default_rng(size)
+    lines = ["t =   1.25 s   sigma = 2   N = 5", "", "tau = 0.090 s  |x| rms = 0.0123",
+             "certificate: gamma 0.3746 over the box [0.1, 0.5]; tau <= 0.09 s", "t =   1.25 s   sigma = 2   N = 5"]
+    ov = R.TextOverlay(size)
+    for trial in range(2):  # the second pass draws from the cached line masks
+        base = rng.integers(0, 256, (48, 200, 3), dtype=np.uint8)
+        got = ov.draw(base.copy(), lines, xy=xy, box_rgb=box)
+        ref = _draw_glyph_by_glyph(ov, base.copy(), lines, xy=xy, box_rgb=box)
+        assert not np.array_equal(ref, base)  # something was drawn
+        assert np.array_equal(got, ref)
