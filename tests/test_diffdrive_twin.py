@@ -182,3 +182,27 @@ def test_slippery_floor_leaves_the_envelope():
     dry = run_scenario(r, ctrl, n, secs, rng=0, plant=plant, push_force=(0.0, 0.0))
     assert dry.envelope["inside"]
     assert dry.not_covered["hand_velocity_model_error"]["largest_error_m_s"] < 0.01
+
+
+def test_hand_velocity_from_qvel_equals_the_point_jacobian():
+    """The slot-frame scenario's hand velocity from qvel (the axle's velocity plus R (omega x s))
+    against MuJoCo's point Jacobian at the hand (mj_jac at p_axle + d R e_x, times qvel), for a
+    formation in random poses and velocities."""
+    plant = lpvctrl.load_plant("diffdrive_physical")
+    sc = get("diffdrive").scenario(3, plant)
+    m = sc.model
+    data = mujoco.MjData(m)
+    rng = np.random.default_rng(4)
+    sc.reset(data, rng)
+    data.qvel[:] = rng.uniform(-1.5, 1.5, m.nv)
+    mujoco.mj_forward(m, data)
+    got = sc._hand_velocity_now(data)
+    jacp = np.zeros((3, m.nv))
+    want = np.zeros((3, 2))
+    for i in range(3):
+        b = m.body(f"agent{i}/base").id
+        p = data.xpos[b] + sc.iface.d * data.xmat[b].reshape(3, 3)[:, 0]
+        mujoco.mj_jac(m, data, jacp, None, p, b)
+        want[i] = (jacp @ data.qvel)[:2]
+    assert np.max(np.abs(want)) > 0.5
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

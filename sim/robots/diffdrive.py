@@ -393,10 +393,12 @@ class DiffDriveOrbit(HandPointOrbit):
         s = (d, 0, 0), omega the body-frame angular velocity."""
         iface = self.iface
         R = _rotmats(iface._quat(data))
-        lin = data.qvel[iface.dof_root[:, None] + np.arange(3)]
-        w_body = data.qvel[iface.dof_root[:, None] + np.arange(3, 6)]
-        s = np.array([iface.d, 0.0, 0.0])
-        return (lin + np.einsum("nij,nj->ni", R, np.cross(w_body, s)))[:, :2]
+        q = data.qvel[iface.dof_root[:, None] + np.arange(6)]
+        lin, w_body = q[:, :3], q[:, 3:]
+        d = iface.d
+        ws = np.zeros_like(lin)  # omega x (d, 0, 0) = (0, d omega_z, -d omega_y)
+        ws[:, 1], ws[:, 2] = d * w_body[:, 2], -d * w_body[:, 1]
+        return (lin + np.einsum("nij,nj->ni", R, ws))[:, :2]
 
     def uncovered(self) -> dict:
         out = super().uncovered()
@@ -466,15 +468,21 @@ class DiffDriveOrbit(HandPointOrbit):
         d, self._torque = max(super().demand(), getattr(self, "_torque", 0.0)), 0.0
         return d
 
-    @property
+    @functools.cached_property
     def _motors(self):
+        """(2 N,) the wheel motors' actuator ids (left, right per agent; found once, read only)."""
         m = self.model
-        return np.array([m.actuator(f"agent{i}/motor_{s}").id for i in range(self.n) for s in ("left", "right")])
+        ids = np.array([m.actuator(f"agent{i}/motor_{s}").id for i in range(self.n) for s in ("left", "right")])
+        ids.setflags(write=False)
+        return ids
 
-    @property
+    @functools.cached_property
     def _motor_dofs(self):
+        """(2 N,) the dof each wheel motor drives (read only)."""
         m = self.model
-        return np.array([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in self._motors])
+        dofs = np.array([m.jnt_dofadr[m.actuator_trnid[a, 0]] for a in self._motors])
+        dofs.setflags(write=False)
+        return dofs
 
 
 # ===================================================================== network twin
