@@ -10,7 +10,7 @@ import numpy as np
 import scipy.linalg
 
 __all__ = ["rel", "max_entry_rel", "central_jacobian", "zoh_integral", "input_sequence", "lpv_zoh_sim",
-           "lpv_period_step", "model_error_gain"]
+           "lpv_period_map", "lpv_period_step", "model_error_gain"]
 
 
 def rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -62,16 +62,24 @@ def lpv_zoh_sim(A: np.ndarray, B: np.ndarray, u: np.ndarray, h: float, x0=None) 
     return x
 
 
-def lpv_period_step(plant, rho, x, u, h: float, lam: float = 0.0) -> np.ndarray:
-    """The LPV plant's state after h s from x (n,) with u (nu,) held, w = 0, frozen rho, no
-    neighbour term (lam = 0; exact: one matrix exponential)."""
+def lpv_period_map(plant, rho, h: float, lam: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(E_x (n, n), E_u (n, nu)): the LPV plant's exact map over h s at frozen rho with u held,
+    w = 0, no neighbour term (lam = 0): x(h) = E_x x + E_u u (one matrix exponential)."""
     md = plant.modal(np.asarray(rho, float), lam)
     A, B = md["A1"], md["B2"]
     n, m = B.shape
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = A * h, B * h
     E = scipy.linalg.expm(M)
-    return E[:n, :n] @ np.asarray(x, float) + E[:n, n:] @ np.asarray(u, float)
+    return E[:n, :n], E[:n, n:]
+
+
+def lpv_period_step(plant, rho, x, u, h: float, lam: float = 0.0, period_map=None) -> np.ndarray:
+    """The LPV plant's state after h s from x (n,) with u (nu,) held, w = 0, frozen rho, no
+    neighbour term (lam = 0; exact: one matrix exponential). period_map: the
+    :func:`lpv_period_map` of (plant, rho, h, lam) where the caller keeps it for many states."""
+    Ex, Eu = lpv_period_map(plant, rho, h, lam) if period_map is None else period_map
+    return Ex @ np.asarray(x, float) + Eu @ np.asarray(u, float)
 
 
 def model_error_gain(samples, h: float) -> dict:

@@ -274,7 +274,9 @@ class Plant:
         if key not in self.parts:
             raise KeyError(f"unknown plant part {key!r}; expected one of {list(PART_KEYS)}")
         c = self.parts[key]
-        return c[0] + np.tensordot(self._rho(rho), c[1:], axes=1)
+        r = self._rho(rho)
+        # np.tensordot(r, c[1:], axes=1)'s product, without its Python bookkeeping (this runs per step)
+        return c[0] + np.dot(r.reshape(1, -1), c[1:].reshape(r.size, -1)).reshape(c.shape[1:])
 
     def is_constant(self, key: str) -> bool:
         return not np.any(self.parts[key][1:])

@@ -178,10 +178,16 @@ class DiffDriveInterface:
         offs = np.array([model.site_pos[s] for s in self.site_hand])
         if not np.allclose(offs, [self.d, 0.0, 0.0]):
             raise ValueError(f"model: the hand site must be d = {self.d} m ahead of the axle, got {offs}")
+        # the index arrays the state reads use at every step (fixed for the model)
+        self._i_pos = self.qpos_root[:, None] + np.arange(3)
+        self._i_quat = self.qpos_root[:, None] + np.arange(3, 7)
+        self._i_lin = self.dof_root[:, None] + np.arange(3)
+        self._i_ang = self.dof_root[:, None] + np.arange(3, 6)
+        self._i_wheels = np.stack([self.dof_left, self.dof_right], axis=1)
 
     # ---------------------------------------------------------------- state
     def _quat(self, data) -> np.ndarray:
-        return data.qpos[self.qpos_root[:, None] + np.arange(3, 7)]
+        return data.qpos[self._i_quat]
 
     def heading(self, data: mujoco.MjData) -> np.ndarray:
         """phi (N,), rad: the yaw of the chassis (from qpos, current after any step)."""
@@ -189,7 +195,7 @@ class DiffDriveInterface:
 
     def hand(self, data: mujoco.MjData) -> np.ndarray:
         """Hand-point positions p_h (N, 2), world frame, from qpos (axle + d R e_x)."""
-        pos = data.qpos[self.qpos_root[:, None] + np.arange(3)]
+        pos = data.qpos[self._i_pos]
         R = _rotmats(self._quat(data))
         return (pos + self.d * R[:, :, 0])[:, :2]
 
@@ -199,12 +205,17 @@ class DiffDriveInterface:
 
     def body_velocity(self, data: mujoco.MjData) -> np.ndarray:
         """(v_forward, v_lateral, yaw rate) (N, 3) of the axle midpoint, in the heading frame."""
-        R = _rotmats(self._quat(data))
-        lin = data.qvel[self.dof_root[:, None] + np.arange(3)]
-        ang = np.einsum("nij,nj->ni", R, data.qvel[self.dof_root[:, None] + np.arange(3, 6)])
-        phi = self.heading(data)
+        quat = self._quat(data)
+        R = _rotmats(quat)
+        lin = data.qvel[self._i_lin]
+        ang_z = np.einsum("nj,nj->n", R[:, 2], data.qvel[self._i_ang])  # (R omega_body)_z
+        phi = _yaw(quat)
         c, s = np.cos(phi), np.sin(phi)
-        return np.stack([c * lin[:, 0] + s * lin[:, 1], -s * lin[:, 0] + c * lin[:, 1], ang[:, 2]], axis=1)
+        out = np.empty((lin.shape[0], 3))
+        out[:, 0] = c * lin[:, 0] + s * lin[:, 1]
+        out[:, 1] = -s * lin[:, 0] + c * lin[:, 1]
+        out[:, 2] = ang_z
+        return out
 
     def yaw_rate(self, data: mujoco.MjData) -> np.ndarray:
         """Measured yaw rate (N,), rad/s: the scheduling parameter rho1."""
@@ -212,17 +223,21 @@ class DiffDriveInterface:
 
     def wheel_speeds(self, data: mujoco.MjData) -> np.ndarray:
         """(left, right) wheel angular speeds (N, 2), rad/s."""
-        return np.stack([data.qvel[self.dof_left], data.qvel[self.dof_right]], axis=1)
+        return data.qvel[self._i_wheels]
 
     def odometry(self, data: mujoco.MjData) -> np.ndarray:
         """(v, omega) (N, 2) the wheel speeds would give when rolling without slip."""
         w = self.wheel_speeds(data)
-        return np.stack([self.r * (w[:, 0] + w[:, 1]) / 2, self.r * (w[:, 1] - w[:, 0]) / self.b], axis=1)
+        out = np.empty_like(w)
+        out[:, 0] = self.r * (w[:, 0] + w[:, 1]) / 2
+        out[:, 1] = self.r * (w[:, 1] - w[:, 0]) / self.b
+        return out
 
-    def slip(self, data: mujoco.MjData) -> dict:
+    def slip(self, data: mujoco.MjData, body_velocity: np.ndarray | None = None) -> dict:
         """Wheel slip: longitudinal slip speed r theta' - (ground speed of the wheel centre along
-        the heading) per wheel (N, 2) and the lateral (side-slip) speed of the axle (N,), m/s."""
-        v = self.body_velocity(data)
+        the heading) per wheel (N, 2) and the lateral (side-slip) speed of the axle (N,), m/s.
+        body_velocity: :meth:`body_velocity` of this state, where the caller has it."""
+        v = self.body_velocity(data) if body_velocity is None else body_velocity
         ground = np.stack([v[:, 0] - v[:, 2] * self.b / 2, v[:, 0] + v[:, 2] * self.b / 2], axis=1)
         return {"longitudinal": self.r * self.wheel_speeds(data) - ground, "lateral": v[:, 1]}
 
@@ -393,8 +408,7 @@ class DiffDriveOrbit(HandPointOrbit):
         s = (d, 0, 0), omega the body-frame angular velocity."""
         iface = self.iface
         R = _rotmats(iface._quat(data))
-        q = data.qvel[iface.dof_root[:, None] + np.arange(6)]
-        lin, w_body = q[:, :3], q[:, 3:]
+        lin, w_body = data.qvel[iface._i_lin], data.qvel[iface._i_ang]
         d = iface.d
         ws = np.zeros_like(lin)  # omega x (d, 0, 0) = (0, d omega_z, -d omega_y)
         ws[:, 1], ws[:, 2] = d * w_body[:, 2], -d * w_body[:, 1]
@@ -658,14 +672,15 @@ def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
             x_mj[k + 1] = iface.state(dat)[0]
             x_q[k + 1] = rotation_zoh_step(plant.part("A_a1", [u[k, 1], 0.5]), Bm, x_q[k], u[k], h)
             x_o[k + 1] = rotation_zoh_step(plant.part("A_a1", [odo[1], 0.5]), Bm, x_o[k], odo, h)
-            s = iface.slip(dat)
+            bv = iface.body_velocity(dat)
+            s = iface.slip(dat, bv)
             slip_long = max(slip_long, float(np.max(np.abs(s["longitudinal"]))))
             slip_lat = max(slip_lat, float(np.max(np.abs(s["lateral"]))))
             slip_sq += float(np.sum(s["longitudinal"] ** 2)) / 2
             speed_sq += float(np.sum((iface.r * iface.wheel_speeds(dat)) ** 2)) / 2
             sat = max(sat, float(np.max(np.abs(dat.actuator_force[[iface.act_left[0], iface.act_right[0]]])))
                       / iface.torque_limit)
-            rho_max = max(rho_max, float(abs(iface.yaw_rate(dat)[0])))
+            rho_max = max(rho_max, float(abs(bv[0, 2])))  # the measured yaw rate
         x_f = lpv_zoh_sim(A0, Bm, u, h, x0=x_mj[0])
         dm, dq, df, do = x_mj - x_mj[0], x_q - x_mj[0], x_f - x_mj[0], x_o - x_mj[0]
         scale = max(np.max(np.abs(dq)), 1e-300)

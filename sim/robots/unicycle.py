@@ -26,6 +26,7 @@ Reusable by other hand-point robots (e.g. a wheeled differential drive on the sa
 from __future__ import annotations
 
 import functools
+import math
 
 import mujoco
 import numpy as np
@@ -908,15 +909,15 @@ def table(plant, rhos) -> list[dict]:
 def rotation_zoh_step(A: np.ndarray, B: np.ndarray, x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
     """One exact ZOH step of x' = A x + B u for A = w J, J = [[0, 1], [-1, 0]] (closed form:
     expm(w J h) = cos(wh) I + sin(wh) J, int_0^h expm(w J s) ds = (sin(wh) I + (1 - cos(wh)) J) / w)."""
-    w = A[0, 1]
-    J = np.array([[0.0, 1.0], [-1.0, 0.0]])
-    c, s = np.cos(w * h), np.sin(w * h)
-    Ad = c * np.eye(2) + s * J
+    w = float(A[0, 1])
+    c, s = math.cos(w * h), math.sin(w * h)
     if abs(w * h) < 1e-8:
-        G = h * np.eye(2) + 0.5 * w * h * h * J
+        g, k = h, 0.5 * w * h * h
     else:
-        G = (s * np.eye(2) + (1 - c) * J) / w
-    return Ad @ x + G @ (B @ u)
+        g, k = s / w, (1 - c) / w
+    b = B @ u  # G = g I + k J, Ad = c I + s J
+    x0, x1 = float(x[0]), float(x[1])
+    return np.array([c * x0 + s * x1 + (g * b[0] + k * b[1]), -s * x0 + c * x1 + (-k * b[0] + g * b[1])])
 
 
 def trajectory_errors(plant, amplitudes, seconds: float = 4.0) -> list[dict]:
@@ -1015,7 +1016,7 @@ def model_error_samples(plant, n_samples: int = 2000, rng=0, region=None):
     follows from the hand's velocity, and samples beyond the yaw-rate bound are dropped); a tenth
     of the samples at x = 0, u = 0 (the residual). Samples whose servo
     setpoints leave their ranges are dropped: the envelope's actuator_demand refuses them."""
-    from ..lpvfit import lpv_period_step
+    from ..lpvfit import lpv_period_map, lpv_period_step
 
     reg = dict(MODEL_ERROR_REGION if region is None else region)
     rng = np.random.default_rng(rng)
@@ -1031,6 +1032,7 @@ def model_error_samples(plant, n_samples: int = 2000, rng=0, region=None):
         m = ag.model
         data = mujoco.MjData(m)
         k = int(round(h / m.opt.timestep))
+        period_map = lpv_period_map(plant, [Om], h)  # the plant's exact step at this Omega, for every sample
         for j in range(n_samples // len(oms)):
             rest = j % 10 == 0
             e = np.zeros(2) if rest else rng.uniform(-1, 1, 2) * reg["slot_error_m"]
@@ -1061,7 +1063,7 @@ def model_error_samples(plant, n_samples: int = 2000, rng=0, region=None):
             if max(ag._sub_demand, ag._last_sub_demand) > 1.0:
                 continue
             xr = ag.measure(data, t0 + h)[0][0]
-            xl = lpv_period_step(plant, [Om], x, u, h)
+            xl = lpv_period_step(plant, [Om], x, u, h, period_map=period_map)
             out.append((x, u, xr, xl, {"Omega": Om, "heading_off_slot_rad": phi_rel, "yaw_rate_rad_s": om,
                                        "axle_lateral_speed_m_s": side}))
     return out
