@@ -126,11 +126,11 @@ def _solve_job(kind: str, name: str, cache: str, out: str = "", quick: bool = Fa
 #: rough CPU seconds of each job run ahead (a quiet 2-core machine, bench/bench_suite.py's main job
 #: at the shipped witnesses: the published gains' certificates are re-checks now), for the order they
 #: start in: the longest first, so that the two workers end together; the two syntheses ranked as if
-#: they cost 20 s (they take 5-7), so that they start first on the second worker: the comparisons and
+#: they cost 20 s (they take 5-9), so that they start first on the second worker: the comparisons and
 #: the figures wait for them
-_JOB_COST = {("robot+video", "vtol"): 36.0, ("example", "vtol"): 21.0, ("example", "unicycle"): 20.5,
-             ("robot+video", "diffdrive"): 20.0, ("fidelity", "unicycle"): 19.0, ("robot+video", "unicycle"): 18.0,
-             ("fidelity", "diffdrive"): 14.0, ("figures", "paper"): 10.0, ("fidelity", "vtol"): 4.0,
+_JOB_COST = {("robot+video", "vtol"): 33.0, ("example", "vtol"): 21.0, ("example", "unicycle"): 20.5,
+             ("robot+video", "diffdrive"): 17.0, ("robot+video", "unicycle"): 16.0, ("figures", "paper"): 10.0,
+             ("fidelity", "diffdrive"): 9.5, ("fidelity", "unicycle"): 6.5, ("fidelity", "vtol"): 5.0,
              ("published", "vtol"): 1.5, ("published", "unicycle"): 1.5}
 
 
