@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository r
 import lpvctrl  # noqa: E402
 from sim.closedloop import load_controller_for, run_scenario  # noqa: E402
 from sim.render import FrameMaker, parse_size  # noqa: E402
+from sim.robots import get  # noqa: E402
 from sim.scenes import build_scene  # noqa: E402
 
 CASES = [("unicycle", 5, 6.0), ("vtol", 4, 6.0), ("diffdrive", 5, 6.0)]
@@ -41,7 +42,7 @@ def bench(robot: str, n: int, seconds: float, size, fps: int = 30, repeat: int =
     best = {False: None, True: None}
     for _ in range(repeat):  # interleaved, so that the shared machine's load drifts over both alike
         for panel in (False, True):
-            model = build_scene(robot, n).model
+            model = build_scene(get(robot), n).model
             t0 = time.perf_counter()
             fm = FrameMaker(traj, model, size=size, panel=panel, controller=ctrl)
             setup = time.perf_counter() - t0
