@@ -216,10 +216,12 @@ def gen_physics_design(root: Path) -> str:
             for r in d["rows"]]
     out = table(["robot", "controller", "certificate option", f"γ, grid {d['points_per_axis']}^s",
                  "controller's whole-box γ as designed"], rows)
-    hold = [[h["plant"], g(h["gamma_no_hold"]), g(h["gamma"]), f"{h['hold_s']} s", g(h["tau_bar"]),
-             f"{h['points_per_axis']}^s", h["covers"]] for h in d["controller_hold"]]
+    # the bench certifies the hold on the whole box (hold_certificate); older files: on a grid
+    hold = [[h["plant"], g(h["gamma_no_hold"]), g(h["gamma"]), f"{h['hold_s']} s",
+             h.get("region") or f"grid {h['points_per_axis']}^s: {h['covers']}", f"{h['seconds']:.0f} s"]
+            for h in d["controller_hold"]]
     out += "\nThe controllers' own sample-and-hold on u, certified as a second delay (`hold_certificate`):\n\n"
-    out += table(["plant", "γ without the hold", "γ with the hold", "hold", "τ̄", "grid", "covers"], hold)
+    out += table(["plant", "γ without the hold", "γ with the hold", "hold", "region", "time"], hold)
     return out + "\n" + source("bench/results/physics_design.json")
 
 
