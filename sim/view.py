@@ -53,8 +53,8 @@ class TextOverlay:
     _LINE_CACHE = 256
 
     def line_mask(self, line: str) -> np.ndarray:
-        """Alpha mask (h, len(line) w, 1) of a line: its glyphs side by side (kept for the
-        :attr:`_LINE_CACHE` most recent lines; read only)."""
+        """Alpha mask (h, len(line) w, 1) of a line: its glyphs side by side (up to
+        :attr:`_LINE_CACHE` lines are kept, the first made dropped first; read only)."""
         lines = self._lines
         m = lines.get(line)
         if m is None:
