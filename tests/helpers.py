@@ -29,3 +29,14 @@ def logged_job(kind: str, name: str, cache: str, out: str = "", quick: bool = Fa
     with open(out, "a") as f:
         f.write(f"end {name}\n")
     return 0.3, 0.0, f"result {name}"
+
+
+def load_file_module(path, name: str):
+    """The module in the file ``path`` (a script that is not a package's, e.g. docs/gen_pages.py or a
+    bench), imported under ``name``."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod

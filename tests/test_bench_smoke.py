@@ -5,19 +5,16 @@ checked here (they time a shared machine); the rows' shape and their sense are."
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
+from helpers import load_file_module
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _bench(name: str):
-    spec = importlib.util.spec_from_file_location(f"bench_{name}_under_test", ROOT / "bench" / f"bench_{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_file_module(ROOT / "bench" / f"bench_{name}.py", f"bench_{name}_under_test")
 
 
 @pytest.mark.gl

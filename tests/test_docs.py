@@ -5,22 +5,19 @@ every page the nav names exists; every relative link and image resolves. Fast: n
 (.ci/run builds the site with ``mkdocs build --strict``)."""
 
 import ast
-import importlib.util
 import json
 import re
 import shutil
 from pathlib import Path
 
 import pytest
+from helpers import load_file_module
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _module(name: str):
-    spec = importlib.util.spec_from_file_location(f"_docs_{name}", ROOT / "docs" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_file_module(ROOT / "docs" / f"{name}.py", f"_docs_{name}")
 
 
 @pytest.fixture(scope="module")
