@@ -43,6 +43,7 @@ for _mod, _names in {
     "lpvctrl.synth.cache": ["cache_key", "cached_synthesis"],
     "lpvctrl.netsim.delaybuffer": ["DelayBuffer"],
     "lpvctrl.netsim.network": ["DivergenceError", "Network", "SimResult", "load_run", "run_to_file", "simulate"],
+    "lpvctrl.netsim.coverage": ["run_coverage"],
     "lpvctrl.campaign.spec": ["CampaignSpec", "load_spec"],
     "lpvctrl.campaign.runner": ["run_campaign"],
     "lpvctrl.campaign.report": ["make_report"],

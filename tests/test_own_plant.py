@@ -98,7 +98,11 @@ def test_simulate_20_agents_on_the_plant_files_schedule(own, tmp_path, capsys):
     run = tmp_path / "run.npz"
     assert main(["simulate", plant_file, "--controller", ctrl_file, "--agents", "20", "--duration", "3",
                  "--initial", "zero", "--disturbance", "pulse:0.5:0:1", "--out", str(run), "--quiet"]) == 0
-    assert "damping = 0.35 + 0.25 sin(0.8 t)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "damping = 0.35 + 0.25 sin(0.8 t)" in out
+    # the run says what its certificate covers and that it stayed inside, and compares the gain
+    assert "covers: box: damping in [0.1, 0.6]" in out and "this run: inside the certificate" in out
+    assert f"<= gamma {data['info']['certificate']['gamma_certified']:.4g}" in out
     from lpvctrl.netsim.network import load_run
 
     res = load_run(run)
@@ -108,6 +112,8 @@ def test_simulate_20_agents_on_the_plant_files_schedule(own, tmp_path, capsys):
     # inside the certificate's coverage (zero initial state, the plant's delay, rho in the box and
     # rate bound): the run's gain is bounded by the certified gamma
     assert 0 < res.gain <= data["gamma"]
+    cv = res.meta["certificate_coverage"]  # the verdict is in the run file too
+    assert cv["inside"] and cv["bounded"] and cv["gain"] == pytest.approx(res.gain)
 
 
 def test_schedule_option_overrides_and_is_checked(own, tmp_path, capsys):

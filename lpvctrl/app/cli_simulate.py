@@ -128,8 +128,13 @@ def _simulate(a: argparse.Namespace) -> int:
     print(f"delay: {m['delay']['description']}; max tau = {m['tau_max']:.4g} s <= bound {m['tau_bound']:.4g} s, {rate}")
     if m["rho_offsets"] != "none":
         print(f"per-agent rho: {m['rho_offsets']}; controllers on {m['controller_rho']} rho; "
-              f"max |rho_i - rho_bar| = {m['mismatch_max']}")
-    return 0
+              f"max |rho_i - rho_bar| = {', '.join(f'{v:.4g}' for v in m['mismatch_max'])}")
+    from lpvctrl.netsim.coverage import coverage_lines
+
+    cv = m["certificate_coverage"]
+    for line in coverage_lines(cv):
+        print(line)
+    return 1 if cv["exceeds"] else 0
 
 
 def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
@@ -139,7 +144,11 @@ def add_simulate_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "simulate", help="simulate the N-agent networked closed loop (delay, switching, disturbance)",
         description="Simulate the networked closed loop as a delay differential equation (RK4 with "
-                    "cubic Hermite history) and write the run as .npz (arrays time first).")
+                    "cubic Hermite history) and write the run as .npz (arrays time first). Every run prints "
+                    "what the controller's certificate covers, whether the run stayed inside it, and, inside "
+                    "and from a zero initial state, its ||z||/||w|| beside the certified gamma. Exit status: 0 "
+                    "(written), 2 (refused, nothing written), 1 (written, but a run inside the certificate "
+                    "exceeds its gamma: a counterexample).")
     p.add_argument("plant", help="unicycle, vtol or a plant file (.toml)")
     p.add_argument("--controller", default="published", help="controller JSON file or 'published' (default)")
     p.add_argument("--agents", type=int, default=None,

@@ -153,6 +153,8 @@ def run(plant, controller, *, duration: float, agents: int | None = None,
                     controller_rho=controller_rho,
                     meta={"seed": None if seed_meta is None else (int(seed_meta) if not isinstance(seed_meta, str) else seed_meta),
                           "patterns": pdesc, "initial": initial if isinstance(initial, str) else "array",
+                          # what a certificate's eigenvalue range must contain (lpvctrl.netsim.coverage)
+                          "pattern_eigenvalues": [float(np.min(net.eigenvalues)), float(np.max(net.eigenvalues))],
                           "schedule": sched.description or "user schedule", "switch_period": per,
                           "controller_source": str(dict(controller.info).get("source", "file"))})
 
@@ -178,7 +180,8 @@ def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | 
     """Load plant and controller, validate, run (:func:`run`), then write ``out`` (.npz,
     atomically) and optionally a rerun recording. A run that fails writes nothing.
     schedule_option: a ``--schedule`` value (:func:`lpvctrl.netsim.signals.parse_schedule_option`)
-    overriding the plant file's ``[schedule]``."""
+    overriding the plant file's ``[schedule]``. The run file's meta holds ``certificate_coverage``:
+    the run against the controller's certificate (:func:`lpvctrl.netsim.coverage.run_coverage`)."""
     from lpvctrl.model.plantfile import load_plant
     from lpvctrl.netsim.signals import parse_disturbance
 
@@ -196,6 +199,9 @@ def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | 
         kw["schedule"] = parse_schedule_option(schedule_option, plant)
     res = run(plant, ctrl, disturbance=dist, **kw)
     res.meta["controller_spec"] = str(controller_spec) if str(controller_spec) == "published" else Path(controller_spec).name
+    from lpvctrl.netsim.coverage import run_coverage
+
+    res.meta["certificate_coverage"] = run_coverage(res, ctrl)  # the run against its certificate, in the file
     res.save(out)
     if rerun is not None:
         from lpvctrl.netsim.recording import write_recording
