@@ -13,7 +13,7 @@ import pytest
 
 from lpvctrl.netsim import network as netsim
 from lpvctrl.netsim import signals
-from lpvctrl.netsim.coverage import coverage_lines, run_coverage
+from lpvctrl.netsim.coverage import coverage_lines, coverage_summary, run_coverage
 
 
 def _with_coverage(ctrl, **changes):
@@ -56,6 +56,8 @@ def test_a_run_inside_from_rest_is_bounded_by_the_certified_gamma(base, ctrl):
     # the recorded schedule's range, read back from the run
     rmin, rmax = res.rho_common.min(), res.rho_common.max()
     assert f"rho1 in [{rmin:.4g}, {rmax:.4g}]" in text
+    # the one line a figure carries
+    assert coverage_summary(cv).endswith(f"this run inside it, from rest: ||z||/||w|| = {cv['gain']:.4g} <= gamma")
 
 
 def test_a_random_initial_state_is_inside_but_not_bounded(toy, ctrl):
@@ -76,6 +78,7 @@ def test_each_item_outside_is_named(base, ctrl):
         cv = run_coverage(res, _with_coverage(ctrl, **change))
         assert cv["left"] == [name], (name, cv["left"])
         assert not cv["bounded"] and f"{name}: " in coverage_lines(cv)[2]
+        assert coverage_summary(cv).endswith(f"this run OUTSIDE it ({name})")
 
 
 def test_a_sampled_exchange_needs_an_any_rate_certificate(toy, ctrl):
@@ -102,6 +105,7 @@ def test_no_certificate_no_coverage_and_a_counterexample_is_flagged(base, ctrl):
     cv = run_coverage(res, bare)
     assert not cv["certified"] and cv["gamma"] is None and not cv["bounded"]
     assert coverage_lines(cv)[0].startswith("certificate: none")
+    assert coverage_summary(cv).startswith("no certificate")
     info = dict(ctrl.info)
     info["certificate"] = dict(info["certificate"], gamma_certified=res.gain / 2)  # a claim the run refutes
     cv = run_coverage(res, dataclasses.replace(ctrl, info=info))

@@ -194,9 +194,15 @@ def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
     fig = _figure(figsize=(6.5 * 2, 1.7 * rows + 2.6))
     gs = fig.add_gridspec(rows + 2, 2, height_ratios=[1] * rows + [0.25, 1.4])
     spec = RUNS[plant_name]
+    import textwrap
+
+    from lpvctrl.netsim.coverage import coverage_summary, run_coverage
+
     for c, (name, res) in enumerate(runs):
         t = res.t
         ctrl = cols[c][1]
+        # what the controller's certificate covers and whether this run stayed inside it
+        cover = "\n".join(textwrap.wrap(coverage_summary(run_coverage(res, ctrl)), 90))
         gtxt = f", γ = {ctrl.gamma:.3g}" if ctrl.gamma is not None else ""
         note = dict(ctrl.info).get("figure_note", "")
         if note and note != "certificate passed":
@@ -206,7 +212,7 @@ def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
             ax.plot(t, res.x[:, :, j], lw=0.9)
             ax.set_ylabel(STATE_LABELS[plant_name][j], fontsize=8)
             if j == 0:
-                ax.set_title(f"{name} controller{gtxt}\n(a) states of every agent", fontsize=9)
+                ax.set_title(f"{name} controller{gtxt}\n{cover}\n(a) states of every agent", fontsize=8)
             ax.grid(alpha=0.3)
         ax = fig.add_subplot(gs[n, c])
         ax.step(t, res.sigma + 1, where="post", color="k", lw=0.8)

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["run_coverage", "coverage_lines"]
+__all__ = ["run_coverage", "coverage_lines", "coverage_summary"]
 
 #: the run's delay profile (its meta's delay.kind) in words
 _DELAY_WORDS = {"PlantDelay": "the plant's tau(rho_bar(t))", "ConstantDelay": "a constant delay",
@@ -71,7 +71,8 @@ def run_coverage(res, ctrl) -> dict[str, Any]:
 
     Returns {"certified": bool (a passed certificate with its coverage is recorded), "why": str
     (when not), "gamma": the certified gamma or None, "record": where it comes from
-    (:func:`lpvctrl.model.controller.record_note`), "covers": the coverage's lines, "items": a
+    (:func:`lpvctrl.model.controller.record_note`), "covers": the coverage's lines, "coverage": its
+    region, tau_bar, lam_range, delay_rate and hold, "items": a
     list of {"name", "inside", "run"} (box, rates, delay, delay_rate, mismatch, eigenvalues,
     region), "inside": every item inside, "left": the names of those outside, "zero_initial":
     bool, "gain": ||z||/||w|| or None (w = 0), "bounded": the certificate bounds this run's gain
@@ -91,6 +92,7 @@ def run_coverage(res, ctrl) -> dict[str, Any]:
     if cov is None:
         return out
     out["covers"] = cov.pop("_lines")
+    out["coverage"] = {k: cov[k] for k in ("region", "tau_bar", "lam_range", "delay_rate", "hold")}
     t = np.asarray(res.t, float)
     rb = np.asarray(res.rho_common, float).reshape(t.size, -1)
     names, lo, hi = list(cov["params"]), np.asarray(cov["lower"], float), np.asarray(cov["upper"], float)
@@ -184,3 +186,22 @@ def coverage_lines(cv: dict[str, Any]) -> list[str]:
             "the run is outside the certificate"
         lines.append(f"gain: ||z||/||w|| = {g:.4g}, not bounded by gamma {cv['gamma']:.4g}: {why}")
     return lines
+
+
+def coverage_summary(cv: dict[str, Any]) -> str:
+    """One line of :func:`run_coverage`'s result for a figure or a table: what the certificate
+    covers in short, whether the run stayed inside, and what gamma says of its gain."""
+    if not cv["certified"]:
+        return f"no certificate ({cv['why']}): no gamma covers this run"
+    c = cv.get("coverage") or {}
+    covers = (f"certified gamma {cv['gamma']:.4g} on the {c.get('region', 'box')}, tau <= {c.get('tau_bar', float('nan')):g} s, "
+              f"eigenvalues in [{c['lam_range'][0]:g}, {c['lam_range'][1]:g}] (any N, any switching)"
+              if c else f"certified gamma {cv['gamma']:.4g}")
+    if not cv["inside"]:
+        return f"{covers}; this run OUTSIDE it ({', '.join(cv['left'])})"
+    if cv["bounded"]:
+        g = cv["gain"]
+        tail = "w = 0" if g is None else (f"||z||/||w|| = {g:.4g} > gamma: a counterexample" if cv["exceeds"]
+                                          else f"||z||/||w|| = {g:.4g} <= gamma")
+        return f"{covers}; this run inside it, from rest: {tail}"
+    return f"{covers}; this run inside it (not from rest: gamma bounds the gain from a zero initial state)"
