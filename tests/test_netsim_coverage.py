@@ -48,7 +48,7 @@ def test_a_run_inside_from_rest_is_bounded_by_the_certified_gamma(base, ctrl):
     cv = run_coverage(res, ctrl)
     assert cv["certified"] and cv["inside"] and cv["left"] == []
     assert [i["name"] for i in cv["items"]] == ["box", "rates", "delay", "delay_rate", "mismatch", "eigenvalues",
-                                                "region"]
+                                                "hold", "model_error", "region"]
     assert cv["gamma"] == pytest.approx(ctrl.info["certificate"]["gamma_certified"])
     assert cv["bounded"] and not cv["exceeds"] and 0 < cv["gain"] <= cv["gamma"]
     text = "\n".join(coverage_lines(cv))

@@ -116,3 +116,18 @@ def test_python_m_sim_certified_check_passes(capsys):
 
     assert main(["check", "unicycle"]) == 0
     assert "holds" in capsys.readouterr().out
+
+
+def test_a_shipped_record_given_as_a_controller_file_is_refused_with_a_hint(tmp_path, capsys):
+    from lpvctrl.app.cli import main
+    from lpvctrl.model.controller import SHIPPED_FORMAT
+    from lpvctrl.synth.shipped import FORMAT, shipped_path
+
+    assert SHIPPED_FORMAT == FORMAT  # the hint names the shipped records' format
+    out = tmp_path / "r.npz"
+    from lpvctrl.model.plantfile import example_path
+
+    assert main(["simulate", str(example_path("unicycle_physical")),
+                 "--controller", str(shipped_path("unicycle_physical")), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "'lpvctrl-certified/1'" in err and "shipped certified record" in err and not out.exists()

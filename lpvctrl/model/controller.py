@@ -27,6 +27,8 @@ __all__ = ["Controller", "Provenance", "load_controller", "GAIN_KEYS", "CONTROLL
 
 GAIN_KEYS = ("Ma", "Mb", "Ba", "Ca", "Cb", "Da")
 CONTROLLER_FORMAT = "lpvctrl-controller/1"
+#: the format of lpvctrl.synth.shipped's records (named here for a refusal's hint only; a test keeps the two equal)
+SHIPPED_FORMAT = "lpvctrl-certified/1"
 #: the keys of a controller file; plant_data / plant_sha256: the full data of the plant it was
 #: designed for (canonical plant-file data, lpvctrl.model.plantfile.plant_to_dict) and its sha256
 _FILE_KEYS = ("format", "plant", "params", "lower", "upper", "dims", "gamma", "gains", "info",
@@ -346,7 +348,10 @@ class Controller:
     def _from_dict(cls, d) -> "Controller":
         if not isinstance(d, Mapping) or d.get("format") != CONTROLLER_FORMAT:
             got = d.get("format") if isinstance(d, Mapping) else type(d).__name__
-            raise ValueError(f"format: expected {CONTROLLER_FORMAT!r}, got {got!r}")
+            hint = (" (a shipped certified record of a robot's physical plant: the robots read it themselves, "
+                    "python -m sim.closedloop ROBOT; lpvctrl synth PLANT_FILE --out F.json writes a controller file)"
+                    if got == SHIPPED_FORMAT else "")
+            raise ValueError(f"format: expected {CONTROLLER_FORMAT!r}, got {got!r}{hint}")
         _known_keys(d, _FILE_KEYS, "")
         for k in ("plant", "params", "lower", "upper", "gains"):
             if k not in d:

@@ -74,7 +74,7 @@ def run_coverage(res, ctrl) -> dict[str, Any]:
     (:func:`lpvctrl.model.controller.record_note`), "covers": the coverage's lines, "coverage": its
     region, tau_bar, lam_range, delay_rate and hold, "items": a
     list of {"name", "inside", "run"} (box, rates, delay, delay_rate, mismatch, eigenvalues,
-    region), "inside": every item inside, "left": the names of those outside, "zero_initial":
+    hold, model_error, region), "inside": every item inside, "left": the names of those outside, "zero_initial":
     bool, "gain": ||z||/||w|| or None (w = 0), "bounded": the certificate bounds this run's gain
     (inside and from a zero initial state), "exceeds": bounded and gain > gamma (a counterexample
     to the certificate)}. JSON-able.
@@ -150,6 +150,12 @@ def run_coverage(res, ctrl) -> dict[str, Any]:
         e0, e1 = float(eig[0]), float(eig[1])
         item("eigenvalues", _le(lam[0], e0) and _le(e1, lam[1]),
              f"N = {meta.get('N')}, pattern eigenvalues in [{e0:.4g}, {e1:.4g}]")
+    # the network runs continuous-time controllers on exact LPV plants: a hold of 0 lies in every
+    # certified [0, T_c), a model error of 0 within every certified bound
+    hold = float(cov.get("hold") or 0.0)
+    item("hold", True, "continuous-time controllers" + (f" (a hold of 0, inside the certified [0, {hold:g}) s)"
+                                                         if hold else ""))
+    item("model_error", True, "none (the plants are their LPV model)")
     region = str(cov.get("region", ""))
     item("region", region == "whole box", f"the certificate holds on the {region}" + (
         "" if region == "whole box" else ": a grid certificate says nothing of a time-varying schedule"))
