@@ -273,11 +273,12 @@ def print_envelope(env: dict, label: str = "") -> None:
     print(f"envelope{label}: inside = {env['inside']} ({env['fraction_inside']:.1%} of the periods); "
           f"certificate of plant {cert.get('plant')!r}, gamma {fmt(cert.get('gamma'))} "
           f"({cert.get('checked', 'not recorded')})")
+    width = max([28] + [len(n) for n in env["quantities"]])  # one column for every name (the region's are long)
     for name, q in env["quantities"].items():
         flag = "ok " if q["inside"] else "OUT"
         extra = "" if q["inside"] else f"  (worst at t = {q['t_worst_violation']:.2f} s, by {q['worst_excess']:.3g})"
         rng_txt = f"[{q['min']:.4g}, {q['max']:.4g}]" if q["min"] is not None else f"max {q['max']:.4g}"
-        print(f"  [{flag}] {name:28s} {rng_txt:24s} bound {q['bound']}{extra}")
+        print(f"  [{flag}] {name:{width}s} {rng_txt:24s} bound {q['bound']}{extra}")
 
 
 def build_parser() -> argparse.ArgumentParser:

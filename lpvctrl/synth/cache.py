@@ -296,6 +296,20 @@ def certificate_sha256(cert: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _options_text(opts: dict) -> str:
+    """Certificate options in a line (4 significant digits; the model error's size and where, not its region)."""
+    out = []
+    for k, v in opts.items():
+        if k == "model_error" and isinstance(v, dict):
+            v = f"{float(v.get('size', float('nan'))):.4g} on the {v.get('on', '?')}"
+        elif isinstance(v, float):
+            v = f"{v:.4g}"
+        elif isinstance(v, (list, tuple)):
+            v = ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in v)
+        out.append(f"{k.replace('_', ' ')} {v}")
+    return "; ".join(out) or "defaults"
+
+
 def cached_certificate(name: str, plant, ctrl: Controller, options: dict, cache_dir: str | Path | None = None,
                        *, progress: bool = False) -> tuple[dict, str]:
     """(certificate as a dict, note) of the cached controller ``ctrl`` (from :func:`cached_synthesis`
@@ -327,7 +341,7 @@ def cached_certificate(name: str, plant, ctrl: Controller, options: dict, cache_
         return cert, f"recorded, not re-checked (certificate cache {path.name}; its hash matches)"
     opts = dict(options)
     if progress:
-        print(f"certificate of {name} with {opts} (whole box) ...", file=sys.stderr, flush=True)
+        print(f"certificate of {name} ({_options_text(opts)}; whole box) ...", file=sys.stderr, flush=True)
     from lpvctrl.certify.certificate import certify, hold_certificate
 
     note = "certified in this run"
