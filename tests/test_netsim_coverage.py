@@ -7,6 +7,7 @@ its coverage record or the run so that each item is the only one outside."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -110,3 +111,24 @@ def test_no_certificate_no_coverage_and_a_counterexample_is_flagged(base, ctrl):
     info["certificate"] = dict(info["certificate"], gamma_certified=res.gain / 2)  # a claim the run refutes
     cv = run_coverage(res, dataclasses.replace(ctrl, info=info))
     assert cv["inside"] and cv["bounded"] and cv["exceeds"] and "counterexample" in coverage_lines(cv)[-1]
+
+
+def test_cli_exits_1_on_a_counterexample_and_keeps_the_run(toy, ctrl, tmp_path, capsys, monkeypatch):
+    from lpvctrl.app.cli import main
+    from lpvctrl.netsim import coverage
+
+    f = tmp_path / "toy.json"
+    ctrl.with_plant(toy).save(f)
+    argv = ["simulate", str(Path(__file__).parent / "data" / "toy_scalar.toml"), "--controller", str(f), "--duration", "0.2", "--initial", "zero",
+            "--disturbance", "pulse:0.5:0:0.1", "--quiet"]
+    assert main(argv + ["--out", str(tmp_path / "a.npz")]) == 0
+    assert "this run: inside the certificate" in capsys.readouterr().out
+    real = coverage.run_coverage
+
+    def refuted(res, c):  # the same verdict with gamma below the run's gain
+        cv = real(res, c)
+        return dict(cv, gamma=cv["gain"] / 2, exceeds=True)
+
+    monkeypatch.setattr(coverage, "run_coverage", refuted)
+    assert main(argv + ["--out", str(tmp_path / "b.npz")]) == 1
+    assert "a counterexample" in capsys.readouterr().out and (tmp_path / "b.npz").is_file()
