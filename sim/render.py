@@ -40,12 +40,16 @@ import lpvctrl  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ._cli import check_output  # noqa: E402
-from .view import RobotView, TextOverlay, add_line  # noqa: E402,F401 - RobotView, TextOverlay kept importable from here
+from .view import RobotView, TextOverlay, add_disc, add_line, error_rgba  # noqa: E402,F401 - RobotView, TextOverlay kept importable from here
 
 __all__ = ["RenderError", "parse_size", "ensure_ffmpeg", "TextOverlay", "render_trajectory",
            "render", "main"]
 
 EDGE_RGBA = np.array([0.1, 0.8, 0.3, 0.9], dtype=np.float32)
+#: the decades of |x_i| a large formation's discs span, green to red (log scale)
+ERROR_DECADES = 3
+#: the graph's edges of a large formation, under the robots' discs coloured by their errors
+FAR_EDGE_RGBA = np.array([0.55, 0.55, 0.6, 0.6], dtype=np.float32)
 TRAIL_SECONDS = 3.0
 TRAIL_STRIDE_S = 0.1
 #: the largest formation drawn with trails (beyond it: the graph's edges only)
@@ -167,6 +171,17 @@ class FrameMaker:
         self.small = TextOverlay(size_px=max(10, self.height // 40))
         self.e = traj.consensus_error()
         self.cam = self.view.camera()
+        if not self.trails:
+            # a large formation, seen from far enough to hold it, makes each robot a pixel or two: each
+            # is drawn as a disc 1 % of the formation's extent across, coloured by its own |x_i| on a
+            # log scale over three decades below the largest at the start (green: a thousandth of it or
+            # less; red: as far out as the worst at t = 0): a consensus converges exponentially
+            norms = np.linalg.norm(traj.x, axis=2)  # (T, N)
+            self.err_ref = float(norms[0].max()) if norms.size and norms[0].max() > 0 else 1.0
+            with np.errstate(divide="ignore"):
+                self.err_frac = 1.0 + np.log10(norms / self.err_ref) / ERROR_DECADES
+            extent = float(np.abs(traj.positions[..., :2]).max()) if traj.positions.size else 1.0
+            self.disc_r = max(0.05, 0.01 * extent)
         self.lift = np.array([0.0, 0.0, float(self.robot.render_lift)])
         self.edge_w = float(self.robot.render_edge_width)
         chars = max(20, (self.width - 16) // self.small.w)
@@ -212,7 +227,10 @@ class FrameMaker:
             if self.trails:
                 add_line(sc, pos[i] + self.lift, pos[j] + self.lift, EDGE_RGBA, self.edge_w)
             else:  # a large formation seen from far: edges as 2-pixel lines (a 12 mm tube is sub-pixel)
-                add_line(sc, pos[i] + self.lift, pos[j] + self.lift, EDGE_RGBA, 2.0, kind=mujoco.mjtGeom.mjGEOM_LINE)
+                add_line(sc, pos[i] + self.lift, pos[j] + self.lift, FAR_EDGE_RGBA, 2.0, kind=mujoco.mjtGeom.mjGEOM_LINE)
+        if not self.trails:
+            for p, rgba in zip(pos + 2 * self.lift, error_rgba(self.err_frac[s])):
+                add_disc(sc, p, self.disc_r, rgba)
         k0 = max(0, s - self.trail_len * self.stride)
         idx = np.arange(k0, s + 1, self.stride)
         if idx.size >= 2 and self.trails:
@@ -229,6 +247,9 @@ class FrameMaker:
             f"t = {traj.t[s]:6.2f} s   sigma = {traj.sigma[s] + 1}   N = {N}",
             f"tau = {traj.tau[s]:.3f} s   |x| rms = {self.e[s]:.3g}",
         ] + view.notes() + extra
+        if not self.trails:
+            lines.append(f"discs: |x_i| per robot, log scale: green <= {self.err_ref * 10 ** -ERROR_DECADES:.2g}, "
+                         f"red >= {self.err_ref:.3g} (max at t = 0)")
         if self.panel is None and self.cert.inside is not None:  # the panel shows it otherwise
             if self.cert.inside[s]:
                 lines.append("envelope: INSIDE")

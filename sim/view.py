@@ -117,6 +117,23 @@ def add_line(scene: mujoco.MjvScene, a: np.ndarray, b: np.ndarray, rgba, width: 
     return True
 
 
+def add_disc(scene: mujoco.MjvScene, centre: np.ndarray, radius: float, rgba) -> bool:
+    """A flat disc (radius, 1 cm thick) lying at ``centre``: one robot of a large formation seen from far."""
+    if scene.ngeom >= scene.maxgeom:
+        return False
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([radius, radius, 0.01]),
+                        np.asarray(centre, float), _EYE9, np.asarray(rgba, np.float32))
+    scene.ngeom += 1
+    return True
+
+
+def error_rgba(frac: np.ndarray) -> np.ndarray:
+    """(N, 4) colours of errors as fractions of a reference (0: green, 1 and above: red)."""
+    f = np.clip(np.asarray(frac, float), 0.0, 1.0)
+    return np.stack([0.15 + 0.8 * f, 0.8 - 0.65 * f, np.full_like(f, 0.2), np.ones_like(f)], axis=1).astype(np.float32)
+
+
 class RobotView:
     """What a video shows of one robot's trajectory; a robot's :meth:`sim.robots.Robot.render_view`
     returns one (this default, or a subclass). gain: visual gain on the displayed deviations; the

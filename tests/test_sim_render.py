@@ -207,3 +207,31 @@ def test_text_overlay_equals_the_glyph_by_glyph_drawing(size, xy, box):
         ref = _draw_glyph_by_glyph(ov, base.copy(), lines, xy=xy, box_rgb=box)
         assert not np.array_equal(ref, base)  # something was drawn
         assert np.array_equal(got, ref)
+
+
+def test_a_large_formation_draws_each_robot_as_a_disc_coloured_by_its_error():
+    from sim.closedloop import run_scenario
+    from sim.view import error_rgba
+
+    np.testing.assert_allclose(error_rgba([0.0, 1.0, 2.0, -1.0])[:, :3],
+                               [[0.15, 0.8, 0.2], [0.95, 0.15, 0.2], [0.95, 0.15, 0.2], [0.15, 0.8, 0.2]], atol=1e-7)
+    N = R.TRAIL_MAX_AGENTS + 6
+    traj = run_scenario("unicycle", lpvctrl.published_controller("unicycle"), N, 1.0)
+    with R.FrameMaker(traj, traj.scene.model, size=(320, 240), panel=False) as fm:
+        assert not fm.trails
+        norms = np.linalg.norm(traj.x, axis=2)
+        assert fm.err_ref == pytest.approx(norms[0].max())
+        colours = []
+        for t in (0.0, traj.t[-1]):
+            fm.frame(t)
+            sc = fm._renderer.scene
+            discs = [sc.geoms[k] for k in range(sc.ngeom) if sc.geoms[k].type == int(R.mujoco.mjtGeom.mjGEOM_CYLINDER)
+                     and abs(sc.geoms[k].size[0] - fm.disc_r) < 1e-9]
+            assert len(discs) == N
+            colours.append(np.array([g.rgba[:3] for g in discs]))
+        worst = int(np.argmax(norms[0]))
+        assert colours[0][worst, 0] > 0.9 and colours[0][worst, 1] < 0.2  # the worst at t = 0: red
+        # one decade below the start is a third of the way to green: the end is greener than the start
+        k = traj.t.size - 1
+        assert norms[k].max() < norms[0].max() / 10
+        assert colours[1][:, 1].mean() > colours[0][:, 1].mean() + 0.2
