@@ -132,3 +132,20 @@ def test_cli_exits_1_on_a_counterexample_and_keeps_the_run(toy, ctrl, tmp_path, 
     monkeypatch.setattr(coverage, "run_coverage", refuted)
     assert main(argv + ["--out", str(tmp_path / "b.npz")]) == 1
     assert "a counterexample" in capsys.readouterr().out and (tmp_path / "b.npz").is_file()
+
+
+def test_the_rerun_recording_carries_the_verdict(toy, ctrl, tmp_path):
+    import rerun.chunk as ch
+
+    from lpvctrl.app.cli import main
+
+    f = tmp_path / "toy.json"
+    ctrl.with_plant(toy).save(f)
+    rrd = tmp_path / "run.rrd"
+    assert main(["simulate", str(Path(__file__).parent / "data" / "toy_scalar.toml"), "--controller", str(f),
+                 "--duration", "0.1", "--out", str(tmp_path / "run.npz"), "--rerun", str(rrd), "--quiet"]) == 0
+    texts = [c.to_record_batch().column("TextDocument:text").to_pylist()[0][0]
+             for c in ch.RrdReader(str(rrd)).stream() if str(c.entity_path).lstrip("/") == "certificate"]
+    assert len(texts) == 1
+    assert texts[0].startswith("certificate: gamma ") and "this run: inside the certificate" in texts[0]
+    assert texts[0].endswith("gain: w = 0, nothing to compare with gamma")  # no --disturbance

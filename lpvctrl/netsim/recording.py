@@ -37,7 +37,9 @@ def write_recording(result, path: str | Path, patterns, *, param_names=None,
     """Write ``result`` (:class:`lpvctrl.netsim.SimResult`) as a rerun recording at ``path``.
 
     patterns: the run's topology family (list of m (N, N) arrays/sparse matrices) for the edges.
-    max_frames: at most this many samples are logged as 2-D frames (evenly thinned).
+    max_frames: at most this many samples are logged as 2-D frames (evenly thinned). A result
+    whose meta holds its ``certificate_coverage`` (:func:`lpvctrl.netsim.network.run_to_file`) gets
+    it as the text document ``certificate``: what the certificate covers and whether the run stayed inside.
     The file is written to a temporary name first and renamed when complete.
     """
     import rerun as rr
@@ -83,6 +85,11 @@ def write_recording(result, path: str | Path, patterns, *, param_names=None,
         for k in frames:
             rec.set_time("time", duration=float(t[k]))
             rec.log("states/points", rr.Points2D(pts[k], radii=0.02))
+        cv = result.meta.get("certificate_coverage")
+        if cv:  # the run against its controller's certificate (lpvctrl.netsim.coverage), as the CLI prints it
+            from lpvctrl.netsim.coverage import coverage_lines
+
+            rec.log("certificate", rr.TextDocument("\n".join(coverage_lines(cv))), static=True)
         rec.flush()
         rec.disconnect()
     return path
