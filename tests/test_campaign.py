@@ -311,3 +311,20 @@ def test_ctrl_c_keeps_what_finished(tmp_path):
     for i in np.flatnonzero(done)[:2]:  # what finished is kept and is the task's own result
         sc = load_spec(spec_file).scenario(int(i))
         assert float(ds["ratio"].values.reshape(-1)[i]) == netsim_task(sc, {"plant": "vtol", "controller": "published"})["ratio"]
+
+
+def test_gamma_from_the_controller_says_what_its_certificate_covers(toy, synth_toy):
+    """gamma_certified = "controller": the store's gamma_covers is the certificate's own coverage (an
+    any-rate certificate covers a sampled exchange), not the first-round certificate's text."""
+    import dataclasses
+
+    from lpvctrl.campaign.runner import certified_gamma
+
+    ctrl = synth_toy.controller
+    g, cover = certified_gamma("controller", toy, ctrl)
+    assert g == ctrl.info["certificate"]["gamma_certified"]
+    assert "tau_dot = grad tau . rho_dot" in cover and "region: whole box" in cover
+    info = dict(ctrl.info)
+    info["certificate"] = dict(info["certificate"], coverage=dict(info["certificate"]["coverage"], delay_rate="any"))
+    _, cover = certified_gamma("controller", toy, dataclasses.replace(ctrl, info=info))
+    assert "any rate (sample-and-hold" in cover

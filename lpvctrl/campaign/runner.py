@@ -48,8 +48,17 @@ def certified_gamma(spec: CampaignSpec | str, plant, ctrl) -> tuple[float, str]:
         if g is None or not cert.get("passed"):
             raise ValueError(f"gamma_certified: 'controller' asks for the certificate recorded in the controller, "
                              "but the controller records no passed certificate; use 'certify'")
+        from lpvctrl.certify.certificate import Coverage
         from lpvctrl.model.controller import record_note
 
+        raw = cert.get("coverage") or dict(ctrl.info).get("coverage")
+        if isinstance(raw, dict):  # what this certificate covers, in its own words (any rate, a hold, a mismatch, ...)
+            try:
+                cover = ("||z||_2 <= gamma ||w||_2 from zero initial state; covers: "
+                         + "; ".join(Coverage.from_dict(raw).lines()))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ValueError(f"gamma_certified: 'controller': the certificate's coverage record is unreadable "
+                                 f"({exc})") from None
         return float(g), cover + f"; certificate {record_note(ctrl)}"
     from lpvctrl.certify.certificate import certify
     from lpvctrl.lmi.synthesis import points_per_axis
