@@ -227,7 +227,8 @@ class FrameMaker:
             if self.trails:
                 add_line(sc, pos[i] + self.lift, pos[j] + self.lift, EDGE_RGBA, self.edge_w)
             else:  # a large formation seen from far: edges as 2-pixel lines (a 12 mm tube is sub-pixel)
-                add_line(sc, pos[i] + self.lift, pos[j] + self.lift, FAR_EDGE_RGBA, 2.0, kind=mujoco.mjtGeom.mjGEOM_LINE)
+                add_line(sc, pos[i] + self.lift, pos[j] + self.lift, FAR_EDGE_RGBA, 2.0,
+                         kind=mujoco.mjtGeom.mjGEOM_LINE)
         if not self.trails:
             for p, rgba in zip(pos + 2 * self.lift, error_rgba(self.err_frac[s])):
                 add_disc(sc, p, self.disc_r, rgba)

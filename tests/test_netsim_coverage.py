@@ -119,7 +119,8 @@ def test_cli_exits_1_on_a_counterexample_and_keeps_the_run(toy, ctrl, tmp_path, 
 
     f = tmp_path / "toy.json"
     ctrl.with_plant(toy).save(f)
-    argv = ["simulate", str(Path(__file__).parent / "data" / "toy_scalar.toml"), "--controller", str(f), "--duration", "0.2", "--initial", "zero",
+    argv = ["simulate", str(Path(__file__).parent / "data" / "toy_scalar.toml"), "--controller", str(f),
+            "--duration", "0.2", "--initial", "zero",
             "--disturbance", "pulse:0.5:0:0.1", "--quiet"]
     assert main(argv + ["--out", str(tmp_path / "a.npz")]) == 0
     assert "this run: inside the certificate" in capsys.readouterr().out

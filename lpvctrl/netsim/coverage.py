@@ -66,21 +66,100 @@ def _rates(t: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (d / dt.reshape((-1,) + (1,) * (v.ndim - 1))).max(axis=0)
 
 
+def _item(name: str, inside: bool, run: str) -> dict[str, Any]:
+    return {"name": name, "inside": bool(inside), "run": run}
+
+
+def _schedule_items(t: np.ndarray, rb: np.ndarray, meta: dict, cov: dict) -> list[dict]:
+    """box and rates: the recorded common rho_bar(t) against the certified box and rate bounds."""
+    names, lo, hi = list(cov["params"]), np.asarray(cov["lower"], float), np.asarray(cov["upper"], float)
+    if list(meta.get("params") or names) != names or rb.shape[1] != len(names):
+        why = f"the run's parameters {meta.get('params')} are not the certificate's {names}"
+        return [_item("box", False, why), _item("rates", False, why)]
+    rmin, rmax = rb.min(axis=0), rb.max(axis=0)
+    box = all(_le(lo[j], rmin[j]) and _le(rmax[j], hi[j]) for j in range(len(names)))
+    rates = _rates(t, rb)
+    fast = all(_le(float(r), float(b)) for r, b in zip(rates, cov["rate"]))
+    return [_item("box", box, ", ".join(f"{n} in [{a:.4g}, {b:.4g}]" for n, a, b in zip(names, rmin, rmax))),
+            _item("rates", fast, ", ".join(f"|d{n}/dt| <= {r:.4g}" for n, r in zip(names, rates)) + " (sampled)")]
+
+
+def _delay_items(t: np.ndarray, tau: np.ndarray, meta: dict, cov: dict) -> list[dict]:
+    """delay and delay_rate: tau(t) in [0, tau_bar], and its rate as the certificate assumes it
+    (``grad``: the plant's tau(rho_bar(t)) only; a bound: |tau_dot| within it; ``any``: any profile)."""
+    from lpvctrl.options import DelayRate
+
+    tau_max = float(meta.get("tau_max", tau.max() if tau.size else 0.0))
+    tau_min = float(tau.min()) if tau.size else 0.0
+    items = [_item("delay", tau_min >= 0.0 and _le(tau_max, float(cov["tau_bar"])),
+                   f"tau in [{tau_min:.4g}, {tau_max:.4g}] s")]
+    kind = str((meta.get("delay") or {}).get("kind", "PlantDelay"))
+    what = _DELAY_WORDS.get(kind, kind)
+    rate = DelayRate.parse(cov["delay_rate"], "coverage.delay_rate")
+    sampled = f"{what}, |tau_dot| <= {float(_rates(t, tau)) if tau.size else 0.0:.4g} (sampled)"
+    if rate.is_any:
+        items.append(_item("delay_rate", True, f"{what}: any rate is covered"))
+    elif not meta.get("delay_rate_bounded", True):
+        items.append(_item("delay_rate", False, f"{what} (its jumps): only an any-rate certificate covers it"))
+    elif rate.is_grad:
+        ok = kind == "PlantDelay" or (kind == "ConstantDelay" and float(cov.get("tau_dot_max") or 0.0) == 0.0)
+        items.append(_item("delay_rate", ok, sampled + ("" if ok else ": a grad certificate covers the plant's "
+                                                        "tau(rho_bar(t)) only")))
+    else:
+        tau_rate = float(_rates(t, tau)) if tau.size else 0.0
+        items.append(_item("delay_rate", kind in ("PlantDelay", "ConstantDelay") and _le(tau_rate, float(rate.bound)),
+                           sampled))
+    return items
+
+
+def _mismatch_item(meta: dict, cov: dict) -> dict:
+    """Per-agent offsets (MATH 9.3): within the certified mismatch, the controllers on the certified rho."""
+    names = list(cov["params"])
+    mis = [float(v) for v in meta.get("mismatch_max") or [0.0] * len(names)]
+    if not any(mis):
+        return _item("mismatch", True, "none (one common rho)")
+    ctrl_rho = str(meta.get("controller_rho", "own"))
+    ok = all(_le(m, float(d)) for m, d in zip(mis, cov["mismatch"])) and ctrl_rho == cov["controller_rho"]
+    return _item("mismatch", ok, ", ".join(f"|{n}_i - {n}_bar| <= {m:.4g}" for n, m in zip(names, mis))
+                 + f", controllers on {'their own rho_i' if ctrl_rho == 'own' else 'rho_bar'}")
+
+
+def _network_items(meta: dict, cov: dict) -> list[dict]:
+    """eigenvalues (the run's patterns in the certified range), hold and model error (the network runs
+    continuous-time controllers on exact LPV plants: a hold of 0 lies in every certified [0, T_c), an
+    error of 0 within every bound) and region (a whole-box certificate)."""
+    eig = meta.get("pattern_eigenvalues")
+    lam = [float(v) for v in cov["lam_range"]]
+    if eig is None:
+        items = [_item("eigenvalues", False, "the run did not record its pattern eigenvalues")]
+    else:
+        e0, e1 = float(eig[0]), float(eig[1])
+        items = [_item("eigenvalues", _le(lam[0], e0) and _le(e1, lam[1]),
+                       f"N = {meta.get('N')}, pattern eigenvalues in [{e0:.4g}, {e1:.4g}]")]
+    hold = float(cov.get("hold") or 0.0)
+    items.append(_item("hold", True, "continuous-time controllers"
+                       + (f" (a hold of 0, inside the certified [0, {hold:g}) s)" if hold else "")))
+    items.append(_item("model_error", True, "none (the plants are their LPV model)"))
+    region = str(cov.get("region", ""))
+    items.append(_item("region", region == "whole box", f"the certificate holds on the {region}" + (
+        "" if region == "whole box" else ": a grid certificate says nothing of a time-varying schedule")))
+    return items
+
+
 def run_coverage(res, ctrl) -> dict[str, Any]:
     """The run ``res`` (SimResult) against ``ctrl``'s recorded certificate.
 
     Returns {"certified": bool (a passed certificate with its coverage is recorded), "why": str
     (when not), "gamma": the certified gamma or None, "record": where it comes from
     (:func:`lpvctrl.model.controller.record_note`), "covers": the coverage's lines, "coverage": its
-    region, tau_bar, lam_range, delay_rate and hold, "items": a
-    list of {"name", "inside", "run"} (box, rates, delay, delay_rate, mismatch, eigenvalues,
-    hold, model_error, region), "inside": every item inside, "left": the names of those outside, "zero_initial":
-    bool, "gain": ||z||/||w|| or None (w = 0), "bounded": the certificate bounds this run's gain
-    (inside and from a zero initial state), "exceeds": bounded and gain > gamma (a counterexample
-    to the certificate)}. JSON-able.
+    region, tau_bar, lam_range, delay_rate and hold, "items": a list of {"name", "inside", "run"}
+    (box, rates, delay, delay_rate, mismatch, eigenvalues, hold, model_error, region), "inside":
+    every item inside, "left": the names of those outside, "zero_initial": bool, "gain":
+    ||z||/||w|| or None (w = 0), "bounded": the certificate bounds this run's gain (inside and
+    from a zero initial state), "exceeds": bounded and gain > gamma (a counterexample to the
+    certificate)}. JSON-able.
     """
     from lpvctrl.model.controller import record_note
-    from lpvctrl.options import DelayRate
 
     meta = dict(res.meta)
     cov, gamma, why = _certificate(ctrl)
@@ -95,70 +174,9 @@ def run_coverage(res, ctrl) -> dict[str, Any]:
     out["coverage"] = {k: cov[k] for k in ("region", "tau_bar", "lam_range", "delay_rate", "hold")}
     t = np.asarray(res.t, float)
     rb = np.asarray(res.rho_common, float).reshape(t.size, -1)
-    names, lo, hi = list(cov["params"]), np.asarray(cov["lower"], float), np.asarray(cov["upper"], float)
-    items = []
-
-    def item(name: str, inside: bool, run: str) -> None:
-        items.append({"name": name, "inside": bool(inside), "run": run})
-
-    if list(meta.get("params") or names) != names or rb.shape[1] != len(names):
-        item("box", False, f"the run's parameters {meta.get('params')} are not the certificate's {names}")
-    else:
-        rmin, rmax = rb.min(axis=0), rb.max(axis=0)
-        ok = all(_le(lo[j], rmin[j]) and _le(rmax[j], hi[j]) for j in range(len(names)))
-        item("box", ok, ", ".join(f"{n} in [{a:.4g}, {b:.4g}]" for n, a, b in zip(names, rmin, rmax)))
-        rates = _rates(t, rb)
-        bound = [float(r) for r in cov["rate"]]
-        ok = all(_le(float(r), b) for r, b in zip(rates, bound))
-        item("rates", ok, ", ".join(f"|d{n}/dt| <= {r:.4g}" for n, r in zip(names, rates)) + " (sampled)")
-    # the delay: its values and its rate as the certificate assumes them
     tau = np.asarray(res.tau, float).reshape(-1)
-    tau_max = float(meta.get("tau_max", tau.max() if tau.size else 0.0))
-    tau_min = float(tau.min()) if tau.size else 0.0
-    item("delay", tau_min >= 0.0 and _le(tau_max, float(cov["tau_bar"])),
-         f"tau in [{tau_min:.4g}, {tau_max:.4g}] s")
-    kind = str((meta.get("delay") or {}).get("kind", "PlantDelay"))
-    what = _DELAY_WORDS.get(kind, kind)
-    rate = DelayRate.parse(cov["delay_rate"], "coverage.delay_rate")
-    tau_rate = float(_rates(t, tau)) if tau.size else 0.0
-    if rate.is_any:
-        item("delay_rate", True, f"{what}: any rate is covered")
-    elif not meta.get("delay_rate_bounded", True):
-        item("delay_rate", False, f"{what} (its jumps): only an any-rate certificate covers it")
-    elif rate.is_grad:
-        ok = kind == "PlantDelay" or (kind == "ConstantDelay" and float(cov.get("tau_dot_max") or 0.0) == 0.0)
-        item("delay_rate", ok, f"{what}, |tau_dot| <= {tau_rate:.4g} (sampled)" + (
-            "" if ok else ": a grad certificate covers the plant's tau(rho_bar(t)) only"))
-    else:
-        ok = kind in ("PlantDelay", "ConstantDelay") and _le(tau_rate, float(rate.bound))
-        item("delay_rate", ok, f"{what}, |tau_dot| <= {tau_rate:.4g} (sampled)")
-    # per-agent offsets (MATH 9.3): within the certified mismatch, the controllers on the certified rho
-    mis = [float(v) for v in meta.get("mismatch_max") or [0.0] * len(names)]
-    dbar = [float(v) for v in cov["mismatch"]]
-    if not any(mis):
-        item("mismatch", True, "none (one common rho)")
-    else:
-        ctrl_rho = str(meta.get("controller_rho", "own"))
-        ok = all(_le(m, d) for m, d in zip(mis, dbar)) and ctrl_rho == cov["controller_rho"]
-        item("mismatch", ok, ", ".join(f"|{n}_i - {n}_bar| <= {m:.4g}" for n, m in zip(names, mis))
-             + f", controllers on {'their own rho_i' if ctrl_rho == 'own' else 'rho_bar'}")
-    eig = meta.get("pattern_eigenvalues")
-    lam = [float(v) for v in cov["lam_range"]]
-    if eig is None:
-        item("eigenvalues", False, "the run did not record its pattern eigenvalues")
-    else:
-        e0, e1 = float(eig[0]), float(eig[1])
-        item("eigenvalues", _le(lam[0], e0) and _le(e1, lam[1]),
-             f"N = {meta.get('N')}, pattern eigenvalues in [{e0:.4g}, {e1:.4g}]")
-    # the network runs continuous-time controllers on exact LPV plants: a hold of 0 lies in every
-    # certified [0, T_c), a model error of 0 within every certified bound
-    hold = float(cov.get("hold") or 0.0)
-    item("hold", True, "continuous-time controllers" + (f" (a hold of 0, inside the certified [0, {hold:g}) s)"
-                                                         if hold else ""))
-    item("model_error", True, "none (the plants are their LPV model)")
-    region = str(cov.get("region", ""))
-    item("region", region == "whole box", f"the certificate holds on the {region}" + (
-        "" if region == "whole box" else ": a grid certificate says nothing of a time-varying schedule"))
+    items = (_schedule_items(t, rb, meta, cov) + _delay_items(t, tau, meta, cov) + [_mismatch_item(meta, cov)]
+             + _network_items(meta, cov))
     out["items"] = items
     out["left"] = [i["name"] for i in items if not i["inside"]]
     out["inside"] = not out["left"]
@@ -200,7 +218,8 @@ def coverage_summary(cv: dict[str, Any]) -> str:
     if not cv["certified"]:
         return f"no certificate ({cv['why']}): no gamma covers this run"
     c = cv.get("coverage") or {}
-    covers = (f"certified gamma {cv['gamma']:.4g} on the {c.get('region', 'box')}, tau <= {c.get('tau_bar', float('nan')):g} s, "
+    covers = (f"certified gamma {cv['gamma']:.4g} on the {c.get('region', 'box')}, "
+              f"tau <= {c.get('tau_bar', float('nan')):g} s, "
               f"eigenvalues in [{c['lam_range'][0]:g}, {c['lam_range'][1]:g}] (any N, any switching)"
               if c else f"certified gamma {cv['gamma']:.4g}")
     if not cv["inside"]:
