@@ -9,7 +9,9 @@ counted apart: N per-agent controllers in Python), and for reference the bare cl
 (:func:`sim.closedloop.run_scenario`, the vectorised certified controller, no env) in control
 periods per wall second. One control period = one env step = 10 ms of simulated time (5 physics
 steps of 2 ms). Best of ``--repeat`` (the machine is shared: the minimum is the least noisy).
-Prints a table and writes the JSON atomically.
+Then every baseline policy of ``python -m sim.envs.evaluate`` on the robot's default team (6 s,
+seeds 0, 1, 2; the means go to ``policies``, the table of docs/environments.md). Prints a table and
+writes the JSON atomically.
 """
 
 from __future__ import annotations
@@ -87,7 +89,22 @@ def main(argv=None) -> int:
                      "closedloop_periods_per_s": loop, "closedloop_wall_s_all": walls})
         print(f"{args.robot:>9} {n:>4} {zero['env_steps_per_s']:>12.0f} {cert['steps_per_s_with_policy']:>11.0f} "
               f"{cert['policy_steps_per_s']:>9.0f} {loop:>8.0f} {build:>8.2f}")
-    result = {"envs": rows, "steps": steps, "repeat": repeat, "control_dt": 0.01, "mujoco": mujoco.__version__,
+    # the policies' table of docs/environments.md: every baseline on the robot's default team, 6 s (the
+    # push at 4 s), seeds 0, 1, 2, as `python -m sim.envs.evaluate ROBOT --seconds 6 --seeds 0 1 2` (means)
+    from sim.envs.evaluate import BASELINES, evaluate
+
+    seconds, seeds = (1.0, [0]) if args.quick else (6.0, [0, 1, 2])
+    runs = evaluate(list(BASELINES), robot=args.robot, seeds=seeds, seconds=seconds, controller=args.controller)
+    keys = ("final_consensus_error", "reduction", "envelope_fraction", "effort", "mean_return")
+    policies = [{"policy": name, "robot": args.robot, "seeds": seeds, "seconds": seconds, "agents": rs[0]["n_agents"],
+                 "envelope_inside_runs": sum(bool(r["envelope_inside"]) for r in rs),
+                 "diverged_runs": sum(bool(r["diverged"]) for r in rs),
+                 **{k: float(sum(float(r[k]) for r in rs) / len(rs)) for k in keys}}
+                for name in BASELINES for rs in [[r for r in runs if r["policy"] == name]]]
+    for p in policies:
+        print(f"{p['policy']:>12}: final consensus error {p['final_consensus_error']:.4g}, effort {p['effort']:.4g}")
+    result = {"envs": rows, "policies": policies, "steps": steps, "repeat": repeat, "control_dt": 0.01,
+              "mujoco": mujoco.__version__,
               "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                           "processor": platform.processor(), "loadavg": list(os.getloadavg())},
               "quick": args.quick}

@@ -436,6 +436,23 @@ def gen_falsify(root: Path) -> str:
                             "renders/campaigns/falsify/vtol_published.json"))
 
 
+def gen_env_policies(root: Path) -> str:
+    """The evaluation of every baseline policy on the consensus env (bench_envs.py's ``policies``)."""
+    d = _load(root, "bench/results/envs.json")
+    ps = d.get("policies") or []
+    if not ps:
+        raise ValueError("bench/results/envs.json: no 'policies' (run python bench/bench_envs.py)")
+    rows = [[p["policy"], g(p["final_consensus_error"], 3), f"{g(p['reduction'], 3)}×",
+             f"{p['envelope_inside_runs']}/{len(p['seeds'])} runs ({p['envelope_fraction']:.0%})", g(p["effort"], 2),
+             g(p["mean_return"], 3)] for p in ps]
+    p0 = ps[0]
+    out = table(["policy", "final consensus error", "peak / final", "envelope inside", "effort", "mean return"], rows)
+    robot = p0.get("robot", "unicycle")
+    return (out + f"\n{robot.capitalize()} ×{p0['agents']}, {g(p0['seconds'], 3)} s"
+            + (" (the push at 4 s)" if robot == "unicycle" else "") + ", seeds "
+            f"{', '.join(str(x) for x in p0['seeds'])}, means over the seeds. " + source("bench/results/envs.json"))
+
+
 def gen_demo_times(root: Path) -> str:
     d = _load(root, "renders/demo_times.json")
     rows = [[k, f(v, 1)] for k, v in d["stages_s"].items()] + [["**total**", f"**{f(d['total_s'], 1)}**"]]
@@ -593,6 +610,7 @@ GENERATORS = {
     "campaign-scale": gen_campaign_scale,
     "falsify": gen_falsify,
     "campaign-summary": gen_campaign_summary,
+    "env-policies": gen_env_policies,
     "demo-times": gen_demo_times,
     "cli-lpvctrl": gen_cli_lpvctrl,
     "cli-sim": gen_cli_sim,

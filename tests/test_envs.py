@@ -322,7 +322,8 @@ def test_evaluate_command(uni, monkeypatch, tmp_path, capsys):
                         "--out", str(out), "--json", str(js), "--plot", str(fig)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "| certified | 2 |" in text and "| zero | 2 |" in text and "| proportional | 2 |" in text
+    assert "| certified | 2 |" in text and "| zero | 2 |" in text and "| local_lqg | 2 |" in text
+    assert "proportional" not in text  # not a default: it does next to nothing on a servo-driven plant
     lines = out.read_text().splitlines()
     assert lines[0].split(",") == list(evaluate.COLUMNS) and len(lines) == 1 + 3 * 2
     runs = {(r["policy"], r["seed"]): r for r in json.loads(js.read_text())}
@@ -331,6 +332,9 @@ def test_evaluate_command(uni, monkeypatch, tmp_path, capsys):
     for s in (0, 1):
         assert runs[("certified", s)]["final_consensus_error"] < 0.1 * runs[("zero", s)]["final_consensus_error"]
         assert runs[("certified", s)]["initial_consensus_error"] == runs[("zero", s)]["initial_consensus_error"]
+        # each agent's own LQG, ignoring the network: better than nothing, worse than the certified design
+        assert runs[("certified", s)]["final_consensus_error"] < runs[("local_lqg", s)]["final_consensus_error"] \
+            < 0.5 * runs[("zero", s)]["final_consensus_error"]
     assert fig.stat().st_size > 1000
     # bad input: one line, exit 2, nothing written
     bad = tmp_path / "bad.csv"
@@ -355,3 +359,28 @@ def test_docs_example_runs(uni, monkeypatch, capsys):
     out = capsys.readouterr().out
     rows = {ln.split("|")[1].strip(): ln for ln in out.splitlines() if ln.startswith("| ") and "---" not in ln}
     assert {"mine", "certified"} <= set(rows)
+
+
+@pytest.mark.parametrize("plant_name", ["unicycle", "vtol", "unicycle_physical", "vtol_physical", "diffdrive_physical"])
+def test_local_lqg_stabilises_the_frozen_agent(plant_name):
+    """The local LQG baseline on the agent's own plant held over the period: the closed loop's map,
+    probed through the agent's act(), is stable, and its eigenvalues are the separation principle's,
+    eig(Ad - Bd K) and eig(Ad - Ad M C) (a second computation from the gains alone)."""
+    from sim.envs._consensus import _LocalLQGAgent, local_lqg
+
+    plant = lpvctrl.load_plant(plant_name)
+    g = local_lqg(plant, 0.01)
+    n, nu = g["Bd"].shape
+    agent = _LocalLQGAgent(g, nu, 0)
+
+    def step(x, xh):  # one period of the plant and the agent (no w)
+        agent.xh = xh.copy()
+        u = agent.act({"y": g["C"] @ x, "time": np.array([1.0])})[:nu]
+        return np.concatenate([g["Ad"] @ x + g["Bd"] @ u, agent.xh])
+
+    Phi = np.stack([step(e[:n], e[n:]) for e in np.eye(2 * n)], axis=1)
+    lam = np.sort_complex(np.linalg.eigvals(Phi))
+    sep = np.sort_complex(np.concatenate([np.linalg.eigvals(g["Ad"] - g["Bd"] @ g["K"]),
+                                          np.linalg.eigvals(g["Ad"] - g["Ad"] @ g["M"] @ g["C"])]))
+    assert np.abs(lam).max() < 1.0
+    np.testing.assert_allclose(lam, sep, atol=1e-8)

@@ -480,6 +480,66 @@ class _ProportionalAgent(_ZeroAgent):
         return np.concatenate([u, np.zeros(self.m)])
 
 
+def local_lqg(plant, dt: float, rho=None) -> dict:
+    """A discrete-time LQG controller of one agent's own plant, frozen at ``rho`` (default: the box's
+    centre), that ignores its neighbours: the plant held over ``dt`` (ZOH of A_a1, B_a1, B_a2), LQR on
+    its local performance output z = C_a11 x + D_a12 u (summed over the periods, times dt), a Kalman
+    filter on y = C_a21 x with the disturbance entering through B_a1 (unit intensity) and measurement
+    noise 1e-4 (a small regularisation 1e-6 dt on both, so every mode is weighed). Returns {"K", "M",
+    "Ad", "Bd", "C"}: u_k = -K x_k|k, x_k|k = x_k|k-1 + M (y_k - C x_k|k-1), x_k+1|k = Ad x_k|k + Bd u_k.
+    """
+    from scipy.linalg import expm, solve_discrete_are
+
+    box = plant.box
+    rho = (box.lower + box.upper) / 2.0 if rho is None else np.asarray(rho, dtype=float)
+    A, B1, B2 = plant.part("A_a1", rho), plant.part("B_a1", rho), plant.part("B_a2", rho)
+    C1, D12, C2 = plant.part("C_a11", rho), plant.part("D_a12", rho), plant.part("C_a21", rho)
+    n, nw, nu = A.shape[0], B1.shape[1], B2.shape[1]
+    aug = np.zeros((n + nw + nu, n + nw + nu))
+    aug[:n, :n], aug[:n, n:n + nw], aug[:n, n + nw:] = A, B1, B2
+    E = expm(aug * dt)
+    Ad, Bw, Bd = E[:n, :n], E[:n, n:n + nw], E[:n, n + nw:]
+    eps = 1e-6 * dt
+    Q, R, N = C1.T @ C1 * dt + eps * np.eye(n), D12.T @ D12 * dt + eps * np.eye(nu), C1.T @ D12 * dt
+    X = solve_discrete_are(Ad, Bd, Q, R, s=N)
+    K = np.linalg.solve(R + Bd.T @ X @ Bd, Bd.T @ X @ Ad + N.T)
+    W, V = Bw @ Bw.T / dt + eps * np.eye(n), 1e-4 * np.eye(C2.shape[0])
+    P = solve_discrete_are(Ad.T, C2.T, W, V)
+    M = P @ C2.T @ np.linalg.inv(C2 @ P @ C2.T + V)
+    return {"K": K, "M": M, "Ad": Ad, "Bd": Bd, "C": C2}
+
+
+class _LocalLQGAgent(_ZeroAgent):
+    def __init__(self, gains, nu, m):
+        super().__init__(nu, m)
+        self.g = gains
+        self.reset()
+
+    def reset(self):
+        self.xh = np.zeros(self.g["Ad"].shape[0])  # the prior estimate x_k|k-1
+
+    def act(self, obs):
+        if float(obs["time"][0]) == 0.0:
+            self.reset()
+        g = self.g
+        y = np.asarray(obs["y"], dtype=float)
+        xf = self.xh + g["M"] @ (y - g["C"] @ self.xh)
+        u = -g["K"] @ xf
+        self.xh = g["Ad"] @ xf + g["Bd"] @ u
+        return np.concatenate([u, np.zeros(self.m)])
+
+
+class LocalLQGPolicy(_TeamPolicy):
+    """Each agent's own discrete-time LQG (:func:`local_lqg`), designed once for the team."""
+
+    def __init__(self, env):
+        self.gains = local_lqg(env.plant, env.control_dt)
+        super().__init__(env)
+
+    def member(self, env, agent):
+        return _LocalLQGAgent(self.gains, env.controller.nu, env.message_dim)
+
+
 class ProportionalPolicy(_TeamPolicy):
     def __init__(self, env, gain=1.0):
         self.gain = gain

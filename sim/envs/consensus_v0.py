@@ -42,7 +42,8 @@ physics diverges (``infos[agent]["diverged"]``). Same seed, same run.
 
 from __future__ import annotations
 
-__all__ = ["parallel_env", "env", "gym_env", "certified_policy", "zero_policy", "proportional_policy"]
+__all__ = ["parallel_env", "env", "gym_env", "certified_policy", "zero_policy", "proportional_policy",
+           "local_lqg_policy"]
 
 
 def parallel_env(robot: str = "unicycle", n_agents: int | None = None, **kwargs):
@@ -97,6 +98,16 @@ def zero_policy(environment):
     from ._consensus import ZeroPolicy, for_env
 
     return for_env(environment, ZeroPolicy)
+
+
+def local_lqg_policy(environment):
+    """Baseline, decentralised: each agent runs a discrete-time LQG of its own plant frozen at the box's
+    centre (:func:`sim.envs._consensus.local_lqg`: ZOH over the control period, LQR on its local
+    performance output, a Kalman filter on its own y), ignoring its neighbours; messages 0. What one
+    gets without the network and without the certificate."""
+    from ._consensus import LocalLQGPolicy, for_env
+
+    return for_env(environment, LocalLQGPolicy)
 
 
 def proportional_policy(environment, gain: float = 1.0):

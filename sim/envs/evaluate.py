@@ -1,7 +1,7 @@
 """Evaluate policies on the consensus environment over seeds: a table and a plot.
 
 ``python -m sim.envs.evaluate ROBOT [--agents N] [--seconds T] [--seeds 0 1 2]
-[--policy certified zero proportional MODULE:FACTORY ...] [--out TABLE.csv] [--json RUNS.json]
+[--policy certified zero local_lqg proportional MODULE:FACTORY ...] [--out TABLE.csv] [--json RUNS.json]
 [--plot FIGURE.png] [exchange and disturbance flags]``
 
 Each policy runs one episode per seed in :func:`sim.envs.consensus_v0.parallel_env` (the same
@@ -16,7 +16,10 @@ env, the same seeds, so every policy meets the same initial states, graphs and r
     mean_return             the agents' mean summed reward
 
 ``certified`` is :func:`~sim.envs.consensus_v0.certified_policy`, ``zero`` every command 0,
-``proportional`` each agent's naive u_i = -pinv(C B) y_i; ``MODULE:FACTORY`` is a user's
+``local_lqg`` each agent's own discrete-time LQG ignoring its neighbours
+(:func:`~sim.envs.consensus_v0.local_lqg_policy`), ``proportional`` each agent's naive
+u_i = -pinv(C B) y_i (zero or nearly on plants whose outputs see the inputs only through actuator
+states); ``MODULE:FACTORY`` is a user's
 ``factory(env) -> policy``, policy({agent: observation}) -> {agent: action}. The table (CSV, one
 row per run) and the summary printed (mean over the seeds) are written atomically; the plot
 shows each policy's consensus error over time (mean over the seeds).
@@ -43,7 +46,10 @@ from .._cli import check_output, entry_point  # noqa: E402
 __all__ = ["BASELINES", "evaluate", "run_episode", "format_table", "write_csv", "plot", "main"]
 
 #: the built-in policies, by name: factory(env) -> policy
-BASELINES = ("certified", "zero", "proportional")
+BASELINES = ("certified", "zero", "local_lqg", "proportional")
+#: what runs without --policy: the certified controller and two baselines (proportional is degenerate on
+#: plants whose outputs see the inputs only through actuator states: every robot's physical plant)
+DEFAULT_POLICIES = ("certified", "zero", "local_lqg")
 
 COLUMNS = ("policy", "seed", "robot", "n_agents", "seconds", "initial_consensus_error", "peak_consensus_error",
            "final_consensus_error", "reduction", "envelope_inside", "envelope_fraction", "effort", "mean_return",
@@ -56,7 +62,7 @@ def _factory(name):
     if callable(name):
         return name
     builtin = {"certified": consensus_v0.certified_policy, "zero": consensus_v0.zero_policy,
-               "proportional": consensus_v0.proportional_policy}
+               "local_lqg": consensus_v0.local_lqg_policy, "proportional": consensus_v0.proportional_policy}
     if name in builtin:
         return builtin[name]
     if not isinstance(name, str) or ":" not in name:
@@ -193,8 +199,8 @@ def main(argv=None) -> int:
     ap.add_argument("--agents", type=int, default=None, help="number of agents (default: the robot's)")
     ap.add_argument("--seconds", type=float, default=None, help="episode length (default: the robot's)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="episode seeds (default 0 1 2)")
-    ap.add_argument("--policy", nargs="+", default=list(BASELINES),
-                    help=f"policies: {', '.join(BASELINES)} or MODULE:FACTORY (default: the three baselines)")
+    ap.add_argument("--policy", nargs="+", default=list(DEFAULT_POLICIES),
+                    help=f"policies: {', '.join(BASELINES)} or MODULE:FACTORY (default: {' '.join(DEFAULT_POLICIES)})")
     ap.add_argument("--controller", default=None,
                     help="controller JSON or 'published' (default: the robot's physical, certified controller)")
     ap.add_argument("--out", default=None, help="write the table here (CSV, one line per run)")
