@@ -238,10 +238,15 @@ class Agents:
     # of the last command (> 1: saturated); the loop checks it with MuJoCo's ctrlrange limits
 
 
+def _apply(G, z):
+    """Each agent's gain times its vector: G (N, p, q) per agent, or (p, q) shared by all; z (N, q)."""
+    return z @ G.T if G.ndim == 2 else np.einsum("nij,nj->ni", G, z)
+
+
 def _rk4_linear(Ma, x, f, h):
-    """RK4 of x' = Ma x + f over h with f held; Ma (N, n, n), x, f (N, n)."""
+    """RK4 of x' = Ma x + f over h with f held; Ma (N, n, n) per agent or (n, n) shared, x, f (N, n)."""
     def rhs(z):
-        return np.einsum("nij,nj->ni", Ma, z) + f
+        return _apply(Ma, z) + f
     k1 = rhs(x)
     k2 = rhs(x + 0.5 * h * k1)
     k3 = rhs(x + 0.5 * h * k2)
@@ -583,11 +588,14 @@ def simulate(agents: Agents, controller, plant, seconds: float, control_dt: floa
                 nb = tick.pattern @ tick.received if sparse is None else sparse[tick.sigma] @ tick.received
                 rho_c = tick.signals.controller
                 if g is None or not np.array_equal(rho_c, rho_g):
-                    g, rho_g = controller.at_many(rho_c), np.array(rho_c, dtype=float, copy=True)
-                u = (np.einsum("nij,nj->ni", g["Ca"], xk) + np.einsum("nij,nj->ni", g["Cb"], nb)
-                     + np.einsum("nij,nj->ni", g["Da"], tick.y))
+                    rho_g = np.array(rho_c, dtype=float, copy=True)
+                    if np.all(rho_g == rho_g[:1]):  # every controller on one rho: one set of gains for all
+                        g = {k: v[0] for k, v in controller.at_many(rho_g[:1]).items()}
+                    else:
+                        g = controller.at_many(rho_g)
+                u = _apply(g["Ca"], xk) + _apply(g["Cb"], nb) + _apply(g["Da"], tick.y)
                 if s < loop.steps:
-                    f = np.einsum("nij,nj->ni", g["Mb"], nb) + np.einsum("nij,nj->ni", g["Ba"], tick.y)
+                    f = _apply(g["Mb"], nb) + _apply(g["Ba"], tick.y)
                     xk_next = _rk4_linear(g["Ma"], xk, f, control_dt)
                 loop.act(u)
                 if s < loop.steps:

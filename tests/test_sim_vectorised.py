@@ -279,3 +279,24 @@ def test_measured_hand_velocity_is_that_of_the_state_reached(plant, ctrl):
 def _forwarded(model, data):
     mujoco.mj_forward(model, data)
     return data
+
+
+def test_the_derived_quantities_read_are_mj_forwards_bit_for_bit(plant):
+    """After mj_step the scenario brings up to date only what it reads (sim.robots.unicycle._derived:
+    kinematics, centres of mass, body velocities): the same numbers as a full mj_forward."""
+    import copy
+
+    from sim.robots.unicycle import _derived
+
+    ag = _orbit(plant)
+    data = mujoco.MjData(ag.model)
+    rng = np.random.default_rng(11)
+    data.qpos[:], data.qvel[:] = rng.uniform(-3, 3, ag.model.nq), rng.uniform(-5, 5, ag.model.nv)
+    data.ctrl[:] = rng.uniform(-5, 5, ag.model.nu)
+    mujoco.mj_step(ag.model, data, nstep=3)
+    a, b = copy.copy(data), copy.copy(data)
+    _derived(ag.model, a)
+    mujoco.mj_forward(ag.model, b)
+    assert not np.array_equal(data.site_xpos, b.site_xpos)  # mj_step left them a stage old
+    for name in ("site_xpos", "xpos", "xmat", "subtree_com", "cvel", "cdof"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name

@@ -25,6 +25,7 @@ Reusable by other hand-point robots (e.g. a wheeled differential drive on the sa
 
 from __future__ import annotations
 
+import cmath
 import functools
 import math
 
@@ -578,10 +579,19 @@ def _gravity_does_no_work(m: mujoco.MjModel, tol: float = 1e-12) -> bool:
     return True
 
 
+def _derived(m: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """What the scenario reads of MuJoCo's derived quantities, up to date for qpos and qvel: site
+    and body poses, the subtrees' centres of mass and the bodies' velocities cvel (the first stages
+    of ``mj_forward``)."""
+    mujoco.mj_kinematics(m, data)
+    mujoco.mj_comPos(m, data)
+    mujoco.mj_comVel(m, data)
+
+
 class UnicycleOrbit(HandPointOrbit):
     """:class:`HandPointOrbit` with servo-driven unicycles (:class:`UnicycleInterface`).
 
-    measure() brings MuJoCo's derived quantities up to date first (``mj_forward``): after
+    measure() brings MuJoCo's derived quantities up to date first (:func:`_derived`): after
     ``mj_step`` the site positions and velocities are those of the state *before* the step's
     integration (one physics step, 2 ms, old) while qpos is new, so the hand read without it lags
     by one physics step (2 mm of slot error at 1 m/s) and is rotated by a heading 2 ms newer: a
@@ -626,18 +636,23 @@ class UnicycleOrbit(HandPointOrbit):
 
     def measure(self, data, t):
         if self._fresh != (id(data), float(data.time)):
-            mujoco.mj_forward(self.model, data)
+            _derived(self.model, data)
         self._fresh = None
         return super().measure(data, t)
 
     def after_control(self, data, t, control_dt):
         """The lag model's check reads the hand's velocity of the new state: after ``mj_step`` the
         derived quantities are those of the integrator's last stage (RK4), not of the state it
-        reached, so they are brought up to date first (``mj_forward``, once: the next tick's
-        measure() reads the same state and skips its own). Read before it, the hand velocity was an
-        RK4 stage old (about 1e-3 m/s off), and kept for the next tick's measured x where the tick's
-        time matched (3 ticks in 4)."""
-        mujoco.mj_forward(self.model, data)
+        reached, so they are brought up to date first (once: the next tick's measure() reads the
+        same state and skips its own). Read before it, the hand velocity was an RK4 stage old (about
+        1e-3 m/s off), and kept for the next tick's measured x where the tick's time matched (3
+        ticks in 4). What the scenario reads of them (site positions, the bodies' com-based
+        velocities cvel, the subtrees' centres of mass) are the stages ``mj_kinematics``,
+        ``mj_comPos`` and ``mj_comVel`` of ``mj_forward``, the same arithmetic (a test compares them
+        with a full ``mj_forward`` bit for bit); the rest of it (inertia, actuation, accelerations)
+        is 45 % of its time at 1000 agents and nothing here reads it (the next ``mj_step`` computes
+        it again)."""
+        _derived(self.model, data)
         self._fresh = (id(data), float(data.time))
         super().after_control(data, t, control_dt)
 
@@ -686,6 +701,7 @@ class UnicycleOrbit(HandPointOrbit):
                 "relax": T * (1 - np.exp(-tw / T)), "lim": getattr(ia, "omega_limit", None), "range": ranges,
                 # 1 / range per setpoint row (x, y, yaw) for the demand, and the slot angles' constant part
                 "inv_range": 1.0 / np.stack(ranges), "base": 2 * np.pi * np.arange(self.n) / self.n,
+                "ebase": np.exp(2j * np.pi * np.arange(self.n) / self.n),
                 "sl": sl, "buf": np.empty((3, self.n))}
         return k
 
@@ -728,7 +744,8 @@ class UnicycleOrbit(HandPointOrbit):
         for _ in range(2):  # the heading at the mean time, with omega relaxing to its setpoint
             w = (Zd * np.exp(1j * (G - c1 * w))).real
         th = G - c1 * w
-        P = Zd * np.exp(1j * th)
+        E = np.exp(1j * th)
+        P = Zd * E
         w = P.real
         # omega(s) = w + (om0 - w) e^{-s/T}: the weighted mean of omega^2 over the step
         dw = om0 - w
@@ -737,7 +754,9 @@ class UnicycleOrbit(HandPointOrbit):
         lim = k["lim"]
         if lim is not None:
             w = np.clip(w, -lim, lim)
-        sxy = v * np.exp(1j * (ang - th))  # v e(phi), phi = a - theta
+        # v e(phi), phi = a - theta: e^{i a} = e^{i base} e^{i Omega (t + tw)} (one scalar exponential)
+        # times the conjugate of e^{i theta} above, instead of a second pass of exponentials
+        sxy = v * (k["ebase"] * cmath.exp(1j * self.omega * (t + tw)) * E.conjugate())
         buf = k["buf"]
         buf[0], buf[1], buf[2] = sxy.real, sxy.imag, w
         data.ctrl[sl["act_x"]], data.ctrl[sl["act_y"]], data.ctrl[sl["act_phi"]] = buf
