@@ -25,6 +25,17 @@ def test_classic_two_state_example_jensen_bound():
     assert tau == pytest.approx(4.47, abs=0.01)
 
 
+def test_a_delay_independent_system_is_certified_to_the_end_of_the_search(capsys):
+    """x' = -x + 0.5 x(t - tau) is stable for every delay (-1 < -|0.5|, the scalar delay-independent
+    condition): the margin is the search's end itself, and the command says so instead of a value
+    just below it."""
+    from lpvctrl.app.cli import main
+
+    assert max_delay([[-1.0]], [[0.5]], hi=5.0, tol=1e-3) == 5.0
+    assert main(["delay-margin", "--A", "[[-1]]", "--Ad", "[[0.5]]", "--hi", "5"]) == 0
+    assert "every delay up to tau = 5 (--hi, the end of the search) is certified" in capsys.readouterr().out
+
+
 def test_lti_performance_matches_hinf_norm_without_delay():
     """With no delay (tau_bar = 0) the LMI reduces to the bounded-real lemma: gamma -> ||G||_inf.
     G(s) = 1/(s + 1) has ||G||_inf = 1."""

@@ -133,6 +133,10 @@ def _cmd_delay_margin(args) -> int:
         print(f"no delay is certified: {why} (max Re eig(A + Ad) = {abscissa:.4g}); "
               f"the delay-dependent LMI (§3.3) fails for every tau in (0, {args.hi:g}] tried")
         return 1
+    if tau >= args.hi:
+        print(f"every delay up to tau = {args.hi:g} (--hi, the end of the search) is certified by the delay-dependent "
+              f"LMI (§3.3, {args.functional} functional); the margin may be larger: raise --hi")
+        return 0
     print(f"largest delay certified by the delay-dependent LMI (§3.3, {args.functional} functional): tau = {tau:.6g}")
     return 0
 

@@ -1091,7 +1091,8 @@ def max_delay(A, Ad, *, lo: float = 0.0, hi: float = 10.0, tol: float = 1e-3,
 
     Bisection on tau_bar; delay_rate "grad" here means a constant delay (tau_dot = 0), "any" a
     delay of any rate in [0, tau_bar] (Q = 0), a float d: |tau_dot| <= d. A (d, d), Ad (d, d).
-    Returns the largest certified value found (lo if even lo fails). The LMI is conservative:
+    Returns the largest certified value found (lo if even lo fails; hi itself when hi is certified:
+    the search's end, the margin may be larger). The LMI is conservative:
     the true delay margin may be larger. functional: "jensen" or "wirtinger" (:func:`analyze`;
     the Wirtinger LMI is imposed at tau = 0 and tau = tau_bar: any delay in between).
     """
@@ -1109,6 +1110,8 @@ def max_delay(A, Ad, *, lo: float = 0.0, hi: float = 10.0, tol: float = 1e-3,
 
     if not ok(lo):
         return lo
+    if ok(hi):  # certified at the end of the search: say so rather than a value just below it
+        return hi
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
