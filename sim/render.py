@@ -46,6 +46,8 @@ __all__ = ["RenderError", "parse_size", "ensure_ffmpeg", "TextOverlay", "render_
            "render", "main"]
 
 EDGE_RGBA = np.array([0.1, 0.8, 0.3, 0.9], dtype=np.float32)
+#: ``render(robot, PHYSICAL, ...)``: the robot's physical, certified controller (the default of ``python -m sim.render``)
+PHYSICAL = "physical"
 #: the decades of |x_i| a large formation's discs span, green to red (log scale)
 ERROR_DECADES = 3
 #: the graph's edges of a large formation, under the robots' discs coloured by their errors
@@ -378,7 +380,9 @@ def render(robot, controller_path, out=None, seconds: float | None = None, size=
            hq: bool = False, panel: bool = True, visual_gain: float = 1.0, rerun=None, sheet=None,
            sheet_times=None, trajectory=None) -> Path | None:
     """Simulate ``robot``'s scenario with the controller file (None: the published gains of its
-    plant), then render it to ``out`` (mp4; None: no video), and/or write a contact sheet
+    plant; :data:`PHYSICAL`: the robot's physical, certified controller,
+    :func:`sim.closedloop.physical_controller`, or the published gains for a robot without a
+    physical plant), then render it to ``out`` (mp4; None: no video), and/or write a contact sheet
     (``sheet``, PNG, at ``sheet_times``) and a rerun recording (``rerun``, .rrd). Defaults
     (agents, seconds) are the robot's. ``trajectory``: a run of this robot with this controller
     already made (:func:`sim.closedloop.run_scenario`), rendered as it is instead of simulating
@@ -406,7 +410,12 @@ def render(robot, controller_path, out=None, seconds: float | None = None, size=
     if not (np.isfinite(visual_gain) and visual_gain > 0):
         raise ValueError(f"--visual-gain: expected a positive number, got {visual_gain!r}")
     r.render_view(None, None, visual_gain)  # the view checks the gain; it sets up in setup()
-    ctrl, plant = load_controller_for(r, controller_path)
+    if controller_path == PHYSICAL and r.physical_plant:
+        from .closedloop import physical_controller
+
+        ctrl, plant = physical_controller(r.name, progress=bool(progress))
+    else:
+        ctrl, plant = load_controller_for(r, None if controller_path == PHYSICAL else controller_path)
     if out is not None:
         ensure_ffmpeg()
     T = seconds or r.default("render_seconds")
@@ -441,12 +450,14 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m sim.render", description=__doc__.splitlines()[0])
     ap.add_argument("robot", metavar="ROBOT", help=f"a registered robot: {', '.join(names())}")
-    ap.add_argument("--controller", required=True, help="controller JSON file, or 'published'")
+    ap.add_argument("--controller", default=None,
+                    help="controller JSON file, 'published' (the paper's gains) or 'physical' (default: the robot's "
+                         "physical, certified controller, as python -m sim.closedloop)")
     ap.add_argument("--out", default=None, help="output .mp4")
-    ap.add_argument("--seconds", type=float, default=None)
+    ap.add_argument("--seconds", type=float, default=None, help="duration, s (default: the robot's)")
     ap.add_argument("--size", default="640x480", help="WIDTHxHEIGHT of the 3D view (default 640x480)")
     ap.add_argument("--agents", type=int, default=None, help="number of agents (>= 2)")
-    ap.add_argument("--fps", type=int, default=30)
+    ap.add_argument("--fps", type=int, default=30, help="frames per second of the video (default 30)")
     add_seed_arguments(ap)
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument("--progress", action="store_true",
@@ -484,7 +495,7 @@ def _main(args) -> int:
 
         check_outputs(args, {"out": ".mp4", "sheet": ".png", "rerun": ".rrd"})
         size = parse_size(args.size)
-        ctrl_path = None if args.controller == "published" else args.controller
+        ctrl_path = None if args.controller == "published" else (args.controller or PHYSICAL)
         path = render(args.robot, ctrl_path, args.out, seconds=args.seconds, size=size,
                       n_agents=args.agents, fps=args.fps, seed=args.seed, progress=False if args.no_progress else ("always" if args.progress else True),
                       hq=args.hq, panel=not args.no_panel, visual_gain=args.visual_gain, rerun=args.rerun,

@@ -235,3 +235,25 @@ def test_a_large_formation_draws_each_robot_as_a_disc_coloured_by_its_error():
         k = traj.t.size - 1
         assert norms[k].max() < norms[0].max() / 10
         assert colours[1][:, 1].mean() > colours[0][:, 1].mean() + 0.2
+
+
+def test_render_defaults_to_the_robots_physical_controller(tmp_path, monkeypatch, capsys):
+    """python -m sim.render ROBOT without --controller renders the robot's physical, certified
+    controller, as python -m sim.closedloop runs it ('published' still picks the paper's gains)."""
+    from sim import closedloop
+    from sim.closedloop import load_controller_for
+
+    asked = []
+
+    def physical(robot, cache_dir=None, progress=False):  # the published pair stands in (no certificate work here)
+        asked.append(robot)
+        return load_controller_for(robot, None)
+
+    monkeypatch.setattr(closedloop, "physical_controller", physical)
+    sheet = tmp_path / "s.png"
+    assert R.main(["unicycle", "--seconds", "0.2", "--agents", "3", "--sheet", str(sheet), "--no-progress",
+                   "--size", "320x240"]) == 0
+    assert asked == ["unicycle"] and sheet.is_file()
+    assert R.main(["unicycle", "--controller", "published", "--seconds", "0.2", "--agents", "3", "--sheet",
+                   str(tmp_path / "p.png"), "--no-progress", "--size", "320x240"]) == 0
+    assert asked == ["unicycle"]  # not asked again
