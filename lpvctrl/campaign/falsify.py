@@ -437,6 +437,10 @@ def falsify(plant_ref: str, controller_ref: str = "published", *, budget: int = 
         f"  frozen H-inf peak {fz['peak']:.6g} (at rho {np.round(fz['rho'], 4).tolist()}, lambda {fz['lam']:.4g}, "
         f"omega {fz['omega']:.4g}); over the design range of lambda {fz_all['peak']:.6g}\n"
         f"  gamma_certified {gamma:.6g}; found / frozen peak = {res['found_over_frozen']:.4f}, "
-        f"found / certified = {res['found_over_certified']:.4f}\n  worst signals replay: {replay}")
+        f"found / certified = {res['found_over_certified']:.4f}\n"
+        f"  gamma covers: {cover}\n"
+        "  searched: rho(t) in the plant box within its rate bounds, any switching in the family, w(t) from a zero "
+        "initial state, the plant's delay tau(rho(t))\n"
+        f"  worst signals replay: {replay}")
     write_json_atomic(res, out)
     return res
