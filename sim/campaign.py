@@ -6,11 +6,13 @@ scenario of the registry (:func:`sim.closedloop.run_scenario`, MuJoCo in the loo
 distributed controller, delay buffer and switching) and returns its consensus metrics; with
 ``save`` it writes the trajectory (``.npz``, deterministic bytes) and a video (``.mp4``).
 
-The physics runs are outside the certificate's coverage (measured rho_i per agent, rates above
-the bound, rigid-body contact: MATH §9): ``covered`` is 0 and no ratio against gamma is claimed.
-The envelope result of the certified-physics issue is read from the trajectory
-(``envelope_series["inside"]``) when the closed loop carries one; nan otherwise (on this branch the
-closed loop does not monitor an envelope yet).
+A physics run measures consensus, not ||z||/||w||, so it claims no ratio against gamma: ``covered``
+is 0 (the column the campaign report compares with gamma). Whether each run stayed inside what its
+controller's certificate covers is ``envelope_inside``: the envelope monitor of every physics run
+(``sim.envelope``; the trajectory's ``envelope_series["inside"]``, all periods), 1 only for a run
+with a controller whose certificate covers the rigid body (the robots' physical controllers, e.g. a
+controller_file from ``python -m sim.closedloop``'s cache) that stayed inside it; the paper's
+published gains, certified for the LPV model only, leave it.
 """
 
 from __future__ import annotations
@@ -53,9 +55,9 @@ METRICS = {
     "rho_max_abs_rate": "largest measured |rho'| (against the design rate bound)",
     "rho_fraction_over_rate": "fraction of control ticks with |rho'| over the rate bound",
     "rho_in_bounds": "1 if the measured rho stayed in the box and rate bound, else 0",
-    "covered": "0: physics runs are outside the certificate's coverage (MATH §9)",
-    "envelope_inside": "1/0: the run stayed inside the certified envelope (the trajectory's envelope_series, "
-                       "when the closed loop monitors one); nan when it carries none",
+    "covered": "0: a physics run claims no ||z||/||w|| against gamma (it measures consensus)",
+    "envelope_inside": "1/0: the run stayed inside its certificate's envelope at every control period (sim.envelope; "
+                       "nan if the trajectory carries no envelope series)",
 }
 
 def _save_npz(traj, path: str, scenario: dict) -> None:
