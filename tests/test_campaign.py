@@ -328,3 +328,56 @@ def test_gamma_from_the_controller_says_what_its_certificate_covers(toy, synth_t
     info["certificate"] = dict(info["certificate"], coverage=dict(info["certificate"]["coverage"], delay_rate="any"))
     _, cover = certified_gamma("controller", toy, dataclasses.replace(ctrl, info=info))
     assert "any rate (sample-and-hold" in cover
+
+
+def test_covered_follows_the_controllers_certificate(toy):
+    """A scenario is covered (its ratio bounded by gamma) by the rule of the certificate its gamma
+    comes from: the campaign's own (the plant's delay, a common rho), or the controller's recorded
+    coverage (an any-rate certificate covers a sampled exchange within its tau_bar; a mismatch
+    certificate a mismatch within its bound, with the controllers on its rho)."""
+    from lpvctrl.campaign.tasks import covered
+
+    base = {"initial": "zero", "delay": "plant", "rho_mismatch": "none", "controller_rho": "own", "tau": 0.01,
+            "exchange_period": 0.005, "transport": 0.005, "packet_loss": 0.0, "max_losses": 0, "jitter": 0.0,
+            "seed": 0}
+    ex = dict(base, delay="exchange")  # tau_bar_eff = 0.005 + 0.005 = 0.01 <= the toy's tau_bar 0.03
+    cov = {"region": "whole box", "tau_bar": 0.03, "delay_rate": "grad", "tau_dot_max": 0.02, "mismatch": [0.0],
+           "controller_rho": "own"}
+    assert covered(base) and not covered(dict(base, initial="random")) and not covered(ex)
+    assert covered(base, cov, toy) and not covered(ex, cov, toy)
+    anyrate = dict(cov, delay_rate="any")
+    assert covered(ex, anyrate, toy) and covered(dict(base, delay="constant"), anyrate, toy)
+    # tau_bar_eff = transport + jitter + (max_losses + 1) period: 0.005 + 0.02 = 0.025 inside, 0.005 + 0.03 not
+    assert covered(dict(ex, exchange_period=0.02), anyrate, toy)
+    assert not covered(dict(ex, exchange_period=0.03), anyrate, toy)
+    assert not covered(dict(base, delay="constant"), cov, toy)  # grad with tau_dot_max > 0: the plant's tau only
+    mis = dict(base, rho_mismatch=0.1)
+    assert not covered(mis) and not covered(mis, cov, toy)
+    assert covered(mis, dict(cov, mismatch=[0.2]), toy)
+    assert not covered(mis, dict(cov, mismatch=[0.2], controller_rho="common"), toy)
+    assert not covered(base, dict(cov, region="grid 5^1"), toy)
+
+
+def test_netsim_task_judges_covered_by_the_controllers_certificate(toy, synth_toy, tmp_path):
+    """With gamma_certified = "controller" the task's covered column reads the controller's recorded
+    coverage: the same sampled-exchange scenario is covered under an any-rate record, not under
+    the synthesis's grad one (the gains are the same; only the record differs here)."""
+    import dataclasses
+
+    from lpvctrl.campaign.tasks import NETSIM_AXES
+
+    toy_file = str(Path(__file__).parent / "data" / "toy_scalar.toml")
+    ctrl = synth_toy.controller.with_plant(toy)
+    info = dict(ctrl.info)
+    info["certificate"] = dict(info["certificate"], coverage=dict(info["certificate"]["coverage"], delay_rate="any"))
+    files = {"grad": tmp_path / "grad.json", "any": tmp_path / "any.json"}
+    ctrl.save(files["grad"])
+    dataclasses.replace(ctrl, info=info).save(files["any"])
+    sc = {k: a.default for k, a in NETSIM_AXES.items()}
+    sc.update(duration=0.2, initial="zero", delay="exchange", exchange_period=0.005, transport=0.005, seed=0,
+              agents="none")
+    got = {k: netsim_task(sc, {"plant": toy_file, "controller": str(f), "gamma_source": "controller"})["covered"]
+           for k, f in files.items()}
+    assert got == {"grad": 0.0, "any": 1.0}
+    # the campaign's own certificate (gamma_certified = "certify"): the plant's delay only
+    assert netsim_task(sc, {"plant": toy_file, "controller": str(files["any"]), "gamma_source": "certify"})["covered"] == 0.0

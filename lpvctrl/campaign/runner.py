@@ -135,7 +135,8 @@ def check_workers(workers, scheduler) -> None:
 
 
 def campaign_context(spec: CampaignSpec) -> dict[str, str]:
-    return {"plant": spec.resolve(spec.plant), "controller": spec.resolve(spec.controller)}
+    return {"plant": spec.resolve(spec.plant), "controller": spec.resolve(spec.controller),
+            "gamma_source": spec.gamma_source}
 
 
 def check_output(out: str | Path, spec: CampaignSpec) -> bool:

@@ -86,8 +86,9 @@ NETSIM_METRICS = {
     "settling_time": "last time max_i |x_i(t)| exceeds 2 % of its peak, s (nan: not settled by the end)",
     "consensus_final": "max_i |x_i(T) - mean_j x_j(T)| at the end",
     "t_diverged": "time of divergence, s (nan when the run did not diverge)",
-    "covered": "1 if the scenario lies inside what the certificate covers (zero initial state, the plant's "
-               "delay tau(rho(t)), a common rho), else 0: only covered ratios are bounded by gamma",
+    "covered": "1 if the scenario lies inside what the certificate covers, from a zero initial state (the "
+               "campaign's own certificate: the plant's delay tau(rho(t)), a common rho; the controller's: its "
+               "recorded coverage), else 0: only covered ratios are bounded by gamma",
     "tau_max": "largest delay the run saw, s",
 }
 
@@ -227,17 +228,65 @@ def netsim_delay(sc: dict[str, Any]):
     raise ValueError(f"delay: expected 'plant', 'exchange' or 'constant', given {sc['delay']!r}")
 
 
-def covered(sc: dict[str, Any]) -> bool:
-    """Inside the certificate's coverage (MATH §3.4): zero initial state, the plant's delay,
-    no per-agent mismatch; the schedule is inside the box and its rate bounds by construction (a
-    plant file's [schedule] and every --schedule value are checked against them when parsed)."""
-    return (sc["initial"] == "zero" and sc["delay"] == "plant" and _opt(sc["rho_mismatch"]) in (None, 0.0))
+def covered(sc: dict[str, Any], coverage: dict | None = None, plant=None) -> bool:
+    """Inside what the certificate covers, from a zero initial state (its ratio bounded by gamma).
+
+    coverage None (gamma_certified "certify": the whole-box certificate with tau_dot = grad tau .
+    rho_dot and one common rho, MATH §3.4): the plant's delay and no per-agent mismatch. With the
+    certificate's recorded ``coverage`` (gamma_certified "controller"; a Coverage dict) and the
+    ``plant``: a whole-box certificate; the scenario's delay within its tau_bar at the rate it assumes
+    (any rate: also a sampled exchange or a constant delay; grad: the plant's tau(rho(t)), or a
+    constant delay where tau_dot_max is 0; a bound d: the plant's delay where |grad| . rate <= d, or a
+    constant one); a mismatch within its bound with the controllers on its rho. The schedule is
+    inside the box and its rate bounds by construction (a plant file's [schedule] and every
+    --schedule value are checked against them when parsed), and the network refuses patterns whose
+    eigenvalues leave the plant's range."""
+    if sc["initial"] != "zero":
+        return False
+    mis = _opt(sc["rho_mismatch"])
+    mis = 0.0 if mis is None else float(mis)
+    if coverage is None:
+        return sc["delay"] == "plant" and mis == 0.0
+    from lpvctrl.options import DelayRate
+
+    if coverage.get("region") != "whole box":
+        return False
+    prof = netsim_delay(sc)
+    tau_bound = float(plant.delay.tau_bar) if prof is None else float(prof.bound(plant.delay))
+    if tau_bound > float(coverage["tau_bar"]) * (1 + 1e-12):
+        return False
+    rate = DelayRate.parse(coverage["delay_rate"], "coverage.delay_rate")
+    if not rate.is_any:
+        if sc["delay"] == "exchange":  # sample-and-hold jumps: only an any-rate certificate
+            return False
+        if rate.is_grad and sc["delay"] == "constant" and float(coverage.get("tau_dot_max") or 0.0) != 0.0:
+            return False
+        if not rate.is_grad and sc["delay"] == "plant" and \
+                float(np.abs(plant.delay.grad) @ plant.box.rate) > float(rate.bound) * (1 + 1e-12):
+            return False
+    if mis > 0.0:
+        dbar = [float(d) for d in coverage["mismatch"]]
+        if min(dbar) < mis or str(sc["controller_rho"]) != str(coverage["controller_rho"]):
+            return False
+    return True
+
+
+def _certificate_coverage(ctrl, context: dict[str, Any]) -> dict | None:
+    """The coverage record of the certificate the campaign's gamma comes from when that is the
+    controller's own (context["gamma_source"] == "controller"), else None (the campaign certified
+    the controller itself: the first-round coverage)."""
+    if context.get("gamma_source") != "controller":
+        return None
+    info = dict(ctrl.info)
+    cert = info.get("certificate") or {}
+    return cert.get("coverage") or info.get("coverage")
 
 
 def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | None = None) -> dict[str, float]:
     """One network DDE run (:func:`lpvctrl.netsim.network.run`) for ``scenario``; its metrics.
 
-    context: {"plant": plant reference, "controller": controller reference}. With ``save`` the
+    context: {"plant": plant reference, "controller": controller reference, "gamma_source": the
+    spec's gamma_certified source (the coverage ``covered`` is judged by, :func:`covered`)}. With ``save`` the
     run is also written to ``save + '.npz'`` (deterministic bytes: :meth:`SimResult.save`)."""
     from lpvctrl.netsim.network import DivergenceError, run
 
@@ -250,6 +299,7 @@ def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | N
         extra = {"rho_mismatch": [float(mis)] * len(plant.params), "mismatch_period": float(sc["mismatch_period"]),
                  "controller_rho": sc["controller_rho"]}
     sched = _schedule(context["plant"], sc.get("schedule", "plant"))
+    cov = _certificate_coverage(ctrl, context)
     try:
         res = run(plant, ctrl, duration=float(sc["duration"]), agents=_opt(sc["agents"]), seed=int(sc["seed"]),
                   schedule=sched,
@@ -258,14 +308,14 @@ def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | N
                   delay=netsim_delay(sc), **extra)
     except DivergenceError as exc:
         m = {k: math.nan for k in NETSIM_METRICS}
-        m.update(ratio=math.inf, t_diverged=exc.t, covered=float(covered(sc)))
+        m.update(ratio=math.inf, t_diverged=exc.t, covered=float(covered(sc, cov, plant)))
         m["_diverged"] = True
         return m
     if save is not None:
         res.meta["scenario"] = {k: sc[k] for k in sorted(sc)}
         res.save(str(save) + ".npz")
     m = trajectory_metrics(res.t, res.x, res.z, res.z_l2, res.w_l2)
-    m["covered"] = float(covered(sc))
+    m["covered"] = float(covered(sc, cov, plant))
     m["tau_max"] = float(np.max(res.tau)) if res.tau.size else math.nan
     return m
 
