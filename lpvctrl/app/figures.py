@@ -181,10 +181,24 @@ def fig3(out: Path, ours=None) -> Path:
     return _save(fig, out / "fig3_unicycle_gains.png")
 
 
-def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
+def published_certified(plant_name: str):
+    """The paper's published gains with their whole-box certificate attached (certified here:
+    :func:`lpvctrl.app.api.certify_controller`, a re-check at the shipped witnesses, about a second),
+    so that the figure can say what it covers; the bare gains, noted, if it does not pass."""
+    import dataclasses
+
+    from lpvctrl.app.api import _certified_by, certify_controller
     from lpvctrl.paper.published import published_controller
 
-    cols = [("published", published_controller(plant_name))]
+    ctrl = published_controller(plant_name)
+    c = certify_controller(ctrl, plant_name)
+    if not c.passed:
+        return dataclasses.replace(ctrl, info=dict(ctrl.info, figure_note="certificate FAILED"))
+    return _certified_by(ctrl, c)
+
+
+def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:
+    cols = [("published", published_certified(plant_name))]
     if ours is not None:
         cols.append(("our", ours))
     runs = [(name, run_for_figure(plant_name, c)) for name, c in cols]
