@@ -150,3 +150,18 @@ def test_the_rerun_recording_carries_the_verdict(toy, ctrl, tmp_path):
     assert len(texts) == 1
     assert texts[0].startswith("certificate: gamma ") and "this run: inside the certificate" in texts[0]
     assert texts[0].endswith("gain: w = 0, nothing to compare with gamma")  # no --disturbance
+
+
+def test_a_run_of_the_published_gains_is_judged_by_their_certificate(tmp_path):
+    """`lpvctrl simulate unicycle` (the published gains, the default): the gains are certified on
+    the whole box before the verdict (the paper's 0.731, MATH §5.3, within the solver's 1 %), and the
+    run inside it says so."""
+    from lpvctrl.netsim.network import load_run, run_to_file
+
+    res = run_to_file("unicycle", "published", tmp_path / "u.npz", duration=0.5, initial="zero",
+                      disturbance="pulse")
+    cv = load_run(tmp_path / "u.npz").meta["certificate_coverage"]
+    assert cv == res.meta["certificate_coverage"]
+    assert cv["certified"] and cv["record"] == "certified in this run"
+    assert cv["gamma"] == pytest.approx(0.731, rel=0.01)
+    assert cv["inside"] and cv["bounded"] and cv["gain"] <= cv["gamma"]

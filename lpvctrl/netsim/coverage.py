@@ -18,6 +18,7 @@ checked analytically when a plant file's ``[schedule]`` or a ``--schedule`` is p
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -54,7 +55,8 @@ def _certificate(ctrl) -> tuple[dict | None, float | None, str]:
         return None, None, f"the certificate's coverage record is unreadable ({exc})"
     g = cert.get("gamma_certified", ctrl.gamma)
     gamma = float(g) if isinstance(g, (int, float)) and not isinstance(g, bool) and math.isfinite(g) else None
-    return cov.to_dict() | {"_lines": cov.lines()}, gamma, ""
+    # JSON-normal (lists, not tuples): what the run file holds reads back equal
+    return json.loads(json.dumps(cov.to_dict())) | {"_lines": cov.lines()}, gamma, ""
 
 
 def _rates(t: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -173,6 +173,24 @@ def controller_for(spec: str | Path, plant):
     return ctrl
 
 
+def published_certified(ctrl, plant):
+    """The paper's published gains ``ctrl`` with their whole-box certificate on ``plant`` attached
+    (:func:`lpvctrl.certify.certify`: about a second, its LMIs re-checked at the shipped witnesses),
+    so that a run of them can say what the certificate covers; the gains as they are if it does not
+    pass (the run then says no certificate covers it)."""
+    import dataclasses
+
+    from lpvctrl.certify.certificate import certify
+    from lpvctrl.lmi.synthesis import points_per_axis
+
+    prov = ctrl.provenance
+    c = certify(plant, ctrl, synthesis_points_per_axis=points_per_axis(plant, prov.mode, prov.grid))
+    if not c.passed:
+        return ctrl
+    info = dict(ctrl.info, certificate=c.to_dict(), coverage=c.coverage.to_dict())
+    return dataclasses.replace(ctrl, gamma=float(c.gamma_certified), info=info)
+
+
 def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | Path, *,
                 rerun: str | Path | None = None, disturbance: str | None = "none",
                 disturbance_channels=None, disturbance_agents=None, schedule_option: str | None = None,
@@ -181,7 +199,8 @@ def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | 
     atomically) and optionally a rerun recording. A run that fails writes nothing.
     schedule_option: a ``--schedule`` value (:func:`lpvctrl.netsim.signals.parse_schedule_option`)
     overriding the plant file's ``[schedule]``. The run file's meta holds ``certificate_coverage``:
-    the run against the controller's certificate (:func:`lpvctrl.netsim.coverage.run_coverage`)."""
+    the run against the controller's certificate (:func:`lpvctrl.netsim.coverage.run_coverage`;
+    the published gains certified here first, :func:`published_certified`)."""
     from lpvctrl.model.plantfile import load_plant
     from lpvctrl.netsim.signals import parse_disturbance
 
@@ -201,6 +220,8 @@ def run_to_file(plant_spec: str | Path, controller_spec: str | Path, out: str | 
     res.meta["controller_spec"] = str(controller_spec) if str(controller_spec) == "published" else Path(controller_spec).name
     from lpvctrl.netsim.coverage import run_coverage
 
+    if str(controller_spec) == "published":  # the paper's gains carry no certificate: certify them here
+        ctrl = published_certified(ctrl, plant)
     res.meta["certificate_coverage"] = run_coverage(res, ctrl)  # the run against its certificate, in the file
     res.save(out)
     if rerun is not None:
