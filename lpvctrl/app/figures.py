@@ -182,19 +182,14 @@ def fig3(out: Path, ours=None) -> Path:
 
 
 def published_certified(plant_name: str):
-    """The paper's published gains with their whole-box certificate attached (certified here:
-    :func:`lpvctrl.app.api.certify_controller`, a re-check at the shipped witnesses, about a second),
-    so that the figure can say what it covers; the bare gains, noted, if it does not pass."""
-    import dataclasses
-
-    from lpvctrl.app.api import _certified_by, certify_controller
+    """The paper's published gains with their whole-box certificate attached, so that the figure can
+    say what it covers (:func:`lpvctrl.netsim.network.published_certified`, as ``lpvctrl simulate``
+    does; the bare gains if it does not pass)."""
+    from lpvctrl.model.plantfile import load_plant
+    from lpvctrl.netsim.network import published_certified as certified
     from lpvctrl.paper.published import published_controller
 
-    ctrl = published_controller(plant_name)
-    c = certify_controller(ctrl, plant_name)
-    if not c.passed:
-        return dataclasses.replace(ctrl, info=dict(ctrl.info, figure_note="certificate FAILED"))
-    return _certified_by(ctrl, c)
+    return certified(published_controller(plant_name), load_plant(plant_name))
 
 
 def _run_figure(plant_name: str, number: int, out: Path, ours, history) -> Path:

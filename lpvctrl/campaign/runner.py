@@ -49,10 +49,10 @@ def certified_gamma(spec: CampaignSpec | str, plant, ctrl) -> tuple[float, str]:
             raise ValueError(f"gamma_certified: 'controller' asks for the certificate recorded in the controller, "
                              "but the controller records no passed certificate; use 'certify'")
         from lpvctrl.certify.certificate import Coverage
-        from lpvctrl.model.controller import record_note
+        from lpvctrl.model.controller import record_note, recorded_coverage
 
-        raw = cert.get("coverage") or dict(ctrl.info).get("coverage")
-        if isinstance(raw, dict):  # what this certificate covers, in its own words (any rate, a hold, a mismatch, ...)
+        raw = recorded_coverage(ctrl)
+        if raw is not None:  # what this certificate covers, in its own words (any rate, a hold, a mismatch, ...)
             try:
                 cover = ("||z||_2 <= gamma ||w||_2 from zero initial state; covers: "
                          + "; ".join(Coverage.from_dict(raw).lines()))

@@ -275,11 +275,9 @@ def _certificate_coverage(ctrl, context: dict[str, Any]) -> dict | None:
     """The coverage record of the certificate the campaign's gamma comes from when that is the
     controller's own (context["gamma_source"] == "controller"), else None (the campaign certified
     the controller itself: the first-round coverage)."""
-    if context.get("gamma_source") != "controller":
-        return None
-    info = dict(ctrl.info)
-    cert = info.get("certificate") or {}
-    return cert.get("coverage") or info.get("coverage")
+    from lpvctrl.model.controller import recorded_coverage
+
+    return recorded_coverage(ctrl) if context.get("gamma_source") == "controller" else None
 
 
 def netsim_task(scenario: dict[str, Any], context: dict[str, Any], save: str | None = None) -> dict[str, float]:

@@ -23,7 +23,7 @@ from lpvctrl.options import GRAD, CertificateKind, ControllerRho, DelayRate, Mod
 from lpvctrl.model.plantfile import (_integer, _kind, _known_keys, _label, _nested, _numbers, _strings, data_sha256,
                                      plant_from_dict, plant_to_dict, read_capped)
 
-__all__ = ["Controller", "Provenance", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT", "content_sha256", "record_note"]
+__all__ = ["recorded_coverage", "Controller", "Provenance", "load_controller", "GAIN_KEYS", "CONTROLLER_FORMAT", "content_sha256", "record_note"]
 
 GAIN_KEYS = ("Ma", "Mb", "Ba", "Ca", "Cb", "Da")
 CONTROLLER_FORMAT = "lpvctrl-controller/1"
@@ -423,6 +423,18 @@ class Controller:
         whether it was re-checked (:func:`record_note`); not copied by ``dataclasses.replace``."""
         object.__setattr__(self, "_record_note", str(note))
         return self
+
+
+def recorded_coverage(ctrl) -> dict | None:
+    """The coverage record (a :class:`lpvctrl.certify.certificate.Coverage` as a dict, not yet
+    checked) of ``ctrl``'s passed certificate: the certificate's own, else the controller's info;
+    None when no passed certificate or no record."""
+    info = dict(getattr(ctrl, "info", {}) or {})
+    cert = info.get("certificate")
+    if not (isinstance(cert, Mapping) and cert.get("passed") is True):
+        return None
+    raw = cert.get("coverage") or info.get("coverage")
+    return dict(raw) if isinstance(raw, Mapping) else None
 
 
 def record_note(ctrl) -> str:

@@ -41,13 +41,13 @@ def _le(v: float, bound: float) -> bool:
 def _certificate(ctrl) -> tuple[dict | None, float | None, str]:
     """(coverage record, certified gamma, why none) of ``ctrl``'s passed certificate."""
     from lpvctrl.certify.certificate import Coverage
+    from lpvctrl.model.controller import recorded_coverage
 
-    info = dict(getattr(ctrl, "info", {}) or {})
-    cert = info.get("certificate")
+    cert = dict(getattr(ctrl, "info", {}) or {}).get("certificate")
     if not (isinstance(cert, dict) and cert.get("passed") is True):
         return None, None, "no passed certificate recorded with the controller"
-    raw = cert.get("coverage") or info.get("coverage")
-    if not isinstance(raw, dict):
+    raw = recorded_coverage(ctrl)
+    if raw is None:
         return None, None, "the controller's certificate records no coverage"
     try:
         cov = Coverage.from_dict(raw)
