@@ -209,7 +209,8 @@ def cross_check(g_box: float, g_grid: float, rtol: float = CROSS_CHECK_RTOL) -> 
     beside a certified 10.50 was printed [ok] on the published VTOL gains)."""
     ok = bool(g_grid <= g_box * (1 + rtol))
     return Check("cross_check", ok, (g_box * (1 + rtol) - g_grid) / g_box,
-                 f"grid gamma {g_grid:.4f} {'<=' if ok else '>'} whole-box gamma {g_box:.4f} (+{rtol:.0%}): "
+                 f"grid gamma {g_grid:.4f} {'<=' if ok else '>'} {1 + rtol:g} x whole-box gamma {g_box:.4f} "
+                 f"(the grid covers less: at most the box's, up to the solvers' {rtol:.0%}): "
                  + ("consistent" if ok else "inconsistent, one of the two solver answers is wrong"),
                  {"gamma_box": g_box, "gamma_grid": g_grid, "rtol": rtol})
 
