@@ -125,7 +125,9 @@ def add_parsers(sub) -> None:
                                    "gamma_found exceeds gamma_certified beyond the integration error.")
     f.add_argument("plant", help="unicycle, vtol or a plant file (.toml)")
     f.add_argument("--controller", default="published", help="controller JSON file or 'published' (default)")
-    f.add_argument("--budget", type=int, default=500, help="the most simulations (default 500)")
+    f.add_argument("--budget", type=int, default=500,
+                   help="the most simulations (default 500): whole CMA-ES generations, and two kept for the best "
+                        "point at the simulation step and at half of it")
     f.add_argument("--patience", type=int, default=3, metavar="G",
                    help="stop once G generations in a row raise the best ratio by less than 0.1 %% (default 3; "
                         "0: spend the whole budget)")
