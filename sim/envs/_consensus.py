@@ -490,15 +490,15 @@ def local_lqg(plant, dt: float, rho=None) -> dict:
     """
     from scipy.linalg import expm, solve_discrete_are
 
+    from ..lpvfit import zoh_integral
+
     box = plant.box
     rho = (box.lower + box.upper) / 2.0 if rho is None else np.asarray(rho, dtype=float)
     A, B1, B2 = plant.part("A_a1", rho), plant.part("B_a1", rho), plant.part("B_a2", rho)
     C1, D12, C2 = plant.part("C_a11", rho), plant.part("D_a12", rho), plant.part("C_a21", rho)
-    n, nw, nu = A.shape[0], B1.shape[1], B2.shape[1]
-    aug = np.zeros((n + nw + nu, n + nw + nu))
-    aug[:n, :n], aug[:n, n:n + nw], aug[:n, n + nw:] = A, B1, B2
-    E = expm(aug * dt)
-    Ad, Bw, Bd = E[:n, :n], E[:n, n:n + nw], E[:n, n + nw:]
+    n, nu = A.shape[0], B2.shape[1]
+    G = zoh_integral(A, dt)  # int_0^dt e^{A s} ds: the held inputs' map
+    Ad, Bw, Bd = expm(A * dt), G @ B1, G @ B2
     eps = 1e-6 * dt
     Q, R, N = C1.T @ C1 * dt + eps * np.eye(n), D12.T @ D12 * dt + eps * np.eye(nu), C1.T @ D12 * dt
     X = solve_discrete_are(Ad, Bd, Q, R, s=N)
